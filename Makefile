@@ -1,0 +1,32 @@
+# `make run` and `make test` each do the whole set-up on a fresh machine: create .venv when missing,
+# install the pinned requirements and the five packages (editable), then run.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PACKAGES := harpy_msgs_py harpy_sim_node harpy_cp_planner harpy_leg_control harpy_bringup
+STAMP := $(VENV)/.installed
+SETUP_FILES := requirements.txt $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
+
+.PHONY: venv run test bench clean
+
+venv: $(STAMP)
+
+$(STAMP): $(SETUP_FILES)
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
+		$(foreach p,$(PACKAGES),-e src/$(p))
+	touch $(STAMP)
+
+run: venv
+	$(BIN)/harpy run --duration 20 --record runs/latest
+	$(BIN)/harpy bag plot runs/latest -o runs/latest/plots
+
+test: venv
+	$(BIN)/python -m pytest
+
+bench: venv
+	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done
+
+clean:
+	rm -rf $(VENV) build install log runs .pytest_cache

@@ -1,0 +1,1 @@
+"""harpy_bringup."""

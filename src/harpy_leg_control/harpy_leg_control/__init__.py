@@ -1,0 +1,1 @@
+"""harpy_leg_control."""

@@ -1,0 +1,87 @@
+"""The topic contract: every topic's name, message type and QoS, in one place.
+
+QoS choices:
+- ``SENSOR_QOS`` (reliable, keep last 10, volatile): joint states, IMU, odometry, contacts. Reliable
+  rather than the best-effort ``qos_profile_sensor_data`` because lockstep simulation advances only
+  when every tick's message arrives; a hardware driver may publish best effort only if the graph
+  runs in realtime mode (a reliable subscriber does not match a best-effort publisher).
+- ``COMMAND_QOS`` (reliable, keep last 10, volatile): joint and thruster commands, user commands.
+- ``LATCHED_QOS`` (reliable, keep last 1, transient local): the current plan and gait state, so a
+  late-joining node gets the latest value at once.
+- ``CLOCK_QOS`` (reliable, keep last 1): /clock; rclpy's time source subscribes best effort, which
+  matches a reliable publisher.
+- ``DIAGNOSTICS_QOS`` (reliable, keep last 10, volatile).
+
+Footstep encoding (/planner/footstep, geometry_msgs/PoseStamped): ``header.frame_id`` is ``odom``,
+``pose.position`` the foothold (z = ground height), ``header.stamp`` the planned touchdown time. The
+foot is recoverable from /gait/stance_foot (nav_msgs/Odometry published by the leg controller):
+its ``child_frame_id`` names the stance foot (``left_foot``/``right_foot``), its ``header.stamp`` is
+the time the current step began, and a footstep whose touchdown time equals that start plus the step
+period belongs to that step's swing foot, the other foot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PoseStamped, Twist, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract."""
+
+    name: str
+    msg_type: type
+    qos: QoSProfile
+    hardware: bool = True
+    """False for simulation-only topics (``/sim/...``) that control nodes must never use."""
+
+
+CLOCK = Topic('/clock', Clock, CLOCK_QOS)
+JOINT_STATES = Topic('/joint_states', JointState, SENSOR_QOS)
+IMU = Topic('/imu/data', Imu, SENSOR_QOS)
+JOINT_COMMANDS = Topic('/joint_commands', JointState, COMMAND_QOS)
+THRUSTER_COMMAND = Topic('/thrusters/command', Float64MultiArray, COMMAND_QOS)
+CMD_VEL = Topic('/cmd_vel', Twist, COMMAND_QOS)
+STATE_ESTIMATE = Topic('/state_estimate/odom', Odometry, SENSOR_QOS)
+CAPTURE_POINT = Topic('/planner/capture_point', PointStamped, SENSOR_QOS)
+FOOTSTEP = Topic('/planner/footstep', PoseStamped, LATCHED_QOS)
+CONTROL_EFFORT = Topic('/planner/control_effort', Vector3Stamped, SENSOR_QOS)
+STANCE_FOOT = Topic('/gait/stance_foot', Odometry, LATCHED_QOS)
+THRUST_SETPOINT = Topic('/thrusters/combined_setpoint', Vector3Stamped, LATCHED_QOS)
+"""Combined thrust u_t the leg controller is applying (z: newtons, world vertical); planner input."""
+DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray, DIAGNOSTICS_QOS)
+GROUND_TRUTH = Topic('/sim/ground_truth/odom', Odometry, SENSOR_QOS, hardware=False)
+CONTACT_LEFT = Topic('/sim/contacts/left', WrenchStamped, SENSOR_QOS, hardware=False)
+CONTACT_RIGHT = Topic('/sim/contacts/right', WrenchStamped, SENSOR_QOS, hardware=False)
+PUSH = Topic('/sim/push', WrenchStamped, COMMAND_QOS, hardware=False)
+
+ALL_TOPICS: tuple[Topic, ...] = (
+    CLOCK, JOINT_STATES, IMU, JOINT_COMMANDS, THRUSTER_COMMAND, CMD_VEL, STATE_ESTIMATE,
+    CAPTURE_POINT, FOOTSTEP, CONTROL_EFFORT, STANCE_FOOT, THRUST_SETPOINT, DIAGNOSTICS,
+    GROUND_TRUTH, CONTACT_LEFT, CONTACT_RIGHT, PUSH,
+)
+TOPICS_BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL_TOPICS}

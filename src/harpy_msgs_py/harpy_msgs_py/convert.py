@@ -1,0 +1,332 @@
+"""Converters between the samples of :mod:`harpy_msgs_py.samples` and the contract's messages.
+
+Every ``*_from_msg`` validates what it reads: NaN or inf, wrong array lengths, unknown, missing or
+repeated joint names and a wrong thruster layout raise :class:`MessageValidationError`, which nodes
+catch, count and report on /diagnostics instead of applying the message.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from harpy_msgs_py.names import (BASE_FRAME, FOOT_FRAMES, JOINT_NAMES, NUM_JOINTS, ODOM_FRAME,
+                                 THRUSTER_AXES, THRUSTERS)
+from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.samples import (BaseState, ContactWrench, Footstep, ImuSample, JointCommand,
+                                   JointStateSample, StanceFoot, ThrusterCommand)
+
+_JOINT_INDEX = {name: index for index, name in enumerate(JOINT_NAMES)}
+THRUSTER_LAYOUT_LABELS = ('thruster', 'axis')
+
+
+class MessageValidationError(ValueError):
+    """An incoming message is malformed; ``reason`` is a short key for counting rejections."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+
+
+# ---------------------------------------------------------------- time
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(stamp_ns: int) -> Time:
+    """Integer nanoseconds (>= 0) -> builtin_interfaces/Time."""
+    seconds, nanoseconds = divmod(int(stamp_ns), 1_000_000_000)
+    return Time(sec=seconds, nanosec=nanoseconds)
+
+
+# ---------------------------------------------------------------- validation helpers
+
+
+def finite_array(values: Iterable[float], length: int, what: str) -> np.ndarray:
+    """Array of ``length`` finite floats, else :class:`MessageValidationError`."""
+    array = np.asarray(values, dtype=float)
+    if array.shape != (length,):
+        raise MessageValidationError('wrong_length', f'{what}: expected {length} values, got {array.size}')
+    if not np.all(np.isfinite(array)):
+        raise MessageValidationError('not_finite', f'{what}: contains NaN or inf: {array.tolist()}')
+    return array
+
+
+def _vector3(vector, what: str) -> np.ndarray:
+    return finite_array((vector.x, vector.y, vector.z), 3, what)
+
+
+def _quaternion(quaternion, what: str) -> np.ndarray:
+    array = finite_array((quaternion.x, quaternion.y, quaternion.z, quaternion.w), 4, what)
+    norm = float(np.linalg.norm(array))
+    if abs(norm - 1.0) > 1e-3:
+        raise MessageValidationError('bad_quaternion', f'{what}: norm {norm:.6f} is not 1')
+    return array / norm
+
+
+def _set_vector3(target, values: np.ndarray) -> None:
+    target.x, target.y, target.z = (float(values[0]), float(values[1]), float(values[2]))
+
+
+def _set_quaternion(target, values: np.ndarray) -> None:
+    target.x, target.y, target.z, target.w = (float(value) for value in values)
+
+
+def _joint_order(names: list[str]) -> np.ndarray:
+    """Index array mapping message order -> JOINT_NAMES order; exactly the six names required."""
+    if len(names) != len(set(names)):
+        raise MessageValidationError('duplicate_joint', f'repeated joint names in {names}')
+    unknown = [name for name in names if name not in _JOINT_INDEX]
+    if unknown:
+        raise MessageValidationError('unknown_joint', f'unknown joint names {unknown}')
+    missing = [name for name in JOINT_NAMES if name not in names]
+    if missing:
+        raise MessageValidationError('missing_joint', f'missing joint names {missing}')
+    return np.array([names.index(name) for name in JOINT_NAMES])
+
+
+# ---------------------------------------------------------------- joints
+
+
+def joint_state_to_msg(sample: JointStateSample) -> JointState:
+    """JointStateSample -> sensor_msgs/JointState with names in JOINT_NAMES order."""
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(sample.stamp_ns)
+    msg.header.frame_id = BASE_FRAME
+    msg.name = list(JOINT_NAMES)
+    msg.position = sample.position.tolist()
+    msg.velocity = sample.velocity.tolist()
+    msg.effort = sample.effort.tolist()
+    return msg
+
+
+def joint_state_from_msg(msg: JointState) -> JointStateSample:
+    """sensor_msgs/JointState (any name order) -> JointStateSample; position, velocity, effort required."""
+    order = _joint_order(list(msg.name))
+    values = [finite_array(field, NUM_JOINTS, f'joint_states.{label}')[order]
+              for label, field in (('position', msg.position), ('velocity', msg.velocity),
+                                   ('effort', msg.effort))]
+    return JointStateSample(stamp_to_ns(msg.header.stamp), *values)
+
+
+def joint_command_to_msg(command: JointCommand) -> JointState:
+    """JointCommand -> sensor_msgs/JointState carrying only names and effort (N m)."""
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(command.stamp_ns)
+    msg.name = list(JOINT_NAMES)
+    msg.effort = command.effort.tolist()
+    return msg
+
+
+def joint_command_from_msg(msg: JointState) -> JointCommand:
+    """sensor_msgs/JointState with names and efforts -> JointCommand in JOINT_NAMES order."""
+    order = _joint_order(list(msg.name))
+    effort = finite_array(msg.effort, NUM_JOINTS, 'joint_commands.effort')[order]
+    return JointCommand(stamp_to_ns(msg.header.stamp), effort)
+
+
+# ---------------------------------------------------------------- thrusters
+
+
+def thruster_command_to_msg(command: ThrusterCommand) -> Float64MultiArray:
+    """ThrusterCommand -> Float64MultiArray with layout thruster(2) x axis(3), row-major."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label=THRUSTER_LAYOUT_LABELS[0], size=len(THRUSTERS),
+                            stride=len(THRUSTERS) * len(THRUSTER_AXES)),
+        MultiArrayDimension(label=THRUSTER_LAYOUT_LABELS[1], size=len(THRUSTER_AXES),
+                            stride=len(THRUSTER_AXES)),
+    ]
+    msg.layout.data_offset = 0
+    msg.data = np.asarray(command.forces, dtype=float).reshape(-1).tolist()
+    return msg
+
+
+def thruster_command_from_msg(msg: Float64MultiArray) -> ThrusterCommand:
+    """Float64MultiArray with the thruster layout -> ThrusterCommand; any other layout is rejected."""
+    dims = msg.layout.dim
+    expected = ((THRUSTER_LAYOUT_LABELS[0], len(THRUSTERS)), (THRUSTER_LAYOUT_LABELS[1], len(THRUSTER_AXES)))
+    got = tuple((dim.label, dim.size) for dim in dims)
+    if got != expected or msg.layout.data_offset != 0:
+        raise MessageValidationError(
+            'wrong_layout', f'thruster command layout must be {expected} with data_offset 0, '
+                            f'got {got} offset {msg.layout.data_offset}')
+    data = finite_array(msg.data, len(THRUSTERS) * len(THRUSTER_AXES), 'thrusters.command.data')
+    return ThrusterCommand(data.reshape(len(THRUSTERS), len(THRUSTER_AXES)))
+
+
+# ---------------------------------------------------------------- IMU
+
+
+def imu_to_msg(sample: ImuSample) -> Imu:
+    """ImuSample -> sensor_msgs/Imu in base_link (covariances unknown: zero, as REP 145 allows)."""
+    msg = Imu()
+    msg.header.stamp = ns_to_stamp(sample.stamp_ns)
+    msg.header.frame_id = BASE_FRAME
+    _set_quaternion(msg.orientation, sample.orientation)
+    _set_vector3(msg.angular_velocity, sample.angular_velocity)
+    _set_vector3(msg.linear_acceleration, sample.linear_acceleration)
+    return msg
+
+
+def imu_from_msg(msg: Imu) -> ImuSample:
+    """sensor_msgs/Imu -> ImuSample."""
+    return ImuSample(stamp_to_ns(msg.header.stamp),
+                     _quaternion(msg.orientation, 'imu.orientation'),
+                     _vector3(msg.angular_velocity, 'imu.angular_velocity'),
+                     _vector3(msg.linear_acceleration, 'imu.linear_acceleration'))
+
+
+# ---------------------------------------------------------------- odometry
+
+
+def odometry_to_msg(state: BaseState, frame_id: str, child_frame_id: str = BASE_FRAME) -> Odometry:
+    """BaseState -> nav_msgs/Odometry. As REP 105 asks, the twist is expressed in the child frame:
+    the linear velocity is rotated from ``frame_id`` into base_link."""
+    msg = Odometry()
+    msg.header.stamp = ns_to_stamp(state.stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    _set_vector3(msg.pose.pose.position, state.position)
+    _set_quaternion(msg.pose.pose.orientation, state.orientation)
+    body_velocity = rotation_matrix(state.orientation).T @ state.linear_velocity
+    _set_vector3(msg.twist.twist.linear, body_velocity)
+    _set_vector3(msg.twist.twist.angular, state.angular_velocity)
+    return msg
+
+
+def odometry_from_msg(msg: Odometry) -> BaseState:
+    """nav_msgs/Odometry (twist in the child frame) -> BaseState (linear velocity in the parent frame)."""
+    orientation = _quaternion(msg.pose.pose.orientation, 'odom.pose.orientation')
+    body_velocity = _vector3(msg.twist.twist.linear, 'odom.twist.linear')
+    return BaseState(stamp_to_ns(msg.header.stamp),
+                     _vector3(msg.pose.pose.position, 'odom.pose.position'),
+                     orientation,
+                     rotation_matrix(orientation) @ body_velocity,
+                     _vector3(msg.twist.twist.angular, 'odom.twist.angular'))
+
+
+# ---------------------------------------------------------------- contacts, planner, gait
+
+
+def contact_to_msg(contact: ContactWrench, frame_id: str) -> WrenchStamped:
+    """ContactWrench -> geometry_msgs/WrenchStamped (force only, torque zero)."""
+    msg = WrenchStamped()
+    msg.header.stamp = ns_to_stamp(contact.stamp_ns)
+    msg.header.frame_id = frame_id
+    _set_vector3(msg.wrench.force, contact.force)
+    return msg
+
+
+def contact_from_msg(msg: WrenchStamped) -> ContactWrench:
+    """geometry_msgs/WrenchStamped -> ContactWrench (force only)."""
+    return ContactWrench(stamp_to_ns(msg.header.stamp), _vector3(msg.wrench.force, 'wrench.force'))
+
+
+def wrench_force_from_msg(msg: WrenchStamped) -> np.ndarray:
+    """Force (3,) of a WrenchStamped, N, validated (used for /sim/push)."""
+    return _vector3(msg.wrench.force, 'wrench.force')
+
+
+def footstep_to_msg(footstep: Footstep) -> PoseStamped:
+    """Footstep -> PoseStamped in odom, stamped with the planned touchdown time."""
+    msg = PoseStamped()
+    msg.header.stamp = ns_to_stamp(footstep.touchdown_ns)
+    msg.header.frame_id = ODOM_FRAME
+    _set_vector3(msg.pose.position, footstep.position)
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def footstep_from_msg(msg: PoseStamped) -> Footstep:
+    """PoseStamped in odom -> Footstep."""
+    if msg.header.frame_id != ODOM_FRAME:
+        raise MessageValidationError('wrong_frame', f'footstep frame must be {ODOM_FRAME!r}, '
+                                                    f'got {msg.header.frame_id!r}')
+    return Footstep(stamp_to_ns(msg.header.stamp), _vector3(msg.pose.position, 'footstep.position'))
+
+
+def stance_foot_to_msg(stance: StanceFoot) -> Odometry:
+    """StanceFoot -> Odometry: child_frame_id names the foot, stamp is the step start, pose its place."""
+    msg = Odometry()
+    msg.header.stamp = ns_to_stamp(stance.step_start_ns)
+    msg.header.frame_id = ODOM_FRAME
+    msg.child_frame_id = stance.foot
+    _set_vector3(msg.pose.pose.position, stance.position)
+    msg.pose.pose.orientation.w = 1.0
+    return msg
+
+
+def stance_foot_from_msg(msg: Odometry) -> StanceFoot:
+    """Odometry of the stance foot -> StanceFoot."""
+    if msg.child_frame_id not in FOOT_FRAMES:
+        raise MessageValidationError('unknown_foot', f'stance foot must be one of {FOOT_FRAMES}, '
+                                                     f'got {msg.child_frame_id!r}')
+    return StanceFoot(stamp_to_ns(msg.header.stamp), msg.child_frame_id,
+                      _vector3(msg.pose.pose.position, 'stance_foot.position'))
+
+
+def point_to_msg(stamp_ns: int, frame_id: str, point: np.ndarray) -> PointStamped:
+    """(3,) point -> PointStamped."""
+    msg = PointStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y, msg.point.z = (float(value) for value in point)
+    return msg
+
+
+def vector_to_msg(stamp_ns: int, frame_id: str, vector: np.ndarray) -> Vector3Stamped:
+    """(3,) vector -> Vector3Stamped."""
+    msg = Vector3Stamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    _set_vector3(msg.vector, vector)
+    return msg
+
+
+def vector_from_msg(msg: Vector3Stamped) -> np.ndarray:
+    """Vector3Stamped -> validated (3,) array."""
+    return _vector3(msg.vector, 'vector')
+
+
+# ---------------------------------------------------------------- diagnostics
+
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+
+
+def diagnostic_status(name: str, hardware_id: str, level: str, message: str,
+                      values: Mapping[str, object]) -> DiagnosticStatus:
+    """One DiagnosticStatus; ``level`` is 'ok', 'warn', 'error' or 'stale'."""
+    status = DiagnosticStatus()
+    status.level = LEVELS[level]
+    status.name = name
+    status.hardware_id = hardware_id
+    status.message = message
+    status.values = [KeyValue(key=str(key), value=_format_value(value)) for key, value in values.items()]
+    return status
+
+
+def _format_value(value: object) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}' if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def diagnostic_array(stamp_ns: int, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
+    """DiagnosticArray of the given statuses."""
+    msg = DiagnosticArray()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.status = statuses
+    return msg

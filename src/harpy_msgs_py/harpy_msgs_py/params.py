@@ -1,0 +1,116 @@
+"""ROS parameters declared with descriptors and validated at start-up and on every change.
+
+A node lists its parameters as :class:`ParamSpec` values and calls :func:`declare_parameters`.
+Values come from ``--ros-args --params-file config/<node>.yaml``. A bad value in the file raises
+:class:`ParameterConfigError` (the node's main prints it and exits 2); a bad ``ros2 param set`` is
+refused with the reason and the node keeps its old value.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class ParameterConfigError(ValueError):
+    """A parameter's start-up value is invalid."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: its default, a description with units, and the checks it must pass."""
+
+    name: str
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] | None = None
+    length: int | None = None
+    check: Callable[[Any], str | None] | None = None
+    """Extra check: returns a reason string when the value is bad, else None."""
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        bounded = self.minimum is not None and self.maximum is not None
+        if bounded and isinstance(self.default, float):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(self.minimum), to_value=float(self.maximum), step=0.0)]
+        elif bounded and isinstance(self.default, int) and not isinstance(self.default, bool):
+            descriptor.integer_range = [IntegerRange(
+                from_value=int(self.minimum), to_value=int(self.maximum), step=0)]
+        if self.choices:
+            descriptor.additional_constraints = f'one of {list(self.choices)}'
+        return descriptor
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not acceptable, or None."""
+        values = list(value) if isinstance(value, (list, tuple)) else [value]
+        if self.length is not None and len(values) != self.length:
+            return f'{self.name} needs {self.length} values, got {len(values)}'
+        for item in values:
+            if isinstance(item, float) and not math.isfinite(item):
+                return f'{self.name} must be finite, got {item}'
+            if isinstance(item, (int, float)) and not isinstance(item, bool):
+                if self.minimum is not None and item < self.minimum:
+                    return f'{self.name} must be >= {self.minimum}, got {item}'
+                if self.maximum is not None and item > self.maximum:
+                    return f'{self.name} must be <= {self.maximum}, got {item}'
+        if self.choices is not None and value not in self.choices:
+            return f'{self.name} must be one of {list(self.choices)}, got {value!r}'
+        if self.check is not None:
+            return self.check(value)
+        return None
+
+
+def declare_parameters(node: Node, specs: Sequence[ParamSpec],
+                       on_change: Callable[[dict[str, Any]], str | None] | None = None
+                       ) -> dict[str, Any]:
+    """Declare ``specs`` on ``node``; return their validated values by name.
+
+    ``on_change`` (optional) receives the full set of values a change would produce and may refuse
+    it with a reason (cross-parameter checks); it is called only after every spec check passed.
+    """
+    by_name = {spec.name: spec for spec in specs}
+    values: dict[str, Any] = {}
+    for spec in specs:
+        try:
+            parameter = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except Exception as error:  # rclpy raises several exception types for bad overrides
+            raise ParameterConfigError(f'{node.get_name()}: parameter {spec.name}: {error}') from error
+        value = parameter.value
+        reason = spec.problem(value)
+        if reason:
+            raise ParameterConfigError(f'{node.get_name()}: {reason}')
+        values[spec.name] = value
+    if on_change is not None:
+        reason = on_change(dict(values))
+        if reason:
+            raise ParameterConfigError(f'{node.get_name()}: {reason}')
+
+    def validate(parameters: list[Parameter]) -> SetParametersResult:
+        proposed = dict(values)
+        for parameter in parameters:
+            spec = by_name.get(parameter.name)
+            if spec is None:
+                continue
+            reason = spec.problem(parameter.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            proposed[parameter.name] = parameter.value
+        if on_change is not None:
+            reason = on_change(proposed)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        values.update(proposed)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(validate)
+    return values

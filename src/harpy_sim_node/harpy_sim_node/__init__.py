@@ -1,0 +1,1 @@
+"""harpy_sim_node."""
