@@ -67,6 +67,8 @@ JOINT_COMMANDS = Topic('/joint_commands', JointState, COMMAND_QOS)
 THRUSTER_COMMAND = Topic('/thrusters/command', Float64MultiArray, COMMAND_QOS)
 CMD_VEL = Topic('/cmd_vel', Twist, COMMAND_QOS)
 STATE_ESTIMATE = Topic('/state_estimate/odom', Odometry, SENSOR_QOS)
+COM_ESTIMATE = Topic('/state_estimate/com', Odometry, SENSOR_QOS)
+"""Whole-body centre of mass in odom (child_frame_id ``com``): the capture point uses it, not the torso."""
 CAPTURE_POINT = Topic('/planner/capture_point', PointStamped, SENSOR_QOS)
 FOOTSTEP = Topic('/planner/footstep', PoseStamped, LATCHED_QOS)
 CONTROL_EFFORT = Topic('/planner/control_effort', Vector3Stamped, SENSOR_QOS)
@@ -80,7 +82,7 @@ CONTACT_RIGHT = Topic('/sim/contacts/right', WrenchStamped, SENSOR_QOS, hardware
 PUSH = Topic('/sim/push', WrenchStamped, COMMAND_QOS, hardware=False)
 
 ALL_TOPICS: tuple[Topic, ...] = (
-    CLOCK, JOINT_STATES, IMU, JOINT_COMMANDS, THRUSTER_COMMAND, CMD_VEL, STATE_ESTIMATE,
+    CLOCK, JOINT_STATES, IMU, JOINT_COMMANDS, THRUSTER_COMMAND, CMD_VEL, STATE_ESTIMATE, COM_ESTIMATE,
     CAPTURE_POINT, FOOTSTEP, CONTROL_EFFORT, STANCE_FOOT, THRUST_SETPOINT, DIAGNOSTICS,
     GROUND_TRUTH, CONTACT_LEFT, CONTACT_RIGHT, PUSH,
 )

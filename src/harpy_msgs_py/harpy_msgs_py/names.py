@@ -24,6 +24,7 @@ THRUSTER_AXES: tuple[str, ...] = ('x', 'y', 'z')
 WORLD_FRAME = 'world'
 ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
+COM_FRAME = 'com'
 FOOT_FRAMES: tuple[str, ...] = ('left_foot', 'right_foot')
 
 SIM_NODE = 'harpy_sim'
