@@ -13,11 +13,17 @@ QoS choices:
 - ``DIAGNOSTICS_QOS`` (reliable, keep last 10, volatile).
 
 Footstep encoding (/planner/footstep, geometry_msgs/PoseStamped): ``header.frame_id`` is ``odom``,
-``pose.position`` the foothold (z = ground height), ``header.stamp`` the planned touchdown time. The
-foot is recoverable from /gait/stance_foot (nav_msgs/Odometry published by the leg controller):
-its ``child_frame_id`` names the stance foot (``left_foot``/``right_foot``), its ``header.stamp`` is
-the time the current step began, and a footstep whose touchdown time equals that start plus the step
-period belongs to that step's swing foot, the other foot.
+``pose.position`` the foothold (z = ground height), ``header.stamp`` the stamp of the state estimate
+it was planned from. Which foot and the touchdown time come from /gait/stance_foot
+(nav_msgs/Odometry, published by the leg controller): its ``child_frame_id`` names the stance foot
+(``left_foot``/``right_foot``) and its ``header.stamp`` is the time the current step began; the
+footstep is for the other (swing) foot, planned to touch down at that start plus the step period
+(``gait.step_period_s`` in config/harpy.yaml).
+
+Lockstep cycle for sim tick k (all stamped t_k): sim -> /joint_states, /imu/data; estimator ->
+/state_estimate/odom, /state_estimate/com; planner -> /planner/footstep (+ capture point, effort);
+leg controller (waits for joint states, odom, com and footstep of t_k) -> /gait/stance_foot when it
+changes, /thrusters/command, /joint_commands (stamped t_k); sim steps once it has both commands.
 """
 
 from __future__ import annotations

@@ -240,9 +240,9 @@ def wrench_force_from_msg(msg: WrenchStamped) -> np.ndarray:
 
 
 def footstep_to_msg(footstep: Footstep) -> PoseStamped:
-    """Footstep -> PoseStamped in odom, stamped with the planned touchdown time."""
+    """Footstep -> PoseStamped in odom, stamped with the estimate time it was planned from."""
     msg = PoseStamped()
-    msg.header.stamp = ns_to_stamp(footstep.touchdown_ns)
+    msg.header.stamp = ns_to_stamp(footstep.stamp_ns)
     msg.header.frame_id = ODOM_FRAME
     _set_vector3(msg.pose.position, footstep.position)
     msg.pose.orientation.w = 1.0

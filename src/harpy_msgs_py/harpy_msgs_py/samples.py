@@ -70,13 +70,15 @@ class ContactWrench:
 
 @dataclass
 class Footstep:
-    """Next foothold of the swing foot: ``position`` in odom, m; ``touchdown_ns`` planned time.
+    """Next foothold of the swing foot, ``position`` in odom, m.
 
-    The step it belongs to is the one whose :class:`StanceFoot` has
-    ``step_start_ns + step period == touchdown_ns``; the swing foot is the other foot.
+    ``stamp_ns`` is the time of the state estimate it was planned from (so a lockstep consumer can
+    pair it with that tick). The step it belongs to is the one described by the latest
+    :class:`StanceFoot`: the swing foot is the other foot, touchdown is planned at
+    ``step_start_ns`` + the step period.
     """
 
-    touchdown_ns: int
+    stamp_ns: int
     position: np.ndarray
 
 
