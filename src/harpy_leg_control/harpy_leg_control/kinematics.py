@@ -1,0 +1,177 @@
+"""Leg kinematics of Harpy (paper eqs. 1-2), foot Jacobian, analytic inverse kinematics, whole-body CoM.
+
+Everything here is in the base frame (base_link, origin at the torso centre); a world-frame point is
+``p_B + R_B @ p``. Joint values per leg are ``q = (gamma_h, phi_h, phi_k)``: hip frontal (about x),
+hip sagittal (about y), knee. Leg 0 is the left leg, leg 1 the right.
+
+Eq. (1):  p_P = l1^B,   p_H = p_P + R_x(gamma_h) l2^P,   p_K = p_H + R_x(gamma_h) R_y(phi_h) l3^H
+Eq. (2):  p_F = p_K + R_x(gamma_h) R_y(phi_h) l4^K(phi_k),
+          l4^K = [-l4a cos(phi_k), 0, -(l4b + l4a sin(phi_k))]
+          p_T = l_t^B
+with l3^H = [0, 0, -l3]. The paper's eq. (2) also writes a factor R_y(phi_k) before l4^K; applied on
+top of l4^K it would keep the tibia fixed and swing the tarsus, which is not the parallel linkage the
+formula describes (the tarsus keeps the femur's orientation, the tibia turns with phi_k). l4^K is
+therefore the knee-to-foot vector in the femur frame, which is what the simulation builds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harpy_msgs_py.model import HarpyModel
+
+
+class WorkspaceError(ValueError):
+    """A foot target outside the leg's reachable workspace."""
+
+
+def _rx(angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """R_x(angle) and its derivative with respect to angle."""
+    c, s = np.cos(angle), np.sin(angle)
+    return (np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]),
+            np.array([[0.0, 0.0, 0.0], [0.0, -s, -c], [0.0, c, -s]]))
+
+
+def _ry(angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """R_y(angle) and its derivative with respect to angle."""
+    c, s = np.cos(angle), np.sin(angle)
+    return (np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]),
+            np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]]))
+
+
+def l4_knee_to_foot(model: HarpyModel, phi_k: float) -> np.ndarray:
+    """l4^K of eq. (2): knee -> foot in the femur frame, m."""
+    return np.array([-model.tibia_length * np.cos(phi_k), 0.0,
+                     -(model.tarsus_length + model.tibia_length * np.sin(phi_k))])
+
+
+@dataclass(frozen=True)
+class LegPoints:
+    """Joint and foot positions of one leg in the base frame, m (eqs. 1-2)."""
+
+    pelvis: np.ndarray   # p_P, hip frontal joint
+    hip: np.ndarray      # p_H, hip sagittal joint
+    knee: np.ndarray     # p_K
+    foot: np.ndarray     # p_F, centre of the foot sphere (tarsus end)
+
+
+def leg_points(model: HarpyModel, leg: int, q: np.ndarray) -> LegPoints:
+    """Forward kinematics of leg ``leg`` at joint values ``q`` (3,), base frame."""
+    gamma_h, phi_h, phi_k = q
+    rot_x, _ = _rx(gamma_h)
+    rot_xy = rot_x @ _ry(phi_h)[0]
+    pelvis = model.hip_frontal_offset[leg].copy()                       # eq. (1)
+    hip = pelvis + rot_x @ model.hip_sagittal_offset[leg]               # eq. (1)
+    knee = hip + rot_xy @ np.array([0.0, 0.0, -model.femur_length])     # eq. (1)
+    foot = knee + rot_xy @ l4_knee_to_foot(model, phi_k)                # eq. (2)
+    return LegPoints(pelvis, hip, knee, foot)
+
+
+def foot_position(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
+    """Foot position p_F (3,) of one leg in the base frame, m (eqs. 1-2)."""
+    return leg_points(model, leg, q).foot
+
+
+def foot_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
+    """d p_F / d q (3, 3) of one leg in the base frame, m/rad; columns gamma_h, phi_h, phi_k."""
+    gamma_h, phi_h, phi_k = q
+    rot_x, d_rot_x = _rx(gamma_h)
+    rot_y, d_rot_y = _ry(phi_h)
+    leg_vector = np.array([0.0, 0.0, -model.femur_length]) + l4_knee_to_foot(model, phi_k)
+    below_pelvis = model.hip_sagittal_offset[leg] + rot_y @ leg_vector
+    d_l4 = np.array([model.tibia_length * np.sin(phi_k), 0.0, -model.tibia_length * np.cos(phi_k)])
+    return np.column_stack([d_rot_x @ below_pelvis,
+                            rot_x @ d_rot_y @ leg_vector,
+                            rot_x @ rot_y @ d_l4])
+
+
+def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndarray:
+    """Joint values (3,) that put the foot of ``leg`` at ``foot`` (base frame, m).
+
+    Closed form: the frontal angle rotates the leg plane onto the target; the knee follows from the
+    distance H -> foot; the hip sagittal angle aligns the leg vector. The knee branch is the one with
+    phi_k in [-pi/2, pi/2] (the tibia points backwards, as in the standing pose). Raises
+    :class:`WorkspaceError` when the target is out of reach or above the hip.
+    """
+    target = np.asarray(foot, dtype=float) - model.hip_frontal_offset[leg]
+    offset = model.hip_sagittal_offset[leg]
+    radial_sq = target[1] ** 2 + target[2] ** 2 - offset[1] ** 2
+    if radial_sq <= 0.0:
+        raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is too close to the hip axis')
+    plane_z = -np.sqrt(radial_sq)       # foot below the hip in the leg plane
+    gamma_h = np.arctan2(target[2], target[1]) - np.arctan2(plane_z, offset[1])
+    gamma_h = float(np.arctan2(np.sin(gamma_h), np.cos(gamma_h)))
+    sagittal = np.array([target[0] - offset[0], plane_z - offset[2]])
+    tibia, upper = model.tibia_length, model.femur_length + model.tarsus_length
+    sin_phi_k = (sagittal @ sagittal - tibia ** 2 - upper ** 2) / (2.0 * tibia * upper)
+    if not -1.0 <= sin_phi_k <= 1.0:
+        raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is out of reach '
+                             f'(H -> foot distance {np.linalg.norm(sagittal):.4f} m)')
+    phi_k = float(np.arcsin(sin_phi_k))
+    leg_vector = np.array([0.0, 0.0, -model.femur_length]) + l4_knee_to_foot(model, phi_k)
+    phi_h = float(np.arctan2(sagittal[0], sagittal[1]) - np.arctan2(leg_vector[0], leg_vector[2]))
+    phi_h = float(np.arctan2(np.sin(phi_h), np.cos(phi_h)))
+    return np.array([gamma_h, phi_h, phi_k])
+
+
+def thruster_positions(model: HarpyModel) -> np.ndarray:
+    """p_T of eq. (2) for both thrusters (2, 3), base frame, m."""
+    return np.array(model.thruster_mount)
+
+
+def _leg_link_masses(model: HarpyModel) -> np.ndarray:
+    masses = model.masses
+    return np.array([masses.hip, masses.femur, masses.tibia, masses.tarsus, masses.foot])
+
+
+def _leg_link_centres(model: HarpyModel, leg: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Link centres of mass (5, 3) of one leg (hip, femur, tibia, tarsus, foot) in the base frame and
+    their derivatives (3 joints, 5, 3). Each link's CoM is the midpoint of its segment."""
+    gamma_h, phi_h, phi_k = q
+    rot_x, d_rot_x = _rx(gamma_h)
+    rot_y, d_rot_y = _ry(phi_h)
+    femur = np.array([0.0, 0.0, -model.femur_length])
+    tibia_dir = np.array([-np.cos(phi_k), 0.0, -np.sin(phi_k)])
+    d_tibia_dir = np.array([np.sin(phi_k), 0.0, -np.cos(phi_k)])
+    tibia = model.tibia_length * tibia_dir
+    tarsus = np.array([0.0, 0.0, -model.tarsus_length])
+    l2 = model.hip_sagittal_offset[leg]
+    # Points below the pelvis, before R_x: in the hip frame (after R_x), as functions of phi_h, phi_k.
+    local = np.array([
+        0.5 * l2,
+        l2 + rot_y @ (0.5 * femur),
+        l2 + rot_y @ (femur + 0.5 * tibia),
+        l2 + rot_y @ (femur + tibia + 0.5 * tarsus),
+        l2 + rot_y @ (femur + tibia + tarsus),
+    ])
+    d_local_phi_h = np.array([
+        np.zeros(3),
+        d_rot_y @ (0.5 * femur),
+        d_rot_y @ (femur + 0.5 * tibia),
+        d_rot_y @ (femur + tibia + 0.5 * tarsus),
+        d_rot_y @ (femur + tibia + tarsus),
+    ])
+    d_tibia = model.tibia_length * d_tibia_dir
+    d_local_phi_k = np.array([
+        np.zeros(3), np.zeros(3), rot_y @ (0.5 * d_tibia), rot_y @ d_tibia, rot_y @ d_tibia,
+    ])
+    centres = model.hip_frontal_offset[leg] + local @ rot_x.T
+    derivatives = np.array([local @ d_rot_x.T, d_local_phi_h @ rot_x.T, d_local_phi_k @ rot_x.T])
+    return centres, derivatives
+
+
+def whole_body_com(model: HarpyModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-body centre of mass (3,) in the base frame, m, and its Jacobian (3, 6) with respect to the
+    six joint values (JOINT_NAMES order). Torso CoM at the base origin, thrusters at their mounts."""
+    masses = model.masses
+    link_masses = _leg_link_masses(model)
+    weighted = masses.thruster * thruster_positions(model).sum(axis=0)
+    jacobian = np.zeros((3, 6))
+    for leg in range(2):
+        centres, derivatives = _leg_link_centres(model, leg, q[3 * leg:3 * leg + 3])
+        weighted = weighted + link_masses @ centres
+        jacobian[:, 3 * leg:3 * leg + 3] = np.einsum('l,jlc->cj', link_masses, derivatives)
+    total = model.total_mass
+    return weighted / total, jacobian / total

@@ -1,0 +1,95 @@
+"""Kinematics against closed forms: IK inverts FK, Jacobians equal finite differences, CoM sums the
+link masses. (FK against PyBullet link positions is checked in tests/test_world.py once the world exists.)"""
+
+import numpy as np
+import pytest
+
+from harpy_leg_control.kinematics import (WorkspaceError, foot_jacobian, foot_position,
+                                          inverse_kinematics, l4_knee_to_foot, leg_points,
+                                          whole_body_com)
+
+
+def random_leg_angles(rng, count):
+    """Joint values inside a band around the standing pose where the IK branch is unique."""
+    return np.column_stack([rng.uniform(-0.3, 0.3, count), rng.uniform(-1.2, 0.4, count),
+                            rng.uniform(-0.3, 1.2, count)])
+
+
+def test_standing_pose_puts_feet_below_the_hips(model):
+    # Design: stance height 0.48 m below the torso centre with the foot under the hip frontal joint.
+    for leg in range(2):
+        q = model.standing_joint_positions[3 * leg:3 * leg + 3]
+        foot = foot_position(model, leg, q)
+        assert foot[2] == pytest.approx(-(model.standing_base_height - model.foot_radius), abs=0.005)
+        assert abs(foot[0]) < 0.01
+        assert foot[1] == pytest.approx(model.hip_frontal_offset[leg][1], abs=1e-9)
+
+
+def test_knee_to_foot_is_the_papers_l4k(model):
+    # l4^K = [-l4a cos(phi_k), 0, -(l4b + l4a sin(phi_k))] in the femur frame: with zero hip angles the
+    # femur frame is the base frame, so foot - knee must equal it exactly.
+    for phi_k in np.linspace(-0.3, 1.5, 7):
+        points = leg_points(model, 0, np.array([0.0, 0.0, phi_k]))
+        expected = [-model.tibia_length * np.cos(phi_k), 0.0,
+                    -(model.tarsus_length + model.tibia_length * np.sin(phi_k))]
+        np.testing.assert_allclose(points.foot - points.knee, expected, atol=1e-12)
+        np.testing.assert_allclose(l4_knee_to_foot(model, phi_k), expected, atol=1e-12)
+
+
+def test_segment_lengths_are_preserved(model):
+    rng = np.random.default_rng(1)
+    for q in random_leg_angles(rng, 50):
+        points = leg_points(model, 1, q)
+        assert np.linalg.norm(points.hip - points.pelvis) == pytest.approx(
+            np.linalg.norm(model.hip_sagittal_offset[1]), abs=1e-12)
+        assert np.linalg.norm(points.knee - points.hip) == pytest.approx(model.femur_length, abs=1e-12)
+
+
+@pytest.mark.parametrize('leg', [0, 1])
+def test_inverse_kinematics_inverts_forward_kinematics(model, leg):
+    rng = np.random.default_rng(2 + leg)
+    for q in random_leg_angles(rng, 200):
+        recovered = inverse_kinematics(model, leg, foot_position(model, leg, q))
+        np.testing.assert_allclose(recovered, q, atol=1e-9)
+
+
+def test_inverse_kinematics_rejects_unreachable_targets(model):
+    reach = model.femur_length + model.tibia_length + model.tarsus_length
+    with pytest.raises(WorkspaceError, match='out of reach'):
+        inverse_kinematics(model, 0, model.hip_frontal_offset[0] + np.array([0.0, 0.0, -1.5 * reach]))
+    with pytest.raises(WorkspaceError):
+        inverse_kinematics(model, 0, model.hip_frontal_offset[0])
+
+
+@pytest.mark.parametrize('leg', [0, 1])
+def test_foot_jacobian_matches_finite_differences(model, leg):
+    rng = np.random.default_rng(5)
+    step = 1e-6
+    for q in random_leg_angles(rng, 20):
+        numeric = np.column_stack([
+            (foot_position(model, leg, q + step * e) - foot_position(model, leg, q - step * e)) / (2 * step)
+            for e in np.eye(3)])
+        np.testing.assert_allclose(foot_jacobian(model, leg, q), numeric, atol=1e-8)
+
+
+def test_whole_body_com_jacobian_matches_finite_differences(model):
+    rng = np.random.default_rng(7)
+    step = 1e-6
+    q = np.concatenate(random_leg_angles(rng, 2))
+    _, jacobian = whole_body_com(model, q)
+    numeric = np.column_stack([
+        (whole_body_com(model, q + step * e)[0] - whole_body_com(model, q - step * e)[0]) / (2 * step)
+        for e in np.eye(6)])
+    np.testing.assert_allclose(jacobian, numeric, atol=1e-9)
+
+
+def test_whole_body_com_of_a_symmetric_pose(model):
+    # Mirror-symmetric pose: the CoM lies on the sagittal plane (y = 0), and below the torso centre
+    # because every leg link hangs below it while the thrusters sit only 0.16 m above.
+    com, _ = whole_body_com(model, np.asarray(model.standing_joint_positions))
+    assert com[1] == pytest.approx(0.0, abs=1e-12)
+    assert com[2] < 0.0
+    # Legs carry (4.5 - torso - 2 thrusters) / 4.5 of the mass: the CoM shift is bounded by that
+    # share times the deepest point (the foot).
+    leg_share = 1.0 - (model.masses.torso + 2 * model.masses.thruster) / model.total_mass
+    assert com[2] > -leg_share * model.standing_base_height
