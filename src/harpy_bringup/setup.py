@@ -18,7 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'harpy_graph = harpy_bringup.graph:main',
+            'harpy_graph = harpy_bringup.cli:graph_main',
             'recorder_node = harpy_bringup.recorder_node:main',
             'harpy-recorder = harpy_bringup.recorder_node:main',
             'harpy = harpy_bringup.cli:main',

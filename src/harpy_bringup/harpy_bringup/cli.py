@@ -1,0 +1,213 @@
+"""The ``harpy`` command line: run the graph, inspect and plot bags, and the paper's two studies.
+
+Every command has ``--help``. Errors are one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors."""
+
+    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+        print(f'{self.prog}: error: {message} (see --help)', file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+
+
+def _positive_float(text: str) -> float:
+    value = _float(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f'must be > 0, got {text}')
+    return value
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f'must be finite, got {text}')
+    return value
+
+
+def _push(text: str):
+    from harpy_bringup.graph import Push
+    parts = text.split(':')
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(f'push must be T:FX,FY[:DUR], got {text!r}')
+    forces = parts[1].split(',')
+    if len(forces) != 2:
+        raise argparse.ArgumentTypeError(f'push force must be FX,FY, got {parts[1]!r}')
+    try:
+        start = _float(parts[0])
+        force = (_float(forces[0]), _float(forces[1]))
+        duration = _positive_float(parts[2]) if len(parts) == 3 else 0.1
+    except argparse.ArgumentTypeError as error:
+        raise argparse.ArgumentTypeError(f'push {text!r}: {error}') from None
+    if start < 0.0:
+        raise argparse.ArgumentTypeError(f'push {text!r}: start time must be >= 0')
+    return Push(start, force, duration)
+
+
+def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
+    parser.add_argument('--duration', type=_positive_float, default=duration, metavar='S',
+                        help=f'simulated seconds (default {duration:g})')
+    parser.add_argument('--realtime', action='store_true',
+                        help='pace the sim to the wall clock instead of lockstep')
+    parser.add_argument('--multiprocess', action='store_true',
+                        help='run each node as its own process, over DDS')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events',
+                        help='in-process executor (default: events, the faster one)')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every ``harpy`` command."""
+    parser = _Parser(prog='harpy', description='Harpy walking stack: run, record, inspect.')
+    commands = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+
+    run = commands.add_parser('run', help='run the node graph and print a summary',
+                              description='Run sim, estimator, planner and leg controller together.')
+    _add_run_options(run, 20.0)
+    run.add_argument('--thrust', type=_float, default=None, metavar='N',
+                     help='combined thrust u_t in newtons (default: config/leg_controller_node.yaml)')
+    run.add_argument('--vx', type=_float, default=0.0, metavar='V', help='forward velocity command, m/s')
+    run.add_argument('--vy', type=_float, default=0.0, metavar='V', help='sideways velocity command, m/s')
+    run.add_argument('--no-qp', action='store_true', help='plain capture point (the QP input u is zero)')
+    run.add_argument('--push', type=_push, action='append', default=[], metavar='T:FX,FY[:DUR]',
+                     help='push the torso with FX, FY newtons at sim time T for DUR s (default 0.1); repeatable')
+    run.add_argument('--gui', action='store_true', help='open the PyBullet GUI')
+    run.add_argument('--record', type=Path, default=None, metavar='DIR', help='write a rosbag2 MCAP bag to DIR')
+    run.add_argument('--json', type=Path, default=None, metavar='FILE', help='also write the summary as JSON')
+
+    bag = commands.add_parser('bag', help='inspect or plot a recorded bag')
+    bag_commands = bag.add_subparsers(dest='bag_command', required=True, parser_class=_Parser)
+    info = bag_commands.add_parser('info', help='topics, types, counts, rates, duration')
+    info.add_argument('bag_dir', type=Path, metavar='DIR')
+    plot = bag_commands.add_parser('plot', help="PNG figures like the paper's")
+    plot.add_argument('bag_dir', type=Path, metavar='DIR')
+    plot.add_argument('-o', '--output', type=Path, default=None, metavar='OUT',
+                      help='folder for the PNGs (default DIR/plots)')
+
+    compare = commands.add_parser('compare-qp', help='the same push with and without the QP',
+                                  description='Two recorded runs, QP on and off, with the same push.')
+    _add_run_options(compare, 10.0)
+    compare.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
+                         help='the push of both runs (default 2:10,0:0.1)')
+    compare.add_argument('--out', type=Path, default=Path('runs/compare-qp'), metavar='DIR')
+
+    sweep = commands.add_parser('sweep-thrust', help='capture point and omega against combined thrust',
+                                description='One recorded run per combined thrust value (newtons).')
+    sweep.add_argument('thrusts', type=_float, nargs='+', metavar='N')
+    _add_run_options(sweep, 10.0)
+    sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
+    return parser
+
+
+def _check_thrust(thrust: float) -> None:
+    model = load_model()
+    weight = model.total_mass * GRAVITY
+    if thrust < 0.0:
+        raise CliError(f'thrust must be >= 0 N, got {thrust:g}')
+    if thrust >= weight:
+        raise CliError(f'thrust {thrust:g} N must stay below the weight m g = {weight:.1f} N '
+                       '(the VLIP has no real omega there)')
+
+
+def _progress(now_s: float, duration_s: float) -> None:
+    print(f'\r  sim time {now_s:6.1f} / {duration_s:.1f} s', end='', file=sys.stderr, flush=True)
+    if now_s >= duration_s - 1e-3:
+        print(file=sys.stderr)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from harpy_bringup.graph import GraphOptions, run_graph
+    if args.thrust is not None:
+        _check_thrust(args.thrust)
+    options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
+                           use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
+                           gui=args.gui, record_dir=args.record, multiprocess=args.multiprocess,
+                           executor=args.executor,
+                           progress=_progress if args.duration >= 5.0 else None)
+    result = run_graph(options)
+    if result.interrupted:
+        print('interrupted: summary of the run so far')
+    print(result.summary.table())
+    print(f'{"wall time":<18}{result.wall_time_s:.1f} s '
+          f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time)')
+    if args.record is not None:
+        print(f'{"bag":<18}{args.record}')
+    if args.json is not None:
+        args.json.write_text(json.dumps(result.summary.as_dict(), indent=2))
+    return 0
+
+
+def _bag(args: argparse.Namespace) -> int:
+    from harpy_bringup import bag_tools
+    if args.bag_command == 'info':
+        print(bag_tools.format_bag_info(bag_tools.bag_info(args.bag_dir)))
+        return 0
+    output = args.output if args.output is not None else args.bag_dir / 'plots'
+    for path in bag_tools.plot_bag(args.bag_dir, output):
+        print(path)
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from harpy_bringup import studies
+    from harpy_bringup.graph import Push
+    push = args.push if args.push is not None else Push(2.0, (10.0, 0.0), 0.1)
+    report = studies.compare_qp(args.out, duration_s=args.duration, push=push, realtime=args.realtime,
+                                multiprocess=args.multiprocess, executor=args.executor)
+    print(report)
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from harpy_bringup import studies
+    for thrust in args.thrusts:
+        _check_thrust(thrust)
+    report = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration,
+                                  realtime=args.realtime, multiprocess=args.multiprocess,
+                                  executor=args.executor)
+    print(report)
+    return 0
+
+
+COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``harpy`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        print('harpy: interrupted', file=sys.stderr)
+        return 130
+    except (CliError, ModelConfigError, OSError, ValueError, TimeoutError, RuntimeError) as error:
+        print(f'harpy: error: {error}', file=sys.stderr)
+        return EXIT_USAGE
+
+
+def graph_main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ros2 run harpy_bringup harpy_graph``: the same as ``harpy run``."""
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    if '--ros-args' in arguments:
+        arguments = arguments[:arguments.index('--ros-args')]
+    return main(['run', *arguments])

@@ -1,0 +1,320 @@
+"""The whole Harpy graph from one script, standing in for a launch file.
+
+In-process (default): the sim, state estimator, planner and leg controller nodes (and the recorder
+with ``record_dir``) run in one process on one executor, each with its own parameter file from
+``config/``. ``--multiprocess``: each node is its own process (its console script with
+``--ros-args --params-file``), talking over DDS; this process keeps only the monitor (and nothing
+else), so the same graph also runs across machines with a shared ROS_DOMAIN_ID.
+
+Lockstep (default) is deterministic: the sim advances one tick when the commands answering the
+previous tick arrive (see the lockstep cycle in :mod:`harpy_msgs_py.contract`). The run ends when
+the sim reaches ``duration_s`` of sim time (the sim stops there by itself) or on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from harpy_bringup.metrics import RunSummary, summarize
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import odometry_from_msg, stamp_to_ns, stance_foot_from_msg
+from harpy_msgs_py.model import config_dir, load_model
+from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, RECORDER_NODE,
+                                 SIM_NODE)
+
+MONITOR_NODE = 'harpy_graph_monitor'
+EXECUTORS = ('events', 'single')
+"""'events' = rclpy.experimental.EventsExecutor (the default: measured faster, see bench/graph_speed.py),
+'single' = SingleThreadedExecutor."""
+
+
+@dataclass(frozen=True)
+class Push:
+    """A push on the torso: force (fx, fy) N in the world frame from ``start_s`` for ``duration_s``."""
+
+    start_s: float
+    force: tuple[float, float]
+    duration_s: float = 0.1
+
+    def as_text(self) -> str:
+        """'T:FX,FY:DUR', the form of `harpy run --push` and of the sim node's ``scripted_pushes``."""
+        return f'{self.start_s}:{self.force[0]},{self.force[1]}:{self.duration_s}'
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """What one run of the graph does."""
+
+    duration_s: float = 20.0
+    thrust_n: float | None = None          # combined thrust u_t; None = the leg controller's file
+    cmd_vel: tuple[float, float] = (0.0, 0.0)
+    use_qp: bool = True
+    pushes: tuple[Push, ...] = ()
+    realtime: bool = False
+    gui: bool = False
+    record_dir: Path | None = None
+    multiprocess: bool = False
+    executor: str = 'events'
+    progress: Callable[[float, float], None] | None = None
+    """Called as progress(sim_time_s, duration_s) about once per simulated second."""
+
+
+@dataclass
+class GraphResult:
+    """Ground truth seen by the monitor, and its summary."""
+
+    summary: RunSummary
+    times_s: np.ndarray
+    positions: np.ndarray
+    orientations: np.ndarray
+    velocities: np.ndarray
+    step_switch_times_s: np.ndarray
+    bag_dir: Path | None = None
+    wall_time_s: float = 0.0
+    interrupted: bool = False
+    """True when Ctrl-C ended the run before ``duration_s``."""
+
+
+@dataclass(frozen=True)
+class _NodeEntry:
+    node_name: str
+    factory: str        # 'module:Class'
+    executable: str     # console script
+    params_file: str
+
+
+SIM = _NodeEntry(SIM_NODE, 'harpy_sim_node.sim_node:SimNode', 'harpy-sim-node', 'sim_node.yaml')
+ESTIMATOR = _NodeEntry(ESTIMATOR_NODE, 'harpy_leg_control.state_estimator_node:StateEstimatorNode',
+                       'harpy-state-estimator', 'state_estimator_node.yaml')
+PLANNER = _NodeEntry(PLANNER_NODE, 'harpy_cp_planner.cp_planner_node:CpPlannerNode',
+                     'harpy-cp-planner', 'cp_planner_node.yaml')
+LEG_CONTROLLER = _NodeEntry(LEG_CONTROLLER_NODE, 'harpy_leg_control.leg_controller_node:LegControllerNode',
+                            'harpy-leg-controller', 'leg_controller_node.yaml')
+RECORDER = _NodeEntry(RECORDER_NODE, 'harpy_bringup.recorder_node:RecorderNode', 'harpy-recorder',
+                      'recorder_node.yaml')
+CONTROL_NODES = (ESTIMATOR, PLANNER, LEG_CONTROLLER)
+
+
+def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
+    """Per-node parameter overrides implied by the options (on top of each node's YAML file)."""
+    recording = options.record_dir is not None
+    sim = {
+        'mode': 'realtime' if options.realtime else 'lockstep',
+        'gui': options.gui,
+        'end_time_s': float(options.duration_s),
+        # Wait for the estimator and the leg controller (and the recorder) before tick 0.
+        'min_subscribers': 3 if recording else 2,
+        'scripted_pushes': ';'.join(push.as_text() for push in options.pushes),
+    }
+    planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True}
+    leg: dict[str, object] = {'use_sim_time': True}
+    if options.thrust_n is not None:
+        leg['thrust_n'] = float(options.thrust_n)
+    result = {SIM: sim, ESTIMATOR: {'use_sim_time': True}, PLANNER: planner, LEG_CONTROLLER: leg}
+    if recording:
+        result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
+    return result
+
+
+def params_file(entry: _NodeEntry) -> Path:
+    """The node's parameter file in config/."""
+    return config_dir() / entry.params_file
+
+
+class GraphMonitor(Node):
+    """Tool node of the graph script: publishes the velocity command and records ground truth (a
+    tool may read /sim/...; the control nodes never do)."""
+
+    def __init__(self, cmd_vel: tuple[float, float], **node_kwargs) -> None:
+        super().__init__(MONITOR_NODE, **node_kwargs)
+        self.times_ns: list[int] = []
+        self.positions: list[np.ndarray] = []
+        self.orientations: list[np.ndarray] = []
+        self.velocities: list[np.ndarray] = []
+        self.switch_times_ns: list[int] = []
+        self._last_foot: str | None = None
+        self._cmd_vel = Twist()
+        self._cmd_vel.linear.x, self._cmd_vel.linear.y = float(cmd_vel[0]), float(cmd_vel[1])
+        self.cmd_vel_publisher = self.create_publisher(Twist, contract.CMD_VEL.name, contract.CMD_VEL.qos)
+        self.create_subscription(contract.GROUND_TRUTH.msg_type, contract.GROUND_TRUTH.name,
+                                 self._on_ground_truth, contract.GROUND_TRUTH.qos)
+        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
+                                 self._on_stance, contract.STANCE_FOOT.qos)
+
+    def publish_cmd_vel(self) -> None:
+        self.cmd_vel_publisher.publish(self._cmd_vel)
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.times_ns[-1] * 1e-9 if self.times_ns else 0.0
+
+    def _on_ground_truth(self, msg) -> None:
+        state = odometry_from_msg(msg)
+        self.times_ns.append(state.stamp_ns)
+        self.positions.append(state.position)
+        self.orientations.append(state.orientation)
+        self.velocities.append(state.linear_velocity)
+
+    def _on_stance(self, msg) -> None:
+        stance = stance_foot_from_msg(msg)
+        if self._last_foot is not None and stance.foot != self._last_foot:
+            self.switch_times_ns.append(stance.step_start_ns)
+        self._last_foot = stance.foot
+
+    def result(self, nominal_height: float) -> GraphResult:
+        times = np.array(self.times_ns, dtype=float) * 1e-9
+        positions, orientations = np.array(self.positions), np.array(self.orientations)
+        switches = np.array(self.switch_times_ns, dtype=float) * 1e-9
+        return GraphResult(summarize(times, positions, orientations, nominal_height, switches),
+                           times, positions, orientations, np.array(self.velocities), switches)
+
+
+def _node_kwargs(entry: _NodeEntry, context: Context, overrides: dict[str, object]) -> dict:
+    return dict(context=context, use_global_arguments=False,
+                cli_args=['--ros-args', '--params-file', str(params_file(entry))],
+                parameter_overrides=[Parameter(name, value=value) for name, value in overrides.items()])
+
+
+def _build(entry: _NodeEntry, context: Context, overrides: dict[str, object]) -> Node:
+    module_name, class_name = entry.factory.split(':')
+    node_class = getattr(importlib.import_module(module_name), class_name)
+    return node_class(**_node_kwargs(entry, context, overrides))
+
+
+def _make_executor(name: str, context: Context):
+    if name not in EXECUTORS:
+        raise ValueError(f'executor must be one of {EXECUTORS}, got {name!r}')
+    return EventsExecutor(context=context) if name == 'events' else SingleThreadedExecutor(context=context)
+
+
+def _wait_for(executor, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'graph start-up: timed out after {timeout_s:.0f} s waiting for {what}')
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResult:
+    """Run the graph per ``options`` and return what the monitor saw (see module docstring)."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = _make_executor(options.executor, context)
+    model = load_model()
+    nodes: list[Node] = []
+    processes: list[subprocess.Popen] = []
+    start = time.monotonic()
+    try:
+        monitor = GraphMonitor(options.cmd_vel, context=context)
+        executor.add_node(monitor)
+        nodes.append(monitor)
+        overrides = _overrides(options)
+        entries = list(CONTROL_NODES) + ([RECORDER] if options.record_dir is not None else [])
+        if options.multiprocess:
+            processes = [_spawn(entry, overrides[entry]) for entry in entries]
+        else:
+            for entry in entries:
+                node = _build(entry, context, overrides[entry])
+                executor.add_node(node)
+                nodes.append(node)
+        # Deliver the velocity command before the first tick: the planner must be matched.
+        _wait_for(executor, lambda: monitor.cmd_vel_publisher.get_subscription_count() > 0, 60.0,
+                  'the planner to subscribe to /cmd_vel')
+        monitor.publish_cmd_vel()
+        if options.multiprocess:
+            processes.append(_spawn(SIM, overrides[SIM]))
+        else:
+            sim = _build(SIM, context, overrides[SIM])
+            executor.add_node(sim)
+            nodes.append(sim)
+        interrupted = False
+        try:
+            _spin_until_done(executor, monitor, options, processes)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            interrupted = True
+        result = monitor.result(model.nominal_height)
+        result.interrupted = interrupted
+        result.bag_dir = options.record_dir
+        result.wall_time_s = time.monotonic() - start
+        return result
+    finally:
+        for node in reversed(nodes):
+            finalize = getattr(node, 'finalize', None)
+            if finalize is not None:
+                finalize()
+        _stop(processes)
+        for node in reversed(nodes):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        context.try_shutdown()
+
+
+def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
+                     processes: list[subprocess.Popen]) -> None:
+    """Spin until the monitor has seen the sim reach the end time, then drain what is in flight."""
+    end_s = options.duration_s - 0.5e-3
+    next_report = 1.0
+    last_progress = time.monotonic()
+    last_time = -1.0
+    while monitor.sim_time_s < end_s:
+        executor.spin_once(timeout_sec=0.1)
+        now_s = monitor.sim_time_s
+        if now_s != last_time:
+            last_time, last_progress = now_s, time.monotonic()
+        elif time.monotonic() - last_progress > 30.0:
+            raise TimeoutError(f'the graph stopped advancing at sim time {now_s:.3f} s')
+        for process in processes:
+            if process.poll() is not None:
+                raise RuntimeError(f'node process {process.args[0]} exited with code {process.returncode}')
+        if options.progress is not None and now_s >= next_report:
+            options.progress(now_s, options.duration_s)
+            next_report = np.floor(now_s) + 1.0
+    drain_until = time.monotonic() + 0.3
+    while time.monotonic() < drain_until:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def _spawn(entry: _NodeEntry, overrides: dict[str, object]) -> subprocess.Popen:
+    executable = Path(sys.executable).parent / entry.executable
+    args = [str(executable), '--ros-args', '--params-file', str(params_file(entry))]
+    for name, value in overrides.items():
+        args += ['-p', f'{name}:={_param_text(value)}']
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL)
+
+
+def _param_text(value: object) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, str):
+        return f"'{value}'"
+    return str(value)
+
+
+def _stop(processes: list[subprocess.Popen]) -> None:
+    """SIGINT each node process (they close cleanly, the recorder finalises its bag), then wait."""
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    for process in processes:
+        try:
+            process.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
