@@ -1,0 +1,127 @@
+"""End to end: the whole node graph over real rclpy/DDS, in lockstep, against the direct loop.
+
+Thresholds are issue 4's (tilt < 15 deg, |height - z0| < 5 cm, drift < 0.10 m over 20 s with the
+QP on); "reproduces the direct loop" means the lockstep graph computes the same tick sequence as
+the ROS-free loop, so the base positions agree to 1 mm at 5 s (float64 messages carry the values
+exactly; any gap comes from a difference in data flow).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+
+from harpy_bringup import bag_tools
+from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+from harpy_bringup.graph import GraphOptions, run_graph
+from harpy_msgs_py import contract
+from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE
+
+DURATION_S = 20.0
+MAX_TILT_DEG = 15.0
+MAX_HEIGHT_ERROR_M = 0.05
+MAX_DRIFT_M = 0.10
+
+
+@pytest.fixture(scope='module')
+def recorded_run(tmp_path_factory, domain_id):
+    bag_dir = tmp_path_factory.mktemp('graph') / 'run'
+    result = run_graph(GraphOptions(duration_s=DURATION_S, record_dir=bag_dir), domain_id=domain_id)
+    return result, bag_dir
+
+
+@pytest.fixture(scope='module')
+def direct_reference():
+    return run_direct_loop(DirectLoopConfig(duration_s=5.0, thrust_n=0.0))
+
+
+def test_lockstep_graph_steps_in_place(recorded_run, model):
+    result, _ = recorded_run
+    summary = result.summary
+    assert summary.survived
+    assert summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
+    assert summary.max_tilt_deg < MAX_TILT_DEG
+    assert summary.height_error_max_m < MAX_HEIGHT_ERROR_M
+    assert summary.drift_m < MAX_DRIFT_M
+    # Stepping in place with a 0.25 s step period: about 4 stance switches per second.
+    assert summary.step_frequency_hz == pytest.approx(1.0 / model.step_period, rel=0.2)
+
+
+def test_lockstep_graph_reproduces_the_direct_loop(recorded_run, direct_reference):
+    result, _ = recorded_run
+    at = 5.0
+    graph_index = int(np.argmin(np.abs(result.times_s - at)))
+    direct_index = int(np.argmin(np.abs(direct_reference.t - at)))
+    assert result.times_s[graph_index] == pytest.approx(direct_reference.t[direct_index], abs=1e-9)
+    gap = np.linalg.norm(result.positions[graph_index] - direct_reference.base_position[direct_index])
+    assert gap < 1e-3
+
+
+def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
+    _, bag_dir = recorded_run
+    info = bag_tools.bag_info(bag_dir)
+    assert info.complete
+    ticks = round(DURATION_S * 500.0)
+    # The sim publishes one message per tick on each sensor topic (tick 0 .. the end tick): none
+    # may be dropped in lockstep.
+    for topic in (contract.JOINT_STATES.name, contract.IMU.name, contract.GROUND_TRUTH.name):
+        assert info.topic(topic).message_count in (ticks, ticks + 1), topic
+    # Every tick's command answers one sensor tick.
+    commands = info.topic(contract.JOINT_COMMANDS.name).message_count
+    assert ticks - 1 <= commands <= ticks + 1
+
+
+def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_run):
+    # Determinism: a second run of the first 3 s gives bit-identical messages on every topic but
+    # /diagnostics (which carries wall-clock solve times).
+    _, first_dir = recorded_run
+    second_dir = tmp_path / 'again'
+    run_graph(GraphOptions(duration_s=3.0, record_dir=second_dir), domain_id=domain_id)
+    first = bag_tools.read_bag(first_dir)
+    second = bag_tools.read_bag(second_dir)
+    end_ns = 3_000_000_000
+    for topic in (contract.JOINT_STATES.name, contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name,
+                  contract.FOOTSTEP.name, contract.STATE_ESTIMATE.name):
+        a = [m.data for m in first.messages if m.topic == topic and m.log_time_ns < end_ns]
+        b = [m.data for m in second.messages if m.topic == topic and m.log_time_ns < end_ns]
+        assert len(a) > 100 and a == b, topic
+
+
+def test_control_nodes_use_no_simulation_topics(domain_id):
+    # Graph introspection during a run: the estimator, planner and leg controller subscribe to and
+    # publish nothing under /sim/ (so the sim node can be swapped for hardware drivers).
+    seen: dict[str, set[str]] = {}
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    observer = Node('graph_observer', context=context)
+
+    def inspect(now_s, _duration):
+        if now_s >= 1.0 and not seen:
+            for name in (ESTIMATOR_NODE, PLANNER_NODE, LEG_CONTROLLER_NODE):
+                subscriptions = observer.get_subscriber_names_and_types_by_node(name, '/')
+                publications = observer.get_publisher_names_and_types_by_node(name, '/')
+                seen[name] = {topic for topic, _ in subscriptions + publications}
+
+    try:
+        run_graph(GraphOptions(duration_s=2.0, progress=inspect), domain_id=domain_id)
+    finally:
+        observer.destroy_node()
+        context.try_shutdown()
+    assert set(seen) == {ESTIMATOR_NODE, PLANNER_NODE, LEG_CONTROLLER_NODE}
+    for name, topics in seen.items():
+        assert topics, name
+        assert not [topic for topic in topics if topic.startswith('/sim/')], (name, topics)
+    assert contract.JOINT_STATES.name in seen[ESTIMATOR_NODE]
+    assert contract.FOOTSTEP.name in seen[LEG_CONTROLLER_NODE]
+
+
+def test_multiprocess_graph_walks(domain_id):
+    result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True), domain_id=domain_id)
+    assert result.summary.survived
+    assert result.summary.max_tilt_deg < MAX_TILT_DEG
+    assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
