@@ -1,0 +1,524 @@
+"""HarpyWorld: the PyBullet simulation of Harpy, built from ``config/harpy.yaml`` (no ROS imports).
+
+The model uses primitive shapes only. Frames: ``world`` (z up, ground plane at z = 0) and
+``base_link`` (torso centre, which is also the torso's centre of mass, so PyBullet's base pose is the
+base_link pose). Each leg is the chain torso -P(x)- hip -H(y)- femur -K(-y)- tibia -T(-y)- tarsus -
+foot; the passive tarsus joint T is geared to the knee (tarsus angle = -knee angle), which realises
+the paper's parallel linkage: the tarsus keeps the femur frame's orientation, so the foot relative to
+the knee is l4^K = [-l4a cos(phi_k), 0, -(l4b + l4a sin(phi_k))] in the femur frame (eq. 2).
+
+One :meth:`HarpyWorld.step` is one control period: the commanded joint torques and thruster forces
+are clamped and re-applied on every physics substep (PyBullet clears them after each
+``stepSimulation``). Sensors are read once per control period.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+
+from harpy_msgs_py.model import (GRAVITY, HarpyModel, box_inertia, cylinder_inertia,
+                                 sphere_inertia)
+from harpy_msgs_py.names import JOINT_NAMES, LEGS, NUM_JOINTS
+from harpy_msgs_py.samples import BaseState, ContactWrench, ImuSample, JointStateSample
+from harpy_msgs_py.spatial import rotation_matrix
+
+NS_PER_S = 1_000_000_000
+_GEAR_MAX_FORCE = 1.0e4
+"""N m; the gear constraint must never give way (joint torques are at most tens of N m)."""
+
+
+@dataclass(frozen=True)
+class Push:
+    """Scripted push on the torso centre: ``force_world`` N (world frame) from ``start_s`` for
+    ``duration_s`` seconds of sim time."""
+
+    start_s: float
+    force_world: tuple[float, float, float]
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Gaussian sensor noise (standard deviations) and constant biases; all zero by default.
+
+    gyro rad/s, accel m/s^2 (both in base_link), encoder position rad, encoder velocity rad/s.
+    """
+
+    gyro_std: float = 0.0
+    gyro_bias: tuple = (0.0, 0.0, 0.0)
+    accel_std: float = 0.0
+    accel_bias: tuple = (0.0, 0.0, 0.0)
+    encoder_std: float = 0.0
+    encoder_velocity_std: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulation settings. ``physics_rate_hz`` must be an integer multiple of ``control_rate_hz``.
+
+    ``gravity`` (m/s^2, along -z of the world) is a parameter so that tests can suspend the robot in
+    zero gravity.
+    """
+
+    physics_rate_hz: float = 1000.0
+    control_rate_hz: float = 500.0
+    gui: bool = False
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    seed: int = 0
+    pushes: tuple[Push, ...] = ()
+    gravity: float = GRAVITY
+
+
+# ----------------------------------------------------------------------------------------------
+# Model description (URDF generated from the robot model)
+
+def _vec(values) -> str:
+    return ' '.join(f'{float(v):.9g}' for v in values)
+
+
+def _inertial(mass: float, com, inertia) -> str:
+    ixx, iyy, izz = inertia
+    return (f'<inertial><origin xyz="{_vec(com)}" rpy="0 0 0"/><mass value="{mass:.9g}"/>'
+            f'<inertia ixx="{ixx:.9g}" ixy="0" ixz="0" iyy="{iyy:.9g}" iyz="0" izz="{izz:.9g}"/>'
+            f'</inertial>')
+
+
+def _shape(geometry: str, origin, rpy=(0.0, 0.0, 0.0), collide: bool = False) -> str:
+    origin_tag = f'<origin xyz="{_vec(origin)}" rpy="{_vec(rpy)}"/>'
+    text = f'<visual>{origin_tag}<geometry>{geometry}</geometry></visual>'
+    if collide:
+        text += f'<collision>{origin_tag}<geometry>{geometry}</geometry></collision>'
+    return text
+
+
+def _link(name: str, mass: float, com, inertia, shapes: str) -> str:
+    return f'<link name="{name}">{_inertial(mass, com, inertia)}{shapes}</link>'
+
+
+def _joint(name: str, kind: str, parent: str, child: str, origin, axis=None, limits=None) -> str:
+    text = (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{_vec(origin)}" rpy="0 0 0"/>')
+    if axis is not None:
+        text += f'<axis xyz="{_vec(axis)}"/>'
+    if limits is not None:
+        text += (f'<limit lower="{limits.lower_rad:.9g}" upper="{limits.upper_rad:.9g}" '
+                 f'effort="{limits.max_torque_nm:.9g}" velocity="{limits.max_velocity_rad_s:.9g}"/>')
+    return text + '<dynamics damping="0" friction="0"/></joint>'
+
+
+def harpy_urdf(model: HarpyModel) -> str:
+    """URDF text of Harpy from the robot model: primitive shapes, inertias of those shapes.
+
+    Only the torso, thrusters and feet collide (the feet are the only intended ground contacts).
+    """
+    m = model.masses
+    r = model.limb_radius
+    parts = ['<?xml version="1.0"?><robot name="harpy">']
+    parts.append(_link('base_link', m.torso, (0, 0, 0), box_inertia(m.torso, model.torso_box),
+                       _shape(f'<box size="{_vec(model.torso_box)}"/>', (0, 0, 0), collide=True)))
+    cylinder_along_x = (0.0, math.pi / 2.0, 0.0)
+    for i, side in enumerate(LEGS):
+        thruster = f'{side}_thruster'
+        parts.append(_link(thruster, m.thruster, (0, 0, 0),
+                           cylinder_inertia(m.thruster, model.thruster_radius, model.thruster_length),
+                           _shape(f'<cylinder radius="{model.thruster_radius:.9g}" '
+                                  f'length="{model.thruster_length:.9g}"/>', (0, 0, 0), collide=True)))
+        parts.append(_joint(f'{thruster}_mount', 'fixed', 'base_link', thruster,
+                            model.thruster_mount[i]))
+
+        l2 = model.hip_sagittal_offset[i]
+        l3, l4a, l4b = model.femur_length, model.tibia_length, model.tarsus_length
+        limits = model.joint_limits[3 * i:3 * i + 3]
+        hip_com = 0.5 * l2
+        parts.append(_link(f'{side}_hip', m.hip, hip_com, box_inertia(m.hip, model.hip_box),
+                           _shape(f'<box size="{_vec(model.hip_box)}"/>', hip_com)))
+        parts.append(_joint(JOINT_NAMES[3 * i], 'revolute', 'base_link', f'{side}_hip',
+                            model.hip_frontal_offset[i], (1, 0, 0), limits[0]))
+
+        femur_inertia = cylinder_inertia(m.femur, r, l3)
+        parts.append(_link(f'{side}_femur', m.femur, (0, 0, -l3 / 2), femur_inertia,
+                           _shape(f'<cylinder radius="{r:.9g}" length="{l3:.9g}"/>', (0, 0, -l3 / 2))))
+        parts.append(_joint(JOINT_NAMES[3 * i + 1], 'revolute', f'{side}_hip', f'{side}_femur',
+                            l2, (0, 1, 0), limits[1]))
+
+        # The tibia points along -x in its zero configuration: cylinder inertia with the axis along x.
+        transverse, _, axial = cylinder_inertia(m.tibia, r, l4a)
+        parts.append(_link(f'{side}_tibia', m.tibia, (-l4a / 2, 0, 0), (axial, transverse, transverse),
+                           _shape(f'<cylinder radius="{r:.9g}" length="{l4a:.9g}"/>',
+                                  (-l4a / 2, 0, 0), cylinder_along_x)))
+        parts.append(_joint(JOINT_NAMES[3 * i + 2], 'revolute', f'{side}_femur', f'{side}_tibia',
+                            (0, 0, -l3), (0, -1, 0), limits[2]))
+
+        parts.append(_link(f'{side}_tarsus', m.tarsus, (0, 0, -l4b / 2),
+                           cylinder_inertia(m.tarsus, r, l4b),
+                           _shape(f'<cylinder radius="{r:.9g}" length="{l4b:.9g}"/>',
+                                  (0, 0, -l4b / 2))))
+        parts.append(_joint(f'{side}_tarsus', 'continuous', f'{side}_tibia', f'{side}_tarsus',
+                            (-l4a, 0, 0), (0, -1, 0)))
+
+        parts.append(_link(f'{side}_foot', m.foot, (0, 0, 0), sphere_inertia(m.foot, model.foot_radius),
+                           _shape(f'<sphere radius="{model.foot_radius:.9g}"/>', (0, 0, 0),
+                                  collide=True)))
+        parts.append(_joint(f'{side}_foot_fixed', 'fixed', f'{side}_tarsus', f'{side}_foot',
+                            (0, 0, -l4b)))
+    parts.append('</robot>')
+    return ''.join(parts)
+
+
+# ----------------------------------------------------------------------------------------------
+
+def _check_finite(name: str, values: np.ndarray) -> None:
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f'{name} must be finite, got {values.tolist()}')
+
+
+def _seconds_to_ns(seconds: float) -> int:
+    return int(round(seconds * NS_PER_S))
+
+
+class HarpyWorld:
+    """PyBullet world with Harpy standing on a flat ground plane (see the module docstring)."""
+
+    def __init__(self, model: HarpyModel, config: SimConfig = SimConfig()) -> None:
+        ratio = config.physics_rate_hz / config.control_rate_hz
+        if config.control_rate_hz <= 0 or ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f'physics_rate_hz ({config.physics_rate_hz}) must be a positive integer '
+                             f'multiple of control_rate_hz ({config.control_rate_hz})')
+        self.model = model
+        self.config = config
+        self.substeps = int(round(ratio))
+        self.control_period_ns = _seconds_to_ns(1.0 / config.control_rate_hz)
+        self.physics_period_ns = self.control_period_ns // self.substeps
+        if self.physics_period_ns * self.substeps != self.control_period_ns:
+            raise ValueError(f'control period {self.control_period_ns} ns is not an integer number of '
+                             f'{self.substeps} physics steps')
+        self._dt_control = self.control_period_ns / NS_PER_S
+        self._gravity_world = np.array([0.0, 0.0, -config.gravity])
+        self._torque_limits = model.torque_limits
+        self._max_thrust = model.max_thrust_per_thruster
+
+        self._pb = pybullet
+        self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
+        self._closed = False
+        cid = self.client_id
+        pybullet.setGravity(0.0, 0.0, -config.gravity, physicsClientId=cid)
+        pybullet.setTimeStep(self.physics_period_ns / NS_PER_S, physicsClientId=cid)
+        pybullet.setPhysicsEngineParameter(numSubSteps=0, physicsClientId=cid)
+
+        plane_shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=cid)
+        self.ground_id = pybullet.createMultiBody(0.0, plane_shape, physicsClientId=cid)
+        pybullet.changeDynamics(self.ground_id, -1, lateralFriction=model.ground_friction,
+                                physicsClientId=cid)
+
+        with tempfile.NamedTemporaryFile('w', suffix='.urdf', prefix='harpy_', delete=False) as file:
+            file.write(harpy_urdf(model))
+            urdf_path = file.name
+        try:
+            self.robot_id = pybullet.loadURDF(urdf_path, basePosition=(0, 0, 1),
+                                              flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+                                              physicsClientId=cid)
+        finally:
+            os.unlink(urdf_path)
+
+        self._link_by_name: dict[str, int] = {'base_link': -1}
+        joint_by_name: dict[str, int] = {}
+        self.num_links = pybullet.getNumJoints(self.robot_id, physicsClientId=cid)
+        for index in range(self.num_links):
+            info = pybullet.getJointInfo(self.robot_id, index, physicsClientId=cid)
+            joint_by_name[info[1].decode()] = index
+            self._link_by_name[info[12].decode()] = index
+        self._joint_indices = [joint_by_name[name] for name in JOINT_NAMES]
+        self._knee_indices = [joint_by_name[f'{side}_knee'] for side in LEGS]
+        self._tarsus_indices = [joint_by_name[f'{side}_tarsus'] for side in LEGS]
+        self._foot_links = [self._link_by_name[f'{side}_foot'] for side in LEGS]
+        self._thruster_links = [self._link_by_name[f'{side}_thruster'] for side in LEGS]
+        self._link_masses = np.array(
+            [pybullet.getDynamicsInfo(self.robot_id, link, physicsClientId=cid)[0]
+             for link in range(-1, self.num_links)])
+
+        for link in range(-1, self.num_links):
+            pybullet.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0,
+                                    jointDamping=0.0, physicsClientId=cid)
+        for link in self._foot_links:
+            pybullet.changeDynamics(self.robot_id, link, lateralFriction=model.foot_friction,
+                                    physicsClientId=cid)
+        # Default velocity motors act on every joint, passive ones included: switch them all off.
+        movable = [i for i in range(self.num_links)
+                   if pybullet.getJointInfo(self.robot_id, i, physicsClientId=cid)[2]
+                   != pybullet.JOINT_FIXED]
+        pybullet.setJointMotorControlArray(self.robot_id, movable, pybullet.VELOCITY_CONTROL,
+                                           forces=[0.0] * len(movable), physicsClientId=cid)
+        # Parallel linkage: velocity(knee) + ratio * velocity(tarsus) = 0 with ratio 1, i.e. the
+        # tarsus turns back by the knee angle and keeps the femur frame's orientation.
+        for knee, tarsus in zip(self._knee_indices, self._tarsus_indices):
+            gear = pybullet.createConstraint(self.robot_id, knee, self.robot_id, tarsus,
+                                             pybullet.JOINT_GEAR, (0, 1, 0), (0, 0, 0), (0, 0, 0),
+                                             physicsClientId=cid)
+            pybullet.changeConstraint(gear, gearRatio=1.0, maxForce=_GEAR_MAX_FORCE, erp=0.2,
+                                      physicsClientId=cid)
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------
+    # life cycle
+
+    def reset(self) -> None:
+        """Standing pose from the model (``standing.*``), at rest, lowest foot touching the ground;
+        sim time 0; pushes, commands and the noise generator restart."""
+        pb, cid, robot = self._pb, self.client_id, self.robot_id
+        pb.resetBasePositionAndOrientation(robot, (0, 0, self.model.standing_base_height),
+                                           (0, 0, 0, 1), physicsClientId=cid)
+        pb.resetBaseVelocity(robot, (0, 0, 0), (0, 0, 0), physicsClientId=cid)
+        for index, angle in zip(self._joint_indices, self.model.standing_joint_positions):
+            pb.resetJointState(robot, index, float(angle), 0.0, physicsClientId=cid)
+        for leg, tarsus in enumerate(self._tarsus_indices):
+            knee_angle = self.model.standing_joint_positions[3 * leg + 2]
+            pb.resetJointState(robot, tarsus, -float(knee_angle), 0.0, physicsClientId=cid)
+        lowest = min(state[0][2] for state in pb.getLinkStates(
+            robot, self._foot_links, computeForwardKinematics=1, physicsClientId=cid))
+        height = self.model.standing_base_height - (lowest - self.model.foot_radius)
+        pb.resetBasePositionAndOrientation(robot, (0, 0, height), (0, 0, 0, 1), physicsClientId=cid)
+
+        self._step_count = 0
+        self._rng = np.random.default_rng(self.config.seed)
+        self._pushes = [(_seconds_to_ns(p.start_s), _seconds_to_ns(p.duration_s),
+                         tuple(float(f) for f in p.force_world)) for p in self.config.pushes]
+        self._applied_torques = np.zeros(NUM_JOINTS)
+        self._applied_thrust = np.zeros((2, 3))
+        self._read_state(previous_velocity=np.zeros(3))
+
+    def place_base(self, position: np.ndarray, orientation_xyzw: np.ndarray = (0, 0, 0, 1)) -> None:
+        """Move the base to ``position`` (world, m) and ``orientation`` keeping the joint angles; all
+        velocities become zero (the IMU then reads a body at rest). For tests and scenarios."""
+        pb, cid, robot = self._pb, self.client_id, self.robot_id
+        pb.resetBasePositionAndOrientation(robot, tuple(map(float, position)),
+                                           tuple(map(float, orientation_xyzw)), physicsClientId=cid)
+        pb.resetBaseVelocity(robot, (0, 0, 0), (0, 0, 0), physicsClientId=cid)
+        for index in list(self._joint_indices) + list(self._tarsus_indices):
+            angle = pb.getJointState(robot, index, physicsClientId=cid)[0]
+            pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
+        self._read_state(previous_velocity=np.zeros(3))
+
+    def close(self) -> None:
+        """Disconnect from PyBullet (idempotent)."""
+        if not self._closed:
+            self._pb.disconnect(physicsClientId=self.client_id)
+            self._closed = True
+
+    def __enter__(self) -> HarpyWorld:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------------------
+    # stepping
+
+    def step(self, joint_torques: np.ndarray, thruster_forces: np.ndarray) -> None:
+        """Advance one control period.
+
+        ``joint_torques`` (6,) N m in JOINT_NAMES order, clamped to the model's torque limits;
+        ``thruster_forces`` (2, 3) N in base_link (rows left, right), applied at the thruster mounts,
+        each clamped to ``max_thrust_per_thruster`` in norm. Both are re-applied on every physics
+        substep. Non-finite or wrongly shaped input raises ValueError and is never applied.
+        """
+        torques = np.asarray(joint_torques, dtype=float)
+        thrust = np.asarray(thruster_forces, dtype=float)
+        if torques.shape != (NUM_JOINTS,):
+            raise ValueError(f'joint_torques must have shape ({NUM_JOINTS},), got {torques.shape}')
+        if thrust.shape != (2, 3):
+            raise ValueError(f'thruster_forces must have shape (2, 3), got {thrust.shape}')
+        _check_finite('joint_torques', torques)
+        _check_finite('thruster_forces', thrust)
+        torques = np.clip(torques, -self._torque_limits, self._torque_limits)
+        norms = np.linalg.norm(thrust, axis=1)
+        scale = np.where(norms > self._max_thrust, self._max_thrust / np.maximum(norms, 1e-300), 1.0)
+        thrust = thrust * scale[:, None]
+        self._applied_torques = torques
+        self._applied_thrust = thrust
+
+        pb, cid, robot = self._pb, self.client_id, self.robot_id
+        torque_list = torques.tolist()
+        thrust_rows = [tuple(row) for row in thrust.tolist()]
+        mounts = [tuple(mount) for mount in self.model.thruster_mount.tolist()]
+        apply_thrust = [i for i in range(2) if norms[i] > 0.0]
+        previous_velocity = self._linear_velocity
+        start_ns = self.time_ns
+        for sub in range(self.substeps):
+            pb.setJointMotorControlArray(robot, self._joint_indices, pb.TORQUE_CONTROL,
+                                         forces=torque_list, physicsClientId=cid)
+            for i in apply_thrust:
+                # Base link, LINK_FRAME: force and point in base_link (relative to its CoM = origin).
+                pb.applyExternalForce(robot, -1, thrust_rows[i], mounts[i], pb.LINK_FRAME,
+                                      physicsClientId=cid)
+            push = self._push_force(start_ns + sub * self.physics_period_ns)
+            if push is not None:
+                centre = pb.getBasePositionAndOrientation(robot, physicsClientId=cid)[0]
+                pb.applyExternalForce(robot, -1, push, centre, pb.WORLD_FRAME, physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
+        self._step_count += 1
+        self._read_state(previous_velocity=previous_velocity)
+
+    def push(self, force_world: np.ndarray, duration_s: float) -> None:
+        """Push the torso centre with ``force_world`` (N, world frame) for ``duration_s`` seconds of sim
+        time, starting with the next step."""
+        force = np.asarray(force_world, dtype=float)
+        if force.shape != (3,):
+            raise ValueError(f'push force must have shape (3,), got {force.shape}')
+        _check_finite('push force', force)
+        if not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise ValueError(f'push duration must be a positive number of seconds, got {duration_s}')
+        self._pushes.append((self.time_ns, _seconds_to_ns(duration_s), tuple(force.tolist())))
+
+    def _push_force(self, t_ns: int) -> tuple[float, float, float] | None:
+        total = None
+        for start, duration, force in self._pushes:
+            if start <= t_ns < start + duration:
+                total = force if total is None else tuple(a + b for a, b in zip(total, force))
+        return total
+
+    # ------------------------------------------------------------------------------------------
+    # sensors (read once per control period)
+
+    def _read_state(self, previous_velocity: np.ndarray) -> None:
+        pb, cid, robot = self._pb, self.client_id, self.robot_id
+        position, orientation = pb.getBasePositionAndOrientation(robot, physicsClientId=cid)
+        linear, angular = pb.getBaseVelocity(robot, physicsClientId=cid)
+        self._position = np.array(position)
+        self._orientation = np.array(orientation)
+        self._linear_velocity = np.array(linear)
+        self._rotation = rotation_matrix(self._orientation)
+        self._angular_velocity_body = self._rotation.T @ np.array(angular)
+        self._linear_acceleration = (self._linear_velocity - previous_velocity) / self._dt_control
+        states = pb.getJointStates(robot, self._joint_indices, physicsClientId=cid)
+        self._joint_position = np.array([s[0] for s in states])
+        self._joint_velocity = np.array([s[1] for s in states])
+        self._cache: dict[str, object] = {}
+        noise = self.config.noise
+        rng = self._rng
+        self._noisy_position = self._joint_position + _draw(rng, noise.encoder_std, NUM_JOINTS)
+        self._noisy_velocity = self._joint_velocity + _draw(rng, noise.encoder_velocity_std, NUM_JOINTS)
+        self._gyro_noise = np.asarray(noise.gyro_bias, dtype=float) + _draw(rng, noise.gyro_std, 3)
+        self._accel_noise = np.asarray(noise.accel_bias, dtype=float) + _draw(rng, noise.accel_std, 3)
+
+    @property
+    def time_ns(self) -> int:
+        """Sim time of the current state, integer ns."""
+        return self._step_count * self.control_period_ns
+
+    @property
+    def applied_torques(self) -> np.ndarray:
+        """(6,) joint torques of the last step after clamping, N m."""
+        return self._applied_torques.copy()
+
+    @property
+    def applied_thrust(self) -> np.ndarray:
+        """(2, 3) thruster forces of the last step after clamping, N in base_link."""
+        return self._applied_thrust.copy()
+
+    def joint_states(self) -> JointStateSample:
+        """Encoders (with noise if configured): position rad, velocity rad/s; effort = applied torque."""
+        return JointStateSample(stamp_ns=self.time_ns, position=self._noisy_position.copy(),
+                                velocity=self._noisy_velocity.copy(), effort=self.applied_torques)
+
+    def imu(self) -> ImuSample:
+        """Torso IMU at the base_link origin: orientation (world), angular velocity in base_link,
+        proper linear acceleration R^T (a - g) in base_link (+g along body z at rest), where a is
+        the base velocity change over the last control period."""
+        proper = self._rotation.T @ (self._linear_acceleration - self._gravity_world)
+        return ImuSample(stamp_ns=self.time_ns, orientation=self._orientation.copy(),
+                         angular_velocity=self._angular_velocity_body + self._gyro_noise,
+                         linear_acceleration=proper + self._accel_noise)
+
+    def ground_truth(self) -> BaseState:
+        """True base_link pose and twist: position, orientation, linear velocity in world; angular
+        velocity in base_link."""
+        return BaseState(stamp_ns=self.time_ns, position=self._position.copy(),
+                         orientation=self._orientation.copy(),
+                         linear_velocity=self._linear_velocity.copy(),
+                         angular_velocity=self._angular_velocity_body.copy())
+
+    def true_joint_positions(self) -> np.ndarray:
+        """(6,) joint angles without sensor noise, rad."""
+        return self._joint_position.copy()
+
+    def _link_states(self) -> list:
+        if 'links' not in self._cache:
+            self._cache['links'] = self._pb.getLinkStates(
+                self.robot_id, list(range(self.num_links)), computeLinkVelocity=1,
+                computeForwardKinematics=1, physicsClientId=self.client_id)
+        return self._cache['links']
+
+    def whole_body_com(self) -> tuple[np.ndarray, np.ndarray]:
+        """Whole-body centre of mass position m and velocity m/s, world frame (ground truth)."""
+        states = self._link_states()
+        positions = np.vstack([self._position] + [s[0] for s in states])
+        velocities = np.vstack([self._linear_velocity] + [s[6] for s in states])
+        weights = self._link_masses / self._link_masses.sum()
+        return weights @ positions, weights @ velocities
+
+    def angular_momentum(self) -> np.ndarray:
+        """Whole-body angular momentum about the whole-body CoM, world frame, kg m^2/s."""
+        pb, cid, robot = self._pb, self.client_id, self.robot_id
+        com, com_velocity = self.whole_body_com()
+        states = self._link_states()
+        _, angular = pb.getBaseVelocity(robot, physicsClientId=cid)
+        rows = [(self._position, self._orientation, self._linear_velocity, np.array(angular))]
+        rows += [(np.array(s[0]), np.array(s[1]), np.array(s[6]), np.array(s[7])) for s in states]
+        total = np.zeros(3)
+        for link, (position, orientation, velocity, omega) in zip(range(-1, self.num_links), rows):
+            info = pb.getDynamicsInfo(robot, link, physicsClientId=cid)
+            rotation = rotation_matrix(orientation)
+            inertia_world = rotation @ np.diag(info[2]) @ rotation.T
+            total += info[0] * np.cross(position - com, velocity - com_velocity) + inertia_world @ omega
+        return total
+
+    def contact_forces(self) -> tuple[ContactWrench, ContactWrench]:
+        """Ground contact force on the left and right foot, N, world frame (zero in the air)."""
+        if 'contacts' not in self._cache:
+            forces = []
+            for link in self._foot_links:
+                total = np.zeros(3)
+                for point in self._pb.getContactPoints(self.robot_id, self.ground_id, link, -1,
+                                                       physicsClientId=self.client_id):
+                    # Normal on B (the ground) points towards A (the foot); the two friction
+                    # forces act on A along the reported friction directions.
+                    total += point[9] * np.array(point[7])
+                    total += point[10] * np.array(point[11])
+                    total += point[12] * np.array(point[13])
+                forces.append(total)
+            self._cache['contacts'] = forces
+        left, right = self._cache['contacts']
+        return (ContactWrench(self.time_ns, left.copy()), ContactWrench(self.time_ns, right.copy()))
+
+    def foot_positions(self) -> np.ndarray:
+        """(2, 3) centres of the foot spheres (end of each tarsus), world frame, m."""
+        states = self._link_states()
+        return np.array([states[link][4] for link in self._foot_links])
+
+    def link_index(self, name: str) -> int:
+        """PyBullet link index of a URDF link (``base_link`` is -1), e.g. ``left_tibia``."""
+        try:
+            return self._link_by_name[name]
+        except KeyError:
+            raise KeyError(f'no link {name!r}; links are {sorted(self._link_by_name)}') from None
+
+    def joint_index(self, name: str) -> int:
+        """PyBullet joint index of an actuated joint (JOINT_NAMES) or ``left_tarsus``/``right_tarsus``."""
+        for index in range(self.num_links):
+            info = self._pb.getJointInfo(self.robot_id, index, physicsClientId=self.client_id)
+            if info[1].decode() == name:
+                return index
+        raise KeyError(f'no joint {name!r}')
+
+
+def _draw(rng: np.random.Generator, std: float, size: int) -> np.ndarray:
+    """Zero-mean Gaussian noise; no draw at all when ``std`` is zero (keeps runs bit-identical)."""
+    if std == 0.0:
+        return np.zeros(size)
+    return rng.normal(0.0, std, size)
