@@ -1,0 +1,21 @@
+# Parameters of the harpy_sim node (src/harpy_sim_node/harpy_sim_node/sim_node.py).
+# Run: harpy-sim-node --ros-args --params-file config/sim_node.yaml
+harpy_sim:
+  ros__parameters:
+    mode: lockstep            # lockstep | realtime
+    control_rate_hz: 500.0    # sensor/command ticks, Hz
+    physics_rate_hz: 1000.0   # physics steps, Hz (integer multiple of the control rate)
+    command_timeout: 0.05     # s of sim time without a valid command -> zero thrust, joint damping
+    lockstep_timeout: 1.0     # s of wall time waiting for a tick's commands -> safe command
+    min_subscribers: 1        # /joint_states subscribers before lockstep tick 0
+    safe_damping: 0.5         # N m s/rad, joint damping of the safe command
+    push_duration: 0.1        # s of sim time a /sim/push force is applied
+    gui: false                # PyBullet GUI
+    seed: 0                   # sensor noise seed
+    gyro_std: 0.0             # rad/s
+    gyro_bias: [0.0, 0.0, 0.0]      # rad/s, base_link
+    accel_std: 0.0            # m/s^2
+    accel_bias: [0.0, 0.0, 0.0]     # m/s^2, base_link
+    encoder_std: 0.0          # rad
+    encoder_velocity_std: 0.0 # rad/s
+    robot_model: ''           # '' = config/harpy.yaml of the installation

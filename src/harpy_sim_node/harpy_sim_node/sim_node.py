@@ -1,0 +1,344 @@
+"""ROS 2 node ``harpy_sim``: a thin shell around :class:`HarpyWorld` that speaks the topic contract.
+
+Every control tick it publishes /clock, /joint_states, /imu/data, /sim/ground_truth/odom and
+/sim/contacts/{left,right}, all stamped with the tick's sim time; it applies /joint_commands and
+/thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
+
+- ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers;
+  after tick k the world advances only when a joint command stamped t_k and a thruster command
+  received since the last advance are both in. Once any command has arrived, ``lockstep_timeout``
+  seconds of wall time without them apply the safe command (zero thrust, joint damping), step, and
+  count it on /diagnostics.
+- ``mode: realtime``: a wall-clock timer at the control rate steps with the latest commands.
+
+The node is the clock source, so its own timers run on the steady wall clock, never on sim time.
+Bad messages are rejected with the converters' reason, counted and reported on /diagnostics
+(about 2 Hz of sim time, and on the wall clock while the sim stands still).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, Sequence
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import (MessageValidationError, contact_to_msg, diagnostic_array,
+                                   diagnostic_status, imu_to_msg, joint_command_from_msg,
+                                   joint_state_to_msg, ns_to_stamp, odometry_to_msg,
+                                   thruster_command_from_msg, wrench_force_from_msg)
+from harpy_msgs_py.model import load_model
+from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
+from harpy_msgs_py.node_main import run_node
+from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_sim_node.command_gate import AppliedCommand, CommandGate
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
+
+START_CHECK_PERIOD_S = 0.01
+DIAGNOSTICS_PERIOD_S = 0.5
+MAX_CATCH_UP_TICKS = 5
+"""Realtime: ticks a late timer callback may run to catch up with the wall clock; beyond that the
+sim falls behind (counted as ``realtime_overruns``) instead of spiralling."""
+
+
+def _rates_problem(values: dict[str, Any]) -> str | None:
+    ratio = values['physics_rate_hz'] / values['control_rate_hz']
+    if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
+        return (f'physics_rate_hz ({values["physics_rate_hz"]}) must be an integer multiple of '
+                f'control_rate_hz ({values["control_rate_hz"]})')
+    return None
+
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('mode', 'lockstep', 'lockstep: advance on the command for each tick; realtime: paced '
+              'to the wall clock with the latest command', choices=('lockstep', 'realtime'),
+              read_only=True),
+    ParamSpec('control_rate_hz', 500.0, 'sensor/command tick rate, Hz', minimum=1.0, maximum=5000.0,
+              read_only=True),
+    ParamSpec('physics_rate_hz', 1000.0, 'physics step rate, Hz (integer multiple of the control '
+              'rate)', minimum=1.0, maximum=20000.0, read_only=True),
+    ParamSpec('command_timeout', 0.05, 'watchdog: sim seconds without a valid command before zero '
+              'thrust and joint damping only', minimum=0.0, maximum=10.0),
+    ParamSpec('lockstep_timeout', 1.0, 'lockstep: wall seconds to wait for the commands of a tick '
+              'before stepping with the safe command', minimum=0.001, maximum=3600.0),
+    ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0',
+              minimum=0, maximum=100),
+    ParamSpec('safe_damping', 0.5, 'joint damping of the safe command, N m s/rad', minimum=0.0,
+              maximum=100.0),
+    ParamSpec('push_duration', 0.1, 'duration of a /sim/push, sim seconds', minimum=0.001,
+              maximum=10.0),
+    ParamSpec('gui', False, 'open the PyBullet GUI', read_only=True),
+    ParamSpec('seed', 0, 'seed of the sensor noise', minimum=0, maximum=2 ** 31 - 1, read_only=True),
+    ParamSpec('gyro_std', 0.0, 'gyro noise standard deviation, rad/s', minimum=0.0, maximum=10.0,
+              read_only=True),
+    ParamSpec('gyro_bias', [0.0, 0.0, 0.0], 'constant gyro bias (x, y, z) in base_link, rad/s',
+              length=3, minimum=-10.0, maximum=10.0, read_only=True),
+    ParamSpec('accel_std', 0.0, 'accelerometer noise standard deviation, m/s^2', minimum=0.0,
+              maximum=100.0, read_only=True),
+    ParamSpec('accel_bias', [0.0, 0.0, 0.0], 'constant accelerometer bias (x, y, z) in base_link, '
+              'm/s^2', length=3, minimum=-100.0, maximum=100.0, read_only=True),
+    ParamSpec('encoder_std', 0.0, 'joint position noise standard deviation, rad', minimum=0.0,
+              maximum=1.0, read_only=True),
+    ParamSpec('encoder_velocity_std', 0.0, 'joint velocity noise standard deviation, rad/s',
+              minimum=0.0, maximum=100.0, read_only=True),
+    ParamSpec('robot_model', '', "robot model YAML; '' = the installed config/harpy.yaml",
+              read_only=True),
+)
+
+
+class SimNode(Node):
+    """The ``harpy_sim`` node. ``node_kwargs`` go to :class:`rclpy.node.Node` (context,
+    parameter_overrides, cli_args, ...)."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(SIM_NODE, **node_kwargs)
+        self._world: HarpyWorld | None = None
+        self.params = declare_parameters(self, PARAMETERS, _rates_problem)
+        p = self.params
+        model = load_model(p['robot_model'] or None)
+        noise = SensorNoise(gyro_std=p['gyro_std'], gyro_bias=tuple(p['gyro_bias']),
+                            accel_std=p['accel_std'], accel_bias=tuple(p['accel_bias']),
+                            encoder_std=p['encoder_std'],
+                            encoder_velocity_std=p['encoder_velocity_std'])
+        self._world = HarpyWorld(model, SimConfig(
+            physics_rate_hz=p['physics_rate_hz'], control_rate_hz=p['control_rate_hz'],
+            gui=p['gui'], noise=noise, seed=p['seed']))
+        self.lockstep = p['mode'] == 'lockstep'
+        self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep)
+        self.rejected: Counter[str] = Counter()
+        self.lockstep_timeouts = 0
+        self.realtime_overruns = 0
+        self.watchdog_engagements = 0
+        self._watchdog = (False, False)
+        self._last_command: AppliedCommand | None = None
+        self._started = False
+        self._diagnostics_dirty = True
+        self._ticks_per_diagnostics = max(1, round(DIAGNOSTICS_PERIOD_S * p['control_rate_hz']))
+
+        def publisher(topic: contract.Topic):
+            return self.create_publisher(topic.msg_type, topic.name, topic.qos)
+
+        self._pub_clock = publisher(contract.CLOCK)
+        self._pub_joints = publisher(contract.JOINT_STATES)
+        self._pub_imu = publisher(contract.IMU)
+        self._pub_truth = publisher(contract.GROUND_TRUTH)
+        self._pub_contacts = (publisher(contract.CONTACT_LEFT), publisher(contract.CONTACT_RIGHT))
+        self._pub_diagnostics = publisher(contract.DIAGNOSTICS)
+        for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
+                                (contract.THRUSTER_COMMAND, self._on_thruster_command),
+                                (contract.PUSH, self._on_push)):
+            self.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = steady
+        if self.lockstep:
+            self._tick_wall_ns = 0
+            self.create_timer(START_CHECK_PERIOD_S, self._on_lockstep_timer, clock=steady)
+        else:
+            self.create_timer(1.0 / p['control_rate_hz'], self._on_realtime_timer, clock=steady)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=steady)
+        self.get_logger().info(
+            f'{p["mode"]} simulation at {p["control_rate_hz"]:g} Hz control / '
+            f'{p["physics_rate_hz"]:g} Hz physics, model {model.source}')
+
+    @property
+    def world(self) -> HarpyWorld:
+        """The simulated world (for in-process tools and tests)."""
+        return self._world
+
+    def _timeout_ns(self) -> int:
+        return int(round(self.params['command_timeout'] * 1e9))
+
+    # ------------------------------------------------------------------------------ publishing
+
+    def _publish_tick(self) -> None:
+        world = self._world
+        stamp_ns = world.time_ns
+        clock = ClockMsg()
+        clock.clock = ns_to_stamp(stamp_ns)
+        self._pub_clock.publish(clock)
+        self._pub_joints.publish(joint_state_to_msg(world.joint_states()))
+        self._pub_imu.publish(imu_to_msg(world.imu()))
+        self._pub_truth.publish(odometry_to_msg(world.ground_truth(), WORLD_FRAME, BASE_FRAME))
+        for publisher, contact in zip(self._pub_contacts, world.contact_forces()):
+            publisher.publish(contact_to_msg(contact, WORLD_FRAME))
+        self.gate.new_tick(stamp_ns)
+        self._tick_wall_ns = self._steady.now().nanoseconds
+        if (stamp_ns // world.control_period_ns) % self._ticks_per_diagnostics == 0:
+            self._publish_diagnostics()
+
+    def _advance(self, command: AppliedCommand) -> None:
+        """Step the world with ``command``, track the watchdog, publish the new tick."""
+        self._world.step(command.torques, command.thrust)
+        self._last_command = command
+        watchdog = (command.joint_watchdog, command.thrust_watchdog)
+        if any(watchdog) and not any(self._watchdog):
+            self.watchdog_engagements += 1
+            self.get_logger().warning('command watchdog: applying zero thrust / joint damping')
+        if watchdog != self._watchdog:
+            self._diagnostics_dirty = True
+        self._watchdog = watchdog
+        self._publish_tick()
+
+    # ------------------------------------------------------------------------------ callbacks
+
+    def _reject(self, reason: str, detail: str) -> None:
+        if self.rejected[reason] == 0:
+            self.get_logger().warning(f'rejected input ({reason}): {detail}')
+        self.rejected[reason] += 1
+        self._diagnostics_dirty = True
+
+    def _on_joint_command(self, msg) -> None:
+        try:
+            command = joint_command_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject(error.reason, str(error))
+            return
+        if self.gate.offer_joint(command) is not None:
+            self._diagnostics_dirty = True
+        self._try_lockstep_advance()
+
+    def _on_thruster_command(self, msg) -> None:
+        try:
+            command = thruster_command_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject(error.reason, str(error))
+            return
+        self.gate.offer_thrust(command.forces)
+        self._try_lockstep_advance()
+
+    def _on_push(self, msg) -> None:
+        if msg.header.frame_id not in ('', WORLD_FRAME):
+            self._reject('wrong_frame', f'push force must be in {WORLD_FRAME!r}, '
+                                        f'got {msg.header.frame_id!r}')
+            return
+        try:
+            force = wrench_force_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject(error.reason, str(error))
+            return
+        self._world.push(force, self.params['push_duration'])
+        self.get_logger().info(f'push {force.tolist()} N for {self.params["push_duration"]} s')
+
+    def _on_reset(self, request, response):
+        self._world.reset()
+        self._realtime_origin_ns = self._steady.now().nanoseconds
+        self.gate.command_timeout_ns = self._timeout_ns()
+        self.gate.reset()
+        self._watchdog = (False, False)
+        self._diagnostics_dirty = True
+        if self._started:
+            self._publish_tick()
+        response.success = True
+        response.message = 'reset to the standing pose, sim time 0'
+        return response
+
+    def _try_lockstep_advance(self) -> None:
+        if self.lockstep and self._started and self.gate.lockstep_ready():
+            self.gate.command_timeout_ns = self._timeout_ns()
+            self._advance(self.gate.lockstep_command())
+
+    def _on_lockstep_timer(self) -> None:
+        if not self._started:
+            if self._pub_joints.get_subscription_count() >= self.params['min_subscribers']:
+                self._started = True
+                self._publish_tick()
+            return
+        waited_s = (self._steady.now().nanoseconds - self._tick_wall_ns) / 1e9
+        if self.gate.any_command and waited_s > self.params['lockstep_timeout']:
+            self.lockstep_timeouts += 1
+            self._diagnostics_dirty = True
+            velocity = self._world.joint_states().velocity
+            self._advance(self.gate.safe_command(velocity))
+
+    def _on_realtime_timer(self) -> None:
+        now_ns = self._steady.now().nanoseconds
+        if not self._started:
+            self._started = True
+            self._realtime_origin_ns = now_ns
+            self._publish_tick()
+            return
+        self.gate.command_timeout_ns = self._timeout_ns()
+        period_ns = self._world.control_period_ns
+        due = (now_ns - self._realtime_origin_ns) // period_ns - self._world.time_ns // period_ns
+        if due > MAX_CATCH_UP_TICKS:
+            self.realtime_overruns += 1
+            self._realtime_origin_ns += (due - MAX_CATCH_UP_TICKS) * period_ns
+            due = MAX_CATCH_UP_TICKS
+        for _ in range(due):
+            velocity = self._world.joint_states().velocity
+            self._advance(self.gate.latest_command(self._world.time_ns, velocity))
+
+    def _on_diagnostics_timer(self) -> None:
+        if self._diagnostics_dirty:
+            self._publish_diagnostics()
+
+    # ------------------------------------------------------------------------------ diagnostics
+
+    def diagnostics_values(self) -> dict[str, object]:
+        """Counters and state reported on /diagnostics."""
+        values: dict[str, object] = {
+            'mode': self.params['mode'],
+            'sim_time_s': self._world.time_ns / 1e9,
+            'started': self._started,
+            'watchdog_joint': self._watchdog[0],
+            'watchdog_thrust': self._watchdog[1],
+            'watchdog_engagements': self.watchdog_engagements,
+            'lockstep_timeouts': self.lockstep_timeouts,
+            'realtime_overruns': self.realtime_overruns,
+        }
+        for reason, count in sorted(self.rejected.items()):
+            values[f'rejected.{reason}'] = count
+        for reason, count in sorted(self.gate.ignored.items()):
+            values[f'ignored.{reason}'] = count
+        if self._last_command is not None:
+            values['applied_thrust_n'] = float(np.linalg.norm(self._world.applied_thrust))
+        return values
+
+    def _publish_diagnostics(self) -> None:
+        values = self.diagnostics_values()
+        problems = []
+        if any(self._watchdog):
+            problems.append('command watchdog engaged (zero thrust, joint damping)')
+        if self.lockstep_timeouts:
+            problems.append(f'{self.lockstep_timeouts} lockstep timeouts')
+        if self.rejected:
+            problems.append(f'{sum(self.rejected.values())} rejected inputs')
+        level = 'warn' if problems else 'ok'
+        status = diagnostic_status(f'{SIM_NODE}: commands', SIM_NODE, level,
+                                   '; '.join(problems) or 'ok', values)
+        self._pub_diagnostics.publish(diagnostic_array(self._world.time_ns, [status]))
+        self._diagnostics_dirty = False
+
+    def destroy_node(self) -> None:
+        if self._world is not None:
+            self._world.close()
+        super().destroy_node()
+
+
+def build_sim_node(context: rclpy.context.Context | None = None,
+                   parameter_overrides: Sequence[Parameter] | dict[str, Any] | None = None,
+                   **node_kwargs: Any) -> SimNode:
+    """Factory for in-process graphs: ``parameter_overrides`` as Parameters or a name -> value dict."""
+    if isinstance(parameter_overrides, dict):
+        parameter_overrides = [Parameter(name, value=value)
+                               for name, value in parameter_overrides.items()]
+    return SimNode(context=context, parameter_overrides=list(parameter_overrides or []),
+                   **node_kwargs)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point (``harpy-sim-node`` / ``ros2 run harpy_sim_node sim_node``)."""
+    return run_node(SimNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

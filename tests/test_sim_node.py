@@ -1,0 +1,299 @@
+"""The harpy_sim node over real rclpy/DDS: lockstep pairing, determinism, watchdog, rejections.
+
+Each test runs the sim node and a peer node in one executor on the session's own ROS domain and
+waits on matches and messages, never on fixed sleeps.
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import (joint_command_to_msg, joint_state_from_msg, stamp_to_ns,
+                                   thruster_command_to_msg)
+from harpy_msgs_py.names import JOINT_NAMES
+from harpy_msgs_py.samples import JointCommand, ThrusterCommand
+from harpy_sim_node.sim_node import build_sim_node
+
+PERIOD_NS = 2_000_000   # 500 Hz default control rate
+
+
+class Peer:
+    """A test node standing in for the controllers: commands out, sensors and diagnostics in."""
+
+    def __init__(self, context, executor):
+        self.node = Node('sim_test_peer', context=context)
+        self.executor = executor
+        executor.add_node(self.node)
+        self.joints = self.node.create_publisher(JointState, contract.JOINT_COMMANDS.name,
+                                                 contract.JOINT_COMMANDS.qos)
+        self.thrust = self.node.create_publisher(Float64MultiArray, contract.THRUSTER_COMMAND.name,
+                                                 contract.THRUSTER_COMMAND.qos)
+        self.states: list = []
+        self.diagnostics: list = []
+        self.on_state = None
+        self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                      self.diagnostics.append, contract.DIAGNOSTICS.qos)
+
+    def listen(self):
+        """Subscribe to /joint_states (this starts a lockstep sim with min_subscribers 1)."""
+        def on_state(msg):
+            self.states.append(joint_state_from_msg(msg))
+            if self.on_state is not None:
+                self.on_state(self.states[-1])
+        self.node.create_subscription(JointState, contract.JOINT_STATES.name, on_state,
+                                      contract.JOINT_STATES.qos)
+
+    def send(self, stamp_ns, effort, thrust=np.zeros((2, 3))):
+        self.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.asarray(thrust))))
+        self.joints.publish(joint_command_to_msg(JointCommand(stamp_ns, np.asarray(effort))))
+
+    def spin_until(self, condition, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, 'timed out waiting'
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def latest_diagnostics(self) -> dict[str, str]:
+        status = self.diagnostics[-1].status[0]
+        return {kv.key: kv.value for kv in status.values} | {'_level': status.level}
+
+    def close(self):
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def graph(ros_context):
+    """Factory for (sim node, peer) sharing one executor; everything is destroyed afterwards."""
+    executor = SingleThreadedExecutor(context=ros_context)
+    made = []
+
+    def make(**overrides):
+        sim = build_sim_node(context=ros_context, parameter_overrides=overrides)
+        executor.add_node(sim)
+        peer = Peer(ros_context, executor)
+        made.append((sim, peer))
+        # Commands are reliable but volatile: wait until the sim's subscriptions match.
+        peer.spin_until(lambda: peer.joints.get_subscription_count() >= 1
+                        and peer.thrust.get_subscription_count() >= 1)
+        return sim, peer
+
+    yield make
+    for sim, peer in made:
+        peer.close()
+        executor.remove_node(sim)
+        sim.destroy_node()
+    executor.shutdown()
+
+
+def pd_torques(sample, target, kp=40.0, kd=1.5):
+    return kp * (target - sample.position) - kd * sample.velocity
+
+
+def run_lockstep(make, model, commands):
+    """Answer ``commands`` ticks with PD towards the standing pose plus a small thrust; return the
+    received joint states."""
+    sim, peer = make(mode='lockstep', lockstep_timeout=60.0)
+    target = model.standing_joint_positions
+    thrust = np.array([[0.5, 0.0, 4.0], [0.5, 0.0, 4.0]])
+
+    def answer(sample):
+        if len(peer.states) <= commands:
+            peer.send(sample.stamp_ns, pd_torques(sample, target), thrust)
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == commands + 1)
+    # No command for the last tick: the sim must not publish another one by itself.
+    peer.spin_for(0.3)
+    return sim, peer.states
+
+
+def test_lockstep_one_tick_per_command_and_deterministic(graph, model):
+    # Lockstep contract: tick k+1 is published only after the command stamped t_k; so N commands
+    # give exactly N + 1 ticks stamped 0, T, ..., N T (T = 1 / 500 Hz, exact integer ns).
+    commands = 60
+    sim, first = run_lockstep(graph, model, commands)
+    assert [s.stamp_ns for s in first] == [k * PERIOD_NS for k in range(commands + 1)]
+    assert sim.world.time_ns == commands * PERIOD_NS
+    assert sim.diagnostics_values()['lockstep_timeouts'] == 0
+    # The applied effort (published back as effort) is the PD command of the previous tick.
+    target = model.standing_joint_positions
+    np.testing.assert_allclose(first[5].effort, np.clip(pd_torques(first[4], target),
+                                                        -model.torque_limits, model.torque_limits))
+    # Same commands as a function of the same states -> bit-identical second run (PyBullet DIRECT
+    # is deterministic, and lockstep removes every timing effect).
+    _, second = run_lockstep(graph, model, commands)
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.velocity, b.velocity)
+
+
+def test_lockstep_waits_for_both_commands_and_ignores_stale_stamps(graph, model):
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == 1)
+    effort = np.full(6, 0.25)
+    # A joint command alone (no thruster command since the last advance) must not advance.
+    peer.joints.publish(joint_command_to_msg(JointCommand(0, effort)))
+    peer.spin_for(0.2)
+    assert len(peer.states) == 1
+    peer.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
+    peer.spin_until(lambda: len(peer.states) == 2)
+    np.testing.assert_allclose(peer.states[1].effort, effort)
+    # Tick 1 is out; a command stamped t_0 (stale) and one stamped in the future are ignored.
+    peer.send(0, effort)
+    peer.send(5 * PERIOD_NS, effort)
+    peer.spin_for(0.2)
+    assert len(peer.states) == 2
+    peer.send(PERIOD_NS, -effort)
+    peer.send(PERIOD_NS, effort)           # duplicate for t_1: arrives after the advance -> stale
+    peer.spin_until(lambda: len(peer.states) == 3)
+    np.testing.assert_allclose(peer.states[2].effort, -effort)
+    peer.spin_until(lambda: sim.gate.ignored['stale_stamp'] >= 2)
+    assert sim.gate.ignored['future_stamp'] == 1
+    peer.spin_until(lambda: peer.diagnostics
+                    and peer.latest_diagnostics().get('ignored.stale_stamp') == '2')
+
+
+def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == 1)
+    good_thrust = thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3))))
+    good_effort = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+
+    def joints(names, effort):
+        msg = JointState()
+        msg.name = list(names)
+        msg.effort = [float(value) for value in effort]
+        return msg
+
+    nan_effort = good_effort.copy()
+    nan_effort[2] = math.nan
+    bad_joints = [
+        joints(JOINT_NAMES, nan_effort),                                        # not_finite
+        joints(('left_ankle',) + JOINT_NAMES[1:], good_effort),                 # unknown_joint
+        joints(JOINT_NAMES[:5], good_effort[:5]),                               # missing_joint
+        joints(JOINT_NAMES, good_effort[:5]),                                   # wrong_length
+    ]
+    layout_swapped = thruster_command_to_msg(ThrusterCommand(np.ones((2, 3))))
+    layout_swapped.layout.dim[0].label, layout_swapped.layout.dim[1].label = 'axis', 'thruster'
+    nan_thrust = thruster_command_to_msg(ThrusterCommand(np.ones((2, 3))))
+    nan_thrust.data[4] = math.inf
+    short_thrust = thruster_command_to_msg(ThrusterCommand(np.ones((2, 3))))
+    short_thrust.data = short_thrust.data[:5]
+    # Seven malformed messages: all rejected with the converters' reasons; no tick may follow.
+    for msg in (layout_swapped, nan_thrust, short_thrust):
+        peer.thrust.publish(msg)
+    for msg in bad_joints:
+        peer.joints.publish(msg)
+    peer.spin_until(lambda: sum(sim.rejected.values()) == 7)
+    assert dict(sim.rejected) == {'wrong_layout': 1, 'not_finite': 2, 'wrong_length': 2,
+                                  'unknown_joint': 1, 'missing_joint': 1}
+    # A good thruster command alone still does not complete the pair: the bad joint commands were
+    # not taken as the command for t_0.
+    peer.thrust.publish(good_thrust)
+    peer.spin_for(0.2)
+    assert len(peer.states) == 1
+    # Now a valid command: exactly it is applied.
+    peer.joints.publish(joint_command_to_msg(JointCommand(0, good_effort)))
+    peer.spin_until(lambda: len(peer.states) == 2)
+    np.testing.assert_array_equal(peer.states[1].effort, good_effort)
+    peer.spin_until(lambda: peer.diagnostics
+                    and peer.latest_diagnostics().get('rejected.not_finite') == '2')
+    report = peer.latest_diagnostics()
+    assert report['rejected.wrong_layout'] == '1' and report['rejected.unknown_joint'] == '1'
+    assert report['_level'] == DiagnosticStatus.WARN
+
+
+def test_lockstep_timeout_applies_safe_command_and_watchdog_reports(graph, model):
+    # Commands stop after 10 ticks: every further tick waits lockstep_timeout of wall time, then
+    # applies zero thrust and joint damping: effort_{k+1} = -safe_damping * velocity_k.
+    damping = 0.8
+    sim, peer = graph(mode='lockstep', lockstep_timeout=0.02, command_timeout=0.05,
+                      safe_damping=damping)
+    target = model.standing_joint_positions
+
+    def answer(sample):
+        if len(peer.states) <= 10:
+            peer.send(sample.stamp_ns, pd_torques(sample, target) + 1.0)
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) >= 20)
+    states = peer.states
+    for previous, current in zip(states[11:19], states[12:20]):
+        np.testing.assert_array_equal(current.effort, -damping * previous.velocity)
+    assert sim.lockstep_timeouts >= 9
+    assert sim.world.applied_thrust.tolist() == [[0.0] * 3] * 2
+    peer.spin_until(lambda: peer.diagnostics
+                    and peer.latest_diagnostics().get('watchdog_joint') == 'True')
+    report = peer.latest_diagnostics()
+    assert int(report['lockstep_timeouts']) >= 9
+    assert report['_level'] == DiagnosticStatus.WARN
+
+
+def test_realtime_watchdog_engages_when_commands_stop(graph, model):
+    # Realtime: the latest command is applied while it is younger than command_timeout (sim time);
+    # once commands stop, zero thrust and joint damping only (effort = -safe_damping * velocity).
+    damping = 0.5
+    sim, peer = graph(mode='realtime', command_timeout=0.05, safe_damping=damping)
+    effort = np.array([0.2, 0.3, -0.4, -0.2, 0.3, -0.4])
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) >= 1)
+    deadline = time.monotonic() + 0.4
+    while time.monotonic() < deadline:
+        peer.send(0, effort, np.full((2, 3), 1.0))
+        peer.spin_for(0.01)
+    commanded_ticks = [s for s in peer.states if np.array_equal(s.effort, effort)]
+    assert len(commanded_ticks) > 50
+    stopped_at = len(peer.states)
+    peer.spin_until(lambda: len(peer.states) > stopped_at + 60)   # > 0.05 s sim time later
+    tail = peer.states[-10:]
+    for previous, current in zip(tail[:-1], tail[1:]):
+        np.testing.assert_array_equal(current.effort, -damping * previous.velocity)
+    assert sim.world.applied_thrust.tolist() == [[0.0] * 3] * 2
+    peer.spin_until(lambda: peer.diagnostics
+                    and peer.latest_diagnostics().get('watchdog_joint') == 'True'
+                    and int(peer.latest_diagnostics()['watchdog_engagements']) >= 1)
+
+
+def test_reset_service_and_clock(graph, model, ros_context):
+    # /clock carries the sim time of each tick; ~/reset returns the world to t = 0 standing.
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)
+    clocks = []
+    peer.node.create_subscription(Clock, contract.CLOCK.name,
+                                  lambda msg: clocks.append(stamp_to_ns(msg.clock)),
+                                  contract.CLOCK.qos)
+    peer.spin_until(lambda: peer.node.count_publishers(contract.CLOCK.name) >= 1)
+
+    def answer(sample):
+        if len(peer.states) <= 20:
+            peer.send(sample.stamp_ns, np.zeros(6))
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == 21 and len(clocks) == 21)
+    assert clocks == [k * PERIOD_NS for k in range(21)]
+    client = peer.node.create_client(Trigger, f'/{sim.get_name()}/reset')
+    peer.spin_until(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    peer.spin_until(future.done)
+    assert future.result().success
+    assert sim.world.time_ns == 0
+    peer.spin_until(lambda: len(peer.states) == 22)
+    assert peer.states[-1].stamp_ns == 0
+    np.testing.assert_allclose(peer.states[-1].position, model.standing_joint_positions, atol=1e-12)
