@@ -1,0 +1,74 @@
+"""The colcon workspace path: `colcon build` of src/ succeeds and the installed sim executable (where
+`ros2 run harpy_sim_node sim_node` looks) starts from the install tree and publishes /clock."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from harpy_msgs_py import contract
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ('harpy_msgs_py', 'harpy_sim_node', 'harpy_cp_planner', 'harpy_leg_control',
+            'harpy_bringup')
+
+
+@pytest.fixture(scope='module')
+def install_tree(tmp_path_factory):
+    base = tmp_path_factory.mktemp('colcon')
+    colcon = Path(sys.executable).with_name('colcon')
+    result = subprocess.run(
+        [str(colcon), '--log-base', str(base / 'log'), 'build', '--base-paths', str(REPO / 'src'),
+         '--build-base', str(base / 'build'), '--install-base', str(base / 'install')],
+        cwd=base, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return base / 'install'
+
+
+def test_colcon_builds_every_package(install_tree):
+    for package in PACKAGES:
+        marker = install_tree / package / 'share' / 'ament_index' / 'resource_index' / 'packages'
+        assert (marker / package).is_file(), f'{package} is not in the ament index'
+    assert (install_tree / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'config'
+            / 'sim_node.yaml').is_file()
+
+
+def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context):
+    executable = install_tree / 'harpy_sim_node' / 'lib' / 'harpy_sim_node' / 'sim_node'
+    assert executable.is_file() and os.access(executable, os.X_OK)
+    env = dict(os.environ)
+    site = f'python{sys.version_info.major}.{sys.version_info.minor}'
+    env['PYTHONPATH'] = os.pathsep.join(
+        str(install_tree / package / 'lib' / site / 'site-packages') for package in PACKAGES)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(str(install_tree / package) for package in PACKAGES)
+    env.pop('HARPY_CONFIG_DIR', None)
+    params = install_tree / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'config' / 'sim_node.yaml'
+
+    node = Node('packaging_probe', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    clocks = []
+    node.create_subscription(Clock, contract.CLOCK.name, clocks.append, contract.CLOCK.qos)
+    process = subprocess.Popen(
+        [str(executable), '--ros-args', '--params-file', str(params), '-p', 'mode:=realtime'],
+        env=env, cwd=install_tree, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 20.0
+        while not clocks and process.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert clocks, 'the installed sim node published no /clock'
+    finally:
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=10)
+        executor.shutdown()
+        node.destroy_node()
+    assert process.returncode == 0, output
+    # It ran from the install tree: the robot model came from the installed share folder.
+    assert str(install_tree / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'config') in output
