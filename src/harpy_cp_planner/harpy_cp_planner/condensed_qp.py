@@ -1,0 +1,286 @@
+"""Condensed QP for capture-point regulation (paper Section III-B, eqs. 19-25). Pure numpy/scipy/OSQP.
+
+State x = [p_x, p_y, xi_x, xi_y] (body position relative to its reference, m; capture point of
+eq. 17, m), input u = [x'_ref,x, x'_ref,y] (velocity reference, m/s).
+
+Eq. (19), continuous state space, per axis:  p' = (omega / K) xi + x'_ref,  xi' = K omega p.
+From eq. (17), p' = omega xi / K + x'_ref, so the upper right entry is omega / K; the paper prints
+omega, which is the same at its K = 1. Eigenvalues are +/- omega for any K.
+
+Eq. (20) x_{k+1} = A_d x_k + B_d u_k, exact zero-order hold: expm([[A, B], [0, 0]] dt) =
+[[A_d, B_d], [0, I]]. Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
+u = [u_0; ...; u_{N-1}], F = [I; A_d; ...; A_d^N], G block lower triangular with a zero first row.
+
+Cost and the linear term (derivation). The QP minimises
+    J(u) = sum_{k=1..N} (x_k - x_d)' Q (x_k - x_d) + sum_{k=0..N-1} u_k' R u_k.
+x_0 is not weighted (it does not depend on u, so including it changes J by a constant and not the
+argmin). With Qbar = blkdiag(0, Q, ..., Q), Rbar = blkdiag(R, ..., R), X_d = [x_d; ...; x_d]:
+    J = u' (G' Qbar G + Rbar) u + 2 (F x_0 - X_d)' Qbar G u + const,
+so eq. (24) min u' P u + c' u holds with P = G' Qbar G + Rbar (the paper's P) and
+c = 2 G' Qbar (F x_0 - X_d). The paper writes c = (x_0 - x_d0) F' Q G: that drops the factor 2 of
+the cross term (its minimiser would be half the true one) and propagates the reference as F x_d;
+at the paper's x_d = 0 the two differ only by that factor. OSQP minimises 1/2 u' P_o u + q' u, so it
+gets P_o = 2 P and q = c. Constraints, eq. (25): box bounds u_min <= u_k <= u_max and an optional
+general A_in u <= b_in.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.linalg
+import scipy.sparse as sparse
+
+NUM_STATES = 4
+NUM_INPUTS = 2
+STATE_NAMES = ('p_x', 'p_y', 'xi_x', 'xi_y')
+DEFAULT_Q = (100.0, 100.0, 0.1, 0.1)   # paper, Section IV
+DEFAULT_R = (50.0, 55.0)               # paper, Section IV
+DEFAULT_GAIN = (1.0, 1.0)              # K_x, K_y, paper
+ACCEPTED_STATUSES = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+def continuous_state_space(omega: float, gain=DEFAULT_GAIN) -> tuple[np.ndarray, np.ndarray]:
+    """A (4, 4) and B (4, 2) of eq. (19) for state [p_x, p_y, xi_x, xi_y] and input x'_ref."""
+    kx, ky = (float(value) for value in gain)
+    a = np.zeros((NUM_STATES, NUM_STATES))
+    a[0, 2], a[1, 3] = omega / kx, omega / ky      # eq. (19): p' = omega xi / K + x'_ref
+    a[2, 0], a[3, 1] = kx * omega, ky * omega      # eq. (19): xi' = K omega p  (eq. 18)
+    b = np.zeros((NUM_STATES, NUM_INPUTS))
+    b[0, 0] = b[1, 1] = 1.0
+    return a, b
+
+
+def discretize_zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation (eq. 20) via the matrix exponential of [[A, B], [0, 0]]."""
+    n, m = b.shape
+    augmented = np.zeros((n + m, n + m))
+    augmented[:n, :n] = a
+    augmented[:n, n:] = b
+    exponential = scipy.linalg.expm(augmented * dt)
+    return exponential[:n, :n], exponential[:n, n:]
+
+
+def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """F (4 (N+1), 4) and G (4 (N+1), 2 N) of eqs. (21)-(23): X = F x_0 + G u, X = [x_0; ...; x_N]."""
+    n, m = b_d.shape
+    powers = [np.eye(n)]
+    for _ in range(horizon):
+        powers.append(a_d @ powers[-1])
+    f = np.vstack(powers)                                      # eq. (23)
+    g = np.zeros((n * (horizon + 1), m * horizon))
+    for row in range(1, horizon + 1):                          # eq. (23): block (k, j) = A_d^(k-1-j) B_d
+        for col in range(row):
+            g[n * row:n * (row + 1), m * col:m * (col + 1)] = powers[row - 1 - col] @ b_d
+    return f, g
+
+
+def shifted(u: np.ndarray) -> np.ndarray:
+    """Input sequence (N, 2) advanced by one step, the last step repeated."""
+    return np.vstack([u[1:], u[-1:]])
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """OSQP settings. ``time_limit_s`` = 0 disables the time limit (keeps lockstep runs deterministic)."""
+
+    eps_abs: float = 1e-7
+    eps_rel: float = 1e-7
+    max_iter: int = 4000
+    time_limit_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ('eps_abs', 'eps_rel'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be > 0, got {value}')
+        if int(self.max_iter) < 1:
+            raise ValueError(f'max_iter must be >= 1, got {self.max_iter}')
+        if not (math.isfinite(self.time_limit_s) and self.time_limit_s >= 0.0):
+            raise ValueError(f'time_limit_s must be >= 0 (0 = off), got {self.time_limit_s}')
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """One solve: ``u`` (N, 2) m/s (row k = u_k), OSQP status text, iterations, wall time of the call,
+    and whether ``u`` is the fallback (last good solution shifted by one step, else zero)."""
+
+    u: np.ndarray
+    status: str
+    iterations: int
+    solve_time_s: float
+    fallback_used: bool
+
+
+class CondensedQP:
+    """The condensed capture-point QP, built once, solved every tick with OSQP (warm-started).
+
+    ``omega`` rad/s (eq. 18's natural frequency), ``horizon`` N steps of ``dt`` s, ``q_diag`` (4,) and
+    ``r_diag`` (2,) the diagonals of Q and R, ``gain`` (K_x, K_y), ``x_d`` (4,) the state reference,
+    ``u_min``/``u_max`` (2,) box bounds on every u_k (m/s), ``a_in`` (m, 2N) / ``b_in`` (m,) general
+    inequalities on the stacked u = [u_0x, u_0y, u_1x, ...]. The OSQP solver object is set up once;
+    :meth:`set_omega` rebuilds the matrices and updates P's values in place (the sparsity pattern,
+    x-inputs coupled only with x-inputs and y with y, does not depend on omega).
+    """
+
+    def __init__(self, omega: float, horizon: int = 20, dt: float = 0.025,
+                 q_diag=DEFAULT_Q, r_diag=DEFAULT_R, gain=DEFAULT_GAIN, x_d=None,
+                 u_min=(-0.5, -0.5), u_max=(0.5, 0.5), a_in: np.ndarray | None = None,
+                 b_in: np.ndarray | None = None, settings: SolverSettings = SolverSettings()) -> None:
+        self.horizon = int(horizon)
+        self.dt = float(dt)
+        if self.horizon < 1:
+            raise ValueError(f'horizon must be >= 1, got {horizon}')
+        if not (math.isfinite(self.dt) and self.dt > 0.0):
+            raise ValueError(f'dt must be > 0 s, got {dt}')
+        self.q_diag = self._vector('q_diag', q_diag, NUM_STATES, minimum=0.0)
+        self.r_diag = self._vector('r_diag', r_diag, NUM_INPUTS, minimum=0.0, strict=True)
+        self.gain = self._vector('gain', gain, NUM_INPUTS, minimum=0.0, strict=True)
+        self.x_d = self._vector('x_d', np.zeros(NUM_STATES) if x_d is None else x_d, NUM_STATES)
+        self.u_min = self._vector('u_min', u_min, NUM_INPUTS)
+        self.u_max = self._vector('u_max', u_max, NUM_INPUTS)
+        if np.any(self.u_min > self.u_max):
+            raise ValueError(f'u_min {self.u_min.tolist()} must not exceed u_max {self.u_max.tolist()}')
+        n_u = NUM_INPUTS * self.horizon
+        if (a_in is None) != (b_in is None):
+            raise ValueError('a_in and b_in must be given together')
+        self.a_in = np.zeros((0, n_u)) if a_in is None else np.atleast_2d(np.asarray(a_in, dtype=float))
+        self.b_in = np.zeros(0) if b_in is None else np.asarray(b_in, dtype=float).reshape(-1)
+        if self.a_in.shape[1] != n_u or self.a_in.shape[0] != self.b_in.size:
+            raise ValueError(f'a_in must be (m, {n_u}) and b_in (m,), got {self.a_in.shape} and '
+                             f'{self.b_in.shape}')
+        if not (np.all(np.isfinite(self.a_in)) and not np.any(np.isnan(self.b_in))):
+            raise ValueError('a_in must be finite and b_in free of NaN')
+        self.settings = settings
+
+        # Stacked weights: x_0 unweighted (see module docstring), then Q for x_1..x_N.
+        self._q_bar = np.concatenate([np.zeros(NUM_STATES), np.tile(self.q_diag, self.horizon)])
+        self._r_bar = np.tile(self.r_diag, self.horizon)
+        self._x_d_stacked = np.tile(self.x_d, self.horizon + 1)
+        axis = np.arange(n_u) % NUM_INPUTS
+        rows, cols = np.nonzero(np.triu(axis[:, None] == axis[None, :]))
+        order = np.lexsort((rows, cols))                    # CSC order: by column, then row
+        self._p_rows, self._p_cols = rows[order], cols[order]
+        self._box_lower = np.tile(self.u_min, self.horizon)
+        self._box_upper = np.tile(self.u_max, self.horizon)
+
+        self.omega = float('nan')
+        self._build(omega)
+        constraints = sparse.vstack([sparse.identity(n_u, format='csc'),
+                                     sparse.csc_matrix(self.a_in)], format='csc')
+        self._lower = np.concatenate([self._box_lower, np.full(self.b_in.size, -np.inf)])
+        self._upper = np.concatenate([self._box_upper, self.b_in])
+        options = dict(verbose=False, polishing=False, warm_starting=True, eps_abs=settings.eps_abs,
+                       eps_rel=settings.eps_rel, max_iter=int(settings.max_iter))
+        if settings.time_limit_s > 0.0:     # OSQP refuses 0; its default (1e10 s) means no limit
+            options['time_limit'] = settings.time_limit_s
+        self._solver = osqp.OSQP()
+        self._solver.setup(self._osqp_p(), np.zeros(n_u), constraints, self._lower, self._upper, **options)
+        self._last_good: np.ndarray | None = None
+        self._last_good_dual: np.ndarray | None = None
+        self._previous_failed = False
+
+    @staticmethod
+    def _vector(name: str, value, length: int, minimum: float | None = None,
+                strict: bool = False) -> np.ndarray:
+        array = np.asarray(value, dtype=float).reshape(-1)
+        if array.size != length:
+            raise ValueError(f'{name} needs {length} values, got {array.size}')
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f'{name} must be finite, got {array.tolist()}')
+        if minimum is not None and (np.any(array <= minimum) if strict else np.any(array < minimum)):
+            raise ValueError(f'{name} must be {">" if strict else ">="} {minimum}, got {array.tolist()}')
+        return array
+
+    def _build(self, omega: float) -> None:
+        omega = float(omega)
+        if not (math.isfinite(omega) and omega > 0.0):
+            raise ValueError(f'omega must be > 0 rad/s and finite, got {omega}')
+        self.omega = omega
+        self.a_c, self.b_c = continuous_state_space(omega, self.gain)
+        self.a_d, self.b_d = discretize_zoh(self.a_c, self.b_c, self.dt)
+        self.f, self.g = prediction_matrices(self.a_d, self.b_d, self.horizon)
+        weighted_g = self.g * self._q_bar[:, None]                       # Qbar G
+        self.p = self.g.T @ weighted_g + np.diag(self._r_bar)            # P = G' Qbar G + Rbar
+        self._cross = weighted_g.T @ self.f                              # G' Qbar F  (2N, 4)
+        self._cross_ref = weighted_g.T @ self._x_d_stacked               # G' Qbar X_d (2N,)
+        self._p_factor = scipy.linalg.cho_factor(self.p)
+
+    def _osqp_p(self) -> sparse.csc_matrix:
+        n_u = NUM_INPUTS * self.horizon
+        values = 2.0 * self.p[self._p_rows, self._p_cols]
+        return sparse.csc_matrix((values, (self._p_rows, self._p_cols)), shape=(n_u, n_u))
+
+    def set_omega(self, omega: float) -> None:
+        """Rebuild A_d, B_d, F, G, P, c's matrices for a new omega and update OSQP's P in place."""
+        if omega == self.omega:
+            return
+        self._build(omega)
+        self._solver.update(Px=2.0 * self.p[self._p_rows, self._p_cols])
+
+    def linear_term(self, x0: np.ndarray) -> np.ndarray:
+        """c = 2 G' Qbar (F x_0 - X_d) (2N,) of eq. (24) for the current state x0 (4,)."""
+        return 2.0 * (self._cross @ x0 - self._cross_ref)
+
+    def cost(self, u: np.ndarray, x0: np.ndarray) -> float:
+        """J(u) from the explicit sum over the predicted states (for checks, not the control loop)."""
+        states = (self.f @ x0 + self.g @ np.asarray(u).reshape(-1)).reshape(self.horizon + 1, NUM_STATES)
+        error = states[1:] - self.x_d
+        inputs = np.asarray(u).reshape(self.horizon, NUM_INPUTS)
+        return float(np.sum(error ** 2 * self.q_diag) + np.sum(inputs ** 2 * self.r_diag))
+
+    def solve_unconstrained(self, x0: np.ndarray) -> np.ndarray:
+        """Closed-form minimiser u = -P^-1 c / 2 (N, 2), ignoring every constraint."""
+        u = -0.5 * scipy.linalg.cho_solve(self._p_factor, self.linear_term(np.asarray(x0, dtype=float)))
+        return u.reshape(self.horizon, NUM_INPUTS)
+
+    def fallback(self) -> np.ndarray:
+        """The documented fallback (N, 2): last good solution shifted by one step, else zero."""
+        if self._last_good is None:
+            return np.zeros((self.horizon, NUM_INPUTS))
+        return shifted(self._last_good)
+
+    def solve(self, x0: np.ndarray, b_in: np.ndarray | None = None) -> QPResult:
+        """Solve for state x0 (4,); never raises. ``b_in`` optionally replaces the right-hand side.
+
+        Warm start: OSQP starts from the previous solution (the planner calls this every control tick,
+        much shorter than dt, so the previous, unshifted solution is the closest guess); after a failed
+        solve it restarts from the last good solution. On infeasibility, maximum iterations, time limit
+        or a non-finite result the fallback of :meth:`fallback` is returned with ``fallback_used``.
+        Accepted solutions are clipped onto the box (removes ADMM residuals of order eps_abs).
+        """
+        start = time.perf_counter()
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != NUM_STATES or not np.all(np.isfinite(x0)):
+            return QPResult(self.fallback(), 'invalid input', 0, time.perf_counter() - start, True)
+        if b_in is not None:
+            b_in = np.asarray(b_in, dtype=float).reshape(-1)
+            if b_in.size != self.b_in.size or np.any(np.isnan(b_in)):
+                return QPResult(self.fallback(), 'invalid input', 0, time.perf_counter() - start, True)
+            self._upper[self._box_upper.size:] = b_in
+            self._solver.update(q=self.linear_term(x0), u=self._upper)
+        else:
+            self._solver.update(q=self.linear_term(x0))
+        if self._previous_failed:
+            n_u = NUM_INPUTS * self.horizon
+            if self._last_good is None:
+                self._solver.warm_start(x=np.zeros(n_u), y=np.zeros(self._lower.size))
+            else:
+                self._solver.warm_start(x=self._last_good.reshape(-1), y=self._last_good_dual)
+        result = self._solver.solve(raise_error=False)
+        status = str(result.info.status)
+        solution = np.array(result.x, dtype=float)
+        good = (result.info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
+                and bool(np.all(np.isfinite(solution))))
+        if good:
+            u = np.clip(solution, self._box_lower, self._box_upper).reshape(self.horizon, NUM_INPUTS)
+            self._last_good = u
+            self._last_good_dual = np.array(result.y, dtype=float)
+            self._previous_failed = False
+            return QPResult(u, status, int(result.info.iter), time.perf_counter() - start, False)
+        self._previous_failed = True
+        return QPResult(self.fallback(), status, int(result.info.iter), time.perf_counter() - start, True)

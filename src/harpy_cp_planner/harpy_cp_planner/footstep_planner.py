@@ -1,0 +1,289 @@
+"""Footstep planner core: capture point (eq. 17) + condensed QP (eqs. 19-25) -> next foothold. No ROS.
+
+Every control tick :meth:`FootstepPlanner.plan` takes the whole-body CoM estimate (odom), the stance
+foot, the commanded velocity (odom, m/s) and the combined thrust (N) and returns the swing foot's
+foothold:
+
+1. omega from the thrust (after eq. 18).
+2. Reference: r(t) starts at the first CoM ground position and moves with the commanded velocity
+   (r += cmd_vel * elapsed time); a stamp going backwards restarts it. The QP state is
+   x_0 = [p - r; xi] with xi = K (p' - cmd_vel) / omega (eq. 17 with x'_ref = cmd_vel), so the QP
+   regulates the deviation of the CoM from a reference that moves with the command (x_d = 0: on it).
+3. The QP's first input u_0 is an extra velocity reference: the capture point used for the foot is
+   xi = K (p' - (cmd_vel + u_0)) / omega (eq. 17), placed relative to the CoM ground projection:
+   capture_point = [p_x + xi_x, p_y + xi_y, 0] in odom. ``use_qp=False`` gives u_0 = 0 (plain
+   velocity capture point, the paper's "without QP" case).
+4. Nominal lateral offset: stepping in place with a periodic LIP gait of step period T and feet at
+   +/- w (w = stance half-width, lateral distance of each foot from the centre line) has the CoM cross
+   the centre line at speed w omega tanh(omega T / 2) at every touchdown, whose capture point is
+   w tanh(omega T / 2); the foot must land at w, so the swing foot gets an extra
+   w (1 - tanh(omega T / 2)) towards its own side (in the heading frame, from the base yaw).
+5. Limits (``clipped`` and ``clip_reason`` report them): the swing foot keeps at least
+   ``min_foot_separation`` on its own side of the stance foot (no leg crossing), and lies within
+   ``reach_limit`` horizontally of the swing leg's hip sagittal joint H. H is taken at the CoM ground
+   position plus the yaw-rotated base-frame offset l1 + l2 (the whole-body CoM stays within a few cm
+   of the torso centre). The default reach is the horizontal distance at which the H -> foot
+   distance is 90 % of the stretched leg (l3 + l4a + l4b) with H at z0 and the foot centre one foot
+   radius above the ground.
+
+The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from harpy_msgs_py.model import HarpyModel
+from harpy_msgs_py.names import FOOT_FRAMES, LEGS
+from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
+
+from harpy_cp_planner import vlip
+from harpy_cp_planner.condensed_qp import (DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, NUM_INPUTS, CondensedQP,
+                                           SolverSettings)
+
+REACH_MARGIN = 0.9
+"""Fraction of the stretched leg length (l3 + l4a + l4b) allowed between H and the foot."""
+
+
+def default_reach_limit(model: HarpyModel, z0: float, margin: float = REACH_MARGIN) -> float:
+    """Horizontal reach of a leg from its hip joint H, m, for H at height z0 (see module docstring)."""
+    leg = margin * (model.femur_length + model.tibia_length + model.tarsus_length)
+    drop = z0 - model.foot_radius
+    if leg <= drop:
+        raise ValueError(f'a leg of {leg:.3f} m ({margin:.0%} stretched) cannot reach the ground from '
+                         f'z0 = {z0} m')
+    return math.sqrt(leg * leg - drop * drop)
+
+
+def yaw_of(orientation: np.ndarray) -> float:
+    """Heading (rotation about the world z axis), rad, of a quaternion (x, y, z, w)."""
+    x, y, z, w = orientation
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def heading_matrix(yaw: float) -> np.ndarray:
+    """2 x 2 rotation from the heading frame to odom."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def cmd_vel_to_odom(linear_xy: np.ndarray, orientation: np.ndarray) -> np.ndarray:
+    """Commanded (vx, vy) in the robot's heading frame (as /cmd_vel gives it) -> odom, m/s."""
+    return heading_matrix(yaw_of(orientation)) @ np.asarray(linear_xy, dtype=float)
+
+
+def swing_foot_of(stance_foot: str) -> str:
+    """The other foot frame name (``left_foot`` <-> ``right_foot``)."""
+    if stance_foot not in FOOT_FRAMES:
+        raise ValueError(f'stance foot must be one of {FOOT_FRAMES}, got {stance_foot!r}')
+    return FOOT_FRAMES[1 - FOOT_FRAMES.index(stance_foot)]
+
+
+def side_sign(foot: str) -> float:
+    """+1 for the left foot (+y in base_link), -1 for the right."""
+    return 1.0 if foot == FOOT_FRAMES[0] else -1.0
+
+
+def default_stance(com: BaseState, half_width: float) -> StanceFoot:
+    """Stance assumed before the gait reports one: left foot at the CoM ground position offset by the
+    half width to the left (heading frame), step starting at the estimate's stamp."""
+    offset = heading_matrix(yaw_of(com.orientation)) @ np.array([0.0, half_width])
+    position = np.array([com.position[0] + offset[0], com.position[1] + offset[1], 0.0])
+    return StanceFoot(step_start_ns=com.stamp_ns, foot=FOOT_FRAMES[0], position=position)
+
+
+def _tuple(values, length: int, name: str) -> tuple[float, ...]:
+    items = tuple(float(value) for value in np.asarray(values, dtype=float).reshape(-1))
+    if len(items) != length:
+        raise ValueError(f'{name} needs {length} values, got {len(items)}')
+    if not all(math.isfinite(item) for item in items):
+        raise ValueError(f'{name} must be finite, got {list(items)}')
+    return items
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings. Robot-derived values (mass, z0, half width, step period, reach) come from
+    :meth:`from_model`; the weights and gains default to the paper's.
+
+    dt (QP step) defaults to a tenth of the 0.25 s step period: N = 20 steps then predict 0.5 s (two
+    steps) of the capture-point dynamics, and the open-loop growth e^(omega N dt) ~ 9 keeps P well
+    conditioned; dt = one step period would span 5 s (growth ~ e^22) and the 2 ms control tick would
+    see only 40 ms.
+    """
+
+    mass: float                      # m, kg
+    z0: float                        # pendulum height, m
+    stance_half_width: float         # lateral distance of each foot from the centre line, m
+    step_period: float               # T, s
+    reach_limit: float               # max horizontal H -> foot distance, m
+    q_diag: tuple[float, ...] = DEFAULT_Q
+    r_diag: tuple[float, ...] = DEFAULT_R
+    gain: tuple[float, ...] = DEFAULT_GAIN        # K_x, K_y
+    horizon: int = 20
+    dt: float = 0.025
+    u_max: tuple[float, ...] = (0.5, 0.5)         # |u_k| bound per axis, m/s (paper's value unpublished)
+    x_d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    use_qp: bool = True
+    min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
+    thrust_tolerance_n: float = 0.05              # rebuild QP matrices when thrust moves more than this
+    solver: SolverSettings = field(default_factory=SolverSettings)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, 'q_diag', _tuple(self.q_diag, 4, 'q_diag'))
+        set_(self, 'r_diag', _tuple(self.r_diag, 2, 'r_diag'))
+        set_(self, 'gain', _tuple(self.gain, 2, 'gain'))
+        set_(self, 'u_max', _tuple(self.u_max, 2, 'u_max'))
+        set_(self, 'x_d', _tuple(self.x_d, 4, 'x_d'))
+        if any(value < 0.0 for value in self.q_diag):
+            raise ValueError(f'q_diag must be >= 0, got {list(self.q_diag)}')
+        for name in ('r_diag', 'gain', 'u_max'):
+            if any(value <= 0.0 for value in getattr(self, name)):
+                raise ValueError(f'{name} must be > 0, got {list(getattr(self, name))}')
+        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f'horizon must be an integer >= 1, got {self.horizon}')
+        for name in ('mass', 'z0', 'step_period', 'reach_limit', 'dt'):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be > 0 and finite, got {value}')
+        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n'):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be >= 0 and finite, got {value}')
+
+    @classmethod
+    def from_model(cls, model: HarpyModel, **overrides) -> 'PlannerConfig':
+        """Config with the robot's mass, z0, hip half width, step period and derived reach limit."""
+        z0 = float(overrides.pop('z0', model.nominal_height))
+        values = dict(mass=model.total_mass, z0=z0,
+                      stance_half_width=float(model.hip_frontal_offset[0][1]),
+                      step_period=model.step_period)
+        values.update(overrides)
+        if 'reach_limit' not in values:
+            values['reach_limit'] = default_reach_limit(model, z0)
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """One plan. Positions in odom, m; ``control_effort`` is u_0 (2,) m/s; ``state`` the QP's x_0."""
+
+    footstep: Footstep
+    capture_point: np.ndarray
+    control_effort: np.ndarray
+    omega: float
+    swing_foot: str
+    state: np.ndarray
+    qp_status: str
+    qp_iterations: int
+    qp_solve_time_s: float
+    fallback_used: bool
+    clipped: bool
+    clip_reason: str                 # '' or 'crossing', 'reach', 'crossing+reach'
+
+
+class FootstepPlanner:
+    """Stateful planner (it holds the moving reference and the warm-started QP)."""
+
+    def __init__(self, model: HarpyModel, config: PlannerConfig) -> None:
+        self.model = model
+        self._hip_offsets = {foot: np.asarray(model.hip_frontal_offset[leg][:2]
+                                              + model.hip_sagittal_offset[leg][:2])
+                             for leg, foot in zip(range(len(LEGS)), FOOT_FRAMES)}
+        self._reference: np.ndarray | None = None
+        self._last_stamp_ns = 0
+        self.reconfigure(config)
+
+    @property
+    def reference(self) -> np.ndarray | None:
+        """Current reference position r (2,) in odom, m (None before the first plan)."""
+        return None if self._reference is None else self._reference.copy()
+
+    @property
+    def qp(self) -> CondensedQP:
+        """The condensed QP in use."""
+        return self._qp
+
+    def reconfigure(self, config: PlannerConfig) -> None:
+        """New settings: rebuild the QP (new solver object); the moving reference is kept."""
+        self.config = config
+        self._gain = np.array(config.gain)
+        self._qp_thrust = 0.0
+        self._qp = CondensedQP(vlip.omega(0.0, config.mass, config.z0), config.horizon, config.dt,
+                               config.q_diag, config.r_diag, config.gain, config.x_d,
+                               u_min=-np.array(config.u_max), u_max=np.array(config.u_max),
+                               settings=config.solver)
+
+    def reset(self) -> None:
+        """Forget the reference; the next plan restarts it at the CoM."""
+        self._reference = None
+
+    def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float) -> PlanResult:
+        """Next foothold of the swing foot (see module docstring).
+
+        ``com``: whole-body CoM in odom (orientation = base orientation, stamp = tick time);
+        ``cmd_vel`` (2,) m/s in odom; ``thrust_n`` combined vertical thrust, N. Raises ``ValueError``
+        on non-finite inputs, an unknown stance foot or thrust >= m g; never returns NaN.
+        """
+        config = self.config
+        position = vlip.as_finite('com.position', com.position)
+        velocity = vlip.as_finite('com.linear_velocity', com.linear_velocity)
+        orientation = vlip.as_finite('com.orientation', com.orientation)
+        cmd = vlip.as_finite('cmd_vel', cmd_vel).reshape(-1)
+        stance_xy = vlip.as_finite('stance.position', stance.position)[:2]
+        if cmd.size != NUM_INPUTS:
+            raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
+        swing = swing_foot_of(stance.foot)
+        omega = vlip.omega(thrust_n, config.mass, config.z0)
+        if abs(float(thrust_n) - self._qp_thrust) > config.thrust_tolerance_n:
+            self._qp.set_omega(omega)
+            self._qp_thrust = float(thrust_n)
+
+        com_xy = position[:2]
+        if self._reference is None or com.stamp_ns < self._last_stamp_ns:
+            self._reference = com_xy.copy()
+        else:
+            self._reference += cmd * ((com.stamp_ns - self._last_stamp_ns) * 1e-9)
+        self._last_stamp_ns = com.stamp_ns
+
+        xi_0 = vlip.velocity_capture_point(velocity[:2], cmd, omega, self._gain)      # eq. (17)
+        state = np.concatenate([com_xy - self._reference, xi_0])
+        if config.use_qp:
+            result = self._qp.solve(state)
+            u_0 = result.u[0].copy()
+            status, iterations = result.status, result.iterations
+            solve_time, fallback = result.solve_time_s, result.fallback_used
+        else:
+            u_0 = np.zeros(NUM_INPUTS)
+            status, iterations, solve_time, fallback = 'disabled', 0, 0.0, False
+        xi = vlip.velocity_capture_point(velocity[:2], cmd + u_0, omega, self._gain)  # eq. (17)
+        capture_xy = com_xy + xi
+
+        heading = heading_matrix(yaw_of(orientation))
+        side = side_sign(swing)
+        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * config.step_period))
+        foothold = capture_xy + heading @ np.array([0.0, side * lateral])
+
+        reasons = []
+        local = heading.T @ (foothold - stance_xy)
+        if side * local[1] < config.min_foot_separation:
+            local[1] = side * config.min_foot_separation
+            foothold = stance_xy + heading @ local
+            reasons.append('crossing')
+        hip = com_xy + heading @ self._hip_offsets[swing]
+        offset = foothold - hip
+        distance = float(np.hypot(offset[0], offset[1]))
+        if distance > config.reach_limit:
+            foothold = hip + offset * (config.reach_limit / distance)
+            reasons.append('reach')
+
+        footstep = Footstep(stamp_ns=com.stamp_ns, position=np.array([foothold[0], foothold[1], 0.0]))
+        return PlanResult(footstep=footstep,
+                          capture_point=np.array([capture_xy[0], capture_xy[1], 0.0]),
+                          control_effort=u_0, omega=omega, swing_foot=swing, state=state,
+                          qp_status=status, qp_iterations=iterations, qp_solve_time_s=solve_time,
+                          fallback_used=fallback, clipped=bool(reasons), clip_reason='+'.join(reasons))

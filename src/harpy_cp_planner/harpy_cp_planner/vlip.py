@@ -1,0 +1,178 @@
+"""Virtual-buoyancy VLIP and capture point (paper Section III-A, B). Pure numpy, no ROS.
+
+Equation numbers count every numbered equation of the paper in order of appearance (Section II
+holds (1)-(7)); Section III then reads:
+
+- (8)  sagittal VLIP force balance with leg force lambda and thruster angle theta_T
+- (9)  leg force magnitude |lambda| = (m g - |u_t,c| cos theta_T) |r| / z0
+- (10) general sagittal dynamics  m p''_x = (x / z0)(m g - |u_t,c| cos theta_T) + |u_t,c| sin theta_T
+- (11), (12) sagittal / frontal VLIP with theta_T = 0:  p'' = (g - |u_t,c| / m) p / z0
+- (13) orbital energy, (14) the two eigenvectors p' = +/- omega p
+- (15), (16) capture point sagittal / frontal, (17) velocity-tracking capture point xi
+- (18) xi' = K omega p, then omega = sqrt((g - |u_t,c| / m) / z0) defined right after it
+
+(design.md groups these as "VLIP + capture point (eqs. 10-16)"; the issue text numbers some of
+them one or two lower. The numbers above are the paper's own order.)
+
+``p`` is the CoM position relative to the centre of pressure (the stance foot), m; ``p_dot`` its
+velocity, m/s. Every function checks its inputs and raises ``ValueError`` with a clear message
+instead of returning NaN.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from harpy_msgs_py.model import GRAVITY
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be finite, got {value}')
+    return value
+
+
+def as_finite(name: str, value) -> np.ndarray:
+    """``value`` as a float array; ``ValueError`` naming ``name`` if any entry is NaN or inf."""
+    array = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'{name} must be finite, got {array.tolist()}')
+    return array
+
+
+def _check_mass_height(mass: float, z0: float) -> tuple[float, float]:
+    mass = _finite('mass', mass)
+    z0 = _finite('z0', z0)
+    if mass <= 0.0:
+        raise ValueError(f'mass must be > 0 kg, got {mass}')
+    if z0 <= 0.0:
+        raise ValueError(f'z0 (pendulum height) must be > 0 m, got {z0}')
+    return mass, z0
+
+
+def _check_omega(omega_value: float) -> float:
+    omega_value = _finite('omega', omega_value)
+    if omega_value <= 0.0:
+        raise ValueError(f'omega must be > 0 rad/s, got {omega_value}')
+    return omega_value
+
+
+def buoyancy_stiffness(thrust: float, mass: float, g: float = GRAVITY) -> float:
+    """The negative stiffness rate g - |u_t,c| / m of eqs. (11)-(12), m/s^2.
+
+    Raises ``ValueError`` when the thrust carries the whole weight (|u_t,c| >= m g): the pendulum
+    then has no real natural frequency.
+    """
+    thrust = _finite('thrust', thrust)
+    mass = _finite('mass', mass)
+    g = _finite('g', g)
+    if mass <= 0.0:
+        raise ValueError(f'mass must be > 0 kg, got {mass}')
+    if g <= 0.0:
+        raise ValueError(f'g must be > 0 m/s^2, got {g}')
+    weight = mass * g
+    if abs(thrust) >= weight:
+        raise ValueError(f'combined thrust |u_t,c| = {abs(thrust):.4g} N must stay below the weight '
+                         f'm g = {weight:.4g} N: at or above it the VLIP has no real omega')
+    return g - abs(thrust) / mass
+
+
+def omega(thrust: float, mass: float, z0: float, g: float = GRAVITY) -> float:
+    """Natural frequency omega = sqrt((g - |u_t,c| / m) / z0) of the VLIP (after eq. 18), rad/s.
+
+    ``thrust`` is the combined vertical thrust |u_t,c|, N; ``mass`` kg; ``z0`` pendulum height, m.
+    """
+    mass, z0 = _check_mass_height(mass, z0)
+    return math.sqrt(buoyancy_stiffness(thrust, mass, g) / z0)
+
+
+def leg_force(thrust: float, theta_t: float, mass: float, r: float, z0: float,
+              g: float = GRAVITY) -> float:
+    """|lambda| of eq. (9), N: the leg force that keeps the CoM at height z0.
+
+    ``theta_t`` is the thruster angle from the vertical, rad; ``r`` the leg length |r|, m. The leg can
+    only push, so |u_t,c| cos theta_T >= m g is an input error.
+    """
+    mass, z0 = _check_mass_height(mass, z0)
+    thrust, theta_t, r = _finite('thrust', thrust), _finite('theta_T', theta_t), _finite('r', r)
+    vertical = abs(thrust) * math.cos(theta_t)
+    if vertical >= mass * g:
+        raise ValueError(f'vertical thrust {vertical:.4g} N must stay below the weight {mass * g:.4g} N '
+                         f'(the leg cannot pull)')
+    return (mass * g - vertical) * r / z0
+
+
+def sagittal_acceleration_general(p_x: float, thrust: float, theta_t: float, mass: float, z0: float,
+                                  g: float = GRAVITY) -> float:
+    """p''_{B,x} of eq. (10), m/s^2, for a thruster tilted by ``theta_t`` (rad) from the vertical."""
+    mass, z0 = _check_mass_height(mass, z0)
+    p_x, thrust, theta_t = _finite('p_x', p_x), _finite('thrust', thrust), _finite('theta_T', theta_t)
+    vertical = abs(thrust) * math.cos(theta_t)
+    if vertical >= mass * g:
+        raise ValueError(f'vertical thrust {vertical:.4g} N must stay below the weight {mass * g:.4g} N '
+                         f'(the leg cannot pull)')
+    return (p_x / z0 * (mass * g - vertical) + abs(thrust) * math.sin(theta_t)) / mass  # eq. (10)
+
+
+def sagittal_acceleration(p_x: float, thrust: float, mass: float, z0: float, g: float = GRAVITY) -> float:
+    """p''_{B,x} of eq. (11) (theta_T = 0), m/s^2."""
+    mass, z0 = _check_mass_height(mass, z0)
+    return buoyancy_stiffness(thrust, mass, g) * _finite('p_x', p_x) / z0   # eq. (11)
+
+
+def frontal_acceleration(p_y: float, thrust: float, mass: float, z0: float, g: float = GRAVITY) -> float:
+    """p''_{B,y} of eq. (12) (theta_T = 0), m/s^2."""
+    mass, z0 = _check_mass_height(mass, z0)
+    return buoyancy_stiffness(thrust, mass, g) * _finite('p_y', p_y) / z0   # eq. (12)
+
+
+def orbital_energy(p, p_dot, omega_value: float):
+    """Orbital energy E = p'^2 / 2 - omega^2 p^2 / 2 of eq. (13), m^2/s^2 (per unit mass).
+
+    omega^2 = (g - |u_t,c| / m) / z0. Works element-wise on arrays.
+    """
+    omega_value = _check_omega(omega_value)
+    p, p_dot = as_finite('p', p), as_finite('p_dot', p_dot)
+    return 0.5 * p_dot ** 2 - 0.5 * omega_value ** 2 * p ** 2                 # eq. (13)
+
+
+def eigenvectors(omega_value: float) -> tuple[np.ndarray, np.ndarray]:
+    """The (stable, unstable) eigenvectors of eq. (14) as unit vectors in the (p, p') plane.
+
+    Stable: p' = -omega p (the CoM approaches the foot); unstable: p' = +omega p.
+    """
+    omega_value = _check_omega(omega_value)
+    norm = math.hypot(1.0, omega_value)
+    return (np.array([1.0, -omega_value]) / norm,                                # eq. (14), stable
+            np.array([1.0, omega_value]) / norm)                                 # eq. (14), unstable
+
+
+def capture_point(p_dot, omega_value: float):
+    """Capture point of eqs. (15)-(16): the foot offset ahead of the CoM, p' / omega, m.
+
+    A foot placed at CoM + p'/omega puts the CoM (relative to the foot: -p'/omega, moving at p') on
+    the stable eigenvector (14), so it comes to rest over the foot (E = 0). Element-wise.
+    """
+    omega_value = _check_omega(omega_value)
+    return as_finite('p_dot', p_dot) / omega_value                           # eqs. (15)-(16)
+
+
+def velocity_capture_point(p_dot, x_ref_dot, omega_value: float, gain):
+    """Velocity-tracking capture point xi = K (p' - x'_ref) / omega of eq. (17), m.
+
+    ``p_dot`` and ``x_ref_dot`` m/s, ``gain`` K (K_x, K_y) > 0; element-wise over the axes.
+    """
+    omega_value = _check_omega(omega_value)
+    gain = as_finite('K', gain)
+    if np.any(gain <= 0.0):
+        raise ValueError(f'capture point gains K must be > 0, got {gain.tolist()}')
+    return gain * (as_finite('p_dot', p_dot) - as_finite('x_ref_dot', x_ref_dot)) / omega_value  # eq. (17)
+
+
+def capture_point_rate(p, omega_value: float, gain):
+    """xi' = K omega p of eq. (18), m/s (constant x'_ref; p relative to the foot)."""
+    omega_value = _check_omega(omega_value)
+    return as_finite('K', gain) * omega_value * as_finite('p', p)         # eq. (18)

@@ -1,0 +1,204 @@
+"""Condensed QP (eqs. 19-25): discretisation, prediction, cost, OSQP against closed forms and KKT."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import minimize
+
+from harpy_cp_planner import vlip
+from harpy_cp_planner.condensed_qp import (CondensedQP, SolverSettings, continuous_state_space,
+                                           discretize_zoh, prediction_matrices, shifted)
+
+MASS, Z0 = 4.5, 0.5
+OMEGA = vlip.omega(0.0, MASS, Z0)
+GAIN = (0.7, 1.4)
+
+
+def test_state_space_eigenvalues_are_plus_minus_omega():
+    a, b = continuous_state_space(OMEGA, GAIN)
+    values = np.sort(np.linalg.eigvals(a).real)
+    np.testing.assert_allclose(values, [-OMEGA, -OMEGA, OMEGA, OMEGA], rtol=1e-12)
+    assert b.shape == (4, 2)
+
+
+def test_zoh_matches_closed_form_and_ode():
+    dt = 0.03
+    a, b = continuous_state_space(OMEGA, GAIN)
+    a_d, b_d = discretize_zoh(a, b, dt)
+    ch, sh = math.cosh(OMEGA * dt), math.sinh(OMEGA * dt)
+    for axis, k in enumerate(GAIN):
+        p, xi = axis, axis + 2
+        # e^(A dt) of [[0, w/K], [K w, 0]] and int_0^dt e^(A s) ds [1, 0]' by hand
+        np.testing.assert_allclose(a_d[np.ix_([p, xi], [p, xi])],
+                                   [[ch, sh / k], [k * sh, ch]], rtol=1e-12)
+        np.testing.assert_allclose(b_d[[p, xi], axis], [sh / OMEGA, k * (ch - 1.0) / OMEGA], rtol=1e-12)
+    # independent check: integrate x' = A x + B u with u held constant over dt
+    x0, u = np.array([0.02, -0.01, 0.005, 0.03]), np.array([0.2, -0.1])
+    ode = solve_ivp(lambda _t, x: a @ x + b @ u, (0.0, dt), x0, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ode.y[:, -1], a_d @ x0 + b_d @ u, atol=1e-12)
+
+
+def test_prediction_equals_step_by_step_rollout():
+    horizon = 12
+    a, b = continuous_state_space(OMEGA, GAIN)
+    a_d, b_d = discretize_zoh(a, b, 0.025)
+    f, g = prediction_matrices(a_d, b_d, horizon)
+    rng = np.random.default_rng(3)
+    x0, u = rng.normal(size=4), rng.normal(size=(horizon, 2))
+    states = [x0]
+    for k in range(horizon):
+        states.append(a_d @ states[-1] + b_d @ u[k])      # eq. (20)
+    np.testing.assert_allclose(f @ x0 + g @ u.reshape(-1), np.concatenate(states), rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(g[:4], 0.0)
+
+
+def test_quadratic_form_equals_the_cost_sum():
+    x_d = np.array([0.01, -0.02, 0.0, 0.005])
+    qp = CondensedQP(OMEGA, horizon=15, x_d=x_d)
+    rng = np.random.default_rng(7)
+    x0 = rng.normal(scale=0.05, size=4)
+    c = qp.linear_term(x0)
+    for _ in range(5):
+        u = rng.normal(scale=0.2, size=(15, 2))
+        flat = u.reshape(-1)
+        # J(u) - J(0) = u' P u + c' u exactly (the constant term cancels)
+        assert qp.cost(u, x0) - qp.cost(np.zeros_like(u), x0) == pytest.approx(
+            flat @ qp.p @ flat + c @ flat, rel=1e-10, abs=1e-12)
+
+
+def test_osqp_equals_closed_form_with_inactive_bounds():
+    qp = CondensedQP(OMEGA, u_min=(-50.0, -50.0), u_max=(50.0, 50.0))
+    for x0 in ([0.05, -0.02, 0.01, 0.0], [-0.1, 0.08, -0.03, 0.02]):
+        result = qp.solve(np.array(x0))
+        assert result.status == 'solved' and not result.fallback_used
+        np.testing.assert_allclose(result.u, qp.solve_unconstrained(np.array(x0)), atol=1e-6)
+        # the closed form is the stationary point of u'Pu + c'u
+        u = qp.solve_unconstrained(np.array(x0)).reshape(-1)
+        np.testing.assert_allclose(2.0 * qp.p @ u + qp.linear_term(np.array(x0)), 0.0, atol=1e-10)
+
+
+def test_active_bounds_satisfy_bounds_and_kkt():
+    bound = 0.3
+    qp = CondensedQP(OMEGA, u_min=(-bound, -bound), u_max=(bound, bound))
+    x0 = np.array([0.3, -0.25, 0.1, -0.05])
+    assert np.max(np.abs(qp.solve_unconstrained(x0))) > bound      # the bounds really bind
+    result = qp.solve(x0)
+    assert result.status == 'solved'
+    u = result.u.reshape(-1)
+    assert np.all(np.abs(u) <= bound + 1e-12)
+    gradient = 2.0 * qp.p @ u + qp.linear_term(x0)
+    at_upper, at_lower = u > bound - 1e-6, u < -bound + 1e-6
+    interior = ~(at_upper | at_lower)
+    scale = np.max(np.abs(gradient))
+    assert at_upper.any() and at_lower.any()
+    # KKT for box constraints: zero gradient inside, pushing outwards on an active bound
+    assert np.all(np.abs(gradient[interior]) < 1e-4 * scale)
+    assert np.all(gradient[at_upper] < 1e-4 * scale)
+    assert np.all(gradient[at_lower] > -1e-4 * scale)
+    # an independent bounded solver finds no lower cost
+    reference = minimize(lambda v: v @ qp.p @ v + qp.linear_term(x0) @ v, np.zeros(u.size),
+                         jac=lambda v: 2.0 * qp.p @ v + qp.linear_term(x0), method='L-BFGS-B',
+                         bounds=[(-bound, bound)] * u.size, options={'ftol': 1e-15, 'gtol': 1e-12})
+    ours = u @ qp.p @ u + qp.linear_term(x0) @ u
+    assert ours <= reference.fun + 1e-7 * abs(reference.fun)
+
+
+def test_general_inequality_is_respected():
+    horizon = 10
+    a_in = np.zeros((1, 2 * horizon))
+    a_in[0, 0::2] = 1.0                         # sum of the x inputs over the horizon
+    qp = CondensedQP(OMEGA, horizon=horizon, a_in=a_in, b_in=np.array([-0.4]))
+    x0 = np.array([-0.05, 0.0, 0.0, 0.0])       # unconstrained answer: positive x inputs
+    assert a_in[0] @ qp.solve_unconstrained(x0).reshape(-1) > -0.4
+    result = qp.solve(x0)
+    assert result.status == 'solved'
+    assert float(a_in[0] @ result.u.reshape(-1)) <= -0.4 + 1e-6
+    reference = minimize(lambda v: v @ qp.p @ v + qp.linear_term(x0) @ v, np.zeros(2 * horizon),
+                         method='SLSQP', bounds=[(-0.5, 0.5)] * (2 * horizon),
+                         constraints=[{'type': 'ineq', 'fun': lambda v: -0.4 - a_in[0] @ v}],
+                         options={'ftol': 1e-14, 'maxiter': 500})
+    np.testing.assert_allclose(result.u.reshape(-1), reference.x, atol=1e-4)
+
+
+def test_warm_started_solves_agree_with_cold_solves():
+    warm = CondensedQP(OMEGA, u_min=(-0.2, -0.2), u_max=(0.2, 0.2))
+    rng = np.random.default_rng(11)
+    x0 = np.array([0.1, -0.1, 0.02, 0.0])
+    for _ in range(20):
+        x0 = x0 + rng.normal(scale=0.01, size=4)
+        cold = CondensedQP(OMEGA, u_min=(-0.2, -0.2), u_max=(0.2, 0.2)).solve(x0)
+        np.testing.assert_allclose(warm.solve(x0).u, cold.u, atol=1e-6)
+
+
+def test_new_omega_updates_matrices_and_solution():
+    qp = CondensedQP(OMEGA, u_min=(-50.0, -50.0), u_max=(50.0, 50.0))
+    x0 = np.array([0.05, 0.03, -0.01, 0.02])
+    before = qp.solve(x0).u
+    omega_thrust = vlip.omega(22.0, MASS, Z0)
+    old_p = qp.p.copy()
+    qp.set_omega(omega_thrust)
+    assert not np.allclose(qp.p, old_p)
+    fresh = CondensedQP(omega_thrust, u_min=(-50.0, -50.0), u_max=(50.0, 50.0))
+    np.testing.assert_allclose(qp.p, fresh.p, rtol=1e-12)
+    after = qp.solve(x0)
+    np.testing.assert_allclose(after.u, qp.solve_unconstrained(x0), atol=1e-6)
+    np.testing.assert_allclose(after.u, fresh.solve(x0).u, atol=1e-6)
+    assert not np.allclose(after.u, before, atol=1e-4)
+
+
+def test_failures_fall_back_and_never_raise():
+    horizon = 8
+    a_in = np.zeros((1, 2 * horizon))
+    a_in[0, 0] = 1.0
+    qp = CondensedQP(OMEGA, horizon=horizon, a_in=a_in, b_in=np.array([10.0]))
+    infeasible = np.array([-1.0])               # u_0x <= -1 against the box u_0x >= -0.5
+    first = qp.solve(np.array([0.01, 0.0, 0.0, 0.0]), b_in=infeasible)
+    assert first.fallback_used and 'infeasible' in first.status
+    np.testing.assert_array_equal(first.u, 0.0)          # no good solution yet: zero
+    good = qp.solve(np.array([0.02, -0.01, 0.0, 0.0]), b_in=np.array([10.0]))
+    assert not good.fallback_used
+    failed = qp.solve(np.array([0.02, -0.01, 0.0, 0.0]), b_in=infeasible)
+    assert failed.fallback_used
+    np.testing.assert_array_equal(failed.u, shifted(good.u))
+    np.testing.assert_array_equal(failed.u[-1], good.u[-1])
+    for bad in (np.array([np.nan, 0.0, 0.0, 0.0]), np.array([0.0, np.inf, 0.0, 0.0]), np.zeros(3)):
+        result = qp.solve(bad)
+        assert result.fallback_used and result.status == 'invalid input'
+        assert np.all(np.isfinite(result.u))
+    recovered = qp.solve(np.array([0.02, -0.01, 0.0, 0.0]), b_in=np.array([10.0]))
+    np.testing.assert_allclose(recovered.u, good.u, atol=1e-6)
+
+
+def test_iteration_limit_falls_back():
+    qp = CondensedQP(OMEGA, settings=SolverSettings(max_iter=1))
+    result = qp.solve(np.array([0.3, -0.2, 0.1, 0.0]))
+    assert result.status == 'maximum iterations reached'
+    assert result.fallback_used and result.iterations == 1
+    np.testing.assert_array_equal(result.u, 0.0)
+
+
+def test_solver_prints_nothing(capfd):
+    qp = CondensedQP(OMEGA)
+    for index in range(5):
+        qp.solve(np.array([0.01 * index, 0.0, 0.0, 0.0]))
+    qp.set_omega(vlip.omega(10.0, MASS, Z0))
+    qp.solve(np.array([0.02, 0.0, 0.0, 0.0]))
+    captured = capfd.readouterr()
+    assert captured.out == '' and captured.err == ''
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'horizon': 0}, 'horizon'),
+    ({'dt': 0.0}, 'dt'),
+    ({'q_diag': (1.0, 1.0, 1.0)}, 'q_diag'),
+    ({'q_diag': (-1.0, 1.0, 1.0, 1.0)}, 'q_diag'),
+    ({'r_diag': (0.0, 1.0)}, 'r_diag'),
+    ({'u_min': (1.0, 0.0), 'u_max': (0.0, 0.0)}, 'u_min'),
+])
+def test_bad_construction_is_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        CondensedQP(OMEGA, **kwargs)

@@ -1,0 +1,218 @@
+"""Footstep planner core: placements derived from the linear pendulum's closed-form solution."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harpy_cp_planner import vlip
+from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
+                                               default_reach_limit, default_stance)
+from harpy_msgs_py.model import GRAVITY
+from harpy_msgs_py.samples import BaseState, StanceFoot
+
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def com_state(stamp_ns, position, velocity, orientation=IDENTITY) -> BaseState:
+    return BaseState(stamp_ns, np.array(position, dtype=float), np.array(orientation, dtype=float),
+                     np.array(velocity, dtype=float), np.zeros(3))
+
+
+def yaw_quaternion(yaw: float) -> np.ndarray:
+    return np.array([0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)])
+
+
+def lip_step(x: float, v: float, foot: float, omega: float, duration: float) -> tuple[float, float]:
+    """Exact LIP flow p'' = omega^2 (x - foot) over ``duration``."""
+    p = x - foot
+    ch, sh = math.cosh(omega * duration), math.sinh(omega * duration)
+    return foot + p * ch + v / omega * sh, p * omega * sh + v * ch
+
+
+def test_default_reach_from_leg_lengths(model):
+    leg = 0.9 * (model.femur_length + model.tibia_length + model.tarsus_length)
+    drop = model.nominal_height - model.foot_radius
+    assert default_reach_limit(model, model.nominal_height) == pytest.approx(math.sqrt(leg ** 2 - drop ** 2))
+    with pytest.raises(ValueError, match='cannot reach'):
+        default_reach_limit(model, 1.0)
+
+
+def test_plain_capture_point_placement(model):
+    config = PlannerConfig.from_model(model, use_qp=False, stance_half_width=0.0, min_foot_separation=0.0)
+    planner = FootstepPlanner(model, config)
+    thrust = 15.0
+    omega = math.sqrt((GRAVITY - thrust / model.total_mass) / model.nominal_height)
+    com = com_state(5_000_000, [0.2, -0.1, 0.5], [0.15, -0.08, 0.0])
+    result = planner.plan(com, StanceFoot(0, 'right_foot', np.array([0.2, -0.2, 0.0])), np.zeros(2), thrust)
+    assert result.omega == pytest.approx(omega, rel=1e-12)
+    expected = np.array([0.2 + 0.15 / omega, -0.1 - 0.08 / omega, 0.0])
+    np.testing.assert_allclose(result.capture_point, expected, atol=1e-12)
+    np.testing.assert_allclose(result.footstep.position, expected, atol=1e-12)
+    assert result.footstep.stamp_ns == 5_000_000
+    assert result.swing_foot == 'left_foot'
+    np.testing.assert_array_equal(result.control_effort, 0.0)
+    assert result.qp_status == 'disabled' and not result.clipped
+
+
+def test_stepping_in_place_is_periodic(model):
+    """Periodic LIP gait with feet at +/- w: touchdown at the centre line with |y'| = w omega tanh(omega T/2).
+
+    Started on that orbit, the planner's footholds (taken at each touchdown) must keep it: feet at
+    exactly +/- w and the same touchdown speed every step.
+    """
+    config = PlannerConfig.from_model(model, use_qp=False)
+    planner = FootstepPlanner(model, config)
+    w, period = config.stance_half_width, config.step_period
+    omega = vlip.omega(0.0, config.mass, config.z0)
+    y, v = 0.0, w * omega * math.tanh(0.5 * omega * period)     # right stance ends, moving left
+    stance = StanceFoot(0, 'right_foot', np.array([0.0, -w, 0.0]))
+    for step in range(8):
+        stamp = (step + 1) * 250_000_000
+        result = planner.plan(com_state(stamp, [0.0, y, config.z0], [0.0, v, 0.0]), stance, np.zeros(2), 0.0)
+        foot = result.footstep.position
+        side = 1.0 if result.swing_foot == 'left_foot' else -1.0
+        assert foot[1] == pytest.approx(side * w, abs=1e-12)
+        assert foot[0] == pytest.approx(0.0, abs=1e-12)
+        y, v = lip_step(y, v, foot[1], omega, period)
+        assert abs(v) == pytest.approx(w * omega * math.tanh(0.5 * omega * period), rel=1e-9)
+        assert y == pytest.approx(0.0, abs=1e-9)
+        stance = StanceFoot(stamp, result.swing_foot, foot)
+
+
+def _sagittal_run(model, use_qp: bool, steps: int = 24) -> list[float]:
+    """CoM displaced 5 cm ahead of its reference at rest; one planned foothold per touchdown."""
+    config = PlannerConfig.from_model(model, use_qp=use_qp, stance_half_width=0.0, min_foot_separation=0.0)
+    planner = FootstepPlanner(model, config)
+    omega = vlip.omega(0.0, config.mass, config.z0)
+    planner.plan(com_state(0, [0.0, 0.0, config.z0], [0.0, 0.0, 0.0]),
+                 StanceFoot(0, 'left_foot', np.zeros(3)), np.zeros(2), 0.0)    # reference at x = 0
+    x, v, history = 0.05, 0.0, []
+    for step in range(1, steps + 1):
+        stamp = step * 250_000_000
+        foot_name = 'left_foot' if step % 2 else 'right_foot'
+        result = planner.plan(com_state(stamp, [x, 0.0, config.z0], [v, 0.0, 0.0]),
+                              StanceFoot(stamp, foot_name, np.zeros(3)), np.zeros(2), 0.0)
+        x, v = lip_step(x, v, result.footstep.position[0], omega, config.step_period)
+        history.append(x)
+    return history
+
+
+def test_qp_returns_body_to_reference_and_plain_capture_point_drifts(model):
+    with_qp, without_qp = _sagittal_run(model, True), _sagittal_run(model, False)
+    # Without the QP the capture point only stops the CoM: the 5 cm offset stays.
+    np.testing.assert_allclose(without_qp, 0.05, atol=1e-12)
+    # With it the body goes back to its reference.
+    assert abs(with_qp[-1]) < 1e-3 and max(abs(x) for x in with_qp) <= 0.05 + 1e-9
+
+
+def test_qp_effort_steers_back_and_uses_eq_17(model):
+    config = PlannerConfig.from_model(model, stance_half_width=0.0, min_foot_separation=0.0)
+    planner = FootstepPlanner(model, config)
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    planner.plan(com_state(0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
+    result = planner.plan(com_state(2_000_000, [0.04, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
+    u_0 = result.control_effort
+    assert u_0[0] < 0.0                       # body ahead of its reference: move back
+    assert abs(u_0[0]) <= config.u_max[0] + 1e-12
+    np.testing.assert_allclose(result.state, [0.04, 0.0, 0.0, 0.0], atol=1e-15)
+    # foot at CoM + K (p' - (cmd + u_0)) / omega: ahead of the CoM, so the CoM is pushed backwards
+    np.testing.assert_allclose(result.footstep.position[:2],
+                               np.array([0.04, 0.0]) - u_0 / result.omega, atol=1e-12)
+
+
+def test_reference_moves_with_commanded_velocity(model):
+    config = PlannerConfig.from_model(model)
+    planner = FootstepPlanner(model, config)
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    cmd = np.array([0.2, -0.1])
+    planner.plan(com_state(0, [1.0, 2.0, 0.5], [0.0, 0.0, 0.0]), stance, cmd, 0.0)
+    for tick in range(1, 501):
+        planner.plan(com_state(tick * 2_000_000, [1.0, 2.0, 0.5], [0.0, 0.0, 0.0]), stance, cmd, 0.0)
+    np.testing.assert_allclose(planner.reference, [1.0 + 0.2, 2.0 - 0.1], atol=1e-12)
+    # a stamp going backwards (reset of sim time) restarts the reference at the CoM
+    planner.plan(com_state(0, [3.0, 3.0, 0.5], [0.0, 0.0, 0.0]), stance, cmd, 0.0)
+    np.testing.assert_allclose(planner.reference, [3.0, 3.0])
+
+
+def test_reach_clip(model):
+    config = PlannerConfig.from_model(model, use_qp=False)
+    planner = FootstepPlanner(model, config)
+    com = com_state(0, [0.0, 0.0, 0.5], [2.0, 0.0, 0.0])
+    result = planner.plan(com, StanceFoot(0, 'right_foot', np.array([0.0, -0.1, 0.0])), np.zeros(2), 0.0)
+    hip = model.hip_frontal_offset[0][:2] + model.hip_sagittal_offset[0][:2]    # left leg's H
+    assert result.clipped and result.clip_reason == 'reach'
+    assert np.linalg.norm(result.footstep.position[:2] - hip) == pytest.approx(config.reach_limit, rel=1e-12)
+    # the capture point itself is reported unclipped
+    assert result.capture_point[0] == pytest.approx(2.0 / result.omega)
+
+
+def test_crossing_clip(model):
+    config = PlannerConfig.from_model(model, use_qp=False)
+    planner = FootstepPlanner(model, config)
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    result = planner.plan(com_state(0, [0.0, 0.05, 0.5], [0.0, 0.6, 0.0]), stance, np.zeros(2), 0.0)
+    assert result.swing_foot == 'right_foot'
+    assert result.clipped and 'crossing' in result.clip_reason
+    assert result.footstep.position[1] == pytest.approx(0.1 - config.min_foot_separation)
+
+
+def test_lateral_offset_follows_heading(model):
+    config = PlannerConfig.from_model(model, use_qp=False)
+    planner = FootstepPlanner(model, config)
+    yaw = 0.5 * math.pi
+    com = com_state(0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0], yaw_quaternion(yaw))
+    stance = default_stance(com, config.stance_half_width)
+    np.testing.assert_allclose(stance.position, [-config.stance_half_width, 0.0, 0.0], atol=1e-12)
+    result = planner.plan(com, stance, np.zeros(2), 0.0)
+    lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * result.omega * config.step_period))
+    np.testing.assert_allclose(result.footstep.position, [lateral, 0.0, 0.0], atol=1e-12)  # right foot
+    np.testing.assert_allclose(cmd_vel_to_odom(np.array([0.3, 0.0]), yaw_quaternion(yaw)), [0.0, 0.3],
+                               atol=1e-12)
+
+
+def test_thrust_change_rebuilds_qp_only_when_needed(model):
+    config = PlannerConfig.from_model(model)
+    planner = FootstepPlanner(model, config)
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    com = com_state(0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    planner.plan(com, stance, np.zeros(2), 0.0)
+    omega_0 = planner.qp.omega
+    result = planner.plan(com, stance, np.zeros(2), 0.01)                   # within tolerance
+    assert planner.qp.omega == omega_0 and result.omega != omega_0
+    thrust = 0.5 * model.total_mass * GRAVITY
+    result = planner.plan(com, stance, np.zeros(2), thrust)
+    expected = math.sqrt(0.5 * GRAVITY / config.z0)
+    assert result.omega == pytest.approx(expected, rel=1e-12)
+    assert planner.qp.omega == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(result.control_effort, planner.qp.solve_unconstrained(result.state)[0],
+                               atol=1e-6)
+
+
+def test_bad_inputs_raise_clear_errors(model):
+    planner = FootstepPlanner(model, PlannerConfig.from_model(model))
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    good = com_state(0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match='below the weight'):
+        planner.plan(good, stance, np.zeros(2), model.total_mass * GRAVITY)
+    with pytest.raises(ValueError, match='finite'):
+        planner.plan(com_state(0, [np.nan, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
+    with pytest.raises(ValueError, match='cmd_vel'):
+        planner.plan(good, stance, np.array([0.0, np.inf]), 0.0)
+    with pytest.raises(ValueError, match='stance foot'):
+        planner.plan(good, StanceFoot(0, 'middle_foot', np.zeros(3)), np.zeros(2), 0.0)
+
+
+@pytest.mark.parametrize('overrides, message', [
+    ({'r_diag': (0.0, 55.0)}, 'r_diag'),
+    ({'q_diag': (100.0, 100.0, 0.1)}, 'q_diag'),
+    ({'horizon': 0}, 'horizon'),
+    ({'u_max': (0.5, -0.1)}, 'u_max'),
+    ({'z0': -0.5, 'reach_limit': 0.2}, 'z0'),
+    ({'gain': (1.0, float('nan'))}, 'gain'),
+])
+def test_config_validation(model, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        PlannerConfig.from_model(model, **overrides)
