@@ -8,6 +8,7 @@ refused with the reason and the node keeps its old value.
 
 from __future__ import annotations
 
+import array
 import math
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -52,7 +53,8 @@ class ParamSpec:
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is not acceptable, or None."""
-        values = list(value) if isinstance(value, (list, tuple)) else [value]
+        # Array values set through the parameter service arrive as array.array, not list.
+        values = list(value) if isinstance(value, (list, tuple, array.array)) else [value]
         if self.length is not None and len(values) != self.length:
             return f'{self.name} needs {self.length} values, got {len(values)}'
         for item in values:
