@@ -1,0 +1,222 @@
+"""The MCAP recorder node ``harpy_recorder``: raw subscriptions -> :class:`BagWriter`.
+
+Every topic is subscribed with ``raw=True`` (no deserialisation: the CDR bytes go to the bag as they
+arrive) using the publishers' QoS from :mod:`harpy_msgs_py.contract` with a deep reliable history, so
+lockstep runs drop nothing. A topic that is not in the contract is subscribed once it appears in the
+graph, with its discovered type and a QoS adapted to its publishers' offers (as rosbag2 does).
+
+Log and publish times are the node clock's now (sim time from /clock with ``use_sim_time``, else
+wall time). The bag is finished on :meth:`RecorderNode.finalize` or node destruction; until then
+every ``flush_period_s`` (wall time) the chunk in progress is written out, so a killed recorder
+loses at most that much.
+"""
+
+from __future__ import annotations
+
+import importlib
+from datetime import datetime, timezone
+from typing import Any, Sequence
+
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+
+from harpy_bringup.bag_writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DURATION_INFINITE, BagError,
+                                      BagWriter, qos_profile_dict)
+from harpy_msgs_py.contract import ALL_TOPICS, TOPICS_BY_NAME
+from harpy_msgs_py.names import RECORDER_NODE
+from harpy_msgs_py.node_main import run_node
+from harpy_msgs_py.params import ParamSpec, ParameterConfigError, declare_parameters
+
+
+def _topic_list_problem(value: Any) -> str | None:
+    names = list(value)
+    if not names:
+        return 'topics must name at least one topic'
+    bad = [name for name in names if not isinstance(name, str) or not name.startswith('/')]
+    if bad:
+        return f'topics must be absolute topic names, got {bad}'
+    return None
+
+
+PARAMS = (
+    ParamSpec('output', '', 'Bag directory to create (must not exist or be empty); '
+              "'' = harpy_bag_<UTC date-time> in the working directory", read_only=True),
+    ParamSpec('topics', [topic.name for topic in ALL_TOPICS],
+              'Topics to record (default: every topic of the contract)', check=_topic_list_problem,
+              read_only=True),
+    ParamSpec('compression', 'zstd', 'MCAP chunk compression', choices=tuple(COMPRESSIONS),
+              read_only=True),
+    ParamSpec('chunk_size', DEFAULT_CHUNK_SIZE, 'Uncompressed chunk size, bytes',
+              minimum=1024, maximum=64 * 1024 * 1024, read_only=True),
+    ParamSpec('flush_period_s', 1.0, 'Wall-clock period of writing out the chunk in progress, s '
+              '(bounds what a crash loses); 0 = only when a chunk is full',
+              minimum=0.0, maximum=3600.0, read_only=True),
+    ParamSpec('queue_depth', 1000, 'History depth of every recording subscription, messages',
+              minimum=1, maximum=100000, read_only=True),
+)
+
+_DISCOVERY_PERIOD_S = 0.2
+
+
+def _duration_dict(duration: Duration) -> dict[str, int]:
+    """rclpy Duration -> rosbag2 {sec, nsec}; zero (unset) and infinite map to infinite."""
+    nanoseconds = duration.nanoseconds
+    if nanoseconds <= 0 or nanoseconds >= 2 ** 63 - 1:
+        return dict(DURATION_INFINITE)
+    return {'sec': nanoseconds // 1_000_000_000, 'nsec': nanoseconds % 1_000_000_000}
+
+
+def _policy_name(policy: Any) -> str:
+    return policy.name.lower()
+
+
+def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
+    """An rclpy QoS profile in rosbag2's (version 9) metadata form."""
+    return qos_profile_dict(
+        history=_policy_name(qos.history), depth=qos.depth,
+        reliability=_policy_name(qos.reliability), durability=_policy_name(qos.durability),
+        deadline=_duration_dict(qos.deadline), lifespan=_duration_dict(qos.lifespan),
+        liveliness=_policy_name(qos.liveliness),
+        liveliness_lease_duration=_duration_dict(qos.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
+
+
+def type_name_of(msg_type: type) -> str:
+    """``pkg/msg/Type`` of a generated message class."""
+    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
+def message_class(type_name: str) -> type:
+    """The generated message class of ``pkg/msg/Type``."""
+    package, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+class RecorderNode(Node):
+    """Records topics into a rosbag2 MCAP bag. ``node_kwargs`` go to :class:`rclpy.node.Node`
+    (e.g. ``context``, ``parameter_overrides``)."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(RECORDER_NODE, **node_kwargs)
+        self._params = declare_parameters(self, PARAMS)
+        output = self._params['output'] or datetime.now(timezone.utc).strftime(
+            'harpy_bag_%Y_%m_%d-%H_%M_%S')
+        try:
+            self._writer: BagWriter | None = BagWriter(
+                output, compression=self._params['compression'],
+                chunk_size=self._params['chunk_size'],
+                custom_data={'recorder': RECORDER_NODE})
+        except BagError as error:
+            raise ParameterConfigError(f'{RECORDER_NODE}: output: {error}') from error
+        self.bag_path = self._writer.path
+        self._subscriptions_by_topic: dict[str, Any] = {}
+        self._pending: list[str] = []
+        for name in dict.fromkeys(self._params['topics']):
+            topic = TOPICS_BY_NAME.get(name)
+            if topic is None:
+                self._pending.append(name)
+            else:
+                self._record(name, topic.msg_type, topic.qos, [qos_to_dict(topic.qos)])
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._discovery_timer = (self.create_timer(_DISCOVERY_PERIOD_S, self._discover, clock=steady)
+                                 if self._pending else None)
+        period = self._params['flush_period_s']
+        self._flush_timer = self.create_timer(period, self._flush, clock=steady) if period > 0 else None
+        self.get_logger().info(
+            f'recording {len(self._subscriptions_by_topic)} topics to {self.bag_path}'
+            + (f', waiting for {self._pending}' if self._pending else ''))
+
+    @property
+    def recording(self) -> bool:
+        """True until the bag has been finalised."""
+        return self._writer is not None
+
+    @property
+    def recorded_topics(self) -> tuple[str, ...]:
+        """Topics subscribed so far."""
+        return tuple(self._subscriptions_by_topic)
+
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic so far."""
+        if self._writer is None:
+            return {}
+        return {name: self._writer.count(name) for name in self._writer.topics}
+
+    def _record(self, name: str, msg_type: type, qos: QoSProfile,
+                offered: Sequence[dict[str, Any]]) -> None:
+        assert self._writer is not None
+        self._writer.add_topic(name, type_name_of(msg_type), offered)
+        request = QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                             depth=max(qos.depth, self._params['queue_depth']),
+                             reliability=qos.reliability, durability=qos.durability)
+        self._subscriptions_by_topic[name] = self.create_subscription(
+            msg_type, name, lambda data, topic=name: self._on_message(topic, data), request, raw=True)
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        writer = self._writer
+        if writer is not None:
+            writer.write(topic, data, self.get_clock().now().nanoseconds)
+
+    def _discover(self) -> None:
+        """Subscribe pending (non-contract) topics once a publisher shows up."""
+        if self._writer is None or not self._pending:
+            return
+        types = dict(self.get_topic_names_and_types())
+        for name in list(self._pending):
+            publishers = self.get_publishers_info_by_topic(name)
+            if name not in types or not publishers:
+                continue
+            type_name = types[name][0]
+            try:
+                msg_type = message_class(type_name)
+            except (ImportError, AttributeError, ValueError) as error:
+                self.get_logger().error(f'cannot record {name}: type {type_name}: {error}')
+                self._pending.remove(name)
+                continue
+            offers = [info.qos_profile for info in publishers]
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+            request = QoSProfile(
+                depth=1, reliability=ReliabilityPolicy.RELIABLE if reliable
+                else ReliabilityPolicy.BEST_EFFORT,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                else DurabilityPolicy.VOLATILE, liveliness=LivelinessPolicy.AUTOMATIC)
+            self._record(name, msg_type, request, [qos_to_dict(q) for q in offers])
+            self._pending.remove(name)
+            self.get_logger().info(f'recording {name} ({type_name})')
+        if not self._pending and self._discovery_timer is not None:
+            self._discovery_timer.cancel()
+
+    def _flush(self) -> None:
+        if self._writer is not None:
+            self._writer.flush()
+
+    def finalize(self) -> None:
+        """Stop recording and finish the bag (summary, footer, final metadata.yaml). Idempotent."""
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        writer.close()
+        for subscription in self._subscriptions_by_topic.values():
+            self.destroy_subscription(subscription)
+        for timer in (self._flush_timer, self._discovery_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self.get_logger().info(f'bag {writer.path}: {writer.message_count} messages on '
+                               f'{len(writer.topics)} topics')
+
+    def destroy_node(self) -> None:
+        self.finalize()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point: ``harpy-recorder --ros-args -p output:=DIR``."""
+    return run_node(RecorderNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
