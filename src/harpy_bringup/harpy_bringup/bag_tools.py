@@ -227,8 +227,12 @@ def _scan_file(path: Path, scan: _Scan, keep: Callable[[str], bool] | None) -> N
                 else:
                     add(record)
         except _DAMAGED as error:
-            scan.problem = (f'{path.name} is cut off or damaged at byte {stream.tell()} of {size} '
-                            f'({type(error).__name__}); read up to the last complete chunk')
+            if stream.tell() >= size:
+                scan.problem = (f'{path.name} ends without an MCAP footer (its writer was stopped '
+                                'before closing it); read up to the last complete chunk')
+            else:
+                scan.problem = (f'{path.name} is cut off or damaged near byte {stream.tell()} of '
+                                f'{size} ({type(error).__name__}); read up to the last complete chunk')
             return
     scan.problem = f'{path.name} ends without an MCAP footer; read up to the last complete chunk'
 

@@ -1,0 +1,246 @@
+"""The recorder node over real DDS: what publishers send is what an independent reader (rosbags with
+the Jazzy typestore) finds in the bag; a recorder killed with SIGKILL leaves a readable prefix."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from harpy_bringup.bag_tools import bag_info, format_bag_info, read_bag
+from harpy_bringup.recorder_node import RecorderNode, qos_to_dict
+from harpy_msgs_py import contract
+from harpy_msgs_py.names import JOINT_NAMES
+from harpy_msgs_py.params import ParameterConfigError
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def spin_until(executor, predicate, timeout: float = 10.0) -> bool:
+    """Spin until ``predicate()`` holds (True) or ``timeout`` seconds pass (False)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return predicate()
+
+
+def joint_state(index: int) -> JointState:
+    msg = JointState()
+    msg.header.stamp.sec = index // 100
+    msg.header.stamp.nanosec = (index % 100) * 10_000_000
+    msg.name = list(JOINT_NAMES)
+    msg.position = [0.001 * index] * 6
+    msg.velocity = [0.0] * 6
+    msg.effort = [float(index), -float(index), 0.5, 0.0, 1.0, 2.0]
+    return msg
+
+
+def odometry(index: int) -> Odometry:
+    msg = Odometry()
+    msg.header.frame_id = 'odom'
+    msg.child_frame_id = 'base_link'
+    msg.pose.pose.position.x = 0.01 * index
+    msg.pose.pose.position.z = 0.5
+    msg.pose.pose.orientation.w = 1.0
+    return msg
+
+
+def thrust(index: int) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='thruster', size=2, stride=6),
+                      MultiArrayDimension(label='axis', size=3, stride=3)]
+    msg.data = [0.0, 0.0, float(index), 0.0, 0.0, float(index)]
+    return msg
+
+
+def recorded_count(bag: Path) -> int:
+    """Messages metadata.yaml says are in the bag (0 while it does not exist yet)."""
+    try:
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    except (OSError, TypeError, KeyError):
+        return 0
+    return int(info['message_count'])
+
+
+def recorder(context, bag: Path, **params) -> RecorderNode:
+    overrides = [Parameter('output', value=str(bag))]
+    overrides += [Parameter(name, value=value) for name, value in params.items()]
+    return RecorderNode(context=context, parameter_overrides=overrides)
+
+
+def test_recorded_bag_passes_rosbags_with_counts_types_values_and_hashes(ros_context, tmp_path):
+    bag = tmp_path / 'run'
+    source = Node('bag_test_source', context=ros_context)
+    # a latched footstep published before the recorder exists must still be recorded (transient local)
+    footstep_pub = source.create_publisher(PoseStamped, contract.FOOTSTEP.name, contract.FOOTSTEP.qos)
+    footstep = PoseStamped()
+    footstep.header.frame_id = 'odom'
+    footstep.pose.position.x = 0.125
+    footstep_pub.publish(footstep)
+    node = recorder(ros_context, bag)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(source)
+    pubs = {topic.name: source.create_publisher(topic.msg_type, topic.name, topic.qos) for topic in
+            (contract.JOINT_STATES, contract.STATE_ESTIMATE, contract.THRUSTER_COMMAND,
+             contract.CONTROL_EFFORT)}
+    assert spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs.values())
+                      and footstep_pub.get_subscription_count() >= 1)
+    sent = {'/joint_states': 60, '/state_estimate/odom': 30, '/thrusters/command': 20,
+            '/planner/control_effort': 0}
+    for i in range(60):
+        pubs['/joint_states'].publish(joint_state(i))
+        if i < 30:
+            pubs['/state_estimate/odom'].publish(odometry(i))
+        if i < 20:
+            pubs['/thrusters/command'].publish(thrust(i))
+        executor.spin_once(timeout_sec=0)
+    expected = dict(sent, **{'/planner/footstep': 1})
+    assert spin_until(executor, lambda: all(node.counts().get(name) == count
+                                           for name, count in expected.items()))
+    hashes = {name: str(source.get_publishers_info_by_topic(name)[0].topic_type_hash) for name in pubs}
+    node.finalize()
+    executor.shutdown()
+    node.destroy_node()
+    source.destroy_node()
+
+    with Reader(bag) as reader:
+        connections = {c.topic: c for c in reader.connections}
+        # every contract topic is declared, with its contract type
+        assert set(connections) == {topic.name for topic in contract.ALL_TOPICS}
+        for topic in contract.ALL_TOPICS:
+            module = topic.msg_type.__module__.split('.')[0]
+            assert connections[topic.name].msgtype == f'{module}/msg/{topic.msg_type.__name__}'
+        for name, count in expected.items():
+            assert connections[name].msgcount == count
+        # the type hash in the bag is the one DDS announces for the publishers' type
+        for name, digest in hashes.items():
+            assert connections[name].digest == digest
+        values: dict[str, list] = {name: [] for name in expected}
+        for connection, _, raw in reader.messages():
+            msg = TYPESTORE.deserialize_cdr(raw, connection.msgtype)
+            if connection.topic == '/joint_states':
+                assert list(msg.name) == list(JOINT_NAMES)
+                values['/joint_states'].append(msg.effort[0])
+            elif connection.topic == '/state_estimate/odom':
+                values['/state_estimate/odom'].append(msg.pose.pose.position.x)
+            elif connection.topic == '/thrusters/command':
+                assert [d.label for d in msg.layout.dim] == ['thruster', 'axis']
+                values['/thrusters/command'].append(msg.data[2])
+            elif connection.topic == '/planner/footstep':
+                values['/planner/footstep'].append(msg.pose.position.x)
+    assert values['/joint_states'] == [float(i) for i in range(60)]
+    assert values['/state_estimate/odom'] == pytest.approx([0.01 * i for i in range(30)])
+    assert values['/thrusters/command'] == [float(i) for i in range(20)]
+    assert values['/planner/footstep'] == [0.125]
+
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    offered = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+               for t in metadata['topics_with_message_count']}
+    assert offered['/planner/footstep'][0]['durability'] == 'transient_local'
+    assert offered['/joint_states'] == [qos_to_dict(contract.JOINT_STATES.qos)]
+    assert bag_info(bag).complete
+
+
+def test_a_burst_deeper_than_the_publisher_queue_is_not_dropped(ros_context, tmp_path):
+    # The publisher keeps 10 messages; 800 published without the recorder spinning in between can
+    # only all arrive if the recorder's reliable history (queue_depth 1000) holds them.
+    bag = tmp_path / 'burst'
+    node = recorder(ros_context, bag, topics=['/planner/control_effort'])
+    source = Node('burst_source', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    pub = source.create_publisher(Vector3Stamped, contract.CONTROL_EFFORT.name, contract.CONTROL_EFFORT.qos)
+    assert spin_until(executor, lambda: pub.get_subscription_count() >= 1)
+    for i in range(800):
+        msg = Vector3Stamped()
+        msg.vector.x = float(i)
+        pub.publish(msg)
+    assert spin_until(executor, lambda: node.counts()['/planner/control_effort'] == 800)
+    node.finalize()
+    executor.shutdown()
+    node.destroy_node()
+    source.destroy_node()
+    info = bag_info(bag)
+    assert info.complete and info.topic('/planner/control_effort').count == 800
+
+
+def test_an_existing_output_is_a_clear_configuration_error(ros_context, tmp_path):
+    (tmp_path / 'taken').mkdir()
+    (tmp_path / 'taken' / 'metadata.yaml').write_text('x')
+    with pytest.raises(ParameterConfigError, match='harpy_recorder: output: .*not an empty directory'):
+        recorder(ros_context, tmp_path / 'taken')
+    with pytest.raises(ParameterConfigError, match='compression'):
+        recorder(ros_context, tmp_path / 'other', compression='gzip')
+
+
+def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(ros_context, tmp_path, domain_id):
+    bag = tmp_path / 'killed'
+    script = Path(sys.executable).with_name('harpy-recorder')
+    process = subprocess.Popen(
+        [str(script), '--ros-args', '-p', f'output:={bag}', '-p', 'topics:=[/joint_states]',
+         '-p', 'chunk_size:=4096', '-p', 'flush_period_s:=0.1'],
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        source = Node('kill_source', context=ros_context)
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(source)
+        pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
+        assert spin_until(executor, lambda: pub.get_subscription_count() >= 1, timeout=20.0), \
+            'recorder subprocess never subscribed'
+        # Discovery is asymmetric: the publisher may see the recorder before the recorder sees the
+        # publisher. Send warm-up messages (effort -1) until the recorder has written one to disk
+        # (its metadata.yaml, rewritten on every flush, counts it); from then on nothing may be lost.
+        deadline = time.monotonic() + 20.0
+        while recorded_count(bag) == 0 and time.monotonic() < deadline:
+            warm_up = joint_state(0)
+            warm_up.effort[0] = -1.0
+            pub.publish(warm_up)
+            time.sleep(0.02)
+        assert recorded_count(bag) > 0, 'recorder subprocess never recorded a message'
+        sent = 0
+        deadline = time.monotonic() + 1.5
+        while time.monotonic() < deadline:
+            pub.publish(joint_state(sent))
+            sent += 1
+            time.sleep(0.002)
+        process.send_signal(signal.SIGKILL)  # mid-run: messages are still arriving
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == -signal.SIGKILL
+    executor.shutdown()
+    source.destroy_node()
+
+    info = bag_info(bag)
+    assert not info.complete
+    assert 'INCOMPLETE' in format_bag_info(info)
+    recorded = read_bag(bag)
+    assert not recorded.complete
+    # what survived is exactly the first `count` messages sent, in order (only the tail is lost)
+    decoded = [TYPESTORE.deserialize_cdr(m.data, 'sensor_msgs/msg/JointState').effort[0]
+               for m in recorded.messages['/joint_states']]
+    numbered = [value for value in decoded if value >= 0.0]
+    assert decoded == [-1.0] * (len(decoded) - len(numbered)) + numbered
+    assert numbered == [float(i) for i in range(len(numbered))]
+    assert 0 < len(numbered) <= sent
