@@ -1,0 +1,331 @@
+"""State estimation of Harpy's base and whole-body CoM from the torso IMU and leg odometry (no ROS).
+
+A linear Kalman filter in the style used on legged robots (contact-aided, feet in the state):
+
+    x = [p, v, p_F,left, p_F,right]   (12,), all in odom, m and m/s
+
+Predict (once per sample, dt from consecutive stamps), with the IMU's proper acceleration f (base_link)
+rotated into odom by the IMU orientation R and gravity added back:
+
+    a = R f + g_vec,   p += v dt + a dt^2 / 2,   v += a dt,   feet unchanged
+
+with process noise that is small for a foot in contact (it stays where it is) and large for a swing
+foot (it goes wherever the leg puts it). Update with leg odometry, from the joint encoders through the
+forward kinematics of eqs. (1)-(2) (``kinematics.foot_position``) and the foot Jacobian:
+
+    every foot:        p_F,i - p = R r_i(q)                      (relative position)
+    each contact foot: v = -R (omega x r_i + J_i(q) q_dot_i)     (the foot does not slide)
+                       p_F,i,z = foot_radius                     (flat ground at z = 0)
+
+The measurement matrix is constant for a given set of contact feet, so the three possible matrices are
+built once. Orientation and angular velocity are the IMU's own (hardware IMUs estimate orientation).
+
+Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
+within ``contact_height_tolerance_m`` of it (double support when standing).
+
+odom frame: axes are those of the IMU's reference frame (world: z up); the origin is the ground point
+under the base at the first estimate, i.e. the first estimate is x = y = 0 and its height puts the
+contact feet on the ground (z = foot_radius). When the robot starts with its base above the world
+origin, odom == world at the start, so drift against ground truth is directly measurable.
+``reset(initial)`` starts instead from a given base position and velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from harpy_msgs_py.model import GRAVITY, HarpyModel
+from harpy_msgs_py.names import FOOT_FRAMES
+from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
+from harpy_msgs_py.spatial import rotation_matrix
+
+from harpy_leg_control.kinematics import foot_jacobian, foot_position, whole_body_com
+
+_P, _V = slice(0, 3), slice(3, 6)
+_FEET = (slice(6, 9), slice(9, 12))
+_STATE_SIZE = 12
+_CONTACT_SETS: tuple[tuple[int, ...], ...] = ((0,), (1,), (0, 1))
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise settings of the filter. Densities are per sqrt(s) (continuous white noise: the variance
+    added per step is density^2 dt); measurement noises are standard deviations per sample."""
+
+    accel_noise_density: float = 0.5
+    """IMU acceleration noise and model error, m/s^2/sqrt(Hz) -> velocity process noise."""
+    base_position_noise_density: float = 0.001
+    """Extra base position process noise, m/sqrt(s)."""
+    stance_foot_noise_density: float = 0.002
+    """Foot in contact (slip), m/sqrt(s)."""
+    swing_foot_noise_density: float = 2.0
+    """Foot in the air, m/sqrt(s): large, the foot follows the leg odometry."""
+    foot_position_noise: float = 0.003
+    """Relative foot position from the kinematics (encoders, model error), m."""
+    foot_velocity_noise: float = 0.05
+    """Base velocity from a contact foot's kinematics, m/s."""
+    foot_height_noise: float = 0.003
+    """Contact foot height above the flat ground, m."""
+    contact_height_tolerance_m: float = 0.01
+    """Without a gait stance foot: feet this close to the lowest foot are in contact, m."""
+    initial_position_std: float = 0.001
+    """Initial base position uncertainty, m."""
+    initial_velocity_std: float = 0.1
+    """Initial base velocity uncertainty, m/s."""
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f'EstimatorConfig.{name} must be a finite number > 0, got {value!r}')
+
+
+@dataclass
+class EstimatorOutput:
+    """One estimate. ``base``: base_link pose and twist in odom (linear velocity in odom, angular in
+    base_link). ``com``: whole-body CoM position and velocity in odom, with the base's orientation and
+    angular velocity. ``feet``: (2, 3) estimated foot centres in odom (left, right), m. ``contact``:
+    which feet the update treated as fixed on the ground (left, right)."""
+
+    base: BaseState
+    com: BaseState
+    feet: np.ndarray
+    contact: tuple[bool, bool]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs ~10x more on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _finite(values: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != shape:
+        raise ValueError(f'{what}: expected shape {shape}, got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ValueError(f'{what}: contains NaN or inf: {array.tolist()}')
+    return array
+
+
+class StateEstimator:
+    """Contact-aided Kalman filter for the base (see the module docstring). Call :meth:`update` once
+    per sensor tick; samples with a stamp not newer than the last one are ignored."""
+
+    def __init__(self, model: HarpyModel, config: EstimatorConfig = EstimatorConfig()) -> None:
+        self.model = model
+        self.config = config
+        self._gravity = np.array([0.0, 0.0, -GRAVITY])
+        self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
+        self.reset()
+
+    def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """H and the measurement variances for a set of contact feet (rows: both relative foot
+        positions, then per contact foot its velocity row block and its height row)."""
+        config = self.config
+        rows = 6 + 4 * len(contacts)
+        matrix = np.zeros((rows, _STATE_SIZE))
+        variances = np.empty(rows)
+        for leg in range(2):
+            block = slice(3 * leg, 3 * leg + 3)
+            matrix[block, _P] = -np.eye(3)
+            matrix[block, _FEET[leg]] = np.eye(3)
+            variances[block] = config.foot_position_noise ** 2
+        row = 6
+        for leg in contacts:
+            matrix[row:row + 3, _V] = np.eye(3)
+            variances[row:row + 3] = config.foot_velocity_noise ** 2
+            matrix[row + 3, _FEET[leg].start + 2] = 1.0
+            variances[row + 3] = config.foot_height_noise ** 2
+            row += 4
+        return matrix, variances
+
+    def reset(self, initial: BaseState | None = None) -> None:
+        """Forget the state. The next update initialises from leg odometry (odom origin under the
+        base, contact feet on the ground), or from ``initial`` (position and linear velocity in odom)."""
+        self._initial = initial
+        self._state = np.zeros(_STATE_SIZE)
+        self._covariance = np.zeros((_STATE_SIZE, _STATE_SIZE))
+        self._last_stamp: int | None = None
+        self._last_output: EstimatorOutput | None = None
+
+    @property
+    def last_output(self) -> EstimatorOutput | None:
+        """The latest estimate, or None before the first update."""
+        return self._last_output
+
+    def update(self, imu: ImuSample, joints: JointStateSample,
+               stance_foot: str | None) -> EstimatorOutput:
+        """Fuse one tick (time = the IMU stamp; the joint sample is taken as simultaneous).
+
+        ``stance_foot``: the gait's stance foot ('left_foot' or 'right_foot'), or None to decide contact
+        from the kinematics. Raises ValueError on non-finite or misshaped input (the state is then
+        unchanged). A stamp not newer than the previous one returns the previous output unchanged.
+        """
+        if stance_foot is not None and stance_foot not in FOOT_FRAMES:
+            raise ValueError(f'stance_foot must be one of {FOOT_FRAMES} or None, got {stance_foot!r}')
+        quaternion = _finite(imu.orientation, (4,), 'imu.orientation')
+        norm = float(np.linalg.norm(quaternion))
+        if norm < 0.5:
+            raise ValueError(f'imu.orientation: not a unit quaternion (norm {norm})')
+        omega = _finite(imu.angular_velocity, (3,), 'imu.angular_velocity')
+        specific_force = _finite(imu.linear_acceleration, (3,), 'imu.linear_acceleration')
+        q = _finite(joints.position, (6,), 'joints.position')
+        q_dot = _finite(joints.velocity, (6,), 'joints.velocity')
+        stamp = int(imu.stamp_ns)
+        if self._last_output is not None and self._last_stamp is not None and stamp <= self._last_stamp:
+            return self._last_output
+
+        quaternion = quaternion / norm
+        rotation = rotation_matrix(quaternion)
+        relative = np.empty((2, 3))
+        velocity_from_foot = np.empty((2, 3))
+        for leg in range(2):
+            q_leg = q[3 * leg:3 * leg + 3]
+            r_leg = foot_position(self.model, leg, q_leg)
+            r_dot = foot_jacobian(self.model, leg, q_leg) @ q_dot[3 * leg:3 * leg + 3]
+            foot_velocity_base = _cross(omega, r_leg) + r_dot
+            relative[leg] = rotation @ r_leg
+            velocity_from_foot[leg] = -(rotation @ foot_velocity_base)
+        contacts = self._contacts(stance_foot, relative)
+
+        if self._last_stamp is None:
+            self._initialise(relative, velocity_from_foot, contacts)
+        else:
+            dt = (stamp - self._last_stamp) * 1e-9
+            self._predict(dt, rotation @ specific_force + self._gravity, contacts)
+            self._correct(relative, velocity_from_foot, contacts)
+        self._last_stamp = stamp
+        self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
+        return self._last_output
+
+    def _contacts(self, stance_foot: str | None, relative: np.ndarray) -> tuple[int, ...]:
+        if stance_foot is not None:
+            return _CONTACT_SETS[FOOT_FRAMES.index(stance_foot)]
+        heights = relative[:, 2]
+        lowest = float(heights.min())
+        tolerance = self.config.contact_height_tolerance_m
+        return tuple(leg for leg in range(2) if heights[leg] <= lowest + tolerance)
+
+    def _initialise(self, relative: np.ndarray, velocity_from_foot: np.ndarray,
+                    contacts: tuple[int, ...]) -> None:
+        config = self.config
+        state = self._state
+        if self._initial is not None:
+            state[_P] = _finite(self._initial.position, (3,), 'initial.position')
+            state[_V] = _finite(self._initial.linear_velocity, (3,), 'initial.linear_velocity')
+        else:
+            contact_height = float(np.mean([relative[leg, 2] for leg in contacts]))
+            state[_P] = (0.0, 0.0, self.model.foot_radius - contact_height)
+            state[_V] = np.mean([velocity_from_foot[leg] for leg in contacts], axis=0)
+        for leg in range(2):
+            state[_FEET[leg]] = state[_P] + relative[leg]
+        variances = np.concatenate([np.full(3, config.initial_position_std ** 2),
+                                    np.full(3, config.initial_velocity_std ** 2),
+                                    np.full(6, config.foot_position_noise ** 2)])
+        self._covariance = np.diag(variances)
+
+    def _predict(self, dt: float, acceleration: np.ndarray, contacts: tuple[int, ...]) -> None:
+        config = self.config
+        state, covariance = self._state, self._covariance
+        state[_P] += state[_V] * dt + 0.5 * acceleration * dt * dt
+        state[_V] += acceleration * dt
+        # P <- F P F^T with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
+        covariance[_P, :] += dt * covariance[_V, :]
+        covariance[:, _P] += dt * covariance[:, _V]
+        diagonal = np.einsum('ii->i', covariance)
+        diagonal[_P] += config.base_position_noise_density ** 2 * dt
+        diagonal[_V] += config.accel_noise_density ** 2 * dt
+        for leg in range(2):
+            density = (config.stance_foot_noise_density if leg in contacts
+                       else config.swing_foot_noise_density)
+            diagonal[_FEET[leg]] += density ** 2 * dt
+
+    def _correct(self, relative: np.ndarray, velocity_from_foot: np.ndarray,
+                 contacts: tuple[int, ...]) -> None:
+        matrix, variances = self._measurements[contacts]
+        measured = np.empty(matrix.shape[0])
+        measured[:6] = relative.reshape(-1)
+        row = 6
+        for leg in contacts:
+            measured[row:row + 3] = velocity_from_foot[leg]
+            measured[row + 3] = self.model.foot_radius
+            row += 4
+        covariance = self._covariance
+        innovation = measured - matrix @ self._state
+        ph_t = covariance @ matrix.T
+        innovation_covariance = matrix @ ph_t
+        innovation_covariance.flat[::matrix.shape[0] + 1] += variances
+        gain = np.linalg.solve(innovation_covariance, ph_t.T).T
+        self._state += gain @ innovation
+        covariance -= gain @ ph_t.T
+        self._covariance = 0.5 * (covariance + covariance.T)
+
+    def _output(self, stamp: int, quaternion: np.ndarray, rotation: np.ndarray, omega: np.ndarray,
+                q: np.ndarray, q_dot: np.ndarray, contacts: tuple[int, ...]) -> EstimatorOutput:
+        position = self._state[_P].copy()
+        velocity = self._state[_V].copy()
+        com_base, com_jacobian = whole_body_com(self.model, q)
+        com_position = position + rotation @ com_base
+        com_velocity = velocity + rotation @ (_cross(omega, com_base) + com_jacobian @ q_dot)
+        base = BaseState(stamp, position, quaternion.copy(), velocity, omega.copy())
+        com = BaseState(stamp, com_position, quaternion.copy(), com_velocity, omega.copy())
+        feet = np.vstack([self._state[_FEET[0]], self._state[_FEET[1]]])
+        return EstimatorOutput(base, com, feet, (0 in contacts, 1 in contacts))
+
+
+# ---------------------------------------------------------------- checking against ground truth
+
+ESTIMATION_LIMITS: dict[str, float] = {
+    'velocity_rms_m_s': 0.1,
+    'position_drift_m_per_10s': 0.05,
+    'tilt_error_max_deg': 2.0,
+}
+"""Acceptance limits of issue 4 (estimator against ground truth)."""
+
+
+def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState],
+                      window_s: float = 10.0) -> dict[str, float]:
+    """Errors of a run of estimates (odom) against ground truth (world), paired by index.
+
+    - ``velocity_rms_m_s``: RMS over samples of |v_est - v_true| (3-D), m/s.
+    - ``position_drift_m_per_10s``: the largest change of the position error e = p_est - p_true over
+      any ``window_s`` interval (from the start for t < window_s): max_t |e(t) - e(max(t0, t - window))|,
+      m; a constant offset between odom and world does not count.
+    - ``position_error_max_m``: max |e(t) - e(t0)| over the run, m.
+    - ``height_error_max_m``: max |z_est - z_true|, m.
+    - ``tilt_error_max_deg``: max angle between the estimated and the true body z axes, deg.
+    - ``duration_s``, ``samples``.
+    """
+    if len(estimates) != len(truths) or not estimates:
+        raise ValueError(f'need equally many estimates and truths (> 0), got {len(estimates)} '
+                         f'and {len(truths)}')
+    times = np.array([state.stamp_ns for state in truths], dtype=np.int64)
+    est_p = np.array([state.position for state in estimates])
+    true_p = np.array([state.position for state in truths])
+    velocity_error = (np.array([state.linear_velocity for state in estimates])
+                      - np.array([state.linear_velocity for state in truths]))
+    est_z = np.array([rotation_matrix(state.orientation)[:, 2] for state in estimates])
+    true_z = np.array([rotation_matrix(state.orientation)[:, 2] for state in truths])
+    error = est_p - true_p
+    window_start = np.searchsorted(times, times - int(window_s * 1e9), side='left')
+    drift = np.linalg.norm(error - error[window_start], axis=1)
+    cos_tilt = np.clip(np.einsum('ij,ij->i', est_z, true_z), -1.0, 1.0)
+    return {
+        'velocity_rms_m_s': float(np.sqrt(np.mean(np.sum(velocity_error ** 2, axis=1)))),
+        'position_drift_m_per_10s': float(drift.max()),
+        'position_error_max_m': float(np.linalg.norm(error - error[0], axis=1).max()),
+        'height_error_max_m': float(np.abs(error[:, 2]).max()),
+        'tilt_error_max_deg': float(np.degrees(np.arccos(cos_tilt)).max()),
+        'duration_s': float((times[-1] - times[0]) * 1e-9),
+        'samples': float(len(times)),
+    }
+
+
+def estimation_violations(errors: dict[str, float],
+                          limits: dict[str, float] = ESTIMATION_LIMITS) -> list[str]:
+    """Human-readable list of the limits ``errors`` exceeds (empty when all pass)."""
+    return [f'{key} = {errors[key]:.4g} exceeds {limit:.4g}'
+            for key, limit in limits.items() if not errors[key] < limit]

@@ -1,0 +1,288 @@
+"""State estimator against synthesised motion whose truth is known in closed form.
+
+Sensor samples are generated from a prescribed base trajectory and fixed (or prescribed) foot
+positions: joint angles from the inverse kinematics, joint rates from the foot Jacobian, the IMU's
+proper acceleration f = R^T (a - g_vec). The expected estimate is then the trajectory itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harpy_msgs_py.model import GRAVITY
+from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
+from harpy_msgs_py.spatial import rotation_matrix, tilt_angle
+
+from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, StateEstimator,
+                                         estimation_errors, estimation_violations)
+from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_kinematics, whole_body_com
+
+DT_NS = 2_000_000   # 500 Hz control tick
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def quaternion_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    return np.concatenate([np.sin(angle / 2) * axis, [np.cos(angle / 2)]])
+
+
+def synthesise(model, stamp_ns, position, velocity, acceleration, quaternion, omega_body,
+               feet, feet_velocity):
+    """IMU and joint samples of a robot whose base moves as given (odom/world) and whose feet are at
+    ``feet`` (2, 3) moving with ``feet_velocity`` (2, 3)."""
+    rotation = rotation_matrix(quaternion)
+    q = np.empty(6)
+    q_dot = np.empty(6)
+    for leg in range(2):
+        r = rotation.T @ (feet[leg] - position)
+        q_leg = inverse_kinematics(model, leg, r)
+        # f = p + R r  =>  r_dot = R^T (f_dot - v) - omega x r
+        r_dot = rotation.T @ (feet_velocity[leg] - velocity) - np.cross(omega_body, r)
+        q[3 * leg:3 * leg + 3] = q_leg
+        q_dot[3 * leg:3 * leg + 3] = np.linalg.solve(foot_jacobian(model, leg, q_leg), r_dot)
+    proper = rotation.T @ (np.asarray(acceleration) + np.array([0.0, 0.0, GRAVITY]))
+    imu = ImuSample(stamp_ns, np.array(quaternion, float), np.array(omega_body, float), proper)
+    joints = JointStateSample(stamp_ns, q, q_dot, np.zeros(6))
+    return imu, joints
+
+
+def standing_feet(model, base_position, quaternion=IDENTITY):
+    """World foot positions of the standing pose with the base at ``base_position``."""
+    rotation = rotation_matrix(quaternion)
+    q = model.standing_joint_positions
+    return np.array([base_position + rotation @ foot_position(model, leg, q[3 * leg:3 * leg + 3])
+                     for leg in range(2)])
+
+
+def standing_height(model) -> float:
+    """Base height that puts the standing feet on the ground (foot centre at z = foot_radius)."""
+    q = model.standing_joint_positions
+    return model.foot_radius - foot_position(model, 0, q[0:3])[2]
+
+
+def test_robot_at_rest_has_zero_velocity_and_standing_height(model):
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+    for k in range(500):
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY,
+                                 np.zeros(3), feet, np.zeros((2, 3)))
+        out = estimator.update(imu, joints, None)
+    np.testing.assert_allclose(out.base.linear_velocity, 0.0, atol=1e-9)
+    np.testing.assert_allclose(out.base.position, base, atol=1e-9)
+    # The standing pose of config/harpy.yaml is meant to have the base at standing.base_height_m.
+    assert out.base.position[2] == pytest.approx(model.standing_base_height, abs=0.005)
+    assert out.contact == (True, True)     # both feet equally low: double support
+    np.testing.assert_allclose(out.feet[:, 2], model.foot_radius, atol=1e-9)
+    com_base, _ = whole_body_com(model, model.standing_joint_positions)
+    np.testing.assert_allclose(out.com.position, base + com_base, atol=1e-9)
+    np.testing.assert_allclose(out.com.linear_velocity, 0.0, atol=1e-9)
+
+
+def test_tilted_robot_at_rest_does_not_accelerate(model):
+    # Torso pitched by 10 deg, feet on the ground: the IMU reads g along the tilted body z. If the
+    # acceleration were not rotated into odom correctly, a spurious g sin(10 deg) = 1.7 m/s^2 would
+    # appear; the filter must keep v = 0.
+    quaternion = quaternion_about([0, 1, 0], np.radians(10.0))
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)          # feet where the upright standing pose puts them
+    estimator = StateEstimator(model)
+    for k in range(500):
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), quaternion,
+                                 np.zeros(3), feet, np.zeros((2, 3)))
+        out = estimator.update(imu, joints, None)
+    np.testing.assert_allclose(out.base.linear_velocity, 0.0, atol=1e-6)
+    np.testing.assert_allclose(out.base.position, base, atol=1e-6)
+    assert tilt_angle(out.base.orientation) == pytest.approx(np.radians(10.0), abs=1e-9)
+
+
+@pytest.mark.parametrize('velocity', [[0.2, 0.0, 0.0], [0.0, -0.1, 0.0], [0.15, 0.05, 0.0]])
+def test_constant_velocity_with_fixed_stance_foot_converges(model, velocity):
+    # Base translating at v over a fixed left foot; the right (swing) foot is carried along with the
+    # base 3 cm above the ground. The filter starts believing v = 0 and must converge to v.
+    velocity = np.array(velocity)
+    start = np.array([0.0, 0.0, standing_height(model) - 0.01])
+    feet0 = standing_feet(model, start)
+    feet0[:, 2] = model.foot_radius
+    swing_offset = feet0[1] - start + np.array([0.0, 0.0, 0.03])
+    estimator = StateEstimator(model)
+    estimator.reset(BaseState(0, start, IDENTITY, np.zeros(3), np.zeros(3)))
+    velocities = []
+    for k in range(300):
+        t = k * DT_NS * 1e-9
+        base = start + velocity * t
+        feet = np.array([feet0[0], base + swing_offset])
+        imu, joints = synthesise(model, k * DT_NS, base, velocity, np.zeros(3), IDENTITY, np.zeros(3),
+                                 feet, np.array([np.zeros(3), velocity]))
+        out = estimator.update(imu, joints, 'left_foot')
+        velocities.append(out.base.linear_velocity)
+    assert out.contact == (True, False)
+    # Converged within 0.2 s (100 ticks) and stays there.
+    np.testing.assert_allclose(np.array(velocities[100:]), np.tile(velocity, (200, 1)), atol=2e-3)
+    np.testing.assert_allclose(out.base.position, start + velocity * 299 * DT_NS * 1e-9, atol=2e-3)
+    np.testing.assert_allclose(out.feet[0], feet0[0], atol=2e-3)
+
+
+def test_constant_acceleration_is_tracked(model):
+    # p = p0 + a t^2 / 2 over a fixed stance foot: v(t) = a t from both the IMU and the legs.
+    acceleration = np.array([0.5, -0.3, 0.0])
+    start = np.array([0.0, 0.0, standing_height(model)])
+    feet0 = standing_feet(model, start)
+    estimator = StateEstimator(model)
+    for k in range(250):
+        t = k * DT_NS * 1e-9
+        base = start + 0.5 * acceleration * t * t
+        velocity = acceleration * t
+        feet = np.array([feet0[0], base + feet0[1] - start + np.array([0.0, 0.0, 0.04])])
+        imu, joints = synthesise(model, k * DT_NS, base, velocity, acceleration, IDENTITY, np.zeros(3),
+                                 feet, np.array([np.zeros(3), velocity]))
+        out = estimator.update(imu, joints, 'left_foot')
+    np.testing.assert_allclose(out.base.linear_velocity, acceleration * 249 * DT_NS * 1e-9, atol=2e-3)
+
+
+def test_yawing_in_place_has_zero_linear_velocity(model):
+    # The base spins about z at 0.5 rad/s above a fixed stance foot: the relative foot velocity is
+    # then -omega x r, which the omega x r term of the leg odometry must cancel (else |v| ~ 0.05 m/s).
+    yaw_rate = 0.5
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet0 = standing_feet(model, base)
+    omega = np.array([0.0, 0.0, yaw_rate])
+    estimator = StateEstimator(model)
+    for k in range(400):
+        t = k * DT_NS * 1e-9
+        quaternion = quaternion_about([0, 0, 1], yaw_rate * t)
+        rotation = rotation_matrix(quaternion)
+        swing = base + rotation @ (feet0[1] - base + np.array([0.0, 0.0, 0.03]))
+        swing_velocity = np.cross(rotation @ omega, swing - base)
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), quaternion, omega,
+                                 np.array([feet0[0], swing]), np.array([np.zeros(3), swing_velocity]))
+        out = estimator.update(imu, joints, None)
+    assert out.contact == (True, False)    # the lower foot, from kinematics
+    np.testing.assert_allclose(out.base.linear_velocity, 0.0, atol=1e-6)
+    np.testing.assert_allclose(out.base.position, base, atol=1e-6)
+    np.testing.assert_allclose(out.base.angular_velocity, omega)
+
+
+def test_com_velocity_is_the_derivative_of_com_position(model):
+    # Base moving and both legs moving (swing foot tracing a circle): the estimated CoM velocity must
+    # equal the central finite difference of the estimated CoM positions.
+    velocity = np.array([0.1, 0.05, 0.0])
+    start = np.array([0.0, 0.0, standing_height(model)])
+    feet0 = standing_feet(model, start)
+    estimator = StateEstimator(model)
+    estimator.reset(BaseState(0, start, IDENTITY, velocity, np.zeros(3)))
+    positions, velocities = [], []
+    omega_swing = 2 * np.pi * 2.0
+    for k in range(200):
+        t = k * DT_NS * 1e-9
+        base = start + velocity * t
+        circle = 0.03 * np.array([np.cos(omega_swing * t), 0.0, 1.0 + np.sin(omega_swing * t)])
+        circle_rate = 0.03 * omega_swing * np.array([-np.sin(omega_swing * t), 0.0, np.cos(omega_swing * t)])
+        swing = base + feet0[1] - start + circle
+        imu, joints = synthesise(model, k * DT_NS, base, velocity, np.zeros(3), IDENTITY, np.zeros(3),
+                                 np.array([feet0[0], swing]), np.array([np.zeros(3), velocity + circle_rate]))
+        out = estimator.update(imu, joints, 'left_foot')
+        positions.append(out.com.position)
+        velocities.append(out.com.linear_velocity)
+    positions = np.array(positions)
+    numeric = (positions[2:] - positions[:-2]) / (2 * DT_NS * 1e-9)
+    np.testing.assert_allclose(np.array(velocities)[1:-1], numeric, atol=1e-3)
+    # The legs move relative to the base, so the CoM velocity differs from the base velocity.
+    assert np.abs(np.array(velocities) - velocity).max() > 0.02
+
+
+def test_repeated_or_older_stamp_is_ignored(model):
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+    rest = synthesise(model, 10 * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                      feet, np.zeros((2, 3)))
+    first = estimator.update(*rest, None)
+    moving = synthesise(model, 10 * DT_NS, base + 0.05, np.ones(3), np.ones(3), IDENTITY, np.ones(3),
+                        feet, np.zeros((2, 3)))
+    assert estimator.update(*moving, None) is first
+    older = synthesise(model, 9 * DT_NS, base + 0.05, np.ones(3), np.ones(3), IDENTITY, np.ones(3),
+                       feet, np.zeros((2, 3)))
+    assert estimator.update(*older, None) is first
+    np.testing.assert_allclose(first.base.position, base, atol=1e-12)
+
+
+@pytest.mark.parametrize('field', ['orientation', 'angular_velocity', 'linear_acceleration',
+                                   'position', 'velocity'])
+def test_non_finite_input_is_rejected_and_leaves_the_state_alone(model, field):
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+    samples = [synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                          feet, np.zeros((2, 3))) for k in range(3)]
+    estimator.update(*samples[0], None)
+    imu, joints = synthesise(model, DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                             feet, np.zeros((2, 3)))
+    target = imu if hasattr(imu, field) else joints
+    getattr(target, field)[1] = np.nan
+    with pytest.raises(ValueError, match='NaN'):
+        estimator.update(imu, joints, None)
+    # The rejected tick did not advance time: the same stamp, valid, is still accepted.
+    out = estimator.update(*samples[1], None)
+    assert out.base.stamp_ns == DT_NS
+    np.testing.assert_allclose(out.base.position, base, atol=1e-9)
+
+
+def test_bad_stance_foot_and_bad_config_are_rejected(model):
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    samples = synthesise(model, 0, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                         standing_feet(model, base), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match='stance_foot'):
+        estimator.update(*samples, 'left_hand')
+    with pytest.raises(ValueError, match='accel_noise_density'):
+        EstimatorConfig(accel_noise_density=float('nan'))
+    with pytest.raises(ValueError, match='foot_velocity_noise'):
+        EstimatorConfig(foot_velocity_noise=0.0)
+
+
+def test_noisy_sensors_at_rest_stay_near_zero_velocity(model):
+    # Zero-mean sensor noise (encoders 1e-3 rad, rates 0.05 rad/s, accel 0.2 m/s^2) on a robot at
+    # rest: the velocity estimate must average out to well below the 0.1 m/s acceptance limit.
+    rng = np.random.default_rng(0)
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+    errors = []
+    for k in range(2500):
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                                 feet, np.zeros((2, 3)))
+        imu.linear_acceleration += rng.normal(0.0, 0.2, 3)
+        joints.position += rng.normal(0.0, 1e-3, 6)
+        joints.velocity += rng.normal(0.0, 0.05, 6)
+        out = estimator.update(imu, joints, None)
+        errors.append(np.concatenate([out.base.position - base, out.base.linear_velocity]))
+    errors = np.array(errors)
+    assert np.sqrt(np.mean(np.sum(errors[:, 3:] ** 2, axis=1))) < 0.03
+    assert np.abs(errors[:, :3]).max() < 0.005
+
+
+def test_estimation_errors_from_known_offsets():
+    # Estimates = truth + a linear position drift of 1 cm/s and a constant 0.05 m/s velocity bias and
+    # a 1 deg tilt: over 20 s the worst 10 s window drifts 0.10 m.
+    truths, estimates = [], []
+    tilted = quaternion_about([1, 0, 0], np.radians(1.0))
+    for k in range(2001):
+        t = k * 0.01
+        position = np.array([0.1 * t, 0.0, 0.5])
+        truths.append(BaseState(int(k * 1e7), position, IDENTITY, np.array([0.1, 0, 0]), np.zeros(3)))
+        estimates.append(BaseState(int(k * 1e7), position + [0.01 * t, 0, 0], tilted,
+                                   np.array([0.15, 0, 0]), np.zeros(3)))
+    errors = estimation_errors(estimates, truths)
+    assert errors['velocity_rms_m_s'] == pytest.approx(0.05)
+    assert errors['position_drift_m_per_10s'] == pytest.approx(0.10, abs=1e-9)
+    assert errors['position_error_max_m'] == pytest.approx(0.20, abs=1e-9)
+    assert errors['tilt_error_max_deg'] == pytest.approx(1.0, abs=1e-6)
+    assert errors['duration_s'] == pytest.approx(20.0)
+    violations = estimation_violations(errors)
+    assert len(violations) == 1 and violations[0].startswith('position_drift_m_per_10s')
+    assert set(ESTIMATION_LIMITS) <= set(errors)
+    with pytest.raises(ValueError):
+        estimation_errors(estimates[:3], truths[:2])
+
