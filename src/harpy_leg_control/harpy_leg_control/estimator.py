@@ -116,10 +116,14 @@ class StateEstimator:
 
     def __init__(self, model: HarpyModel, config: EstimatorConfig = EstimatorConfig()) -> None:
         self.model = model
-        self.config = config
         self._gravity = np.array([0.0, 0.0, -GRAVITY])
-        self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
+        self.configure(config)
         self.reset()
+
+    def configure(self, config: EstimatorConfig) -> None:
+        """Use new noise settings from the next update on, keeping the current estimate."""
+        self.config = config
+        self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
 
     def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """H and the measurement variances for a set of contact feet (rows: both relative foot

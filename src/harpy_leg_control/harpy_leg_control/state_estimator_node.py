@@ -1,0 +1,201 @@
+"""ROS 2 shell around :class:`harpy_leg_control.estimator.StateEstimator` (node ``harpy_state_estimator``).
+
+Subscribes /imu/data, /joint_states and /gait/stance_foot; publishes /state_estimate/odom (odom ->
+base_link) and /state_estimate/com (odom -> com), stamped with the sensor stamp. Lockstep: one estimate
+per tick, computed when the IMU sample and the joint state with the same stamp have both arrived (in
+either order), with the latest stance foot received. Malformed messages are rejected, counted per
+topic and reason, and reported on /diagnostics. Never uses /sim/... topics.
+
+Parameters (config/state_estimator_node.yaml): the noise settings of
+:class:`~harpy_leg_control.estimator.EstimatorConfig` (changeable at run time; a bad value is
+refused with the reason), ``diagnostics_period_s`` and ``max_pending`` (read only).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import fields
+from typing import Any, Sequence
+
+from rclpy.node import Node
+
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
+                                   imu_from_msg, joint_state_from_msg, odometry_to_msg,
+                                   stance_foot_from_msg)
+from harpy_msgs_py.model import HarpyModel, load_model
+from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAME
+from harpy_msgs_py.node_main import run_node
+from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.samples import ImuSample, JointStateSample
+
+from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
+
+_NOISE_DESCRIPTIONS = {
+    'accel_noise_density': 'IMU acceleration noise density, m/s^2/sqrt(Hz)',
+    'base_position_noise_density': 'base position process noise density, m/sqrt(s)',
+    'stance_foot_noise_density': 'contact foot process noise density (slip), m/sqrt(s)',
+    'swing_foot_noise_density': 'swing foot process noise density, m/sqrt(s)',
+    'foot_position_noise': 'leg odometry relative foot position noise (std), m',
+    'foot_velocity_noise': 'leg odometry base velocity noise (std), m/s',
+    'foot_height_noise': 'contact foot height above ground noise (std), m',
+    'contact_height_tolerance_m': 'without a gait stance foot: feet within this of the lowest are in contact, m',
+    'initial_position_std': 'initial base position uncertainty (std), m',
+    'initial_velocity_std': 'initial base velocity uncertainty (std), m/s',
+}
+_DEFAULTS = EstimatorConfig()
+NOISE_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
+
+PARAMETERS: tuple[ParamSpec, ...] = tuple(
+    ParamSpec(name, float(getattr(_DEFAULTS, name)), _NOISE_DESCRIPTIONS[name],
+              minimum=1e-9, maximum=100.0)
+    for name in NOISE_PARAMETERS) + (
+    ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
+              minimum=0.01, maximum=60.0, read_only=True),
+    ParamSpec('max_pending', 50, 'unpaired samples kept per sensor while waiting for the partner',
+              minimum=1, maximum=10000, read_only=True),
+)
+
+
+def _config_from(values: dict[str, Any]) -> EstimatorConfig:
+    return EstimatorConfig(**{name: float(values[name]) for name in NOISE_PARAMETERS})
+
+
+class StateEstimatorNode(Node):
+    """The ``harpy_state_estimator`` node; ``node_kwargs`` go to rclpy's Node (context,
+    parameter_overrides, ...), ``model`` defaults to config/harpy.yaml."""
+
+    def __init__(self, model: HarpyModel | None = None, **node_kwargs: Any) -> None:
+        super().__init__(ESTIMATOR_NODE, **node_kwargs)
+        self._values = declare_parameters(self, PARAMETERS, on_change=self._on_parameters)
+        self._estimator = StateEstimator(model if model is not None else load_model(),
+                                         _config_from(self._values))
+        self._max_pending = int(self._values['max_pending'])
+        self._pending_imu: dict[int, ImuSample] = {}
+        self._pending_joints: dict[int, JointStateSample] = {}
+        self._stance_foot: str | None = None
+        self._last_stamp: int | None = None
+        self._estimates = 0
+        self._rejected: Counter[str] = Counter()
+        self._update_seconds = 0.0
+
+        self._odom_pub = self.create_publisher(contract.STATE_ESTIMATE.msg_type,
+                                               contract.STATE_ESTIMATE.name, contract.STATE_ESTIMATE.qos)
+        self._com_pub = self.create_publisher(contract.COM_ESTIMATE.msg_type,
+                                              contract.COM_ESTIMATE.name, contract.COM_ESTIMATE.qos)
+        self._diag_pub = self.create_publisher(contract.DIAGNOSTICS.msg_type,
+                                               contract.DIAGNOSTICS.name, contract.DIAGNOSTICS.qos)
+        self.create_subscription(contract.IMU.msg_type, contract.IMU.name, self._on_imu,
+                                 contract.IMU.qos)
+        self.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
+                                 self._on_joint_states, contract.JOINT_STATES.qos)
+        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
+                                 self._on_stance_foot, contract.STANCE_FOOT.qos)
+        self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
+
+    @property
+    def estimator(self) -> StateEstimator:
+        """The pure core this node runs."""
+        return self._estimator
+
+    # ------------------------------------------------------------ parameters
+
+    def _on_parameters(self, values: dict[str, Any]) -> str | None:
+        try:
+            config = _config_from(values)
+        except ValueError as error:
+            return str(error)
+        if hasattr(self, '_estimator'):
+            self._estimator.configure(config)
+        return None
+
+    # ------------------------------------------------------------ inputs
+
+    def _reject(self, topic: str, reason: str, detail: str) -> None:
+        self._rejected[f'{topic}/{reason}'] += 1
+        self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
+
+    def _on_imu(self, msg) -> None:
+        try:
+            sample = imu_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject(contract.IMU.name, error.reason, str(error))
+            return
+        self._arrive(sample.stamp_ns, sample, self._pending_imu)
+
+    def _on_joint_states(self, msg) -> None:
+        try:
+            sample = joint_state_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject(contract.JOINT_STATES.name, error.reason, str(error))
+            return
+        self._arrive(sample.stamp_ns, sample, self._pending_joints)
+
+    def _on_stance_foot(self, msg) -> None:
+        try:
+            self._stance_foot = stance_foot_from_msg(msg).foot
+        except MessageValidationError as error:
+            self._reject(contract.STANCE_FOOT.name, error.reason, str(error))
+
+    def _arrive(self, stamp: int, sample, pending: dict) -> None:
+        """Store a validated sample; estimate once both samples of its stamp are here."""
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            self._rejected['sensors/old_stamp'] += 1
+            return
+        pending[stamp] = sample
+        if len(pending) > self._max_pending:
+            del pending[min(pending)]
+            self._rejected['sensors/unpaired_dropped'] += 1
+        if stamp in self._pending_imu and stamp in self._pending_joints:
+            self._estimate(stamp)
+
+    def _estimate(self, stamp: int) -> None:
+        imu = self._pending_imu.pop(stamp)
+        joints = self._pending_joints.pop(stamp)
+        for pending in (self._pending_imu, self._pending_joints):
+            for old in [key for key in pending if key < stamp]:
+                del pending[old]
+                self._rejected['sensors/unpaired_dropped'] += 1
+        self._last_stamp = stamp
+        start = time.perf_counter()
+        try:
+            output = self._estimator.update(imu, joints, self._stance_foot)
+        except ValueError as error:
+            self._reject('estimator', 'invalid_input', str(error))
+            return
+        self._update_seconds = time.perf_counter() - start
+        self._estimates += 1
+        self._odom_pub.publish(odometry_to_msg(output.base, ODOM_FRAME, BASE_FRAME))
+        self._com_pub.publish(odometry_to_msg(output.com, ODOM_FRAME, COM_FRAME))
+
+    # ------------------------------------------------------------ diagnostics
+
+    def _publish_diagnostics(self) -> None:
+        rejected_total = sum(self._rejected.values())
+        output = self._estimator.last_output
+        values: dict[str, object] = {
+            'estimates': self._estimates,
+            'rejected_total': rejected_total,
+            'last_stamp_ns': self._last_stamp if self._last_stamp is not None else 'none',
+            'stance_foot': self._stance_foot or 'unknown (from kinematics)',
+            'contact_left': output.contact[0] if output else 'none',
+            'contact_right': output.contact[1] if output else 'none',
+            'pending_imu': len(self._pending_imu),
+            'pending_joint_states': len(self._pending_joints),
+            'update_time_us': self._update_seconds * 1e6,
+        }
+        values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
+        level = 'warn' if rejected_total else 'ok'
+        message = f'{rejected_total} inputs rejected' if rejected_total else 'ok'
+        status = diagnostic_status(f'{ESTIMATOR_NODE}: estimate', 'harpy', level, message, values)
+        self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point ``harpy-state-estimator`` / ``ros2 run harpy_leg_control state_estimator_node``."""
+    return run_node(StateEstimatorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
