@@ -10,6 +10,8 @@ harpy_sim:
     min_subscribers: 1        # /joint_states subscribers before lockstep tick 0
     safe_damping: 0.5         # N m s/rad, joint damping of the safe command
     push_duration: 0.1        # s of sim time a /sim/push force is applied
+    end_time_s: 0.0           # s of sim time at which the sim stops (0 = never)
+    scripted_pushes: ''       # 'T:FX,FY[,FZ][:DUR];...' pushes on the torso (s, N world, s)
     gui: false                # PyBullet GUI
     seed: 0                   # sensor noise seed
     gyro_std: 0.0             # rad/s

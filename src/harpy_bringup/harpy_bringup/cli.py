@@ -47,22 +47,11 @@ def _float(text: str) -> float:
 
 
 def _push(text: str):
-    from harpy_bringup.graph import Push
-    parts = text.split(':')
-    if len(parts) not in (2, 3):
-        raise argparse.ArgumentTypeError(f'push must be T:FX,FY[:DUR], got {text!r}')
-    forces = parts[1].split(',')
-    if len(forces) != 2:
-        raise argparse.ArgumentTypeError(f'push force must be FX,FY, got {parts[1]!r}')
+    from harpy_sim_node.world import parse_push
     try:
-        start = _float(parts[0])
-        force = (_float(forces[0]), _float(forces[1]))
-        duration = _positive_float(parts[2]) if len(parts) == 3 else 0.1
-    except argparse.ArgumentTypeError as error:
-        raise argparse.ArgumentTypeError(f'push {text!r}: {error}') from None
-    if start < 0.0:
-        raise argparse.ArgumentTypeError(f'push {text!r}: start time must be >= 0')
-    return Push(start, force, duration)
+        return parse_push(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
@@ -170,8 +159,8 @@ def _bag(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
-    from harpy_bringup.graph import Push
-    push = args.push if args.push is not None else Push(2.0, (10.0, 0.0), 0.1)
+    from harpy_sim_node.world import Push
+    push = args.push if args.push is not None else Push(2.0, (10.0, 0.0, 0.0), 0.1)
     report = studies.compare_qp(args.out, duration_s=args.duration, push=push, realtime=args.realtime,
                                 multiprocess=args.multiprocess, executor=args.executor)
     print(report)

@@ -18,7 +18,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -33,28 +33,16 @@ from rclpy.parameter import Parameter
 
 from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract
-from harpy_msgs_py.convert import odometry_from_msg, stamp_to_ns, stance_foot_from_msg
+from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, RECORDER_NODE,
                                  SIM_NODE)
+from harpy_sim_node.world import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
 EXECUTORS = ('events', 'single')
 """'events' = rclpy.experimental.EventsExecutor (the default: measured faster, see bench/graph_speed.py),
 'single' = SingleThreadedExecutor."""
-
-
-@dataclass(frozen=True)
-class Push:
-    """A push on the torso: force (fx, fy) N in the world frame from ``start_s`` for ``duration_s``."""
-
-    start_s: float
-    force: tuple[float, float]
-    duration_s: float = 0.1
-
-    def as_text(self) -> str:
-        """'T:FX,FY:DUR', the form of `harpy run --push` and of the sim node's ``scripted_pushes``."""
-        return f'{self.start_s}:{self.force[0]},{self.force[1]}:{self.duration_s}'
 
 
 @dataclass(frozen=True)

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from harpy_bringup import bag_tools
-from harpy_bringup.graph import GraphOptions, Push, run_graph
+from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_cp_planner import vlip
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
 from harpy_msgs_py.model import GRAVITY, load_model
+from harpy_sim_node.world import Push
 
 SWITCH_GUARD_S = 0.03
 """Samples this close after a stance switch are left out of the omega fit (impact transient)."""
@@ -72,8 +73,8 @@ def compare_qp(out_dir: Path, duration_s: float, push: Push, realtime: bool = Fa
         series[label] = (times, positions)
         rows.append((label, result.summary.survived, stats))
     plot = _plot_compare(series, push, out_dir / 'compare_qp.png')
-    lines = [f'push {push.force[0]:g}, {push.force[1]:g} N at t = {push.start_s:g} s for {push.duration_s:g} s '
-             f'({np.hypot(*push.force) * push.duration_s:.2f} N s)',
+    lines = [f'push {push.force_world[0]:g}, {push.force_world[1]:g} N at t = {push.start_s:g} s for {push.duration_s:g} s '
+             f'({np.linalg.norm(push.force_world) * push.duration_s:.2f} N s)',
              f'{"run":<8}{"survived":>9}{"peak m":>9}{"final m":>9}{"returned":>10}']
     for label, survived, stats in rows:
         lines.append(f'{label:<8}{str(survived):>9}{stats.peak_m:>9.3f}{stats.final_m:>9.3f}'

@@ -39,7 +39,7 @@ from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_sim_node.command_gate import AppliedCommand, CommandGate
-from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig, parse_pushes
 
 START_CHECK_PERIOD_S = 0.01
 DIAGNOSTICS_PERIOD_S = 0.5
@@ -53,6 +53,14 @@ def _rates_problem(values: dict[str, Any]) -> str | None:
     if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
         return (f'physics_rate_hz ({values["physics_rate_hz"]}) must be an integer multiple of '
                 f'control_rate_hz ({values["control_rate_hz"]})')
+    return None
+
+
+def _pushes_problem(text: str) -> str | None:
+    try:
+        parse_pushes(text)
+    except ValueError as error:
+        return f'scripted_pushes: {error}'
     return None
 
 
@@ -74,6 +82,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               maximum=100.0),
     ParamSpec('push_duration', 0.1, 'duration of a /sim/push, sim seconds', minimum=0.001,
               maximum=10.0),
+    ParamSpec('end_time_s', 0.0, 'sim time at which the simulation stops advancing, s (0 = never)',
+              minimum=0.0, maximum=1.0e6),
+    ParamSpec('scripted_pushes', '', "pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the "
+              "world frame, s; DUR default 0.1)", check=_pushes_problem, read_only=True),
     ParamSpec('gui', False, 'open the PyBullet GUI', read_only=True),
     ParamSpec('seed', 0, 'seed of the sensor noise', minimum=0, maximum=2 ** 31 - 1, read_only=True),
     ParamSpec('gyro_std', 0.0, 'gyro noise standard deviation, rad/s', minimum=0.0, maximum=10.0,
@@ -109,7 +121,8 @@ class SimNode(Node):
                             encoder_velocity_std=p['encoder_velocity_std'])
         self._world = HarpyWorld(model, SimConfig(
             physics_rate_hz=p['physics_rate_hz'], control_rate_hz=p['control_rate_hz'],
-            gui=p['gui'], noise=noise, seed=p['seed']))
+            gui=p['gui'], noise=noise, seed=p['seed'],
+            pushes=parse_pushes(p['scripted_pushes'])))
         self.lockstep = p['mode'] == 'lockstep'
         self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep)
         self.rejected: Counter[str] = Counter()
@@ -175,8 +188,16 @@ class SimNode(Node):
         if (stamp_ns // world.control_period_ns) % self._ticks_per_diagnostics == 0:
             self._publish_diagnostics()
 
+    @property
+    def finished(self) -> bool:
+        """True once the sim time has reached ``end_time_s`` (when set): the world stands still."""
+        end_s = self.params['end_time_s']
+        return end_s > 0.0 and self._world.time_ns >= round(end_s * 1e9)
+
     def _advance(self, command: AppliedCommand) -> None:
         """Step the world with ``command``, track the watchdog, publish the new tick."""
+        if self.finished:
+            return
         self._world.step(command.torques, command.thrust)
         self._last_command = command
         watchdog = (command.joint_watchdog, command.thrust_watchdog)
@@ -247,6 +268,8 @@ class SimNode(Node):
             self._advance(self.gate.lockstep_command())
 
     def _on_lockstep_timer(self) -> None:
+        if self.finished:
+            return
         if not self._started:
             if self._pub_joints.get_subscription_count() >= self.params['min_subscribers']:
                 self._started = True
@@ -260,6 +283,8 @@ class SimNode(Node):
             self._advance(self.gate.safe_command(velocity))
 
     def _on_realtime_timer(self) -> None:
+        if self.finished:
+            return
         now_ns = self._steady.now().nanoseconds
         if not self._started:
             self._started = True
