@@ -1,0 +1,23 @@
+# Parameters of the harpy_cp_planner node (capture point + condensed QP footstep planner).
+# Run: harpy-cp-planner --ros-args --params-file config/cp_planner_node.yaml
+# Robot-derived values (z0, mass_kg, stance_half_width, step_period, reach_limit) default to
+# config/harpy.yaml and are not repeated here; set them here only to override the model.
+harpy_cp_planner:
+  ros__parameters:
+    q_diag: [100.0, 100.0, 0.1, 0.1]   # Q for [p_x, p_y, xi_x, xi_y] (paper)
+    r_diag: [50.0, 55.0]               # R for [u_x, u_y] (paper)
+    k_gain: [1.0, 1.0]                 # K_x, K_y of eq. 17 (paper)
+    horizon: 20                        # N steps
+    dt: 0.025                          # QP step, s: a tenth of the 0.25 s step period (N dt = 2 steps)
+    u_max: [0.5, 0.5]                  # |u_k| per axis, m/s (the paper plots bounds, values unpublished)
+    x_d: [0.0, 0.0, 0.0, 0.0]          # state reference (paper)
+    thrust_source: parameter           # 'parameter' (thrust_n) or 'topic' (/thrusters/combined_setpoint z)
+    thrust_n: 0.0                      # combined vertical thrust, N (< m g)
+    use_qp: true                       # false: plain velocity capture point (paper's comparison)
+    min_foot_separation: 0.05          # m
+    thrust_tolerance_n: 0.05           # N
+    eps_abs: 1.0e-7
+    eps_rel: 1.0e-7
+    max_iter: 4000
+    time_limit_s: 0.0                  # 0 = none (deterministic lockstep)
+    diagnostics_period_s: 0.5          # steady time, s

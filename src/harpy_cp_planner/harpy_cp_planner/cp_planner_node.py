@@ -1,0 +1,319 @@
+"""``harpy_cp_planner`` node: thin ROS shell around :class:`FootstepPlanner`.
+
+Subscribes
+- /state_estimate/com (nav_msgs/Odometry, frame ``odom``, child ``com``): whole-body CoM; every
+  valid estimate is planned at once and answered with a footstep stamped with the estimate's stamp.
+- /cmd_vel (geometry_msgs/Twist): linear x, y in the robot's heading frame (base_link convention),
+  rotated into odom with the estimate's yaw. Zero until the first message.
+- /gait/stance_foot (nav_msgs/Odometry, see harpy_msgs_py.contract): the stance foot. Until the first
+  message the planner assumes left stance at the CoM ground position offset by ``stance_half_width``
+  to the left (:func:`default_stance`).
+- /thrusters/combined_setpoint (geometry_msgs/Vector3Stamped, z = combined vertical thrust, N): used
+  when ``thrust_source`` is ``topic`` (``thrust_n`` until the first message); with ``parameter``
+  the thrust is the parameter ``thrust_n``.
+
+Publishes /planner/footstep, /planner/capture_point (xi of eq. 17 added to the CoM ground position),
+/planner/control_effort (x, y = the QP's u_0, m/s) and, every ``diagnostics_period_s`` of steady
+time, /diagnostics (solve times, QP status counts, fallbacks, clips, rejected inputs).
+
+Rejections: a CoM estimate with NaN/inf, a bad quaternion or wrong frames, or one the planner refuses
+(e.g. thrust >= m g), is counted by reason and not planned; if a good footstep exists it is re-sent
+with the rejected estimate's stamp so a lockstep consumer is not stalled. No NaN is ever published.
+Bad cmd_vel, stance or thrust messages are counted and ignored (the previous value stays).
+
+Parameters (config/cp_planner_node.yaml) are validated on start and on every change; a bad
+``ros2 param set`` is refused with the reason.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, Sequence
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
+                                   finite_array, footstep_to_msg, ns_to_stamp, odometry_from_msg,
+                                   point_to_msg, stamp_to_ns, stance_foot_from_msg, vector_from_msg,
+                                   vector_to_msg)
+from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
+from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
+from harpy_msgs_py.node_main import run_node
+from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.samples import StanceFoot
+
+from harpy_cp_planner import vlip
+from harpy_cp_planner.condensed_qp import DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, SolverSettings
+from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
+                                               default_reach_limit, default_stance)
+
+THRUST_SOURCES = ('parameter', 'topic')
+
+
+def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
+    """The node's parameters; robot-derived defaults come from ``model``."""
+    nominal = PlannerConfig.from_model(model)
+    return [
+        ParamSpec('q_diag', list(DEFAULT_Q), 'diagonal of Q for [p_x, p_y, xi_x, xi_y] (paper: 100, 100, 0.1, 0.1)',
+                  minimum=0.0, length=4),
+        ParamSpec('r_diag', list(DEFAULT_R), 'diagonal of R for [u_x, u_y] (paper: 50, 55), > 0', length=2,
+                  check=lambda value: None if min(value) > 0.0 else f'r_diag must be > 0, got {list(value)}'),
+        ParamSpec('k_gain', list(DEFAULT_GAIN), 'capture point gains K_x, K_y of eq. 17, > 0', length=2,
+                  check=lambda value: None if min(value) > 0.0 else f'k_gain must be > 0, got {list(value)}'),
+        ParamSpec('horizon', nominal.horizon, 'QP horizon N, steps', minimum=1, maximum=200),
+        ParamSpec('dt', nominal.dt, 'QP step, s (default: a tenth of the step period)', minimum=1e-4, maximum=1.0),
+        ParamSpec('u_max', list(nominal.u_max), 'box bound |u_k| per axis (x, y), m/s', length=2,
+                  check=lambda value: None if min(value) > 0.0 else f'u_max must be > 0, got {list(value)}'),
+        ParamSpec('x_d', list(nominal.x_d), 'state reference [p_x, p_y, xi_x, xi_y], m', length=4),
+        ParamSpec('z0', nominal.z0, 'VLIP height z0, m (default: gait.nominal_height_m)', minimum=0.05, maximum=2.0),
+        ParamSpec('mass_kg', nominal.mass, 'robot mass m, kg (default: the model total)', minimum=0.1, maximum=100.0),
+        ParamSpec('thrust_source', 'parameter', "combined thrust from 'parameter' (thrust_n) or 'topic' "
+                  '(/thrusters/combined_setpoint z)', choices=THRUST_SOURCES),
+        ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
+                  minimum=0.0, maximum=1000.0),
+        ParamSpec('use_qp', True, 'false: u = 0, the plain velocity capture point (paper: without QP)'),
+        ParamSpec('stance_half_width', nominal.stance_half_width,
+                  'lateral distance of each foot from the centre line, m', minimum=0.0, maximum=0.5),
+        ParamSpec('step_period', nominal.step_period, 'gait step period T, s', minimum=0.01, maximum=5.0),
+        ParamSpec('reach_limit', nominal.reach_limit, 'max horizontal hip (H) -> foot distance, m',
+                  minimum=0.01, maximum=1.0),
+        ParamSpec('min_foot_separation', nominal.min_foot_separation,
+                  'min lateral distance of the swing foot from the stance foot, m', minimum=0.0, maximum=0.5),
+        ParamSpec('thrust_tolerance_n', nominal.thrust_tolerance_n,
+                  'rebuild the QP matrices when the thrust moves more than this, N', minimum=0.0, maximum=100.0),
+        ParamSpec('eps_abs', nominal.solver.eps_abs, 'OSQP absolute tolerance', minimum=1e-12, maximum=1.0),
+        ParamSpec('eps_rel', nominal.solver.eps_rel, 'OSQP relative tolerance', minimum=1e-12, maximum=1.0),
+        ParamSpec('max_iter', nominal.solver.max_iter, 'OSQP iteration limit', minimum=1, maximum=1_000_000),
+        ParamSpec('time_limit_s', nominal.solver.time_limit_s,
+                  'OSQP time limit, s (0 = none; a limit makes lockstep runs load dependent)',
+                  minimum=0.0, maximum=1.0),
+        ParamSpec('diagnostics_period_s', 0.5, 'period of /diagnostics, steady (wall) time, s',
+                  minimum=0.05, maximum=60.0, read_only=True),
+    ]
+
+
+def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> PlannerConfig:
+    """PlannerConfig from the parameter values; ``ValueError`` with the reason when inconsistent."""
+    solver = SolverSettings(eps_abs=values['eps_abs'], eps_rel=values['eps_rel'],
+                            max_iter=values['max_iter'], time_limit_s=values['time_limit_s'])
+    default_reach_limit(model, values['z0'])      # refuses a z0 the legs cannot reach the ground from
+    return PlannerConfig(
+        mass=values['mass_kg'], z0=values['z0'], stance_half_width=values['stance_half_width'],
+        step_period=values['step_period'], reach_limit=values['reach_limit'],
+        q_diag=tuple(values['q_diag']), r_diag=tuple(values['r_diag']), gain=tuple(values['k_gain']),
+        horizon=values['horizon'], dt=values['dt'], u_max=tuple(values['u_max']),
+        x_d=tuple(values['x_d']), use_qp=values['use_qp'],
+        min_foot_separation=values['min_foot_separation'],
+        thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver)
+
+
+class CpPlannerNode(Node):
+    """The planner node; ``node_kwargs`` go to ``rclpy.node.Node`` (context, parameter_overrides...)."""
+
+    def __init__(self, model: HarpyModel | None = None, **node_kwargs) -> None:
+        super().__init__(PLANNER_NODE, **node_kwargs)
+        self._model = model if model is not None else load_model()
+        self._config: PlannerConfig | None = None
+        self._params = declare_parameters(self, parameter_specs(self._model), self._check_parameters)
+        self._planner = FootstepPlanner(self._model, self._config)
+
+        self._cmd_heading = np.zeros(2)
+        self._stance: StanceFoot | None = None
+        self._thrust_topic: float | None = None
+        self._last_footstep = None
+        self._rejected: Counter[str] = Counter()
+        self._statuses: Counter[str] = Counter()
+        self._clips: Counter[str] = Counter()
+        self._plans = 0
+        self._fallbacks = 0
+        self._window_times: list[float] = []
+        self._window_problems = 0
+        self._last_omega = float('nan')
+
+        self._footstep_pub = self._publisher(contract.FOOTSTEP)
+        self._capture_pub = self._publisher(contract.CAPTURE_POINT)
+        self._effort_pub = self._publisher(contract.CONTROL_EFFORT)
+        self._diagnostics_pub = self._publisher(contract.DIAGNOSTICS)
+        self._subscribe(contract.COM_ESTIMATE, self._on_com)
+        self._subscribe(contract.CMD_VEL, self._on_cmd_vel)
+        self._subscribe(contract.STANCE_FOOT, self._on_stance)
+        self._subscribe(contract.THRUST_SETPOINT, self._on_thrust)
+        self._diagnostics_timer = self.create_timer(
+            self._params['diagnostics_period_s'], self._publish_diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # ------------------------------------------------------------ set-up helpers
+
+    def _publisher(self, topic: contract.Topic):
+        return self.create_publisher(topic.msg_type, topic.name, topic.qos)
+
+    def _subscribe(self, topic: contract.Topic, callback) -> None:
+        self.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
+
+    def _check_parameters(self, values: dict[str, Any]) -> str | None:
+        """Cross-parameter check (called on start and on every change); keeps the accepted config."""
+        try:
+            config = config_from_parameters(values, self._model)
+            vlip.omega(values['thrust_n'], config.mass, config.z0)
+        except ValueError as error:
+            return str(error)
+        self._config = config
+        return None
+
+    # ------------------------------------------------------------ inputs
+
+    @property
+    def planner_config(self) -> PlannerConfig:
+        """Configuration of the planner core in use."""
+        return self._planner.config
+
+    @property
+    def stance(self) -> StanceFoot | None:
+        """Latest valid stance foot message (None before the first)."""
+        return self._stance
+
+    @property
+    def topic_thrust(self) -> float | None:
+        """Latest valid combined thrust from the setpoint topic, N (None before the first)."""
+        return self._thrust_topic
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Rejected inputs so far, by ``source:reason``."""
+        return dict(self._rejected)
+
+    def _reject(self, source: str, reason: str, detail: str) -> None:
+        key = f'{source}:{reason}'
+        if self._rejected[key] == 0:
+            self.get_logger().warning(f'rejected {source} input ({detail}); further ones are counted')
+        self._rejected[key] += 1
+        self._window_problems += 1
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        try:
+            self._cmd_heading = finite_array((msg.linear.x, msg.linear.y), 2, 'cmd_vel.linear')
+        except MessageValidationError as error:
+            self._reject('cmd_vel', error.reason, str(error))
+
+    def _on_stance(self, msg: Odometry) -> None:
+        try:
+            if msg.header.frame_id != ODOM_FRAME:
+                raise MessageValidationError('wrong_frame', f'stance foot frame must be {ODOM_FRAME!r}, '
+                                                            f'got {msg.header.frame_id!r}')
+            self._stance = stance_foot_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject('stance_foot', error.reason, str(error))
+
+    def _on_thrust(self, msg: Vector3Stamped) -> None:
+        try:
+            thrust = float(vector_from_msg(msg)[2])
+            if thrust < 0.0 or thrust >= self._config.mass * GRAVITY:
+                raise MessageValidationError(
+                    'out_of_range', f'combined thrust z = {thrust:.4g} N must be in [0, m g = '
+                                    f'{self._config.mass * GRAVITY:.4g}) N')
+            self._thrust_topic = thrust
+        except MessageValidationError as error:
+            self._reject('thrust', error.reason, str(error))
+
+    def _thrust(self) -> float:
+        if self._params['thrust_source'] == 'topic' and self._thrust_topic is not None:
+            return self._thrust_topic
+        return float(self._params['thrust_n'])
+
+    # ------------------------------------------------------------ planning
+
+    def _on_com(self, msg: Odometry) -> None:
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        try:
+            if msg.header.frame_id != ODOM_FRAME or msg.child_frame_id != COM_FRAME:
+                raise MessageValidationError(
+                    'wrong_frame', f'CoM estimate must be {ODOM_FRAME!r} -> {COM_FRAME!r}, got '
+                                   f'{msg.header.frame_id!r} -> {msg.child_frame_id!r}')
+            com = odometry_from_msg(msg)
+        except MessageValidationError as error:
+            self._reject('com', error.reason, str(error))
+            self._hold(stamp_ns)
+            return
+        if self._planner.config is not self._config:
+            self._planner.reconfigure(self._config)
+        stance = self._stance if self._stance is not None else default_stance(
+            com, self._config.stance_half_width)
+        try:
+            result = self._planner.plan(com, stance, cmd_vel_to_odom(self._cmd_heading, com.orientation),
+                                        self._thrust())
+        except ValueError as error:
+            self._reject('plan', 'invalid_input', str(error))
+            self._hold(stamp_ns)
+            return
+        outputs = (result.footstep.position, result.capture_point, result.control_effort)
+        if not all(np.all(np.isfinite(values)) for values in outputs):
+            self._reject('plan', 'not_finite', 'planner output is not finite')
+            self._hold(stamp_ns)
+            return
+        footstep_msg = footstep_to_msg(result.footstep)
+        self._footstep_pub.publish(footstep_msg)
+        self._last_footstep = footstep_msg
+        self._capture_pub.publish(point_to_msg(stamp_ns, ODOM_FRAME, result.capture_point))
+        effort = np.array([result.control_effort[0], result.control_effort[1], 0.0])
+        self._effort_pub.publish(vector_to_msg(stamp_ns, ODOM_FRAME, effort))
+        self._plans += 1
+        self._statuses[result.qp_status] += 1
+        self._fallbacks += int(result.fallback_used)
+        self._window_problems += int(result.fallback_used)
+        if result.clipped:
+            self._clips[result.clip_reason] += 1
+        self._window_times.append(result.qp_solve_time_s)
+        self._last_omega = result.omega
+
+    def _hold(self, stamp_ns: int) -> None:
+        """Re-send the last good footstep with ``stamp_ns`` (keeps a lockstep consumer going)."""
+        if self._last_footstep is None:
+            return
+        held = PoseStamped()
+        held.header.frame_id = self._last_footstep.header.frame_id
+        held.header.stamp = ns_to_stamp(stamp_ns)
+        held.pose = self._last_footstep.pose
+        self._footstep_pub.publish(held)
+
+    # ------------------------------------------------------------ diagnostics
+
+    def _publish_diagnostics(self) -> None:
+        times_ms = np.array(self._window_times) * 1e3
+        self._window_times = []
+        problems = self._window_problems
+        self._window_problems = 0
+        values: dict[str, object] = {
+            'plans': self._plans,
+            'omega_rad_s': self._last_omega,
+            'thrust_n': self._thrust(),
+            'thrust_source': self._params['thrust_source'],
+            'use_qp': self._params['use_qp'],
+            'solves_in_window': int(times_ms.size),
+            'solve_time_median_ms': float(np.median(times_ms)) if times_ms.size else float('nan'),
+            'solve_time_max_ms': float(np.max(times_ms)) if times_ms.size else float('nan'),
+            'fallbacks': self._fallbacks,
+        }
+        values.update({f'status[{status}]': count for status, count in sorted(self._statuses.items())})
+        values.update({f'clipped[{reason}]': count for reason, count in sorted(self._clips.items())})
+        values.update({f'rejected[{key}]': count for key, count in sorted(self._rejected.items())})
+        level = 'warn' if problems else 'ok'
+        if problems:
+            message = f'{problems} rejected inputs or QP fallbacks since the last report'
+        else:
+            message = 'planning' if self._plans else 'waiting for /state_estimate/com'
+        status = diagnostic_status(f'{PLANNER_NODE}: capture point QP', PLANNER_NODE, level, message, values)
+        self._diagnostics_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point: ``harpy-cp-planner --ros-args --params-file config/cp_planner_node.yaml``."""
+    return run_node(CpPlannerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

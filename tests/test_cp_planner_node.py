@@ -1,0 +1,234 @@
+"""The harpy_cp_planner node over real rclpy/DDS: footsteps for CoM estimates, parameter refusal,
+rejection of bad estimates, thrust from the topic. Expected placements come from the closed-form
+capture point (eqs. 15-17) and the in-place lateral offset w (1 - tanh(omega T / 2))."""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from harpy_cp_planner.cp_planner_node import CpPlannerNode, parameter_specs
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import (odometry_to_msg, stamp_to_ns, stance_foot_to_msg, vector_to_msg)
+from harpy_msgs_py.model import GRAVITY
+from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
+from harpy_msgs_py.samples import BaseState, StanceFoot
+
+
+class Harness:
+    """A planner node and a peer node that feeds it and records what it publishes."""
+
+    def __init__(self, context, overrides: list[Parameter]):
+        self.planner = CpPlannerNode(context=context, parameter_overrides=overrides)
+        self.peer = Node('planner_test_peer', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.planner)
+        self.executor.add_node(self.peer)
+        self.footsteps, self.capture_points, self.efforts, self.diagnostics = [], [], [], []
+        for topic, store in ((contract.FOOTSTEP, self.footsteps), (contract.CAPTURE_POINT, self.capture_points),
+                             (contract.CONTROL_EFFORT, self.efforts), (contract.DIAGNOSTICS, self.diagnostics)):
+            self.peer.create_subscription(topic.msg_type, topic.name, store.append, topic.qos)
+        self.com_pub = self.peer.create_publisher(contract.COM_ESTIMATE.msg_type, contract.COM_ESTIMATE.name,
+                                                  contract.COM_ESTIMATE.qos)
+        self.stance_pub = self.peer.create_publisher(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
+                                                     contract.STANCE_FOOT.qos)
+        self.thrust_pub = self.peer.create_publisher(contract.THRUST_SETPOINT.msg_type,
+                                                     contract.THRUST_SETPOINT.name, contract.THRUST_SETPOINT.qos)
+        publishers = (self.com_pub, self.stance_pub, self.thrust_pub)
+        assert self.spin_until(lambda: all(pub.get_subscription_count() >= 1 for pub in publishers)
+                               and self.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
+
+    def spin_until(self, predicate, timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+            if predicate():
+                return True
+        return False
+
+    def send_com(self, stamp_ns: int, position, velocity):
+        state = BaseState(stamp_ns, np.array(position, float), np.array([0.0, 0.0, 0.0, 1.0]),
+                          np.array(velocity, float), np.zeros(3))
+        self.com_pub.publish(odometry_to_msg(state, ODOM_FRAME, COM_FRAME))
+
+    def footstep_for(self, stamp_ns: int):
+        assert self.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == stamp_ns for m in self.footsteps))
+        return next(m for m in self.footsteps if stamp_to_ns(m.header.stamp) == stamp_ns)
+
+    def close(self):
+        self.executor.shutdown()
+        self.planner.destroy_node()
+        self.peer.destroy_node()
+
+
+@pytest.fixture
+def make_harness(ros_context):
+    harnesses = []
+
+    def make(**overrides):
+        harness = Harness(ros_context, [Parameter(name, value=value) for name, value in overrides.items()])
+        harnesses.append(harness)
+        return harness
+
+    yield make
+    for harness in harnesses:
+        harness.close()
+
+
+def _position(msg) -> np.ndarray:
+    return np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+
+
+def _all_finite(harness: Harness) -> bool:
+    values = [_position(m) for m in harness.footsteps]
+    values += [np.array([m.point.x, m.point.y, m.point.z]) for m in harness.capture_points]
+    values += [np.array([m.vector.x, m.vector.y, m.vector.z]) for m in harness.efforts]
+    return all(np.all(np.isfinite(value)) for value in values)
+
+
+def test_footstep_for_com_estimate(make_harness, model):
+    harness = make_harness(use_qp=False)
+    w, period = 0.1, model.step_period
+    harness.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'left_foot', np.array([0.0, w, 0.0]))))
+    assert harness.spin_until(lambda: harness.planner.stance is not None)
+    stamp = 123_000_000
+    harness.send_com(stamp, [0.1, 0.02, 0.5], [0.2, -0.1, 0.0])
+    footstep = harness.footstep_for(stamp)
+    omega = math.sqrt(GRAVITY / model.nominal_height)
+    lateral = w * (1.0 - math.tanh(0.5 * omega * period))
+    expected = np.array([0.1 + 0.2 / omega, 0.02 - 0.1 / omega - lateral, 0.0])   # right foot swings
+    assert footstep.header.frame_id == ODOM_FRAME
+    np.testing.assert_allclose(_position(footstep), expected, atol=1e-9)
+    assert harness.spin_until(lambda: harness.capture_points and harness.efforts)
+    capture = harness.capture_points[-1]
+    assert stamp_to_ns(capture.header.stamp) == stamp
+    np.testing.assert_allclose([capture.point.x, capture.point.y], [0.1 + 0.2 / omega, 0.02 - 0.1 / omega],
+                               atol=1e-9)
+    assert harness.efforts[-1].vector.x == 0.0 and harness.efforts[-1].vector.y == 0.0
+
+
+def test_qp_effort_published_and_used(make_harness, model):
+    harness = make_harness()
+    harness.send_com(1_000_000, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0])       # sets the reference
+    harness.footstep_for(1_000_000)
+    harness.send_com(3_000_000, [0.05, 0.0, 0.5], [0.0, 0.0, 0.0])
+    footstep = harness.footstep_for(3_000_000)
+    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == 3_000_000 for m in harness.efforts))
+    effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == 3_000_000).vector
+    assert effort.x < 0.0                                                # body ahead: steer back
+    omega = math.sqrt(GRAVITY / model.nominal_height)
+    assert footstep.pose.position.x == pytest.approx(0.05 - effort.x / omega, abs=1e-9)
+
+
+def test_bad_parameters_refused_and_node_keeps_running(make_harness):
+    harness = make_harness()
+    client = AsyncParameterClient(harness.peer, PLANNER_NODE)
+    assert client.wait_for_services(timeout_sec=10.0) or harness.spin_until(client.services_are_ready)
+
+    def set_parameter(name, value):
+        future = client.set_parameters([Parameter(name, value=value)])
+        assert harness.spin_until(future.done)
+        return future.result().results[0]
+
+    for name, value, reason in (('thrust_n', 50.0, 'below the weight'),
+                                ('r_diag', [50.0], 'needs 2 values'),
+                                ('q_diag', [100.0, -1.0, 0.1, 0.1], '>= 0.0'),
+                                ('thrust_source', 'wind', 'one of'),
+                                ('z0', 1.5, 'cannot reach')):
+        result = set_parameter(name, value)
+        assert not result.successful and reason in result.reason, (name, result.reason)
+    assert harness.planner.get_parameter('thrust_n').value == 0.0
+    assert set_parameter('q_diag', [200.0, 200.0, 0.1, 0.1]).successful     # arrays via the service
+    harness.send_com(4_000_000, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    harness.footstep_for(4_000_000)
+    assert harness.planner.planner_config.q_diag == (200.0, 200.0, 0.1, 0.1)
+    assert set_parameter('use_qp', False).successful
+    harness.send_com(5_000_000, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    harness.footstep_for(5_000_000)
+    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == 5_000_000 for m in harness.efforts))
+    effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == 5_000_000).vector
+    assert effort.x == 0.0 and effort.y == 0.0                           # the accepted change applies
+
+
+def test_nan_estimate_rejected_counted_and_never_published(make_harness):
+    harness = make_harness(diagnostics_period_s=0.1)
+    harness.send_com(1_000_000, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    good = harness.footstep_for(1_000_000)
+    bad = odometry_to_msg(BaseState(2_000_000, np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 0.0, 1.0]),
+                                    np.zeros(3), np.zeros(3)), ODOM_FRAME, COM_FRAME)
+    bad.pose.pose.position.x = float('nan')
+    harness.com_pub.publish(bad)
+    held = harness.footstep_for(2_000_000)                              # last good foothold, re-sent
+    np.testing.assert_array_equal(_position(held), _position(good))
+    wrong_frame = odometry_to_msg(BaseState(3_000_000, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
+                                            np.zeros(3), np.zeros(3)), ODOM_FRAME, 'base_link')
+    harness.com_pub.publish(wrong_frame)
+    harness.footstep_for(3_000_000)
+    assert harness.planner.rejected == {'com:not_finite': 1, 'com:wrong_frame': 1}
+    assert _all_finite(harness)
+
+    def reported():
+        for array in harness.diagnostics:
+            for status in array.status:
+                values = {kv.key: kv.value for kv in status.values}
+                if values.get('rejected[com:not_finite]') == '1' and status.name.startswith(PLANNER_NODE):
+                    return True
+        return False
+
+    assert harness.spin_until(reported)
+
+
+def test_thrust_from_topic(make_harness, model):
+    harness = make_harness(thrust_source='topic', use_qp=False, stance_half_width=0.0,
+                           min_foot_separation=0.0)
+    thrust = 22.0
+    harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, thrust])))
+    assert harness.spin_until(lambda: harness.planner.topic_thrust == thrust)
+    harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, 60.0])))   # above m g
+    assert harness.spin_until(lambda: harness.planner.rejected.get('thrust:out_of_range') == 1)
+    harness.send_com(7_000_000, [0.0, 0.0, 0.5], [0.3, 0.0, 0.0])
+    footstep = harness.footstep_for(7_000_000)
+    omega = math.sqrt((GRAVITY - thrust / model.total_mass) / model.nominal_height)
+    assert footstep.pose.position.x == pytest.approx(0.3 / omega, abs=1e-9)
+
+
+def test_console_script_reads_yaml_and_refuses_bad_start_up_values():
+    config = Path(__file__).resolve().parents[1] / 'config' / 'cp_planner_node.yaml'
+    script = Path(sys.executable).parent / 'harpy-cp-planner'
+    bad = subprocess.run([str(script), '--ros-args', '--params-file', str(config), '-p', 'thrust_n:=50.0'],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count('\n') == 0 and 'below the weight' in bad.stderr
+    good = subprocess.Popen([str(script), '--ros-args', '--params-file', str(config)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.0)
+        assert good.poll() is None                     # still running with the shipped parameters
+        good.send_signal(signal.SIGINT)
+        _, stderr = good.communicate(timeout=30)
+    finally:
+        if good.poll() is None:
+            good.kill()
+    assert good.returncode == 0, stderr
+
+
+def test_yaml_names_only_declared_parameters(model):
+    config = Path(__file__).resolve().parents[1] / 'config' / 'cp_planner_node.yaml'
+    values = yaml.safe_load(config.read_text())[PLANNER_NODE]['ros__parameters']
+    specs = {spec.name: spec for spec in parameter_specs(model)}
+    assert set(values) <= set(specs)
+    for name, value in values.items():
+        assert specs[name].problem(value) is None, name
+        assert type(value) is type(specs[name].default), name      # YAML types match the declarations
