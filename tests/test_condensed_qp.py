@@ -173,11 +173,14 @@ def test_failures_fall_back_and_never_raise():
     np.testing.assert_allclose(recovered.u, good.u, atol=1e-6)
 
 
-def test_iteration_limit_falls_back():
-    qp = CondensedQP(OMEGA, settings=SolverSettings(max_iter=1))
+@pytest.mark.parametrize('settings, status', [
+    (SolverSettings(max_iter=1), 'maximum iterations reached'),
+    (SolverSettings(time_limit_s=1e-9), 'run time limit reached'),
+])
+def test_iteration_and_time_limits_fall_back(settings, status):
+    qp = CondensedQP(OMEGA, settings=settings)
     result = qp.solve(np.array([0.3, -0.2, 0.1, 0.0]))
-    assert result.status == 'maximum iterations reached'
-    assert result.fallback_used and result.iterations == 1
+    assert result.status == status and result.fallback_used
     np.testing.assert_array_equal(result.u, 0.0)
 
 

@@ -191,6 +191,19 @@ def test_thrust_change_rebuilds_qp_only_when_needed(model):
                                atol=1e-6)
 
 
+def test_reconfigure_rebuilds_qp_and_keeps_reference(model):
+    config = PlannerConfig.from_model(model)
+    planner = FootstepPlanner(model, config)
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    planner.plan(com_state(0, [0.3, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
+    planner.reconfigure(PlannerConfig.from_model(model, horizon=10, r_diag=(5.0, 5.0)))
+    assert planner.qp.horizon == 10
+    np.testing.assert_allclose(planner.reference, [0.3, 0.0])
+    result = planner.plan(com_state(2_000_000, [0.32, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
+    np.testing.assert_allclose(result.state[:2], [0.02, 0.0], atol=1e-12)
+    np.testing.assert_allclose(result.control_effort, planner.qp.solve_unconstrained(result.state)[0], atol=1e-6)
+
+
 def test_bad_inputs_raise_clear_errors(model):
     planner = FootstepPlanner(model, PlannerConfig.from_model(model))
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
