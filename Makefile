@@ -19,6 +19,7 @@ $(STAMP): $(SETUP_FILES)
 	touch $(STAMP)
 
 run: venv
+	rm -rf runs/latest
 	$(BIN)/harpy run --duration 20 --record runs/latest
 	$(BIN)/harpy bag plot runs/latest -o runs/latest/plots
 

@@ -84,12 +84,13 @@ def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_r
     run_graph(GraphOptions(duration_s=3.0, record_dir=second_dir), domain_id=domain_id)
     first = bag_tools.read_bag(first_dir)
     second = bag_tools.read_bag(second_dir)
-    end_ns = 3_000_000_000
     for topic in (contract.JOINT_STATES.name, contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name,
-                  contract.FOOTSTEP.name, contract.STATE_ESTIMATE.name):
-        a = [m.data for m in first.messages if m.topic == topic and m.log_time_ns < end_ns]
-        b = [m.data for m in second.messages if m.topic == topic and m.log_time_ns < end_ns]
-        assert len(a) > 100 and a == b, topic
+                  contract.FOOTSTEP.name, contract.STATE_ESTIMATE.name, contract.GROUND_TRUTH.name):
+        a = [m.data for m in first.messages if m.topic == topic]
+        b = [m.data for m in second.messages if m.topic == topic]
+        # The second run covers 3 s: 1,500 ticks, one message per tick on each of these topics.
+        assert len(b) >= 1490, topic
+        assert a[:len(b)] == b, topic
 
 
 def test_control_nodes_use_no_simulation_topics(domain_id):

@@ -113,7 +113,11 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True}
     leg: dict[str, object] = {'use_sim_time': True}
     if options.thrust_n is not None:
+        # Planner and leg controller get the same u_t as parameters, so both use it from tick 0
+        # (as the direct loop does), rather than the planner learning it one tick late by topic.
         leg['thrust_n'] = float(options.thrust_n)
+        planner['thrust_n'] = float(options.thrust_n)
+        planner['thrust_source'] = 'parameter'
     result = {SIM: sim, ESTIMATOR: {'use_sim_time': True}, PLANNER: planner, LEG_CONTROLLER: leg}
     if recording:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
