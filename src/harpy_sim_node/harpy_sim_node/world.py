@@ -201,7 +201,18 @@ class HarpyWorld:
         self._dt_control = self.control_period_ns / NS_PER_S
         self._gravity_world = np.array([0.0, 0.0, -config.gravity])
         self._torque_limits = model.torque_limits
+        self._neg_torque_limits = -self._torque_limits
         self._max_thrust = model.max_thrust_per_thruster
+        self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
+        noise = config.noise
+        self._gyro_bias = np.array(noise.gyro_bias, dtype=float)
+        self._accel_bias = np.array(noise.accel_bias, dtype=float)
+        if self._gyro_bias.shape != (3,) or self._accel_bias.shape != (3,):
+            raise ValueError('gyro_bias and accel_bias need 3 values each')
+        self._noisy = any((noise.gyro_std, noise.accel_std, noise.encoder_std,
+                           noise.encoder_velocity_std, *noise.gyro_bias, *noise.accel_bias))
+        self._gyro_noise = np.zeros(3)
+        self._accel_noise = np.zeros(3)
 
         self._pb = pybullet
         self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
@@ -241,6 +252,8 @@ class HarpyWorld:
         self._link_masses = np.array(
             [pybullet.getDynamicsInfo(self.robot_id, link, physicsClientId=cid)[0]
              for link in range(-1, self.num_links)])
+        weights = self._link_masses / self._link_masses.sum()
+        self._mass_weights = (float(weights[0]), weights[1:])
 
         for link in range(-1, self.num_links):
             pybullet.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0,
@@ -289,7 +302,7 @@ class HarpyWorld:
         self._pushes = [(_seconds_to_ns(p.start_s), _seconds_to_ns(p.duration_s),
                          tuple(float(f) for f in p.force_world)) for p in self.config.pushes]
         self._applied_torques = np.zeros(NUM_JOINTS)
-        self._applied_thrust = np.zeros((2, 3))
+        self._applied_thrust_rows = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
         self._read_state(previous_velocity=np.zeros(3))
 
     def place_base(self, position: np.ndarray, orientation_xyzw: np.ndarray = (0, 0, 0, 1)) -> None:
@@ -335,31 +348,33 @@ class HarpyWorld:
             raise ValueError(f'thruster_forces must have shape (2, 3), got {thrust.shape}')
         _check_finite('joint_torques', torques)
         _check_finite('thruster_forces', thrust)
-        torques = np.clip(torques, -self._torque_limits, self._torque_limits)
-        norms = np.linalg.norm(thrust, axis=1)
-        scale = np.where(norms > self._max_thrust, self._max_thrust / np.maximum(norms, 1e-300), 1.0)
-        thrust = thrust * scale[:, None]
+        torques = np.minimum(np.maximum(torques, self._neg_torque_limits), self._torque_limits)
+        thrust_rows = thrust.tolist()
+        for row_index, row in enumerate(thrust_rows):
+            norm = math.sqrt(row[0] * row[0] + row[1] * row[1] + row[2] * row[2])
+            if norm > self._max_thrust:
+                thrust_rows[row_index] = [value * self._max_thrust / norm for value in row]
         self._applied_torques = torques
-        self._applied_thrust = thrust
+        self._applied_thrust_rows = thrust_rows
 
         pb, cid, robot = self._pb, self.client_id, self.robot_id
         torque_list = torques.tolist()
-        thrust_rows = [tuple(row) for row in thrust.tolist()]
-        mounts = [tuple(mount) for mount in self.model.thruster_mount.tolist()]
-        apply_thrust = [i for i in range(2) if norms[i] > 0.0]
+        thrusting = [(row, mount) for row, mount in zip(thrust_rows, self._mounts) if any(row)]
         previous_velocity = self._linear_velocity
         start_ns = self.time_ns
+        joints, torque_mode, link_frame = self._joint_indices, pb.TORQUE_CONTROL, pb.LINK_FRAME
         for sub in range(self.substeps):
-            pb.setJointMotorControlArray(robot, self._joint_indices, pb.TORQUE_CONTROL,
-                                         forces=torque_list, physicsClientId=cid)
-            for i in apply_thrust:
+            pb.setJointMotorControlArray(robot, joints, torque_mode, forces=torque_list,
+                                         physicsClientId=cid)
+            for row, mount in thrusting:
                 # Base link, LINK_FRAME: force and point in base_link (relative to its CoM = origin).
-                pb.applyExternalForce(robot, -1, thrust_rows[i], mounts[i], pb.LINK_FRAME,
-                                      physicsClientId=cid)
-            push = self._push_force(start_ns + sub * self.physics_period_ns)
-            if push is not None:
-                centre = pb.getBasePositionAndOrientation(robot, physicsClientId=cid)[0]
-                pb.applyExternalForce(robot, -1, push, centre, pb.WORLD_FRAME, physicsClientId=cid)
+                pb.applyExternalForce(robot, -1, row, mount, link_frame, physicsClientId=cid)
+            if self._pushes:
+                push = self._push_force(start_ns + sub * self.physics_period_ns)
+                if push is not None:
+                    centre = pb.getBasePositionAndOrientation(robot, physicsClientId=cid)[0]
+                    pb.applyExternalForce(robot, -1, push, centre, pb.WORLD_FRAME,
+                                          physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
         self._step_count += 1
         self._read_state(previous_velocity=previous_velocity)
@@ -392,19 +407,24 @@ class HarpyWorld:
         self._position = np.array(position)
         self._orientation = np.array(orientation)
         self._linear_velocity = np.array(linear)
-        self._rotation = rotation_matrix(self._orientation)
-        self._angular_velocity_body = self._rotation.T @ np.array(angular)
+        self._angular_velocity_world = np.array(angular)
+        self._rotation = np.array(pb.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        self._angular_velocity_body = self._angular_velocity_world @ self._rotation
         self._linear_acceleration = (self._linear_velocity - previous_velocity) / self._dt_control
         states = pb.getJointStates(robot, self._joint_indices, physicsClientId=cid)
         self._joint_position = np.array([s[0] for s in states])
         self._joint_velocity = np.array([s[1] for s in states])
         self._cache: dict[str, object] = {}
-        noise = self.config.noise
-        rng = self._rng
-        self._noisy_position = self._joint_position + _draw(rng, noise.encoder_std, NUM_JOINTS)
-        self._noisy_velocity = self._joint_velocity + _draw(rng, noise.encoder_velocity_std, NUM_JOINTS)
-        self._gyro_noise = np.asarray(noise.gyro_bias, dtype=float) + _draw(rng, noise.gyro_std, 3)
-        self._accel_noise = np.asarray(noise.accel_bias, dtype=float) + _draw(rng, noise.accel_std, 3)
+        if self._noisy:
+            noise, rng = self.config.noise, self._rng
+            self._noisy_position = self._joint_position + _draw(rng, noise.encoder_std, NUM_JOINTS)
+            self._noisy_velocity = (self._joint_velocity
+                                    + _draw(rng, noise.encoder_velocity_std, NUM_JOINTS))
+            self._gyro_noise = self._gyro_bias + _draw(rng, noise.gyro_std, 3)
+            self._accel_noise = self._accel_bias + _draw(rng, noise.accel_std, 3)
+        else:
+            self._noisy_position = self._joint_position
+            self._noisy_velocity = self._joint_velocity
 
     @property
     def time_ns(self) -> int:
@@ -419,12 +439,13 @@ class HarpyWorld:
     @property
     def applied_thrust(self) -> np.ndarray:
         """(2, 3) thruster forces of the last step after clamping, N in base_link."""
-        return self._applied_thrust.copy()
+        return np.array(self._applied_thrust_rows)
 
     def joint_states(self) -> JointStateSample:
         """Encoders (with noise if configured): position rad, velocity rad/s; effort = applied torque."""
         return JointStateSample(stamp_ns=self.time_ns, position=self._noisy_position.copy(),
-                                velocity=self._noisy_velocity.copy(), effort=self.applied_torques)
+                                velocity=self._noisy_velocity.copy(),
+                                effort=self._applied_torques.copy())
 
     def imu(self) -> ImuSample:
         """Torso IMU at the base_link origin: orientation (world), angular velocity in base_link,
@@ -456,11 +477,15 @@ class HarpyWorld:
 
     def whole_body_com(self) -> tuple[np.ndarray, np.ndarray]:
         """Whole-body centre of mass position m and velocity m/s, world frame (ground truth)."""
-        states = self._link_states()
-        positions = np.vstack([self._position] + [s[0] for s in states])
-        velocities = np.vstack([self._linear_velocity] + [s[6] for s in states])
-        weights = self._link_masses / self._link_masses.sum()
-        return weights @ positions, weights @ velocities
+        if 'com' not in self._cache:
+            states = self._link_states()
+            positions = np.array([s[0] for s in states])
+            velocities = np.array([s[6] for s in states])
+            base_weight, weights = self._mass_weights
+            self._cache['com'] = (base_weight * self._position + weights @ positions,
+                                  base_weight * self._linear_velocity + weights @ velocities)
+        com, velocity = self._cache['com']
+        return com.copy(), velocity.copy()
 
     def angular_momentum(self) -> np.ndarray:
         """Whole-body angular momentum about the whole-body CoM, world frame, kg m^2/s."""
@@ -481,25 +506,31 @@ class HarpyWorld:
     def contact_forces(self) -> tuple[ContactWrench, ContactWrench]:
         """Ground contact force on the left and right foot, N, world frame (zero in the air)."""
         if 'contacts' not in self._cache:
-            forces = []
-            for link in self._foot_links:
-                total = np.zeros(3)
-                for point in self._pb.getContactPoints(self.robot_id, self.ground_id, link, -1,
-                                                       physicsClientId=self.client_id):
-                    # Normal on B (the ground) points towards A (the foot); the two friction
-                    # forces act on A along the reported friction directions.
-                    total += point[9] * np.array(point[7])
-                    total += point[10] * np.array(point[11])
-                    total += point[12] * np.array(point[13])
-                forces.append(total)
-            self._cache['contacts'] = forces
+            totals = {link: [0.0, 0.0, 0.0] for link in self._foot_links}
+            for point in self._pb.getContactPoints(self.robot_id, self.ground_id,
+                                                   physicsClientId=self.client_id):
+                total = totals.get(point[3])
+                if total is None:
+                    continue   # torso or thruster touching the ground: not a foot contact
+                # Normal on B (the ground) points towards A (the foot); the two friction forces
+                # act on A along the reported friction directions.
+                normal, f1, d1, f2, d2 = point[9], point[10], point[11], point[12], point[13]
+                for axis in range(3):
+                    total[axis] += normal * point[7][axis] + f1 * d1[axis] + f2 * d2[axis]
+            self._cache['contacts'] = [np.array(totals[link]) for link in self._foot_links]
         left, right = self._cache['contacts']
         return (ContactWrench(self.time_ns, left.copy()), ContactWrench(self.time_ns, right.copy()))
 
     def foot_positions(self) -> np.ndarray:
         """(2, 3) centres of the foot spheres (end of each tarsus), world frame, m."""
-        states = self._link_states()
-        return np.array([states[link][4] for link in self._foot_links])
+        if 'links' in self._cache:
+            states = self._cache['links']
+            return np.array([states[link][4] for link in self._foot_links])
+        if 'feet' not in self._cache:
+            self._cache['feet'] = np.array([state[4] for state in self._pb.getLinkStates(
+                self.robot_id, self._foot_links, computeForwardKinematics=1,
+                physicsClientId=self.client_id)])
+        return self._cache['feet'].copy()
 
     def link_index(self, name: str) -> int:
         """PyBullet link index of a URDF link (``base_link`` is -1), e.g. ``left_tibia``."""
