@@ -297,3 +297,40 @@ def test_reset_service_and_clock(graph, model, ros_context):
     peer.spin_until(lambda: len(peer.states) == 22)
     assert peer.states[-1].stamp_ns == 0
     np.testing.assert_allclose(peer.states[-1].position, model.standing_joint_positions, atol=1e-12)
+
+
+def test_push_topic_applies_force_for_push_duration(graph, model):
+    # /sim/push: a world-frame force on the torso for push_duration of sim time. 200 N upward lifts
+    # the robot off (the ground cannot pull), so the CoM gains (F / m - g) * duration upwards; after
+    # that it is in free flight: v = (F / m - g) * duration - g * (t - duration).
+    from geometry_msgs.msg import WrenchStamped
+    from harpy_msgs_py.model import GRAVITY
+    duration = 0.05
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, push_duration=duration)
+    pusher = peer.node.create_publisher(WrenchStamped, contract.PUSH.name, contract.PUSH.qos)
+    peer.spin_until(lambda: pusher.get_subscription_count() >= 1)
+    push = WrenchStamped()
+    push.header.frame_id = 'world'
+    push.wrench.force.z = 200.0
+    pusher.publish(push)
+    peer.spin_until(lambda: len(sim.world.pushes) == 1)
+    assert sim.world.pushes[0].force_world == (0.0, 0.0, 200.0)
+    assert sim.world.pushes[0].duration_s == duration
+    target = model.standing_joint_positions
+    ticks = 40   # 0.08 s
+
+    def answer(sample):
+        if len(peer.states) <= ticks:
+            peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == ticks + 1)
+    t = ticks * PERIOD_NS / 1e9
+    expected = (200.0 / model.total_mass - GRAVITY) * duration - GRAVITY * (t - duration)
+    _, com_velocity = sim.world.whole_body_com()
+    assert com_velocity[2] == pytest.approx(expected, rel=0.02)
+    # A push in another frame is rejected, not applied.
+    push.header.frame_id = 'base_link'
+    pusher.publish(push)
+    peer.spin_until(lambda: sim.rejected['wrong_frame'] == 1)
+    assert len(sim.world.pushes) == 1

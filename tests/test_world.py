@@ -318,3 +318,44 @@ def test_reset_restores_the_initial_state(world, model):
     np.testing.assert_allclose(again.position, initial.position, atol=1e-12)
     np.testing.assert_allclose(again.linear_velocity, 0.0)
     np.testing.assert_allclose(world.joint_states().velocity, 0.0)
+
+
+def test_pybullet_links_agree_with_the_kinematics_module(world, model):
+    # One geometry, two implementations: the URDF built from the model and the closed-form
+    # kinematics of eqs. (1)-(2) (harpy_leg_control.kinematics) must put every joint, the feet and
+    # the whole-body CoM at the same place, for random joint angles and a tilted base (to 1 um:
+    # PyBullet's link transforms are single precision).
+    from harpy_leg_control.kinematics import leg_points, whole_body_com
+    rng = np.random.default_rng(11)
+    pb, cid, robot = pybullet, world.client_id, world.robot_id
+    lower, upper = model.position_lower, model.position_upper
+    for _ in range(20):
+        q = rng.uniform(lower, upper)
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(0.0, 0.5)
+        orientation = np.append(axis * np.sin(angle / 2), np.cos(angle / 2))
+        base = np.array([0.3, -0.2, 1.5])
+        world.set_joint_positions(q)
+        world.place_base(base, orientation)
+        rotation = rotation_matrix(orientation)
+        feet = world.foot_positions()
+        for leg, side in enumerate(('left', 'right')):
+            points = leg_points(model, leg, q[3 * leg:3 * leg + 3])
+            for link, point in ((f'{side}_hip', points.pelvis), (f'{side}_femur', points.hip),
+                                (f'{side}_tibia', points.knee), (f'{side}_foot', points.foot)):
+                frame = pb.getLinkState(robot, world.link_index(link), computeForwardKinematics=1,
+                                        physicsClientId=cid)[4]
+                np.testing.assert_allclose(frame, base + rotation @ point, atol=1e-6)
+            np.testing.assert_allclose(feet[leg], base + rotation @ points.foot, atol=1e-6)
+        com, _ = world.whole_body_com()
+        np.testing.assert_allclose(com, base + rotation @ whole_body_com(model, q)[0], atol=1e-6)
+
+
+def test_feet_report_no_contact_in_the_air(world):
+    # A foot off the ground carries no contact force (and the contact force is never invented).
+    world.place_base(np.array([0.0, 0.0, 2.0]))
+    world.step(np.zeros(NUM_JOINTS), NO_THRUST)
+    left, right = world.contact_forces()
+    np.testing.assert_array_equal(left.force, 0.0)
+    np.testing.assert_array_equal(right.force, 0.0)

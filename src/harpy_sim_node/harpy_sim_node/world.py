@@ -317,6 +317,20 @@ class HarpyWorld:
             pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
         self._read_state(previous_velocity=np.zeros(3))
 
+    def set_joint_positions(self, joint_positions: np.ndarray) -> None:
+        """Set the six joint angles (rad, JOINT_NAMES order; the tarsi follow as the linkage demands)
+        with all joint velocities zero; the base stays where it is. For tests and scenarios."""
+        q = np.asarray(joint_positions, dtype=float)
+        if q.shape != (NUM_JOINTS,):
+            raise ValueError(f'joint_positions must have shape ({NUM_JOINTS},), got {q.shape}')
+        _check_finite('joint_positions', q)
+        pb, cid, robot = self._pb, self.client_id, self.robot_id
+        for index, angle in zip(self._joint_indices, q.tolist()):
+            pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
+        for leg, tarsus in enumerate(self._tarsus_indices):
+            pb.resetJointState(robot, tarsus, -float(q[3 * leg + 2]), 0.0, physicsClientId=cid)
+        self._read_state(previous_velocity=self._linear_velocity)
+
     def close(self) -> None:
         """Disconnect from PyBullet (idempotent)."""
         if not self._closed:
@@ -389,6 +403,12 @@ class HarpyWorld:
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f'push duration must be a positive number of seconds, got {duration_s}')
         self._pushes.append((self.time_ns, _seconds_to_ns(duration_s), tuple(force.tolist())))
+
+    @property
+    def pushes(self) -> tuple[Push, ...]:
+        """Every push of this run, scripted and one-off (start and duration in sim seconds)."""
+        return tuple(Push(start / NS_PER_S, force, duration / NS_PER_S)
+                     for start, duration, force in self._pushes)
 
     def _push_force(self, t_ns: int) -> tuple[float, float, float] | None:
         total = None
