@@ -77,28 +77,50 @@ class Peer:
         self.node.destroy_node()
 
 
-@pytest.fixture
-def graph(ros_context):
-    """Factory for (sim node, peer) sharing one executor; everything is destroyed afterwards."""
-    executor = SingleThreadedExecutor(context=ros_context)
-    made = []
+class _Graph:
+    """Makes (sim node, peer) pairs on one executor; ``dispose`` destroys them all."""
 
-    def make(**overrides):
-        sim = build_sim_node(context=ros_context, parameter_overrides=overrides)
+    def __init__(self, context, executor):
+        self.context = context
+        self.executor = executor
+        self.made = []
+
+    def __call__(self, **overrides):
+        context, executor, made = self.context, self.executor, self.made
+        sim = build_sim_node(context=context, parameter_overrides=overrides)
         executor.add_node(sim)
-        peer = Peer(ros_context, executor)
+        peer = Peer(context, executor)
         made.append((sim, peer))
         # Commands are reliable but volatile: wait until the sim's subscriptions match.
         peer.spin_until(lambda: peer.joints.get_subscription_count() >= 1
                         and peer.thrust.get_subscription_count() >= 1)
         return sim, peer
 
-    yield make
-    for sim, peer in made:
-        peer.close()
-        executor.remove_node(sim)
-        sim.destroy_node()
+    def dispose(self):
+        for sim, peer in self.made:
+            peer.close()
+            self.executor.remove_node(sim)
+            sim.destroy_node()
+        self.made.clear()
+
+
+def _graph(context, executor):
+    graph = _Graph(context, executor)
+    yield graph
+    graph.dispose()
     executor.shutdown()
+
+
+@pytest.fixture
+def graph(ros_context):
+    yield from _graph(ros_context, SingleThreadedExecutor(context=ros_context))
+
+
+@pytest.fixture
+def events_graph(ros_context):
+    """The same with rclpy's EventsExecutor (the fast one an in-process graph would use)."""
+    from rclpy.experimental import EventsExecutor
+    yield from _graph(ros_context, EventsExecutor(context=ros_context))
 
 
 def pd_torques(sample, target, kp=40.0, kd=1.5):
@@ -107,7 +129,8 @@ def pd_torques(sample, target, kp=40.0, kd=1.5):
 
 def run_lockstep(make, model, commands):
     """Answer ``commands`` ticks with PD towards the standing pose plus a small thrust; return the
-    received joint states."""
+    sim's final time, its lockstep timeout count and the received joint states. Both nodes are
+    destroyed afterwards, so that runs never overlap."""
     sim, peer = make(mode='lockstep', lockstep_timeout=60.0)
     target = model.standing_joint_positions
     thrust = np.array([[0.5, 0.0, 4.0], [0.5, 0.0, 4.0]])
@@ -120,27 +143,39 @@ def run_lockstep(make, model, commands):
     peer.spin_until(lambda: len(peer.states) == commands + 1)
     # No command for the last tick: the sim must not publish another one by itself.
     peer.spin_for(0.3)
-    return sim, peer.states
+    result = sim.world.time_ns, sim.lockstep_timeouts, list(peer.states)
+    make.dispose()
+    return result
 
 
 def test_lockstep_one_tick_per_command_and_deterministic(graph, model):
     # Lockstep contract: tick k+1 is published only after the command stamped t_k; so N commands
     # give exactly N + 1 ticks stamped 0, T, ..., N T (T = 1 / 500 Hz, exact integer ns).
     commands = 60
-    sim, first = run_lockstep(graph, model, commands)
+    time_ns, timeouts, first = run_lockstep(graph, model, commands)
     assert [s.stamp_ns for s in first] == [k * PERIOD_NS for k in range(commands + 1)]
-    assert sim.world.time_ns == commands * PERIOD_NS
-    assert sim.diagnostics_values()['lockstep_timeouts'] == 0
+    assert time_ns == commands * PERIOD_NS
+    assert timeouts == 0
     # The applied effort (published back as effort) is the PD command of the previous tick.
     target = model.standing_joint_positions
     np.testing.assert_allclose(first[5].effort, np.clip(pd_torques(first[4], target),
                                                         -model.torque_limits, model.torque_limits))
     # Same commands as a function of the same states -> bit-identical second run (PyBullet DIRECT
     # is deterministic, and lockstep removes every timing effect).
-    _, second = run_lockstep(graph, model, commands)
+    _, _, second = run_lockstep(graph, model, commands)
     for a, b in zip(first, second):
         np.testing.assert_array_equal(a.position, b.position)
         np.testing.assert_array_equal(a.velocity, b.velocity)
+
+
+def test_lockstep_under_the_events_executor(events_graph, model, graph):
+    # The sim's steady-clock timers and lockstep callbacks work under EventsExecutor too, with the
+    # same trajectory as under the SingleThreadedExecutor.
+    _, _, events = run_lockstep(events_graph, model, 30)
+    _, _, single = run_lockstep(graph, model, 30)
+    assert [s.stamp_ns for s in events] == [k * PERIOD_NS for k in range(31)]
+    for a, b in zip(events, single):
+        np.testing.assert_array_equal(a.position, b.position)
 
 
 def test_lockstep_waits_for_both_commands_and_ignores_stale_stamps(graph, model):

@@ -113,10 +113,3 @@ class CommandGate:
         torques = self._latest_joint.copy() if joint_ok else self.safe_torques(joint_velocity)
         thrust = self._latest_thrust.copy() if thrust_ok else np.zeros((2, 3))
         return AppliedCommand(torques, thrust, not joint_ok, not thrust_ok)
-
-    def watchdog_after_timeout(self, now_ns: int) -> tuple[bool, bool]:
-        """(joint, thrust) watchdog states at sim time ``now_ns``: True when no valid command of that
-        kind arrived within the command timeout."""
-        return (not self._fresh(self._joint_received_ns, now_ns),
-                not self._fresh(self._thrust_received_ns, now_ns))
-
