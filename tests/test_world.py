@@ -359,3 +359,27 @@ def test_feet_report_no_contact_in_the_air(world):
     left, right = world.contact_forces()
     np.testing.assert_array_equal(left.force, 0.0)
     np.testing.assert_array_equal(right.force, 0.0)
+
+
+def test_contacts_are_solved_from_the_first_step_on(model):
+    # Before any step no contact has been solved for the new pose (zero, not a stale value). From
+    # the first step on the contact impulse obeys the impulse theorem: the sum of F_z dt over the
+    # steps equals m (v_z(t) - v_z(0)) + m g t (1 kHz control, so each step reports its own force).
+    world = HarpyWorld(model, SimConfig(control_rate_hz=1000.0))
+    try:
+        for _ in range(5):
+            world.step(np.zeros(NUM_JOINTS), NO_THRUST)
+        world.reset()
+        assert all(np.array_equal(c.force, np.zeros(3)) for c in world.contact_forces())
+        impulse = 0.0
+        steps = 200
+        for _ in range(steps):
+            world.step(hold_pose(world, model.standing_joint_positions), NO_THRUST)
+            left, right = world.contact_forces()
+            impulse += (left.force[2] + right.force[2]) * 1e-3
+        _, com_velocity = world.whole_body_com()
+        mass = model.total_mass
+        assert impulse == pytest.approx(mass * com_velocity[2] + mass * GRAVITY * steps * 1e-3,
+                                        rel=0.01)
+    finally:
+        world.close()

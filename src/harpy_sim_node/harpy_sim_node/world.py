@@ -248,7 +248,6 @@ class HarpyWorld:
         self._knee_indices = [joint_by_name[f'{side}_knee'] for side in LEGS]
         self._tarsus_indices = [joint_by_name[f'{side}_tarsus'] for side in LEGS]
         self._foot_links = [self._link_by_name[f'{side}_foot'] for side in LEGS]
-        self._thruster_links = [self._link_by_name[f'{side}_thruster'] for side in LEGS]
         self._link_masses = np.array(
             [pybullet.getDynamicsInfo(self.robot_id, link, physicsClientId=cid)[0]
              for link in range(-1, self.num_links)])
@@ -303,6 +302,7 @@ class HarpyWorld:
                          tuple(float(f) for f in p.force_world)) for p in self.config.pushes]
         self._applied_torques = np.zeros(NUM_JOINTS)
         self._applied_thrust_rows = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        self._contacts_solved = False
         self._read_state(previous_velocity=np.zeros(3))
 
     def place_base(self, position: np.ndarray, orientation_xyzw: np.ndarray = (0, 0, 0, 1)) -> None:
@@ -315,6 +315,7 @@ class HarpyWorld:
         for index in list(self._joint_indices) + list(self._tarsus_indices):
             angle = pb.getJointState(robot, index, physicsClientId=cid)[0]
             pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
+        self._contacts_solved = False
         self._read_state(previous_velocity=np.zeros(3))
 
     def set_joint_positions(self, joint_positions: np.ndarray) -> None:
@@ -329,6 +330,7 @@ class HarpyWorld:
             pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
         for leg, tarsus in enumerate(self._tarsus_indices):
             pb.resetJointState(robot, tarsus, -float(q[3 * leg + 2]), 0.0, physicsClientId=cid)
+        self._contacts_solved = False
         self._read_state(previous_velocity=self._linear_velocity)
 
     def close(self) -> None:
@@ -391,6 +393,7 @@ class HarpyWorld:
                                           physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
         self._step_count += 1
+        self._contacts_solved = True
         self._read_state(previous_velocity=previous_velocity)
 
     def push(self, force_world: np.ndarray, duration_s: float) -> None:
@@ -524,7 +527,12 @@ class HarpyWorld:
         return total
 
     def contact_forces(self) -> tuple[ContactWrench, ContactWrench]:
-        """Ground contact force on the left and right foot, N, world frame (zero in the air)."""
+        """Ground contact force on the left and right foot, N, world frame (zero in the air).
+
+        Zero also right after :meth:`reset` or a pose change, until the first step solves the
+        contacts of the new pose."""
+        if 'contacts' not in self._cache and not self._contacts_solved:
+            self._cache['contacts'] = [np.zeros(3), np.zeros(3)]
         if 'contacts' not in self._cache:
             totals = {link: [0.0, 0.0, 0.0] for link in self._foot_links}
             for point in self._pb.getContactPoints(self.robot_id, self.ground_id,
