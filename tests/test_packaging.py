@@ -72,3 +72,15 @@ def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context
     assert process.returncode == 0, output
     # It ran from the install tree: the robot model came from the installed share folder.
     assert str(install_tree / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'config') in output
+
+
+def test_venv_console_script_reports_a_bad_parameter_in_one_line():
+    # The pip/venv entry point: harpy-sim-node. A start-up configuration error (physics rate not a
+    # multiple of the control rate) ends with exit code 2 and one line naming the parameter.
+    script = Path(sys.executable).with_name('harpy-sim-node')
+    assert script.is_file()
+    result = subprocess.run([str(script), '--ros-args', '-p', 'control_rate_hz:=300.0'],
+                            capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if line.startswith('error:')]
+    assert len(errors) == 1 and 'control_rate_hz' in errors[0] and 'integer multiple' in errors[0]

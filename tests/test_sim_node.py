@@ -12,6 +12,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -275,6 +276,12 @@ def test_lockstep_timeout_applies_safe_command_and_watchdog_reports(graph, model
         np.testing.assert_array_equal(current.effort, -damping * previous.velocity)
     assert sim.lockstep_timeouts >= 9
     assert sim.world.applied_thrust.tolist() == [[0.0] * 3] * 2
+    # safe_damping can be changed at runtime; the next safe commands use the new value.
+    assert sim.set_parameters([Parameter('safe_damping', value=0.3)])[0].successful
+    changed_at = len(peer.states)
+    peer.spin_until(lambda: len(peer.states) >= changed_at + 5)
+    for previous, current in zip(peer.states[changed_at + 1:-1], peer.states[changed_at + 2:]):
+        np.testing.assert_array_equal(current.effort, -0.3 * previous.velocity)
     peer.spin_until(lambda: peer.diagnostics
                     and peer.latest_diagnostics().get('watchdog_joint') == 'True')
     report = peer.latest_diagnostics()
@@ -369,3 +376,34 @@ def test_push_topic_applies_force_for_push_duration(graph, model):
     pusher.publish(push)
     peer.spin_until(lambda: sim.rejected['wrong_frame'] == 1)
     assert len(sim.world.pushes) == 1
+
+
+def test_parameters_come_from_the_yaml_file_and_are_validated(ros_context):
+    # config/sim_node.yaml is the node's parameter file; every key in it is a declared parameter.
+    import yaml
+    from rcl_interfaces.msg import ParameterType
+    from harpy_msgs_py.model import config_dir
+    from harpy_msgs_py.params import ParameterConfigError
+    path = config_dir() / 'sim_node.yaml'
+    values = yaml.safe_load(path.read_text())['harpy_sim']['ros__parameters']
+    sim = build_sim_node(context=ros_context,
+                         cli_args=['--ros-args', '--params-file', str(path), '-p',
+                                   'command_timeout:=0.08'])
+    try:
+        for name, value in values.items():
+            expected = 0.08 if name == 'command_timeout' else value
+            assert sim.get_parameter(name).value == expected, name
+        descriptor = sim.describe_parameter('command_timeout')
+        assert descriptor.type == ParameterType.PARAMETER_DOUBLE and 'sim seconds' in \
+            descriptor.description
+        # A bad runtime change is refused with a reason and the old value stays.
+        result = sim.set_parameters([Parameter('safe_damping', value=-1.0)])[0]
+        assert not result.successful and 'safe_damping' in result.reason
+        assert sim.get_parameter('safe_damping').value == values['safe_damping']
+        assert sim.set_parameters([Parameter('safe_damping', value=2.0)])[0].successful
+        assert sim.params['safe_damping'] == 2.0
+    finally:
+        sim.destroy_node()
+    # Physics must be an integer multiple of control: refused at start-up.
+    with pytest.raises(ParameterConfigError, match='integer multiple'):
+        build_sim_node(context=ros_context, parameter_overrides={'control_rate_hz': 300.0})

@@ -157,6 +157,11 @@ class SimNode(Node):
     def _timeout_ns(self) -> int:
         return int(round(self.params['command_timeout'] * 1e9))
 
+    def _sync_gate(self) -> None:
+        """Apply runtime parameter changes (command_timeout, safe_damping) to the gate."""
+        self.gate.command_timeout_ns = self._timeout_ns()
+        self.gate.safe_damping = float(self.params['safe_damping'])
+
     # ------------------------------------------------------------------------------ publishing
 
     def _publish_tick(self) -> None:
@@ -231,7 +236,7 @@ class SimNode(Node):
     def _on_reset(self, request, response):
         self._world.reset()
         self._realtime_origin_ns = self._steady.now().nanoseconds
-        self.gate.command_timeout_ns = self._timeout_ns()
+        self._sync_gate()
         self.gate.reset()
         self._watchdog = (False, False)
         self._diagnostics_dirty = True
@@ -243,7 +248,7 @@ class SimNode(Node):
 
     def _try_lockstep_advance(self) -> None:
         if self.lockstep and self._started and self.gate.lockstep_ready():
-            self.gate.command_timeout_ns = self._timeout_ns()
+            self._sync_gate()
             self._advance(self.gate.lockstep_command())
 
     def _on_lockstep_timer(self) -> None:
@@ -256,6 +261,7 @@ class SimNode(Node):
         if self.gate.any_command and waited_s > self.params['lockstep_timeout']:
             self.lockstep_timeouts += 1
             self._diagnostics_dirty = True
+            self._sync_gate()
             velocity = self._world.joint_states().velocity
             self._advance(self.gate.safe_command(velocity))
 
@@ -266,7 +272,7 @@ class SimNode(Node):
             self._realtime_origin_ns = now_ns
             self._publish_tick()
             return
-        self.gate.command_timeout_ns = self._timeout_ns()
+        self._sync_gate()
         period_ns = self._world.control_period_ns
         due = (now_ns - self._realtime_origin_ns) // period_ns - self._world.time_ns // period_ns
         if due > MAX_CATCH_UP_TICKS:
