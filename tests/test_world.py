@@ -383,3 +383,51 @@ def test_contacts_are_solved_from_the_first_step_on(model):
                                         rel=0.01)
     finally:
         world.close()
+
+
+def test_accelerometer_in_free_fall_reads_zero_and_thrust_adds_to_g(world, model):
+    # Proper acceleration shows only non-gravitational forces: a tilted robot falling freely reads
+    # zero in base_link. With a combined thrust T along body z, Newton gives the whole-body CoM
+    # acceleration g + R [0, 0, T / m].
+    tilt = np.array([np.sin(0.25), 0.0, 0.0, np.cos(0.25)])   # 0.5 rad roll
+    world.place_base(np.array([0.0, 0.0, 3.0]), tilt)
+    for _ in range(3):
+        world.step(np.zeros(NUM_JOINTS), NO_THRUST)
+    np.testing.assert_allclose(world.imu().linear_acceleration, 0.0, atol=0.01 * GRAVITY)
+    target = world.joint_states().position
+    thrust_total = 16.0
+    thrust = np.array([[0.0, 0.0, thrust_total / 2], [0.0, 0.0, thrust_total / 2]])
+    for _ in range(10):
+        _, v0 = world.whole_body_com()
+        world.step(hold_pose(world, target), thrust)
+        _, v1 = world.whole_body_com()
+        rotation = rotation_matrix(world.ground_truth().orientation)
+        expected = np.array([0.0, 0.0, -GRAVITY]) + rotation @ [0.0, 0.0, thrust_total / model.total_mass]
+        np.testing.assert_allclose((v1 - v0) * world.config.control_rate_hz, expected, atol=0.05)
+
+
+def test_gyro_is_the_body_frame_angular_velocity(model):
+    # Body-frame rates compose on the right: R(t + dt) = R(t) exp([w_body]x dt) (trapezoidal w over
+    # one 1 ms step). A robot spinning freely in zero gravity (joints held) tells the body-frame
+    # reading (error ~1e-6 rad) from a world-frame one (error > 1e-4 rad at this orientation).
+    from scipy.spatial.transform import Rotation
+    world = HarpyWorld(model, SimConfig(gravity=0.0, control_rate_hz=1000.0))
+    try:
+        world.place_base(np.array([0.0, 0.0, 2.0]),
+                         Rotation.from_euler('xyz', [0.0, 1.0, 0.8]).as_quat())
+        pybullet.resetBaseVelocity(world.robot_id, (0, 0, 0), (1.5, -0.7, 2.0),
+                                   physicsClientId=world.client_id)
+        target = world.joint_states().position
+        world.step(hold_pose(world, target), NO_THRUST)
+        for _ in range(5):
+            before = Rotation.from_quat(world.ground_truth().orientation)
+            gyro_before = world.imu().angular_velocity
+            world.step(hold_pose(world, target), NO_THRUST)
+            after = Rotation.from_quat(world.ground_truth().orientation)
+            np.testing.assert_array_equal(world.imu().angular_velocity,
+                                          world.ground_truth().angular_velocity)
+            step = Rotation.from_rotvec(0.5 * (gyro_before + world.imu().angular_velocity) * 1e-3)
+            assert ((before * step).inv() * after).magnitude() < 1e-5
+            assert ((step * before).inv() * after).magnitude() > 1e-4
+    finally:
+        world.close()
