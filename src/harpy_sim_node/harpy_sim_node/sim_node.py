@@ -119,6 +119,8 @@ class SimNode(Node):
         self._watchdog = (False, False)
         self._last_command: AppliedCommand | None = None
         self._started = False
+        self._tick_wall_ns = 0          # steady-clock time the current tick was published
+        self._realtime_origin_ns = 0    # steady-clock time of realtime tick 0
         self._diagnostics_dirty = True
         self._ticks_per_diagnostics = max(1, round(DIAGNOSTICS_PERIOD_S * p['control_rate_hz']))
 
@@ -140,7 +142,6 @@ class SimNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._steady = steady
         if self.lockstep:
-            self._tick_wall_ns = 0
             self.create_timer(START_CHECK_PERIOD_S, self._on_lockstep_timer, clock=steady)
         else:
             self.create_timer(1.0 / p['control_rate_hz'], self._on_realtime_timer, clock=steady)
