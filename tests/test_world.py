@@ -431,3 +431,21 @@ def test_gyro_is_the_body_frame_angular_velocity(model):
             assert ((step * before).inv() * after).magnitude() > 1e-4
     finally:
         world.close()
+
+
+def test_two_worlds_with_the_same_commands_are_bit_identical(model):
+    # PyBullet DIRECT is deterministic: the same closed loop (PD on the noisy encoders, seeded
+    # noise, a scripted push) in two worlds gives exactly the same states.
+    config = SimConfig(noise=SensorNoise(encoder_std=0.001, gyro_std=0.01), seed=5,
+                       pushes=(Push(0.1, (3.0, -2.0, 0.0), 0.05),))
+    trajectories = []
+    for _ in range(2):
+        world = HarpyWorld(model, config)
+        states = []
+        for _ in range(150):
+            world.step(hold_pose(world, model.standing_joint_positions), NO_THRUST)
+            states.append(np.concatenate([world.joint_states().position, world.imu().angular_velocity,
+                                          world.ground_truth().position]))
+        world.close()
+        trajectories.append(np.array(states))
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
