@@ -567,14 +567,6 @@ class HarpyWorld:
         except KeyError:
             raise KeyError(f'no link {name!r}; links are {sorted(self._link_by_name)}') from None
 
-    def joint_index(self, name: str) -> int:
-        """PyBullet joint index of an actuated joint (JOINT_NAMES) or ``left_tarsus``/``right_tarsus``."""
-        for index in range(self.num_links):
-            info = self._pb.getJointInfo(self.robot_id, index, physicsClientId=self.client_id)
-            if info[1].decode() == name:
-                return index
-        raise KeyError(f'no joint {name!r}')
-
 
 def _draw(rng: np.random.Generator, std: float, size: int) -> np.ndarray:
     """Zero-mean Gaussian noise; no draw at all when ``std`` is zero (keeps runs bit-identical)."""
