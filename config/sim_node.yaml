@@ -7,7 +7,8 @@ harpy_sim:
     physics_rate_hz: 1000.0   # physics steps, Hz (integer multiple of the control rate)
     command_timeout: 0.05     # s of sim time without a valid command -> zero thrust, joint damping
     lockstep_timeout: 1.0     # s of wall time waiting for a tick's commands -> safe command
-    min_subscribers: 1        # /joint_states subscribers before lockstep tick 0
+    min_subscribers: 1        # /joint_states subscribers before lockstep tick 0 (and, unless 0,
+                              # a publisher on /joint_commands and on /thrusters/command)
     safe_damping: 0.5         # N m s/rad, joint damping of the safe command
     push_duration: 0.1        # s of sim time a /sim/push force is applied
     gui: false                # PyBullet GUI

@@ -407,3 +407,33 @@ def test_parameters_come_from_the_yaml_file_and_are_validated(ros_context):
     # Physics must be an integer multiple of control: refused at start-up.
     with pytest.raises(ParameterConfigError, match='integer multiple'):
         build_sim_node(context=ros_context, parameter_overrides={'control_rate_hz': 300.0})
+
+
+def test_lockstep_starts_only_when_sensors_and_commands_are_matched(ros_context):
+    # Tick 0 needs a /joint_states subscriber AND publishers on both command topics: a command sent
+    # before its publisher matched would be lost and the lockstep would wait at tick 0 for ever.
+    executor = SingleThreadedExecutor(context=ros_context)
+    sim = build_sim_node(context=ros_context, parameter_overrides={'lockstep_timeout': 60.0})
+    listener = Node('sim_start_listener', context=ros_context)
+    for node in (sim, listener):
+        executor.add_node(node)
+    ticks = []
+    listener.create_subscription(JointState, contract.JOINT_STATES.name, ticks.append,
+                                 contract.JOINT_STATES.qos)
+    try:
+        deadline = time.monotonic() + 0.3
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert not ticks
+        listener.create_publisher(JointState, contract.JOINT_COMMANDS.name,
+                                  contract.JOINT_COMMANDS.qos)
+        listener.create_publisher(Float64MultiArray, contract.THRUSTER_COMMAND.name,
+                                  contract.THRUSTER_COMMAND.qos)
+        deadline = time.monotonic() + 10.0
+        while not ticks and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert [stamp_to_ns(msg.header.stamp) for msg in ticks] == [0]
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
+        sim.destroy_node()

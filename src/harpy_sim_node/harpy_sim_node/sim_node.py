@@ -4,7 +4,8 @@ Every control tick it publishes /clock, /joint_states, /imu/data, /sim/ground_tr
 /sim/contacts/{left,right}, all stamped with the tick's sim time; it applies /joint_commands and
 /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
 
-- ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers;
+- ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers
+  and both command topics have a publisher;
   after tick k the world advances only when a joint command stamped t_k and a thruster command
   received since the last advance are both in. Once any command has arrived, ``lockstep_timeout``
   seconds of wall time without them apply the safe command (zero thrust, joint damping), step, and
@@ -68,7 +69,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'thrust and joint damping only', minimum=0.0, maximum=10.0),
     ParamSpec('lockstep_timeout', 1.0, 'lockstep: wall seconds to wait for the commands of a tick '
               'before stepping with the safe command', minimum=0.001, maximum=3600.0),
-    ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0',
+    ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0 '
+              '(and, unless 0, a publisher on each command topic)',
               minimum=0, maximum=100),
     ParamSpec('safe_damping', 0.5, 'joint damping of the safe command, N m s/rad', minimum=0.0,
               maximum=100.0),
@@ -133,10 +135,12 @@ class SimNode(Node):
         self._pub_truth = publisher(contract.GROUND_TRUTH)
         self._pub_contacts = (publisher(contract.CONTACT_LEFT), publisher(contract.CONTACT_RIGHT))
         self._pub_diagnostics = publisher(contract.DIAGNOSTICS)
-        for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
-                                (contract.THRUSTER_COMMAND, self._on_thruster_command),
-                                (contract.PUSH, self._on_push)):
+        self._command_subscriptions = [
             self.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
+            for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
+                                    (contract.THRUSTER_COMMAND, self._on_thruster_command))]
+        self.create_subscription(contract.PUSH.msg_type, contract.PUSH.name, self._on_push,
+                                 contract.PUSH.qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -252,9 +256,19 @@ class SimNode(Node):
             self._sync_gate()
             self._advance(self.gate.lockstep_command())
 
+    def _peers_matched(self) -> bool:
+        """Lockstep start condition: enough /joint_states subscribers and, unless min_subscribers
+        is 0, a publisher on each command topic (a command sent before its publisher matched would
+        be lost, and the sim would wait at tick 0 for ever)."""
+        needed = self.params['min_subscribers']
+        if self._pub_joints.get_subscription_count() < needed:
+            return False
+        return needed == 0 or all(subscription.get_publisher_count() >= 1
+                                  for subscription in self._command_subscriptions)
+
     def _on_lockstep_timer(self) -> None:
         if not self._started:
-            if self._pub_joints.get_subscription_count() >= self.params['min_subscribers']:
+            if self._peers_matched():
                 self._started = True
                 self._publish_tick()
             return
