@@ -12,6 +12,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -77,28 +78,50 @@ class Peer:
         self.node.destroy_node()
 
 
-@pytest.fixture
-def graph(ros_context):
-    """Factory for (sim node, peer) sharing one executor; everything is destroyed afterwards."""
-    executor = SingleThreadedExecutor(context=ros_context)
-    made = []
+class _Graph:
+    """Makes (sim node, peer) pairs on one executor; ``dispose`` destroys them all."""
 
-    def make(**overrides):
-        sim = build_sim_node(context=ros_context, parameter_overrides=overrides)
+    def __init__(self, context, executor):
+        self.context = context
+        self.executor = executor
+        self.made = []
+
+    def __call__(self, **overrides):
+        context, executor, made = self.context, self.executor, self.made
+        sim = build_sim_node(context=context, parameter_overrides=overrides)
         executor.add_node(sim)
-        peer = Peer(ros_context, executor)
+        peer = Peer(context, executor)
         made.append((sim, peer))
         # Commands are reliable but volatile: wait until the sim's subscriptions match.
         peer.spin_until(lambda: peer.joints.get_subscription_count() >= 1
                         and peer.thrust.get_subscription_count() >= 1)
         return sim, peer
 
-    yield make
-    for sim, peer in made:
-        peer.close()
-        executor.remove_node(sim)
-        sim.destroy_node()
+    def dispose(self):
+        for sim, peer in self.made:
+            peer.close()
+            self.executor.remove_node(sim)
+            sim.destroy_node()
+        self.made.clear()
+
+
+def _graph(context, executor):
+    graph = _Graph(context, executor)
+    yield graph
+    graph.dispose()
     executor.shutdown()
+
+
+@pytest.fixture
+def graph(ros_context):
+    yield from _graph(ros_context, SingleThreadedExecutor(context=ros_context))
+
+
+@pytest.fixture
+def events_graph(ros_context):
+    """The same with rclpy's EventsExecutor (the fast one an in-process graph would use)."""
+    from rclpy.experimental import EventsExecutor
+    yield from _graph(ros_context, EventsExecutor(context=ros_context))
 
 
 def pd_torques(sample, target, kp=40.0, kd=1.5):
@@ -107,7 +130,8 @@ def pd_torques(sample, target, kp=40.0, kd=1.5):
 
 def run_lockstep(make, model, commands):
     """Answer ``commands`` ticks with PD towards the standing pose plus a small thrust; return the
-    received joint states."""
+    sim's final time, its lockstep timeout count and the received joint states. Both nodes are
+    destroyed afterwards, so that runs never overlap."""
     sim, peer = make(mode='lockstep', lockstep_timeout=60.0)
     target = model.standing_joint_positions
     thrust = np.array([[0.5, 0.0, 4.0], [0.5, 0.0, 4.0]])
@@ -120,27 +144,39 @@ def run_lockstep(make, model, commands):
     peer.spin_until(lambda: len(peer.states) == commands + 1)
     # No command for the last tick: the sim must not publish another one by itself.
     peer.spin_for(0.3)
-    return sim, peer.states
+    result = sim.world.time_ns, sim.lockstep_timeouts, list(peer.states)
+    make.dispose()
+    return result
 
 
 def test_lockstep_one_tick_per_command_and_deterministic(graph, model):
     # Lockstep contract: tick k+1 is published only after the command stamped t_k; so N commands
     # give exactly N + 1 ticks stamped 0, T, ..., N T (T = 1 / 500 Hz, exact integer ns).
     commands = 60
-    sim, first = run_lockstep(graph, model, commands)
+    time_ns, timeouts, first = run_lockstep(graph, model, commands)
     assert [s.stamp_ns for s in first] == [k * PERIOD_NS for k in range(commands + 1)]
-    assert sim.world.time_ns == commands * PERIOD_NS
-    assert sim.diagnostics_values()['lockstep_timeouts'] == 0
+    assert time_ns == commands * PERIOD_NS
+    assert timeouts == 0
     # The applied effort (published back as effort) is the PD command of the previous tick.
     target = model.standing_joint_positions
     np.testing.assert_allclose(first[5].effort, np.clip(pd_torques(first[4], target),
                                                         -model.torque_limits, model.torque_limits))
     # Same commands as a function of the same states -> bit-identical second run (PyBullet DIRECT
     # is deterministic, and lockstep removes every timing effect).
-    _, second = run_lockstep(graph, model, commands)
+    _, _, second = run_lockstep(graph, model, commands)
     for a, b in zip(first, second):
         np.testing.assert_array_equal(a.position, b.position)
         np.testing.assert_array_equal(a.velocity, b.velocity)
+
+
+def test_lockstep_under_the_events_executor(events_graph, model, graph):
+    # The sim's steady-clock timers and lockstep callbacks work under EventsExecutor too, with the
+    # same trajectory as under the SingleThreadedExecutor.
+    _, _, events = run_lockstep(events_graph, model, 30)
+    _, _, single = run_lockstep(graph, model, 30)
+    assert [s.stamp_ns for s in events] == [k * PERIOD_NS for k in range(31)]
+    for a, b in zip(events, single):
+        np.testing.assert_array_equal(a.position, b.position)
 
 
 def test_lockstep_waits_for_both_commands_and_ignores_stale_stamps(graph, model):
@@ -240,6 +276,12 @@ def test_lockstep_timeout_applies_safe_command_and_watchdog_reports(graph, model
         np.testing.assert_array_equal(current.effort, -damping * previous.velocity)
     assert sim.lockstep_timeouts >= 9
     assert sim.world.applied_thrust.tolist() == [[0.0] * 3] * 2
+    # safe_damping can be changed at runtime; the next safe commands use the new value.
+    assert sim.set_parameters([Parameter('safe_damping', value=0.3)])[0].successful
+    changed_at = len(peer.states)
+    peer.spin_until(lambda: len(peer.states) >= changed_at + 5)
+    for previous, current in zip(peer.states[changed_at + 1:-1], peer.states[changed_at + 2:]):
+        np.testing.assert_array_equal(current.effort, -0.3 * previous.velocity)
     peer.spin_until(lambda: peer.diagnostics
                     and peer.latest_diagnostics().get('watchdog_joint') == 'True')
     report = peer.latest_diagnostics()
@@ -297,3 +339,101 @@ def test_reset_service_and_clock(graph, model, ros_context):
     peer.spin_until(lambda: len(peer.states) == 22)
     assert peer.states[-1].stamp_ns == 0
     np.testing.assert_allclose(peer.states[-1].position, model.standing_joint_positions, atol=1e-12)
+
+
+def test_push_topic_applies_force_for_push_duration(graph, model):
+    # /sim/push: a world-frame force on the torso for push_duration of sim time. 200 N upward lifts
+    # the robot off (the ground cannot pull), so the CoM gains (F / m - g) * duration upwards; after
+    # that it is in free flight: v = (F / m - g) * duration - g * (t - duration).
+    from geometry_msgs.msg import WrenchStamped
+    from harpy_msgs_py.model import GRAVITY
+    duration = 0.05
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, push_duration=duration)
+    pusher = peer.node.create_publisher(WrenchStamped, contract.PUSH.name, contract.PUSH.qos)
+    peer.spin_until(lambda: pusher.get_subscription_count() >= 1)
+    push = WrenchStamped()
+    push.header.frame_id = 'world'
+    push.wrench.force.z = 200.0
+    pusher.publish(push)
+    peer.spin_until(lambda: len(sim.world.pushes) == 1)
+    assert sim.world.pushes[0].force_world == (0.0, 0.0, 200.0)
+    assert sim.world.pushes[0].duration_s == duration
+    target = model.standing_joint_positions
+    ticks = 40   # 0.08 s
+
+    def answer(sample):
+        if len(peer.states) <= ticks:
+            peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == ticks + 1)
+    t = ticks * PERIOD_NS / 1e9
+    expected = (200.0 / model.total_mass - GRAVITY) * duration - GRAVITY * (t - duration)
+    _, com_velocity = sim.world.whole_body_com()
+    assert com_velocity[2] == pytest.approx(expected, rel=0.02)
+    # A push in another frame is rejected, not applied.
+    push.header.frame_id = 'base_link'
+    pusher.publish(push)
+    peer.spin_until(lambda: sim.rejected['wrong_frame'] == 1)
+    assert len(sim.world.pushes) == 1
+
+
+def test_parameters_come_from_the_yaml_file_and_are_validated(ros_context):
+    # config/sim_node.yaml is the node's parameter file; every key in it is a declared parameter.
+    import yaml
+    from rcl_interfaces.msg import ParameterType
+    from harpy_msgs_py.model import config_dir
+    from harpy_msgs_py.params import ParameterConfigError
+    path = config_dir() / 'sim_node.yaml'
+    values = yaml.safe_load(path.read_text())['harpy_sim']['ros__parameters']
+    sim = build_sim_node(context=ros_context,
+                         cli_args=['--ros-args', '--params-file', str(path), '-p',
+                                   'command_timeout:=0.08'])
+    try:
+        for name, value in values.items():
+            expected = 0.08 if name == 'command_timeout' else value
+            assert sim.get_parameter(name).value == expected, name
+        descriptor = sim.describe_parameter('command_timeout')
+        assert descriptor.type == ParameterType.PARAMETER_DOUBLE and 'sim seconds' in \
+            descriptor.description
+        # A bad runtime change is refused with a reason and the old value stays.
+        result = sim.set_parameters([Parameter('safe_damping', value=-1.0)])[0]
+        assert not result.successful and 'safe_damping' in result.reason
+        assert sim.get_parameter('safe_damping').value == values['safe_damping']
+        assert sim.set_parameters([Parameter('safe_damping', value=2.0)])[0].successful
+        assert sim.params['safe_damping'] == 2.0
+    finally:
+        sim.destroy_node()
+    # Physics must be an integer multiple of control: refused at start-up.
+    with pytest.raises(ParameterConfigError, match='integer multiple'):
+        build_sim_node(context=ros_context, parameter_overrides={'control_rate_hz': 300.0})
+
+
+def test_lockstep_starts_only_when_sensors_and_commands_are_matched(ros_context):
+    # Tick 0 needs a /joint_states subscriber AND publishers on both command topics: a command sent
+    # before its publisher matched would be lost and the lockstep would wait at tick 0 for ever.
+    executor = SingleThreadedExecutor(context=ros_context)
+    sim = build_sim_node(context=ros_context, parameter_overrides={'lockstep_timeout': 60.0})
+    listener = Node('sim_start_listener', context=ros_context)
+    for node in (sim, listener):
+        executor.add_node(node)
+    ticks = []
+    listener.create_subscription(JointState, contract.JOINT_STATES.name, ticks.append,
+                                 contract.JOINT_STATES.qos)
+    try:
+        deadline = time.monotonic() + 0.3
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert not ticks
+        listener.create_publisher(JointState, contract.JOINT_COMMANDS.name,
+                                  contract.JOINT_COMMANDS.qos)
+        listener.create_publisher(Float64MultiArray, contract.THRUSTER_COMMAND.name,
+                                  contract.THRUSTER_COMMAND.qos)
+        deadline = time.monotonic() + 10.0
+        while not ticks and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert [stamp_to_ns(msg.header.stamp) for msg in ticks] == [0]
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
+        sim.destroy_node()
