@@ -437,3 +437,27 @@ def test_lockstep_starts_only_when_sensors_and_commands_are_matched(ros_context)
         executor.shutdown()
         listener.destroy_node()
         sim.destroy_node()
+
+
+def test_end_time_stops_the_lockstep_sim_and_scripted_pushes_come_from_the_parameter(graph, model):
+    # end_time_s = 0.04 s at 500 Hz is 20 ticks: ticks 0..20 are published, then the sim stands
+    # still however long the peer keeps answering (no lockstep timeouts are counted either).
+    sim, peer = graph(mode='lockstep', lockstep_timeout=0.05, end_time_s=0.04,
+                      scripted_pushes='0.01:3,-4:0.02;0.5:0,0,9')
+    assert [(p.start_s, p.force_world, p.duration_s) for p in sim.world.pushes] == [
+        (0.01, (3.0, -4.0, 0.0), 0.02), (0.5, (0.0, 0.0, 9.0), 0.1)]
+    target = model.standing_joint_positions
+    peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == 21)
+    peer.spin_for(0.3)
+    assert len(peer.states) == 21
+    assert sim.world.time_ns == 20 * PERIOD_NS
+    assert sim.finished and sim.lockstep_timeouts == 0
+
+
+@pytest.mark.parametrize('pushes', ['1:2', '1:2,3:0', 'a:1,2', '-1:1,2', '1:1,nan'])
+def test_bad_scripted_pushes_stop_start_up(ros_context, pushes):
+    from harpy_msgs_py.params import ParameterConfigError
+    with pytest.raises(ParameterConfigError, match='scripted_pushes'):
+        build_sim_node(context=ros_context, parameter_overrides={'scripted_pushes': pushes})
