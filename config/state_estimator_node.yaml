@@ -6,15 +6,16 @@
 # by the sensor stamps only, the clock times the /diagnostics report.
 harpy_state_estimator:
   ros__parameters:
-    accel_noise_density: 0.5           # m/s^2/sqrt(Hz), IMU acceleration -> velocity process noise
+    accel_noise_density: 0.2           # m/s^2/sqrt(Hz), IMU acceleration -> velocity process noise
     base_position_noise_density: 0.001 # m/sqrt(s)
     stance_foot_noise_density: 0.002   # m/sqrt(s), a contact foot may slip a little
     swing_foot_noise_density: 2.0      # m/sqrt(s), a swing foot goes where the leg puts it
     foot_position_noise: 0.003         # m, relative foot position from the kinematics
-    foot_velocity_noise: 0.05          # m/s, base velocity from a contact foot's kinematics
+    foot_velocity_noise: 0.1           # m/s, base velocity from a contact foot's kinematics
     foot_height_noise: 0.003           # m, contact foot centre at z = foot_radius (flat ground)
     contact_height_tolerance_m: 0.01   # m, contact from kinematics when the gait gives no stance foot
     initial_position_std: 0.001        # m
     initial_velocity_std: 0.1          # m/s
+    rolling_feet: true                 # contact foot spheres roll without slipping (false: centres fixed)
     diagnostics_period_s: 0.5          # s, /diagnostics at 2 Hz (read only)
     max_pending: 50                    # unpaired samples kept per sensor (read only)

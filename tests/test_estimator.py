@@ -20,6 +20,9 @@ from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_k
 
 DT_NS = 2_000_000   # 500 Hz control tick
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+POINT_FEET = EstimatorConfig(rolling_feet=False)
+"""For synthesised motions whose stance foot centre stays put while the leg turns (a foot pivoting
+about its centre); the rolling sphere foot is tested on its own below."""
 
 
 def quaternion_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -106,7 +109,7 @@ def test_constant_velocity_with_fixed_stance_foot_converges(model, velocity):
     feet0 = standing_feet(model, start)
     feet0[:, 2] = model.foot_radius
     swing_offset = feet0[1] - start + np.array([0.0, 0.0, 0.03])
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     estimator.reset(BaseState(0, start, IDENTITY, np.zeros(3), np.zeros(3)))
     velocities = []
     for k in range(300):
@@ -129,7 +132,7 @@ def test_constant_acceleration_is_tracked(model):
     acceleration = np.array([0.5, -0.3, 0.0])
     start = np.array([0.0, 0.0, standing_height(model)])
     feet0 = standing_feet(model, start)
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     for k in range(250):
         t = k * DT_NS * 1e-9
         base = start + 0.5 * acceleration * t * t
@@ -148,7 +151,7 @@ def test_yawing_in_place_has_zero_linear_velocity(model):
     base = np.array([0.0, 0.0, standing_height(model)])
     feet0 = standing_feet(model, base)
     omega = np.array([0.0, 0.0, yaw_rate])
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     for k in range(400):
         t = k * DT_NS * 1e-9
         quaternion = quaternion_about([0, 0, 1], yaw_rate * t)
@@ -164,13 +167,63 @@ def test_yawing_in_place_has_zero_linear_velocity(model):
     np.testing.assert_allclose(out.base.angular_velocity, omega)
 
 
+def rolling_stance_samples(model, stamp_ns, start, velocity, contact_x, swing_offset):
+    """Base translating at ``velocity`` (x only, level) over a left foot sphere that rolls without
+    slipping: the leg pitches by phi_h, so the foot centre sits at x = contact_x + r (phi_h - phi_h0)
+    (rolling on flat ground). Solved by fixed-point iteration (contraction ~ r |d phi_h / d x| < 0.1);
+    joint rates and the foot centre velocity by central differences."""
+    def pose(t):
+        base = start + velocity * t
+        foot = np.array([contact_x, start[1] + standing_feet(model, start)[0][1] - start[1],
+                         model.foot_radius])
+        phi_h0 = inverse_kinematics(model, 0, np.array([contact_x, foot[1], foot[2]]) - start)[1]
+        for _ in range(30):
+            phi_h = inverse_kinematics(model, 0, foot - base)[1]
+            foot[0] = contact_x + model.foot_radius * (phi_h - phi_h0)
+        swing = base + swing_offset
+        return base, foot, swing
+    t = stamp_ns * 1e-9
+    h = 1e-6
+    base, foot, swing = pose(t)
+    foot_velocity = (pose(t + h)[1] - pose(t - h)[1]) / (2 * h)
+    samples = synthesise(model, stamp_ns, base, velocity, np.zeros(3), IDENTITY, np.zeros(3),
+                         np.array([foot, swing]), np.array([foot_velocity, velocity]))
+    return samples, base, foot, foot_velocity
+
+
+def test_rolling_sphere_foot_is_followed(model):
+    # As the base moves forward at 0.2 m/s over the foot, the leg (and with it the foot, which keeps the
+    # femur's orientation) pitches forward at phi_h_dot > 0, so the sphere rolls forward and its centre
+    # moves at r phi_h_dot (about 1 cm/s here). The rolling model must follow the truth; holding
+    # the centre fixed instead makes the base velocity wrong by that rolling speed.
+    velocity = np.array([0.2, 0.0, 0.0])
+    start = np.array([-0.03, 0.0, standing_height(model) - 0.01])
+    contact_x = standing_feet(model, start)[0][0]
+    swing_offset = standing_feet(model, start)[1] - start + np.array([0.0, 0.0, 0.03])
+    rolling = StateEstimator(model)
+    pivoting = StateEstimator(model, POINT_FEET)
+    for estimator in (rolling, pivoting):
+        estimator.reset(BaseState(0, start, IDENTITY, velocity, np.zeros(3)))
+    for k in range(300):
+        (imu, joints), base, foot, foot_velocity = rolling_stance_samples(
+            model, k * DT_NS, start, velocity, contact_x, swing_offset)
+        out = rolling.update(imu, joints, 'left_foot')
+        pivot = pivoting.update(imu, joints, 'left_foot')
+    rolling_speed = foot_velocity[0]
+    assert rolling_speed > 0.005
+    np.testing.assert_allclose(out.base.linear_velocity, velocity, atol=1e-3)
+    np.testing.assert_allclose(out.base.position, base, atol=1e-3)
+    np.testing.assert_allclose(out.feet[0], foot, atol=1e-3)
+    assert pivot.base.linear_velocity[0] == pytest.approx(velocity[0] - rolling_speed, abs=1e-3)
+
+
 def test_com_velocity_is_the_derivative_of_com_position(model):
     # Base moving and both legs moving (swing foot tracing a circle): the estimated CoM velocity must
     # equal the central finite difference of the estimated CoM positions.
     velocity = np.array([0.1, 0.05, 0.0])
     start = np.array([0.0, 0.0, standing_height(model)])
     feet0 = standing_feet(model, start)
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     estimator.reset(BaseState(0, start, IDENTITY, velocity, np.zeros(3)))
     positions, velocities = [], []
     omega_swing = 2 * np.pi * 2.0

@@ -208,7 +208,7 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
         for name, value in from_file.items():
             assert node.get_parameter(name).value == pytest.approx(value), name
         assert node.estimator.config == EstimatorConfig(**{
-            name: float(value) for name, value in from_file.items() if hasattr(EstimatorConfig, name)})
+            name: value for name, value in from_file.items() if hasattr(EstimatorConfig, name)})
         assert node.estimator.config == EstimatorConfig()
         node.destroy_node()
     finally:

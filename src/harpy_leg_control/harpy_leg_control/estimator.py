@@ -56,7 +56,7 @@ class EstimatorConfig:
     """Noise settings of the filter. Densities are per sqrt(s) (continuous white noise: the variance
     added per step is density^2 dt); measurement noises are standard deviations per sample."""
 
-    accel_noise_density: float = 0.5
+    accel_noise_density: float = 0.2
     """IMU acceleration noise and model error, m/s^2/sqrt(Hz) -> velocity process noise."""
     base_position_noise_density: float = 0.001
     """Extra base position process noise, m/sqrt(s)."""
@@ -66,7 +66,7 @@ class EstimatorConfig:
     """Foot in the air, m/sqrt(s): large, the foot follows the leg odometry."""
     foot_position_noise: float = 0.003
     """Relative foot position from the kinematics (encoders, model error), m."""
-    foot_velocity_noise: float = 0.05
+    foot_velocity_noise: float = 0.1
     """Base velocity from a contact foot's kinematics, m/s."""
     foot_height_noise: float = 0.003
     """Contact foot height above the flat ground, m."""
@@ -76,9 +76,14 @@ class EstimatorConfig:
     """Initial base position uncertainty, m."""
     initial_velocity_std: float = 0.1
     """Initial base velocity uncertainty, m/s."""
+    rolling_feet: bool = True
+    """Contact feet are spheres rolling without slipping (their centres move as the leg turns);
+    False holds the foot centre fixed."""
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
+            if isinstance(value, bool):
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ValueError(f'EstimatorConfig.{name} must be a finite number > 0, got {value!r}')
 
@@ -186,20 +191,21 @@ class StateEstimator:
         rotation = rotation_matrix(quaternion)
         relative = np.empty((2, 3))
         velocity_from_foot = np.empty((2, 3))
+        rolling = np.empty((2, 3))
         for leg in range(2):
-            q_leg = q[3 * leg:3 * leg + 3]
+            q_leg, q_dot_leg = q[3 * leg:3 * leg + 3], q_dot[3 * leg:3 * leg + 3]
             r_leg = foot_position(self.model, leg, q_leg)
-            r_dot = foot_jacobian(self.model, leg, q_leg) @ q_dot[3 * leg:3 * leg + 3]
-            foot_velocity_base = _cross(omega, r_leg) + r_dot
+            r_dot = foot_jacobian(self.model, leg, q_leg) @ q_dot_leg
+            rolling[leg] = self._rolling_velocity(rotation, omega, q_leg, q_dot_leg)
             relative[leg] = rotation @ r_leg
-            velocity_from_foot[leg] = -(rotation @ foot_velocity_base)
+            velocity_from_foot[leg] = rolling[leg] - rotation @ (_cross(omega, r_leg) + r_dot)
         contacts = self._contacts(stance_foot, relative)
 
         if self._last_stamp is None:
             self._initialise(relative, velocity_from_foot, contacts)
         else:
             dt = (stamp - self._last_stamp) * 1e-9
-            self._predict(dt, rotation @ specific_force + self._gravity, contacts)
+            self._predict(dt, rotation @ specific_force + self._gravity, rolling, contacts)
             self._correct(relative, velocity_from_foot, contacts)
         self._last_stamp = stamp
         self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
@@ -231,11 +237,28 @@ class StateEstimator:
                                     np.full(6, config.foot_position_noise ** 2)])
         self._covariance = np.diag(variances)
 
-    def _predict(self, dt: float, acceleration: np.ndarray, contacts: tuple[int, ...]) -> None:
+    def _rolling_velocity(self, rotation: np.ndarray, omega: np.ndarray, q_leg: np.ndarray,
+                          q_dot_leg: np.ndarray) -> np.ndarray:
+        """Velocity (odom, m/s) of the centre of a foot sphere rolling without slipping on flat
+        ground: omega_F x (r e_z), where the foot turns with the tarsus, which the parallel linkage
+        keeps parallel to the femur: omega_F = R (omega + gamma_h_dot e_x + phi_h_dot R_x(gamma_h) e_y)."""
+        if not self.config.rolling_feet:
+            return np.zeros(3)
+        gamma_h = q_leg[0]
+        foot_omega_base = omega + np.array([q_dot_leg[0], q_dot_leg[1] * np.cos(gamma_h),
+                                            q_dot_leg[1] * np.sin(gamma_h)])
+        foot_omega = rotation @ foot_omega_base
+        radius = self.model.foot_radius
+        return np.array([foot_omega[1] * radius, -foot_omega[0] * radius, 0.0])
+
+    def _predict(self, dt: float, acceleration: np.ndarray, rolling: np.ndarray,
+                 contacts: tuple[int, ...]) -> None:
         config = self.config
         state, covariance = self._state, self._covariance
         state[_P] += state[_V] * dt + 0.5 * acceleration * dt * dt
         state[_V] += acceleration * dt
+        for leg in contacts:
+            state[_FEET[leg]] += rolling[leg] * dt
         # P <- F P F^T with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
         covariance[_P, :] += dt * covariance[_V, :]
         covariance[:, _P] += dt * covariance[:, _V]

@@ -6,7 +6,7 @@ per tick, computed when the IMU sample and the joint state with the same stamp h
 either order), with the latest stance foot received. Malformed messages are rejected, counted per
 topic and reason, and reported on /diagnostics. Never uses /sim/... topics.
 
-Parameters (config/state_estimator_node.yaml): the noise settings of
+Parameters (config/state_estimator_node.yaml): the settings of
 :class:`~harpy_leg_control.estimator.EstimatorConfig` (changeable at run time; a bad value is
 refused with the reason), ``diagnostics_period_s`` and ``max_pending`` (read only).
 """
@@ -43,14 +43,20 @@ _NOISE_DESCRIPTIONS = {
     'contact_height_tolerance_m': 'without a gait stance foot: feet within this of the lowest are in contact, m',
     'initial_position_std': 'initial base position uncertainty (std), m',
     'initial_velocity_std': 'initial base velocity uncertainty (std), m/s',
+    'rolling_feet': 'contact feet roll without slipping (false: foot centres held fixed)',
 }
 _DEFAULTS = EstimatorConfig()
 NOISE_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
 
-PARAMETERS: tuple[ParamSpec, ...] = tuple(
-    ParamSpec(name, float(getattr(_DEFAULTS, name)), _NOISE_DESCRIPTIONS[name],
-              minimum=1e-9, maximum=100.0)
-    for name in NOISE_PARAMETERS) + (
+
+def _spec(name: str) -> ParamSpec:
+    default = getattr(_DEFAULTS, name)
+    if isinstance(default, bool):
+        return ParamSpec(name, default, _NOISE_DESCRIPTIONS[name])
+    return ParamSpec(name, float(default), _NOISE_DESCRIPTIONS[name], minimum=1e-9, maximum=100.0)
+
+
+PARAMETERS: tuple[ParamSpec, ...] = tuple(_spec(name) for name in NOISE_PARAMETERS) + (
     ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unpaired samples kept per sensor while waiting for the partner',
@@ -59,7 +65,8 @@ PARAMETERS: tuple[ParamSpec, ...] = tuple(
 
 
 def _config_from(values: dict[str, Any]) -> EstimatorConfig:
-    return EstimatorConfig(**{name: float(values[name]) for name in NOISE_PARAMETERS})
+    return EstimatorConfig(**{name: values[name] if isinstance(values[name], bool) else float(values[name])
+                              for name in NOISE_PARAMETERS})
 
 
 class StateEstimatorNode(Node):
