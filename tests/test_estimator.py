@@ -1,8 +1,12 @@
-"""State estimator against synthesised motion whose truth is known in closed form.
+"""State estimator against synthesised motion whose truth is known in closed form, then against
+the PyBullet simulation's ground truth.
 
-Sensor samples are generated from a prescribed base trajectory and fixed (or prescribed) foot
-positions: joint angles from the inverse kinematics, joint rates from the foot Jacobian, the IMU's
-proper acceleration f = R^T (a - g_vec). The expected estimate is then the trajectory itself.
+Synthesised: sensor samples generated from a prescribed base trajectory and fixed (or prescribed)
+foot positions: joint angles from the inverse kinematics, joint rates from the foot Jacobian, the
+IMU's proper acceleration f = R^T (a - g_vec). The expected estimate is then the trajectory itself.
+
+Simulated: HarpyWorld standing under a joint PD (swaying, or pushed), the estimator fed only the
+IMU and encoders; errors against ground truth must meet issue 4's limits (ESTIMATION_LIMITS).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from harpy_msgs_py.spatial import rotation_matrix, tilt_angle
 from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, StateEstimator,
                                          estimation_errors, estimation_violations)
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_kinematics, whole_body_com
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
 DT_NS = 2_000_000   # 500 Hz control tick
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -339,3 +344,79 @@ def test_estimation_errors_from_known_offsets():
     with pytest.raises(ValueError):
         estimation_errors(estimates[:3], truths[:2])
 
+
+
+# ---------------------------------------------------------------- against the simulation
+
+REALISTIC_NOISE = SensorNoise(gyro_std=0.005, gyro_bias=(0.002, -0.001, 0.001), accel_std=0.05,
+                              accel_bias=(0.03, -0.02, 0.05), encoder_std=5e-4,
+                              encoder_velocity_std=0.05)
+"""A MEMS IMU at 500 Hz (gyro ~0.3 deg/s, accel ~5 mg per sample, small biases) and 12-bit encoders."""
+
+
+def simulate_standing(model, noise, scenario, seconds=10.0):
+    """Run HarpyWorld standing for ``seconds`` and the estimator on its IMU and encoders only.
+
+    The test harness (not the estimator) holds the joints by PD around the standing pose and, as in
+    tests/test_world.py, balances the point-footed robot in pitch with a fore-aft thrust from the
+    true CoM. ``scenario``: 'sway' moves the joint targets sinusoidally (hip frontal 0.04 rad at
+    0.5 Hz: lateral sway; knees 0.1 rad at 0.7 Hz: bobbing; hip sagittal 0.04 rad at 0.3 Hz: pitch);
+    'push' pushes the torso 1 N s sideways and then 1 N s forwards (10 N for 0.1 s each).
+    Returns estimates and truths (base), estimated and true CoM positions/velocities.
+    """
+    world = HarpyWorld(model, SimConfig(noise=noise, seed=0))
+    estimator = StateEstimator(model)
+    mass = model.total_mass
+    thrust_height = world.ground_truth().position[2] + model.thruster_mount[0, 2]
+    estimates, truths, com_estimates, com_truths = [], [], [], []
+    steps = int(round(seconds * 1e9 / world.control_period_ns))
+    try:
+        for k in range(steps):
+            t = world.time_ns * 1e-9
+            out = estimator.update(world.imu(), world.joint_states(), None)
+            truth = world.ground_truth()
+            com, com_velocity = world.whole_body_com()
+            estimates.append(out.base)
+            truths.append(truth)
+            com_estimates.append(np.concatenate([out.com.position, out.com.linear_velocity]))
+            com_truths.append(np.concatenate([com, com_velocity]))
+
+            target = np.array(model.standing_joint_positions)
+            if scenario == 'sway':
+                target[[0, 3]] += 0.04 * np.sin(2 * np.pi * 0.5 * t)
+                target[[2, 5]] += 0.10 * np.sin(2 * np.pi * 0.7 * t)
+                target[[1, 4]] += 0.04 * np.sin(2 * np.pi * 0.3 * t)
+            elif scenario == 'push' and k in (500, 2500):
+                world.push(np.array([0.0, 10.0, 0.0]) if k == 500 else np.array([10.0, 0.0, 0.0]), 0.1)
+            feet = world.foot_positions()
+            error = com[0] - feet[:, 0].mean()
+            force_x = -(mass * GRAVITY / thrust_height) * (3.0 * error + 0.5 * com_velocity[0])
+            force_body = rotation_matrix(truth.orientation).T @ np.array([force_x, 0.0, 0.0])
+            joints = world.joint_states()
+            torques = 150.0 * (target - joints.position) - 3.0 * joints.velocity
+            world.step(torques, np.array([force_body / 2, force_body / 2]))
+    finally:
+        world.close()
+    return estimates, truths, np.array(com_estimates), np.array(com_truths)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('noise', [SensorNoise(), REALISTIC_NOISE], ids=['exact', 'noisy'])
+@pytest.mark.parametrize('scenario', ['sway', 'push'])
+def test_estimate_meets_the_limits_against_simulated_ground_truth(model, scenario, noise):
+    estimates, truths, com_estimates, com_truths = simulate_standing(model, noise, scenario)
+    true_velocity = np.array([state.linear_velocity for state in truths])
+    # The motion is real (so the check can fail): the base moves sideways at > 0.1 m/s at times,
+    # and the robot stays up (torso below 15 deg of tilt, base above 0.4 m).
+    assert np.abs(true_velocity[:, 1]).max() > 0.1
+    assert max(tilt_angle(state.orientation) for state in truths) < np.radians(15.0)
+    assert min(state.position[2] for state in truths) > 0.4
+    errors = estimation_errors(estimates, truths)
+    assert estimation_violations(errors) == [], errors
+    assert errors['duration_s'] == pytest.approx(10.0, abs=0.01)
+    assert errors['height_error_max_m'] < 0.01
+    # Whole-body CoM (the capture point's input) against PyBullet's mass-weighted link states.
+    com_error = com_estimates - com_truths
+    com_velocity_rms = np.sqrt(np.mean(np.sum(com_error[:, 3:] ** 2, axis=1)))
+    assert com_velocity_rms < ESTIMATION_LIMITS['velocity_rms_m_s']
+    assert np.linalg.norm(com_error[:, :3] - com_error[0, :3], axis=1).max() < 0.02
