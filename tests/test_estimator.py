@@ -19,7 +19,8 @@ from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix, tilt_angle
 
 from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, StateEstimator,
-                                         estimation_errors, estimation_violations)
+                                         estimation_errors, estimation_errors_from_arrays,
+                                         estimation_violations)
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_kinematics, whole_body_com
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
@@ -343,6 +344,17 @@ def test_estimation_errors_from_known_offsets():
     assert set(ESTIMATION_LIMITS) <= set(errors)
     with pytest.raises(ValueError):
         estimation_errors(estimates[:3], truths[:2])
+    # The array form (as a direct loop records it) gives the same numbers.
+    def stack(states, field):
+        return np.array([getattr(state, field) for state in states])
+    from_arrays = estimation_errors_from_arrays(
+        stack(truths, 'stamp_ns'), stack(estimates, 'position'), stack(estimates, 'linear_velocity'),
+        stack(estimates, 'orientation'), stack(truths, 'position'), stack(truths, 'linear_velocity'),
+        stack(truths, 'orientation'))
+    assert from_arrays == errors
+    with pytest.raises(ValueError, match='shape'):
+        estimation_errors_from_arrays(stack(truths, 'stamp_ns'), stack(estimates, 'position')[:, :2],
+                                      *([stack(estimates, 'position')] * 5))
 
 
 

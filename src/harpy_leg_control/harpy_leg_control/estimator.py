@@ -315,7 +315,28 @@ ESTIMATION_LIMITS: dict[str, float] = {
 
 def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState],
                       window_s: float = 10.0) -> dict[str, float]:
-    """Errors of a run of estimates (odom) against ground truth (world), paired by index.
+    """Errors of a run of estimates (odom) against ground truth (world), paired by index; see
+    :func:`estimation_errors_from_arrays` for the keys."""
+    if len(estimates) != len(truths) or not estimates:
+        raise ValueError(f'need equally many estimates and truths (> 0), got {len(estimates)} '
+                         f'and {len(truths)}')
+
+    def stack(states: Sequence[BaseState], field: str) -> np.ndarray:
+        return np.array([getattr(state, field) for state in states])
+    return estimation_errors_from_arrays(
+        np.array([state.stamp_ns for state in truths], dtype=np.int64),
+        stack(estimates, 'position'), stack(estimates, 'linear_velocity'), stack(estimates, 'orientation'),
+        stack(truths, 'position'), stack(truths, 'linear_velocity'), stack(truths, 'orientation'),
+        window_s)
+
+
+def estimation_errors_from_arrays(stamps_ns: np.ndarray, estimated_position: np.ndarray,
+                                  estimated_velocity: np.ndarray, estimated_orientation: np.ndarray,
+                                  true_position: np.ndarray, true_velocity: np.ndarray,
+                                  true_orientation: np.ndarray, window_s: float = 10.0
+                                  ) -> dict[str, float]:
+    """Errors of estimated base states (odom) against ground truth (world); arrays (n,), (n, 3) and
+    (n, 4) quaternions xyzw, row i of each taken at ``stamps_ns[i]`` (increasing).
 
     - ``velocity_rms_m_s``: RMS over samples of |v_est - v_true| (3-D), m/s.
     - ``position_drift_m_per_10s``: the largest change of the position error e = p_est - p_true over
@@ -326,20 +347,20 @@ def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState
     - ``tilt_error_max_deg``: max angle between the estimated and the true body z axes, deg.
     - ``duration_s``, ``samples``.
     """
-    if len(estimates) != len(truths) or not estimates:
-        raise ValueError(f'need equally many estimates and truths (> 0), got {len(estimates)} '
-                         f'and {len(truths)}')
-    times = np.array([state.stamp_ns for state in truths], dtype=np.int64)
-    est_p = np.array([state.position for state in estimates])
-    true_p = np.array([state.position for state in truths])
-    velocity_error = (np.array([state.linear_velocity for state in estimates])
-                      - np.array([state.linear_velocity for state in truths]))
-    est_z = np.array([rotation_matrix(state.orientation)[:, 2] for state in estimates])
-    true_z = np.array([rotation_matrix(state.orientation)[:, 2] for state in truths])
+    times = np.asarray(stamps_ns, dtype=np.int64)
+    count = len(times)
+    arrays = [np.asarray(values, dtype=float) for values in (
+        estimated_position, estimated_velocity, estimated_orientation,
+        true_position, true_velocity, true_orientation)]
+    for array, width in zip(arrays, (3, 3, 4, 3, 3, 4)):
+        if count == 0 or array.shape != (count, width):
+            raise ValueError(f'expected arrays of shape ({count}, {width}) with n > 0, got {array.shape}')
+    est_p, est_v, est_q, true_p, true_v, true_q = arrays
     error = est_p - true_p
+    velocity_error = est_v - true_v
     window_start = np.searchsorted(times, times - int(window_s * 1e9), side='left')
     drift = np.linalg.norm(error - error[window_start], axis=1)
-    cos_tilt = np.clip(np.einsum('ij,ij->i', est_z, true_z), -1.0, 1.0)
+    cos_tilt = np.clip(np.einsum('ij,ij->i', _body_z(est_q), _body_z(true_q)), -1.0, 1.0)
     return {
         'velocity_rms_m_s': float(np.sqrt(np.mean(np.sum(velocity_error ** 2, axis=1)))),
         'position_drift_m_per_10s': float(drift.max()),
@@ -347,8 +368,14 @@ def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState
         'height_error_max_m': float(np.abs(error[:, 2]).max()),
         'tilt_error_max_deg': float(np.degrees(np.arccos(cos_tilt)).max()),
         'duration_s': float((times[-1] - times[0]) * 1e-9),
-        'samples': float(len(times)),
+        'samples': float(count),
     }
+
+
+def _body_z(quaternions_xyzw: np.ndarray) -> np.ndarray:
+    """Body z axes (n, 3) in the parent frame of unit quaternions (n, 4): third column of R."""
+    x, y, z, w = (quaternions_xyzw / np.linalg.norm(quaternions_xyzw, axis=1, keepdims=True)).T
+    return np.column_stack([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
 
 
 def estimation_violations(errors: dict[str, float],
