@@ -225,3 +225,28 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert 'accel_noise_density' in done.stderr and done.stderr.count('\n') == 1
+
+
+def test_diagnostics_follow_sim_time(ros_context):
+    # With use_sim_time the 2 Hz report runs on /clock: its stamp is sim time, not wall time.
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    rig = Rig(ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)])
+    try:
+        clock_pub = rig.probe.create_publisher(contract.CLOCK.msg_type, contract.CLOCK.name,
+                                               contract.CLOCK.qos)
+        rig.spin_until(lambda: clock_pub.get_subscription_count() > 0, 'the clock subscription')
+        sim_ns = 7_000_000_000
+
+        def advanced():
+            nonlocal sim_ns
+            sim_ns += 100_000_000
+            clock_pub.publish(Clock(clock=Time(sec=sim_ns // 1_000_000_000,
+                                               nanosec=sim_ns % 1_000_000_000)))
+            return bool(rig.diagnostics)
+        rig.spin_until(advanced, 'a diagnostics report on sim time')
+        stamp = stamp_to_ns(rig.diagnostics[0].header.stamp)
+        assert 7_000_000_000 < stamp <= sim_ns
+    finally:
+        rig.close()
