@@ -250,3 +250,25 @@ def test_diagnostics_follow_sim_time(ros_context):
         assert 7_000_000_000 < stamp <= sim_ns
     finally:
         rig.close()
+
+
+def test_repeated_tick_is_dropped_and_time_going_back_restarts_the_estimate(rig, model):
+    def publish(stamp):
+        imu, joints = standing_samples(model, stamp)
+        rig.imu_pub.publish(imu_to_msg(imu))
+        rig.joint_pub.publish(joint_state_to_msg(joints))
+    for stamp in (1 * TICK_NS, 2 * TICK_NS, 3 * TICK_NS):
+        publish(stamp)
+    rig.spin_until(lambda: len(rig.odom) == 3, 'three estimates')
+    publish(3 * TICK_NS)                      # the same tick again: no second estimate
+    publish(1 * TICK_NS)                      # time went back (sim reset): a fresh estimate
+    rig.spin_until(lambda: len(rig.odom) == 4, 'the estimate after the reset')
+    rig.spin_for(0.3)
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [k * TICK_NS for k in (1, 2, 3, 1)]
+    rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['time_resets'] == '1',
+                   'the reset on /diagnostics')
+    np.testing.assert_array_equal(odometry_from_msg(rig.odom[3]).position,
+                                  odometry_from_msg(rig.odom[0]).position)   # started afresh
+    values, _ = rig.latest_diagnostic_values()
+    assert values['rejected sensors/repeated_stamp'] == '1'
+    assert values['estimates'] == '4'

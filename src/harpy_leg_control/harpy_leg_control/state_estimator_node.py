@@ -3,8 +3,10 @@
 Subscribes /imu/data, /joint_states and /gait/stance_foot; publishes /state_estimate/odom (odom ->
 base_link) and /state_estimate/com (odom -> com), stamped with the sensor stamp. Lockstep: one estimate
 per tick, computed when the IMU sample and the joint state with the same stamp have both arrived (in
-either order), with the latest stance foot received. Malformed messages are rejected, counted per
-topic and reason, and reported on /diagnostics. Never uses /sim/... topics.
+either order), with the latest stance foot received. A repeated tick is dropped; a complete tick
+older than the last one means time restarted (sim reset): the estimator starts again from it.
+Malformed messages are rejected, counted per topic and reason, and reported on /diagnostics.
+Never uses /sim/... topics.
 
 Parameters (config/state_estimator_node.yaml): the settings of
 :class:`~harpy_leg_control.estimator.EstimatorConfig` (changeable at run time; a bad value is
@@ -84,6 +86,7 @@ class StateEstimatorNode(Node):
         self._stance_foot: str | None = None
         self._last_stamp: int | None = None
         self._estimates = 0
+        self._time_resets = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
 
@@ -93,12 +96,14 @@ class StateEstimatorNode(Node):
                                               contract.COM_ESTIMATE.name, contract.COM_ESTIMATE.qos)
         self._diag_pub = self.create_publisher(contract.DIAGNOSTICS.msg_type,
                                                contract.DIAGNOSTICS.name, contract.DIAGNOSTICS.qos)
+        # The stance foot first: rclpy's executors take ready subscriptions in creation order, so a
+        # stance change waiting together with the next tick's sensors is applied before they are.
+        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
+                                 self._on_stance_foot, contract.STANCE_FOOT.qos)
         self.create_subscription(contract.IMU.msg_type, contract.IMU.name, self._on_imu,
                                  contract.IMU.qos)
         self.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
                                  self._on_joint_states, contract.JOINT_STATES.qos)
-        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
-                                 self._on_stance_foot, contract.STANCE_FOOT.qos)
         self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
 
     @property
@@ -147,9 +152,6 @@ class StateEstimatorNode(Node):
 
     def _arrive(self, stamp: int, sample, pending: dict) -> None:
         """Store a validated sample; estimate once both samples of its stamp are here."""
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            self._rejected['sensors/old_stamp'] += 1
-            return
         pending[stamp] = sample
         if len(pending) > self._max_pending:
             del pending[min(pending)]
@@ -160,6 +162,18 @@ class StateEstimatorNode(Node):
     def _estimate(self, stamp: int) -> None:
         imu = self._pending_imu.pop(stamp)
         joints = self._pending_joints.pop(stamp)
+        if self._last_stamp is not None and stamp == self._last_stamp:
+            self._rejected['sensors/repeated_stamp'] += 1
+            return
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            # A complete tick older than the last one: time restarted (e.g. the sim was reset).
+            self.get_logger().info(f'sensor time went back from {self._last_stamp} to {stamp} ns: '
+                                   'estimator reset, stance foot forgotten')
+            self._time_resets += 1
+            self._estimator.reset()
+            self._stance_foot = None
+            self._pending_imu.clear()
+            self._pending_joints.clear()
         for pending in (self._pending_imu, self._pending_joints):
             for old in [key for key in pending if key < stamp]:
                 del pending[old]
@@ -183,6 +197,7 @@ class StateEstimatorNode(Node):
         output = self._estimator.last_output
         values: dict[str, object] = {
             'estimates': self._estimates,
+            'time_resets': self._time_resets,
             'rejected_total': rejected_total,
             'last_stamp_ns': self._last_stamp if self._last_stamp is not None else 'none',
             'stance_foot': self._stance_foot or 'unknown (from kinematics)',
