@@ -111,6 +111,12 @@ def test_one_odom_and_one_com_per_paired_stamp(rig, model):
     for stamp in stamps:
         expected = core.update(*standing_samples(model, stamp), None)
     np.testing.assert_allclose(odometry_from_msg(rig.com[-1]).position, expected.com.position, atol=1e-12)
+    # Covariances: the filter's position and velocity blocks (upright: base_link axes = odom axes).
+    pose_cov = np.array(rig.odom[-1].pose.covariance).reshape(6, 6)
+    twist_cov = np.array(rig.odom[-1].twist.covariance).reshape(6, 6)
+    np.testing.assert_allclose(pose_cov[:3, :3], expected.covariance[:3, :3], atol=1e-15)
+    np.testing.assert_allclose(twist_cov[:3, :3], expected.covariance[3:, 3:], atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(expected.covariance) > 0.0)
 
 
 def test_mismatched_stamps_wait_for_their_partner(rig, model):

@@ -20,6 +20,7 @@ from collections import Counter
 from dataclasses import fields
 from typing import Any, Sequence
 
+import numpy as np
 from rclpy.node import Node
 
 from harpy_msgs_py import contract
@@ -31,6 +32,7 @@ from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAM
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.samples import ImuSample, JointStateSample
+from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
 
@@ -187,7 +189,9 @@ class StateEstimatorNode(Node):
             return
         self._update_seconds = time.perf_counter() - start
         self._estimates += 1
-        self._odom_pub.publish(odometry_to_msg(output.base, ODOM_FRAME, BASE_FRAME))
+        odom = odometry_to_msg(output.base, ODOM_FRAME, BASE_FRAME)
+        _set_covariances(odom, output.covariance, rotation_matrix(output.base.orientation))
+        self._odom_pub.publish(odom)
         self._com_pub.publish(odometry_to_msg(output.com, ODOM_FRAME, COM_FRAME))
 
     # ------------------------------------------------------------ diagnostics
@@ -212,6 +216,17 @@ class StateEstimatorNode(Node):
         message = f'{rejected_total} inputs rejected' if rejected_total else 'ok'
         status = diagnostic_status(f'{ESTIMATOR_NODE}: estimate', 'harpy', level, message, values)
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
+
+
+def _set_covariances(msg, covariance: np.ndarray, rotation: np.ndarray) -> None:
+    """Position (odom) and linear velocity (base_link, as the twist is) covariances of the filter into
+    the Odometry message; orientation and angular rates are the IMU's and stay 0 (not estimated)."""
+    pose = np.zeros((6, 6))
+    pose[:3, :3] = covariance[:3, :3]
+    twist = np.zeros((6, 6))
+    twist[:3, :3] = rotation.T @ covariance[3:6, 3:6] @ rotation
+    msg.pose.covariance = pose.reshape(-1).tolist()
+    msg.twist.covariance = twist.reshape(-1).tolist()
 
 
 def main(args: Sequence[str] | None = None) -> int:
