@@ -237,10 +237,12 @@ def test_com_velocity_is_the_derivative_of_com_position(model):
         t = k * DT_NS * 1e-9
         base = start + velocity * t
         circle = 0.03 * np.array([np.cos(omega_swing * t), 0.0, 1.0 + np.sin(omega_swing * t)])
-        circle_rate = 0.03 * omega_swing * np.array([-np.sin(omega_swing * t), 0.0, np.cos(omega_swing * t)])
+        circle_rate = 0.03 * omega_swing * np.array([-np.sin(omega_swing * t), 0.0,
+                                                     np.cos(omega_swing * t)])
         swing = base + feet0[1] - start + circle
         imu, joints = synthesise(model, k * DT_NS, base, velocity, np.zeros(3), IDENTITY, np.zeros(3),
-                                 np.array([feet0[0], swing]), np.array([np.zeros(3), velocity + circle_rate]))
+                                 np.array([feet0[0], swing]),
+                                 np.array([np.zeros(3), velocity + circle_rate]))
         out = estimator.update(imu, joints, 'left_foot')
         positions.append(out.com.position)
         velocities.append(out.com.linear_velocity)

@@ -42,7 +42,8 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.imu_pub = self.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name, contract.IMU.qos)
+        self.imu_pub = self.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name,
+                                                   contract.IMU.qos)
         self.joint_pub = self.probe.create_publisher(contract.JOINT_STATES.msg_type,
                                                      contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
         self.stance_pub = self.probe.create_publisher(contract.STANCE_FOOT.msg_type,
@@ -105,7 +106,8 @@ def test_one_odom_and_one_com_per_paired_stamp(rig, model):
     state = odometry_from_msg(rig.odom[-1])
     q = model.standing_joint_positions
     np.testing.assert_allclose(state.linear_velocity, 0.0, atol=1e-9)
-    assert state.position[2] == pytest.approx(model.foot_radius - foot_position(model, 0, q[:3])[2], abs=1e-9)
+    standing_height = model.foot_radius - foot_position(model, 0, q[:3])[2]
+    assert state.position[2] == pytest.approx(standing_height, abs=1e-9)
     # The shell adds nothing: same numbers as the pure core fed the same samples.
     core = StateEstimator(model)
     for stamp in stamps:
@@ -168,7 +170,8 @@ def test_bad_messages_are_rejected_and_counted_on_diagnostics(rig, model):
 
 def test_latest_stance_foot_is_used(rig, model):
     rig.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'right_foot', np.zeros(3))))
-    rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['stance_foot'] == 'right_foot',
+    rig.spin_until(lambda: (rig.diagnostics
+                            and rig.latest_diagnostic_values()[0]['stance_foot'] == 'right_foot'),
                    'the stance foot on /diagnostics')
     rig.imu_pub.publish(imu_to_msg(standing_samples(model, TICK_NS)[0]))
     rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, TICK_NS)[1]))

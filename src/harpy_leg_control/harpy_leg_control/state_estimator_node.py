@@ -44,7 +44,8 @@ _NOISE_DESCRIPTIONS = {
     'foot_position_noise': 'leg odometry relative foot position noise (std), m',
     'foot_velocity_noise': 'leg odometry base velocity noise (std), m/s',
     'foot_height_noise': 'contact foot height above ground noise (std), m',
-    'contact_height_tolerance_m': 'without a gait stance foot: feet within this of the lowest are in contact, m',
+    'contact_height_tolerance_m': ('without a gait stance foot: feet within this of the lowest are in '
+                                   'contact, m'),
     'initial_position_std': 'initial base position uncertainty (std), m',
     'initial_velocity_std': 'initial base velocity uncertainty (std), m/s',
     'rolling_feet': 'contact feet roll without slipping (false: foot centres held fixed)',
@@ -230,7 +231,8 @@ def _set_covariances(msg, covariance: np.ndarray, rotation: np.ndarray) -> None:
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point ``harpy-state-estimator`` / ``ros2 run harpy_leg_control state_estimator_node``."""
+    """Console entry point ``harpy-state-estimator`` (``ros2 run harpy_leg_control
+    state_estimator_node``)."""
     return run_node(StateEstimatorNode, args)
 
 
