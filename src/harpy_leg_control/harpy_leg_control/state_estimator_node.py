@@ -36,7 +36,7 @@ from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
 
-_NOISE_DESCRIPTIONS = {
+_DESCRIPTIONS = {
     'accel_noise_density': 'IMU acceleration noise density, m/s^2/sqrt(Hz)',
     'base_position_noise_density': 'base position process noise density, m/sqrt(s)',
     'stance_foot_noise_density': 'contact foot process noise density (slip), m/sqrt(s)',
@@ -51,17 +51,17 @@ _NOISE_DESCRIPTIONS = {
     'rolling_feet': 'contact feet roll without slipping (false: foot centres held fixed)',
 }
 _DEFAULTS = EstimatorConfig()
-NOISE_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
+ESTIMATOR_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
 
 
 def _spec(name: str) -> ParamSpec:
     default = getattr(_DEFAULTS, name)
     if isinstance(default, bool):
-        return ParamSpec(name, default, _NOISE_DESCRIPTIONS[name])
-    return ParamSpec(name, float(default), _NOISE_DESCRIPTIONS[name], minimum=1e-9, maximum=100.0)
+        return ParamSpec(name, default, _DESCRIPTIONS[name])
+    return ParamSpec(name, float(default), _DESCRIPTIONS[name], minimum=1e-9, maximum=100.0)
 
 
-PARAMETERS: tuple[ParamSpec, ...] = tuple(_spec(name) for name in NOISE_PARAMETERS) + (
+PARAMETERS: tuple[ParamSpec, ...] = tuple(_spec(name) for name in ESTIMATOR_PARAMETERS) + (
     ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unpaired samples kept per sensor while waiting for the partner',
@@ -71,7 +71,7 @@ PARAMETERS: tuple[ParamSpec, ...] = tuple(_spec(name) for name in NOISE_PARAMETE
 
 def _config_from(values: dict[str, Any]) -> EstimatorConfig:
     return EstimatorConfig(**{name: values[name] if isinstance(values[name], bool) else float(values[name])
-                              for name in NOISE_PARAMETERS})
+                              for name in ESTIMATOR_PARAMETERS})
 
 
 class StateEstimatorNode(Node):
