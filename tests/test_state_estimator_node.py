@@ -281,3 +281,90 @@ def test_repeated_tick_is_dropped_and_time_going_back_restarts_the_estimate(rig,
     values, _ = rig.latest_diagnostic_values()
     assert values['rejected sensors/repeated_stamp'] == '1'
     assert values['estimates'] == '4'
+
+
+def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, model):
+    # The real sim node in lockstep, this estimator node, and a probe that answers each estimate
+    # with a joint PD command (zero thrust) for the same tick. The estimates must equal those of the
+    # cores composed directly (HarpyWorld + StateEstimator, same PD, same seeded sensor noise):
+    # the shell pairs exactly the samples of each tick and adds nothing.
+    from harpy_msgs_py.convert import (joint_command_to_msg, joint_state_from_msg,
+                                       thruster_command_to_msg)
+    from harpy_msgs_py.samples import JointCommand, ThrusterCommand
+    from harpy_sim_node.sim_node import build_sim_node
+    from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
+
+    ticks = 150
+    noise = {'gyro_std': 0.005, 'accel_std': 0.05, 'encoder_std': 5e-4, 'encoder_velocity_std': 0.05}
+    target = np.array(model.standing_joint_positions)
+
+    def pd(position, velocity):
+        return 150.0 * (target - position) - 3.0 * velocity
+
+    world = HarpyWorld(model, SimConfig(noise=SensorNoise(**noise), seed=3))
+    core = StateEstimator(model)
+    expected = []
+    for _ in range(ticks):
+        joints = world.joint_states()
+        expected.append(core.update(world.imu(), joints, None).base)
+        world.step(pd(joints.position, joints.velocity), np.zeros((2, 3)))
+    world.close()
+
+    estimator = StateEstimatorNode(context=ros_context)
+    probe = Node('lockstep_probe', context=ros_context)
+    sim = build_sim_node(context=ros_context,
+                         parameter_overrides={'min_subscribers': 2, 'seed': 3, **noise})
+    joint_cmd_pub = probe.create_publisher(contract.JOINT_COMMANDS.msg_type,
+                                           contract.JOINT_COMMANDS.name, contract.JOINT_COMMANDS.qos)
+    thrust_pub = probe.create_publisher(contract.THRUSTER_COMMAND.msg_type,
+                                        contract.THRUSTER_COMMAND.name, contract.THRUSTER_COMMAND.qos)
+    joints_by_stamp, estimates, estimated = {}, [], set()
+
+    def answer(stamp):
+        """Command tick ``stamp`` once both its joint state and its estimate are in."""
+        if stamp in joints_by_stamp and stamp in estimated:
+            joints = joints_by_stamp.pop(stamp)
+            joint_cmd_pub.publish(joint_command_to_msg(JointCommand(stamp, pd(joints.position,
+                                                                              joints.velocity))))
+            thrust_pub.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
+
+    def on_joints(msg):
+        sample = joint_state_from_msg(msg)
+        joints_by_stamp[sample.stamp_ns] = sample
+        answer(sample.stamp_ns)
+
+    def on_odom(msg):
+        estimates.append(msg)
+        estimated.add(stamp_to_ns(msg.header.stamp))
+        answer(stamp_to_ns(msg.header.stamp))
+
+    probe.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name, on_joints,
+                              contract.JOINT_STATES.qos)
+    probe.create_subscription(contract.STATE_ESTIMATE.msg_type, contract.STATE_ESTIMATE.name, on_odom,
+                              contract.STATE_ESTIMATE.qos)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (estimator, probe):
+        executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 10.0
+        while not (estimator.count_subscribers(contract.STATE_ESTIMATE.name) > 0
+                   and estimator.count_publishers(contract.IMU.name) > 0
+                   and joint_cmd_pub.get_subscription_count() > 0
+                   and thrust_pub.get_subscription_count() > 0):
+            assert time.monotonic() < deadline, 'discovery'
+            executor.spin_once(timeout_sec=0.05)
+        executor.add_node(sim)      # the sim's first tick waits for both /joint_states subscribers
+        deadline = time.monotonic() + 60.0
+        while len(estimates) < ticks:
+            assert time.monotonic() < deadline, f'only {len(estimates)} lockstep ticks'
+            executor.spin_once(timeout_sec=0.05)
+        assert sim.lockstep_timeouts == 0
+    finally:
+        executor.shutdown()
+        for node in (sim, estimator, probe):
+            node.destroy_node()
+    got = [odometry_from_msg(msg) for msg in estimates[:ticks]]
+    assert [state.stamp_ns for state in got] == [state.stamp_ns for state in expected]
+    np.testing.assert_allclose([s.position for s in got], [s.position for s in expected], atol=1e-12)
+    np.testing.assert_allclose([s.linear_velocity for s in got], [s.linear_velocity for s in expected],
+                               atol=1e-12)
