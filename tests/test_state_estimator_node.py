@@ -42,7 +42,8 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.imu_pub = self.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name, contract.IMU.qos)
+        self.imu_pub = self.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name,
+                                                   contract.IMU.qos)
         self.joint_pub = self.probe.create_publisher(contract.JOINT_STATES.msg_type,
                                                      contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
         self.stance_pub = self.probe.create_publisher(contract.STANCE_FOOT.msg_type,
@@ -105,12 +106,19 @@ def test_one_odom_and_one_com_per_paired_stamp(rig, model):
     state = odometry_from_msg(rig.odom[-1])
     q = model.standing_joint_positions
     np.testing.assert_allclose(state.linear_velocity, 0.0, atol=1e-9)
-    assert state.position[2] == pytest.approx(model.foot_radius - foot_position(model, 0, q[:3])[2], abs=1e-9)
+    standing_height = model.foot_radius - foot_position(model, 0, q[:3])[2]
+    assert state.position[2] == pytest.approx(standing_height, abs=1e-9)
     # The shell adds nothing: same numbers as the pure core fed the same samples.
     core = StateEstimator(model)
     for stamp in stamps:
         expected = core.update(*standing_samples(model, stamp), None)
     np.testing.assert_allclose(odometry_from_msg(rig.com[-1]).position, expected.com.position, atol=1e-12)
+    # Covariances: the filter's position and velocity blocks (upright: base_link axes = odom axes).
+    pose_cov = np.array(rig.odom[-1].pose.covariance).reshape(6, 6)
+    twist_cov = np.array(rig.odom[-1].twist.covariance).reshape(6, 6)
+    np.testing.assert_allclose(pose_cov[:3, :3], expected.covariance[:3, :3], atol=1e-15)
+    np.testing.assert_allclose(twist_cov[:3, :3], expected.covariance[3:, 3:], atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(expected.covariance) > 0.0)
 
 
 def test_mismatched_stamps_wait_for_their_partner(rig, model):
@@ -162,7 +170,8 @@ def test_bad_messages_are_rejected_and_counted_on_diagnostics(rig, model):
 
 def test_latest_stance_foot_is_used(rig, model):
     rig.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'right_foot', np.zeros(3))))
-    rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['stance_foot'] == 'right_foot',
+    rig.spin_until(lambda: (rig.diagnostics
+                            and rig.latest_diagnostic_values()[0]['stance_foot'] == 'right_foot'),
                    'the stance foot on /diagnostics')
     rig.imu_pub.publish(imu_to_msg(standing_samples(model, TICK_NS)[0]))
     rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, TICK_NS)[1]))
@@ -208,7 +217,7 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
         for name, value in from_file.items():
             assert node.get_parameter(name).value == pytest.approx(value), name
         assert node.estimator.config == EstimatorConfig(**{
-            name: float(value) for name, value in from_file.items() if hasattr(EstimatorConfig, name)})
+            name: value for name, value in from_file.items() if hasattr(EstimatorConfig, name)})
         assert node.estimator.config == EstimatorConfig()
         node.destroy_node()
     finally:
@@ -225,3 +234,137 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert 'accel_noise_density' in done.stderr and done.stderr.count('\n') == 1
+
+
+def test_diagnostics_follow_sim_time(ros_context):
+    # With use_sim_time the 2 Hz report runs on /clock: its stamp is sim time, not wall time.
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    rig = Rig(ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)])
+    try:
+        clock_pub = rig.probe.create_publisher(contract.CLOCK.msg_type, contract.CLOCK.name,
+                                               contract.CLOCK.qos)
+        rig.spin_until(lambda: clock_pub.get_subscription_count() > 0, 'the clock subscription')
+        sim_ns = 7_000_000_000
+
+        def advanced():
+            nonlocal sim_ns
+            sim_ns += 100_000_000
+            clock_pub.publish(Clock(clock=Time(sec=sim_ns // 1_000_000_000,
+                                               nanosec=sim_ns % 1_000_000_000)))
+            return bool(rig.diagnostics)
+        rig.spin_until(advanced, 'a diagnostics report on sim time')
+        stamp = stamp_to_ns(rig.diagnostics[0].header.stamp)
+        assert 7_000_000_000 < stamp <= sim_ns
+    finally:
+        rig.close()
+
+
+def test_repeated_tick_is_dropped_and_time_going_back_restarts_the_estimate(rig, model):
+    def publish(stamp):
+        imu, joints = standing_samples(model, stamp)
+        rig.imu_pub.publish(imu_to_msg(imu))
+        rig.joint_pub.publish(joint_state_to_msg(joints))
+    for stamp in (1 * TICK_NS, 2 * TICK_NS, 3 * TICK_NS):
+        publish(stamp)
+    rig.spin_until(lambda: len(rig.odom) == 3, 'three estimates')
+    publish(3 * TICK_NS)                      # the same tick again: no second estimate
+    publish(1 * TICK_NS)                      # time went back (sim reset): a fresh estimate
+    rig.spin_until(lambda: len(rig.odom) == 4, 'the estimate after the reset')
+    rig.spin_for(0.3)
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [k * TICK_NS for k in (1, 2, 3, 1)]
+    rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['time_resets'] == '1',
+                   'the reset on /diagnostics')
+    np.testing.assert_array_equal(odometry_from_msg(rig.odom[3]).position,
+                                  odometry_from_msg(rig.odom[0]).position)   # started afresh
+    values, _ = rig.latest_diagnostic_values()
+    assert values['rejected sensors/repeated_stamp'] == '1'
+    assert values['estimates'] == '4'
+
+
+def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, model):
+    # The real sim node in lockstep, this estimator node, and a probe that answers each estimate
+    # with a joint PD command (zero thrust) for the same tick. The estimates must equal those of the
+    # cores composed directly (HarpyWorld + StateEstimator, same PD, same seeded sensor noise):
+    # the shell pairs exactly the samples of each tick and adds nothing.
+    from harpy_msgs_py.convert import (joint_command_to_msg, joint_state_from_msg,
+                                       thruster_command_to_msg)
+    from harpy_msgs_py.samples import JointCommand, ThrusterCommand
+    from harpy_sim_node.sim_node import build_sim_node
+    from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
+
+    ticks = 150
+    noise = {'gyro_std': 0.005, 'accel_std': 0.05, 'encoder_std': 5e-4, 'encoder_velocity_std': 0.05}
+    target = np.array(model.standing_joint_positions)
+
+    def pd(position, velocity):
+        return 150.0 * (target - position) - 3.0 * velocity
+
+    world = HarpyWorld(model, SimConfig(noise=SensorNoise(**noise), seed=3))
+    core = StateEstimator(model)
+    expected = []
+    for _ in range(ticks):
+        joints = world.joint_states()
+        expected.append(core.update(world.imu(), joints, None).base)
+        world.step(pd(joints.position, joints.velocity), np.zeros((2, 3)))
+    world.close()
+
+    estimator = StateEstimatorNode(context=ros_context)
+    probe = Node('lockstep_probe', context=ros_context)
+    sim = build_sim_node(context=ros_context,
+                         parameter_overrides={'min_subscribers': 2, 'seed': 3, **noise})
+    joint_cmd_pub = probe.create_publisher(contract.JOINT_COMMANDS.msg_type,
+                                           contract.JOINT_COMMANDS.name, contract.JOINT_COMMANDS.qos)
+    thrust_pub = probe.create_publisher(contract.THRUSTER_COMMAND.msg_type,
+                                        contract.THRUSTER_COMMAND.name, contract.THRUSTER_COMMAND.qos)
+    joints_by_stamp, estimates, estimated = {}, [], set()
+
+    def answer(stamp):
+        """Command tick ``stamp`` once both its joint state and its estimate are in."""
+        if stamp in joints_by_stamp and stamp in estimated:
+            joints = joints_by_stamp.pop(stamp)
+            joint_cmd_pub.publish(joint_command_to_msg(JointCommand(stamp, pd(joints.position,
+                                                                              joints.velocity))))
+            thrust_pub.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
+
+    def on_joints(msg):
+        sample = joint_state_from_msg(msg)
+        joints_by_stamp[sample.stamp_ns] = sample
+        answer(sample.stamp_ns)
+
+    def on_odom(msg):
+        estimates.append(msg)
+        estimated.add(stamp_to_ns(msg.header.stamp))
+        answer(stamp_to_ns(msg.header.stamp))
+
+    probe.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name, on_joints,
+                              contract.JOINT_STATES.qos)
+    probe.create_subscription(contract.STATE_ESTIMATE.msg_type, contract.STATE_ESTIMATE.name, on_odom,
+                              contract.STATE_ESTIMATE.qos)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (estimator, probe):
+        executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 10.0
+        while not (estimator.count_subscribers(contract.STATE_ESTIMATE.name) > 0
+                   and estimator.count_publishers(contract.IMU.name) > 0
+                   and joint_cmd_pub.get_subscription_count() > 0
+                   and thrust_pub.get_subscription_count() > 0):
+            assert time.monotonic() < deadline, 'discovery'
+            executor.spin_once(timeout_sec=0.05)
+        executor.add_node(sim)      # the sim's first tick waits for both /joint_states subscribers
+        deadline = time.monotonic() + 60.0
+        while len(estimates) < ticks:
+            assert time.monotonic() < deadline, f'only {len(estimates)} lockstep ticks'
+            executor.spin_once(timeout_sec=0.05)
+        assert sim.lockstep_timeouts == 0
+    finally:
+        executor.shutdown()
+        for node in (sim, estimator, probe):
+            node.destroy_node()
+    got = [odometry_from_msg(msg) for msg in estimates[:ticks]]
+    assert [state.stamp_ns for state in got] == [state.stamp_ns for state in expected]
+    np.testing.assert_allclose([s.position for s in got], [s.position for s in expected], atol=1e-12)
+    np.testing.assert_allclose([s.linear_velocity for s in got], [s.linear_velocity for s in expected],
+                               atol=1e-12)

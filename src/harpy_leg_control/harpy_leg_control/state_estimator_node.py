@@ -3,10 +3,12 @@
 Subscribes /imu/data, /joint_states and /gait/stance_foot; publishes /state_estimate/odom (odom ->
 base_link) and /state_estimate/com (odom -> com), stamped with the sensor stamp. Lockstep: one estimate
 per tick, computed when the IMU sample and the joint state with the same stamp have both arrived (in
-either order), with the latest stance foot received. Malformed messages are rejected, counted per
-topic and reason, and reported on /diagnostics. Never uses /sim/... topics.
+either order), with the latest stance foot received. A repeated tick is dropped; a complete tick
+older than the last one means time restarted (sim reset): the estimator starts again from it.
+Malformed messages are rejected, counted per topic and reason, and reported on /diagnostics.
+Never uses /sim/... topics.
 
-Parameters (config/state_estimator_node.yaml): the noise settings of
+Parameters (config/state_estimator_node.yaml): the settings of
 :class:`~harpy_leg_control.estimator.EstimatorConfig` (changeable at run time; a bad value is
 refused with the reason), ``diagnostics_period_s`` and ``max_pending`` (read only).
 """
@@ -18,6 +20,7 @@ from collections import Counter
 from dataclasses import fields
 from typing import Any, Sequence
 
+import numpy as np
 from rclpy.node import Node
 
 from harpy_msgs_py import contract
@@ -29,10 +32,11 @@ from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAM
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.samples import ImuSample, JointStateSample
+from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
 
-_NOISE_DESCRIPTIONS = {
+_DESCRIPTIONS = {
     'accel_noise_density': 'IMU acceleration noise density, m/s^2/sqrt(Hz)',
     'base_position_noise_density': 'base position process noise density, m/sqrt(s)',
     'stance_foot_noise_density': 'contact foot process noise density (slip), m/sqrt(s)',
@@ -40,17 +44,24 @@ _NOISE_DESCRIPTIONS = {
     'foot_position_noise': 'leg odometry relative foot position noise (std), m',
     'foot_velocity_noise': 'leg odometry base velocity noise (std), m/s',
     'foot_height_noise': 'contact foot height above ground noise (std), m',
-    'contact_height_tolerance_m': 'without a gait stance foot: feet within this of the lowest are in contact, m',
+    'contact_height_tolerance_m': ('without a gait stance foot: feet within this of the lowest are in '
+                                   'contact, m'),
     'initial_position_std': 'initial base position uncertainty (std), m',
     'initial_velocity_std': 'initial base velocity uncertainty (std), m/s',
+    'rolling_feet': 'contact feet roll without slipping (false: foot centres held fixed)',
 }
 _DEFAULTS = EstimatorConfig()
-NOISE_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
+ESTIMATOR_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
 
-PARAMETERS: tuple[ParamSpec, ...] = tuple(
-    ParamSpec(name, float(getattr(_DEFAULTS, name)), _NOISE_DESCRIPTIONS[name],
-              minimum=1e-9, maximum=100.0)
-    for name in NOISE_PARAMETERS) + (
+
+def _spec(name: str) -> ParamSpec:
+    default = getattr(_DEFAULTS, name)
+    if isinstance(default, bool):
+        return ParamSpec(name, default, _DESCRIPTIONS[name])
+    return ParamSpec(name, float(default), _DESCRIPTIONS[name], minimum=1e-9, maximum=100.0)
+
+
+PARAMETERS: tuple[ParamSpec, ...] = tuple(_spec(name) for name in ESTIMATOR_PARAMETERS) + (
     ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unpaired samples kept per sensor while waiting for the partner',
@@ -59,7 +70,8 @@ PARAMETERS: tuple[ParamSpec, ...] = tuple(
 
 
 def _config_from(values: dict[str, Any]) -> EstimatorConfig:
-    return EstimatorConfig(**{name: float(values[name]) for name in NOISE_PARAMETERS})
+    return EstimatorConfig(**{name: values[name] if isinstance(values[name], bool) else float(values[name])
+                              for name in ESTIMATOR_PARAMETERS})
 
 
 class StateEstimatorNode(Node):
@@ -77,6 +89,7 @@ class StateEstimatorNode(Node):
         self._stance_foot: str | None = None
         self._last_stamp: int | None = None
         self._estimates = 0
+        self._time_resets = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
 
@@ -86,12 +99,14 @@ class StateEstimatorNode(Node):
                                               contract.COM_ESTIMATE.name, contract.COM_ESTIMATE.qos)
         self._diag_pub = self.create_publisher(contract.DIAGNOSTICS.msg_type,
                                                contract.DIAGNOSTICS.name, contract.DIAGNOSTICS.qos)
+        # The stance foot first: rclpy's executors take ready subscriptions in creation order, so a
+        # stance change waiting together with the next tick's sensors is applied before they are.
+        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
+                                 self._on_stance_foot, contract.STANCE_FOOT.qos)
         self.create_subscription(contract.IMU.msg_type, contract.IMU.name, self._on_imu,
                                  contract.IMU.qos)
         self.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
                                  self._on_joint_states, contract.JOINT_STATES.qos)
-        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
-                                 self._on_stance_foot, contract.STANCE_FOOT.qos)
         self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
 
     @property
@@ -140,9 +155,6 @@ class StateEstimatorNode(Node):
 
     def _arrive(self, stamp: int, sample, pending: dict) -> None:
         """Store a validated sample; estimate once both samples of its stamp are here."""
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            self._rejected['sensors/old_stamp'] += 1
-            return
         pending[stamp] = sample
         if len(pending) > self._max_pending:
             del pending[min(pending)]
@@ -153,6 +165,18 @@ class StateEstimatorNode(Node):
     def _estimate(self, stamp: int) -> None:
         imu = self._pending_imu.pop(stamp)
         joints = self._pending_joints.pop(stamp)
+        if self._last_stamp is not None and stamp == self._last_stamp:
+            self._rejected['sensors/repeated_stamp'] += 1
+            return
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            # A complete tick older than the last one: time restarted (e.g. the sim was reset).
+            self.get_logger().info(f'sensor time went back from {self._last_stamp} to {stamp} ns: '
+                                   'estimator reset, stance foot forgotten')
+            self._time_resets += 1
+            self._estimator.reset()
+            self._stance_foot = None
+            self._pending_imu.clear()
+            self._pending_joints.clear()
         for pending in (self._pending_imu, self._pending_joints):
             for old in [key for key in pending if key < stamp]:
                 del pending[old]
@@ -166,7 +190,9 @@ class StateEstimatorNode(Node):
             return
         self._update_seconds = time.perf_counter() - start
         self._estimates += 1
-        self._odom_pub.publish(odometry_to_msg(output.base, ODOM_FRAME, BASE_FRAME))
+        odom = odometry_to_msg(output.base, ODOM_FRAME, BASE_FRAME)
+        _set_covariances(odom, output.covariance, rotation_matrix(output.base.orientation))
+        self._odom_pub.publish(odom)
         self._com_pub.publish(odometry_to_msg(output.com, ODOM_FRAME, COM_FRAME))
 
     # ------------------------------------------------------------ diagnostics
@@ -176,6 +202,7 @@ class StateEstimatorNode(Node):
         output = self._estimator.last_output
         values: dict[str, object] = {
             'estimates': self._estimates,
+            'time_resets': self._time_resets,
             'rejected_total': rejected_total,
             'last_stamp_ns': self._last_stamp if self._last_stamp is not None else 'none',
             'stance_foot': self._stance_foot or 'unknown (from kinematics)',
@@ -192,8 +219,20 @@ class StateEstimatorNode(Node):
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
 
 
+def _set_covariances(msg, covariance: np.ndarray, rotation: np.ndarray) -> None:
+    """Position (odom) and linear velocity (base_link, as the twist is) covariances of the filter into
+    the Odometry message; orientation and angular rates are the IMU's and stay 0 (not estimated)."""
+    pose = np.zeros((6, 6))
+    pose[:3, :3] = covariance[:3, :3]
+    twist = np.zeros((6, 6))
+    twist[:3, :3] = rotation.T @ covariance[3:6, 3:6] @ rotation
+    msg.pose.covariance = pose.reshape(-1).tolist()
+    msg.twist.covariance = twist.reshape(-1).tolist()
+
+
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point ``harpy-state-estimator`` / ``ros2 run harpy_leg_control state_estimator_node``."""
+    """Console entry point ``harpy-state-estimator`` (``ros2 run harpy_leg_control
+    state_estimator_node``)."""
     return run_node(StateEstimatorNode, args)
 
 
