@@ -75,8 +75,9 @@ def main() -> int:
     print()
     for horizon in HORIZONS:
         osqp_row, closed = by_key[(horizon, 'osqp')], by_key[(horizon, 'closed_form')]
-        print(f'N = {horizon}: OSQP / closed form = {osqp_row["median_ms"] / closed["median_ms"]:.1f}x (median), '
-              f'{osqp_row["p99_ms"] / closed["p99_ms"]:.1f}x (p99)')
+        median_ratio = osqp_row['median_ms'] / closed['median_ms']
+        p99_ratio = osqp_row['p99_ms'] / closed['p99_ms']
+        print(f'N = {horizon}: OSQP / closed form = {median_ratio:.1f}x (median), {p99_ratio:.1f}x (p99)')
     target = by_key[(TARGET_HORIZON, 'osqp')]['p99_ms']
     verdict = 'met' if target < TARGET_P99_MS else 'MISSED'
     print(f'target OSQP p99 < {TARGET_P99_MS} ms at N = {TARGET_HORIZON}: {target:.4f} ms, {verdict}; '

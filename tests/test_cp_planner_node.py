@@ -37,18 +37,20 @@ class Harness:
         self.executor.add_node(self.planner)
         self.executor.add_node(self.peer)
         self.footsteps, self.capture_points, self.efforts, self.diagnostics = [], [], [], []
-        for topic, store in ((contract.FOOTSTEP, self.footsteps), (contract.CAPTURE_POINT, self.capture_points),
-                             (contract.CONTROL_EFFORT, self.efforts), (contract.DIAGNOSTICS, self.diagnostics)):
+        for topic, store in ((contract.FOOTSTEP, self.footsteps),
+                             (contract.CAPTURE_POINT, self.capture_points),
+                             (contract.CONTROL_EFFORT, self.efforts),
+                             (contract.DIAGNOSTICS, self.diagnostics)):
             self.peer.create_subscription(topic.msg_type, topic.name, store.append, topic.qos)
-        self.com_pub = self.peer.create_publisher(contract.COM_ESTIMATE.msg_type, contract.COM_ESTIMATE.name,
-                                                  contract.COM_ESTIMATE.qos)
-        self.stance_pub = self.peer.create_publisher(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
-                                                     contract.STANCE_FOOT.qos)
-        self.thrust_pub = self.peer.create_publisher(contract.THRUST_SETPOINT.msg_type,
-                                                     contract.THRUST_SETPOINT.name, contract.THRUST_SETPOINT.qos)
+        self.com_pub = self._publisher(contract.COM_ESTIMATE)
+        self.stance_pub = self._publisher(contract.STANCE_FOOT)
+        self.thrust_pub = self._publisher(contract.THRUST_SETPOINT)
         publishers = (self.com_pub, self.stance_pub, self.thrust_pub)
         assert self.spin_until(lambda: all(pub.get_subscription_count() >= 1 for pub in publishers)
                                and self.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
+
+    def _publisher(self, topic: contract.Topic):
+        return self.peer.create_publisher(topic.msg_type, topic.name, topic.qos)
 
     def spin_until(self, predicate, timeout: float = 10.0) -> bool:
         deadline = time.monotonic() + timeout

@@ -201,7 +201,8 @@ def test_reconfigure_rebuilds_qp_and_keeps_reference(model):
     np.testing.assert_allclose(planner.reference, [0.3, 0.0])
     result = planner.plan(com_state(2_000_000, [0.32, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
     np.testing.assert_allclose(result.state[:2], [0.02, 0.0], atol=1e-12)
-    np.testing.assert_allclose(result.control_effort, planner.qp.solve_unconstrained(result.state)[0], atol=1e-6)
+    np.testing.assert_allclose(result.control_effort, planner.qp.solve_unconstrained(result.state)[0],
+                               atol=1e-6)
 
 
 def test_bad_inputs_raise_clear_errors(model):
