@@ -130,6 +130,7 @@ def test_qp_effort_published_and_used(make_harness, model):
     assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == 3_000_000 for m in harness.efforts))
     effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == 3_000_000).vector
     assert effort.x < 0.0                                                # body ahead: steer back
+    assert effort.y == pytest.approx(0.0, abs=1e-9)                      # no gait yet: no lateral orbit
     omega = math.sqrt(GRAVITY / model.nominal_height)
     assert footstep.pose.position.x == pytest.approx(0.05 - effort.x / omega, abs=1e-9)
 

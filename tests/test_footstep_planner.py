@@ -108,6 +108,62 @@ def test_qp_returns_body_to_reference_and_plain_capture_point_drifts(model):
     assert abs(with_qp[-1]) < 1e-3 and max(abs(x) for x in with_qp) <= 0.05 + 1e-9
 
 
+def _lateral_run(model, use_qp: bool, track_gait_orbit: bool, steps: int = 40):
+    """In-place gait started with 30 % too much lateral speed; footholds planned at each touchdown."""
+    config = PlannerConfig.from_model(model, use_qp=use_qp, track_gait_orbit=track_gait_orbit)
+    planner = FootstepPlanner(model, config)
+    w, period = config.stance_half_width, config.step_period
+    omega = vlip.omega(0.0, config.mass, config.z0)
+    stance = StanceFoot(0, 'right_foot', np.array([0.0, -w, 0.0]))
+    planner.plan(com_state(0, [0.0, 0.0, config.z0], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
+    y, v, feet = 0.0, 1.3 * w * omega * math.tanh(0.5 * omega * period), []
+    for step in range(1, steps + 1):
+        stamp = step * 250_000_000
+        result = planner.plan(com_state(stamp, [0.0, y, config.z0], [0.0, v, 0.0]), stance,
+                              np.zeros(2), 0.0)
+        y, v = lip_step(y, v, result.footstep.position[1], omega, period)
+        feet.append(result.footstep.position[1])
+        stance = StanceFoot(stamp, result.swing_foot, result.footstep.position)
+    return np.array(feet), y, w
+
+
+def test_lateral_push_recovery_with_and_without_qp(model):
+    """The paper's comparison, lateral: with the QP (tracking the gait orbit) the feet return to
+    +/- w about the reference; the plain capture point recovers the gait but its centre drifts; the
+    QP regulating the raw state to x_d = 0 widens the gait (it fights the gait's own sway)."""
+    feet, y, w = _lateral_run(model, use_qp=True, track_gait_orbit=True)
+    np.testing.assert_allclose(np.abs(feet[-4:]), w, atol=1e-4)
+    np.testing.assert_allclose(feet[-4:] + feet[-5:-1], 0.0, atol=2e-4)     # centred on the reference
+    assert abs(y) < 1e-4
+    feet, y, w = _lateral_run(model, use_qp=False, track_gait_orbit=True)
+    centre = 0.5 * (feet[-1] + feet[-2])
+    assert abs(centre) > 0.01                                              # drifted off the reference
+    np.testing.assert_allclose(abs(feet[-1] - feet[-2]), 2.0 * w, atol=1e-4)
+    feet, _, w = _lateral_run(model, use_qp=True, track_gait_orbit=False)
+    assert np.min(np.abs(feet[-4:])) > 2.0 * w
+
+
+def test_qp_idle_on_the_in_place_orbit(model):
+    """Along the periodic orbit (closed form) the QP state is zero at every tick of the step."""
+    config = PlannerConfig.from_model(model)
+    planner = FootstepPlanner(model, config)
+    w, period = config.stance_half_width, config.step_period
+    omega = vlip.omega(0.0, config.mass, config.z0)
+    planner.plan(com_state(0, [0.0, 0.0, config.z0], [0.0, 0.0, 0.0]),
+                 StanceFoot(0, 'left_foot', np.array([0.0, w, 0.0])), np.zeros(2), 0.0)
+    start = 1_000_000_000
+    stance = StanceFoot(start, 'left_foot', np.array([0.0, w, 0.0]))
+    for tick in range(0, 126, 5):
+        elapsed = tick * 0.002
+        # left stance: CoM relative to the foot at +w is -w cosh(omega (t - T/2)) / cosh(omega T / 2)
+        y = w - w * math.cosh(omega * (elapsed - 0.5 * period)) / math.cosh(0.5 * omega * period)
+        v = -w * omega * math.sinh(omega * (elapsed - 0.5 * period)) / math.cosh(0.5 * omega * period)
+        result = planner.plan(com_state(start + tick * 2_000_000, [0.0, y, config.z0], [0.0, v, 0.0]),
+                              stance, np.zeros(2), 0.0)
+        np.testing.assert_allclose(result.state, 0.0, atol=1e-12)
+        np.testing.assert_allclose(result.control_effort, 0.0, atol=1e-9)
+
+
 def test_qp_effort_steers_back_and_uses_eq_17(model):
     config = PlannerConfig.from_model(model, stance_half_width=0.0, min_foot_separation=0.0)
     planner = FootstepPlanner(model, config)
@@ -196,7 +252,8 @@ def test_reconfigure_rebuilds_qp_and_keeps_reference(model):
     planner = FootstepPlanner(model, config)
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     planner.plan(com_state(0, [0.3, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
-    planner.reconfigure(PlannerConfig.from_model(model, horizon=10, r_diag=(5.0, 5.0)))
+    planner.reconfigure(PlannerConfig.from_model(model, horizon=10, r_diag=(5.0, 5.0),
+                                                 track_gait_orbit=False))
     assert planner.qp.horizon == 10
     np.testing.assert_allclose(planner.reference, [0.3, 0.0])
     result = planner.plan(com_state(2_000_000, [0.32, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
@@ -230,3 +287,17 @@ def test_bad_inputs_raise_clear_errors(model):
 def test_config_validation(model, overrides, message):
     with pytest.raises(ValueError, match=message):
         PlannerConfig.from_model(model, **overrides)
+
+
+def test_no_orbit_before_the_gait_runs(model):
+    config = PlannerConfig.from_model(model)
+    planner = FootstepPlanner(model, config)
+    com = com_state(0, [0.0, 0.0, config.z0], [0.0, 0.0, 0.0])
+    stance = default_stance(com, config.stance_half_width)
+    standing = planner.plan(com, stance, np.zeros(2), 0.0, stepping=False)
+    np.testing.assert_array_equal(standing.state, 0.0)
+    np.testing.assert_allclose(standing.control_effort, 0.0, atol=1e-12)
+    # at the start of a left stance step the orbit moves towards the left foot: xi_y = w tanh(omega T/2)
+    stepping = planner.plan(com, stance, np.zeros(2), 0.0)
+    expected = config.stance_half_width * math.tanh(0.5 * stepping.omega * config.step_period)
+    np.testing.assert_allclose(stepping.state, [0.0, 0.0, 0.0, -expected], atol=1e-12)

@@ -7,7 +7,7 @@ Subscribes
   rotated into odom with the estimate's yaw. Zero until the first message.
 - /gait/stance_foot (nav_msgs/Odometry, see harpy_msgs_py.contract): the stance foot. Until the first
   message the planner assumes left stance at the CoM ground position offset by ``stance_half_width``
-  to the left (:func:`default_stance`).
+  to the left (:func:`default_stance`), with no gait running (``stepping=False``).
 - /thrusters/combined_setpoint (geometry_msgs/Vector3Stamped, z = combined vertical thrust, N): used
   when ``thrust_source`` is ``topic`` (``thrust_n`` until the first message); with ``parameter``
   the thrust is the parameter ``thrust_n``.
@@ -81,6 +81,8 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
                   minimum=0.0, maximum=1000.0),
         ParamSpec('use_qp', True, 'false: u = 0, the plain velocity capture point (paper: without QP)'),
+        ParamSpec('track_gait_orbit', True, 'QP regulates the deviation from the periodic in-place gait '
+                  '(false: the raw state against x_d, as printed in the paper)'),
         ParamSpec('stance_half_width', nominal.stance_half_width,
                   'lateral distance of each foot from the centre line, m', minimum=0.0, maximum=0.5),
         ParamSpec('step_period', nominal.step_period, 'gait step period T, s', minimum=0.01, maximum=5.0),
@@ -112,7 +114,7 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         step_period=values['step_period'], reach_limit=values['reach_limit'],
         q_diag=tuple(values['q_diag']), r_diag=tuple(values['r_diag']), gain=tuple(values['k_gain']),
         horizon=values['horizon'], dt=values['dt'], u_max=tuple(values['u_max']),
-        x_d=tuple(values['x_d']), use_qp=values['use_qp'],
+        x_d=tuple(values['x_d']), use_qp=values['use_qp'], track_gait_orbit=values['track_gait_orbit'],
         min_foot_separation=values['min_foot_separation'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver)
 
@@ -250,7 +252,7 @@ class CpPlannerNode(Node):
             com, self._config.stance_half_width)
         try:
             result = self._planner.plan(com, stance, cmd_vel_to_odom(self._cmd_heading, com.orientation),
-                                        self._thrust())
+                                        self._thrust(), stepping=self._stance is not None)
         except ValueError as error:
             self._reject('plan', 'invalid_input', str(error))
             self._hold(stamp_ns)

@@ -9,6 +9,13 @@ foothold:
    (r += cmd_vel * elapsed time); a stamp going backwards restarts it. The QP state is
    x_0 = [p - r; xi] with xi = K (p' - cmd_vel) / omega (eq. 17 with x'_ref = cmd_vel), so the QP
    regulates the deviation of the CoM from a reference that moves with the command (x_d = 0: on it).
+   With ``track_gait_orbit`` (default) the lateral part of the periodic in-place gait of item 4 is
+   subtracted too: at time t into a step with the stance foot on side s (+1 left, -1 right), that
+   orbit has p_y = s w (1 - cosh(omega (t - T/2)) / cosh(omega T/2)) from the centre line and
+   xi_y = -K_y s w sinh(omega (t - T/2)) / cosh(omega T/2) (heading frame). Without it the QP treats
+   the gait's own side-to-side sway as an error and, on the LIP, widens the in-place gait until its
+   input bound (+/- 0.27 m steps instead of +/- 0.10 m with the defaults); with it the QP is idle on
+   the orbit and only corrects deviations from it.
 3. The QP's first input u_0 is an extra velocity reference: the capture point used for the foot is
    xi = K (p' - (cmd_vel + u_0)) / omega (eq. 17), placed relative to the CoM ground projection:
    capture_point = [p_x + xi_x, p_y + xi_y, 0] in odom. ``use_qp=False`` gives u_0 = 0 (plain
@@ -128,6 +135,7 @@ class PlannerConfig:
     u_max: tuple[float, ...] = (0.5, 0.5)         # |u_k| bound per axis, m/s (paper's value unpublished)
     x_d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     use_qp: bool = True
+    track_gait_orbit: bool = True                 # QP regulates the deviation from the in-place orbit
     min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
     thrust_tolerance_n: float = 0.05              # rebuild QP matrices when thrust moves more than this
     solver: SolverSettings = field(default_factory=SolverSettings)
@@ -222,12 +230,28 @@ class FootstepPlanner:
         """Forget the reference; the next plan restarts it at the CoM."""
         self._reference = None
 
-    def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float) -> PlanResult:
+    def _nominal_orbit(self, stamp_ns: int, stance: StanceFoot, omega: float,
+                       heading: np.ndarray) -> np.ndarray:
+        """[p; xi] (4,) of the periodic in-place gait at this point of the step (odom axes)."""
+        config = self.config
+        period = config.step_period
+        elapsed = min(max((stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
+        to_mid_step = omega * (elapsed - 0.5 * period)
+        half_cosh = math.cosh(0.5 * omega * period)
+        width = side_sign(stance.foot) * config.stance_half_width
+        lateral_p = width * (1.0 - math.cosh(to_mid_step) / half_cosh)
+        lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
+        return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
+
+    def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float,
+             stepping: bool = True) -> PlanResult:
         """Next foothold of the swing foot (see module docstring).
 
         ``com``: whole-body CoM in odom (orientation = base orientation, stamp = tick time);
-        ``cmd_vel`` (2,) m/s in odom; ``thrust_n`` combined vertical thrust, N. Raises ``ValueError``
-        on non-finite inputs, an unknown stance foot or thrust >= m g; never returns NaN.
+        ``cmd_vel`` (2,) m/s in odom; ``thrust_n`` combined vertical thrust, N; ``stepping`` False
+        while no gait runs yet (e.g. an assumed :func:`default_stance`): there is no gait orbit to
+        subtract then. Raises ``ValueError`` on non-finite inputs, an unknown stance foot or
+        thrust >= m g; never returns NaN.
         """
         config = self.config
         position = vlip.as_finite('com.position', com.position)
@@ -250,8 +274,11 @@ class FootstepPlanner:
             self._reference += cmd * ((com.stamp_ns - self._last_stamp_ns) * 1e-9)
         self._last_stamp_ns = com.stamp_ns
 
+        heading = heading_matrix(yaw_of(orientation))
         xi_0 = vlip.velocity_capture_point(velocity[:2], cmd, omega, self._gain)      # eq. (17)
         state = np.concatenate([com_xy - self._reference, xi_0])
+        if config.track_gait_orbit and stepping:
+            state -= self._nominal_orbit(com.stamp_ns, stance, omega, heading)
         if config.use_qp:
             result = self._qp.solve(state)
             u_0 = result.u[0].copy()
@@ -263,7 +290,6 @@ class FootstepPlanner:
         xi = vlip.velocity_capture_point(velocity[:2], cmd + u_0, omega, self._gain)  # eq. (17)
         capture_xy = com_xy + xi
 
-        heading = heading_matrix(yaw_of(orientation))
         side = side_sign(swing)
         lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * config.step_period))
         foothold = capture_xy + heading @ np.array([0.0, side * lateral])
