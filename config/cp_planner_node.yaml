@@ -15,6 +15,7 @@ harpy_cp_planner:
     thrust_n: 0.0                      # combined vertical thrust, N (< m g)
     use_qp: true                       # false: plain velocity capture point (paper's comparison)
     track_gait_orbit: true             # QP ignores the in-place gait's own lateral sway
+    predict_touchdown: true            # plan from the LIP-predicted CoM state at touchdown
     min_foot_separation: 0.05          # m
     thrust_tolerance_n: 0.05           # N
     eps_abs: 1.0e-7

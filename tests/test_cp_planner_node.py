@@ -109,15 +109,21 @@ def test_footstep_for_com_estimate(make_harness, model):
     harness.send_com(stamp, [0.1, 0.02, 0.5], [0.2, -0.1, 0.0])
     footstep = harness.footstep_for(stamp)
     omega = math.sqrt(GRAVITY / model.nominal_height)
+    # LIP about the left foot (0, w) for the rest of the step, then the capture point p + p'/omega
+    remaining = period - 0.123
+    relative, velocity = np.array([0.1, 0.02 - w]), np.array([0.2, -0.1])
+    growth, rate = math.cosh(omega * remaining), math.sinh(omega * remaining)
+    at_touchdown = np.array([0.0, w]) + relative * growth + velocity * rate / omega
+    velocity_at_touchdown = relative * omega * rate + velocity * growth
+    capture_xy = at_touchdown + velocity_at_touchdown / omega
     lateral = w * (1.0 - math.tanh(0.5 * omega * period))
-    expected = np.array([0.1 + 0.2 / omega, 0.02 - 0.1 / omega - lateral, 0.0])   # right foot swings
+    expected = np.array([capture_xy[0], capture_xy[1] - lateral, 0.0])      # right foot swings
     assert footstep.header.frame_id == ODOM_FRAME
     np.testing.assert_allclose(_position(footstep), expected, atol=1e-9)
     assert harness.spin_until(lambda: harness.capture_points and harness.efforts)
     capture = harness.capture_points[-1]
     assert stamp_to_ns(capture.header.stamp) == stamp
-    np.testing.assert_allclose([capture.point.x, capture.point.y], [0.1 + 0.2 / omega, 0.02 - 0.1 / omega],
-                               atol=1e-9)
+    np.testing.assert_allclose([capture.point.x, capture.point.y], capture_xy, atol=1e-9)
     assert harness.efforts[-1].vector.x == 0.0 and harness.efforts[-1].vector.y == 0.0
 
 

@@ -41,7 +41,8 @@ def test_default_reach_from_leg_lengths(model):
 
 
 def test_plain_capture_point_placement(model):
-    config = PlannerConfig.from_model(model, use_qp=False, stance_half_width=0.0, min_foot_separation=0.0)
+    config = PlannerConfig.from_model(model, use_qp=False, stance_half_width=0.0, min_foot_separation=0.0,
+                                      predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     thrust = 15.0
     omega = math.sqrt((GRAVITY - thrust / model.total_mass) / model.nominal_height)
@@ -84,7 +85,8 @@ def test_stepping_in_place_is_periodic(model):
 
 def _sagittal_run(model, use_qp: bool, steps: int = 24) -> list[float]:
     """CoM displaced 5 cm ahead of its reference at rest; one planned foothold per touchdown."""
-    config = PlannerConfig.from_model(model, use_qp=use_qp, stance_half_width=0.0, min_foot_separation=0.0)
+    config = PlannerConfig.from_model(model, use_qp=use_qp, stance_half_width=0.0, min_foot_separation=0.0,
+                                      predict_touchdown=False)      # planned exactly at touchdown
     planner = FootstepPlanner(model, config)
     omega = vlip.omega(0.0, config.mass, config.z0)
     planner.plan(com_state(0, [0.0, 0.0, config.z0], [0.0, 0.0, 0.0]),
@@ -164,8 +166,77 @@ def test_qp_idle_on_the_in_place_orbit(model):
         np.testing.assert_allclose(result.control_effort, 0.0, atol=1e-9)
 
 
+def test_touchdown_prediction_follows_the_lip(model):
+    """Mid-step, the foothold is the capture point of the LIP state at touchdown (closed-form flow
+    about the stance foot); on the in-place orbit it is therefore the same at every tick: +/- w."""
+    config = PlannerConfig.from_model(model, use_qp=False)
+    planner = FootstepPlanner(model, config)
+    w, period = config.stance_half_width, config.step_period
+    omega = vlip.omega(0.0, config.mass, config.z0)
+    stance = StanceFoot(1_000_000_000, 'left_foot', np.array([0.02, w, 0.0]))
+    result = planner.plan(com_state(1_100_000_000, [0.05, 0.03, config.z0], [0.1, 0.2, 0.0]), stance,
+                          np.zeros(2), 0.0)
+    remaining = period - 0.1
+    assert result.touchdown_in_s == pytest.approx(remaining)
+    relative, velocity = np.array([0.03, 0.03 - w]), np.array([0.1, 0.2])
+    position = stance.position[:2] + relative * math.cosh(omega * remaining) \
+        + velocity * math.sinh(omega * remaining) / omega
+    velocity = relative * omega * math.sinh(omega * remaining) + velocity * math.cosh(omega * remaining)
+    np.testing.assert_allclose(result.capture_point[:2], position + velocity / omega, atol=1e-12)
+    for tick in range(0, 125, 4):
+        elapsed = tick * 0.002
+        y = w - w * math.cosh(omega * (elapsed - 0.5 * period)) / math.cosh(0.5 * omega * period)
+        v = -w * omega * math.sinh(omega * (elapsed - 0.5 * period)) / math.cosh(0.5 * omega * period)
+        stance = StanceFoot(2_000_000_000, 'left_foot', np.array([0.0, w, 0.0]))
+        result = planner.plan(com_state(2_000_000_000 + tick * 2_000_000, [0.0, y, config.z0],
+                                        [0.0, v, 0.0]), stance, np.zeros(2), 0.0)
+        np.testing.assert_allclose(result.footstep.position, [0.0, -w, 0.0], atol=1e-12)
+
+
+def _pushed_gait(model, use_qp: bool, kick, steps: int = 30) -> tuple[np.ndarray, list]:
+    """Tick-by-tick (2 ms) in-place LIP gait with the default planner; the foothold is frozen at 75 %
+    of each step (as the leg controller does); ``kick`` (m/s) is added to the CoM velocity in step 3."""
+    config = PlannerConfig.from_model(model, use_qp=use_qp)
+    planner = FootstepPlanner(model, config)
+    w, period, tick_s = config.stance_half_width, config.step_period, 0.002
+    omega = vlip.omega(0.0, config.mass, config.z0)
+    ticks = int(round(period / tick_s))
+    position = np.zeros(2)
+    velocity = np.array([0.0, -w * omega * math.tanh(0.5 * omega * period)])   # right stance begins
+    stance, stamp, feet = StanceFoot(0, 'right_foot', np.array([0.0, -w, 0.0])), 0, []
+    for step in range(steps):
+        for tick in range(ticks):
+            if step == 3 and tick == ticks // 3:
+                velocity = velocity + np.asarray(kick)
+            result = planner.plan(com_state(stamp, [position[0], position[1], config.z0],
+                                            [velocity[0], velocity[1], 0.0]), stance, np.zeros(2), 0.0)
+            if tick < 0.75 * ticks:
+                foothold, swing = result.footstep.position, result.swing_foot
+            relative = position - stance.position[:2]
+            growth, rate = math.cosh(omega * tick_s), math.sinh(omega * tick_s)
+            position = stance.position[:2] + relative * growth + velocity * rate / omega
+            velocity = relative * omega * rate + velocity * growth
+            stamp += 2_000_000
+        stance = StanceFoot(stamp, swing, foothold)
+        feet.append(foothold[:2])
+    return position, feet
+
+
+@pytest.mark.parametrize('kick', [(0.2, 0.0), (0.0, 0.15)])
+def test_pushed_gait_returns_with_qp_and_drifts_without(model, kick):
+    w = PlannerConfig.from_model(model).stance_half_width
+    position, feet = _pushed_gait(model, True, kick)
+    np.testing.assert_allclose(position, 0.0, atol=2e-3)
+    np.testing.assert_allclose(np.abs(feet[-1]), [0.0, w], atol=2e-3)
+    position, feet = _pushed_gait(model, False, kick)
+    centre = 0.5 * (feet[-1] + feet[-2])
+    assert np.linalg.norm(centre) > 0.03                 # the plain capture point stops, but elsewhere
+    np.testing.assert_allclose(abs(feet[-1][1] - feet[-2][1]), 2.0 * w, atol=2e-3)
+
+
 def test_qp_effort_steers_back_and_uses_eq_17(model):
-    config = PlannerConfig.from_model(model, stance_half_width=0.0, min_foot_separation=0.0)
+    config = PlannerConfig.from_model(model, stance_half_width=0.0, min_foot_separation=0.0,
+                                      predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     planner.plan(com_state(0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
@@ -180,7 +251,7 @@ def test_qp_effort_steers_back_and_uses_eq_17(model):
 
 
 def test_reference_moves_with_commanded_velocity(model):
-    config = PlannerConfig.from_model(model)
+    config = PlannerConfig.from_model(model, predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     cmd = np.array([0.2, -0.1])
@@ -194,7 +265,7 @@ def test_reference_moves_with_commanded_velocity(model):
 
 
 def test_reach_clip(model):
-    config = PlannerConfig.from_model(model, use_qp=False)
+    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     com = com_state(0, [0.0, 0.0, 0.5], [2.0, 0.0, 0.0])
     result = planner.plan(com, StanceFoot(0, 'right_foot', np.array([0.0, -0.1, 0.0])), np.zeros(2), 0.0)
@@ -206,7 +277,7 @@ def test_reach_clip(model):
 
 
 def test_crossing_clip(model):
-    config = PlannerConfig.from_model(model, use_qp=False)
+    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     result = planner.plan(com_state(0, [0.0, 0.05, 0.5], [0.0, 0.6, 0.0]), stance, np.zeros(2), 0.0)
@@ -216,7 +287,7 @@ def test_crossing_clip(model):
 
 
 def test_lateral_offset_follows_heading(model):
-    config = PlannerConfig.from_model(model, use_qp=False)
+    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     yaw = 0.5 * math.pi
     com = com_state(0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0], yaw_quaternion(yaw))
@@ -230,7 +301,7 @@ def test_lateral_offset_follows_heading(model):
 
 
 def test_thrust_change_rebuilds_qp_only_when_needed(model):
-    config = PlannerConfig.from_model(model)
+    config = PlannerConfig.from_model(model, predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     com = com_state(0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
@@ -253,7 +324,7 @@ def test_reconfigure_rebuilds_qp_and_keeps_reference(model):
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     planner.plan(com_state(0, [0.3, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
     planner.reconfigure(PlannerConfig.from_model(model, horizon=10, r_diag=(5.0, 5.0),
-                                                 track_gait_orbit=False))
+                                                 track_gait_orbit=False, predict_touchdown=False))
     assert planner.qp.horizon == 10
     np.testing.assert_allclose(planner.reference, [0.3, 0.0])
     result = planner.plan(com_state(2_000_000, [0.32, 0.0, 0.5], [0.0, 0.0, 0.0]), stance, np.zeros(2), 0.0)
@@ -290,7 +361,7 @@ def test_config_validation(model, overrides, message):
 
 
 def test_no_orbit_before_the_gait_runs(model):
-    config = PlannerConfig.from_model(model)
+    config = PlannerConfig.from_model(model, predict_touchdown=False)
     planner = FootstepPlanner(model, config)
     com = com_state(0, [0.0, 0.0, config.z0], [0.0, 0.0, 0.0])
     stance = default_stance(com, config.stance_half_width)

@@ -81,6 +81,8 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
                   minimum=0.0, maximum=1000.0),
         ParamSpec('use_qp', True, 'false: u = 0, the plain velocity capture point (paper: without QP)'),
+        ParamSpec('predict_touchdown', True, 'plan from the CoM state the LIP predicts at touchdown '
+                  '(false: from the current state, the plain instantaneous capture point)'),
         ParamSpec('track_gait_orbit', True, 'QP regulates the deviation from the periodic in-place gait '
                   '(false: the raw state against x_d, as printed in the paper)'),
         ParamSpec('stance_half_width', nominal.stance_half_width,
@@ -115,6 +117,7 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         q_diag=tuple(values['q_diag']), r_diag=tuple(values['r_diag']), gain=tuple(values['k_gain']),
         horizon=values['horizon'], dt=values['dt'], u_max=tuple(values['u_max']),
         x_d=tuple(values['x_d']), use_qp=values['use_qp'], track_gait_orbit=values['track_gait_orbit'],
+        predict_touchdown=values['predict_touchdown'],
         min_foot_separation=values['min_foot_separation'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver)
 

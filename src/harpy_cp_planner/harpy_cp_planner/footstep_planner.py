@@ -5,33 +5,43 @@ foot, the commanded velocity (odom, m/s) and the combined thrust (N) and returns
 foothold:
 
 1. omega from the thrust (after eq. 18).
-2. Reference: r(t) starts at the first CoM ground position and moves with the commanded velocity
+2. Touchdown prediction (``predict_touchdown``, default; only while ``stepping``): the step ends at
+   touchdown, step_start + T (T = step period). The CoM state (p, p') is carried there with the
+   exact LIP flow about the stance foot (eqs. 11-12: p - f -> (p - f) cosh(omega s) +
+   p' sinh(omega s) / omega, p' -> (p - f) omega sinh(omega s) + p' cosh(omega s), s = time left)
+   and everything below uses the predicted state. The capture point grows like e^(omega t) during a
+   step, so the instantaneous one is only right at touchdown: on the LIP, footholds frozen at 75 %
+   of the swing from the instantaneous capture point make the in-place gait drift off by ~0.15 m
+   (plain capture point) or diverge (with the QP); with the prediction the foothold is the same at
+   every tick of a step on the gait orbit. ``False`` (or
+   ``stepping=False``) plans from the current state, the paper's instantaneous capture point.
+3. Reference: r(t) starts at the first CoM ground position and moves with the commanded velocity
    (r += cmd_vel * elapsed time); a stamp going backwards restarts it. The QP state is
    x_0 = [p - r; xi] with xi = K (p' - cmd_vel) / omega (eq. 17 with x'_ref = cmd_vel), so the QP
    regulates the deviation of the CoM from a reference that moves with the command (x_d = 0: on it).
-   With ``track_gait_orbit`` (default) the lateral part of the periodic in-place gait of item 4 is
+   With ``track_gait_orbit`` (default) the lateral part of the periodic in-place gait of item 5 is
    subtracted too: at time t into a step with the stance foot on side s (+1 left, -1 right), that
    orbit has p_y = s w (1 - cosh(omega (t - T/2)) / cosh(omega T/2)) from the centre line and
    xi_y = -K_y s w sinh(omega (t - T/2)) / cosh(omega T/2) (heading frame). Without it the QP treats
    the gait's own side-to-side sway as an error and, on the LIP, widens the in-place gait until its
    input bound (+/- 0.27 m steps instead of +/- 0.10 m with the defaults); with it the QP is idle on
    the orbit and only corrects deviations from it.
-3. The QP's first input u_0 is an extra velocity reference: the capture point used for the foot is
+4. The QP's first input u_0 is an extra velocity reference: the capture point used for the foot is
    xi = K (p' - (cmd_vel + u_0)) / omega (eq. 17), placed relative to the CoM ground projection:
-   capture_point = [p_x + xi_x, p_y + xi_y, 0] in odom. ``use_qp=False`` gives u_0 = 0 (plain
-   velocity capture point, the paper's "without QP" case).
-4. Nominal lateral offset: stepping in place with a periodic LIP gait of step period T and feet at
+   capture_point = [p_x + xi_x, p_y + xi_y, 0] in odom (at the predicted touchdown, item 2).
+   ``use_qp=False`` gives u_0 = 0 (plain velocity capture point, the paper's "without QP" case).
+5. Nominal lateral offset: stepping in place with a periodic LIP gait of step period T and feet at
    +/- w (w = stance half-width, lateral distance of each foot from the centre line) has the CoM cross
    the centre line at speed w omega tanh(omega T / 2) at every touchdown, whose capture point is
    w tanh(omega T / 2); the foot must land at w, so the swing foot gets an extra
    w (1 - tanh(omega T / 2)) towards its own side (in the heading frame, from the base yaw).
-5. Limits (``clipped`` and ``clip_reason`` report them): the swing foot keeps at least
+6. Limits (``clipped`` and ``clip_reason`` report them): the swing foot keeps at least
    ``min_foot_separation`` on its own side of the stance foot (no leg crossing), and lies within
-   ``reach_limit`` horizontally of the swing leg's hip sagittal joint H. H is taken at the CoM ground
-   position plus the yaw-rotated base-frame offset l1 + l2 (the whole-body CoM stays within a few cm
-   of the torso centre). The default reach is the horizontal distance at which the H -> foot
-   distance is 90 % of the stretched leg (l3 + l4a + l4b) with H at z0 and the foot centre one foot
-   radius above the ground.
+   ``reach_limit`` horizontally of the swing leg's hip sagittal joint H. H is taken at the (predicted)
+   CoM ground position plus the yaw-rotated base-frame offset l1 + l2 (the whole-body CoM stays
+   within a few cm of the torso centre). The default reach is the horizontal distance at which the
+   H -> foot distance is 90 % of the stretched leg (l3 + l4a + l4b) with H at z0 and the foot centre
+   one foot radius above the ground.
 
 The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
 """
@@ -136,6 +146,7 @@ class PlannerConfig:
     x_d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     use_qp: bool = True
     track_gait_orbit: bool = True                 # QP regulates the deviation from the in-place orbit
+    predict_touchdown: bool = True                # plan from the CoM state predicted at touchdown
     min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
     thrust_tolerance_n: float = 0.05              # rebuild QP matrices when thrust moves more than this
     solver: SolverSettings = field(default_factory=SolverSettings)
@@ -186,6 +197,7 @@ class PlanResult:
     omega: float
     swing_foot: str
     state: np.ndarray
+    touchdown_in_s: float            # prediction horizon used (0: planned from the current state)
     qp_status: str
     qp_iterations: int
     qp_solve_time_s: float
@@ -230,15 +242,13 @@ class FootstepPlanner:
         """Forget the reference; the next plan restarts it at the CoM."""
         self._reference = None
 
-    def _nominal_orbit(self, stamp_ns: int, stance: StanceFoot, omega: float,
+    def _nominal_orbit(self, elapsed: float, stance_foot: str, omega: float,
                        heading: np.ndarray) -> np.ndarray:
-        """[p; xi] (4,) of the periodic in-place gait at this point of the step (odom axes)."""
+        """[p; xi] (4,) of the periodic in-place gait ``elapsed`` s into a step (odom axes)."""
         config = self.config
-        period = config.step_period
-        elapsed = min(max((stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
-        to_mid_step = omega * (elapsed - 0.5 * period)
-        half_cosh = math.cosh(0.5 * omega * period)
-        width = side_sign(stance.foot) * config.stance_half_width
+        to_mid_step = omega * (elapsed - 0.5 * config.step_period)
+        half_cosh = math.cosh(0.5 * omega * config.step_period)
+        width = side_sign(stance_foot) * config.stance_half_width
         lateral_p = width * (1.0 - math.cosh(to_mid_step) / half_cosh)
         lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
         return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
@@ -267,18 +277,30 @@ class FootstepPlanner:
             self._qp.set_omega(omega)
             self._qp_thrust = float(thrust_n)
 
-        com_xy = position[:2]
+        com_xy, com_velocity = position[:2], velocity[:2]
         if self._reference is None or com.stamp_ns < self._last_stamp_ns:
             self._reference = com_xy.copy()
         else:
             self._reference += cmd * ((com.stamp_ns - self._last_stamp_ns) * 1e-9)
         self._last_stamp_ns = com.stamp_ns
+        reference = self._reference
+
+        period = config.step_period
+        elapsed = min(max((com.stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
+        touchdown_in = period - elapsed if (config.predict_touchdown and stepping) else 0.0
+        if touchdown_in > 0.0:      # LIP flow about the stance foot up to touchdown, eqs. (11)-(12)
+            relative = com_xy - stance_xy
+            growth, rate = math.cosh(omega * touchdown_in), math.sinh(omega * touchdown_in)
+            com_xy = stance_xy + relative * growth + com_velocity * (rate / omega)
+            com_velocity = relative * (omega * rate) + com_velocity * growth
+            reference = reference + cmd * touchdown_in
+            elapsed = period
 
         heading = heading_matrix(yaw_of(orientation))
-        xi_0 = vlip.velocity_capture_point(velocity[:2], cmd, omega, self._gain)      # eq. (17)
-        state = np.concatenate([com_xy - self._reference, xi_0])
+        xi_0 = vlip.velocity_capture_point(com_velocity, cmd, omega, self._gain)      # eq. (17)
+        state = np.concatenate([com_xy - reference, xi_0])
         if config.track_gait_orbit and stepping:
-            state -= self._nominal_orbit(com.stamp_ns, stance, omega, heading)
+            state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
         if config.use_qp:
             result = self._qp.solve(state)
             u_0 = result.u[0].copy()
@@ -287,11 +309,11 @@ class FootstepPlanner:
         else:
             u_0 = np.zeros(NUM_INPUTS)
             status, iterations, solve_time, fallback = 'disabled', 0, 0.0, False
-        xi = vlip.velocity_capture_point(velocity[:2], cmd + u_0, omega, self._gain)  # eq. (17)
+        xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
         capture_xy = com_xy + xi
 
         side = side_sign(swing)
-        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * config.step_period))
+        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
         foothold = capture_xy + heading @ np.array([0.0, side * lateral])
 
         reasons = []
@@ -311,5 +333,6 @@ class FootstepPlanner:
         return PlanResult(footstep=footstep,
                           capture_point=np.array([capture_xy[0], capture_xy[1], 0.0]),
                           control_effort=u_0, omega=omega, swing_foot=swing, state=state,
+                          touchdown_in_s=touchdown_in,
                           qp_status=status, qp_iterations=iterations, qp_solve_time_s=solve_time,
                           fallback_used=fallback, clipped=bool(reasons), clip_reason='+'.join(reasons))
