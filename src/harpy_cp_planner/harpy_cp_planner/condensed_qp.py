@@ -255,7 +255,7 @@ class CondensedQP:
         """
         start = time.perf_counter()
         x0 = np.asarray(x0, dtype=float).reshape(-1)
-        if x0.size != NUM_STATES or not np.all(np.isfinite(x0)):
+        if x0.size != NUM_STATES or not np.isfinite(x0).all():
             return QPResult(self.fallback(), 'invalid input', 0, time.perf_counter() - start, True)
         if b_in is not None:
             b_in = np.asarray(b_in, dtype=float).reshape(-1)
@@ -275,7 +275,7 @@ class CondensedQP:
         status = str(result.info.status)
         solution = np.array(result.x, dtype=float)
         good = (result.info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
-                and bool(np.all(np.isfinite(solution))))
+                and bool(np.isfinite(solution).all()))
         if good:
             u = np.clip(solution, self._box_lower, self._box_upper).reshape(self.horizon, NUM_INPUTS)
             self._last_good = u

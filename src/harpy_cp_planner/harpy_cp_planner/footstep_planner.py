@@ -259,8 +259,8 @@ class FootstepPlanner:
 
         ``com``: whole-body CoM in odom (orientation = base orientation, stamp = tick time);
         ``cmd_vel`` (2,) m/s in odom; ``thrust_n`` combined vertical thrust, N; ``stepping`` False
-        while no gait runs yet (e.g. an assumed :func:`default_stance`): there is no gait orbit to
-        subtract then. Raises ``ValueError`` on non-finite inputs, an unknown stance foot or
+        while no gait runs yet (e.g. an assumed :func:`default_stance`): no touchdown to predict and
+        no gait orbit to subtract then. Raises ``ValueError`` on non-finite inputs, an unknown stance foot or
         thrust >= m g; never returns NaN.
         """
         config = self.config

@@ -38,7 +38,7 @@ def _finite(name: str, value: float) -> float:
 def as_finite(name: str, value) -> np.ndarray:
     """``value`` as a float array; ``ValueError`` naming ``name`` if any entry is NaN or inf."""
     array = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError(f'{name} must be finite, got {array.tolist()}')
     return array
 
@@ -167,7 +167,7 @@ def velocity_capture_point(p_dot, x_ref_dot, omega_value: float, gain):
     """
     omega_value = _check_omega(omega_value)
     gain = as_finite('K', gain)
-    if np.any(gain <= 0.0):
+    if (gain <= 0.0).any():
         raise ValueError(f'capture point gains K must be > 0, got {gain.tolist()}')
     return gain * (as_finite('p_dot', p_dot) - as_finite('x_ref_dot', x_ref_dot)) / omega_value  # eq. (17)
 
