@@ -101,7 +101,7 @@ def _all_finite(harness: Harness) -> bool:
 
 
 def test_footstep_for_com_estimate(make_harness, model):
-    harness = make_harness(use_qp=False)
+    harness = make_harness(use_qp=False, predict_touchdown=True)
     w, period = 0.1, model.step_period
     harness.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'left_foot', np.array([0.0, w, 0.0]))))
     assert harness.spin_until(lambda: harness.planner.stance is not None)

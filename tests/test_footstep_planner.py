@@ -112,7 +112,8 @@ def test_qp_returns_body_to_reference_and_plain_capture_point_drifts(model):
 
 def _lateral_run(model, use_qp: bool, track_gait_orbit: bool, steps: int = 40):
     """In-place gait started with 30 % too much lateral speed; footholds planned at each touchdown."""
-    config = PlannerConfig.from_model(model, use_qp=use_qp, track_gait_orbit=track_gait_orbit)
+    config = PlannerConfig.from_model(model, use_qp=use_qp, track_gait_orbit=track_gait_orbit,
+                                      u_max=(0.5, 0.5))
     planner = FootstepPlanner(model, config)
     w, period = config.stance_half_width, config.step_period
     omega = vlip.omega(0.0, config.mass, config.z0)
@@ -169,7 +170,7 @@ def test_qp_idle_on_the_in_place_orbit(model):
 def test_touchdown_prediction_follows_the_lip(model):
     """Mid-step, the foothold is the capture point of the LIP state at touchdown (closed-form flow
     about the stance foot); on the in-place orbit it is therefore the same at every tick: +/- w."""
-    config = PlannerConfig.from_model(model, use_qp=False)
+    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=True)
     planner = FootstepPlanner(model, config)
     w, period = config.stance_half_width, config.step_period
     omega = vlip.omega(0.0, config.mass, config.z0)
@@ -194,9 +195,9 @@ def test_touchdown_prediction_follows_the_lip(model):
 
 
 def _pushed_gait(model, use_qp: bool, kick, steps: int = 30) -> tuple[np.ndarray, list]:
-    """Tick-by-tick (2 ms) in-place LIP gait with the default planner; the foothold is frozen at 75 %
+    """Tick-by-tick (2 ms) in-place LIP gait, touchdown prediction on; the foothold is frozen at 75 %
     of each step (as the leg controller does); ``kick`` (m/s) is added to the CoM velocity in step 3."""
-    config = PlannerConfig.from_model(model, use_qp=use_qp)
+    config = PlannerConfig.from_model(model, use_qp=use_qp, predict_touchdown=True)
     planner = FootstepPlanner(model, config)
     w, period, tick_s = config.stance_half_width, config.step_period, 0.002
     omega = vlip.omega(0.0, config.mass, config.z0)

@@ -81,7 +81,7 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
                   minimum=0.0, maximum=1000.0),
         ParamSpec('use_qp', True, 'false: u = 0, the plain velocity capture point (paper: without QP)'),
-        ParamSpec('predict_touchdown', True, 'plan from the CoM state the LIP predicts at touchdown '
+        ParamSpec('predict_touchdown', False, 'plan from the CoM state the LIP predicts at touchdown '
                   '(false: from the current state, the plain instantaneous capture point)'),
         ParamSpec('track_gait_orbit', True, 'QP regulates the deviation from the periodic in-place gait '
                   '(false: the raw state against x_d, as printed in the paper)'),

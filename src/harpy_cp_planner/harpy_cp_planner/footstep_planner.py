@@ -5,16 +5,19 @@ foot, the commanded velocity (odom, m/s) and the combined thrust (N) and returns
 foothold:
 
 1. omega from the thrust (after eq. 18).
-2. Touchdown prediction (``predict_touchdown``, default; only while ``stepping``): the step ends at
-   touchdown, step_start + T (T = step period). The CoM state (p, p') is carried there with the
+2. Touchdown prediction (``predict_touchdown``, off by default; only while ``stepping``): the step
+   is taken to end at step_start + T (T = step period). The CoM state (p, p') is carried there with the
    exact LIP flow about the stance foot (eqs. 11-12: p - f -> (p - f) cosh(omega s) +
    p' sinh(omega s) / omega, p' -> (p - f) omega sinh(omega s) + p' cosh(omega s), s = time left)
    and everything below uses the predicted state. The capture point grows like e^(omega t) during a
    step, so the instantaneous one is only right at touchdown: on the LIP, footholds frozen at 75 %
    of the swing from the instantaneous capture point make the in-place gait drift off by ~0.15 m
    (plain capture point) or diverge (with the QP); with the prediction the foothold is the same at
-   every tick of a step on the gait orbit. ``False`` (or
-   ``stepping=False``) plans from the current state, the paper's instantaneous capture point.
+   every tick of a step on the gait orbit. It is off by default because the leg controller's gait
+   clock does not end steps at step_start + T (a shortened first step, touchdown detected from 75 %
+   of the step on): in the full simulation (direct loop, 0 N) the prediction then overshoots and
+   the robot falls in its first step, while the instantaneous capture point, the paper's form, steps
+   in place. ``False`` (or ``stepping=False``) plans from the current state.
 3. Reference: r(t) starts at the first CoM ground position and moves with the commanded velocity
    (r += cmd_vel * elapsed time); a stamp going backwards restarts it. The QP state is
    x_0 = [p - r; xi] with xi = K (p' - cmd_vel) / omega (eq. 17 with x'_ref = cmd_vel), so the QP
@@ -24,7 +27,7 @@ foothold:
    orbit has p_y = s w (1 - cosh(omega (t - T/2)) / cosh(omega T/2)) from the centre line and
    xi_y = -K_y s w sinh(omega (t - T/2)) / cosh(omega T/2) (heading frame). Without it the QP treats
    the gait's own side-to-side sway as an error and, on the LIP, widens the in-place gait until its
-   input bound (+/- 0.27 m steps instead of +/- 0.10 m with the defaults); with it the QP is idle on
+   input bound (+/- 0.27 m steps instead of +/- 0.10 m at u_max = 0.5 m/s); with it the QP is idle on
    the orbit and only corrects deviations from it.
 4. The QP's first input u_0 is an extra velocity reference: the capture point used for the foot is
    xi = K (p' - (cmd_vel + u_0)) / omega (eq. 17), placed relative to the CoM ground projection:
@@ -142,11 +145,14 @@ class PlannerConfig:
     gain: tuple[float, ...] = DEFAULT_GAIN        # K_x, K_y
     horizon: int = 20
     dt: float = 0.025
-    u_max: tuple[float, ...] = (0.5, 0.5)         # |u_k| bound per axis, m/s (paper's value unpublished)
+    u_max: tuple[float, ...] = (0.1, 0.1)         # |u_k| bound per axis, m/s (paper's value unpublished)
+    # 0.1 m/s: in the full simulation (direct loop, 0 N) bounds of 0.2 m/s and more let u_0, which
+    # adds to a capture point that already holds the velocity error, double the foot-placement
+    # reaction and grow a step-to-step oscillation into a fall; 0.1 and 0.05 m/s step in place.
     x_d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     use_qp: bool = True
     track_gait_orbit: bool = True                 # QP regulates the deviation from the in-place orbit
-    predict_touchdown: bool = True                # plan from the CoM state predicted at touchdown
+    predict_touchdown: bool = False               # plan from the CoM state predicted at touchdown
     min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
     thrust_tolerance_n: float = 0.05              # rebuild QP matrices when thrust moves more than this
     solver: SolverSettings = field(default_factory=SolverSettings)
