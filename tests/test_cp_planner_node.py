@@ -37,18 +37,20 @@ class Harness:
         self.executor.add_node(self.planner)
         self.executor.add_node(self.peer)
         self.footsteps, self.capture_points, self.efforts, self.diagnostics = [], [], [], []
-        for topic, store in ((contract.FOOTSTEP, self.footsteps), (contract.CAPTURE_POINT, self.capture_points),
-                             (contract.CONTROL_EFFORT, self.efforts), (contract.DIAGNOSTICS, self.diagnostics)):
+        for topic, store in ((contract.FOOTSTEP, self.footsteps),
+                             (contract.CAPTURE_POINT, self.capture_points),
+                             (contract.CONTROL_EFFORT, self.efforts),
+                             (contract.DIAGNOSTICS, self.diagnostics)):
             self.peer.create_subscription(topic.msg_type, topic.name, store.append, topic.qos)
-        self.com_pub = self.peer.create_publisher(contract.COM_ESTIMATE.msg_type, contract.COM_ESTIMATE.name,
-                                                  contract.COM_ESTIMATE.qos)
-        self.stance_pub = self.peer.create_publisher(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
-                                                     contract.STANCE_FOOT.qos)
-        self.thrust_pub = self.peer.create_publisher(contract.THRUST_SETPOINT.msg_type,
-                                                     contract.THRUST_SETPOINT.name, contract.THRUST_SETPOINT.qos)
+        self.com_pub = self._publisher(contract.COM_ESTIMATE)
+        self.stance_pub = self._publisher(contract.STANCE_FOOT)
+        self.thrust_pub = self._publisher(contract.THRUST_SETPOINT)
         publishers = (self.com_pub, self.stance_pub, self.thrust_pub)
         assert self.spin_until(lambda: all(pub.get_subscription_count() >= 1 for pub in publishers)
                                and self.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
+
+    def _publisher(self, topic: contract.Topic):
+        return self.peer.create_publisher(topic.msg_type, topic.name, topic.qos)
 
     def spin_until(self, predicate, timeout: float = 10.0) -> bool:
         deadline = time.monotonic() + timeout
@@ -99,7 +101,7 @@ def _all_finite(harness: Harness) -> bool:
 
 
 def test_footstep_for_com_estimate(make_harness, model):
-    harness = make_harness(use_qp=False)
+    harness = make_harness(use_qp=False, predict_touchdown=True)
     w, period = 0.1, model.step_period
     harness.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'left_foot', np.array([0.0, w, 0.0]))))
     assert harness.spin_until(lambda: harness.planner.stance is not None)
@@ -107,15 +109,21 @@ def test_footstep_for_com_estimate(make_harness, model):
     harness.send_com(stamp, [0.1, 0.02, 0.5], [0.2, -0.1, 0.0])
     footstep = harness.footstep_for(stamp)
     omega = math.sqrt(GRAVITY / model.nominal_height)
+    # LIP about the left foot (0, w) for the rest of the step, then the capture point p + p'/omega
+    remaining = period - 0.123
+    relative, velocity = np.array([0.1, 0.02 - w]), np.array([0.2, -0.1])
+    growth, rate = math.cosh(omega * remaining), math.sinh(omega * remaining)
+    at_touchdown = np.array([0.0, w]) + relative * growth + velocity * rate / omega
+    velocity_at_touchdown = relative * omega * rate + velocity * growth
+    capture_xy = at_touchdown + velocity_at_touchdown / omega
     lateral = w * (1.0 - math.tanh(0.5 * omega * period))
-    expected = np.array([0.1 + 0.2 / omega, 0.02 - 0.1 / omega - lateral, 0.0])   # right foot swings
+    expected = np.array([capture_xy[0], capture_xy[1] - lateral, 0.0])      # right foot swings
     assert footstep.header.frame_id == ODOM_FRAME
     np.testing.assert_allclose(_position(footstep), expected, atol=1e-9)
     assert harness.spin_until(lambda: harness.capture_points and harness.efforts)
     capture = harness.capture_points[-1]
     assert stamp_to_ns(capture.header.stamp) == stamp
-    np.testing.assert_allclose([capture.point.x, capture.point.y], [0.1 + 0.2 / omega, 0.02 - 0.1 / omega],
-                               atol=1e-9)
+    np.testing.assert_allclose([capture.point.x, capture.point.y], capture_xy, atol=1e-9)
     assert harness.efforts[-1].vector.x == 0.0 and harness.efforts[-1].vector.y == 0.0
 
 
@@ -128,6 +136,7 @@ def test_qp_effort_published_and_used(make_harness, model):
     assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == 3_000_000 for m in harness.efforts))
     effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == 3_000_000).vector
     assert effort.x < 0.0                                                # body ahead: steer back
+    assert effort.y == pytest.approx(0.0, abs=1e-9)                      # no gait yet: no lateral orbit
     omega = math.sqrt(GRAVITY / model.nominal_height)
     assert footstep.pose.position.x == pytest.approx(0.05 - effort.x / omega, abs=1e-9)
 

@@ -7,7 +7,7 @@ Subscribes
   rotated into odom with the estimate's yaw. Zero until the first message.
 - /gait/stance_foot (nav_msgs/Odometry, see harpy_msgs_py.contract): the stance foot. Until the first
   message the planner assumes left stance at the CoM ground position offset by ``stance_half_width``
-  to the left (:func:`default_stance`).
+  to the left (:func:`default_stance`), with no gait running (``stepping=False``).
 - /thrusters/combined_setpoint (geometry_msgs/Vector3Stamped, z = combined vertical thrust, N): used
   when ``thrust_source`` is ``topic`` (``thrust_n`` until the first message); with ``parameter``
   the thrust is the parameter ``thrust_n``.
@@ -59,24 +59,32 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
     """The node's parameters; robot-derived defaults come from ``model``."""
     nominal = PlannerConfig.from_model(model)
     return [
-        ParamSpec('q_diag', list(DEFAULT_Q), 'diagonal of Q for [p_x, p_y, xi_x, xi_y] (paper: 100, 100, 0.1, 0.1)',
+        ParamSpec('q_diag', list(DEFAULT_Q),
+                  'diagonal of Q for [p_x, p_y, xi_x, xi_y] (paper: 100, 100, 0.1, 0.1)',
                   minimum=0.0, length=4),
         ParamSpec('r_diag', list(DEFAULT_R), 'diagonal of R for [u_x, u_y] (paper: 50, 55), > 0', length=2,
                   check=lambda value: None if min(value) > 0.0 else f'r_diag must be > 0, got {list(value)}'),
         ParamSpec('k_gain', list(DEFAULT_GAIN), 'capture point gains K_x, K_y of eq. 17, > 0', length=2,
                   check=lambda value: None if min(value) > 0.0 else f'k_gain must be > 0, got {list(value)}'),
         ParamSpec('horizon', nominal.horizon, 'QP horizon N, steps', minimum=1, maximum=200),
-        ParamSpec('dt', nominal.dt, 'QP step, s (default: a tenth of the step period)', minimum=1e-4, maximum=1.0),
+        ParamSpec('dt', nominal.dt, 'QP step, s (default: a tenth of the step period)',
+                  minimum=1e-4, maximum=1.0),
         ParamSpec('u_max', list(nominal.u_max), 'box bound |u_k| per axis (x, y), m/s', length=2,
                   check=lambda value: None if min(value) > 0.0 else f'u_max must be > 0, got {list(value)}'),
         ParamSpec('x_d', list(nominal.x_d), 'state reference [p_x, p_y, xi_x, xi_y], m', length=4),
-        ParamSpec('z0', nominal.z0, 'VLIP height z0, m (default: gait.nominal_height_m)', minimum=0.05, maximum=2.0),
-        ParamSpec('mass_kg', nominal.mass, 'robot mass m, kg (default: the model total)', minimum=0.1, maximum=100.0),
+        ParamSpec('z0', nominal.z0, 'VLIP height z0, m (default: gait.nominal_height_m)',
+                  minimum=0.05, maximum=2.0),
+        ParamSpec('mass_kg', nominal.mass, 'robot mass m, kg (default: the model total)',
+                  minimum=0.1, maximum=100.0),
         ParamSpec('thrust_source', 'parameter', "combined thrust from 'parameter' (thrust_n) or 'topic' "
                   '(/thrusters/combined_setpoint z)', choices=THRUST_SOURCES),
         ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
                   minimum=0.0, maximum=1000.0),
         ParamSpec('use_qp', True, 'false: u = 0, the plain velocity capture point (paper: without QP)'),
+        ParamSpec('predict_touchdown', False, 'plan from the CoM state the LIP predicts at touchdown '
+                  '(false: from the current state, the plain instantaneous capture point)'),
+        ParamSpec('track_gait_orbit', True, 'QP regulates the deviation from the periodic in-place gait '
+                  '(false: the raw state against x_d, as printed in the paper)'),
         ParamSpec('stance_half_width', nominal.stance_half_width,
                   'lateral distance of each foot from the centre line, m', minimum=0.0, maximum=0.5),
         ParamSpec('step_period', nominal.step_period, 'gait step period T, s', minimum=0.01, maximum=5.0),
@@ -85,7 +93,8 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('min_foot_separation', nominal.min_foot_separation,
                   'min lateral distance of the swing foot from the stance foot, m', minimum=0.0, maximum=0.5),
         ParamSpec('thrust_tolerance_n', nominal.thrust_tolerance_n,
-                  'rebuild the QP matrices when the thrust moves more than this, N', minimum=0.0, maximum=100.0),
+                  'rebuild the QP matrices when the thrust moves more than this, N',
+                  minimum=0.0, maximum=100.0),
         ParamSpec('eps_abs', nominal.solver.eps_abs, 'OSQP absolute tolerance', minimum=1e-12, maximum=1.0),
         ParamSpec('eps_rel', nominal.solver.eps_rel, 'OSQP relative tolerance', minimum=1e-12, maximum=1.0),
         ParamSpec('max_iter', nominal.solver.max_iter, 'OSQP iteration limit', minimum=1, maximum=1_000_000),
@@ -107,7 +116,8 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         step_period=values['step_period'], reach_limit=values['reach_limit'],
         q_diag=tuple(values['q_diag']), r_diag=tuple(values['r_diag']), gain=tuple(values['k_gain']),
         horizon=values['horizon'], dt=values['dt'], u_max=tuple(values['u_max']),
-        x_d=tuple(values['x_d']), use_qp=values['use_qp'],
+        x_d=tuple(values['x_d']), use_qp=values['use_qp'], track_gait_orbit=values['track_gait_orbit'],
+        predict_touchdown=values['predict_touchdown'],
         min_foot_separation=values['min_foot_separation'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver)
 
@@ -245,7 +255,7 @@ class CpPlannerNode(Node):
             com, self._config.stance_half_width)
         try:
             result = self._planner.plan(com, stance, cmd_vel_to_odom(self._cmd_heading, com.orientation),
-                                        self._thrust())
+                                        self._thrust(), stepping=self._stance is not None)
         except ValueError as error:
             self._reject('plan', 'invalid_input', str(error))
             self._hold(stamp_ns)
