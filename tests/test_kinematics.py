@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from harpy_leg_control.kinematics import (WorkspaceError, foot_jacobian, foot_position,
+                                          foot_position_and_jacobian,
                                           inverse_kinematics, l4_knee_to_foot, leg_points,
                                           whole_body_com)
 
@@ -93,3 +94,14 @@ def test_whole_body_com_of_a_symmetric_pose(model):
     # share times the deepest point (the foot).
     leg_share = 1.0 - (model.masses.torso + 2 * model.masses.thruster) / model.total_mass
     assert com[2] > -leg_share * model.standing_base_height
+
+
+@pytest.mark.parametrize('leg', [0, 1])
+def test_fast_foot_position_and_jacobian_equal_the_reference_forms(model, leg):
+    # The scalar form used by the control loop must be the same eqs. (1)-(2) as foot_position and
+    # foot_jacobian (which are checked against geometry and finite differences above).
+    rng = np.random.default_rng(11 + leg)
+    for q in random_leg_angles(rng, 50):
+        position, jacobian = foot_position_and_jacobian(model, leg, q)
+        np.testing.assert_allclose(position, foot_position(model, leg, q), atol=1e-12)
+        np.testing.assert_allclose(jacobian, foot_jacobian(model, leg, q), atol=1e-12)

@@ -16,6 +16,7 @@ therefore the knee-to-foot vector in the femur frame, which is what the simulati
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,33 @@ def foot_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
     return np.column_stack([d_rot_x @ below_pelvis,
                             rot_x @ d_rot_y @ leg_vector,
                             rot_x @ rot_y @ d_l4])
+
+
+def foot_position_and_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """p_F (3,) and d p_F / d q (3, 3) of one leg in the base frame in one pass (eqs. 1-2), m and m/rad.
+
+    The same quantities as :func:`foot_position` and :func:`foot_jacobian`, written out in scalars
+    for the control loop: with v = l3^H + l4^K(phi_k) the leg vector in the femur frame and
+    b = l2^P + R_y(phi_h) v, p_F = l1^B + R_x(gamma_h) b.
+    """
+    gamma_h, phi_h, phi_k = float(q[0]), float(q[1]), float(q[2])
+    cg, sg = math.cos(gamma_h), math.sin(gamma_h)
+    ch, sh = math.cos(phi_h), math.sin(phi_h)
+    ck, sk = math.cos(phi_k), math.sin(phi_k)
+    l4a = model.tibia_length
+    l1 = model.hip_frontal_offset[leg]
+    l2 = model.hip_sagittal_offset[leg]
+    vx, vz = -l4a * ck, -(model.femur_length + model.tarsus_length + l4a * sk)
+    wx, wz = ch * vx + sh * vz, -sh * vx + ch * vz                 # R_y(phi_h) v
+    bx, by, bz = l2[0] + wx, l2[1], l2[2] + wz
+    ux, uz = -sh * vx + ch * vz, -ch * vx - sh * vz                # dR_y/dphi_h v
+    dvx, dvz = l4a * sk, -l4a * ck                                  # d l4^K / d phi_k
+    ex, ez = ch * dvx + sh * dvz, -sh * dvx + ch * dvz
+    position = np.array([l1[0] + bx, l1[1] + cg * by - sg * bz, l1[2] + sg * by + cg * bz])
+    jacobian = np.array([[0.0, ux, ex],
+                         [-sg * by - cg * bz, -sg * uz, -sg * ez],
+                         [cg * by - sg * bz, cg * uz, cg * ez]])
+    return position, jacobian
 
 
 def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndarray:

@@ -1,0 +1,333 @@
+"""Swing and stance control of Harpy's legs and the LegController that composes them (no ROS).
+
+Per control tick the :class:`LegController` takes the measured joints, the estimated base and
+whole-body CoM (odom) and the planner's footstep, and returns joint torques, thruster forces, the
+gait state and the combined thrust setpoint:
+
+- gait (:mod:`harpy_leg_control.gait`): stepping clock and touchdown detection from kinematics and
+  joint effort;
+- swing leg: a smooth foot trajectory from its lift-off point to the planner's foothold with an
+  apex height (:func:`swing_reference`), frozen late in the swing; tracked with closed-form IK plus
+  joint PD and gravity compensation of the leg;
+- stance leg: a ground reaction force along the line from the foot to the whole-body CoM (the VLIP's
+  leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
+  joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
+- thrusters (:mod:`harpy_leg_control.thrust_allocation`): combined thrust u_t vertical in the world
+  and differential thrust for roll and yaw.
+
+Torques are clamped to the model's limits. Nothing non-finite ever leaves: bad inputs or a
+non-finite result give a joint-damping fallback command (counted in :attr:`LegController.fallbacks`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from harpy_msgs_py.model import GRAVITY, HarpyModel
+from harpy_msgs_py.names import NUM_JOINTS
+from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointStateSample, StanceFoot,
+                                   ThrusterCommand)
+from harpy_msgs_py.spatial import rotation_matrix
+
+from harpy_leg_control.gait import GaitClock, GaitConfig, touchdown_detected
+from harpy_leg_control.kinematics import (WorkspaceError, foot_position_and_jacobian,
+                                          inverse_kinematics)
+from harpy_leg_control.thrust_allocation import ThrustAllocator
+
+
+@dataclass(frozen=True)
+class LegControlConfig:
+    """Gains and settings of the leg controller. SI units; angles rad."""
+
+    thrust_n: float = 0.0
+    """Combined thrust u_t, N, vertical in the world (changeable at run time)."""
+    height_m: float | None = None
+    """Base height z0 the stance leg holds above the ground, m; None: the model's nominal height."""
+    gait: GaitConfig | None = None
+    """None: GaitConfig with the model's step period."""
+    swing_apex_m: float = 0.05
+    swing_freeze_phase: float = 0.75
+    """After this swing phase the foothold no longer follows the planner."""
+    touchdown_depth_m: float = 0.01
+    """The swing trajectory ends this far below the stance foot's height, so the foot meets the
+    ground even when the body sits slightly high."""
+    swing_kp: tuple[float, float, float] = (150.0, 150.0, 150.0)
+    swing_kd: tuple[float, float, float] = (4.0, 4.0, 4.0)
+    height_kp: float = 800.0
+    height_kd: float = 60.0
+    stance_roll_kp: float = 30.0
+    stance_roll_kd: float = 2.0
+    stance_pitch_kp: float = 40.0
+    stance_pitch_kd: float = 3.0
+    pitch_ref_rad: float = 0.0
+    thruster_roll_kp: float = 20.0
+    thruster_roll_kd: float = 1.5
+    thruster_yaw_kp: float = 5.0
+    thruster_yaw_kd: float = 1.0
+    yaw_ref_rad: float = 0.0
+    damping_kd: float = 1.0
+    """Joint damping of the fallback command, N m s/rad."""
+
+
+@dataclass
+class LegCommand:
+    """One tick's output of the leg controller."""
+
+    joint_command: JointCommand
+    thrusters: ThrusterCommand
+    stance: StanceFoot
+    thrust_setpoint_n: float
+    new_step: bool = False
+    """True on the tick a new step (new stance foot) began."""
+    phase: float = 0.0
+    swing_target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Foothold the swing foot is heading for (odom, m)."""
+    fallback: bool = False
+
+
+def minimum_jerk(s: float) -> tuple[float, float]:
+    """b(s) = 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] and db/ds (zero velocity and acceleration at ends)."""
+    s = min(max(s, 0.0), 1.0)
+    s2 = s * s
+    return s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s)
+
+
+def swing_reference(phase: float, period_s: float, lift_off: np.ndarray, target: np.ndarray,
+                    apex_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Swing foot position (3,) and velocity (3,) at ``phase`` in [0, 1] (odom, m and m/s).
+
+    The foot moves from ``lift_off`` to ``target`` along a minimum-jerk profile b(s), with the bump
+    16 apex s^2 (1 - s)^2 added to z (apex height at mid-swing, zero velocity at both ends). After
+    phase 1 the reference rests at ``target``.
+    """
+    s = min(max(phase, 0.0), 1.0)
+    b, db = minimum_jerk(s)
+    delta = target - lift_off
+    one_minus = 1.0 - s
+    bump = 16.0 * apex_m * s * s * one_minus * one_minus
+    dbump = 32.0 * apex_m * s * one_minus * (1.0 - 2.0 * s)
+    position = lift_off + b * delta
+    position[2] += bump
+    velocity = (db / period_s) * delta
+    velocity[2] += dbump / period_s
+    if phase >= 1.0:
+        velocity = np.zeros(3)
+    return position, velocity
+
+
+def attitude_errors(rotation: np.ndarray) -> tuple[float, float]:
+    """Torso roll and pitch away from upright, rad, independent of yaw (from R_B^T e_z)."""
+    up_x, up_y, up_z = rotation[2, 0], rotation[2, 1], rotation[2, 2]
+    return math.atan2(up_y, up_z), math.atan2(-up_x, up_z)
+
+
+def yaw_angle(rotation: np.ndarray) -> float:
+    """Heading of the base x axis in the world's x-y plane, rad."""
+    return math.atan2(rotation[1, 0], rotation[0, 0])
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    """Every value of every array is finite (a sum per array: NaN and inf propagate into it)."""
+    return all(math.isfinite(sum(np.asarray(array, dtype=float).ravel().tolist())) for array in arrays)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for (3,) vectors (np.cross is slow for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+class LegController:
+    """Gait, swing and stance control and thrust allocation; one :meth:`update` per control tick."""
+
+    def __init__(self, model: HarpyModel, config: LegControlConfig = LegControlConfig()) -> None:
+        self.model = model
+        self.config = config
+        gait_config = config.gait or GaitConfig(step_period_s=model.step_period)
+        self.gait = GaitClock(gait_config)
+        self.allocator = ThrustAllocator(model)
+        self.height = model.nominal_height if config.height_m is None else float(config.height_m)
+        self._torque_limits = np.asarray(model.torque_limits, dtype=float)
+        self._swing_kp = np.asarray(config.swing_kp, dtype=float)
+        self._swing_kd = np.asarray(config.swing_kd, dtype=float)
+        self._damping_eye = 1e-4 * np.eye(3)
+        self._mass = model.total_mass
+        self._thrust_n = 0.0
+        self.set_thrust(config.thrust_n)
+        self._lift_off = np.zeros(3)
+        self._target = np.zeros(3)
+        self._ground_z = 0.0
+        self._last_thrust = np.zeros((2, 3))
+        self.fallbacks = 0
+        self.ik_clips = 0
+        self.thrust_clamps = 0
+
+    # ------------------------------------------------------------------ run-time settings
+
+    @property
+    def thrust_n(self) -> float:
+        """Combined thrust setpoint u_t, N."""
+        return self._thrust_n
+
+    def set_thrust(self, thrust_n: float) -> None:
+        """Change u_t (N); must be finite, >= 0 and below the robot's weight m g (the VLIP then has
+        no real omega) and within what the two thrusters can give."""
+        thrust_n = float(thrust_n)
+        weight = self._mass * GRAVITY
+        limit = min(weight, 2.0 * self.model.max_thrust_per_thruster)
+        if not math.isfinite(thrust_n) or thrust_n < 0.0 or thrust_n >= weight \
+                or thrust_n > 2.0 * self.model.max_thrust_per_thruster:
+            raise ValueError(f'combined thrust must be in [0, {limit:.3f}) N (weight {weight:.3f} N, '
+                             f'two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
+        self._thrust_n = thrust_n
+
+    # ------------------------------------------------------------------ the tick
+
+    def update(self, joints: JointStateSample, base: BaseState, com: BaseState,
+               footstep: Footstep | None) -> LegCommand:
+        """One control tick; see the module docstring. Stamps the joint command with ``joints.stamp_ns``."""
+        if not (_finite(joints.position, joints.velocity, joints.effort, base.position,
+                        base.orientation, base.linear_velocity, base.angular_velocity,
+                        com.position, com.linear_velocity)
+                and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
+            return self._fallback(joints)
+        try:
+            command = self._control(joints, base, com, footstep)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return self._fallback(joints)
+        if not _finite(command.joint_command.effort, command.thrusters.forces):
+            return self._fallback(joints)
+        self._last_thrust = command.thrusters.forces
+        return command
+
+    def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
+                 footstep: Footstep | None) -> LegCommand:
+        model, config, gait = self.model, self.config, self.gait
+        stamp = joints.stamp_ns
+        rotation = rotation_matrix(base.orientation)
+        omega_base = base.angular_velocity
+        q, qd = joints.position, joints.velocity
+        kinematics = [foot_position_and_jacobian(model, leg, q[3 * leg:3 * leg + 3]) for leg in range(2)]
+        feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
+        feet_odom = [base.position + foot for foot in feet_rel]
+
+        new_step = False
+        if not gait.started:
+            gait.start(stamp, feet_odom[gait.stance_leg])
+            self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
+        else:
+            swing = gait.swing_leg
+            touchdown = False
+            if gait.phase(stamp) >= gait.config.early_touchdown_phase:
+                height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
+                load = self._vertical_load(kinematics[swing][1], joints.effort[3 * swing:3 * swing + 3],
+                                           rotation)
+                touchdown = touchdown_detected(height, load, gait.config)
+            if gait.update(stamp, touchdown, feet_odom[swing]):
+                new_step = True
+                self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
+        stance, swing = gait.stance_leg, gait.swing_leg
+        phase = gait.phase(stamp)
+
+        # The footstep of this tick was planned for the previous tick's step: after a swap it
+        # belongs to the foot that has just landed, so the new swing keeps its lift-off target.
+        if (footstep is not None and not new_step and phase < config.swing_freeze_phase
+                and _finite(footstep.position)):
+            self._target = np.array([footstep.position[0], footstep.position[1],
+                                     self._ground_z - config.touchdown_depth_m])
+
+        # Thrusters: u_t vertical in the world, roll and yaw by differential thrust.
+        roll, pitch = attitude_errors(rotation)
+        yaw_error = math.remainder(yaw_angle(rotation) - config.yaw_ref_rad, math.tau)
+        roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
+        yaw_moment = -config.thruster_yaw_kp * yaw_error - config.thruster_yaw_kd * omega_base[2]
+        thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
+        if clamped:
+            self.thrust_clamps += 1
+        vertical_thrust = float(rotation[2, :] @ (thrust[0] + thrust[1]))
+
+        torques = np.empty(NUM_JOINTS)
+        # Stance leg: VLIP leg force towards the CoM holding height z0, plus torso roll and pitch.
+        stance_slice = slice(3 * stance, 3 * stance + 3)
+        jac_stance = kinematics[stance][1]
+        foot_rel = feet_rel[stance]
+        # d/dt (R r) = R (J q_dot + omega x r) with r and omega in base_link.
+        foot_vel_rel = rotation @ (jac_stance @ qd[stance_slice] + _cross(omega_base, kinematics[stance][0]))
+        height = model.foot_radius - foot_rel[2]
+        vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
+                    + config.height_kd * foot_vel_rel[2])
+        vertical = max(vertical, 0.0)
+        leg_line = (com.position - base.position) - foot_rel       # stance foot -> CoM, world axes
+        force = (vertical / leg_line[2]) * leg_line
+        tau_stance = -(jac_stance.T @ (rotation.T @ force))
+        tau_stance[0] += config.stance_roll_kp * roll + config.stance_roll_kd * omega_base[0]
+        tau_stance[1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
+                          + config.stance_pitch_kd * omega_base[1])
+        torques[stance_slice] = tau_stance
+
+        # Swing leg: reference in odom -> base frame, IK + joint PD.
+        swing_slice = slice(3 * swing, 3 * swing + 3)
+        ref_pos, ref_vel = swing_reference(phase, gait.period_s, self._lift_off, self._target,
+                                           config.swing_apex_m)
+        foot_des = rotation.T @ (ref_pos - base.position)
+        vel_des = rotation.T @ (ref_vel - base.linear_velocity) - _cross(omega_base, foot_des)
+        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0])
+        jac_swing = kinematics[swing][1]
+        qd_des = jac_swing.T @ np.linalg.solve(jac_swing @ jac_swing.T + self._damping_eye, vel_des)
+        torques[swing_slice] = (self._swing_kp * (q_des - q[swing_slice])
+                                + self._swing_kd * (qd_des - qd[swing_slice]))
+        np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
+        return LegCommand(joint_command=JointCommand(stamp, torques),
+                          thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
+                          thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
+                          swing_target=self._target.copy())
+
+    # ------------------------------------------------------------------ helpers
+
+    def _begin_swing(self, swing_foot_odom: np.ndarray, stance_foot_odom: np.ndarray) -> None:
+        self._lift_off = np.array(swing_foot_odom, dtype=float)
+        self._ground_z = float(stance_foot_odom[2])
+        self._target = np.array([swing_foot_odom[0], swing_foot_odom[1],
+                                 self._ground_z - self.config.touchdown_depth_m])
+
+    @staticmethod
+    def _vertical_load(jacobian: np.ndarray, effort: np.ndarray, rotation: np.ndarray) -> float:
+        """Upward ground force on a foot implied by its leg's measured joint efforts, N (world z).
+
+        Static, massless-leg estimate: the foot pushes the ground with f_e = J^-T tau (base frame),
+        so the ground pushes the foot up with -(R f_e)_z.
+        """
+        try:
+            pushed = np.linalg.solve(jacobian.T, effort)
+        except np.linalg.LinAlgError:
+            return 0.0
+        return float(-(rotation[2, :] @ pushed))
+
+    def _reachable_ik(self, leg: int, foot_des: np.ndarray, foot_now: np.ndarray) -> np.ndarray:
+        """IK of ``foot_des``; when out of reach, of the nearest reachable point towards the current
+        foot position (counted in :attr:`ik_clips`)."""
+        for fraction in (1.0, 0.5, 0.25, 0.0):
+            try:
+                result = inverse_kinematics(self.model, leg, foot_now + fraction * (foot_des - foot_now))
+            except WorkspaceError:
+                continue
+            if fraction < 1.0:
+                self.ik_clips += 1
+            return result
+        raise ValueError(f'leg {leg}: current foot position {foot_now.tolist()} has no IK solution')
+
+    def _fallback(self, joints: JointStateSample) -> LegCommand:
+        """Joint damping (or zero torque if velocities are bad), last good thrust."""
+        self.fallbacks += 1
+        velocity = np.asarray(joints.velocity, dtype=float)
+        if velocity.shape == (NUM_JOINTS,) and _finite(velocity):
+            torques = np.clip(-self.config.damping_kd * velocity, -self._torque_limits, self._torque_limits)
+        else:
+            torques = np.zeros(NUM_JOINTS)
+        stance = self.gait.stance_foot()
+        return LegCommand(joint_command=JointCommand(int(joints.stamp_ns), torques),
+                          thrusters=ThrusterCommand(self._last_thrust.copy()), stance=stance,
+                          thrust_setpoint_n=self._thrust_n, phase=self.gait.phase(int(joints.stamp_ns)),
+                          swing_target=self._target.copy(), fallback=True)
