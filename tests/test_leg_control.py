@@ -1,0 +1,135 @@
+"""Leg controller core without the simulation: swing trajectory closed forms, stance statics (the
+stance torques must produce the VLIP leg force that carries the weight not carried by thrust), thrust
+setpoint handling, foothold freezing, and the no-NaN guarantee."""
+
+import math
+
+import numpy as np
+import pytest
+
+from harpy_msgs_py.model import GRAVITY
+from harpy_msgs_py.samples import BaseState, Footstep, JointStateSample
+from harpy_leg_control.kinematics import foot_jacobian, foot_position, whole_body_com
+from harpy_leg_control.leg_control import (LegControlConfig, LegController, attitude_errors,
+                                           minimum_jerk, swing_reference)
+
+PERIOD_NS = 250_000_000
+
+
+def test_minimum_jerk_end_conditions():
+    assert minimum_jerk(0.0) == (0.0, 0.0)
+    assert minimum_jerk(1.0) == (1.0, 0.0)
+    assert minimum_jerk(0.5)[0] == pytest.approx(0.5)
+    # Derivative against finite differences.
+    for s in np.linspace(0.05, 0.95, 7):
+        numeric = (minimum_jerk(s + 1e-6)[0] - minimum_jerk(s - 1e-6)[0]) / 2e-6
+        assert minimum_jerk(s)[1] == pytest.approx(numeric, rel=1e-6)
+
+
+def test_swing_reference_goes_from_lift_off_over_the_apex_to_the_target():
+    lift_off, target, apex, period = np.array([0.0, 0.1, 0.02]), np.array([0.1, 0.12, 0.01]), 0.05, 0.25
+    np.testing.assert_allclose(swing_reference(0.0, period, lift_off, target, apex)[0], lift_off)
+    np.testing.assert_allclose(swing_reference(1.0, period, lift_off, target, apex)[0], target)
+    middle = swing_reference(0.5, period, lift_off, target, apex)[0]
+    # b(1/2) = 1/2 and the bump 16 apex s^2 (1-s)^2 equals apex at s = 1/2.
+    np.testing.assert_allclose(middle, 0.5 * (lift_off + target) + [0.0, 0.0, apex], atol=1e-12)
+    for end in (0.0, 1.0, 1.1):
+        np.testing.assert_allclose(swing_reference(end, period, lift_off, target, apex)[1], 0.0, atol=1e-12)
+    for phase in (0.2, 0.45, 0.8):
+        step = 1e-6
+        numeric = (swing_reference(phase + step, period, lift_off, target, apex)[0]
+                   - swing_reference(phase - step, period, lift_off, target, apex)[0]) / (2 * step * period)
+        np.testing.assert_allclose(swing_reference(phase, period, lift_off, target, apex)[1], numeric,
+                                   rtol=1e-5, atol=1e-8)
+
+
+@pytest.mark.parametrize('axis, index', [((1.0, 0.0, 0.0), 0), ((0.0, 1.0, 0.0), 1)])
+def test_attitude_errors_of_pure_roll_and_pitch(axis, index):
+    from scipy.spatial.transform import Rotation
+    for angle in (-0.3, 0.1, 0.4):
+        rotation = Rotation.from_rotvec(angle * np.array(axis)).as_matrix()
+        errors = attitude_errors(rotation)
+        assert errors[index] == pytest.approx(angle)
+        assert errors[1 - index] == pytest.approx(0.0, abs=1e-12)
+    # Yaw alone is no tilt.
+    assert attitude_errors(Rotation.from_rotvec([0.0, 0.0, 1.0]).as_matrix()) == pytest.approx((0.0, 0.0))
+
+
+def standing_inputs(model, stamp=0, velocity=None):
+    q = np.array(model.standing_joint_positions, dtype=float)
+    height = model.foot_radius - foot_position(model, 0, q[:3])[2]
+    base_position = np.array([0.0, 0.0, height])
+    com_position = base_position + whole_body_com(model, q)[0]
+    joints = JointStateSample(stamp, q, np.zeros(6) if velocity is None else velocity, np.zeros(6))
+    base = BaseState(stamp, base_position, np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3))
+    com = BaseState(stamp, com_position, base.orientation, np.zeros(3), np.zeros(3))
+    return joints, base, com, height
+
+
+@pytest.mark.parametrize('thrust', [0.0, 15.0])
+def test_stance_torques_carry_the_weight_minus_thrust_along_the_leg_line(model, thrust):
+    joints, base, com, height = standing_inputs(model)
+    controller = LegController(model, LegControlConfig(thrust_n=thrust, height_m=height))
+    command = controller.update(joints, base, com, None)
+    assert command.stance.foot == 'left_foot'
+    assert command.joint_command.stamp_ns == joints.stamp_ns
+    # Statics of a massless stance leg: tau = J^T f_e with f_e the force of the foot on the ground, so
+    # the ground reaction on the robot is -f_e = -J^-T tau. Upright, at rest, at height z0: it must
+    # carry m g - u_t vertically, pointing from the foot to the whole-body CoM (the VLIP leg force).
+    q = joints.position[:3]
+    reaction = -np.linalg.solve(foot_jacobian(model, 0, q).T, command.joint_command.effort[:3])
+    assert reaction[2] == pytest.approx(model.total_mass * GRAVITY - thrust, rel=1e-9)
+    leg_line = com.position - (base.position + foot_position(model, 0, q))
+    np.testing.assert_allclose(reaction / reaction[2], leg_line / leg_line[2], atol=1e-9)
+    # The thrusters give exactly u_t, vertical.
+    np.testing.assert_allclose(command.thrusters.forces.sum(axis=0), [0.0, 0.0, thrust], atol=1e-9)
+    assert command.thrust_setpoint_n == thrust
+    assert np.all(np.abs(command.joint_command.effort) <= model.torque_limits)
+
+
+def test_thrust_setpoint_changes_at_run_time_and_refuses_bad_values(model):
+    controller = LegController(model)
+    controller.set_thrust(20.0)
+    assert controller.thrust_n == 20.0
+    for bad in (-1.0, math.nan, model.total_mass * GRAVITY, 1e3):
+        with pytest.raises(ValueError, match='combined thrust'):
+            controller.set_thrust(bad)
+    assert controller.thrust_n == 20.0
+
+
+def test_foothold_follows_the_planner_until_frozen(model):
+    joints, base, com, height = standing_inputs(model)
+    controller = LegController(model, LegControlConfig(height_m=height))
+    controller.update(joints, base, com, None)
+    first = Footstep(0, np.array([0.05, -0.12, 0.0]))
+    for fraction, footstep in ((0.5, first), (0.8, Footstep(0, np.array([0.2, -0.3, 0.0])))):
+        stamp = int(fraction * PERIOD_NS)
+        joints.stamp_ns = base.stamp_ns = com.stamp_ns = stamp
+        command = controller.update(joints, base, com, footstep)
+        assert not command.new_step
+        # Swing foot (right) heads for the first foothold; after the freeze phase it keeps it.
+        np.testing.assert_allclose(command.swing_target[:2], first.position[:2])
+
+
+@pytest.mark.parametrize('field', ['position', 'velocity', 'effort'])
+def test_non_finite_joint_input_gives_a_finite_damping_command(model, field):
+    joints, base, com, _ = standing_inputs(model, velocity=np.full(6, 0.5))
+    controller = LegController(model)
+    getattr(joints, field)[2] = math.nan
+    command = controller.update(joints, base, com, None)
+    assert command.fallback and controller.fallbacks == 1
+    assert np.all(np.isfinite(command.joint_command.effort))
+    assert np.all(np.isfinite(command.thrusters.forces))
+    if field != 'velocity':
+        np.testing.assert_allclose(command.joint_command.effort, -controller.config.damping_kd * 0.5)
+
+
+def test_non_finite_base_or_footstep_never_leaks(model):
+    joints, base, com, _ = standing_inputs(model)
+    controller = LegController(model)
+    base.orientation = np.array([0.0, 0.0, 0.0, math.inf])
+    assert controller.update(joints, base, com, None).fallback
+    joints, base, com, _ = standing_inputs(model)
+    command = controller.update(joints, base, com, Footstep(0, np.array([math.nan, 0.0, 0.0])))
+    assert not command.fallback
+    assert np.all(np.isfinite(command.joint_command.effort)) and np.all(np.isfinite(command.swing_target))

@@ -1,0 +1,74 @@
+"""Thrust allocation against statics: the two thruster forces must add up to the commanded combined
+thrust (vertical in the world), and their moments about the base origin, from the mount geometry
+l_t^B of config/harpy.yaml, must equal the commanded roll and yaw moments; per-thruster limits hold."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from harpy_leg_control.thrust_allocation import ThrustAllocator
+
+
+def moments(model, forces):
+    """Sum over thrusters of p_T x f (base frame, about the base origin)."""
+    return sum(np.cross(model.thruster_mount[i], forces[i]) for i in range(2))
+
+
+def random_rotations(count, max_angle, seed):
+    rng = np.random.default_rng(seed)
+    vectors = rng.normal(size=(count, 3))
+    vectors *= (rng.uniform(0, max_angle, count) / np.linalg.norm(vectors, axis=1))[:, None]
+    return Rotation.from_rotvec(vectors).as_matrix()
+
+
+def test_forces_sum_to_vertical_thrust_and_moments_match(model):
+    allocator = ThrustAllocator(model)
+    rng = np.random.default_rng(0)
+    for rotation in random_rotations(50, 0.4, 1):
+        thrust = rng.uniform(0.0, 30.0)
+        roll, yaw = rng.uniform(-1.0, 1.0, 2)
+        forces, clamped = allocator.allocate(rotation, thrust, roll, yaw)
+        assert not clamped
+        # Sum of forces, rotated to the world, is the vertical combined thrust (theta_T = 0).
+        np.testing.assert_allclose(rotation @ forces.sum(axis=0), [0.0, 0.0, thrust], atol=1e-9)
+        moment = moments(model, forces)
+        assert moment[0] == pytest.approx(roll, abs=1e-9)
+        assert moment[2] == pytest.approx(yaw, abs=1e-9)
+        # Pitch is not allocatable: it is whatever the combined force gives at the mounts' centre.
+        centre = model.thruster_mount.mean(axis=0)
+        assert moment[1] == pytest.approx(np.cross(centre, forces.sum(axis=0))[1], abs=1e-9)
+        # No internal lateral squeeze: the y components are equal.
+        assert forces[0, 1] == pytest.approx(forces[1, 1], abs=1e-12)
+
+
+def test_zero_thrust_gives_a_pure_couple(model):
+    allocator = ThrustAllocator(model)
+    forces, _ = allocator.allocate(np.eye(3), 0.0, 2.0, -0.5)
+    np.testing.assert_allclose(forces[0], -forces[1], atol=1e-12)
+    # Roll moment 2 N m from opposite vertical forces on a lever of 2 * 0.20 m: 5 N each.
+    half_span = model.thruster_mount[0][1]
+    assert forces[0, 2] == pytest.approx(2.0 / (2 * half_span))
+    assert forces[0, 0] == pytest.approx(0.5 / (2 * half_span))
+
+
+def test_differential_is_reduced_first_when_a_thruster_saturates(model):
+    allocator = ThrustAllocator(model)
+    limit = model.max_thrust_per_thruster
+    thrust = 1.6 * limit                         # each thruster carries 0.8 of its limit
+    forces, clamped = allocator.allocate(np.eye(3), thrust, 10.0, 0.0)
+    assert clamped
+    assert np.all(np.linalg.norm(forces, axis=1) <= limit + 1e-9)
+    assert np.linalg.norm(forces, axis=1).max() == pytest.approx(limit)
+    # The combined thrust is kept; the roll moment keeps its sign but shrinks to what fits:
+    # (0.8 + d) limit = limit per thruster -> d = 0.2 limit, moment = 2 * half_span * 0.2 limit.
+    np.testing.assert_allclose(forces.sum(axis=0), [0.0, 0.0, thrust], atol=1e-9)
+    half_span = model.thruster_mount[0][1]
+    assert moments(model, forces)[0] == pytest.approx(2 * half_span * 0.2 * limit)
+
+
+def test_combined_thrust_beyond_both_thrusters_is_scaled(model):
+    allocator = ThrustAllocator(model)
+    limit = model.max_thrust_per_thruster
+    forces, clamped = allocator.allocate(np.eye(3), 3.0 * limit, 1.0, 1.0)
+    assert clamped
+    np.testing.assert_allclose(forces, [[0.0, 0.0, limit], [0.0, 0.0, limit]], atol=1e-9)
