@@ -125,7 +125,10 @@ class PlannerConfig:
     gain: tuple[float, ...] = DEFAULT_GAIN        # K_x, K_y
     horizon: int = 20
     dt: float = 0.025
-    u_max: tuple[float, ...] = (0.5, 0.5)         # |u_k| bound per axis, m/s (paper's value unpublished)
+    u_max: tuple[float, ...] = (0.1, 0.1)         # |u_k| bound per axis, m/s (paper's value unpublished)
+    # 0.1 m/s: in the full simulation (direct loop, 0 N) bounds of 0.2 m/s and more let u_0, which
+    # adds to a capture point that already holds the velocity error, double the foot-placement
+    # reaction and grow a step-to-step oscillation into a fall; 0.1 and 0.05 m/s step in place.
     x_d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     use_qp: bool = True
     min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
