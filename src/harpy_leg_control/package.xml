@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>harpy_msgs_py</exec_depend>
+  <exec_depend>harpy_cp_planner</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

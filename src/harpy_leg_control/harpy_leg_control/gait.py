@@ -8,10 +8,18 @@ touchdown is counted). The feet then swap roles.
 Touchdown is detected the way hardware can: from kinematics (swing foot height above the stance
 foot, with the torso orientation) and joint effort (the vertical ground force the swing leg's
 measured torques imply), never from a simulated contact sensor.
+
+The first step may be shorter (``start(..., first_step_s=...)``): starting from rest with the CoM
+midway between the feet is off the periodic orbit of stepping in place, where every step begins with
+the CoM crossing the centre line towards the new stance foot at the speed
+w omega tanh(omega T / 2) (w the stance half width). From rest at distance w the VLIP
+y(t) = w cosh(omega t) reaches that speed at sinh(omega t) = tanh(omega T / 2) (eqs. 11-12), which is
+:func:`first_step_duration`; a full first step would instead throw the CoM sideways at twice that.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +55,11 @@ class GaitConfig:
                              f'{self.early_touchdown_phase}, {self.late_touchdown_phase}')
 
 
+def first_step_duration(omega: float, step_period_s: float) -> float:
+    """Duration of the first step from rest, s: asinh(tanh(omega T / 2)) / omega (see module docstring)."""
+    return math.asinh(math.tanh(0.5 * omega * step_period_s)) / omega
+
+
 def touchdown_detected(height_above_stance_m: float, vertical_force_n: float,
                        config: GaitConfig) -> bool:
     """Kinematic height and effort-implied load of the swing foot both say it is on the ground."""
@@ -59,6 +72,7 @@ class GaitClock:
     def __init__(self, config: GaitConfig) -> None:
         self.config = config
         self._period_ns = int(round(config.step_period_s * NS_PER_S))
+        self._duration_ns = self._period_ns
         self.stance_leg = FOOT_FRAMES.index(config.first_stance)
         self.step_start_ns: int | None = None
         self.steps = 0
@@ -75,19 +89,29 @@ class GaitClock:
 
     @property
     def period_s(self) -> float:
+        """Nominal step period T, s."""
         return self._period_ns / NS_PER_S
 
-    def start(self, stamp_ns: int, stance_position: np.ndarray) -> None:
+    @property
+    def step_duration_s(self) -> float:
+        """Planned duration of the current step, s (T except possibly for the first step)."""
+        return self._duration_ns / NS_PER_S
+
+    def start(self, stamp_ns: int, stance_position: np.ndarray, first_step_s: float | None = None) -> None:
         """Begin the first step at ``stamp_ns`` with the configured first stance foot at
-        ``stance_position`` (odom, m)."""
+        ``stance_position`` (odom, m); it lasts ``first_step_s`` (default: one step period)."""
+        if first_step_s is not None:
+            if not 0.0 < first_step_s <= self.period_s:
+                raise ValueError(f'first step must last (0, {self.period_s}] s, got {first_step_s}')
+            self._duration_ns = int(round(first_step_s * NS_PER_S))
         self.step_start_ns = int(stamp_ns)
         self.stance_position = np.array(stance_position, dtype=float)
 
     def phase(self, stamp_ns: int) -> float:
-        """Time since the step began in step periods (0 at lift-off, 1 at planned touchdown)."""
+        """Time since the step began over its planned duration (0 at lift-off, 1 at planned touchdown)."""
         if self.step_start_ns is None:
             return 0.0
-        return (stamp_ns - self.step_start_ns) / self._period_ns
+        return (stamp_ns - self.step_start_ns) / self._duration_ns
 
     def update(self, stamp_ns: int, touchdown: bool, swing_position: np.ndarray) -> bool:
         """Advance to ``stamp_ns``; swap stance and swing when the step ends. ``swing_position``
@@ -101,6 +125,7 @@ class GaitClock:
             self.missed_touchdowns += 1
         self.stance_leg = self.swing_leg
         self.step_start_ns = int(stamp_ns)
+        self._duration_ns = self._period_ns
         self.stance_position = np.array(swing_position, dtype=float)
         self.steps += 1
         return True

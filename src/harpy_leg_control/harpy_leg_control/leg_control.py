@@ -32,7 +32,8 @@ from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointState
                                    ThrusterCommand)
 from harpy_msgs_py.spatial import rotation_matrix
 
-from harpy_leg_control.gait import GaitClock, GaitConfig, touchdown_detected
+from harpy_cp_planner import vlip
+from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
@@ -48,6 +49,8 @@ class LegControlConfig:
     """Base height z0 the stance leg holds above the ground, m; None: the model's nominal height."""
     gait: GaitConfig | None = None
     """None: GaitConfig with the model's step period."""
+    short_first_step: bool = True
+    """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
     swing_apex_m: float = 0.05
     swing_freeze_phase: float = 0.75
     """After this swing phase the foothold no longer follows the planner."""
@@ -215,7 +218,9 @@ class LegController:
 
         new_step = False
         if not gait.started:
-            gait.start(stamp, feet_odom[gait.stance_leg])
+            first = first_step_duration(vlip.omega(self._thrust_n, self._mass, self.height), gait.period_s) \
+                if config.short_first_step else None
+            gait.start(stamp, feet_odom[gait.stance_leg], first)
             self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
         else:
             swing = gait.swing_leg
@@ -269,7 +274,7 @@ class LegController:
 
         # Swing leg: reference in odom -> base frame, IK + joint PD.
         swing_slice = slice(3 * swing, 3 * swing + 3)
-        ref_pos, ref_vel = swing_reference(phase, gait.period_s, self._lift_off, self._target,
+        ref_pos, ref_vel = swing_reference(phase, gait.step_duration_s, self._lift_off, self._target,
                                            config.swing_apex_m)
         foot_des = rotation.T @ (ref_pos - base.position)
         vel_des = rotation.T @ (ref_vel - base.linear_velocity) - _cross(omega_base, foot_des)

@@ -1,0 +1,234 @@
+"""The direct loop: HarpyWorld -> StateEstimator -> FootstepPlanner -> LegController, no ROS.
+
+It is the reference the ROS graph must reproduce, so each tick follows the lockstep cycle of
+:mod:`harpy_msgs_py.contract` exactly and passes between the cores only what crosses a topic:
+
+    tick k (sim time t_k):
+      sensors(k):      joint states and IMU of t_k                      (/joint_states, /imu/data)
+      estimate(k):     estimator(IMU, joints, stance foot of k-1)       (/state_estimate/odom, /com)
+      plan(k):         planner(CoM estimate, stance of k-1, cmd_vel, thrust setpoint of k-1)
+                                                                        (/planner/footstep, ...)
+      control(k):      leg controller(joints, odom, com, footstep)      (/gait/stance_foot,
+                                                                         /thrusters/*, /joint_commands)
+      world.step(joint torques, thruster forces)
+
+Before the first leg-controller tick there is no stance foot: the estimator then decides contact
+from the kinematics (stance None) and the planner assumes
+:func:`harpy_cp_planner.footstep_planner.default_stance`; the thrust setpoint of "k = -1" is the leg
+controller's configured u_t (the node publishes its latched setpoint at start-up). ``cmd_vel`` is in
+the robot's heading frame, as /cmd_vel gives it, and is turned into odom with the CoM estimate's
+orientation (``cmd_vel_to_odom``) as the planner node does.
+
+With ``use_ground_truth`` the estimator is bypassed (base and whole-body CoM from the simulation,
+world = odom), for tests of the control alone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from harpy_msgs_py.model import HarpyModel, load_model
+from harpy_msgs_py.names import FOOT_FRAMES
+from harpy_msgs_py.samples import BaseState
+from harpy_msgs_py.spatial import tilt_angle
+
+from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
+                                               default_stance)
+from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
+from harpy_leg_control.leg_control import LegControlConfig, LegController
+from harpy_sim_node.world import HarpyWorld, Push, SensorNoise, SimConfig
+
+STAGES = ('physics', 'estimator', 'planner', 'leg_controller')
+
+
+@dataclass(frozen=True)
+class DirectLoopConfig:
+    """One run. Times in s of sim time, thrust N, velocities m/s (heading frame)."""
+
+    duration_s: float
+    thrust_n: float = 0.0
+    cmd_vel: tuple[float, float] = (0.0, 0.0)
+    use_qp: bool = True
+    pushes: tuple[Push, ...] = ()
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    seed: int = 0
+    use_ground_truth: bool = False
+    physics_rate_hz: float = 1000.0
+    control_rate_hz: float = 500.0
+    leg_control: LegControlConfig = field(default_factory=LegControlConfig)
+    """Its ``thrust_n`` is replaced by :attr:`thrust_n`."""
+    planner_overrides: tuple[tuple[str, object], ...] = ()
+    """Extra PlannerConfig.from_model keywords (``use_qp`` comes from :attr:`use_qp`)."""
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    fall_tilt_deg: float = 45.0
+    fall_height_m: float = 0.30
+    """The run stops as a fall when the torso tilts more or the base drops lower than this."""
+
+
+@dataclass
+class DirectLoopResult:
+    """Per-tick time series (index = tick; positions in world for ground truth, odom for estimates)
+    and a summary."""
+
+    t: np.ndarray                    # (n,) s
+    base_position: np.ndarray        # (n, 3) ground truth
+    base_orientation: np.ndarray     # (n, 4) ground truth, xyzw
+    base_velocity: np.ndarray        # (n, 3) ground truth
+    base_angular_velocity: np.ndarray  # (n, 3) ground truth, base_link
+    com_position: np.ndarray         # (n, 3) ground truth whole-body CoM
+    com_velocity: np.ndarray         # (n, 3)
+    estimate_position: np.ndarray    # (n, 3) estimated base (odom)
+    estimate_velocity: np.ndarray    # (n, 3)
+    estimate_orientation: np.ndarray  # (n, 4)
+    estimate_com_position: np.ndarray  # (n, 3)
+    estimate_com_velocity: np.ndarray  # (n, 3)
+    footstep: np.ndarray             # (n, 3) planner foothold (odom)
+    capture_point: np.ndarray        # (n, 3)
+    control_effort: np.ndarray       # (n, 2) QP u_0, m/s
+    omega: np.ndarray                # (n,) rad/s
+    joint_torque: np.ndarray         # (n, 6) N m, as commanded
+    thrust: np.ndarray               # (n, 2, 3) N, base_link, as commanded
+    thrust_setpoint: np.ndarray      # (n,) N
+    stance: np.ndarray               # (n,) 0 left, 1 right
+    tilt_deg: np.ndarray             # (n,) ground truth
+    survived: bool
+    max_tilt_deg: float
+    height_error_max_m: float        # max |base z - z0|
+    drift_m: float                   # max horizontal distance of the base from its start
+    final_offset_m: float            # horizontal distance of the base from its start at the end
+    mean_velocity: np.ndarray        # (2,) (p_end - p_start) / duration, world x, y
+    step_frequency_hz: float
+    steps: int
+    missed_touchdowns: int
+    leg_fallbacks: int
+    planner_clips: int
+    wall_time_s: float
+    stage_time_s: dict[str, float]
+
+    @property
+    def rtf(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return float(self.t[-1] + (self.t[1] - self.t[0] if self.t.size > 1 else 0.0)) / self.wall_time_s
+
+    def summary(self) -> dict[str, object]:
+        """Scalars for reports and JSON."""
+        total = sum(self.stage_time_s.values()) or 1.0
+        return {
+            'sim_time_s': float(self.t[-1]) if self.t.size else 0.0,
+            'rtf': self.rtf, 'survived': self.survived, 'max_tilt_deg': self.max_tilt_deg,
+            'height_error_max_m': self.height_error_max_m, 'drift_m': self.drift_m,
+            'final_offset_m': self.final_offset_m, 'mean_velocity_m_s': self.mean_velocity.tolist(),
+            'step_frequency_hz': self.step_frequency_hz, 'steps': self.steps,
+            'missed_touchdowns': self.missed_touchdowns, 'leg_fallbacks': self.leg_fallbacks,
+            'planner_clips': self.planner_clips,
+            'time_share': {stage: self.stage_time_s[stage] / total for stage in STAGES},
+        }
+
+
+def _com_state(world: HarpyWorld, base: BaseState) -> BaseState:
+    position, velocity = world.whole_body_com()
+    return BaseState(base.stamp_ns, position, base.orientation.copy(), velocity,
+                     base.angular_velocity.copy())
+
+
+def run_direct_loop(config: DirectLoopConfig, model: HarpyModel | None = None) -> DirectLoopResult:
+    """Run the composed cores for ``config.duration_s`` of sim time (or until a fall)."""
+    model = model or load_model()
+    world = HarpyWorld(model, SimConfig(physics_rate_hz=config.physics_rate_hz,
+                                        control_rate_hz=config.control_rate_hz, gui=False,
+                                        noise=config.noise, seed=config.seed, pushes=config.pushes))
+    try:
+        return _run(config, model, world)
+    finally:
+        world.close()
+
+
+def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> DirectLoopResult:
+    estimator = StateEstimator(model, config.estimator)
+    planner_config = PlannerConfig.from_model(model, use_qp=config.use_qp, **dict(config.planner_overrides))
+    planner = FootstepPlanner(model, planner_config)
+    controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
+    cmd_vel = np.array(config.cmd_vel, dtype=float)
+
+    ticks = int(round(config.duration_s * config.control_rate_hz))
+    series = {name: np.zeros((ticks,) + shape) for name, shape in (
+        ('t', ()), ('base_position', (3,)), ('base_orientation', (4,)), ('base_velocity', (3,)),
+        ('base_angular_velocity', (3,)), ('com_position', (3,)), ('com_velocity', (3,)),
+        ('estimate_position', (3,)), ('estimate_velocity', (3,)), ('estimate_orientation', (4,)),
+        ('estimate_com_position', (3,)), ('estimate_com_velocity', (3,)), ('footstep', (3,)),
+        ('capture_point', (3,)), ('control_effort', (2,)), ('omega', ()), ('joint_torque', (6,)),
+        ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()), ('tilt_deg', ()))}
+    stage_time = dict.fromkeys(STAGES, 0.0)
+    clock = time.perf_counter
+    stance = None                         # /gait/stance_foot as of tick k-1
+    thrust_setpoint = controller.thrust_n  # /thrusters/combined_setpoint as of tick k-1
+    fall_tilt = math.radians(config.fall_tilt_deg)
+    survived = True
+    planner_clips = 0
+    wall_start = clock()
+    count = 0
+    for k in range(ticks):
+        t0 = clock()
+        joints = world.joint_states()
+        imu = world.imu()
+        truth = world.ground_truth()
+        t1 = clock()
+        if config.use_ground_truth:
+            base, com = truth, _com_state(world, truth)
+        else:
+            estimate = estimator.update(imu, joints, None if stance is None else stance.foot)
+            base, com = estimate.base, estimate.com
+        t2 = clock()
+        plan_stance = stance if stance is not None else default_stance(com, planner_config.stance_half_width)
+        plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint)
+        t3 = clock()
+        command = controller.update(joints, base, com, plan.footstep)
+        t4 = clock()
+        world.step(command.joint_command.effort, command.thrusters.forces)
+        t5 = clock()
+        stage_time['physics'] += (t1 - t0) + (t5 - t4)
+        stage_time['estimator'] += t2 - t1
+        stage_time['planner'] += t3 - t2
+        stage_time['leg_controller'] += t4 - t3
+        stance, thrust_setpoint = command.stance, command.thrust_setpoint_n
+        planner_clips += int(plan.clipped)
+
+        tilt = tilt_angle(truth.orientation)
+        true_com, true_com_velocity = world.whole_body_com() if not config.use_ground_truth \
+            else (com.position, com.linear_velocity)
+        row = (('t', truth.stamp_ns * 1e-9), ('base_position', truth.position),
+               ('base_orientation', truth.orientation), ('base_velocity', truth.linear_velocity),
+               ('base_angular_velocity', truth.angular_velocity), ('com_position', true_com),
+               ('com_velocity', true_com_velocity), ('estimate_position', base.position),
+               ('estimate_velocity', base.linear_velocity), ('estimate_orientation', base.orientation),
+               ('estimate_com_position', com.position), ('estimate_com_velocity', com.linear_velocity),
+               ('footstep', plan.footstep.position), ('capture_point', plan.capture_point),
+               ('control_effort', plan.control_effort), ('omega', plan.omega),
+               ('joint_torque', command.joint_command.effort), ('thrust', command.thrusters.forces),
+               ('thrust_setpoint', command.thrust_setpoint_n),
+               ('stance', FOOT_FRAMES.index(command.stance.foot)), ('tilt_deg', math.degrees(tilt)))
+        for name, value in row:
+            series[name][k] = value
+        count = k + 1
+        if tilt > fall_tilt or truth.position[2] < config.fall_height_m:
+            survived = False
+            break
+    wall = clock() - wall_start
+
+    series = {name: values[:count] for name, values in series.items()}
+    positions = series['base_position']
+    start = positions[0, :2]
+    horizontal = np.linalg.norm(positions[:, :2] - start, axis=1)
+    duration = count / config.control_rate_hz
+    return DirectLoopResult(
+        **series, survived=survived, max_tilt_deg=float(series['tilt_deg'].max()),
+        height_error_max_m=float(np.abs(positions[:, 2] - controller.height).max()),
+        drift_m=float(horizontal.max()), final_offset_m=float(horizontal[-1]),
+        mean_velocity=(positions[-1, :2] - start) / duration,
+        step_frequency_hz=controller.gait.steps / duration, steps=controller.gait.steps,
+        missed_touchdowns=controller.gait.missed_touchdowns, leg_fallbacks=controller.fallbacks,
+        planner_clips=planner_clips, wall_time_s=wall, stage_time_s=stage_time)
