@@ -1,5 +1,5 @@
 """Kinematics against closed forms: IK inverts FK, Jacobians equal finite differences, CoM sums the
-link masses. (FK against PyBullet link positions is checked in tests/test_world.py once the world exists.)"""
+link masses, and FK and CoM agree with PyBullet's links of the simulated robot."""
 
 import numpy as np
 import pytest
@@ -105,3 +105,47 @@ def test_fast_foot_position_and_jacobian_equal_the_reference_forms(model, leg):
         position, jacobian = foot_position_and_jacobian(model, leg, q)
         np.testing.assert_allclose(position, foot_position(model, leg, q), atol=1e-12)
         np.testing.assert_allclose(jacobian, foot_jacobian(model, leg, q), atol=1e-12)
+
+
+def test_forward_kinematics_matches_pybullet_link_positions(model):
+    # The simulation builds its own chain from config/harpy.yaml (joint origins, axes, the geared
+    # tarsus); eqs. (1)-(2) must put P, H, K and the foot where PyBullet puts those link frames, to
+    # 1 mm, for random joint angles and a random base pose. The whole-body CoM must match too.
+    import pybullet
+    from scipy.spatial.transform import Rotation
+
+    from harpy_sim_node.world import HarpyWorld, SimConfig
+
+    rng = np.random.default_rng(21)
+    with HarpyWorld(model, SimConfig()) as world:
+        cid, robot = world.client_id, world.robot_id
+        for _ in range(10):
+            q = np.concatenate(random_leg_angles(rng, 2))
+            position = rng.uniform(-1.0, 1.0, 3) + [0.0, 0.0, 1.0]
+            orientation = Rotation.from_rotvec(rng.uniform(-0.5, 0.5, 3)).as_quat()
+            pybullet.resetBasePositionAndOrientation(robot, position.tolist(), orientation.tolist(),
+                                                     physicsClientId=cid)
+            for index, name in enumerate(('left_hip_frontal', 'left_hip_sagittal', 'left_knee',
+                                          'right_hip_frontal', 'right_hip_sagittal', 'right_knee')):
+                pybullet.resetJointState(robot, world.joint_index(name), float(q[index]),
+                                         physicsClientId=cid)
+            for leg, side in enumerate(('left', 'right')):
+                pybullet.resetJointState(robot, world.joint_index(f'{side}_tarsus'), -float(q[3 * leg + 2]),
+                                         physicsClientId=cid)
+            rotation = Rotation.from_quat(orientation).as_matrix()
+            for leg, side in enumerate(('left', 'right')):
+                points = leg_points(model, leg, q[3 * leg:3 * leg + 3])
+                for point, link in ((points.pelvis, 'hip'), (points.hip, 'femur'),
+                                    (points.knee, 'tibia'), (points.foot, 'foot')):
+                    state = pybullet.getLinkState(robot, world.link_index(f'{side}_{link}'),
+                                                  computeForwardKinematics=1, physicsClientId=cid)
+                    np.testing.assert_allclose(position + rotation @ point, state[4], atol=1e-3,
+                                               err_msg=f'{side} {link}')
+            states = pybullet.getLinkStates(robot, list(range(world.num_links)), computeForwardKinematics=1,
+                                            physicsClientId=cid)
+            masses = [pybullet.getDynamicsInfo(robot, link, physicsClientId=cid)[0]
+                      for link in range(-1, world.num_links)]
+            centres = np.vstack([position] + [state[0] for state in states])
+            expected_com = np.asarray(masses) @ centres / sum(masses)
+            np.testing.assert_allclose(position + rotation @ whole_body_com(model, q)[0], expected_com,
+                                       atol=1e-3)

@@ -1,0 +1,98 @@
+"""Acceptance of issue 4 in the direct loop (sim -> estimator -> planner -> leg controller, no ROS).
+
+Thresholds are the issue's: stepping in place 20 s at u_t = 0 and 15 N with tilt < 15 deg,
+|base height - z0| < 5 cm and no fall, horizontal drift < 0.10 m with the QP (without it the drift is
+reported); walking 0.2 m/s forward and 0.1 m/s sideways for 10 s with the mean velocity within
+0.05 m/s; lateral and sagittal pushes of 1 N s (10 N for 0.1 s) recovered, upright 3 s later. Every
+run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
+"""
+
+import numpy as np
+import pytest
+
+from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+from harpy_sim_node.world import Push
+
+TILT_LIMIT_DEG = 15.0
+HEIGHT_LIMIT_M = 0.05
+DRIFT_LIMIT_M = 0.10
+VELOCITY_TOLERANCE = 0.05
+PUSH_START_S, PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 2.0, 10.0, 0.1, 3.0
+
+IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
+            for thrust in (0.0, 15.0) for qp in (True, False)}
+WALKS = {'forward': (0.2, 0.0), 'sideways': (0.0, 0.1)}
+PUSHES = {'lateral': (0.0, PUSH_FORCE_N, 0.0), 'sagittal': (PUSH_FORCE_N, 0.0, 0.0)}
+
+
+@pytest.fixture(scope='module')
+def runs():
+    results = {('in_place',) + key: run_direct_loop(config) for key, config in IN_PLACE.items()}
+    for name, cmd_vel in WALKS.items():
+        results[('walk', name)] = run_direct_loop(DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel))
+    for name, force in PUSHES.items():
+        push = Push(PUSH_START_S, force, PUSH_DURATION_S)
+        results[('push', name)] = run_direct_loop(DirectLoopConfig(
+            duration_s=PUSH_START_S + PUSH_DURATION_S + RECOVERY_S, pushes=(push,)))
+    return results
+
+
+def check_stepping(result):
+    assert result.survived
+    assert result.max_tilt_deg < TILT_LIMIT_DEG
+    assert result.height_error_max_m < HEIGHT_LIMIT_M
+    assert result.missed_touchdowns == 0 and result.leg_fallbacks == 0
+    # It really steps: one step per period (4 Hz at T = 0.25 s), touchdown may come a little early.
+    assert 3.5 < result.step_frequency_hz < 5.0
+
+
+@pytest.mark.parametrize('thrust', [0.0, 15.0])
+@pytest.mark.parametrize('qp', [True, False])
+def test_stepping_in_place(runs, thrust, qp):
+    result = runs[('in_place', thrust, qp)]
+    check_stepping(result)
+    assert result.t[-1] == pytest.approx(20.0, abs=0.01)
+    print(f'\nstepping in place u_t = {thrust} N, QP {"on" if qp else "off"}: drift {result.drift_m:.3f} m, '
+          f'final offset {result.final_offset_m:.3f} m, tilt {result.max_tilt_deg:.2f} deg, '
+          f'height error {result.height_error_max_m:.4f} m')
+    if qp:
+        assert result.drift_m < DRIFT_LIMIT_M
+
+
+def test_qp_effort_and_joint_torques_stay_within_bounds(runs, model):
+    from harpy_cp_planner.footstep_planner import PlannerConfig
+    bound = np.array(PlannerConfig.from_model(model).u_max)
+    for thrust in (0.0, 15.0):
+        result = runs[('in_place', thrust, True)]
+        assert np.all(np.abs(result.control_effort) <= bound + 1e-6)
+        assert np.all(np.abs(result.joint_torque) <= model.torque_limits + 1e-9)
+        assert np.all(np.linalg.norm(result.thrust, axis=2) <= model.max_thrust_per_thruster + 1e-9)
+    # The combined thrust is kept vertical in the world: sum of thruster forces rotated to the world.
+    from harpy_msgs_py.spatial import rotation_matrix
+    result = runs[('in_place', 15.0, True)]
+    for k in range(0, len(result.t), 500):
+        total = rotation_matrix(result.estimate_orientation[k]) @ result.thrust[k].sum(axis=0)
+        np.testing.assert_allclose(total, [0.0, 0.0, 15.0], atol=1e-6)
+
+
+@pytest.mark.parametrize('name', sorted(WALKS))
+def test_walking_tracks_the_commanded_velocity(runs, name):
+    result = runs[('walk', name)]
+    check_stepping(result)
+    commanded = np.array(WALKS[name])
+    print(f'\nwalking {name} {commanded} m/s: mean velocity {np.round(result.mean_velocity, 4)} m/s')
+    assert np.linalg.norm(result.mean_velocity - commanded) < VELOCITY_TOLERANCE
+
+
+@pytest.mark.parametrize('name', sorted(PUSHES))
+def test_push_of_one_newton_second_is_recovered(runs, name):
+    result = runs[('push', name)]
+    assert PUSH_FORCE_N * PUSH_DURATION_S >= 1.0
+    check_stepping(result)
+    # The push really moved the robot: the base velocity changed by about impulse / mass at the push.
+    during = (result.t >= PUSH_START_S) & (result.t <= PUSH_START_S + 0.3)
+    axis = int(np.argmax(np.abs(PUSHES[name])))
+    before = (result.t > PUSH_START_S - 1.0) & (result.t < PUSH_START_S)
+    assert np.abs(result.com_velocity[during, axis]).max() > np.abs(result.com_velocity[before, axis]).max()
+    assert result.t[-1] >= PUSH_START_S + PUSH_DURATION_S + RECOVERY_S - 0.01
+    assert result.tilt_deg[-1] < TILT_LIMIT_DEG
