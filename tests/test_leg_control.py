@@ -99,7 +99,7 @@ def test_thrust_setpoint_changes_at_run_time_and_refuses_bad_values(model):
 
 def test_foothold_follows_the_planner_until_frozen(model):
     joints, base, com, height = standing_inputs(model)
-    controller = LegController(model, LegControlConfig(height_m=height))
+    controller = LegController(model, LegControlConfig(height_m=height, short_first_step=False))
     controller.update(joints, base, com, None)
     first = Footstep(0, np.array([0.05, -0.12, 0.0]))
     for fraction, footstep in ((0.5, first), (0.8, Footstep(0, np.array([0.2, -0.3, 0.0])))):
@@ -133,3 +133,16 @@ def test_non_finite_base_or_footstep_never_leaks(model):
     command = controller.update(joints, base, com, Footstep(0, np.array([math.nan, 0.0, 0.0])))
     assert not command.fallback
     assert np.all(np.isfinite(command.joint_command.effort)) and np.all(np.isfinite(command.swing_target))
+
+
+@pytest.mark.parametrize('thrust', [0.0, 15.0])
+def test_first_step_is_shortened_onto_the_stepping_orbit(model, thrust):
+    joints, base, com, height = standing_inputs(model)
+    controller = LegController(model, LegControlConfig(thrust_n=thrust, height_m=height))
+    controller.update(joints, base, com, None)
+    # VLIP from rest at the half width w: y = w cosh(omega t) reaches the periodic touchdown speed
+    # w omega tanh(omega T / 2) when sinh(omega t) = tanh(omega T / 2).
+    omega = math.sqrt((GRAVITY - thrust / model.total_mass) / height)
+    first = controller.gait.step_duration_s
+    assert math.sinh(omega * first) == pytest.approx(math.tanh(0.5 * omega * model.step_period), abs=1e-6)
+    assert first < model.step_period

@@ -151,14 +151,11 @@ class LegController:
         gait_config = config.gait or GaitConfig(step_period_s=model.step_period)
         self.gait = GaitClock(gait_config)
         self.allocator = ThrustAllocator(model)
-        self.height = model.nominal_height if config.height_m is None else float(config.height_m)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
-        self._swing_kp = np.asarray(config.swing_kp, dtype=float)
-        self._swing_kd = np.asarray(config.swing_kd, dtype=float)
         self._damping_eye = 1e-4 * np.eye(3)
         self._mass = model.total_mass
         self._thrust_n = 0.0
-        self.set_thrust(config.thrust_n)
+        self.configure(config)
         self._lift_off = np.zeros(3)
         self._target = np.zeros(3)
         self._ground_z = 0.0
@@ -168,6 +165,15 @@ class LegController:
         self.thrust_clamps = 0
 
     # ------------------------------------------------------------------ run-time settings
+
+    def configure(self, config: LegControlConfig) -> None:
+        """Use new gains and settings from the next tick on; the gait state is kept (the gait
+        settings themselves are fixed at construction). Raises ValueError for a bad thrust."""
+        self.set_thrust(config.thrust_n)
+        self.config = config
+        self.height = self.model.nominal_height if config.height_m is None else float(config.height_m)
+        self._swing_kp = np.asarray(config.swing_kp, dtype=float)
+        self._swing_kd = np.asarray(config.swing_kd, dtype=float)
 
     @property
     def thrust_n(self) -> float:

@@ -1,0 +1,29 @@
+# Parameters of the leg controller node (harpy_leg_control/leg_controller_node.py).
+# Run: harpy-leg-controller --ros-args --params-file config/leg_controller_node.yaml
+# Defaults are those of harpy_leg_control.leg_control.LegControlConfig (tuned in the direct loop,
+# harpy_bringup/direct_loop.py). All but the last three can be changed at run time (ros2 param set);
+# a bad value is refused with the reason. With the simulation add use_sim_time:=true.
+harpy_leg_controller:
+  ros__parameters:
+    thrust_n: 0.0                         # combined thrust u_t, N, kept vertical in the world (must stay below m g)
+    swing_apex_m: 0.05                    # apex height of the swing foot above the lift-off/landing line, m
+    swing_freeze_phase: 0.75              # swing phase after which the foothold stops following the planner
+    touchdown_depth_m: 0.01               # the swing trajectory ends this far below the stance foot height, m
+    height_kp: 800.0                      # stance height stiffness, N/m
+    height_kd: 60.0                       # stance height damping, N s/m
+    stance_roll_kp: 30.0                  # torso roll stiffness of the stance hip frontal joint, N m/rad
+    stance_roll_kd: 2.0                   # torso roll damping of the stance hip frontal joint, N m s/rad
+    stance_pitch_kp: 40.0                 # torso pitch stiffness of the stance hip sagittal joint, N m/rad
+    stance_pitch_kd: 3.0                  # torso pitch damping of the stance hip sagittal joint, N m s/rad
+    pitch_ref_rad: 0.0                    # torso pitch reference, rad
+    thruster_roll_kp: 20.0                # differential-thrust roll stiffness, N m/rad
+    thruster_roll_kd: 1.5                 # differential-thrust roll damping, N m s/rad
+    thruster_yaw_kp: 5.0                  # differential-thrust yaw stiffness, N m/rad
+    thruster_yaw_kd: 1.0                  # differential-thrust yaw damping, N m s/rad
+    yaw_ref_rad: 0.0                      # heading reference, rad (odom)
+    damping_kd: 1.0                       # joint damping of the fallback command, N m s/rad
+    swing_kp: [150.0, 150.0, 150.0]       # swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad
+    swing_kd: [4.0, 4.0, 4.0]             # swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad
+    lockstep: true                        # compute once joints, odom, com and footstep of one stamp are here
+    diagnostics_period_s: 0.5             # period of the /diagnostics report, s
+    max_pending: 50                       # unmatched messages kept per input while waiting for the others

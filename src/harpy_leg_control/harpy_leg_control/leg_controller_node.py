@@ -1,0 +1,253 @@
+"""ROS 2 shell around :class:`harpy_leg_control.leg_control.LegController` (node ``harpy_leg_controller``).
+
+Subscribes /joint_states, /state_estimate/odom, /state_estimate/com and /planner/footstep; publishes
+/joint_commands and /thrusters/command (stamped with the joint-state stamp t_k), /gait/stance_foot
+(latched, whenever a new step begins) and /thrusters/combined_setpoint (latched: the combined thrust
+u_t in N as the z of a Vector3Stamped in the world frame; published at start-up and whenever the
+``thrust_n`` parameter changes). Never uses /sim/... topics.
+
+Lockstep (``lockstep: true``, the default; the cycle of :mod:`harpy_msgs_py.contract`): one command
+per tick, computed once the joint state, odometry, CoM estimate and footstep of the same stamp t_k have
+all arrived, in any order. With ``lockstep: false`` (hardware, real time) every joint state is
+answered at once with the latest estimate and footstep (no command before the first estimate).
+Malformed messages are rejected, counted per topic and reason, and reported on /diagnostics, as are
+the core's fallbacks (damping commands), IK clips, thrust clamps and missed touchdowns.
+
+Parameters (config/leg_controller_node.yaml): ``thrust_n`` and the gains of
+:class:`~harpy_leg_control.leg_control.LegControlConfig` (changeable at run time; a bad value is
+refused with the reason), ``lockstep``, ``diagnostics_period_s`` and ``max_pending`` (read only).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import fields, replace
+from typing import Any, Sequence
+
+import numpy as np
+from rclpy.node import Node
+
+from harpy_msgs_py import contract
+from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
+                                   footstep_from_msg, joint_command_to_msg, joint_state_from_msg,
+                                   odometry_from_msg, stance_foot_to_msg, thruster_command_to_msg,
+                                   vector_to_msg)
+from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
+from harpy_msgs_py.names import LEG_CONTROLLER_NODE, WORLD_FRAME
+from harpy_msgs_py.node_main import run_node
+from harpy_msgs_py.params import ParamSpec, declare_parameters
+
+from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
+
+_DEFAULTS = LegControlConfig()
+_GAINS: dict[str, str] = {
+    'swing_apex_m': 'apex height of the swing foot above the lift-off/landing line, m',
+    'swing_freeze_phase': 'swing phase after which the foothold stops following the planner',
+    'touchdown_depth_m': 'the swing trajectory ends this far below the stance foot height, m',
+    'height_kp': 'stance height stiffness, N/m',
+    'height_kd': 'stance height damping, N s/m',
+    'stance_roll_kp': 'torso roll stiffness of the stance hip frontal joint, N m/rad',
+    'stance_roll_kd': 'torso roll damping of the stance hip frontal joint, N m s/rad',
+    'stance_pitch_kp': 'torso pitch stiffness of the stance hip sagittal joint, N m/rad',
+    'stance_pitch_kd': 'torso pitch damping of the stance hip sagittal joint, N m s/rad',
+    'pitch_ref_rad': 'torso pitch reference, rad',
+    'thruster_roll_kp': 'differential-thrust roll stiffness, N m/rad',
+    'thruster_roll_kd': 'differential-thrust roll damping, N m s/rad',
+    'thruster_yaw_kp': 'differential-thrust yaw stiffness, N m/rad',
+    'thruster_yaw_kd': 'differential-thrust yaw damping, N m s/rad',
+    'yaw_ref_rad': 'heading reference, rad (odom)',
+    'damping_kd': 'joint damping of the fallback command, N m s/rad',
+}
+_VECTOR_GAINS: dict[str, str] = {
+    'swing_kp': 'swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad',
+    'swing_kd': 'swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad',
+}
+_SIGNED = ('pitch_ref_rad', 'yaw_ref_rad')
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('thrust_n', float(_DEFAULTS.thrust_n),
+              'combined thrust u_t, N, kept vertical in the world (must stay below m g)',
+              minimum=0.0, maximum=1000.0),
+    *(ParamSpec(name, float(getattr(_DEFAULTS, name)), description,
+                minimum=-3.2 if name in _SIGNED else 0.0, maximum=1e5)
+      for name, description in _GAINS.items()),
+    *(ParamSpec(name, [float(value) for value in getattr(_DEFAULTS, name)], description,
+                minimum=0.0, maximum=1e5, length=3)
+      for name, description in _VECTOR_GAINS.items()),
+    ParamSpec('lockstep', True, 'compute once joints, odom, com and footstep of one stamp are here',
+              read_only=True),
+    ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
+              minimum=0.01, maximum=60.0, read_only=True),
+    ParamSpec('max_pending', 50, 'unmatched messages kept per input while waiting for the others',
+              minimum=1, maximum=10000, read_only=True),
+)
+_CONFIG_FIELDS = {field.name for field in fields(LegControlConfig)}
+
+
+def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> LegControlConfig:
+    """LegControlConfig from parameter values (unknown names ignored)."""
+    changes: dict[str, Any] = {}
+    for name, value in values.items():
+        if name not in _CONFIG_FIELDS:
+            continue
+        changes[name] = tuple(float(item) for item in value) if name in _VECTOR_GAINS else float(value)
+    return replace(base, **changes)
+
+
+_INPUTS = ('joints', 'odom', 'com', 'footstep')
+
+
+class LegControllerNode(Node):
+    """The ``harpy_leg_controller`` node; ``node_kwargs`` go to rclpy's Node (context,
+    parameter_overrides, ...), ``model`` defaults to config/harpy.yaml."""
+
+    def __init__(self, model: HarpyModel | None = None, **node_kwargs: Any) -> None:
+        super().__init__(LEG_CONTROLLER_NODE, **node_kwargs)
+        self._model = model if model is not None else load_model()
+        self._controller: LegController | None = None
+        self._values = declare_parameters(self, PARAMETERS, on_change=self._on_parameters)
+        self._controller = LegController(self._model, config_from(self._values))
+        self._lockstep = bool(self._values['lockstep'])
+        self._max_pending = int(self._values['max_pending'])
+        self._pending: dict[str, dict[int, Any]] = {name: {} for name in _INPUTS}
+        self._latest: dict[str, Any] = {}
+        self._last_stamp: int | None = None
+        self._commands = 0
+        self._rejected: Counter[str] = Counter()
+        self._update_seconds = 0.0
+
+        def publisher(topic: contract.Topic):
+            return self.create_publisher(topic.msg_type, topic.name, topic.qos)
+
+        self._joint_pub = publisher(contract.JOINT_COMMANDS)
+        self._thruster_pub = publisher(contract.THRUSTER_COMMAND)
+        self._stance_pub = publisher(contract.STANCE_FOOT)
+        self._setpoint_pub = publisher(contract.THRUST_SETPOINT)
+        self._diag_pub = publisher(contract.DIAGNOSTICS)
+        for topic, name, convert in ((contract.JOINT_STATES, 'joints', joint_state_from_msg),
+                                     (contract.STATE_ESTIMATE, 'odom', odometry_from_msg),
+                                     (contract.COM_ESTIMATE, 'com', odometry_from_msg),
+                                     (contract.FOOTSTEP, 'footstep', footstep_from_msg)):
+            self.create_subscription(topic.msg_type, topic.name,
+                                     self._make_callback(topic.name, name, convert), topic.qos)
+        self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
+        self._publish_setpoint()
+
+    @property
+    def controller(self) -> LegController:
+        """The pure core this node runs."""
+        assert self._controller is not None
+        return self._controller
+
+    # ------------------------------------------------------------ parameters
+
+    def _on_parameters(self, values: dict[str, Any]) -> str | None:
+        weight = self._model.total_mass * GRAVITY
+        if float(values['thrust_n']) >= weight:
+            return f'thrust_n must stay below the weight m g = {weight:.3f} N, got {values["thrust_n"]}'
+        try:
+            config = config_from(values, self._controller.config if self._controller else _DEFAULTS)
+            if self._controller is not None:
+                changed = config.thrust_n != self._controller.thrust_n
+                self._controller.configure(config)
+                if changed:
+                    self._publish_setpoint()
+            else:
+                LegController(self._model, config)
+        except ValueError as error:
+            return str(error)
+        return None
+
+    def _publish_setpoint(self) -> None:
+        thrust = self.controller.thrust_n
+        stamp = self.get_clock().now().nanoseconds
+        self._setpoint_pub.publish(vector_to_msg(stamp, WORLD_FRAME, np.array([0.0, 0.0, thrust])))
+
+    # ------------------------------------------------------------ inputs
+
+    def _reject(self, topic: str, reason: str, detail: str) -> None:
+        self._rejected[f'{topic}/{reason}'] += 1
+        self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
+
+    def _make_callback(self, topic: str, name: str, convert):
+        def callback(msg) -> None:
+            try:
+                sample = convert(msg)
+            except MessageValidationError as error:
+                self._reject(topic, error.reason, str(error))
+                return
+            self._arrive(name, sample)
+        return callback
+
+    def _arrive(self, name: str, sample) -> None:
+        stamp = int(sample.stamp_ns)
+        if not self._lockstep:
+            self._latest[name] = sample
+            if name == 'joints' and 'odom' in self._latest and 'com' in self._latest:
+                self._compute(sample, self._latest['odom'], self._latest['com'], self._latest.get('footstep'))
+            return
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            self._rejected[f'{name}/old_stamp'] += 1
+            return
+        pending = self._pending[name]
+        pending[stamp] = sample
+        if len(pending) > self._max_pending:
+            del pending[min(pending)]
+            self._rejected[f'{name}/unmatched_dropped'] += 1
+        if all(stamp in self._pending[other] for other in _INPUTS):
+            inputs = [self._pending[other].pop(stamp) for other in _INPUTS]
+            for other in _INPUTS:
+                for old in [key for key in self._pending[other] if key < stamp]:
+                    del self._pending[other][old]
+                    self._rejected[f'{other}/unmatched_dropped'] += 1
+            self._last_stamp = stamp
+            self._compute(*inputs)
+
+    def _compute(self, joints, odom, com, footstep) -> None:
+        controller = self.controller
+        had_stance = controller.gait.started
+        start = time.perf_counter()
+        command: LegCommand = controller.update(joints, odom, com, footstep)
+        self._update_seconds = time.perf_counter() - start
+        self._commands += 1
+        if command.new_step or not had_stance:
+            self._stance_pub.publish(stance_foot_to_msg(command.stance))
+        self._thruster_pub.publish(thruster_command_to_msg(command.thrusters))
+        self._joint_pub.publish(joint_command_to_msg(command.joint_command))
+
+    # ------------------------------------------------------------ diagnostics
+
+    def _publish_diagnostics(self) -> None:
+        controller = self.controller
+        rejected_total = sum(self._rejected.values())
+        values: dict[str, object] = {
+            'commands': self._commands,
+            'rejected_total': rejected_total,
+            'fallbacks': controller.fallbacks,
+            'ik_clips': controller.ik_clips,
+            'thrust_clamps': controller.thrust_clamps,
+            'steps': controller.gait.steps,
+            'missed_touchdowns': controller.gait.missed_touchdowns,
+            'stance_foot': controller.gait.stance_foot().foot if controller.gait.started else 'none',
+            'thrust_n': controller.thrust_n,
+            'last_stamp_ns': self._last_stamp if self._last_stamp is not None else 'none',
+            'update_time_us': self._update_seconds * 1e6,
+        }
+        values.update({f'pending {name}': len(self._pending[name]) for name in _INPUTS})
+        values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
+        problems = rejected_total + controller.fallbacks
+        level = 'warn' if problems else 'ok'
+        message = (f'{rejected_total} inputs rejected, {controller.fallbacks} fallback commands'
+                   if problems else 'ok')
+        status = diagnostic_status(f'{LEG_CONTROLLER_NODE}: control', 'harpy', level, message, values)
+        self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point ``harpy-leg-controller`` / ``ros2 run harpy_leg_control leg_controller_node``."""
+    return run_node(LegControllerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
