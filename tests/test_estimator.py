@@ -1,8 +1,12 @@
-"""State estimator against synthesised motion whose truth is known in closed form.
+"""State estimator against synthesised motion whose truth is known in closed form, then against
+the PyBullet simulation's ground truth.
 
-Sensor samples are generated from a prescribed base trajectory and fixed (or prescribed) foot
-positions: joint angles from the inverse kinematics, joint rates from the foot Jacobian, the IMU's
-proper acceleration f = R^T (a - g_vec). The expected estimate is then the trajectory itself.
+Synthesised: sensor samples generated from a prescribed base trajectory and fixed (or prescribed)
+foot positions: joint angles from the inverse kinematics, joint rates from the foot Jacobian, the
+IMU's proper acceleration f = R^T (a - g_vec). The expected estimate is then the trajectory itself.
+
+Simulated: HarpyWorld standing under a joint PD (swaying, or pushed), the estimator fed only the
+IMU and encoders; errors against ground truth must meet issue 4's limits (ESTIMATION_LIMITS).
 """
 
 from __future__ import annotations
@@ -15,11 +19,16 @@ from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix, tilt_angle
 
 from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, StateEstimator,
-                                         estimation_errors, estimation_violations)
+                                         estimation_errors, estimation_errors_from_arrays,
+                                         estimation_violations)
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_kinematics, whole_body_com
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
 DT_NS = 2_000_000   # 500 Hz control tick
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+POINT_FEET = EstimatorConfig(rolling_feet=False)
+"""For synthesised motions whose stance foot centre stays put while the leg turns (a foot pivoting
+about its centre); the rolling sphere foot is tested on its own below."""
 
 
 def quaternion_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -106,7 +115,7 @@ def test_constant_velocity_with_fixed_stance_foot_converges(model, velocity):
     feet0 = standing_feet(model, start)
     feet0[:, 2] = model.foot_radius
     swing_offset = feet0[1] - start + np.array([0.0, 0.0, 0.03])
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     estimator.reset(BaseState(0, start, IDENTITY, np.zeros(3), np.zeros(3)))
     velocities = []
     for k in range(300):
@@ -129,7 +138,7 @@ def test_constant_acceleration_is_tracked(model):
     acceleration = np.array([0.5, -0.3, 0.0])
     start = np.array([0.0, 0.0, standing_height(model)])
     feet0 = standing_feet(model, start)
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     for k in range(250):
         t = k * DT_NS * 1e-9
         base = start + 0.5 * acceleration * t * t
@@ -148,7 +157,7 @@ def test_yawing_in_place_has_zero_linear_velocity(model):
     base = np.array([0.0, 0.0, standing_height(model)])
     feet0 = standing_feet(model, base)
     omega = np.array([0.0, 0.0, yaw_rate])
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     for k in range(400):
         t = k * DT_NS * 1e-9
         quaternion = quaternion_about([0, 0, 1], yaw_rate * t)
@@ -164,13 +173,63 @@ def test_yawing_in_place_has_zero_linear_velocity(model):
     np.testing.assert_allclose(out.base.angular_velocity, omega)
 
 
+def rolling_stance_samples(model, stamp_ns, start, velocity, contact_x, swing_offset):
+    """Base translating at ``velocity`` (x only, level) over a left foot sphere that rolls without
+    slipping: the leg pitches by phi_h, so the foot centre sits at x = contact_x + r (phi_h - phi_h0)
+    (rolling on flat ground). Solved by fixed-point iteration (contraction ~ r |d phi_h / d x| < 0.1);
+    joint rates and the foot centre velocity by central differences."""
+    def pose(t):
+        base = start + velocity * t
+        foot = np.array([contact_x, start[1] + standing_feet(model, start)[0][1] - start[1],
+                         model.foot_radius])
+        phi_h0 = inverse_kinematics(model, 0, np.array([contact_x, foot[1], foot[2]]) - start)[1]
+        for _ in range(30):
+            phi_h = inverse_kinematics(model, 0, foot - base)[1]
+            foot[0] = contact_x + model.foot_radius * (phi_h - phi_h0)
+        swing = base + swing_offset
+        return base, foot, swing
+    t = stamp_ns * 1e-9
+    h = 1e-6
+    base, foot, swing = pose(t)
+    foot_velocity = (pose(t + h)[1] - pose(t - h)[1]) / (2 * h)
+    samples = synthesise(model, stamp_ns, base, velocity, np.zeros(3), IDENTITY, np.zeros(3),
+                         np.array([foot, swing]), np.array([foot_velocity, velocity]))
+    return samples, base, foot, foot_velocity
+
+
+def test_rolling_sphere_foot_is_followed(model):
+    # As the base moves forward at 0.2 m/s over the foot, the leg (and with it the foot, which keeps the
+    # femur's orientation) pitches forward at phi_h_dot > 0, so the sphere rolls forward and its centre
+    # moves at r phi_h_dot (about 1 cm/s here). The rolling model must follow the truth; holding
+    # the centre fixed instead makes the base velocity wrong by that rolling speed.
+    velocity = np.array([0.2, 0.0, 0.0])
+    start = np.array([-0.03, 0.0, standing_height(model) - 0.01])
+    contact_x = standing_feet(model, start)[0][0]
+    swing_offset = standing_feet(model, start)[1] - start + np.array([0.0, 0.0, 0.03])
+    rolling = StateEstimator(model)
+    pivoting = StateEstimator(model, POINT_FEET)
+    for estimator in (rolling, pivoting):
+        estimator.reset(BaseState(0, start, IDENTITY, velocity, np.zeros(3)))
+    for k in range(300):
+        (imu, joints), base, foot, foot_velocity = rolling_stance_samples(
+            model, k * DT_NS, start, velocity, contact_x, swing_offset)
+        out = rolling.update(imu, joints, 'left_foot')
+        pivot = pivoting.update(imu, joints, 'left_foot')
+    rolling_speed = foot_velocity[0]
+    assert rolling_speed > 0.005
+    np.testing.assert_allclose(out.base.linear_velocity, velocity, atol=1e-3)
+    np.testing.assert_allclose(out.base.position, base, atol=1e-3)
+    np.testing.assert_allclose(out.feet[0], foot, atol=1e-3)
+    assert pivot.base.linear_velocity[0] == pytest.approx(velocity[0] - rolling_speed, abs=1e-3)
+
+
 def test_com_velocity_is_the_derivative_of_com_position(model):
     # Base moving and both legs moving (swing foot tracing a circle): the estimated CoM velocity must
     # equal the central finite difference of the estimated CoM positions.
     velocity = np.array([0.1, 0.05, 0.0])
     start = np.array([0.0, 0.0, standing_height(model)])
     feet0 = standing_feet(model, start)
-    estimator = StateEstimator(model)
+    estimator = StateEstimator(model, POINT_FEET)
     estimator.reset(BaseState(0, start, IDENTITY, velocity, np.zeros(3)))
     positions, velocities = [], []
     omega_swing = 2 * np.pi * 2.0
@@ -285,4 +344,91 @@ def test_estimation_errors_from_known_offsets():
     assert set(ESTIMATION_LIMITS) <= set(errors)
     with pytest.raises(ValueError):
         estimation_errors(estimates[:3], truths[:2])
+    # The array form (as a direct loop records it) gives the same numbers.
+    def stack(states, field):
+        return np.array([getattr(state, field) for state in states])
+    from_arrays = estimation_errors_from_arrays(
+        stack(truths, 'stamp_ns'), stack(estimates, 'position'), stack(estimates, 'linear_velocity'),
+        stack(estimates, 'orientation'), stack(truths, 'position'), stack(truths, 'linear_velocity'),
+        stack(truths, 'orientation'))
+    assert from_arrays == errors
+    with pytest.raises(ValueError, match='shape'):
+        estimation_errors_from_arrays(stack(truths, 'stamp_ns'), stack(estimates, 'position')[:, :2],
+                                      *([stack(estimates, 'position')] * 5))
 
+
+
+# ---------------------------------------------------------------- against the simulation
+
+REALISTIC_NOISE = SensorNoise(gyro_std=0.005, gyro_bias=(0.002, -0.001, 0.001), accel_std=0.05,
+                              accel_bias=(0.03, -0.02, 0.05), encoder_std=5e-4,
+                              encoder_velocity_std=0.05)
+"""A MEMS IMU at 500 Hz (gyro ~0.3 deg/s, accel ~5 mg per sample, small biases) and 12-bit encoders."""
+
+
+def simulate_standing(model, noise, scenario, seconds=10.0):
+    """Run HarpyWorld standing for ``seconds`` and the estimator on its IMU and encoders only.
+
+    The test harness (not the estimator) holds the joints by PD around the standing pose and, as in
+    tests/test_world.py, balances the point-footed robot in pitch with a fore-aft thrust from the
+    true CoM. ``scenario``: 'sway' moves the joint targets sinusoidally (hip frontal 0.04 rad at
+    0.5 Hz: lateral sway; knees 0.1 rad at 0.7 Hz: bobbing; hip sagittal 0.04 rad at 0.3 Hz: pitch);
+    'push' pushes the torso 1 N s sideways and then 1 N s forwards (10 N for 0.1 s each).
+    Returns estimates and truths (base), estimated and true CoM positions/velocities.
+    """
+    world = HarpyWorld(model, SimConfig(noise=noise, seed=0))
+    estimator = StateEstimator(model)
+    mass = model.total_mass
+    thrust_height = world.ground_truth().position[2] + model.thruster_mount[0, 2]
+    estimates, truths, com_estimates, com_truths = [], [], [], []
+    steps = int(round(seconds * 1e9 / world.control_period_ns))
+    try:
+        for k in range(steps):
+            t = world.time_ns * 1e-9
+            out = estimator.update(world.imu(), world.joint_states(), None)
+            truth = world.ground_truth()
+            com, com_velocity = world.whole_body_com()
+            estimates.append(out.base)
+            truths.append(truth)
+            com_estimates.append(np.concatenate([out.com.position, out.com.linear_velocity]))
+            com_truths.append(np.concatenate([com, com_velocity]))
+
+            target = np.array(model.standing_joint_positions)
+            if scenario == 'sway':
+                target[[0, 3]] += 0.04 * np.sin(2 * np.pi * 0.5 * t)
+                target[[2, 5]] += 0.10 * np.sin(2 * np.pi * 0.7 * t)
+                target[[1, 4]] += 0.04 * np.sin(2 * np.pi * 0.3 * t)
+            elif scenario == 'push' and k in (500, 2500):
+                world.push(np.array([0.0, 10.0, 0.0]) if k == 500 else np.array([10.0, 0.0, 0.0]), 0.1)
+            feet = world.foot_positions()
+            error = com[0] - feet[:, 0].mean()
+            force_x = -(mass * GRAVITY / thrust_height) * (3.0 * error + 0.5 * com_velocity[0])
+            force_body = rotation_matrix(truth.orientation).T @ np.array([force_x, 0.0, 0.0])
+            joints = world.joint_states()
+            torques = 150.0 * (target - joints.position) - 3.0 * joints.velocity
+            world.step(torques, np.array([force_body / 2, force_body / 2]))
+    finally:
+        world.close()
+    return estimates, truths, np.array(com_estimates), np.array(com_truths)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('noise', [SensorNoise(), REALISTIC_NOISE], ids=['exact', 'noisy'])
+@pytest.mark.parametrize('scenario', ['sway', 'push'])
+def test_estimate_meets_the_limits_against_simulated_ground_truth(model, scenario, noise):
+    estimates, truths, com_estimates, com_truths = simulate_standing(model, noise, scenario)
+    true_velocity = np.array([state.linear_velocity for state in truths])
+    # The motion is real (so the check can fail): the base moves sideways at > 0.1 m/s at times,
+    # and the robot stays up (torso below 15 deg of tilt, base above 0.4 m).
+    assert np.abs(true_velocity[:, 1]).max() > 0.1
+    assert max(tilt_angle(state.orientation) for state in truths) < np.radians(15.0)
+    assert min(state.position[2] for state in truths) > 0.4
+    errors = estimation_errors(estimates, truths)
+    assert estimation_violations(errors) == [], errors
+    assert errors['duration_s'] == pytest.approx(10.0, abs=0.01)
+    assert errors['height_error_max_m'] < 0.01
+    # Whole-body CoM (the capture point's input) against PyBullet's mass-weighted link states.
+    com_error = com_estimates - com_truths
+    com_velocity_rms = np.sqrt(np.mean(np.sum(com_error[:, 3:] ** 2, axis=1)))
+    assert com_velocity_rms < ESTIMATION_LIMITS['velocity_rms_m_s']
+    assert np.linalg.norm(com_error[:, :3] - com_error[0, :3], axis=1).max() < 0.02

@@ -56,7 +56,7 @@ class EstimatorConfig:
     """Noise settings of the filter. Densities are per sqrt(s) (continuous white noise: the variance
     added per step is density^2 dt); measurement noises are standard deviations per sample."""
 
-    accel_noise_density: float = 0.5
+    accel_noise_density: float = 0.2
     """IMU acceleration noise and model error, m/s^2/sqrt(Hz) -> velocity process noise."""
     base_position_noise_density: float = 0.001
     """Extra base position process noise, m/sqrt(s)."""
@@ -66,7 +66,7 @@ class EstimatorConfig:
     """Foot in the air, m/sqrt(s): large, the foot follows the leg odometry."""
     foot_position_noise: float = 0.003
     """Relative foot position from the kinematics (encoders, model error), m."""
-    foot_velocity_noise: float = 0.05
+    foot_velocity_noise: float = 0.1
     """Base velocity from a contact foot's kinematics, m/s."""
     foot_height_noise: float = 0.003
     """Contact foot height above the flat ground, m."""
@@ -76,9 +76,14 @@ class EstimatorConfig:
     """Initial base position uncertainty, m."""
     initial_velocity_std: float = 0.1
     """Initial base velocity uncertainty, m/s."""
+    rolling_feet: bool = True
+    """Contact feet are spheres rolling without slipping (their centres move as the leg turns);
+    False holds the foot centre fixed."""
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
+            if isinstance(value, bool):
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
                 raise ValueError(f'EstimatorConfig.{name} must be a finite number > 0, got {value!r}')
 
@@ -186,20 +191,21 @@ class StateEstimator:
         rotation = rotation_matrix(quaternion)
         relative = np.empty((2, 3))
         velocity_from_foot = np.empty((2, 3))
+        rolling = np.empty((2, 3))
         for leg in range(2):
-            q_leg = q[3 * leg:3 * leg + 3]
+            q_leg, q_dot_leg = q[3 * leg:3 * leg + 3], q_dot[3 * leg:3 * leg + 3]
             r_leg = foot_position(self.model, leg, q_leg)
-            r_dot = foot_jacobian(self.model, leg, q_leg) @ q_dot[3 * leg:3 * leg + 3]
-            foot_velocity_base = _cross(omega, r_leg) + r_dot
+            r_dot = foot_jacobian(self.model, leg, q_leg) @ q_dot_leg
+            rolling[leg] = self._rolling_velocity(rotation, omega, q_leg, q_dot_leg)
             relative[leg] = rotation @ r_leg
-            velocity_from_foot[leg] = -(rotation @ foot_velocity_base)
+            velocity_from_foot[leg] = rolling[leg] - rotation @ (_cross(omega, r_leg) + r_dot)
         contacts = self._contacts(stance_foot, relative)
 
         if self._last_stamp is None:
             self._initialise(relative, velocity_from_foot, contacts)
         else:
             dt = (stamp - self._last_stamp) * 1e-9
-            self._predict(dt, rotation @ specific_force + self._gravity, contacts)
+            self._predict(dt, rotation @ specific_force + self._gravity, rolling, contacts)
             self._correct(relative, velocity_from_foot, contacts)
         self._last_stamp = stamp
         self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
@@ -231,11 +237,28 @@ class StateEstimator:
                                     np.full(6, config.foot_position_noise ** 2)])
         self._covariance = np.diag(variances)
 
-    def _predict(self, dt: float, acceleration: np.ndarray, contacts: tuple[int, ...]) -> None:
+    def _rolling_velocity(self, rotation: np.ndarray, omega: np.ndarray, q_leg: np.ndarray,
+                          q_dot_leg: np.ndarray) -> np.ndarray:
+        """Velocity (odom, m/s) of the centre of a foot sphere rolling without slipping on flat
+        ground: omega_F x (r e_z), where the foot turns with the tarsus, which the parallel linkage
+        keeps parallel to the femur: omega_F = R (omega + gamma_h_dot e_x + phi_h_dot R_x(gamma_h) e_y)."""
+        if not self.config.rolling_feet:
+            return np.zeros(3)
+        gamma_h = q_leg[0]
+        foot_omega_base = omega + np.array([q_dot_leg[0], q_dot_leg[1] * np.cos(gamma_h),
+                                            q_dot_leg[1] * np.sin(gamma_h)])
+        foot_omega = rotation @ foot_omega_base
+        radius = self.model.foot_radius
+        return np.array([foot_omega[1] * radius, -foot_omega[0] * radius, 0.0])
+
+    def _predict(self, dt: float, acceleration: np.ndarray, rolling: np.ndarray,
+                 contacts: tuple[int, ...]) -> None:
         config = self.config
         state, covariance = self._state, self._covariance
         state[_P] += state[_V] * dt + 0.5 * acceleration * dt * dt
         state[_V] += acceleration * dt
+        for leg in contacts:
+            state[_FEET[leg]] += rolling[leg] * dt
         # P <- F P F^T with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
         covariance[_P, :] += dt * covariance[_V, :]
         covariance[:, _P] += dt * covariance[:, _V]
@@ -292,7 +315,28 @@ ESTIMATION_LIMITS: dict[str, float] = {
 
 def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState],
                       window_s: float = 10.0) -> dict[str, float]:
-    """Errors of a run of estimates (odom) against ground truth (world), paired by index.
+    """Errors of a run of estimates (odom) against ground truth (world), paired by index; see
+    :func:`estimation_errors_from_arrays` for the keys."""
+    if len(estimates) != len(truths) or not estimates:
+        raise ValueError(f'need equally many estimates and truths (> 0), got {len(estimates)} '
+                         f'and {len(truths)}')
+
+    def stack(states: Sequence[BaseState], field: str) -> np.ndarray:
+        return np.array([getattr(state, field) for state in states])
+    return estimation_errors_from_arrays(
+        np.array([state.stamp_ns for state in truths], dtype=np.int64),
+        stack(estimates, 'position'), stack(estimates, 'linear_velocity'), stack(estimates, 'orientation'),
+        stack(truths, 'position'), stack(truths, 'linear_velocity'), stack(truths, 'orientation'),
+        window_s)
+
+
+def estimation_errors_from_arrays(stamps_ns: np.ndarray, estimated_position: np.ndarray,
+                                  estimated_velocity: np.ndarray, estimated_orientation: np.ndarray,
+                                  true_position: np.ndarray, true_velocity: np.ndarray,
+                                  true_orientation: np.ndarray, window_s: float = 10.0
+                                  ) -> dict[str, float]:
+    """Errors of estimated base states (odom) against ground truth (world); arrays (n,), (n, 3) and
+    (n, 4) quaternions xyzw, row i of each taken at ``stamps_ns[i]`` (increasing).
 
     - ``velocity_rms_m_s``: RMS over samples of |v_est - v_true| (3-D), m/s.
     - ``position_drift_m_per_10s``: the largest change of the position error e = p_est - p_true over
@@ -303,20 +347,20 @@ def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState
     - ``tilt_error_max_deg``: max angle between the estimated and the true body z axes, deg.
     - ``duration_s``, ``samples``.
     """
-    if len(estimates) != len(truths) or not estimates:
-        raise ValueError(f'need equally many estimates and truths (> 0), got {len(estimates)} '
-                         f'and {len(truths)}')
-    times = np.array([state.stamp_ns for state in truths], dtype=np.int64)
-    est_p = np.array([state.position for state in estimates])
-    true_p = np.array([state.position for state in truths])
-    velocity_error = (np.array([state.linear_velocity for state in estimates])
-                      - np.array([state.linear_velocity for state in truths]))
-    est_z = np.array([rotation_matrix(state.orientation)[:, 2] for state in estimates])
-    true_z = np.array([rotation_matrix(state.orientation)[:, 2] for state in truths])
+    times = np.asarray(stamps_ns, dtype=np.int64)
+    count = len(times)
+    arrays = [np.asarray(values, dtype=float) for values in (
+        estimated_position, estimated_velocity, estimated_orientation,
+        true_position, true_velocity, true_orientation)]
+    for array, width in zip(arrays, (3, 3, 4, 3, 3, 4)):
+        if count == 0 or array.shape != (count, width):
+            raise ValueError(f'expected arrays of shape ({count}, {width}) with n > 0, got {array.shape}')
+    est_p, est_v, est_q, true_p, true_v, true_q = arrays
     error = est_p - true_p
+    velocity_error = est_v - true_v
     window_start = np.searchsorted(times, times - int(window_s * 1e9), side='left')
     drift = np.linalg.norm(error - error[window_start], axis=1)
-    cos_tilt = np.clip(np.einsum('ij,ij->i', est_z, true_z), -1.0, 1.0)
+    cos_tilt = np.clip(np.einsum('ij,ij->i', _body_z(est_q), _body_z(true_q)), -1.0, 1.0)
     return {
         'velocity_rms_m_s': float(np.sqrt(np.mean(np.sum(velocity_error ** 2, axis=1)))),
         'position_drift_m_per_10s': float(drift.max()),
@@ -324,8 +368,14 @@ def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState
         'height_error_max_m': float(np.abs(error[:, 2]).max()),
         'tilt_error_max_deg': float(np.degrees(np.arccos(cos_tilt)).max()),
         'duration_s': float((times[-1] - times[0]) * 1e-9),
-        'samples': float(len(times)),
+        'samples': float(count),
     }
+
+
+def _body_z(quaternions_xyzw: np.ndarray) -> np.ndarray:
+    """Body z axes (n, 3) in the parent frame of unit quaternions (n, 4): third column of R."""
+    x, y, z, w = (quaternions_xyzw / np.linalg.norm(quaternions_xyzw, axis=1, keepdims=True)).T
+    return np.column_stack([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
 
 
 def estimation_violations(errors: dict[str, float],
