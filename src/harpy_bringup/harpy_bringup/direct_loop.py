@@ -14,7 +14,7 @@ It is the reference the ROS graph must reproduce, so each tick follows the locks
 
 Before the first leg-controller tick there is no stance foot: the estimator then decides contact
 from the kinematics (stance None) and the planner assumes
-:func:`harpy_cp_planner.footstep_planner.default_stance`; the thrust setpoint of "k = -1" is the leg
+:func:`harpy_cp_planner.footstep_planner.default_stance` with no gait running (``stepping=False``); the thrust setpoint of "k = -1" is the leg
 controller's configured u_t (the node publishes its latched setpoint at start-up). ``cmd_vel`` is in
 the robot's heading frame, as /cmd_vel gives it, and is turned into odom with the CoM estimate's
 orientation (``cmd_vel_to_odom``) as the planner node does.
@@ -116,7 +116,8 @@ class DirectLoopResult:
 
     def summary(self) -> dict[str, object]:
         """Scalars for reports and JSON."""
-        total = sum(self.stage_time_s.values()) or 1.0
+        total = self.wall_time_s or 1.0
+        other = max(total - sum(self.stage_time_s.values()), 0.0)
         return {
             'sim_time_s': float(self.t[-1]) if self.t.size else 0.0,
             'rtf': self.rtf, 'survived': self.survived, 'max_tilt_deg': self.max_tilt_deg,
@@ -125,7 +126,8 @@ class DirectLoopResult:
             'step_frequency_hz': self.step_frequency_hz, 'steps': self.steps,
             'missed_touchdowns': self.missed_touchdowns, 'leg_fallbacks': self.leg_fallbacks,
             'planner_clips': self.planner_clips,
-            'time_share': {stage: self.stage_time_s[stage] / total for stage in STAGES},
+            'time_share': {**{stage: self.stage_time_s[stage] / total for stage in STAGES},
+                           'other': other / total},
         }
 
 
@@ -184,7 +186,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
             base, com = estimate.base, estimate.com
         t2 = clock()
         plan_stance = stance if stance is not None else default_stance(com, planner_config.stance_half_width)
-        plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint)
+        plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint,
+                            stepping=stance is not None)
         t3 = clock()
         command = controller.update(joints, base, com, plan.footstep)
         t4 = clock()
