@@ -149,57 +149,49 @@ def thruster_positions(model: HarpyModel) -> np.ndarray:
     return np.array(model.thruster_mount)
 
 
-def _leg_link_masses(model: HarpyModel) -> np.ndarray:
-    masses = model.masses
-    return np.array([masses.hip, masses.femur, masses.tibia, masses.tarsus, masses.foot])
-
-
-def _leg_link_centres(model: HarpyModel, leg: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Link centres of mass (5, 3) of one leg (hip, femur, tibia, tarsus, foot) in the base frame and
-    their derivatives (3 joints, 5, 3). Each link's CoM is the midpoint of its segment."""
-    gamma_h, phi_h, phi_k = q
-    rot_x, d_rot_x = _rx(gamma_h)
-    rot_y, d_rot_y = _ry(phi_h)
-    femur = np.array([0.0, 0.0, -model.femur_length])
-    tibia_dir = np.array([-np.cos(phi_k), 0.0, -np.sin(phi_k)])
-    d_tibia_dir = np.array([np.sin(phi_k), 0.0, -np.cos(phi_k)])
-    tibia = model.tibia_length * tibia_dir
-    tarsus = np.array([0.0, 0.0, -model.tarsus_length])
-    l2 = model.hip_sagittal_offset[leg]
-    # Points below the pelvis, before R_x: in the hip frame (after R_x), as functions of phi_h, phi_k.
-    local = np.array([
-        0.5 * l2,
-        l2 + rot_y @ (0.5 * femur),
-        l2 + rot_y @ (femur + 0.5 * tibia),
-        l2 + rot_y @ (femur + tibia + 0.5 * tarsus),
-        l2 + rot_y @ (femur + tibia + tarsus),
-    ])
-    d_local_phi_h = np.array([
-        np.zeros(3),
-        d_rot_y @ (0.5 * femur),
-        d_rot_y @ (femur + 0.5 * tibia),
-        d_rot_y @ (femur + tibia + 0.5 * tarsus),
-        d_rot_y @ (femur + tibia + tarsus),
-    ])
-    d_tibia = model.tibia_length * d_tibia_dir
-    d_local_phi_k = np.array([
-        np.zeros(3), np.zeros(3), rot_y @ (0.5 * d_tibia), rot_y @ d_tibia, rot_y @ d_tibia,
-    ])
-    centres = model.hip_frontal_offset[leg] + local @ rot_x.T
-    derivatives = np.array([local @ d_rot_x.T, d_local_phi_h @ rot_x.T, d_local_phi_k @ rot_x.T])
-    return centres, derivatives
-
-
 def whole_body_com(model: HarpyModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Whole-body centre of mass (3,) in the base frame, m, and its Jacobian (3, 6) with respect to the
-    six joint values (JOINT_NAMES order). Torso CoM at the base origin, thrusters at their mounts."""
+    six joint values (JOINT_NAMES order). Torso CoM at the base origin, thrusters at their mounts,
+    each leg link's CoM at the midpoint of its segment (the hip link between P and H, femur H -> K,
+    tibia along l4a, tarsus along l4b, the foot at the tarsus end).
+
+    Per leg, with v_i the link centres below H in the femur frame (eq. 2's l4^K split into tibia and
+    tarsus) and S = sum_i m_i v_i(phi_k), the mass-weighted sum of the leg's link centres is
+    m_leg l1 + R_x(gamma_h) (c2 l2 + R_y(phi_h) S), c2 = m_leg - m_hip / 2; differentiating this
+    gives the Jacobian columns. Written out in scalars (the estimator calls it every tick).
+    """
     masses = model.masses
-    link_masses = _leg_link_masses(model)
-    weighted = masses.thruster * thruster_positions(model).sum(axis=0)
+    l3, l4a, l4b = model.femur_length, model.tibia_length, model.tarsus_length
+    m_femur, m_tibia, m_tarsus, m_foot = masses.femur, masses.tibia, masses.tarsus, masses.foot
+    m_lower = m_tarsus + m_foot
+    m_leg = masses.hip + m_femur + m_tibia + m_lower
+    c2 = m_leg - 0.5 * masses.hip
+    # Constant parts of S (femur frame, x and z): sum_i m_i v_i without the phi_k terms.
+    s_z0 = -(0.5 * m_femur + m_tibia + m_lower) * l3 - (0.5 * m_tarsus + m_foot) * l4b
+    tibia_weight = 0.5 * m_tibia + m_lower           # weight of l4a (-cos, -sin)(phi_k) in S
+    mounts = model.thruster_mount
+    weighted = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
     jacobian = np.zeros((3, 6))
     for leg in range(2):
-        centres, derivatives = _leg_link_centres(model, leg, q[3 * leg:3 * leg + 3])
-        weighted = weighted + link_masses @ centres
-        jacobian[:, 3 * leg:3 * leg + 3] = np.einsum('l,jlc->cj', link_masses, derivatives)
+        gamma_h, phi_h, phi_k = float(q[3 * leg]), float(q[3 * leg + 1]), float(q[3 * leg + 2])
+        cg, sg = math.cos(gamma_h), math.sin(gamma_h)
+        ch, sh = math.cos(phi_h), math.sin(phi_h)
+        ck, sk = math.cos(phi_k), math.sin(phi_k)
+        sx, sz = -tibia_weight * l4a * ck, s_z0 - tibia_weight * l4a * sk
+        dsx, dsz = tibia_weight * l4a * sk, -tibia_weight * l4a * ck
+        l1, l2 = model.hip_frontal_offset[leg], model.hip_sagittal_offset[leg]
+        # Hip frame (after R_x) sum: c2 l2 + R_y(phi_h) S, and its phi_h and phi_k derivatives.
+        hx = c2 * l2[0] + ch * sx + sh * sz
+        hy = c2 * l2[1]
+        hz = c2 * l2[2] - sh * sx + ch * sz
+        dhx_h, dhz_h = -sh * sx + ch * sz, -ch * sx - sh * sz
+        dhx_k, dhz_k = ch * dsx + sh * dsz, -sh * dsx + ch * dsz
+        weighted[0] += m_leg * l1[0] + hx
+        weighted[1] += m_leg * l1[1] + cg * hy - sg * hz
+        weighted[2] += m_leg * l1[2] + sg * hy + cg * hz
+        column = 3 * leg
+        jacobian[0, column:column + 3] = (0.0, dhx_h, dhx_k)
+        jacobian[1, column:column + 3] = (-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k)
+        jacobian[2, column:column + 3] = (cg * hy - sg * hz, cg * dhz_h, cg * dhz_k)
     total = model.total_mass
-    return weighted / total, jacobian / total
+    return np.array(weighted) / total, jacobian / total
