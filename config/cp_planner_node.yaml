@@ -9,7 +9,7 @@ harpy_cp_planner:
     k_gain: [1.0, 1.0]                 # K_x, K_y of eq. 17 (paper)
     horizon: 20                        # N steps
     dt: 0.025                          # QP step, s: a tenth of the 0.25 s step period (N dt = 2 steps)
-    u_max: [0.5, 0.5]                  # |u_k| per axis, m/s (the paper plots bounds, values unpublished)
+    u_max: [0.1, 0.1]                  # |u_k| per axis, m/s (paper: unpublished; 0.2+ fell at 0 N in the direct loop)
     x_d: [0.0, 0.0, 0.0, 0.0]          # state reference (paper)
     thrust_source: parameter           # 'parameter' (thrust_n) or 'topic' (/thrusters/combined_setpoint z)
     thrust_n: 0.0                      # combined vertical thrust, N (< m g)

@@ -7,7 +7,7 @@ harpy_leg_controller:
   ros__parameters:
     thrust_n: 0.0                         # combined thrust u_t, N, kept vertical in the world (must stay below m g)
     swing_apex_m: 0.05                    # apex height of the swing foot above the lift-off/landing line, m
-    swing_freeze_phase: 0.75              # swing phase after which the foothold stops following the planner
+    swing_freeze_phase: 0.9               # swing phase after which the foothold stops following the planner
     touchdown_depth_m: 0.01               # the swing trajectory ends this far below the stance foot height, m
     height_kp: 800.0                      # stance height stiffness, N/m
     height_kd: 60.0                       # stance height damping, N s/m

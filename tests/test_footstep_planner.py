@@ -110,7 +110,8 @@ def test_qp_returns_body_to_reference_and_plain_capture_point_drifts(model):
 
 def _lateral_run(model, use_qp: bool, track_gait_orbit: bool, steps: int = 40):
     """In-place gait started with 30 % too much lateral speed; footholds planned at each touchdown."""
-    config = PlannerConfig.from_model(model, use_qp=use_qp, track_gait_orbit=track_gait_orbit)
+    config = PlannerConfig.from_model(model, use_qp=use_qp, track_gait_orbit=track_gait_orbit,
+                                      u_max=(0.5, 0.5))
     planner = FootstepPlanner(model, config)
     w, period = config.stance_half_width, config.step_period
     omega = vlip.omega(0.0, config.mass, config.z0)

@@ -102,7 +102,8 @@ def test_foothold_follows_the_planner_until_frozen(model):
     controller = LegController(model, LegControlConfig(height_m=height, short_first_step=False))
     controller.update(joints, base, com, None)
     first = Footstep(0, np.array([0.05, -0.12, 0.0]))
-    for fraction, footstep in ((0.5, first), (0.8, Footstep(0, np.array([0.2, -0.3, 0.0])))):
+    late = 0.5 * (controller.config.swing_freeze_phase + 1.0)
+    for fraction, footstep in ((0.5, first), (late, Footstep(0, np.array([0.2, -0.3, 0.0])))):
         stamp = int(fraction * PERIOD_NS)
         joints.stamp_ns = base.stamp_ns = com.stamp_ns = stamp
         command = controller.update(joints, base, com, footstep)

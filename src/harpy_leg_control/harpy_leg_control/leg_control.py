@@ -52,7 +52,7 @@ class LegControlConfig:
     short_first_step: bool = True
     """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
     swing_apex_m: float = 0.05
-    swing_freeze_phase: float = 0.75
+    swing_freeze_phase: float = 0.9
     """After this swing phase the foothold no longer follows the planner."""
     touchdown_depth_m: float = 0.01
     """The swing trajectory ends this far below the stance foot's height, so the foot meets the
