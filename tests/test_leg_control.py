@@ -147,3 +147,13 @@ def test_first_step_is_shortened_onto_the_stepping_orbit(model, thrust):
     first = controller.gait.step_duration_s
     assert math.sinh(omega * first) == pytest.approx(math.tanh(0.5 * omega * model.step_period), abs=1e-6)
     assert first < model.step_period
+
+
+def test_solve3_matches_numpy_and_reports_singular_matrices():
+    from harpy_leg_control.leg_control import _solve3
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        matrix, vector = rng.normal(size=(3, 3)), rng.normal(size=3)
+        np.testing.assert_allclose(_solve3(matrix, vector), np.linalg.solve(matrix, vector), rtol=1e-8, atol=1e-10)
+    assert _solve3(np.ones((3, 3)), np.ones(3)) is None
+    assert _solve3(np.full((3, 3), np.nan), np.ones(3)) is None

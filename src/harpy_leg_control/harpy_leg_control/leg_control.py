@@ -133,8 +133,26 @@ def yaw_angle(rotation: np.ndarray) -> float:
 
 
 def _finite(*arrays: np.ndarray) -> bool:
-    """Every value of every array is finite (a sum per array: NaN and inf propagate into it)."""
-    return all(math.isfinite(sum(np.asarray(array, dtype=float).ravel().tolist())) for array in arrays)
+    """Every value of every array is finite (NaN and inf propagate into the sum of |values|)."""
+    try:
+        values = np.concatenate([np.asarray(array, dtype=float).ravel() for array in arrays])
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(float(np.abs(values).sum()))
+
+
+def _solve3(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray | None:
+    """x with matrix @ x = vector for a 3 x 3 matrix (Cramer's rule in scalars), None if singular."""
+    (a, b, c), (d, e, f), (g, h, i) = matrix.tolist()
+    x, y, z = vector.tolist()
+    cof0, cof1, cof2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * cof0 + b * cof1 + c * cof2
+    if not abs(det) > 1e-12:
+        return None
+    yi_fz, dz_yg = y * i - f * z, d * z - y * g
+    return np.array([x * cof0 - b * yi_fz + c * (y * h - e * z),
+                     a * yi_fz + x * cof1 + c * dz_yg,
+                     a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -152,7 +170,6 @@ class LegController:
         self.gait = GaitClock(gait_config)
         self.allocator = ThrustAllocator(model)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
-        self._damping_eye = 1e-4 * np.eye(3)
         self._mass = model.total_mass
         self._thrust_n = 0.0
         self.configure(config)
@@ -286,7 +303,9 @@ class LegController:
         vel_des = rotation.T @ (ref_vel - base.linear_velocity) - _cross(omega_base, foot_des)
         q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0])
         jac_swing = kinematics[swing][1]
-        qd_des = jac_swing.T @ np.linalg.solve(jac_swing @ jac_swing.T + self._damping_eye, vel_des)
+        qd_des = _solve3(jac_swing, vel_des)
+        if qd_des is None:                     # singular leg (stretched): no velocity feed-forward
+            qd_des = np.zeros(3)
         torques[swing_slice] = (self._swing_kp * (q_des - q[swing_slice])
                                 + self._swing_kd * (qd_des - qd[swing_slice]))
         np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
@@ -310,9 +329,8 @@ class LegController:
         Static, massless-leg estimate: the foot pushes the ground with f_e = J^-T tau (base frame),
         so the ground pushes the foot up with -(R f_e)_z.
         """
-        try:
-            pushed = np.linalg.solve(jacobian.T, effort)
-        except np.linalg.LinAlgError:
+        pushed = _solve3(jacobian.T, np.asarray(effort, dtype=float))
+        if pushed is None:
             return 0.0
         return float(-(rotation[2, :] @ pushed))
 
