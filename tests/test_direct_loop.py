@@ -3,7 +3,8 @@
 Thresholds are the issue's: stepping in place 20 s at u_t = 0 and 15 N with tilt < 15 deg,
 |base height - z0| < 5 cm and no fall, horizontal drift < 0.10 m with the QP (without it the drift is
 reported); walking 0.2 m/s forward and 0.1 m/s sideways for 10 s with the mean velocity within
-0.05 m/s; lateral and sagittal pushes of 1 N s (10 N for 0.1 s) recovered, upright 3 s later. Every
+0.05 m/s; lateral and sagittal pushes of 1 N s (10 N for 0.1 s) recovered, upright 3 s later, at
+three points of a step (recovery depends on the gait phase at the push). Every
 run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
 """
 
@@ -17,7 +18,8 @@ TILT_LIMIT_DEG = 15.0
 HEIGHT_LIMIT_M = 0.05
 DRIFT_LIMIT_M = 0.10
 VELOCITY_TOLERANCE = 0.05
-PUSH_START_S, PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 2.0, 10.0, 0.1, 3.0
+PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 10.0, 0.1, 3.0
+PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
             for thrust in (0.0, 15.0) for qp in (True, False)}
@@ -31,9 +33,10 @@ def runs():
     for name, cmd_vel in WALKS.items():
         results[('walk', name)] = run_direct_loop(DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel))
     for name, force in PUSHES.items():
-        push = Push(PUSH_START_S, force, PUSH_DURATION_S)
-        results[('push', name)] = run_direct_loop(DirectLoopConfig(
-            duration_s=PUSH_START_S + PUSH_DURATION_S + RECOVERY_S, pushes=(push,)))
+        for start in PUSH_STARTS_S:
+            push = Push(start, force, PUSH_DURATION_S)
+            results[('push', name, start)] = run_direct_loop(DirectLoopConfig(
+                duration_s=start + PUSH_DURATION_S + RECOVERY_S, pushes=(push,)))
     return results
 
 
@@ -84,15 +87,16 @@ def test_walking_tracks_the_commanded_velocity(runs, name):
     assert np.linalg.norm(result.mean_velocity - commanded) < VELOCITY_TOLERANCE
 
 
+@pytest.mark.parametrize('start', PUSH_STARTS_S)
 @pytest.mark.parametrize('name', sorted(PUSHES))
-def test_push_of_one_newton_second_is_recovered(runs, name):
-    result = runs[('push', name)]
+def test_push_of_one_newton_second_is_recovered(runs, name, start):
+    result = runs[('push', name, start)]
     assert PUSH_FORCE_N * PUSH_DURATION_S >= 1.0
     check_stepping(result)
     # The push really moved the robot: the base velocity changed by about impulse / mass at the push.
-    during = (result.t >= PUSH_START_S) & (result.t <= PUSH_START_S + 0.3)
+    during = (result.t >= start) & (result.t <= start + 0.3)
     axis = int(np.argmax(np.abs(PUSHES[name])))
-    before = (result.t > PUSH_START_S - 1.0) & (result.t < PUSH_START_S)
+    before = (result.t > start - 1.0) & (result.t < start)
     assert np.abs(result.com_velocity[during, axis]).max() > np.abs(result.com_velocity[before, axis]).max()
-    assert result.t[-1] >= PUSH_START_S + PUSH_DURATION_S + RECOVERY_S - 0.01
+    assert result.t[-1] >= start + PUSH_DURATION_S + RECOVERY_S - 0.01
     assert result.tilt_deg[-1] < TILT_LIMIT_DEG
