@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
-from harpy_sim_node.world import Push
+from harpy_leg_control.estimator import ESTIMATION_LIMITS, estimation_errors_from_arrays
+from harpy_sim_node.world import Push, SensorNoise
 
 TILT_LIMIT_DEG = 15.0
 HEIGHT_LIMIT_M = 0.05
@@ -25,11 +26,15 @@ IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use
             for thrust in (0.0, 15.0) for qp in (True, False)}
 WALKS = {'forward': (0.2, 0.0), 'sideways': (0.0, 0.1)}
 PUSHES = {'lateral': (0.0, PUSH_FORCE_N, 0.0), 'sagittal': (PUSH_FORCE_N, 0.0, 0.0)}
+# Modest MEMS-grade noise (assumed, not from a datasheet): gyro 0.005 rad/s, accelerometer 0.05 m/s^2,
+# encoders 0.5 mrad and 0.02 rad/s per sample.
+NOISE = SensorNoise(gyro_std=0.005, accel_std=0.05, encoder_std=0.0005, encoder_velocity_std=0.02)
 
 
 @pytest.fixture(scope='module')
 def runs():
     results = {('in_place',) + key: run_direct_loop(config) for key, config in IN_PLACE.items()}
+    results[('noisy',)] = run_direct_loop(DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1))
     for name, cmd_vel in WALKS.items():
         results[('walk', name)] = run_direct_loop(DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel))
     for name, force in PUSHES.items():
@@ -100,3 +105,22 @@ def test_push_of_one_newton_second_is_recovered(runs, name, start):
     assert np.abs(result.com_velocity[during, axis]).max() > np.abs(result.com_velocity[before, axis]).max()
     assert result.t[-1] >= start + PUSH_DURATION_S + RECOVERY_S - 0.01
     assert result.tilt_deg[-1] < TILT_LIMIT_DEG
+
+
+def test_stepping_in_place_with_sensor_noise(runs):
+    result = runs[('noisy',)]
+    check_stepping(result)
+    assert result.drift_m < DRIFT_LIMIT_M
+
+
+@pytest.mark.parametrize('key', [('in_place', 0.0, True), ('in_place', 15.0, True), ('walk', 'forward'),
+                                 ('walk', 'sideways'), ('noisy',)])
+def test_estimate_in_the_loop_meets_the_estimator_limits(runs, key):
+    # The estimator feeds the controller in every run above; against ground truth it must stay within
+    # issue 4's limits (velocity RMS, position drift per 10 s, tilt error).
+    result = runs[key]
+    errors = estimation_errors_from_arrays(
+        np.round(result.t * 1e9).astype(np.int64), result.estimate_position, result.estimate_velocity,
+        result.estimate_orientation, result.base_position, result.base_velocity, result.base_orientation)
+    for name, limit in ESTIMATION_LIMITS.items():
+        assert errors[name] < limit, (name, errors[name])
