@@ -4,7 +4,8 @@ Every control tick it publishes /clock, /joint_states, /imu/data, /sim/ground_tr
 /sim/contacts/{left,right}, all stamped with the tick's sim time; it applies /joint_commands and
 /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
 
-- ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers;
+- ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers
+  and both command topics have a publisher;
   after tick k the world advances only when a joint command stamped t_k and a thruster command
   received since the last advance are both in. Once any command has arrived, ``lockstep_timeout``
   seconds of wall time without them apply the safe command (zero thrust, joint damping), step, and
@@ -68,7 +69,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'thrust and joint damping only', minimum=0.0, maximum=10.0),
     ParamSpec('lockstep_timeout', 1.0, 'lockstep: wall seconds to wait for the commands of a tick '
               'before stepping with the safe command', minimum=0.001, maximum=3600.0),
-    ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0',
+    ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0 '
+              '(and, unless 0, a publisher on each command topic)',
               minimum=0, maximum=100),
     ParamSpec('safe_damping', 0.5, 'joint damping of the safe command, N m s/rad', minimum=0.0,
               maximum=100.0),
@@ -119,6 +121,8 @@ class SimNode(Node):
         self._watchdog = (False, False)
         self._last_command: AppliedCommand | None = None
         self._started = False
+        self._tick_wall_ns = 0          # steady-clock time the current tick was published
+        self._realtime_origin_ns = 0    # steady-clock time of realtime tick 0
         self._diagnostics_dirty = True
         self._ticks_per_diagnostics = max(1, round(DIAGNOSTICS_PERIOD_S * p['control_rate_hz']))
 
@@ -131,16 +135,17 @@ class SimNode(Node):
         self._pub_truth = publisher(contract.GROUND_TRUTH)
         self._pub_contacts = (publisher(contract.CONTACT_LEFT), publisher(contract.CONTACT_RIGHT))
         self._pub_diagnostics = publisher(contract.DIAGNOSTICS)
-        for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
-                                (contract.THRUSTER_COMMAND, self._on_thruster_command),
-                                (contract.PUSH, self._on_push)):
+        self._command_subscriptions = [
             self.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
+            for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
+                                    (contract.THRUSTER_COMMAND, self._on_thruster_command))]
+        self.create_subscription(contract.PUSH.msg_type, contract.PUSH.name, self._on_push,
+                                 contract.PUSH.qos)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._steady = steady
         if self.lockstep:
-            self._tick_wall_ns = 0
             self.create_timer(START_CHECK_PERIOD_S, self._on_lockstep_timer, clock=steady)
         else:
             self.create_timer(1.0 / p['control_rate_hz'], self._on_realtime_timer, clock=steady)
@@ -156,6 +161,11 @@ class SimNode(Node):
 
     def _timeout_ns(self) -> int:
         return int(round(self.params['command_timeout'] * 1e9))
+
+    def _sync_gate(self) -> None:
+        """Apply runtime parameter changes (command_timeout, safe_damping) to the gate."""
+        self.gate.command_timeout_ns = self._timeout_ns()
+        self.gate.safe_damping = float(self.params['safe_damping'])
 
     # ------------------------------------------------------------------------------ publishing
 
@@ -231,7 +241,7 @@ class SimNode(Node):
     def _on_reset(self, request, response):
         self._world.reset()
         self._realtime_origin_ns = self._steady.now().nanoseconds
-        self.gate.command_timeout_ns = self._timeout_ns()
+        self._sync_gate()
         self.gate.reset()
         self._watchdog = (False, False)
         self._diagnostics_dirty = True
@@ -243,12 +253,22 @@ class SimNode(Node):
 
     def _try_lockstep_advance(self) -> None:
         if self.lockstep and self._started and self.gate.lockstep_ready():
-            self.gate.command_timeout_ns = self._timeout_ns()
+            self._sync_gate()
             self._advance(self.gate.lockstep_command())
+
+    def _peers_matched(self) -> bool:
+        """Lockstep start condition: enough /joint_states subscribers and, unless min_subscribers
+        is 0, a publisher on each command topic (a command sent before its publisher matched would
+        be lost, and the sim would wait at tick 0 for ever)."""
+        needed = self.params['min_subscribers']
+        if self._pub_joints.get_subscription_count() < needed:
+            return False
+        return needed == 0 or all(subscription.get_publisher_count() >= 1
+                                  for subscription in self._command_subscriptions)
 
     def _on_lockstep_timer(self) -> None:
         if not self._started:
-            if self._pub_joints.get_subscription_count() >= self.params['min_subscribers']:
+            if self._peers_matched():
                 self._started = True
                 self._publish_tick()
             return
@@ -256,6 +276,7 @@ class SimNode(Node):
         if self.gate.any_command and waited_s > self.params['lockstep_timeout']:
             self.lockstep_timeouts += 1
             self._diagnostics_dirty = True
+            self._sync_gate()
             velocity = self._world.joint_states().velocity
             self._advance(self.gate.safe_command(velocity))
 
@@ -266,7 +287,7 @@ class SimNode(Node):
             self._realtime_origin_ns = now_ns
             self._publish_tick()
             return
-        self.gate.command_timeout_ns = self._timeout_ns()
+        self._sync_gate()
         period_ns = self._world.control_period_ns
         due = (now_ns - self._realtime_origin_ns) // period_ns - self._world.time_ns // period_ns
         if due > MAX_CATCH_UP_TICKS:
