@@ -123,15 +123,8 @@ def test_forward_kinematics_matches_pybullet_link_positions(model):
             q = np.concatenate(random_leg_angles(rng, 2))
             position = rng.uniform(-1.0, 1.0, 3) + [0.0, 0.0, 1.0]
             orientation = Rotation.from_rotvec(rng.uniform(-0.5, 0.5, 3)).as_quat()
-            pybullet.resetBasePositionAndOrientation(robot, position.tolist(), orientation.tolist(),
-                                                     physicsClientId=cid)
-            for index, name in enumerate(('left_hip_frontal', 'left_hip_sagittal', 'left_knee',
-                                          'right_hip_frontal', 'right_hip_sagittal', 'right_knee')):
-                pybullet.resetJointState(robot, world.joint_index(name), float(q[index]),
-                                         physicsClientId=cid)
-            for leg, side in enumerate(('left', 'right')):
-                pybullet.resetJointState(robot, world.joint_index(f'{side}_tarsus'), -float(q[3 * leg + 2]),
-                                         physicsClientId=cid)
+            world.place_base(position, orientation)
+            world.set_joint_positions(q)
             rotation = Rotation.from_quat(orientation).as_matrix()
             for leg, side in enumerate(('left', 'right')):
                 points = leg_points(model, leg, q[3 * leg:3 * leg + 3])
