@@ -154,6 +154,7 @@ def test_solve3_matches_numpy_and_reports_singular_matrices():
     rng = np.random.default_rng(4)
     for _ in range(50):
         matrix, vector = rng.normal(size=(3, 3)), rng.normal(size=3)
-        np.testing.assert_allclose(_solve3(matrix, vector), np.linalg.solve(matrix, vector), rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(_solve3(matrix, vector), np.linalg.solve(matrix, vector),
+                                   rtol=1e-8, atol=1e-10)
     assert _solve3(np.ones((3, 3)), np.ones(3)) is None
     assert _solve3(np.full((3, 3), np.nan), np.ones(3)) is None

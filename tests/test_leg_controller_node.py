@@ -49,15 +49,14 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        pub = self.probe.create_publisher
-        self.pubs = {
-            'joints': pub(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name, contract.JOINT_STATES.qos),
-            'odom': pub(contract.STATE_ESTIMATE.msg_type, contract.STATE_ESTIMATE.name, contract.STATE_ESTIMATE.qos),
-            'com': pub(contract.COM_ESTIMATE.msg_type, contract.COM_ESTIMATE.name, contract.COM_ESTIMATE.qos),
-            'footstep': pub(contract.FOOTSTEP.msg_type, contract.FOOTSTEP.name, contract.FOOTSTEP.qos),
-        }
-        self.received = {name: [] for name in ('joint_commands', 'thrusters', 'stance', 'setpoint', 'diagnostics')}
-        for topic, name in ((contract.JOINT_COMMANDS, 'joint_commands'), (contract.THRUSTER_COMMAND, 'thrusters'),
+        def pub(topic):
+            return self.probe.create_publisher(topic.msg_type, topic.name, topic.qos)
+        self.pubs = {'joints': pub(contract.JOINT_STATES), 'odom': pub(contract.STATE_ESTIMATE),
+                     'com': pub(contract.COM_ESTIMATE), 'footstep': pub(contract.FOOTSTEP)}
+        self.received = {name: [] for name in
+                         ('joint_commands', 'thrusters', 'stance', 'setpoint', 'diagnostics')}
+        for topic, name in ((contract.JOINT_COMMANDS, 'joint_commands'),
+                            (contract.THRUSTER_COMMAND, 'thrusters'),
                             (contract.STANCE_FOOT, 'stance'), (contract.THRUST_SETPOINT, 'setpoint'),
                             (contract.DIAGNOSTICS, 'diagnostics')):
             self.probe.create_subscription(topic.msg_type, topic.name, self.received[name].append, topic.qos)
@@ -121,7 +120,8 @@ def test_one_command_per_complete_stamp_equal_to_the_core(rig, model):
     core = LegController(model, LegControlConfig())
     for stamp, msg, thrust_msg in zip(stamps, rig.received['joint_commands'], rig.received['thrusters']):
         expected = core.update(*inputs(model, stamp))
-        np.testing.assert_allclose(joint_command_from_msg(msg).effort, expected.joint_command.effort, atol=1e-9)
+        np.testing.assert_allclose(joint_command_from_msg(msg).effort, expected.joint_command.effort,
+                                   atol=1e-9)
         np.testing.assert_allclose(thruster_command_from_msg(thrust_msg).forces, expected.thrusters.forces,
                                    atol=1e-9)
 

@@ -14,8 +14,9 @@ It is the reference the ROS graph must reproduce, so each tick follows the locks
 
 Before the first leg-controller tick there is no stance foot: the estimator then decides contact
 from the kinematics (stance None) and the planner assumes
-:func:`harpy_cp_planner.footstep_planner.default_stance` with no gait running (``stepping=False``); the thrust setpoint of "k = -1" is the leg
-controller's configured u_t (the node publishes its latched setpoint at start-up). ``cmd_vel`` is in
+:func:`harpy_cp_planner.footstep_planner.default_stance` with no gait running (``stepping=False``).
+The thrust setpoint of "k = -1" is the leg controller's configured u_t (the node publishes its
+latched setpoint at start-up). ``cmd_vel`` is in
 the robot's heading frame, as /cmd_vel gives it, and is turned into odom with the CoM estimate's
 orientation (``cmd_vel_to_odom``) as the planner node does.
 

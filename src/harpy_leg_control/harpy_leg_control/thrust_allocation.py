@@ -1,7 +1,7 @@
 """Thrust allocation for Harpy's two torso-mounted 3-D thrusters (no ROS).
 
 The paper's combined thrust u_t is kept vertical in the world frame (theta_T = 0, which turns
-eq. (9) into the virtual-buoyancy VLIP of eqs. (10)-(11)). On top of it the torso's roll and yaw are
+eq. (10) into the virtual-buoyancy VLIP of eqs. (11)-(12)). On top of it the torso's roll and yaw are
 stabilised by differential thrust. The thrusters sit at l_t^B = c +/- a (c the common part, a along
 the base y axis): with forces f_L = F/2 + d and f_R = F/2 - d, the sum is F and the moment about
 the base origin is c x F + 2 a x d. Because a is along y, a x d = |a| (d_z, 0, -d_x): d_z sets the
