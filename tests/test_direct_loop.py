@@ -124,3 +124,10 @@ def test_estimate_in_the_loop_meets_the_estimator_limits(runs, key):
         result.estimate_orientation, result.base_position, result.base_velocity, result.base_orientation)
     for name, limit in ESTIMATION_LIMITS.items():
         assert errors[name] < limit, (name, errors[name])
+
+
+def test_direct_loop_is_deterministic():
+    config = DirectLoopConfig(duration_s=1.0, noise=NOISE, seed=3)
+    first, second = run_direct_loop(config), run_direct_loop(config)
+    np.testing.assert_array_equal(first.base_position, second.base_position)
+    np.testing.assert_array_equal(first.joint_torque, second.joint_torque)

@@ -217,3 +217,22 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert 'height_kp' in done.stderr and done.stderr.count('\n') == 1
+
+
+def test_realtime_mode_answers_every_joint_state_with_the_latest_estimate(ros_context, model):
+    rig = Rig(ros_context, parameter_overrides=[Parameter('lockstep', value=False)])
+    try:
+        joints, base, com, _ = inputs(model, TICK_NS)
+        rig.publish('joints', joints)
+        rig.spin_for(0.3)
+        assert rig.received['joint_commands'] == []          # no estimate yet: nothing to answer with
+        rig.publish('odom', base)
+        rig.publish('com', com)
+        rig.spin_for(0.3)
+        for k in (2, 3):                                      # no footstep at all: feet hold their places
+            rig.publish('joints', inputs(model, k * TICK_NS)[0])
+        rig.spin_until(lambda: len(rig.received['joint_commands']) == 2, 'two commands')
+        assert [stamp_to_ns(msg.header.stamp) for msg in rig.received['joint_commands']] == [2 * TICK_NS,
+                                                                                            3 * TICK_NS]
+    finally:
+        rig.close()
