@@ -8,7 +8,7 @@ gait state and the combined thrust setpoint:
   joint effort;
 - swing leg: a smooth foot trajectory from its lift-off point to the planner's foothold with an
   apex height (:func:`swing_reference`), frozen late in the swing; tracked with closed-form IK plus
-  joint PD and gravity compensation of the leg;
+  joint PD (with the joint velocities of the reference through the foot Jacobian);
 - stance leg: a ground reaction force along the line from the foot to the whole-body CoM (the VLIP's
   leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
@@ -171,6 +171,7 @@ class LegController:
         self.allocator = ThrustAllocator(model)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._mass = model.total_mass
+        self._min_leg_height = 0.25 * model.nominal_height
         self._thrust_n = 0.0
         self.configure(config)
         self._lift_off = np.zeros(3)
@@ -288,6 +289,8 @@ class LegController:
                     + config.height_kd * foot_vel_rel[2])
         vertical = max(vertical, 0.0)
         leg_line = (com.position - base.position) - foot_rel       # stance foot -> CoM, world axes
+        if leg_line[2] < self._min_leg_height:                     # CoM not above the foot: push up only
+            leg_line = np.array([0.0, 0.0, 1.0])
         force = (vertical / leg_line[2]) * leg_line
         tau_stance = -(jac_stance.T @ (rotation.T @ force))
         tau_stance[0] += config.stance_roll_kp * roll + config.stance_roll_kd * omega_base[0]
