@@ -1,0 +1,133 @@
+"""Acceptance of issue 4 in the direct loop (sim -> estimator -> planner -> leg controller, no ROS).
+
+Thresholds are the issue's: stepping in place 20 s at u_t = 0 and 15 N with tilt < 15 deg,
+|base height - z0| < 5 cm and no fall, horizontal drift < 0.10 m with the QP (without it the drift is
+reported); walking 0.2 m/s forward and 0.1 m/s sideways for 10 s with the mean velocity within
+0.05 m/s; lateral and sagittal pushes of 1 N s (10 N for 0.1 s) recovered, upright 3 s later, at
+three points of a step (recovery depends on the gait phase at the push). Every
+run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
+"""
+
+import numpy as np
+import pytest
+
+from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+from harpy_leg_control.estimator import ESTIMATION_LIMITS, estimation_errors_from_arrays
+from harpy_sim_node.world import Push, SensorNoise
+
+TILT_LIMIT_DEG = 15.0
+HEIGHT_LIMIT_M = 0.05
+DRIFT_LIMIT_M = 0.10
+VELOCITY_TOLERANCE = 0.05
+PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 10.0, 0.1, 3.0
+PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
+
+IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
+            for thrust in (0.0, 15.0) for qp in (True, False)}
+WALKS = {'forward': (0.2, 0.0), 'sideways': (0.0, 0.1)}
+PUSHES = {'lateral': (0.0, PUSH_FORCE_N, 0.0), 'sagittal': (PUSH_FORCE_N, 0.0, 0.0)}
+# Modest MEMS-grade noise (assumed, not from a datasheet): gyro 0.005 rad/s, accelerometer 0.05 m/s^2,
+# encoders 0.5 mrad and 0.02 rad/s per sample.
+NOISE = SensorNoise(gyro_std=0.005, accel_std=0.05, encoder_std=0.0005, encoder_velocity_std=0.02)
+
+
+@pytest.fixture(scope='module')
+def runs():
+    results = {('in_place',) + key: run_direct_loop(config) for key, config in IN_PLACE.items()}
+    results[('noisy',)] = run_direct_loop(DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1))
+    for name, cmd_vel in WALKS.items():
+        results[('walk', name)] = run_direct_loop(DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel))
+    for name, force in PUSHES.items():
+        for start in PUSH_STARTS_S:
+            push = Push(start, force, PUSH_DURATION_S)
+            results[('push', name, start)] = run_direct_loop(DirectLoopConfig(
+                duration_s=start + PUSH_DURATION_S + RECOVERY_S, pushes=(push,)))
+    return results
+
+
+def check_stepping(result):
+    assert result.survived
+    assert result.max_tilt_deg < TILT_LIMIT_DEG
+    assert result.height_error_max_m < HEIGHT_LIMIT_M
+    assert result.missed_touchdowns == 0 and result.leg_fallbacks == 0
+    # It really steps: one step per period (4 Hz at T = 0.25 s), touchdown may come a little early.
+    assert 3.5 < result.step_frequency_hz < 5.0
+
+
+@pytest.mark.parametrize('thrust', [0.0, 15.0])
+@pytest.mark.parametrize('qp', [True, False])
+def test_stepping_in_place(runs, thrust, qp):
+    result = runs[('in_place', thrust, qp)]
+    check_stepping(result)
+    assert result.t[-1] == pytest.approx(20.0, abs=0.01)
+    print(f'\nstepping in place u_t = {thrust} N, QP {"on" if qp else "off"}: drift {result.drift_m:.3f} m, '
+          f'final offset {result.final_offset_m:.3f} m, tilt {result.max_tilt_deg:.2f} deg, '
+          f'height error {result.height_error_max_m:.4f} m')
+    if qp:
+        assert result.drift_m < DRIFT_LIMIT_M
+
+
+def test_qp_effort_and_joint_torques_stay_within_bounds(runs, model):
+    from harpy_cp_planner.footstep_planner import PlannerConfig
+    bound = np.array(PlannerConfig.from_model(model).u_max)
+    for thrust in (0.0, 15.0):
+        result = runs[('in_place', thrust, True)]
+        assert np.all(np.abs(result.control_effort) <= bound + 1e-6)
+        assert np.all(np.abs(result.joint_torque) <= model.torque_limits + 1e-9)
+        assert np.all(np.linalg.norm(result.thrust, axis=2) <= model.max_thrust_per_thruster + 1e-9)
+    # The combined thrust is kept vertical in the world: sum of thruster forces rotated to the world.
+    from harpy_msgs_py.spatial import rotation_matrix
+    result = runs[('in_place', 15.0, True)]
+    for k in range(0, len(result.t), 500):
+        total = rotation_matrix(result.estimate_orientation[k]) @ result.thrust[k].sum(axis=0)
+        np.testing.assert_allclose(total, [0.0, 0.0, 15.0], atol=1e-6)
+
+
+@pytest.mark.parametrize('name', sorted(WALKS))
+def test_walking_tracks_the_commanded_velocity(runs, name):
+    result = runs[('walk', name)]
+    check_stepping(result)
+    commanded = np.array(WALKS[name])
+    print(f'\nwalking {name} {commanded} m/s: mean velocity {np.round(result.mean_velocity, 4)} m/s')
+    assert np.linalg.norm(result.mean_velocity - commanded) < VELOCITY_TOLERANCE
+
+
+@pytest.mark.parametrize('start', PUSH_STARTS_S)
+@pytest.mark.parametrize('name', sorted(PUSHES))
+def test_push_of_one_newton_second_is_recovered(runs, name, start):
+    result = runs[('push', name, start)]
+    assert PUSH_FORCE_N * PUSH_DURATION_S >= 1.0
+    check_stepping(result)
+    # The push really moved the robot: the base velocity changed by about impulse / mass at the push.
+    during = (result.t >= start) & (result.t <= start + 0.3)
+    axis = int(np.argmax(np.abs(PUSHES[name])))
+    before = (result.t > start - 1.0) & (result.t < start)
+    assert np.abs(result.com_velocity[during, axis]).max() > np.abs(result.com_velocity[before, axis]).max()
+    assert result.t[-1] >= start + PUSH_DURATION_S + RECOVERY_S - 0.01
+    assert result.tilt_deg[-1] < TILT_LIMIT_DEG
+
+
+def test_stepping_in_place_with_sensor_noise(runs):
+    result = runs[('noisy',)]
+    check_stepping(result)
+    assert result.drift_m < DRIFT_LIMIT_M
+
+
+@pytest.mark.parametrize('key', [('in_place', 0.0, True), ('in_place', 15.0, True), ('walk', 'forward'),
+                                 ('walk', 'sideways'), ('noisy',)])
+def test_estimate_in_the_loop_meets_the_estimator_limits(runs, key):
+    # The estimator feeds the controller in every run above; against ground truth it must stay within
+    # issue 4's limits (velocity RMS, position drift per 10 s, tilt error).
+    result = runs[key]
+    errors = estimation_errors_from_arrays(
+        np.round(result.t * 1e9).astype(np.int64), result.estimate_position, result.estimate_velocity,
+        result.estimate_orientation, result.base_position, result.base_velocity, result.base_orientation)
+    for name, limit in ESTIMATION_LIMITS.items():
+        assert errors[name] < limit, (name, errors[name])
+
+
+def test_direct_loop_is_deterministic():
+    config = DirectLoopConfig(duration_s=1.0, noise=NOISE, seed=3)
+    first, second = run_direct_loop(config), run_direct_loop(config)
+    np.testing.assert_array_equal(first.base_position, second.base_position)
+    np.testing.assert_array_equal(first.joint_torque, second.joint_torque)
