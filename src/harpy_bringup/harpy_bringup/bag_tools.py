@@ -36,7 +36,7 @@ from harpy_msgs_py.names import JOINT_NAMES
 
 __all__ = [
     'BagError', 'BagMessage', 'TopicInfo', 'BagInfo', 'Bag', 'read_bag', 'bag_info',
-    'format_bag_info', 'decode_messages', 'OdometrySeries', 'VectorSeries', 'JointSeries',
+    'format_bag_info', 'decode_messages', 'decode_first', 'OdometrySeries', 'VectorSeries', 'JointSeries',
     'odometry_series', 'vector_series', 'joint_effort_series', 'quaternion_to_rpy',
     'control_effort_bounds', 'plot_bag',
 ]
@@ -315,23 +315,37 @@ def format_bag_info(info: BagInfo) -> str:
 
 # ------------------------------------------------------------------ decoding to time series
 
-def decode_messages(bag: Bag, topic: str) -> list[tuple[BagMessage, Any]]:
-    """(record, decoded message) for every message on ``topic``; BagError without a schema."""
+def _decoder(bag: Bag, topic: str) -> Callable[[BagMessage], Any]:
     schema = bag.schemas.get(topic)
     if schema is None:
         raise BagError(f'{bag.info.path}: no schema for topic {topic}')
-    decoder = bag._decoders.decoder_for('cdr', schema)
-    if decoder is None:
+    decode = bag._decoders.decoder_for('cdr', schema)
+    if decode is None:
         raise BagError(f'{bag.info.path}: topic {topic}: schema encoding {schema.encoding!r} '
                        'cannot be decoded (need ros2msg)')
-    decoded = []
-    for record in bag.messages.get(topic, ()):
+
+    def decode_record(record: BagMessage) -> Any:
         try:
-            decoded.append((record, decoder(record.data)))
+            return decode(record.data)
         except _DAMAGED as error:
             raise BagError(f'{bag.info.path}: topic {topic}: message at {record.log_time_ns} ns '
                            f'does not decode as {schema.name}: {error}') from error
-    return decoded
+
+    return decode_record
+
+
+def decode_messages(bag: Bag, topic: str) -> list[tuple[BagMessage, Any]]:
+    """(record, decoded message) for every message on ``topic``; BagError without a schema."""
+    decode = _decoder(bag, topic)
+    return [(record, decode(record)) for record in bag.messages.get(topic, ())]
+
+
+def decode_first(bag: Bag, topic: str) -> tuple[BagMessage, Any]:
+    """(record, decoded message) of the first message on ``topic``; BagError when there is none."""
+    records = bag.messages.get(topic)
+    if not records:
+        raise BagError(f'{bag.info.path}: no messages on {topic}')
+    return records[0], _decoder(bag, topic)(records[0])
 
 
 def _stamp_ns(record: BagMessage, message: Any) -> int:
@@ -493,6 +507,10 @@ CONTROL_EFFORT = '/planner/control_effort'
 JOINT_COMMANDS = '/joint_commands'
 CAPTURE_POINT = '/planner/capture_point'
 FOOTSTEP = '/planner/footstep'
+_PLOTTED = (ESTIMATE, GROUND_TRUTH, COM, CONTROL_EFFORT, JOINT_COMMANDS, CAPTURE_POINT, FOOTSTEP)
+_WALL_CLOCK_NS = 10 ** 17
+"""Stamps below this (about 3 years after the epoch) are sim time and are plotted as they are;
+wall-clock stamps are plotted from the first sample."""
 _AXES = ('x', 'y', 'z')
 _COLORS = ('tab:blue', 'tab:orange', 'tab:green')
 
@@ -504,8 +522,11 @@ class _Figures:
         self.bag = bag
         self.out_dir = out_dir
         self.skipped = skipped
-        starts = [t.first_ns for t in bag.info.topics if t.first_ns is not None]
-        self.origin_ns = min(starts) if starts else 0
+        starts = [_stamp_ns(*decode_first(bag, topic)) for topic in _PLOTTED if self.has(topic)]
+        first = min(starts) if starts else 0
+        self.sim_time = first < _WALL_CLOCK_NS
+        self.origin_ns = 0 if self.sim_time else first
+        self.time_label = 'time [s]' if self.sim_time else 'time since the first sample [s]'
 
     def has(self, topic: str) -> bool:
         return self.bag.count(topic) > 0 and topic in self.bag.schemas
@@ -548,7 +569,7 @@ def _plot_states(f: _Figures) -> Path | None:
     axes[0].set_ylabel('base position [m]')
     axes[1].set_ylabel('base velocity (twist) [m/s]')
     axes[2].set_ylabel('orientation [deg]')
-    axes[2].set_xlabel('time [s]')
+    axes[2].set_xlabel(f.time_label)
     axes[0].set_title('Base states: ' + ', '.join(
         f'{label} ({"solid" if label == "estimate" else "dashed"})' for label in series))
     for axis in axes:
@@ -575,8 +596,9 @@ def _plot_control_effort(f: _Figures) -> Path | None:
         axes[i].set_ylabel(f'u_{axis}')
         axes[i].grid(True, alpha=0.3)
         axes[i].legend(fontsize=8, loc='upper right')
-    axes[-1].set_xlabel('time [s]')
-    axes[0].set_title('QP control effort' + (f' (bounds from {Path(source).name})' if bounds
+    axes[-1].set_xlabel(f.time_label)
+    origin = Path(source).name if source.endswith('.yaml') else source
+    axes[0].set_title('QP control effort' + (f' (bounds from {origin})' if bounds
                                              else ' (no bounds found)'))
     if bounds is None:
         f.skipped.append(f'control effort: {source}')
@@ -605,7 +627,7 @@ def _plot_joint_torques(f: _Figures) -> Path | None:
         axis.set_ylabel(f'{leg} leg torque [N m]')
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=8, loc='upper right', title='dashed: limits', title_fontsize=7)
-    axes[-1].set_xlabel('time [s]')
+    axes[-1].set_xlabel(f.time_label)
     axes[0].set_title('Joint torque commands (/joint_commands effort)')
     return f.save(fig, 'joint_torques.png')
 
@@ -632,7 +654,7 @@ def _plot_capture_point(f: _Figures) -> Path | None:
         axis.set_ylabel(f'{name} [m]')
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=8, loc='upper right')
-    axes[-1].set_xlabel('time [s]')
+    axes[-1].set_xlabel(f.time_label)
     axes[0].set_title('Capture point and body position (frame odom)')
     return f.save(fig, 'capture_point.png')
 
