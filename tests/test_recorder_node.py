@@ -159,9 +159,10 @@ def test_recorded_bag_passes_rosbags_with_counts_types_values_and_hashes(ros_con
     assert bag_info(bag).complete
 
 
-def test_a_burst_deeper_than_the_publisher_queue_is_not_dropped(ros_context, tmp_path):
-    # The publisher keeps 10 messages; 800 published without the recorder spinning in between can
-    # only all arrive if the recorder's reliable history (queue_depth 1000) holds them.
+def test_a_burst_the_recorder_never_spun_for_is_written_at_finalize(ros_context, tmp_path):
+    # In one process DDS delivers at publish time. 800 messages published while the recorder does
+    # not spin are all in the bag only if its reliable history (queue_depth 1000) holds them and
+    # finalize() takes what the executor did not.
     bag = tmp_path / 'burst'
     node = recorder(ros_context, bag, topics=['/planner/control_effort'])
     source = Node('burst_source', context=ros_context)
@@ -173,13 +174,16 @@ def test_a_burst_deeper_than_the_publisher_queue_is_not_dropped(ros_context, tmp
         msg = Vector3Stamped()
         msg.vector.x = float(i)
         pub.publish(msg)
-    assert spin_until(executor, lambda: node.counts()['/planner/control_effort'] == 800)
+    assert node.counts()['/planner/control_effort'] == 0
     node.finalize()
     executor.shutdown()
     node.destroy_node()
     source.destroy_node()
     info = bag_info(bag)
     assert info.complete and info.topic('/planner/control_effort').count == 800
+    values = [TYPESTORE.deserialize_cdr(m.data, 'geometry_msgs/msg/Vector3Stamped').vector.x
+              for m in read_bag(bag).messages['/planner/control_effort']]
+    assert values == [float(i) for i in range(800)]
 
 
 def test_an_existing_output_is_a_clear_configuration_error(ros_context, tmp_path):
@@ -244,3 +248,77 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(ros_context, tmp_
     assert decoded == [-1.0] * (len(decoded) - len(numbered)) + numbered
     assert numbered == [float(i) for i in range(len(numbered))]
     assert 0 < len(numbered) <= sent
+
+
+def test_ctrl_c_finishes_the_bag_with_every_delivered_message(ros_context, tmp_path, domain_id):
+    bag = tmp_path / 'interrupted'
+    script = Path(sys.executable).with_name('harpy-recorder')
+    process = subprocess.Popen(
+        [str(script), '--ros-args', '-p', f'output:={bag}', '-p', 'topics:=[/joint_states]'],
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        source = Node('sigint_source', context=ros_context)
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(source)
+        pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
+        assert spin_until(executor, lambda: pub.get_subscription_count() >= 1, timeout=20.0)
+        # as in the SIGKILL test: wait until the recorder has a message (warm-ups, effort -1)
+        deadline = time.monotonic() + 20.0
+        while recorded_count(bag) == 0 and time.monotonic() < deadline:
+            warm_up = joint_state(0)
+            warm_up.effort[0] = -1.0
+            pub.publish(warm_up)
+            time.sleep(0.05)
+        # The publisher keeps only 10 messages for repairs (keep last 10), so pace it as a loop
+        # would; then Ctrl-C right away: what was delivered must be in the bag.
+        for i in range(300):
+            pub.publish(joint_state(i))
+            time.sleep(0.002)
+        time.sleep(0.2)
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    executor.shutdown()
+    source.destroy_node()
+    assert process.returncode == 0, stderr.decode()
+    info = bag_info(bag)
+    assert info.complete
+    recorded = read_bag(bag)
+    numbered = [value for value in (TYPESTORE.deserialize_cdr(m.data, 'sensor_msgs/msg/JointState').effort[0]
+                                    for m in recorded.messages['/joint_states']) if value >= 0.0]
+    assert numbered == [float(i) for i in range(300)]
+
+
+def test_sim_time_stamps_are_the_latest_clock(ros_context, tmp_path):
+    # With use_sim_time every message is logged at the last /clock the recorder received: publish
+    # clock t_k, wait until it is recorded, publish a joint state: it must be logged at t_k.
+    from rosgraph_msgs.msg import Clock
+    bag = tmp_path / 'sim_time'
+    node = recorder(ros_context, bag, topics=['/clock', '/joint_states'], use_sim_time=True)
+    source = Node('clock_source', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    clock_pub = source.create_publisher(Clock, contract.CLOCK.name, contract.CLOCK.qos)
+    state_pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
+    assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1
+                      and state_pub.get_subscription_count() >= 1)
+    ticks = [(k, 1_000_000_000 * k + 2_000_000 * k + 7) for k in range(1, 6)]   # odd ns on purpose
+    for k, t_ns in ticks:
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
+        clock_pub.publish(clock)
+        assert spin_until(executor, lambda: node.counts()['/clock'] == k)
+        state_pub.publish(joint_state(k))
+        assert spin_until(executor, lambda: node.counts()['/joint_states'] == k)
+    node.finalize()
+    executor.shutdown()
+    node.destroy_node()
+    source.destroy_node()
+    recorded = read_bag(bag)
+    expected = [t_ns for _, t_ns in ticks]
+    assert [m.log_time_ns for m in recorded.messages['/clock']] == expected
+    assert [m.log_time_ns for m in recorded.messages['/joint_states']] == expected

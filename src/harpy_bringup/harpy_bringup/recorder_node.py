@@ -5,15 +5,25 @@ arrive) using the publishers' QoS from :mod:`harpy_msgs_py.contract` with a deep
 lockstep runs drop nothing. A topic that is not in the contract is subscribed once it appears in the
 graph, with its discovered type and a QoS adapted to its publishers' offers (as rosbag2 does).
 
-Log and publish times are the node clock's now (sim time from /clock with ``use_sim_time``, else
-wall time). The bag is finished on :meth:`RecorderNode.finalize` or node destruction; until then
-every ``flush_period_s`` (wall time) the chunk in progress is written out, so a killed recorder
-loses at most that much.
+Log and publish times are the recorder's now: with ``use_sim_time``, the latest /clock it has
+received (read straight from the raw /clock bytes when /clock is recorded, else the node clock);
+without, wall time. The bag is finished on :meth:`RecorderNode.finalize` or node destruction, which
+first writes every message already delivered to the subscriptions; until then, every
+``flush_period_s`` (wall time) the chunk in progress is written out, so a killed recorder loses at
+most that much.
+
+Cost (bench/bench_recorder.py): about 4 us per message in the bag writer; in one process with the
+graph the whole subscription path (DDS take, executor dispatch, write) adds a few tens of
+microseconds per recorded message to the executor thread, so a recorder in its own process
+(``harpy-recorder``) slows the loop least.
 """
 
 from __future__ import annotations
 
 import importlib
+import struct
+import sys
+import time
 from datetime import datetime, timezone
 from typing import Any, Sequence
 
@@ -84,6 +94,17 @@ def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
         avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
+CLOCK_TOPIC = '/clock'
+
+
+def clock_message_ns(data: bytes) -> int:
+    """Time in a raw CDR rosgraph_msgs/Clock message, ns (4-byte encapsulation header, then
+    int32 sec and uint32 nanosec in the byte order the header names)."""
+    little_endian = data[1] & 1
+    sec, nanosec = struct.unpack_from('<iI' if little_endian else '>iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 def type_name_of(msg_type: type) -> str:
     """``pkg/msg/Type`` of a generated message class."""
     return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
@@ -114,6 +135,9 @@ class RecorderNode(Node):
         self.bag_path = self._writer.path
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._pending: list[str] = []
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._clock_in_bag = CLOCK_TOPIC in self._params['topics']
+        self._sim_now_ns = 0
         for name in dict.fromkeys(self._params['topics']):
             topic = TOPICS_BY_NAME.get(name)
             if topic is None:
@@ -152,13 +176,45 @@ class RecorderNode(Node):
         request = QoSProfile(history=HistoryPolicy.KEEP_LAST,
                              depth=max(qos.depth, self._params['queue_depth']),
                              reliability=qos.reliability, durability=qos.durability)
+        if name == CLOCK_TOPIC:
+            callback = self._on_clock
+        else:
+            callback = (lambda data, topic=name: self._on_message(topic, data))
         self._subscriptions_by_topic[name] = self.create_subscription(
-            msg_type, name, lambda data, topic=name: self._on_message(topic, data), request, raw=True)
+            msg_type, name, callback, request, raw=True)
+
+    def _now_ns(self) -> int:
+        if not self._sim_time:
+            return time.time_ns()
+        if self._clock_in_bag:
+            return self._sim_now_ns
+        return self.get_clock().now().nanoseconds
+
+    def _on_clock(self, data: bytes) -> None:
+        try:
+            self._sim_now_ns = clock_message_ns(data)
+        except (struct.error, IndexError):
+            self.get_logger().warning(f'ignoring a malformed /clock message ({len(data)} bytes)')
+        self._on_message(CLOCK_TOPIC, data)
 
     def _on_message(self, topic: str, data: bytes) -> None:
         writer = self._writer
         if writer is not None:
-            writer.write(topic, data, self.get_clock().now().nanoseconds)
+            writer.write(topic, data, self._now_ns())
+
+    def drain(self) -> int:
+        """Write every message already delivered to the subscriptions but not yet taken by an
+        executor; return how many. (Called by :meth:`finalize`.)"""
+        taken = 0
+        for subscription in self._subscriptions_by_topic.values():
+            while True:
+                with subscription.handle:
+                    taken_message = subscription.handle.take_message(subscription.msg_type, True)
+                if taken_message is None:
+                    break
+                subscription.callback(taken_message[0])
+                taken += 1
+        return taken
 
     def _discover(self) -> None:
         """Subscribe pending (non-contract) topics once a publisher shows up."""
@@ -195,18 +251,24 @@ class RecorderNode(Node):
             self._writer.flush()
 
     def finalize(self) -> None:
-        """Stop recording and finish the bag (summary, footer, final metadata.yaml). Idempotent."""
-        writer, self._writer = self._writer, None
-        if writer is None:
+        """Write what has been delivered (:meth:`drain`), then stop recording and finish the bag
+        (summary, footer, final metadata.yaml). Idempotent."""
+        if self._writer is None:
             return
+        drained = self.drain()
+        writer, self._writer = self._writer, None
         writer.close()
         for subscription in self._subscriptions_by_topic.values():
             self.destroy_subscription(subscription)
         for timer in (self._flush_timer, self._discovery_timer):
             if timer is not None:
                 self.destroy_timer(timer)
-        self.get_logger().info(f'bag {writer.path}: {writer.message_count} messages on '
-                               f'{len(writer.topics)} topics')
+        message = (f'bag {writer.path}: {writer.message_count} messages on {len(writer.topics)} '
+                   f'topics ({drained} taken at shutdown)')
+        if self.context.ok():
+            self.get_logger().info(message)
+        else:
+            print(f'[{RECORDER_NODE}] {message}', file=sys.stderr)
 
     def destroy_node(self) -> None:
         self.finalize()
