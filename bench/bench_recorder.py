@@ -1,12 +1,15 @@
-"""Recorder cost: BagWriter per-message write time, the recorder's effect on a lockstep-style
-ping-pong loop over DDS (in one process, both executors), and bag reading/plotting time for a
-20 s graph-sized bag. Prints a table and writes bench/results/recorder.json."""
+"""Recorder cost: BagWriter per-message write time; the recorder's effect on a lockstep-style
+ping-pong loop over DDS (two nodes in one process, both executors) with the recorder in the same
+executor or in its own process; bag reading/plotting time for a 20 s graph-sized bag. Prints a
+table and writes bench/results/recorder.json."""
 
 from __future__ import annotations
 
 import json
 import os
 import platform
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -84,15 +87,23 @@ def bench_writer(tmp: Path) -> list[dict]:
     return rows
 
 
-def ping_pong(executor_class, record: bool, tmp: Path, seconds: float = 3.0) -> float:
-    """Round trips/s of /joint_states -> /joint_commands -> next /joint_states in one process."""
+def ping_pong(executor_class, record: str, tmp: Path, seconds: float = 3.0) -> float:
+    """Round trips/s of /joint_states -> /joint_commands -> next /joint_states in one process;
+    ``record``: '' (no recorder), 'in-process' (same executor) or 'subprocess' (harpy-recorder)."""
     context = Context()
     rclpy.init(context=context)
+    process = None
     try:
         sim, controller = Node('bench_sim', context=context), Node('bench_ctrl', context=context)
         executor = executor_class(context=context)
         nodes = [sim, controller]
-        if record:
+        if record == 'subprocess':
+            process = subprocess.Popen(
+                [str(Path(sys.executable).with_name('harpy-recorder')), '--ros-args', '-p',
+                 f'output:={tmp / ("pp_sub_" + executor_class.__name__)}',
+                 '-p', 'topics:=[/joint_states, /joint_commands]'],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        elif record:
             nodes.append(RecorderNode(context=context, parameter_overrides=[
                 Parameter('output', value=str(tmp / f'pp_{executor_class.__name__}')),
                 Parameter('topics', value=['/joint_states', '/joint_commands'])]))
@@ -130,6 +141,9 @@ def ping_pong(executor_class, record: bool, tmp: Path, seconds: float = 3.0) -> 
         return rate
     finally:
         context.try_shutdown()
+        if process is not None:
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=30)
 
 
 def bench_reading(tmp: Path) -> list[dict]:
@@ -162,18 +176,24 @@ def main() -> int:
         writer_rows = bench_writer(tmp)
         loop_rows = []
         for executor_class in (SingleThreadedExecutor, EventsExecutor):
-            plain = ping_pong(executor_class, False, tmp)
-            recorded = ping_pong(executor_class, True, tmp)
+            plain = ping_pong(executor_class, '', tmp)
+            inside = ping_pong(executor_class, 'in-process', tmp)
+            outside = ping_pong(executor_class, 'subprocess', tmp)
             loop_rows.append({'executor': executor_class.__name__, 'round_trips_per_s': plain,
-                              'with_recorder': recorded, 'slowdown_percent': 100 * (1 - recorded / plain)})
+                              'recorder_in_process': inside,
+                              'slowdown_in_process_percent': 100 * (1 - inside / plain),
+                              'recorder_subprocess': outside,
+                              'slowdown_subprocess_percent': 100 * (1 - outside / plain)})
         reading_rows = bench_reading(tmp)
     print(f'{"case":<42} {"us/msg":>8} {"ratio":>6}')
     for row in writer_rows:
         print(f'{row["case"]:<42} {row["us_per_msg"]:8.1f} {row["compression_ratio"]:6.1f}')
-    print(f'\n{"ping-pong, one process":<26} {"plain /s":>9} {"recorded /s":>12} {"slowdown":>9}')
+    print(f'\n{"ping-pong round trips/s":<24} {"plain":>7} {"recorder in-process":>21} '
+          f'{"recorder subprocess":>21}')
     for row in loop_rows:
-        print(f'{row["executor"]:<26} {row["round_trips_per_s"]:9.0f} {row["with_recorder"]:12.0f} '
-              f'{row["slowdown_percent"]:8.1f}%')
+        print(f'{row["executor"]:<24} {row["round_trips_per_s"]:7.0f} '
+              f'{row["recorder_in_process"]:9.0f} ({row["slowdown_in_process_percent"]:5.1f}% slower) '
+              f'{row["recorder_subprocess"]:9.0f} ({row["slowdown_subprocess_percent"]:5.1f}% slower)')
     print()
     for row in reading_rows:
         print(f'{row["case"]:<42} {row["seconds"]:8.2f} s')

@@ -522,11 +522,18 @@ class _Figures:
         self.bag = bag
         self.out_dir = out_dir
         self.skipped = skipped
+        self._odometry: dict[str, OdometrySeries] = {}
         starts = [_stamp_ns(*decode_first(bag, topic)) for topic in _PLOTTED if self.has(topic)]
         first = min(starts) if starts else 0
         self.sim_time = first < _WALL_CLOCK_NS
         self.origin_ns = 0 if self.sim_time else first
         self.time_label = 'time [s]' if self.sim_time else 'time since the first sample [s]'
+
+    def odometry(self, topic: str) -> OdometrySeries:
+        """Odometry series of ``topic``, decoded once per plot_bag call."""
+        if topic not in self._odometry:
+            self._odometry[topic] = odometry_series(self.bag, topic)
+        return self._odometry[topic]
 
     def has(self, topic: str) -> bool:
         return self.bag.count(topic) > 0 and topic in self.bag.schemas
@@ -549,7 +556,7 @@ class _Figures:
 
 
 def _plot_states(f: _Figures) -> Path | None:
-    series = {label: odometry_series(f.bag, topic)
+    series = {label: f.odometry(topic)
               for label, topic in (('estimate', ESTIMATE), ('ground truth', GROUND_TRUTH))
               if f.has(topic)}
     if not series:
@@ -640,7 +647,7 @@ def _plot_capture_point(f: _Figures) -> Path | None:
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     t = f.seconds(xi.stamp_ns)
-    body = [(label, odometry_series(f.bag, topic)) for label, topic in
+    body = [(label, f.odometry(topic)) for label, topic in
             (('body (estimate)', ESTIMATE), ('CoM (estimate)', COM)) if f.has(topic)]
     steps = vector_series(f.bag, FOOTSTEP) if f.has(FOOTSTEP) else None
     for i, (axis, name) in enumerate(zip(axes, ('sagittal x', 'frontal y'))):

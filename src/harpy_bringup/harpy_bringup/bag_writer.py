@@ -233,7 +233,6 @@ class _TopicEntry:
 class _Times:
     first_ns: int | None = None
     last_ns: int | None = None
-    per_topic: dict[str, int] = field(default_factory=dict)
 
 
 class BagWriter:

@@ -12,10 +12,11 @@ first writes every message already delivered to the subscriptions; until then, e
 ``flush_period_s`` (wall time) the chunk in progress is written out, so a killed recorder loses at
 most that much.
 
-Cost (bench/bench_recorder.py): about 4 us per message in the bag writer; in one process with the
-graph the whole subscription path (DDS take, executor dispatch, write) adds a few tens of
-microseconds per recorded message to the executor thread, so a recorder in its own process
-(``harpy-recorder``) slows the loop least.
+Cost (bench/bench_recorder.py, 2 cores): about 4 us per message in the bag writer; in the same
+EventsExecutor as the graph the whole path (DDS take, dispatch, write) adds about 15 us per
+recorded message to the executor thread (about 85 us with the SingleThreadedExecutor, whose
+per-callback overhead dominates). A recorder in its own process slowed a two-node ping-pong loop
+more than one in-process (inter-process transport plus a process competing for the two cores).
 """
 
 from __future__ import annotations
