@@ -322,3 +322,44 @@ def test_sim_time_stamps_are_the_latest_clock(ros_context, tmp_path):
     expected = [t_ns for _, t_ns in ticks]
     assert [m.log_time_ns for m in recorded.messages['/clock']] == expected
     assert [m.log_time_ns for m in recorded.messages['/joint_states']] == expected
+
+
+def test_parameter_file_lists_the_contract_and_starts_the_node(ros_context, tmp_path):
+    from harpy_msgs_py.model import config_dir
+    params_file = config_dir() / 'recorder_node.yaml'
+    values = yaml.safe_load(params_file.read_text())['harpy_recorder']['ros__parameters']
+    assert values['topics'] == [topic.name for topic in contract.ALL_TOPICS]
+    node = RecorderNode(context=ros_context, cli_args=['--ros-args', '--params-file', str(params_file)],
+                        parameter_overrides=[Parameter('output', value=str(tmp_path / 'from_file'))])
+    assert node.get_parameter('use_sim_time').value is True
+    assert node.get_parameter('compression').value == 'zstd'
+    assert set(node.recorded_topics) == {topic.name for topic in contract.ALL_TOPICS}
+    node.destroy_node()
+    assert bag_info(tmp_path / 'from_file').complete
+
+
+def test_a_topic_outside_the_contract_is_recorded_once_it_appears(ros_context, tmp_path):
+    from std_msgs.msg import String
+    bag = tmp_path / 'custom'
+    node = recorder(ros_context, bag, topics=['/custom/notes'])
+    assert node.recorded_topics == ()
+    source = Node('custom_source', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    pub = source.create_publisher(String, '/custom/notes', 10)
+    assert spin_until(executor, lambda: pub.get_subscription_count() >= 1)
+    for text in ('a', 'bb', 'ccc'):
+        pub.publish(String(data=text))
+    assert spin_until(executor, lambda: node.counts().get('/custom/notes') == 3)
+    node.finalize()
+    executor.shutdown()
+    node.destroy_node()
+    source.destroy_node()
+    with Reader(bag) as reader:
+        (connection,) = reader.connections
+        assert connection.msgtype == 'std_msgs/msg/String'
+        assert [TYPESTORE.deserialize_cdr(raw, connection.msgtype).data
+                for _, _, raw in reader.messages()] == ['a', 'bb', 'ccc']
+        # the offered QoS recorded is what the publisher offered (discovered, reliable volatile)
+        (offer,) = connection.ext.offered_qos_profiles
+        assert offer.reliability.name == 'RELIABLE' and offer.durability.name == 'VOLATILE'
