@@ -139,6 +139,7 @@ class RecorderNode(Node):
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._clock_in_bag = CLOCK_TOPIC in self._params['topics']
         self._sim_now_ns = 0
+        self.write_errors = 0  # messages that could not be written (e.g. disk full): logged, not raised
         for name in dict.fromkeys(self._params['topics']):
             topic = TOPICS_BY_NAME.get(name)
             if topic is None:
@@ -200,13 +201,21 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, data: bytes) -> None:
         writer = self._writer
-        if writer is not None:
+        if writer is None:
+            return
+        try:
             writer.write(topic, data, self._now_ns())
+        except (OSError, BagError) as error:
+            self.write_errors += 1
+            if self.write_errors == 1 or self.write_errors % 1000 == 0:
+                self.get_logger().error(f'{self.write_errors} message(s) not written to '
+                                        f'{self.bag_path}: {error}')
 
     def drain(self) -> int:
         """Write every message already delivered to the subscriptions but not yet taken by an
         executor; return how many. (Called by :meth:`finalize`.)"""
         taken = 0
+        # the same take the executors do (Subscription.handle.take_message), without an executor
         for subscription in self._subscriptions_by_topic.values():
             while True:
                 with subscription.handle:
@@ -248,8 +257,12 @@ class RecorderNode(Node):
             self._discovery_timer.cancel()
 
     def _flush(self) -> None:
-        if self._writer is not None:
+        if self._writer is None:
+            return
+        try:
             self._writer.flush()
+        except (OSError, BagError) as error:
+            self.get_logger().error(f'cannot write out {self.bag_path}: {error}')
 
     def finalize(self) -> None:
         """Write what has been delivered (:meth:`drain`), then stop recording and finish the bag
