@@ -27,7 +27,7 @@ from sensor_msgs.msg import JointState
 import rclpy
 from harpy_bringup.bag_tools import (BagError, bag_info, control_effort_bounds, format_bag_info,
                                      joint_effort_series, odometry_series, plot_bag,
-                                     quaternion_to_rpy, read_bag, vector_series)
+                                     quaternion_to_rpy, read_bag, recover_bag, vector_series)
 from harpy_bringup.bag_writer import BagWriter, qos_profile_dict
 from harpy_bringup.recorder_node import RecorderNode
 from harpy_msgs_py import contract
@@ -275,6 +275,27 @@ def test_a_cut_off_bag_reads_up_to_its_last_complete_chunk(recorded, tmp_path, c
     torques = joint_effort_series(read_bag(bag), '/joint_commands')
     np.testing.assert_allclose(torques.effort[:, 0], [0.1 * i for i in range(keep_chunks * 8)])
     assert 'INCOMPLETE' in format_bag_info(info)
+
+
+def test_recover_turns_a_cut_off_bag_into_one_rosbags_opens(recorded, tmp_path):
+XX
+    ends = chunked_copy(recorded, bag, per_chunk=8)
+    mcap_file = bag / 'cut_0.mcap'
+    mcap_file.write_bytes(mcap_file.read_bytes()[:(ends[1] + ends[2]) // 2])   # 2 chunks survive
+    with pytest.raises(ReaderError):
+        with Reader(bag) as reader:          # no footer: rosbag2 readers refuse it
+            list(reader.messages())
+    info = recover_bag(bag, tmp_path / 'recovered')
+    assert info.complete and info.topic('/joint_commands').count == 16
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(tmp_path / 'recovered') as reader:
+        (connection,) = reader.connections
+        assert connection.msgcount == 16
+        times, first_efforts = zip(*[(t, typestore.deserialize_cdr(raw, connection.msgtype).effort)
+                                     for _, t, raw in reader.messages()])
+    assert list(times) == [5_000_000_000 + i * 10_000_000 for i in range(16)]
+    # effort of SHUFFLED[0] (right_knee, index 5) at message i is 5 + 0.1 i
+    np.testing.assert_allclose([e[0] for e in first_efforts], [5 + 0.1 * i for i in range(16)])
 
 
 def test_bad_input_is_a_bag_error(recorded, tmp_path):

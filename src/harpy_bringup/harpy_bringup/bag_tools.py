@@ -36,7 +36,7 @@ from harpy_msgs_py.names import JOINT_NAMES
 
 __all__ = [
     'BagError', 'BagMessage', 'TopicInfo', 'BagInfo', 'Bag', 'read_bag', 'bag_info',
-    'format_bag_info', 'decode_messages', 'decode_first', 'OdometrySeries', 'VectorSeries', 'JointSeries',
+    'format_bag_info', 'recover_bag', 'decode_messages', 'decode_first', 'OdometrySeries', 'VectorSeries', 'JointSeries',
     'odometry_series', 'vector_series', 'joint_effort_series', 'quaternion_to_rpy',
     'control_effort_bounds', 'plot_bag',
 ]
@@ -117,6 +117,8 @@ class Bag:
     messages: dict[str, list[BagMessage]]
     schemas: dict[str, Schema]
     """Schema record per topic (``ros2msg`` definitions, used for decoding)."""
+    channels: dict[str, Channel] = field(default_factory=dict)
+    """Channel record per topic (message encoding, offered QoS and type hash metadata)."""
     _decoders: DecoderFactory = field(default_factory=DecoderFactory, repr=False)
 
     @property
@@ -283,7 +285,34 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
     messages = {scan.channels[key].topic: items for key, items in scan.messages.items()}
     schemas = {channel.topic: scan.schemas[channel.schema_id] for channel in scan.channels.values()
                if channel.schema_id in scan.schemas}
-    return Bag(info=info, messages=messages, schemas=schemas)
+    channels = {channel.topic: channel for channel in scan.channels.values()}
+    return Bag(info=info, messages=messages, schemas=schemas, channels=channels)
+
+
+def recover_bag(path: str | Path, output: str | Path) -> BagInfo:
+    """Copy what is readable of the bag at ``path`` (e.g. one whose recorder was killed) into a new,
+    complete bag at ``output`` that any rosbag2 reader opens; return the new bag's summary.
+
+    Messages keep their times and bytes and are written in log-time order; topics keep their
+    offered QoS and type hash from the channel metadata.
+    """
+    from harpy_bringup.bag_writer import BagWriter
+    source = read_bag(path)
+    records = sorted((record for items in source.messages.values() for record in items),
+                     key=lambda record: record.log_time_ns)
+    with BagWriter(output, custom_data={'recovered_from': str(Path(path))}) as writer:
+        for topic in source.info.topics:
+            channel = source.channels.get(topic.name)
+            metadata = channel.metadata if channel is not None else {}
+            try:
+                offered = yaml.safe_load(metadata.get('offered_qos_profiles', '')) or []
+            except yaml.YAMLError:
+                offered = []
+            writer.add_topic(topic.name, topic.type, offered,
+                             type_hash=metadata.get('topic_type_hash') or None)
+        for record in records:
+            writer.write(record.topic, record.data, record.log_time_ns, record.publish_time_ns)
+    return bag_info(output)
 
 
 def format_bag_info(info: BagInfo) -> str:
