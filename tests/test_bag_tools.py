@@ -278,7 +278,9 @@ def test_a_cut_off_bag_reads_up_to_its_last_complete_chunk(recorded, tmp_path, c
 
 
 def test_recover_turns_a_cut_off_bag_into_one_rosbags_opens(recorded, tmp_path):
-XX
+    from rosbags.rosbag2 import Reader, ReaderError
+    from rosbags.typesys import Stores, get_typestore
+    bag = tmp_path / 'cut'
     ends = chunked_copy(recorded, bag, per_chunk=8)
     mcap_file = bag / 'cut_0.mcap'
     mcap_file.write_bytes(mcap_file.read_bytes()[:(ends[1] + ends[2]) // 2])   # 2 chunks survive
