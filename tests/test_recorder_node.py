@@ -101,8 +101,10 @@ def test_recorded_bag_passes_rosbags_with_counts_types_values_and_hashes(ros_con
     pubs = {topic.name: source.create_publisher(topic.msg_type, topic.name, topic.qos) for topic in
             (contract.JOINT_STATES, contract.STATE_ESTIMATE, contract.THRUSTER_COMMAND,
              contract.CONTROL_EFFORT)}
-    assert spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs.values())
+    assert spin_until(executor, lambda: all(node.matched_publishers()[name] == 1 for name in pubs)
+                      and all(p.get_subscription_count() >= 1 for p in pubs.values())
                       and footstep_pub.get_subscription_count() >= 1)
+    assert node.matched_publishers()['/imu/data'] == 0
     sent = {'/joint_states': 60, '/state_estimate/odom': 30, '/thrusters/command': 20,
             '/planner/control_effort': 0}
     for i in range(60):

@@ -165,6 +165,12 @@ class RecorderNode(Node):
         """Topics subscribed so far."""
         return tuple(self._subscriptions_by_topic)
 
+    def matched_publishers(self) -> dict[str, int]:
+        """Publishers matched per recorded topic: in lockstep, wait until every topic that will be
+        published shows at least one before the first tick, so nothing is missed at the start."""
+        return {name: subscription.get_publisher_count()
+                for name, subscription in self._subscriptions_by_topic.items()}
+
     def counts(self) -> dict[str, int]:
         """Messages written per topic so far."""
         if self._writer is None:
