@@ -36,7 +36,7 @@ from harpy_msgs_py.names import JOINT_NAMES
 
 __all__ = [
     'BagError', 'BagMessage', 'TopicInfo', 'BagInfo', 'Bag', 'read_bag', 'bag_info',
-    'format_bag_info', 'decode_messages', 'OdometrySeries', 'VectorSeries', 'JointSeries',
+    'format_bag_info', 'recover_bag', 'decode_messages', 'decode_first', 'OdometrySeries', 'VectorSeries', 'JointSeries',
     'odometry_series', 'vector_series', 'joint_effort_series', 'quaternion_to_rpy',
     'control_effort_bounds', 'plot_bag',
 ]
@@ -117,6 +117,8 @@ class Bag:
     messages: dict[str, list[BagMessage]]
     schemas: dict[str, Schema]
     """Schema record per topic (``ros2msg`` definitions, used for decoding)."""
+    channels: dict[str, Channel] = field(default_factory=dict)
+    """Channel record per topic (message encoding, offered QoS and type hash metadata)."""
     _decoders: DecoderFactory = field(default_factory=DecoderFactory, repr=False)
 
     @property
@@ -283,7 +285,34 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
     messages = {scan.channels[key].topic: items for key, items in scan.messages.items()}
     schemas = {channel.topic: scan.schemas[channel.schema_id] for channel in scan.channels.values()
                if channel.schema_id in scan.schemas}
-    return Bag(info=info, messages=messages, schemas=schemas)
+    channels = {channel.topic: channel for channel in scan.channels.values()}
+    return Bag(info=info, messages=messages, schemas=schemas, channels=channels)
+
+
+def recover_bag(path: str | Path, output: str | Path) -> BagInfo:
+    """Copy what is readable of the bag at ``path`` (e.g. one whose recorder was killed) into a new,
+    complete bag at ``output`` that any rosbag2 reader opens; return the new bag's summary.
+
+    Messages keep their times and bytes and are written in log-time order; topics keep their
+    offered QoS and type hash from the channel metadata.
+    """
+    from harpy_bringup.bag_writer import BagWriter
+    source = read_bag(path)
+    records = sorted((record for items in source.messages.values() for record in items),
+                     key=lambda record: record.log_time_ns)
+    with BagWriter(output, custom_data={'recovered_from': str(Path(path))}) as writer:
+        for topic in source.info.topics:
+            channel = source.channels.get(topic.name)
+            metadata = channel.metadata if channel is not None else {}
+            try:
+                offered = yaml.safe_load(metadata.get('offered_qos_profiles', '')) or []
+            except yaml.YAMLError:
+                offered = []
+            writer.add_topic(topic.name, topic.type, offered,
+                             type_hash=metadata.get('topic_type_hash') or None)
+        for record in records:
+            writer.write(record.topic, record.data, record.log_time_ns, record.publish_time_ns)
+    return bag_info(output)
 
 
 def format_bag_info(info: BagInfo) -> str:
@@ -315,23 +344,37 @@ def format_bag_info(info: BagInfo) -> str:
 
 # ------------------------------------------------------------------ decoding to time series
 
-def decode_messages(bag: Bag, topic: str) -> list[tuple[BagMessage, Any]]:
-    """(record, decoded message) for every message on ``topic``; BagError without a schema."""
+def _decoder(bag: Bag, topic: str) -> Callable[[BagMessage], Any]:
     schema = bag.schemas.get(topic)
     if schema is None:
         raise BagError(f'{bag.info.path}: no schema for topic {topic}')
-    decoder = bag._decoders.decoder_for('cdr', schema)
-    if decoder is None:
+    decode = bag._decoders.decoder_for('cdr', schema)
+    if decode is None:
         raise BagError(f'{bag.info.path}: topic {topic}: schema encoding {schema.encoding!r} '
                        'cannot be decoded (need ros2msg)')
-    decoded = []
-    for record in bag.messages.get(topic, ()):
+
+    def decode_record(record: BagMessage) -> Any:
         try:
-            decoded.append((record, decoder(record.data)))
+            return decode(record.data)
         except _DAMAGED as error:
             raise BagError(f'{bag.info.path}: topic {topic}: message at {record.log_time_ns} ns '
                            f'does not decode as {schema.name}: {error}') from error
-    return decoded
+
+    return decode_record
+
+
+def decode_messages(bag: Bag, topic: str) -> list[tuple[BagMessage, Any]]:
+    """(record, decoded message) for every message on ``topic``; BagError without a schema."""
+    decode = _decoder(bag, topic)
+    return [(record, decode(record)) for record in bag.messages.get(topic, ())]
+
+
+def decode_first(bag: Bag, topic: str) -> tuple[BagMessage, Any]:
+    """(record, decoded message) of the first message on ``topic``; BagError when there is none."""
+    records = bag.messages.get(topic)
+    if not records:
+        raise BagError(f'{bag.info.path}: no messages on {topic}')
+    return records[0], _decoder(bag, topic)(records[0])
 
 
 def _stamp_ns(record: BagMessage, message: Any) -> int:
@@ -493,6 +536,10 @@ CONTROL_EFFORT = '/planner/control_effort'
 JOINT_COMMANDS = '/joint_commands'
 CAPTURE_POINT = '/planner/capture_point'
 FOOTSTEP = '/planner/footstep'
+_PLOTTED = (ESTIMATE, GROUND_TRUTH, COM, CONTROL_EFFORT, JOINT_COMMANDS, CAPTURE_POINT, FOOTSTEP)
+_WALL_CLOCK_NS = 10 ** 17
+"""Stamps below this (about 3 years after the epoch) are sim time and are plotted as they are;
+wall-clock stamps are plotted from the first sample."""
 _AXES = ('x', 'y', 'z')
 _COLORS = ('tab:blue', 'tab:orange', 'tab:green')
 
@@ -504,8 +551,18 @@ class _Figures:
         self.bag = bag
         self.out_dir = out_dir
         self.skipped = skipped
-        starts = [t.first_ns for t in bag.info.topics if t.first_ns is not None]
-        self.origin_ns = min(starts) if starts else 0
+        self._odometry: dict[str, OdometrySeries] = {}
+        starts = [_stamp_ns(*decode_first(bag, topic)) for topic in _PLOTTED if self.has(topic)]
+        first = min(starts) if starts else 0
+        self.sim_time = first < _WALL_CLOCK_NS
+        self.origin_ns = 0 if self.sim_time else first
+        self.time_label = 'time [s]' if self.sim_time else 'time since the first sample [s]'
+
+    def odometry(self, topic: str) -> OdometrySeries:
+        """Odometry series of ``topic``, decoded once per plot_bag call."""
+        if topic not in self._odometry:
+            self._odometry[topic] = odometry_series(self.bag, topic)
+        return self._odometry[topic]
 
     def has(self, topic: str) -> bool:
         return self.bag.count(topic) > 0 and topic in self.bag.schemas
@@ -528,7 +585,7 @@ class _Figures:
 
 
 def _plot_states(f: _Figures) -> Path | None:
-    series = {label: odometry_series(f.bag, topic)
+    series = {label: f.odometry(topic)
               for label, topic in (('estimate', ESTIMATE), ('ground truth', GROUND_TRUTH))
               if f.has(topic)}
     if not series:
@@ -548,7 +605,7 @@ def _plot_states(f: _Figures) -> Path | None:
     axes[0].set_ylabel('base position [m]')
     axes[1].set_ylabel('base velocity (twist) [m/s]')
     axes[2].set_ylabel('orientation [deg]')
-    axes[2].set_xlabel('time [s]')
+    axes[2].set_xlabel(f.time_label)
     axes[0].set_title('Base states: ' + ', '.join(
         f'{label} ({"solid" if label == "estimate" else "dashed"})' for label in series))
     for axis in axes:
@@ -575,8 +632,9 @@ def _plot_control_effort(f: _Figures) -> Path | None:
         axes[i].set_ylabel(f'u_{axis}')
         axes[i].grid(True, alpha=0.3)
         axes[i].legend(fontsize=8, loc='upper right')
-    axes[-1].set_xlabel('time [s]')
-    axes[0].set_title('QP control effort' + (f' (bounds from {Path(source).name})' if bounds
+    axes[-1].set_xlabel(f.time_label)
+    origin = Path(source).name if source.endswith('.yaml') else source
+    axes[0].set_title('QP control effort' + (f' (bounds from {origin})' if bounds
                                              else ' (no bounds found)'))
     if bounds is None:
         f.skipped.append(f'control effort: {source}')
@@ -605,7 +663,7 @@ def _plot_joint_torques(f: _Figures) -> Path | None:
         axis.set_ylabel(f'{leg} leg torque [N m]')
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=8, loc='upper right', title='dashed: limits', title_fontsize=7)
-    axes[-1].set_xlabel('time [s]')
+    axes[-1].set_xlabel(f.time_label)
     axes[0].set_title('Joint torque commands (/joint_commands effort)')
     return f.save(fig, 'joint_torques.png')
 
@@ -618,7 +676,7 @@ def _plot_capture_point(f: _Figures) -> Path | None:
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     t = f.seconds(xi.stamp_ns)
-    body = [(label, odometry_series(f.bag, topic)) for label, topic in
+    body = [(label, f.odometry(topic)) for label, topic in
             (('body (estimate)', ESTIMATE), ('CoM (estimate)', COM)) if f.has(topic)]
     steps = vector_series(f.bag, FOOTSTEP) if f.has(FOOTSTEP) else None
     for i, (axis, name) in enumerate(zip(axes, ('sagittal x', 'frontal y'))):
@@ -632,7 +690,7 @@ def _plot_capture_point(f: _Figures) -> Path | None:
         axis.set_ylabel(f'{name} [m]')
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=8, loc='upper right')
-    axes[-1].set_xlabel('time [s]')
+    axes[-1].set_xlabel(f.time_label)
     axes[0].set_title('Capture point and body position (frame odom)')
     return f.save(fig, 'capture_point.png')
 

@@ -25,7 +25,7 @@ import json
 import os
 import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -233,7 +233,6 @@ class _TopicEntry:
 class _Times:
     first_ns: int | None = None
     last_ns: int | None = None
-    per_topic: dict[str, int] = field(default_factory=dict)
 
 
 class BagWriter:
