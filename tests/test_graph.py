@@ -37,7 +37,7 @@ def recorded_run(tmp_path_factory, domain_id):
 
 @pytest.fixture(scope='module')
 def direct_reference():
-    return run_direct_loop(DirectLoopConfig(duration_s=5.0, thrust_n=0.0))
+    return run_direct_loop(DirectLoopConfig(duration_s=5.1, thrust_n=0.0))
 
 
 def test_lockstep_graph_steps_in_place(recorded_run, model):
@@ -70,9 +70,9 @@ def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
     # The sim publishes one message per tick on each sensor topic (tick 0 .. the end tick): none
     # may be dropped in lockstep.
     for topic in (contract.JOINT_STATES.name, contract.IMU.name, contract.GROUND_TRUTH.name):
-        assert info.topic(topic).message_count in (ticks, ticks + 1), topic
+        assert info.topic(topic).count in (ticks, ticks + 1), topic
     # Every tick's command answers one sensor tick.
-    commands = info.topic(contract.JOINT_COMMANDS.name).message_count
+    commands = info.topic(contract.JOINT_COMMANDS.name).count
     assert ticks - 1 <= commands <= ticks + 1
 
 
@@ -86,8 +86,8 @@ def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_r
     second = bag_tools.read_bag(second_dir)
     for topic in (contract.JOINT_STATES.name, contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name,
                   contract.FOOTSTEP.name, contract.STATE_ESTIMATE.name, contract.GROUND_TRUTH.name):
-        a = [m.data for m in first.messages if m.topic == topic]
-        b = [m.data for m in second.messages if m.topic == topic]
+        a = [m.data for m in first.messages[topic]]
+        b = [m.data for m in second.messages[topic]]
         # The second run covers 3 s: 1,500 ticks, one message per tick on each of these topics.
         assert len(b) >= 1490, topic
         assert a[:len(b)] == b, topic
