@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,6 +132,8 @@ def fit_omega(times_s: np.ndarray, com_positions: np.ndarray, com_velocities: np
     latest /gait/stance_foot position. The acceleration is the central difference of the velocity.
     Returns (omega, mean CoM height above the stance foot, number of samples used).
     """
+    if len(times_s) < 3:
+        raise ValueError('too few samples to fit omega')
     acceleration = np.gradient(com_velocities[:, :2], times_s, axis=0)
     index = np.searchsorted(stance_times_s, times_s, side='right') - 1
     valid = index >= 0
@@ -158,18 +161,25 @@ def _com_and_stance(bag_dir: Path):
     return com, stance, points
 
 
-def analyse_thrust_run(bag_dir: Path, thrust_n: float, survived: bool) -> ThrustStats:
-    """omega and capture-point statistics of one recorded run."""
+def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None) -> ThrustStats:
+    """omega and capture-point statistics of one recorded run; a run that fell is analysed up to
+    one second before the fall (omega is NaN when too little is left to fit)."""
     model = load_model()
     com, stance, points = _com_and_stance(bag_dir)
     times = np.array([state.stamp_ns for state in com], dtype=float) * 1e-9
-    positions = np.array([state.position for state in com])
-    velocities = np.array([state.linear_velocity for state in com])
+    keep = times < fell_at_s - 1.0 if fell_at_s is not None else np.ones(len(times), dtype=bool)
+    times = times[keep]
+    positions = np.array([state.position for state in com])[keep]
+    velocities = np.array([state.linear_velocity for state in com])[keep]
     stance_times = np.array([s.step_start_ns for s in stance], dtype=float) * 1e-9
     stance_positions = np.array([s.position for s in stance])
-    omega_measured, height, samples = fit_omega(times, positions, velocities, stance_times, stance_positions)
+    try:
+        omega_measured, height, samples = fit_omega(times, positions, velocities, stance_times,
+                                                    stance_positions)
+    except ValueError:
+        omega_measured, height, samples = math.nan, math.nan, 0
     # The capture point minus the CoM ground projection at the same stamp is xi of eq. 17.
-    com_by_stamp = {state.stamp_ns: state.position for state in com}
+    com_by_stamp = {state.stamp_ns: state.position for state, kept in zip(com, keep) if kept}
     xi = np.array([point[:2] - com_by_stamp[stamp][:2]
                    for stamp, point in zip(points.stamp_ns.tolist(), points.values) if stamp in com_by_stamp])
     magnitude = np.linalg.norm(xi, axis=1) if len(xi) else np.array([np.nan])
@@ -181,7 +191,7 @@ def analyse_thrust_run(bag_dir: Path, thrust_n: float, survived: bool) -> Thrust
         fit_samples=samples,
         capture_point_mean_m=float(magnitude.mean()),
         capture_point_max_m=float(magnitude.max()),
-        survived=survived,
+        survived=fell_at_s is None,
     )
 
 
@@ -194,7 +204,7 @@ def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, realtim
         bag_dir = out_dir / f'thrust_{thrust:g}N'
         result = run_graph(GraphOptions(duration_s=duration_s, thrust_n=thrust, realtime=realtime,
                                         record_dir=bag_dir, multiprocess=multiprocess, executor=executor))
-        stats.append(analyse_thrust_run(bag_dir, thrust, result.summary.survived))
+        stats.append(analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s))
     plot = _plot_sweep(stats, out_dir / 'sweep_thrust.png')
     lines = [f'{"u_t N":>7}{"omega formula":>15}{"(meas. height)":>16}{"omega measured":>16}'
              f'{"|xi| mean m":>13}{"|xi| max m":>12}{"survived":>10}']
