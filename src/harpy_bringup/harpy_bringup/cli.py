@@ -161,9 +161,9 @@ def _compare(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
     from harpy_sim_node.world import Push
     push = args.push if args.push is not None else Push(2.0, (10.0, 0.0, 0.0), 0.1)
-    report = studies.compare_qp(args.out, duration_s=args.duration, push=push, realtime=args.realtime,
+    result = studies.compare_qp(args.out, duration_s=args.duration, push=push, realtime=args.realtime,
                                 multiprocess=args.multiprocess, executor=args.executor)
-    print(report)
+    print(result.table())
     return 0
 
 
@@ -171,10 +171,10 @@ def _sweep(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
     for thrust in args.thrusts:
         _check_thrust(thrust)
-    report = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration,
+    result = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration,
                                   realtime=args.realtime, multiprocess=args.multiprocess,
                                   executor=args.executor)
-    print(report)
+    print(result.table())
     return 0
 
 

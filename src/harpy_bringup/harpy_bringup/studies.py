@@ -58,9 +58,35 @@ def _ground_truth(bag_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     return times, np.array([state.position for state in states])
 
 
+@dataclass(frozen=True)
+class CompareResult:
+    """QP on and off after the same push: per run (label, survived, displacement), and the plot."""
+
+    push: Push
+    rows: tuple[tuple[str, bool, DisplacementStats], ...]
+    plot: Path
+
+    def stats(self, label: str) -> DisplacementStats:
+        return next(stats for name, _, stats in self.rows if name == label)
+
+    def table(self) -> str:
+        """The numbers behind the plot."""
+        push = self.push
+        lines = [f'push {push.force_world[0]:g}, {push.force_world[1]:g} N at t = {push.start_s:g} s '
+                 f'for {push.duration_s:g} s ({np.linalg.norm(push.force_world) * push.duration_s:.2f} N s)',
+                 f'{"run":<8}{"survived":>9}{"peak m":>9}{"final m":>9}{"returned":>10}']
+        for label, survived, stats in self.rows:
+            lines.append(f'{label:<8}{str(survived):>9}{stats.peak_m:>9.3f}{stats.final_m:>9.3f}'
+                         f'{stats.returned_fraction:>9.0%}')
+        lines.append('displacement: horizontal distance of the base from its start (the reference);'
+                     ' final = mean over the last second')
+        lines.append(f'plot: {self.plot}')
+        return '\n'.join(lines)
+
+
 def compare_qp(out_dir: Path, duration_s: float, push: Push, realtime: bool = False,
-               multiprocess: bool = False, executor: str = 'events') -> str:
-    """Run QP on and QP off with the same push; write bags, a plot and return the table."""
+               multiprocess: bool = False, executor: str = 'events') -> CompareResult:
+    """Run QP on and QP off with the same push; write bags and a plot."""
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     series = {}
@@ -73,15 +99,7 @@ def compare_qp(out_dir: Path, duration_s: float, push: Push, realtime: bool = Fa
         stats = displacement_stats(times, positions, push.start_s)
         series[label] = (times, positions)
         rows.append((label, result.summary.survived, stats))
-    plot = _plot_compare(series, push, out_dir / 'compare_qp.png')
-    lines = [f'push {push.force_world[0]:g}, {push.force_world[1]:g} N at t = {push.start_s:g} s for {push.duration_s:g} s '
-             f'({np.linalg.norm(push.force_world) * push.duration_s:.2f} N s)',
-             f'{"run":<8}{"survived":>9}{"peak m":>9}{"final m":>9}{"returned":>10}']
-    for label, survived, stats in rows:
-        lines.append(f'{label:<8}{str(survived):>9}{stats.peak_m:>9.3f}{stats.final_m:>9.3f}'
-                     f'{stats.returned_fraction:>9.0%}')
-    lines.append(f'plot: {plot}')
-    return '\n'.join(lines)
+    return CompareResult(push, tuple(rows), _plot_compare(series, push, out_dir / 'compare_qp.png'))
 
 
 def _plot_compare(series: dict, push: Push, path: Path) -> Path:
@@ -111,28 +129,40 @@ def _plot_compare(series: dict, push: Push, path: Path) -> Path:
 
 
 @dataclass(frozen=True)
+class OmegaFit:
+    """Per-axis least-squares fit of c'' = omega^2 (c - f) + b (eqs. 11-12, b a constant force)."""
+
+    omega_sagittal: float   # x, rad/s (NaN when the data do not fit a pendulum)
+    omega_frontal: float    # y, rad/s
+    correlation_sagittal: float
+    correlation_frontal: float
+    mean_height_m: float    # CoM height above the stance foot centre
+    samples: int
+
+
+@dataclass(frozen=True)
 class ThrustStats:
     """One thrust level: omega by formula and measured, capture point statistics."""
 
     thrust_n: float
     omega_formula: float          # sqrt((g - u_t/m) / z0), rad/s
     omega_formula_height: float   # the same with the measured mean CoM height above the stance foot
-    omega_measured: float         # least-squares fit of c'' = omega^2 (c - f)
-    fit_samples: int
+    fit: OmegaFit
     capture_point_mean_m: float   # mean |xi| (capture point minus CoM ground projection)
     capture_point_max_m: float
     survived: bool
 
 
 def fit_omega(times_s: np.ndarray, com_positions: np.ndarray, com_velocities: np.ndarray,
-              stance_times_s: np.ndarray, stance_positions: np.ndarray) -> tuple[float, float, int]:
-    """Fit the horizontal VLIP c'' = omega^2 (c - f) (eqs. 11-12) to a recorded run.
+              stance_times_s: np.ndarray, stance_positions: np.ndarray) -> OmegaFit:
+    """Fit the horizontal VLIP c'' = omega^2 (c - f) + b (eqs. 11-12) per axis to a recorded run.
 
     ``com_*`` are the CoM estimate (odom, m and m/s) per tick; the stance foot f at each tick is the
-    latest /gait/stance_foot position. The acceleration is the central difference of the velocity.
-    Returns (omega, mean CoM height above the stance foot, number of samples used).
+    latest /gait/stance_foot position; samples within SWITCH_GUARD_S of a switch are left out. The
+    acceleration is the central difference of the velocity. The constant b absorbs a steady
+    horizontal force (e.g. a thrust bias). Raises ValueError when there is nothing to fit.
     """
-    if len(times_s) < 3:
+    if len(times_s) < 3 or len(stance_times_s) == 0:
         raise ValueError('too few samples to fit omega')
     acceleration = np.gradient(com_velocities[:, :2], times_s, axis=0)
     index = np.searchsorted(stance_times_s, times_s, side='right') - 1
@@ -140,14 +170,19 @@ def fit_omega(times_s: np.ndarray, com_positions: np.ndarray, com_velocities: np
     since_switch = times_s - stance_times_s[np.clip(index, 0, None)]
     valid &= since_switch > SWITCH_GUARD_S
     valid[[0, -1]] = False
+    if valid.sum() < 10:
+        raise ValueError('too few single-support samples to fit omega')
     feet = stance_positions[np.clip(index, 0, None)]
-    offset = com_positions[:, :2] - feet[:, :2]
-    numerator = float(np.sum(acceleration[valid] * offset[valid]))
-    denominator = float(np.sum(offset[valid] * offset[valid]))
-    if denominator <= 0.0 or numerator <= 0.0:
-        raise ValueError('the recorded CoM motion does not fit an inverted pendulum (no single support?)')
+    offset = com_positions[valid, :2] - feet[valid, :2]
+    omegas, correlations = [], []
+    for axis in range(2):
+        design = np.column_stack([offset[:, axis], np.ones(len(offset))])
+        (stiffness, _), *_ = np.linalg.lstsq(design, acceleration[valid, axis], rcond=None)
+        omegas.append(float(np.sqrt(stiffness)) if stiffness > 0.0 else math.nan)
+        correlations.append(float(np.corrcoef(offset[:, axis], acceleration[valid, axis])[0, 1]))
     heights = com_positions[valid, 2] - feet[valid, 2]
-    return float(np.sqrt(numerator / denominator)), float(heights.mean()), int(valid.sum())
+    return OmegaFit(omegas[0], omegas[1], correlations[0], correlations[1], float(heights.mean()),
+                    int(valid.sum()))
 
 
 def _com_and_stance(bag_dir: Path):
@@ -161,43 +196,67 @@ def _com_and_stance(bag_dir: Path):
     return com, stance, points
 
 
+NO_FIT = OmegaFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0)
+
+
 def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None) -> ThrustStats:
     """omega and capture-point statistics of one recorded run; a run that fell is analysed up to
-    one second before the fall (omega is NaN when too little is left to fit)."""
+    one second before the fall (the fit is NaN when too little is left)."""
     model = load_model()
     com, stance, points = _com_and_stance(bag_dir)
     times = np.array([state.stamp_ns for state in com], dtype=float) * 1e-9
     keep = times < fell_at_s - 1.0 if fell_at_s is not None else np.ones(len(times), dtype=bool)
-    times = times[keep]
-    positions = np.array([state.position for state in com])[keep]
-    velocities = np.array([state.linear_velocity for state in com])[keep]
     stance_times = np.array([s.step_start_ns for s in stance], dtype=float) * 1e-9
     stance_positions = np.array([s.position for s in stance])
     try:
-        omega_measured, height, samples = fit_omega(times, positions, velocities, stance_times,
-                                                    stance_positions)
+        fit = fit_omega(times[keep], np.array([state.position for state in com])[keep],
+                        np.array([state.linear_velocity for state in com])[keep],
+                        stance_times, stance_positions)
     except ValueError:
-        omega_measured, height, samples = math.nan, math.nan, 0
+        fit = NO_FIT
     # The capture point minus the CoM ground projection at the same stamp is xi of eq. 17.
     com_by_stamp = {state.stamp_ns: state.position for state, kept in zip(com, keep) if kept}
     xi = np.array([point[:2] - com_by_stamp[stamp][:2]
                    for stamp, point in zip(points.stamp_ns.tolist(), points.values) if stamp in com_by_stamp])
-    magnitude = np.linalg.norm(xi, axis=1) if len(xi) else np.array([np.nan])
+    magnitude = np.linalg.norm(xi, axis=1) if len(xi) else np.array([math.nan])
     return ThrustStats(
         thrust_n=thrust_n,
         omega_formula=vlip.omega(thrust_n, model.total_mass, model.nominal_height),
-        omega_formula_height=float(np.sqrt((GRAVITY - thrust_n / model.total_mass) / height)),
-        omega_measured=omega_measured,
-        fit_samples=samples,
+        omega_formula_height=float(np.sqrt((GRAVITY - thrust_n / model.total_mass) / fit.mean_height_m)),
+        fit=fit,
         capture_point_mean_m=float(magnitude.mean()),
         capture_point_max_m=float(magnitude.max()),
         survived=fell_at_s is None,
     )
 
 
+@dataclass(frozen=True)
+class SweepResult:
+    """A thrust sweep: one row per thrust, and the plot."""
+
+    rows: tuple[ThrustStats, ...]
+    plot: Path
+
+    def table(self) -> str:
+        """The numbers behind the plot."""
+        lines = [f'{"u_t N":>6}{"omega z0":>10}{"omega h":>9}{"meas. y":>9}{"(r)":>6}{"meas. x":>9}{"(r)":>6}'
+                 f'{"|xi| mean":>11}{"|xi| max":>10}{"survived":>10}',
+                 f'{"":>6}{"formula":>10}{"formula":>9}{"frontal":>9}{"":>6}{"sagittal":>9}']
+        for row in self.rows:
+            lines.append(f'{row.thrust_n:>6.1f}{row.omega_formula:>10.3f}{row.omega_formula_height:>9.3f}'
+                         f'{row.fit.omega_frontal:>9.3f}{row.fit.correlation_frontal:>6.2f}'
+                         f'{row.fit.omega_sagittal:>9.3f}{row.fit.correlation_sagittal:>6.2f}'
+                         f'{row.capture_point_mean_m:>11.4f}{row.capture_point_max_m:>10.4f}'
+                         f'{str(row.survived):>10}')
+        lines.append('omega in rad/s (formula with z0, and with the measured CoM height h above the foot);'
+                     ' r: correlation of the fit; |xi| in m')
+        lines.append(f'plot: {self.plot}')
+        return '\n'.join(lines)
+
+
 def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, realtime: bool = False,
-                 multiprocess: bool = False, executor: str = 'events') -> str:
-    """One recorded run per thrust; write bags and a plot; return the table."""
+                 multiprocess: bool = False, executor: str = 'events') -> SweepResult:
+    """One recorded run per thrust; write bags and a plot."""
     out_dir.mkdir(parents=True, exist_ok=True)
     stats = []
     for thrust in thrusts:
@@ -205,15 +264,7 @@ def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, realtim
         result = run_graph(GraphOptions(duration_s=duration_s, thrust_n=thrust, realtime=realtime,
                                         record_dir=bag_dir, multiprocess=multiprocess, executor=executor))
         stats.append(analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s))
-    plot = _plot_sweep(stats, out_dir / 'sweep_thrust.png')
-    lines = [f'{"u_t N":>7}{"omega formula":>15}{"(meas. height)":>16}{"omega measured":>16}'
-             f'{"|xi| mean m":>13}{"|xi| max m":>12}{"survived":>10}']
-    for row in stats:
-        lines.append(f'{row.thrust_n:>7.1f}{row.omega_formula:>15.3f}{row.omega_formula_height:>16.3f}'
-                     f'{row.omega_measured:>16.3f}{row.capture_point_mean_m:>13.4f}'
-                     f'{row.capture_point_max_m:>12.4f}{str(row.survived):>10}')
-    lines.append(f'plot: {plot}')
-    return '\n'.join(lines)
+    return SweepResult(tuple(stats), _plot_sweep(stats, out_dir / 'sweep_thrust.png'))
 
 
 def _plot_sweep(stats: list[ThrustStats], path: Path) -> Path:
@@ -225,8 +276,9 @@ def _plot_sweep(stats: list[ThrustStats], path: Path) -> Path:
     model = load_model()
     dense = np.linspace(0.0, max(thrusts.max(), 1.0), 100)
     top.plot(dense, [vlip.omega(t, model.total_mass, model.nominal_height) for t in dense],
-             label='formula, z0 = %.2f m' % model.nominal_height)
-    top.plot(thrusts, [row.omega_measured for row in stats], 'o', label='measured (VLIP fit of the run)')
+             label=f'formula, z0 = {model.nominal_height:.2f} m')
+    top.plot(thrusts, [row.fit.omega_frontal for row in stats], 'o', label='measured, frontal (y)')
+    top.plot(thrusts, [row.fit.omega_sagittal for row in stats], 'x', label='measured, sagittal (x)')
     top.set_ylabel('omega [rad/s]')
     top.legend()
     top.grid(True)

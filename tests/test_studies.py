@@ -1,0 +1,95 @@
+"""The paper's two studies. The omega fit is checked on exact VLIP trajectories (closed form), then
+both studies run on the real graph: the QP brings the pushed body back toward its reference while
+the plain capture point leaves it displaced (paper, Fig. BodyPosCompare), and the measured walking
+frequency falls with thrust as omega = sqrt((g - u_t/m)/z0) says (paper, after eq. 18)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harpy_bringup import studies
+from harpy_msgs_py.model import GRAVITY
+from harpy_sim_node.world import Push
+
+
+def exact_vlip_run(omega, step_period=0.25, steps=12, half_width=0.1, dt=0.002):
+    """CoM of a periodic in-place LIP gait: in each step c - f = A cosh(omega s) + B sinh(omega s)
+    (the solution of c'' = omega^2 (c - f)), feet alternating at +/- half_width laterally."""
+    times, positions, velocities, switch_times, feet = [], [], [], [], []
+    # Periodic orbit: the CoM crosses the centre line at the switch with the orbit's speed.
+    tanh = math.tanh(omega * step_period / 2)
+    for step in range(steps):
+        foot_y = half_width if step % 2 == 0 else -half_width
+        start = step * step_period
+        switch_times.append(start)
+        feet.append([0.0, foot_y, 0.0])
+        # Offset from the foot at the step's middle is -foot_y * (1/cosh) ... use the symmetric form
+        # c - f = -foot_y * cosh(omega (s - T/2)) / cosh(omega T / 2).
+        for s in np.arange(0.0, step_period, dt):
+            shape = math.cosh(omega * (s - step_period / 2)) / math.cosh(omega * step_period / 2)
+            slope = omega * math.sinh(omega * (s - step_period / 2)) / math.cosh(omega * step_period / 2)
+            times.append(start + s)
+            positions.append([0.01 * (start + s), foot_y - foot_y * shape, 0.45])
+            velocities.append([0.01, -foot_y * slope, 0.0])
+    assert tanh > 0
+    return (np.array(times), np.array(positions), np.array(velocities), np.array(switch_times),
+            np.array(feet))
+
+
+@pytest.mark.parametrize('omega', [4.43, 3.13])
+def test_fit_recovers_omega_of_an_exact_pendulum(omega):
+    times, positions, velocities, switches, feet = exact_vlip_run(omega)
+    fit = studies.fit_omega(times, positions, velocities, switches, feet)
+    # Frontal motion follows c'' = omega^2 (c - f) exactly; only the finite differences of the
+    # velocity (2 ms) separate the fit from omega.
+    assert fit.omega_frontal == pytest.approx(omega, rel=1e-3)
+    assert fit.correlation_frontal > 0.99
+    assert fit.mean_height_m == pytest.approx(0.45)
+    # No sagittal pendulum motion at all (constant velocity): nothing to fit, NaN rather than a number.
+    assert math.isnan(fit.omega_sagittal) or fit.omega_sagittal < 0.1
+
+
+def test_fit_refuses_empty_data():
+    with pytest.raises(ValueError):
+        studies.fit_omega(np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(0), np.zeros((0, 3)))
+
+
+def test_displacement_stats():
+    times = np.linspace(0.0, 4.0, 401)
+    offset = np.where(times < 1.0, 0.0, 0.1 * np.exp(-(times - 1.0)))
+    positions = np.column_stack([offset, np.zeros_like(times), np.full_like(times, 0.5)])
+    stats = studies.displacement_stats(times, positions, push_start_s=1.0)
+    assert stats.peak_m == pytest.approx(0.1)
+    assert stats.final_m == pytest.approx(np.mean(0.1 * np.exp(-(times[times >= 3.0] - 1.0))))
+    assert 0.0 < stats.returned_fraction < 1.0
+
+
+def test_compare_qp_returns_the_pushed_body_with_the_qp_only(tmp_path):
+    push = Push(2.0, (10.0, 0.0, 0.0), 0.1)     # 1 N s, the issue's minimum push
+    result = studies.compare_qp(tmp_path, duration_s=7.0, push=push)
+    on, off = result.stats('qp_on'), result.stats('qp_off')
+    assert all(survived for _, survived, _ in result.rows)
+    # With the QP the body ends near the reference; without it, it stays displaced.
+    assert on.final_m < 0.5 * off.final_m
+    assert on.final_m < 0.03
+    assert result.plot.is_file() and (tmp_path / 'qp_on' / 'metadata.yaml').is_file()
+    assert 'qp_off' in result.table()
+
+
+def test_sweep_thrust_omega_falls_as_the_formula_says(tmp_path, model):
+    thrusts = [0.0, 10.0, 20.0]
+    result = studies.sweep_thrust(tmp_path, thrusts=thrusts, duration_s=6.0)
+    rows = result.rows
+    assert all(row.survived for row in rows)
+    measured = np.array([row.fit.omega_frontal for row in rows])
+    formula = np.array([math.sqrt((GRAVITY - t / model.total_mass) / model.nominal_height) for t in thrusts])
+    np.testing.assert_allclose([row.omega_formula for row in rows], formula)
+    assert np.all(np.diff(measured) < 0), measured
+    # The formula's prediction of the relative change, omega(u)/omega(0) = sqrt(1 - u / (m g)),
+    # holds for the measured frontal pendulum within 0.1.
+    np.testing.assert_allclose(measured / measured[0], formula / formula[0], atol=0.1)
+    assert all(row.fit.correlation_frontal > 0.7 for row in rows)
+    assert result.plot.is_file()
