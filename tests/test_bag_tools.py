@@ -190,15 +190,15 @@ def test_rpy_of_axis_rotations_is_the_angle():
         np.testing.assert_allclose(quaternion_to_rpy(q)[0], expected, atol=1e-12)
 
 
-def test_control_effort_bounds_from_config_then_diagnostics(recorded, tmp_path):
-    bag = read_bag(recorded)
+def test_control_effort_bounds_from_diagnostics_then_config(recorded, tmp_path):
     config = tmp_path / 'cp_planner_node.yaml'
     config.write_text('harpy_cp_planner:\n  ros__parameters:\n    u_max: [4.0, 2.0]\n')
-    assert control_effort_bounds(bag, config) == ((4.0, 2.0), str(config))
     missing = tmp_path / 'absent.yaml'
-    bounds, source = control_effort_bounds(bag, missing)
+    # the run's own values (published on /diagnostics) win over the parameter file
+    bounds, source = control_effort_bounds(read_bag(recorded), config)
     assert bounds == (3.0, 2.5) and source.startswith('/diagnostics')
     without = read_bag(recorded, topics=['/planner/control_effort'])
+    assert control_effort_bounds(without, config) == ((4.0, 2.0), str(config))
     bounds, reason = control_effort_bounds(without, missing)
     assert bounds is None and 'not drawn' in reason
 

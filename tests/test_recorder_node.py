@@ -308,6 +308,9 @@ def test_sim_time_stamps_are_the_latest_clock(ros_context, tmp_path):
     state_pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
     assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1
                       and state_pub.get_subscription_count() >= 1)
+    # a message before the first /clock is held and logged at that first clock
+    state_pub.publish(joint_state(0))
+    assert spin_until(executor, lambda: len(node._held) == 1)
     ticks = [(k, 1_000_000_000 * k + 2_000_000 * k + 7) for k in range(1, 6)]   # odd ns on purpose
     for k, t_ns in ticks:
         clock = Clock()
@@ -315,7 +318,7 @@ def test_sim_time_stamps_are_the_latest_clock(ros_context, tmp_path):
         clock_pub.publish(clock)
         assert spin_until(executor, lambda: node.counts()['/clock'] == k)
         state_pub.publish(joint_state(k))
-        assert spin_until(executor, lambda: node.counts()['/joint_states'] == k)
+        assert spin_until(executor, lambda: node.counts()['/joint_states'] == k + 1)
     node.finalize()
     executor.shutdown()
     node.destroy_node()
@@ -323,7 +326,7 @@ def test_sim_time_stamps_are_the_latest_clock(ros_context, tmp_path):
     recorded = read_bag(bag)
     expected = [t_ns for _, t_ns in ticks]
     assert [m.log_time_ns for m in recorded.messages['/clock']] == expected
-    assert [m.log_time_ns for m in recorded.messages['/joint_states']] == expected
+    assert [m.log_time_ns for m in recorded.messages['/joint_states']] == expected[:1] + expected
 
 
 def test_parameter_file_lists_the_contract_and_starts_the_node(ros_context, tmp_path):

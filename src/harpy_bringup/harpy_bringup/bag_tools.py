@@ -499,12 +499,19 @@ def _bounds_in_mapping(values: Mapping[str, Any]) -> tuple[float, float] | None:
 
 def control_effort_bounds(bag: Bag | None = None,
                           planner_config: Path | None = None) -> tuple[tuple[float, float] | None, str]:
-    """The QP's box bounds (|u_x| <= bx, |u_y| <= by) and where they came from.
+    """The QP's box bounds (|u_x| <= bx, |u_y| <= by, m/s) and where they came from.
 
-    Looked up in ``config/cp_planner_node.yaml`` (``harpy_cp_planner: ros__parameters:``, keys
-    :data:`BOUND_KEYS`, each also as ``<key>_x``/``<key>_y``), else in the bag's /diagnostics
-    key-values with those names; ``(None, reason)`` when neither has them.
+    First the bag's /diagnostics key-values named :data:`BOUND_KEYS` (each also as
+    ``<key>_x``/``<key>_y``): what the recorded run used; else the planner's parameter file
+    ``config/cp_planner_node.yaml`` (``harpy_cp_planner: ros__parameters:``, same keys);
+    ``(None, reason)`` when neither has them.
     """
+    if bag is not None and bag.schemas.get('/diagnostics') is not None:
+        for _, message in reversed(decode_messages(bag, '/diagnostics')):
+            for status in message.status:
+                values = {kv.key: kv.value for kv in status.values}
+                if bounds := _bounds_in_mapping(values):
+                    return bounds, f'/diagnostics ({status.name})'
     if planner_config is None:
         from harpy_msgs_py.model import config_dir
         planner_config = config_dir() / 'cp_planner_node.yaml'
@@ -513,18 +520,12 @@ def control_effort_bounds(bag: Bag | None = None,
             document = yaml.safe_load(planner_config.read_text()) or {}
             params = document.get('harpy_cp_planner', {}).get('ros__parameters', {})
         except (OSError, yaml.YAMLError, AttributeError) as error:
-            LOG.warning('cannot read %s: %s', planner_config, error)
+            LOG.info('cannot read %s: %s', planner_config, error)
             params = {}
         if isinstance(params, dict) and (bounds := _bounds_in_mapping(params)):
             return bounds, str(planner_config)
-    if bag is not None and bag.schemas.get('/diagnostics') is not None:
-        for _, message in reversed(decode_messages(bag, '/diagnostics')):
-            for status in message.status:
-                values = {kv.key: kv.value for kv in status.values}
-                if bounds := _bounds_in_mapping(values):
-                    return bounds, f'/diagnostics ({status.name})'
-    return None, (f'no QP bound found ({", ".join(BOUND_KEYS)} in {planner_config} or in '
-                  '/diagnostics); bounds not drawn')
+    return None, (f'no QP bound found ({", ".join(BOUND_KEYS)} in /diagnostics or in '
+                  f'{planner_config}); bounds not drawn')
 
 
 # ------------------------------------------------------------------ plots
@@ -573,7 +574,7 @@ class _Figures:
     def skip(self, figure: str, reason: str) -> None:
         note = f'{figure}: skipped, {reason}'
         self.skipped.append(note)
-        LOG.warning(note)
+        LOG.info(note)
 
     def save(self, fig: Any, name: str) -> Path:
         path = self.out_dir / name
@@ -629,7 +630,7 @@ def _plot_control_effort(f: _Figures) -> Path | None:
             for sign in (1.0, -1.0):
                 axes[i].axhline(sign * bounds[i], linestyle='--', color='k', linewidth=1.0,
                                 label=f'bound ±{bounds[i]:g}' if sign > 0 else None)
-        axes[i].set_ylabel(f'u_{axis}')
+        axes[i].set_ylabel(f'u_{axis} [m/s]')
         axes[i].grid(True, alpha=0.3)
         axes[i].legend(fontsize=8, loc='upper right')
     axes[-1].set_xlabel(f.time_label)
@@ -638,7 +639,7 @@ def _plot_control_effort(f: _Figures) -> Path | None:
                                              else ' (no bounds found)'))
     if bounds is None:
         f.skipped.append(f'control effort: {source}')
-        LOG.warning('control effort: %s', source)
+        LOG.info('control effort: %s', source)
     return f.save(fig, 'control_effort.png')
 
 
@@ -685,8 +686,8 @@ def _plot_capture_point(f: _Figures) -> Path | None:
             axis.plot(f.seconds(series.stamp_ns), series.position[:, i], style, color='tab:blue',
                       label=label)
         if steps is not None:
-            axis.plot(f.seconds(steps.stamp_ns), steps.values[:, i], 'k.', markersize=4,
-                      label='footstep')
+            axis.plot(f.seconds(steps.stamp_ns), steps.values[:, i], color='0.35', linewidth=1.0,
+                      drawstyle='steps-post', label='planned foothold')
         axis.set_ylabel(f'{name} [m]')
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=8, loc='upper right')
@@ -705,7 +706,7 @@ def plot_bag(path: str | Path, out_dir: str | Path | None = None,
     ``<bag>/plots``): states.png, control_effort.png, joint_torques.png, capture_point.png.
 
     A figure whose topics are missing is skipped; the reason is appended to ``skipped`` (and
-    logged). Returns the paths written.
+    logged at INFO), as is a control-effort figure drawn without bounds. Returns the paths written.
     """
     import matplotlib
     matplotlib.use('Agg')

@@ -6,8 +6,8 @@ lockstep runs drop nothing. A topic that is not in the contract is subscribed on
 graph, with its discovered type and a QoS adapted to its publishers' offers (as rosbag2 does).
 
 Log and publish times are the recorder's now: with ``use_sim_time``, the latest /clock it has
-received (read straight from the raw /clock bytes when /clock is recorded, else the node clock);
-without, wall time. The bag is finished on :meth:`RecorderNode.finalize` or node destruction, which
+received (read straight from the raw /clock bytes when /clock is recorded, else the node clock;
+messages that arrive before the first /clock are logged at it); without, wall time. The bag is finished on :meth:`RecorderNode.finalize` or node destruction, which
 first writes every message already delivered to the subscriptions; until then, every
 ``flush_period_s`` (wall time) the chunk in progress is written out, so a killed recorder loses at
 most that much.
@@ -139,6 +139,7 @@ class RecorderNode(Node):
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._clock_in_bag = CLOCK_TOPIC in self._params['topics']
         self._sim_now_ns = 0
+        self._held: list[tuple[str, bytes]] = []  # arrived before sim time started
         self.write_errors = 0  # messages that could not be written (e.g. disk full): logged, not raised
         for name in dict.fromkeys(self._params['topics']):
             topic = TOPICS_BY_NAME.get(name)
@@ -191,12 +192,12 @@ class RecorderNode(Node):
         self._subscriptions_by_topic[name] = self.create_subscription(
             msg_type, name, callback, request, raw=True)
 
-    def _now_ns(self) -> int:
+    def _now_ns(self) -> int | None:
+        """Log time for a message arriving now; None while sim time has not started."""
         if not self._sim_time:
             return time.time_ns()
-        if self._clock_in_bag:
-            return self._sim_now_ns
-        return self.get_clock().now().nanoseconds
+        now = self._sim_now_ns if self._clock_in_bag else self.get_clock().now().nanoseconds
+        return now if now > 0 else None
 
     def _on_clock(self, data: bytes) -> None:
         try:
@@ -206,11 +207,26 @@ class RecorderNode(Node):
         self._on_message(CLOCK_TOPIC, data)
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        writer = self._writer
-        if writer is None:
+        if self._writer is None:
             return
+        now = self._now_ns()
+        if now is None:
+            self._held.append((topic, data))
+            return
+        if self._held:
+            self._release_held(now)
+        self._write(topic, data, now)
+
+    def _release_held(self, log_time_ns: int) -> None:
+        """Write the messages that arrived before the first /clock, at ``log_time_ns``."""
+        held, self._held = self._held, []
+        for topic, data in held:
+            self._write(topic, data, log_time_ns)
+
+    def _write(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        assert self._writer is not None
         try:
-            writer.write(topic, data, self._now_ns())
+            self._writer.write(topic, data, log_time_ns)
         except (OSError, BagError) as error:
             self.write_errors += 1
             if self.write_errors == 1 or self.write_errors % 1000 == 0:
@@ -276,6 +292,8 @@ class RecorderNode(Node):
         if self._writer is None:
             return
         drained = self.drain()
+        if self._held:
+            self._release_held(self._now_ns() or 0)
         writer, self._writer = self._writer, None
         writer.close()
         for subscription in self._subscriptions_by_topic.values():
