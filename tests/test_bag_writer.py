@@ -154,8 +154,9 @@ def test_schema_has_every_dependency_once_in_rosbag2_layout():
                 orientation=types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)),
             covariance=np.arange(36, dtype=np.float64)),
         twist=types['geometry_msgs/msg/TwistWithCovariance'](
-            twist=types['geometry_msgs/msg/Twist'](linear=types['geometry_msgs/msg/Vector3'](x=0.1, y=0.0, z=0.0),
-                                                   angular=types['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.3)),
+            twist=types['geometry_msgs/msg/Twist'](
+                linear=types['geometry_msgs/msg/Vector3'](x=0.1, y=0.0, z=0.0),
+                angular=types['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.3)),
             covariance=np.zeros(36)))
     decoded = decoder(bytes(TYPESTORE.serialize_cdr(odom, 'nav_msgs/msg/Odometry')))
     assert decoded.header.stamp.nanosec == 5 and decoded.child_frame_id == 'base_link'

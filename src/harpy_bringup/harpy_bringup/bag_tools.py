@@ -10,8 +10,11 @@ complete chunk and is flagged ``complete=False``. Anything that is not a readabl
 :func:`plot_bag` writes the paper's figures as PNG files (``harpy bag plot``).
 
 Times: message times are the bag's log times (the recorder's clock: sim time in the graph). Time
-series use the header stamp where the message has one, else the log time; plots show seconds from
-the earliest sample drawn.
+series use the header stamp where the message has one, else the log time; plots show sim-time
+stamps as they are and wall-clock stamps as seconds from the first sample drawn.
+
+:func:`recover_bag` copies the readable part of a damaged bag into a complete one that rosbag2
+readers (which need the MCAP footer) open.
 """
 
 from __future__ import annotations
@@ -36,9 +39,9 @@ from harpy_msgs_py.names import JOINT_NAMES
 
 __all__ = [
     'BagError', 'BagMessage', 'TopicInfo', 'BagInfo', 'Bag', 'read_bag', 'bag_info',
-    'format_bag_info', 'recover_bag', 'decode_messages', 'decode_first', 'OdometrySeries', 'VectorSeries', 'JointSeries',
-    'odometry_series', 'vector_series', 'joint_effort_series', 'quaternion_to_rpy',
-    'control_effort_bounds', 'plot_bag',
+    'format_bag_info', 'recover_bag', 'decode_messages', 'decode_first', 'OdometrySeries',
+    'VectorSeries', 'JointSeries', 'odometry_series', 'vector_series', 'joint_effort_series',
+    'quaternion_to_rpy', 'control_effort_bounds', 'plot_bag',
 ]
 
 LOG = logging.getLogger(__name__)

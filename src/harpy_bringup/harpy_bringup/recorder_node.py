@@ -7,10 +7,11 @@ graph, with its discovered type and a QoS adapted to its publishers' offers (as 
 
 Log and publish times are the recorder's now: with ``use_sim_time``, the latest /clock it has
 received (read straight from the raw /clock bytes when /clock is recorded, else the node clock;
-messages that arrive before the first /clock are logged at it); without, wall time. The bag is finished on :meth:`RecorderNode.finalize` or node destruction, which
-first writes every message already delivered to the subscriptions; until then, every
-``flush_period_s`` (wall time) the chunk in progress is written out, so a killed recorder loses at
-most that much.
+messages that arrive before the first /clock are logged at it); without, wall time.
+
+The bag is finished on :meth:`RecorderNode.finalize` or node destruction, which first writes every
+message already delivered to the subscriptions; until then, every ``flush_period_s`` (wall time)
+the chunk in progress is written out, so a killed recorder loses at most that much.
 
 Cost (bench/bench_recorder.py, 2 cores): about 4 us per message in the bag writer; in the same
 EventsExecutor as the graph the whole path (DDS take, dispatch, write) adds about 15 us per
