@@ -45,6 +45,10 @@ PROFILE = 'ros2'
 METADATA_FILE = 'metadata.yaml'
 DEFINITION_SEPARATOR = '=' * 80
 
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+"""libyaml's dumper when PyYAML has it: metadata.yaml is rewritten while recording (about 10x faster
+than the pure-Python dumper)."""
+
 COMPRESSIONS: dict[str, CompressionType] = {
     'zstd': CompressionType.ZSTD,
     'lz4': CompressionType.LZ4,
@@ -185,8 +189,8 @@ def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     """The YAML text of a list of QoS profiles (MCAP channel metadata ``offered_qos_profiles``)."""
     if not profiles:
         return ''
-    return yaml.safe_dump([dict(profile) for profile in profiles], sort_keys=False,
-                          default_flow_style=False).rstrip('\n')
+    return yaml.dump([dict(profile) for profile in profiles], Dumper=_YAML_DUMPER, sort_keys=False,
+                     default_flow_style=False).rstrip('\n')
 
 
 # ------------------------------------------------------------------ the writer
@@ -395,8 +399,8 @@ class BagWriter:
         }
 
     def _metadata_yaml(self) -> str:
-        return yaml.safe_dump({'rosbag2_bagfile_information': self.metadata()}, sort_keys=False,
-                              default_flow_style=False)
+        return yaml.dump({'rosbag2_bagfile_information': self.metadata()}, Dumper=_YAML_DUMPER,
+                         sort_keys=False, default_flow_style=False)
 
     def _write_metadata(self) -> None:
         target = self.path / METADATA_FILE
