@@ -18,6 +18,8 @@ EventsExecutor as the graph the whole path (DDS take, dispatch, write) adds abou
 recorded message to the executor thread (about 85 us with the SingleThreadedExecutor, whose
 per-callback overhead dominates). A recorder in its own process slowed a two-node ping-pong loop
 more than one in-process (inter-process transport plus a process competing for the two cores).
+In the lockstep graph (13 messages per 500 Hz tick) recording every topic added about 15 % wall
+time, the same as a recorder whose callback does nothing: the cost is DDS delivery and dispatch.
 """
 
 from __future__ import annotations
