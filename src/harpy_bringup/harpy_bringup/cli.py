@@ -12,7 +12,10 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from harpy_bringup.bag_writer import BagError
+from harpy_bringup.errors import GraphError
 from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
+from harpy_msgs_py.params import ParameterConfigError
 
 EXIT_USAGE = 2
 
@@ -189,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print('harpy: interrupted', file=sys.stderr)
         return 130
-    except (CliError, ModelConfigError, OSError, ValueError, TimeoutError, RuntimeError) as error:
+    except (CliError, ModelConfigError, ParameterConfigError, BagError, GraphError, OSError) as error:
         print(f'harpy: error: {error}', file=sys.stderr)
         return EXIT_USAGE
 

@@ -31,6 +31,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
@@ -199,7 +200,7 @@ def _wait_for(executor, condition: Callable[[], bool], timeout_s: float, what: s
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
-            raise TimeoutError(f'graph start-up: timed out after {timeout_s:.0f} s waiting for {what}')
+            raise GraphError(f'graph start-up: timed out after {timeout_s:.0f} s waiting for {what}')
         executor.spin_once(timeout_sec=0.05)
 
 
@@ -271,10 +272,10 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
         if now_s != last_time:
             last_time, last_progress = now_s, time.monotonic()
         elif time.monotonic() - last_progress > 30.0:
-            raise TimeoutError(f'the graph stopped advancing at sim time {now_s:.3f} s')
+            raise GraphError(f'the graph stopped advancing at sim time {now_s:.3f} s')
         for process in processes:
             if process.poll() is not None:
-                raise RuntimeError(f'node process {process.args[0]} exited with code {process.returncode}')
+                raise GraphError(f'node process {process.args[0]} exited with code {process.returncode}')
         if options.progress is not None and now_s >= next_report:
             options.progress(now_s, options.duration_s)
             next_report = np.floor(now_s) + 1.0

@@ -20,7 +20,23 @@ import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet
+
+
+def _import_pybullet():
+    """Import pybullet without the build-time banner it prints on the C stderr, so command-line
+    output stays clean; errors raised by the import still propagate."""
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, 'w') as devnull:
+            os.dup2(devnull.fileno(), 2)
+            import pybullet as module
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return module
+
+
+pybullet = _import_pybullet()
 
 from harpy_msgs_py.model import (GRAVITY, HarpyModel, box_inertia, cylinder_inertia,
                                  sphere_inertia)

@@ -1,0 +1,78 @@
+"""The harpy CLI: --help everywhere, one-line errors with exit code 2, and a real recorded run
+inspected and plotted through the console script, as a user would."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from harpy_bringup import cli
+
+HARPY = str(Path(sys.executable).parent / 'harpy')
+
+
+@pytest.mark.parametrize('command', [[], ['run'], ['bag'], ['bag', 'info'], ['bag', 'plot'],
+                                     ['compare-qp'], ['sweep-thrust']])
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*command, '--help'])
+    assert exit_info.value.code == 0
+    assert 'usage: harpy' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('arguments, problem', [
+    (['run', '--duration', '-1'], 'must be > 0'),
+    (['run', '--duration', 'nan'], 'finite'),
+    (['run', '--push', '1:2'], 'FX,FY'),
+    (['run', '--push', 'soon:1,2'], 'numbers'),
+    (['run', '--thrust', '45'], 'below the weight'),
+    (['run', '--thrust', '-3'], '>= 0'),
+    (['sweep-thrust', '0', '60'], 'below the weight'),
+    (['sweep-thrust'], 'required'),
+    (['frobnicate'], 'invalid choice'),
+    (['bag', 'info', '/no/such/bag'], 'bag'),
+])
+def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
+    try:
+        code = cli.main(arguments)
+    except SystemExit as exit_info:
+        code = exit_info.code
+    assert code == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1, error
+    assert problem in error
+
+
+def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
+    bag_dir = tmp_path / 'run'
+    summary_file = tmp_path / 'summary.json'
+    environment = dict(os.environ)
+    run = subprocess.run([HARPY, 'run', '--duration', '3', '--record', str(bag_dir), '--json', str(summary_file)],
+                         capture_output=True, text=True, env=environment, timeout=240)
+    assert run.returncode == 0, run.stderr
+    assert 'survived' in run.stdout and 'step frequency' in run.stdout
+    summary = json.loads(summary_file.read_text())
+    assert summary['survived'] and summary['duration_s'] == pytest.approx(3.0, abs=0.01)
+
+    info = subprocess.run([HARPY, 'bag', 'info', str(bag_dir)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0, info.stderr
+    for topic in ('/joint_states', '/planner/footstep', '/state_estimate/odom', '/thrusters/command'):
+        assert topic in info.stdout
+
+    plots = tmp_path / 'plots'
+    plot = subprocess.run([HARPY, 'bag', 'plot', str(bag_dir), '-o', str(plots)], capture_output=True,
+                          text=True, timeout=120)
+    assert plot.returncode == 0, plot.stderr
+    pngs = sorted(path.name for path in plots.glob('*.png'))
+    assert len(pngs) == 4, pngs
+    for path in plots.glob('*.png'):
+        assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+    again = subprocess.run([HARPY, 'run', '--duration', '1', '--record', str(bag_dir)], capture_output=True,
+                           text=True, timeout=120)
+    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1, again.stderr
