@@ -40,16 +40,26 @@ def test_colcon_builds_every_package(install_tree):
             / 'sim_node.yaml').is_file()
 
 
-def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context):
-    executable = install_tree / 'harpy_sim_node' / 'lib' / 'harpy_sim_node' / 'sim_node'
-    assert executable.is_file() and os.access(executable, os.X_OK)
+def _install_environment(install_tree: Path) -> dict[str, str]:
+    """What sourcing the workspace's setup script gives a `ros2 run`: the install tree's packages."""
     env = dict(os.environ)
     site = f'python{sys.version_info.major}.{sys.version_info.minor}'
     env['PYTHONPATH'] = os.pathsep.join(
         str(install_tree / package / 'lib' / site / 'site-packages') for package in PACKAGES)
     env['AMENT_PREFIX_PATH'] = os.pathsep.join(str(install_tree / package) for package in PACKAGES)
     env.pop('HARPY_CONFIG_DIR', None)
-    params = install_tree / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'config' / 'sim_node.yaml'
+    return env
+
+
+def _installed_params(install_tree: Path, name: str) -> Path:
+    return install_tree / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'config' / name
+
+
+def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context):
+    executable = install_tree / 'harpy_sim_node' / 'lib' / 'harpy_sim_node' / 'sim_node'
+    assert executable.is_file() and os.access(executable, os.X_OK)
+    env = _install_environment(install_tree)
+    params = _installed_params(install_tree, 'sim_node.yaml')
 
     node = Node('packaging_probe', context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -84,3 +94,36 @@ def test_venv_console_script_reports_a_bad_parameter_in_one_line():
     assert result.returncode == 2
     errors = [line for line in result.stderr.splitlines() if line.startswith('error:')]
     assert len(errors) == 1 and 'control_rate_hz' in errors[0] and 'integer multiple' in errors[0]
+
+
+@pytest.mark.parametrize('package, executable, params_file, node_name', [
+    ('harpy_leg_control', 'state_estimator_node', 'state_estimator_node.yaml', 'harpy_state_estimator'),
+    ('harpy_cp_planner', 'cp_planner_node', 'cp_planner_node.yaml', 'harpy_cp_planner'),
+    ('harpy_leg_control', 'leg_controller_node', 'leg_controller_node.yaml', 'harpy_leg_controller'),
+    ('harpy_bringup', 'recorder_node', 'recorder_node.yaml', 'harpy_recorder'),
+])
+def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, ros_context, tmp_path,
+                                                                 package, executable, params_file,
+                                                                 node_name):
+    # `ros2 run <package> <executable> --ros-args --params-file <file>`: the executable is where
+    # ros2 run looks, starts with its installed parameter file, joins the graph under its node
+    # name, and stops cleanly (exit 0) on Ctrl-C.
+    program = install_tree / package / 'lib' / package / executable
+    assert program.is_file() and os.access(program, os.X_OK)
+    arguments = [str(program), '--ros-args', '--params-file', str(_installed_params(install_tree, params_file))]
+    if executable == 'recorder_node':
+        arguments += ['-p', f'output:={tmp_path / "bag"}']
+    probe = Node('packaging_probe', context=ros_context)
+    process = subprocess.Popen(arguments, env=_install_environment(install_tree), cwd=tmp_path,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 20.0
+        while node_name not in probe.get_node_names() and process.poll() is None:
+            assert time.monotonic() < deadline, f'{node_name} did not join the graph'
+            time.sleep(0.05)
+        assert process.poll() is None
+    finally:
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=15)
+        probe.destroy_node()
+    assert process.returncode == 0, output
