@@ -24,6 +24,7 @@ harpy_leg_controller:
     damping_kd: 1.0                       # joint damping of the fallback command, N m s/rad
     swing_kp: [150.0, 150.0, 150.0]       # swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad
     swing_kd: [4.0, 4.0, 4.0]             # swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad
+    thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
     lockstep: true                        # compute once joints, odom, com and footstep of one stamp are here
     diagnostics_period_s: 0.5             # period of the /diagnostics report, s
     max_pending: 50                       # unmatched messages kept per input while waiting for the others

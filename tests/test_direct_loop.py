@@ -24,6 +24,7 @@ PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
             for thrust in (0.0, 15.0) for qp in (True, False)}
+IN_PLACE[(25.0, True)] = DirectLoopConfig(duration_s=20.0, thrust_n=25.0)   # beyond the issue: 57 % of m g
 WALKS = {'forward': (0.2, 0.0), 'sideways': (0.0, 0.1)}
 PUSHES = {'lateral': (0.0, PUSH_FORCE_N, 0.0), 'sagittal': (PUSH_FORCE_N, 0.0, 0.0)}
 # Modest MEMS-grade noise (assumed, not from a datasheet): gyro 0.005 rad/s, accelerometer 0.05 m/s^2,
@@ -54,8 +55,7 @@ def check_stepping(result):
     assert 3.5 < result.step_frequency_hz < 5.0
 
 
-@pytest.mark.parametrize('thrust', [0.0, 15.0])
-@pytest.mark.parametrize('qp', [True, False])
+@pytest.mark.parametrize('thrust, qp', sorted(IN_PLACE))
 def test_stepping_in_place(runs, thrust, qp):
     result = runs[('in_place', thrust, qp)]
     check_stepping(result)

@@ -158,3 +158,28 @@ def test_solve3_matches_numpy_and_reports_singular_matrices():
                                    rtol=1e-8, atol=1e-10)
     assert _solve3(np.ones((3, 3)), np.ones(3)) is None
     assert _solve3(np.full((3, 3), np.nan), np.ones(3)) is None
+
+
+@pytest.mark.parametrize('thrust', [10.0, 25.0])
+def test_thrust_bias_shift_balances_the_thrust_pitch_moment(model, thrust):
+    from harpy_leg_control.leg_control import BIAS_RAMP_STEPS
+    joints, base, com, height = standing_inputs(model)
+    controller = LegController(model, LegControlConfig(thrust_n=thrust, height_m=height,
+                                                       short_first_step=False))
+    # Moment balance about the whole-body CoM (standing pose): the vertical thrust u_t at the mounts'
+    # centre c and the legs' vertical force m g - u_t at the foot must cancel:
+    # (c_x - x_CoM) u_t + (x_foot - x_CoM) (m g - u_t) = 0.
+    com_x = whole_body_com(model, np.asarray(model.standing_joint_positions))[0][0]
+    mount_x = model.thruster_mount[:, 0].mean()
+    shift = controller.thrust_bias_offset_m
+    balance = (mount_x - com_x) * thrust + shift * (model.total_mass * GRAVITY - thrust)
+    assert balance == pytest.approx(0.0, abs=1e-12)
+    assert shift > 0.0                   # the mounts sit behind the CoM: feet go forward
+    controller.update(joints, base, com, None)
+    footstep = Footstep(0, np.array([0.02, -0.1, 0.0]))
+    joints.stamp_ns = base.stamp_ns = com.stamp_ns = PERIOD_NS // 4
+    first = controller.update(joints, base, com, footstep)
+    np.testing.assert_allclose(first.swing_target[:2], footstep.position[:2])     # no shift on step 0
+    controller.gait.steps = BIAS_RAMP_STEPS
+    later = controller.update(joints, base, com, footstep)
+    np.testing.assert_allclose(later.swing_target[:2], footstep.position[:2] + [shift, 0.0], atol=1e-12)

@@ -14,6 +14,12 @@ gait state and the combined thrust setpoint:
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
 - thrusters (:mod:`harpy_leg_control.thrust_allocation`): combined thrust u_t vertical in the world
   and differential thrust for roll and yaw.
+- thrust pitch bias: the thrusters' mount centre c lies behind the whole-body CoM (c_x - x_CoM < 0 in
+  the standing pose), so the vertical u_t pitches the robot nose down with (x_CoM - c_x) u_t about
+  the CoM. On average only the legs' vertical ground force m g - u_t can cancel it, which needs the
+  feet (x_CoM - c_x) u_t / (m g - u_t) ahead of the CoM; the planner's foothold is shifted forward
+  (heading frame) by that constant (``thrust_bias_feedforward``). It uses the thrust setpoint and
+  the nominal geometry only, never the instantaneous thruster forces.
 
 Torques are clamped to the model's limits. Nothing non-finite ever leaves: bad inputs or a
 non-finite result give a joint-damping fallback command (counted in :attr:`LegController.fallbacks`).
@@ -35,8 +41,13 @@ from harpy_msgs_py.spatial import rotation_matrix
 from harpy_cp_planner import vlip
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (WorkspaceError, foot_position_and_jacobian,
-                                          inverse_kinematics)
+                                          inverse_kinematics, whole_body_com)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
+
+
+BIAS_RAMP_STEPS = 4
+"""The thrust-bias foothold shift grows over the first steps (0 on the first, full from this one on):
+starting from rest the CoM stands over the feet, and a full shift at once throws it backwards."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +62,8 @@ class LegControlConfig:
     """None: GaitConfig with the model's step period."""
     short_first_step: bool = True
     """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
+    thrust_bias_feedforward: bool = True
+    """Shift footholds to cancel the thrust's pitch moment about the CoM (see the module docstring)."""
     swing_apex_m: float = 0.05
     swing_freeze_phase: float = 0.9
     """After this swing phase the foothold no longer follows the planner."""
@@ -172,6 +185,8 @@ class LegController:
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._mass = model.total_mass
         self._min_leg_height = 0.25 * model.nominal_height
+        standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
+        self._bias_arm = float(standing_com[0] - 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0]))
         self._thrust_n = 0.0
         self.configure(config)
         self._lift_off = np.zeros(3)
@@ -187,11 +202,21 @@ class LegController:
     def configure(self, config: LegControlConfig) -> None:
         """Use new gains and settings from the next tick on; the gait state is kept (the gait
         settings themselves are fixed at construction). Raises ValueError for a bad thrust."""
-        self.set_thrust(config.thrust_n)
-        self.config = config
+        previous, self.config = self.config, config
+        try:
+            self.set_thrust(config.thrust_n)
+        except ValueError:
+            self.config = previous
+            raise
         self.height = self.model.nominal_height if config.height_m is None else float(config.height_m)
         self._swing_kp = np.asarray(config.swing_kp, dtype=float)
         self._swing_kd = np.asarray(config.swing_kd, dtype=float)
+
+    @property
+    def thrust_bias_offset_m(self) -> float:
+        """Forward foothold shift that cancels the thrust's pitch moment about the CoM, m (full value,
+        reached after the first BIAS_RAMP_STEPS steps)."""
+        return self._bias_offset
 
     @property
     def thrust_n(self) -> float:
@@ -209,6 +234,8 @@ class LegController:
             raise ValueError(f'combined thrust must be in [0, {limit:.3f}) N (weight {weight:.3f} N, '
                              f'two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
         self._thrust_n = thrust_n
+        self._bias_offset = (self._bias_arm * thrust_n / (weight - thrust_n)
+                             if self.config.thrust_bias_feedforward else 0.0)
 
     # ------------------------------------------------------------------ the tick
 
@@ -264,7 +291,10 @@ class LegController:
         # belongs to the foot that has just landed, so the new swing keeps its lift-off target.
         if (footstep is not None and not new_step and phase < config.swing_freeze_phase
                 and _finite(footstep.position)):
-            self._target = np.array([footstep.position[0], footstep.position[1],
+            heading = yaw_angle(rotation)
+            bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
+            self._target = np.array([footstep.position[0] + bias * math.cos(heading),
+                                     footstep.position[1] + bias * math.sin(heading),
                                      self._ground_z - config.touchdown_depth_m])
 
         # Thrusters: u_t vertical in the world, roll and yaw by differential thrust.

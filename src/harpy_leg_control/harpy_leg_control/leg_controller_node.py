@@ -13,9 +13,10 @@ answered at once with the latest estimate and footstep (no command before the fi
 Malformed messages are rejected, counted per topic and reason, and reported on /diagnostics, as are
 the core's fallbacks (damping commands), IK clips, thrust clamps and missed touchdowns.
 
-Parameters (config/leg_controller_node.yaml): ``thrust_n`` and the gains of
-:class:`~harpy_leg_control.leg_control.LegControlConfig` (changeable at run time; a bad value is
-refused with the reason), ``lockstep``, ``diagnostics_period_s`` and ``max_pending`` (read only).
+Parameters (config/leg_controller_node.yaml): ``thrust_n``, the gains of
+:class:`~harpy_leg_control.leg_control.LegControlConfig` and ``thrust_bias_feedforward``
+(changeable at run time; a bad value is refused with the reason), ``lockstep``,
+``diagnostics_period_s`` and ``max_pending`` (read only).
 """
 
 from __future__ import annotations
@@ -75,6 +76,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     *(ParamSpec(name, [float(value) for value in getattr(_DEFAULTS, name)], description,
                 minimum=0.0, maximum=1e5, length=3)
       for name, description in _VECTOR_GAINS.items()),
+    ParamSpec('thrust_bias_feedforward', True,
+              'shift footholds forward to cancel the thrust pitch moment about the CoM'),
     ParamSpec('lockstep', True, 'compute once joints, odom, com and footstep of one stamp are here',
               read_only=True),
     ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
@@ -91,7 +94,12 @@ def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> L
     for name, value in values.items():
         if name not in _CONFIG_FIELDS:
             continue
-        changes[name] = tuple(float(item) for item in value) if name in _VECTOR_GAINS else float(value)
+        if isinstance(value, bool):
+            changes[name] = value
+        elif name in _VECTOR_GAINS:
+            changes[name] = tuple(float(item) for item in value)
+        else:
+            changes[name] = float(value)
     return replace(base, **changes)
 
 
