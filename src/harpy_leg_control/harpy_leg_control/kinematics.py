@@ -123,24 +123,27 @@ def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndar
     phi_k in [-pi/2, pi/2] (the tibia points backwards, as in the standing pose). Raises
     :class:`WorkspaceError` when the target is out of reach or above the hip.
     """
-    target = np.asarray(foot, dtype=float) - model.hip_frontal_offset[leg]
-    offset = model.hip_sagittal_offset[leg]
-    radial_sq = target[1] ** 2 + target[2] ** 2 - offset[1] ** 2
-    if radial_sq <= 0.0:
+    fx, fy, fz = (float(value) for value in foot)
+    l1, offset = model.hip_frontal_offset[leg], model.hip_sagittal_offset[leg]
+    tx, ty, tz = fx - float(l1[0]), fy - float(l1[1]), fz - float(l1[2])
+    ox, oy, oz = float(offset[0]), float(offset[1]), float(offset[2])
+    radial_sq = ty * ty + tz * tz - oy * oy
+    if not radial_sq > 0.0:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is too close to the hip axis')
-    plane_z = -np.sqrt(radial_sq)       # foot below the hip in the leg plane
-    gamma_h = np.arctan2(target[2], target[1]) - np.arctan2(plane_z, offset[1])
-    gamma_h = float(np.arctan2(np.sin(gamma_h), np.cos(gamma_h)))
-    sagittal = np.array([target[0] - offset[0], plane_z - offset[2]])
+    plane_z = -math.sqrt(radial_sq)     # foot below the hip in the leg plane
+    gamma_h = math.remainder(math.atan2(tz, ty) - math.atan2(plane_z, oy), math.tau)
+    sagittal_x, sagittal_z = tx - ox, plane_z - oz
     tibia, upper = model.tibia_length, model.femur_length + model.tarsus_length
-    sin_phi_k = (sagittal @ sagittal - tibia ** 2 - upper ** 2) / (2.0 * tibia * upper)
+    distance_sq = sagittal_x * sagittal_x + sagittal_z * sagittal_z
+    sin_phi_k = (distance_sq - tibia * tibia - upper * upper) / (2.0 * tibia * upper)
     if not -1.0 <= sin_phi_k <= 1.0:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is out of reach '
-                             f'(H -> foot distance {np.linalg.norm(sagittal):.4f} m)')
-    phi_k = float(np.arcsin(sin_phi_k))
-    leg_vector = np.array([0.0, 0.0, -model.femur_length]) + l4_knee_to_foot(model, phi_k)
-    phi_h = float(np.arctan2(sagittal[0], sagittal[1]) - np.arctan2(leg_vector[0], leg_vector[2]))
-    phi_h = float(np.arctan2(np.sin(phi_h), np.cos(phi_h)))
+                             f'(H -> foot distance {math.sqrt(distance_sq):.4f} m)')
+    phi_k = math.asin(sin_phi_k)
+    # Leg vector H -> foot in the femur frame: l3^H + l4^K(phi_k).
+    leg_x = -tibia * math.cos(phi_k)
+    leg_z = -(upper + tibia * sin_phi_k)
+    phi_h = math.remainder(math.atan2(sagittal_x, sagittal_z) - math.atan2(leg_x, leg_z), math.tau)
     return np.array([gamma_h, phi_h, phi_k])
 
 
