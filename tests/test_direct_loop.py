@@ -8,6 +8,8 @@ three points of a step (recovery depends on the gait phase at the push). Every
 run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -131,3 +133,16 @@ def test_direct_loop_is_deterministic():
     first, second = run_direct_loop(config), run_direct_loop(config)
     np.testing.assert_array_equal(first.base_position, second.base_position)
     np.testing.assert_array_equal(first.joint_torque, second.joint_torque)
+
+
+def test_message_round_trips_leave_the_trajectory_unchanged():
+    # The ROS graph passes the same values through the topic messages (float64 fields; the odometry
+    # twist rotated into base_link and back, quaternions renormalised): the loop with every crossing
+    # round-tripped through harpy_msgs_py.convert must stay on the direct loop's trajectory to far
+    # below the graph's 1 mm reproduction target (only float round-off may differ).
+    config = DirectLoopConfig(duration_s=4.0, cmd_vel=(0.2, 0.0))
+    direct = run_direct_loop(config)
+    wired = run_direct_loop(replace(config, via_messages=True))
+    assert len(direct.t) == len(wired.t)
+    assert np.abs(direct.base_position - wired.base_position).max() < 1e-9
+    np.testing.assert_allclose(direct.joint_torque, wired.joint_torque, atol=1e-6)

@@ -22,6 +22,12 @@ orientation (``cmd_vel_to_odom``) as the planner node does.
 
 With ``use_ground_truth`` the estimator is bypassed (base and whole-body CoM from the simulation,
 world = odom), for tests of the control alone.
+
+With ``via_messages`` every value that crosses a topic is passed through its message converter of
+:mod:`harpy_msgs_py.convert` and back (message types only, no rclpy, no DDS). The values a node
+graph sees then match bit for bit: the Odometry twist is carried in the child frame (REP 105) and
+quaternions are renormalised, which changes the last bits of a float64 and could grow over a long
+run. Off by default (it costs about 0.1 ms per tick).
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from harpy_msgs_py.model import HarpyModel, load_model
-from harpy_msgs_py.names import FOOT_FRAMES
+from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.samples import BaseState
 from harpy_msgs_py.spatial import tilt_angle
 
@@ -65,6 +71,8 @@ class DirectLoopConfig:
     planner_overrides: tuple[tuple[str, object], ...] = ()
     """Extra PlannerConfig.from_model keywords (``use_qp`` comes from :attr:`use_qp`)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    via_messages: bool = False
+    """Round-trip every topic crossing through the message converters (see the module docstring)."""
     fall_tilt_deg: float = 45.0
     fall_height_m: float = 0.30
     """The run stops as a fall when the torso tilts more or the base drops lower than this."""
@@ -138,6 +146,42 @@ def _com_state(world: HarpyWorld, base: BaseState) -> BaseState:
                      base.angular_velocity.copy())
 
 
+class _Wire:
+    """What a topic does to a value: nothing (direct) or its message round trip (``via_messages``)."""
+
+    def __init__(self, via_messages: bool) -> None:
+        self.enabled = via_messages
+        if via_messages:
+            from harpy_msgs_py import convert
+            self._convert = convert
+
+    def joints(self, sample):
+        c = self._convert if self.enabled else None
+        return c.joint_state_from_msg(c.joint_state_to_msg(sample)) if c else sample
+
+    def imu(self, sample):
+        c = self._convert if self.enabled else None
+        return c.imu_from_msg(c.imu_to_msg(sample)) if c else sample
+
+    def odometry(self, state: BaseState, child_frame: str) -> BaseState:
+        c = self._convert if self.enabled else None
+        return c.odometry_from_msg(c.odometry_to_msg(state, ODOM_FRAME, child_frame)) if c else state
+
+    def footstep(self, footstep):
+        c = self._convert if self.enabled else None
+        return c.footstep_from_msg(c.footstep_to_msg(footstep)) if c else footstep
+
+    def stance(self, stance):
+        c = self._convert if self.enabled else None
+        return c.stance_foot_from_msg(c.stance_foot_to_msg(stance)) if c else stance
+
+    def thrust_setpoint(self, thrust_n: float) -> float:
+        c = self._convert if self.enabled else None
+        if not c:
+            return thrust_n
+        return float(c.vector_from_msg(c.vector_to_msg(0, WORLD_FRAME, np.array([0.0, 0.0, thrust_n])))[2])
+
+
 def run_direct_loop(config: DirectLoopConfig, model: HarpyModel | None = None) -> DirectLoopResult:
     """Run the composed cores for ``config.duration_s`` of sim time (or until a fall)."""
     model = model or load_model()
@@ -156,6 +200,7 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     planner = FootstepPlanner(model, planner_config)
     controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
     cmd_vel = np.array(config.cmd_vel, dtype=float)
+    wire = _Wire(config.via_messages)
 
     ticks = int(round(config.duration_s * config.control_rate_hz))
     series = {name: np.zeros((ticks,) + shape) for name, shape in (
@@ -168,7 +213,7 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     stage_time = dict.fromkeys(STAGES, 0.0)
     clock = time.perf_counter
     stance = None                         # /gait/stance_foot as of tick k-1
-    thrust_setpoint = controller.thrust_n  # /thrusters/combined_setpoint as of tick k-1
+    thrust_setpoint = wire.thrust_setpoint(controller.thrust_n)  # /thrusters/combined_setpoint, k-1
     fall_tilt = math.radians(config.fall_tilt_deg)
     survived = True
     planner_clips = 0
@@ -176,8 +221,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     count = 0
     for k in range(ticks):
         t0 = clock()
-        joints = world.joint_states()
-        imu = world.imu()
+        joints = wire.joints(world.joint_states())
+        imu = wire.imu(world.imu())
         truth = world.ground_truth()
         t1 = clock()
         if config.use_ground_truth:
@@ -185,12 +230,13 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         else:
             estimate = estimator.update(imu, joints, None if stance is None else stance.foot)
             base, com = estimate.base, estimate.com
+        base, com = wire.odometry(base, BASE_FRAME), wire.odometry(com, COM_FRAME)
         t2 = clock()
         plan_stance = stance if stance is not None else default_stance(com, planner_config.stance_half_width)
         plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint,
                             stepping=stance is not None)
         t3 = clock()
-        command = controller.update(joints, base, com, plan.footstep)
+        command = controller.update(joints, base, com, wire.footstep(plan.footstep))
         t4 = clock()
         world.step(command.joint_command.effort, command.thrusters.forces)
         t5 = clock()
@@ -198,7 +244,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         stage_time['estimator'] += t2 - t1
         stage_time['planner'] += t3 - t2
         stage_time['leg_controller'] += t4 - t3
-        stance, thrust_setpoint = command.stance, command.thrust_setpoint_n
+        stance = wire.stance(command.stance)
+        thrust_setpoint = wire.thrust_setpoint(command.thrust_setpoint_n)
         planner_clips += int(plan.clipped)
 
         tilt = tilt_angle(truth.orientation)
