@@ -236,3 +236,10 @@ def test_realtime_mode_answers_every_joint_state_with_the_latest_estimate(ros_co
                                                                                             3 * TICK_NS]
     finally:
         rig.close()
+
+
+def test_subscribes_only_to_hardware_topics(rig):
+    names = {subscription.topic_name for subscription in rig.node.subscriptions}
+    assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,
+                     contract.FOOTSTEP.name}
+    assert all(contract.TOPICS_BY_NAME[name].hardware for name in names)
