@@ -43,39 +43,38 @@ class ThrustAllocator:
         (vertical in the world). ``roll_moment`` and ``yaw_moment`` (N m, about base x and z, about
         the base origin) are the desired total thruster moments on those axes.
         """
-        total = thrust_n * rotation[2, :]          # R_B^T e_z: world vertical in base_link
+        up_x, up_y, up_z = (float(value) for value in rotation[2])   # R_B^T e_z: world vertical in base_link
         cx, _, cz = self._centre
         # c x F on the roll and yaw axes (c has no y part): (c x F)_x = -c_z F_y, (c x F)_z = c_x F_y.
-        roll_from_total = -cz * total[1]
-        yaw_from_total = cx * total[1]
+        total_y = thrust_n * up_y
         scale = 1.0 / (2.0 * self._half_span)
-        differential = np.array([-(yaw_moment - yaw_from_total) * scale, 0.0,
-                                 (roll_moment - roll_from_total) * scale])
-        half = 0.5 * total
+        diff_x = -(yaw_moment - cx * total_y) * scale
+        diff_z = (roll_moment + cz * total_y) * scale
+        half = (0.5 * thrust_n * up_x, 0.5 * total_y, 0.5 * thrust_n * up_z)
         limit = self.max_per_thruster
         clamped = False
-        half_norm = math.sqrt(float(half @ half))
+        half_norm = math.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])
         if half_norm > limit:
-            half = half * (limit / half_norm)
-            differential = np.zeros(3)
+            ratio = limit / half_norm
+            half = (half[0] * ratio, half[1] * ratio, half[2] * ratio)
+            diff_x = diff_z = 0.0
             clamped = True
         else:
-            factor = min(_max_step(half, differential, limit), _max_step(half, -differential, limit))
+            factor = min(_max_step(half, diff_x, diff_z, limit), _max_step(half, -diff_x, -diff_z, limit))
             if factor < 1.0:
-                differential = differential * factor
+                diff_x, diff_z = diff_x * factor, diff_z * factor
                 clamped = True
-        forces = np.empty((2, 3))
-        forces[0] = half + differential
-        forces[1] = half - differential
+        forces = np.array([[half[0] + diff_x, half[1], half[2] + diff_z],
+                           [half[0] - diff_x, half[1], half[2] - diff_z]])
         return forces, clamped
 
 
-def _max_step(base: np.ndarray, direction: np.ndarray, limit: float) -> float:
-    """Largest alpha in [0, 1] with |base + alpha direction| <= limit (|base| <= limit assumed)."""
-    a = float(direction @ direction)
+def _max_step(base: tuple[float, float, float], dx: float, dz: float, limit: float) -> float:
+    """Largest alpha in [0, 1] with |base + alpha (dx, 0, dz)| <= limit (|base| <= limit assumed)."""
+    a = dx * dx + dz * dz
     if a == 0.0:
         return 1.0
-    b = float(base @ direction)
-    c = float(base @ base) - limit * limit
+    b = base[0] * dx + base[2] * dz
+    c = base[0] * base[0] + base[1] * base[1] + base[2] * base[2] - limit * limit
     root = (-b + math.sqrt(max(b * b - a * c, 0.0))) / a
     return min(1.0, max(0.0, root))
