@@ -46,13 +46,17 @@ def test_missing_touchdown_forces_the_swap_at_the_late_phase():
 
 
 def test_touchdown_needs_both_kinematic_height_and_effort_load():
-    config = GaitConfig(contact_height_m=0.015, contact_force_n=8.0)
-    assert touchdown_detected(0.005, 20.0, config)
-    assert not touchdown_detected(0.005, 2.0, config)     # low but unloaded (still swinging)
-    assert not touchdown_detected(0.05, 20.0, config)     # loaded but high (leg acceleration)
+    config = GaitConfig(contact_height_m=0.015, contact_load_fraction=0.2)
+    weight = 40.0
+    assert touchdown_detected(0.005, 20.0, weight, config)
+    assert not touchdown_detected(0.005, 2.0, weight, config)     # low but unloaded (still swinging)
+    assert not touchdown_detected(0.05, 20.0, weight, config)     # loaded but high (leg acceleration)
+    # With thrust carrying most of the weight a lighter load is already a landing.
+    assert touchdown_detected(0.005, 4.0, 10.0, config) and not touchdown_detected(0.005, 4.0, weight, config)
 
 
 @pytest.mark.parametrize('kwargs', [dict(step_period_s=0.0), dict(first_stance='middle_foot'),
+                                    dict(contact_load_fraction=0.0),
                                     dict(early_touchdown_phase=1.1), dict(late_touchdown_phase=0.9)])
 def test_bad_config_is_refused(kwargs):
     with pytest.raises(ValueError):

@@ -42,14 +42,19 @@ class GaitConfig:
     """Without a detected touchdown the step ends here anyway."""
     contact_height_m: float = 0.015
     """Swing foot centre at most this high above the stance foot centre counts as on the ground."""
-    contact_force_n: float = 8.0
-    """Vertical ground force implied by the swing leg's joint efforts above this counts as loaded."""
+    contact_load_fraction: float = 0.18
+    """The swing foot counts as loaded when the vertical ground force its leg's joint efforts imply
+    exceeds this fraction of the weight the legs carry (m g - u_t): about 8 N without thrust. A fixed
+    force would come too late when thrust carries most of the weight (the swing leg then lifts the
+    body before the step ends)."""
 
     def __post_init__(self) -> None:
         if not self.step_period_s > 0.0:
             raise ValueError(f'step_period_s must be > 0, got {self.step_period_s}')
         if self.first_stance not in FOOT_FRAMES:
             raise ValueError(f'first_stance must be one of {FOOT_FRAMES}, got {self.first_stance!r}')
+        if not 0.0 < self.contact_load_fraction < 1.0:
+            raise ValueError(f'contact_load_fraction must be in (0, 1), got {self.contact_load_fraction}')
         if not 0.0 < self.early_touchdown_phase <= 1.0 < self.late_touchdown_phase:
             raise ValueError('need 0 < early_touchdown_phase <= 1 < late_touchdown_phase, got '
                              f'{self.early_touchdown_phase}, {self.late_touchdown_phase}')
@@ -60,10 +65,12 @@ def first_step_duration(omega: float, step_period_s: float) -> float:
     return math.asinh(math.tanh(0.5 * omega * step_period_s)) / omega
 
 
-def touchdown_detected(height_above_stance_m: float, vertical_force_n: float,
+def touchdown_detected(height_above_stance_m: float, vertical_force_n: float, supported_weight_n: float,
                        config: GaitConfig) -> bool:
-    """Kinematic height and effort-implied load of the swing foot both say it is on the ground."""
-    return height_above_stance_m <= config.contact_height_m and vertical_force_n >= config.contact_force_n
+    """Kinematic height and effort-implied load of the swing foot both say it is on the ground;
+    ``supported_weight_n`` is what the legs carry, m g - u_t (N)."""
+    return (height_above_stance_m <= config.contact_height_m
+            and vertical_force_n >= config.contact_load_fraction * supported_weight_n)
 
 
 class GaitClock:

@@ -280,7 +280,8 @@ class LegController:
                 height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
                 load = self._vertical_load(kinematics[swing][1], joints.effort[3 * swing:3 * swing + 3],
                                            rotation)
-                touchdown = touchdown_detected(height, load, gait.config)
+                touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
+                                               gait.config)
             if gait.update(stamp, touchdown, feet_odom[swing]):
                 new_step = True
                 self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
