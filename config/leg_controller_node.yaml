@@ -1,8 +1,9 @@
 # Parameters of the leg controller node (harpy_leg_control/leg_controller_node.py).
 # Run: harpy-leg-controller --ros-args --params-file config/leg_controller_node.yaml
 # Defaults are those of harpy_leg_control.leg_control.LegControlConfig (tuned in the direct loop,
-# harpy_bringup/direct_loop.py). All but the last three can be changed at run time (ros2 param set);
-# a bad value is refused with the reason. With the simulation add use_sim_time:=true.
+# harpy_bringup/direct_loop.py). Gains and thrust can be changed at run time (ros2 param set), the
+# parameters marked read only cannot; a bad value is refused with the reason. The step period comes
+# from config/harpy.yaml (gait.step_period_s). With the simulation add use_sim_time:=true.
 harpy_leg_controller:
   ros__parameters:
     thrust_n: 0.0                         # combined thrust u_t, N, kept vertical in the world (must stay below m g)
@@ -25,6 +26,12 @@ harpy_leg_controller:
     swing_kp: [150.0, 150.0, 150.0]       # swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad
     swing_kd: [4.0, 4.0, 4.0]             # swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
-    lockstep: true                        # compute once joints, odom, com and footstep of one stamp are here
-    diagnostics_period_s: 0.5             # period of the /diagnostics report, s
-    max_pending: 50                       # unmatched messages kept per input while waiting for the others
+    short_first_step: true                # start on the stepping orbit with a shortened first step (read only)
+    first_stance: left_foot               # stance foot of the first step (read only)
+    early_touchdown_phase: 0.75           # a touchdown detected after this phase of the step ends it (read only)
+    late_touchdown_phase: 1.2             # without a detected touchdown the step ends at this phase (read only)
+    contact_height_m: 0.015               # swing foot this close above the stance foot is on the ground, m (read only)
+    contact_load_fraction: 0.18           # effort-implied load / (m g - u_t) that counts as landed (read only)
+    lockstep: true                        # compute once joints, odom, com, footstep of one stamp are here (read only)
+    diagnostics_period_s: 0.5             # period of the /diagnostics report, s (read only)
+    max_pending: 50                       # unmatched messages kept per input while waiting (read only)

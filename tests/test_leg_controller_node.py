@@ -185,7 +185,7 @@ def test_bad_start_up_parameter_stops_the_node(ros_context):
         LegControllerNode(context=ros_context, parameter_overrides=[Parameter('thrust_n', value=100.0)])
 
 
-def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
+def test_parameter_file_loads_and_matches_the_core_defaults(ros_context, model):
     import rclpy
     import yaml
     from rclpy.context import Context
@@ -201,7 +201,8 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
         node = LegControllerNode(context=context)
         for name, value in from_file.items():
             assert node.get_parameter(name).value == pytest.approx(value), name
-        assert node.controller.config == LegControlConfig()
+        from harpy_leg_control.gait import GaitConfig
+        assert node.controller.config == LegControlConfig(gait=GaitConfig(step_period_s=model.step_period))
         node.destroy_node()
     finally:
         context.try_shutdown()

@@ -15,8 +15,9 @@ the core's fallbacks (damping commands), IK clips, thrust clamps and missed touc
 
 Parameters (config/leg_controller_node.yaml): ``thrust_n``, the gains of
 :class:`~harpy_leg_control.leg_control.LegControlConfig` and ``thrust_bias_feedforward``
-(changeable at run time; a bad value is refused with the reason), ``lockstep``,
-``diagnostics_period_s`` and ``max_pending`` (read only).
+(changeable at run time; a bad value is refused with the reason); the gait settings of
+:class:`~harpy_leg_control.gait.GaitConfig` (the step period comes from config/harpy.yaml),
+``short_first_step``, ``lockstep``, ``diagnostics_period_s`` and ``max_pending`` (read only).
 """
 
 from __future__ import annotations
@@ -35,13 +36,17 @@ from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, dia
                                    odometry_from_msg, stance_foot_to_msg, thruster_command_to_msg,
                                    vector_to_msg)
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
-from harpy_msgs_py.names import LEG_CONTROLLER_NODE, WORLD_FRAME
+from harpy_msgs_py.names import FOOT_FRAMES, LEG_CONTROLLER_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 
+from harpy_leg_control.gait import GaitConfig
 from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
 
 _DEFAULTS = LegControlConfig()
+_GAIT_DEFAULTS = GaitConfig()
+_GAIT_PARAMETERS = ('first_stance', 'early_touchdown_phase', 'late_touchdown_phase', 'contact_height_m',
+                    'contact_load_fraction')
 _GAINS: dict[str, str] = {
     'swing_apex_m': 'apex height of the swing foot above the lift-off/landing line, m',
     'swing_freeze_phase': 'swing phase after which the foothold stops following the planner',
@@ -78,6 +83,22 @@ PARAMETERS: tuple[ParamSpec, ...] = (
       for name, description in _VECTOR_GAINS.items()),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
+    ParamSpec('short_first_step', True, 'start on the stepping orbit with a shortened first step',
+              read_only=True),
+    ParamSpec('first_stance', _GAIT_DEFAULTS.first_stance, 'stance foot of the first step',
+              choices=FOOT_FRAMES, read_only=True),
+    ParamSpec('early_touchdown_phase', _GAIT_DEFAULTS.early_touchdown_phase,
+              'a touchdown detected after this phase of the step ends it', minimum=0.05, maximum=1.0,
+              read_only=True),
+    ParamSpec('late_touchdown_phase', _GAIT_DEFAULTS.late_touchdown_phase,
+              'without a detected touchdown the step ends at this phase', minimum=1.0, maximum=3.0,
+              read_only=True),
+    ParamSpec('contact_height_m', _GAIT_DEFAULTS.contact_height_m,
+              'swing foot at most this high above the stance foot counts as on the ground, m',
+              minimum=0.0, maximum=0.2, read_only=True),
+    ParamSpec('contact_load_fraction', _GAIT_DEFAULTS.contact_load_fraction,
+              'effort-implied swing foot load, as a fraction of m g - u_t, that counts as landed',
+              minimum=0.01, maximum=0.99, read_only=True),
     ParamSpec('lockstep', True, 'compute once joints, odom, com and footstep of one stamp are here',
               read_only=True),
     ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
@@ -115,7 +136,9 @@ class LegControllerNode(Node):
         self._model = model if model is not None else load_model()
         self._controller: LegController | None = None
         self._values = declare_parameters(self, PARAMETERS, on_change=self._on_parameters)
-        self._controller = LegController(self._model, config_from(self._values))
+        gait = GaitConfig(step_period_s=self._model.step_period,
+                          **{name: self._values[name] for name in _GAIT_PARAMETERS})
+        self._controller = LegController(self._model, replace(config_from(self._values), gait=gait))
         self._lockstep = bool(self._values['lockstep'])
         self._max_pending = int(self._values['max_pending'])
         self._pending: dict[str, dict[int, Any]] = {name: {} for name in _INPUTS}
@@ -162,7 +185,9 @@ class LegControllerNode(Node):
                 if changed:
                     self._publish_setpoint()
             else:
-                LegController(self._model, config)
+                gait = GaitConfig(step_period_s=self._model.step_period,
+                                  **{name: values[name] for name in _GAIT_PARAMETERS})
+                LegController(self._model, replace(config, gait=gait))
         except ValueError as error:
             return str(error)
         return None
