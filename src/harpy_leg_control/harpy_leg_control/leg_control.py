@@ -186,7 +186,8 @@ class LegController:
         self._mass = model.total_mass
         self._min_leg_height = 0.25 * model.nominal_height
         standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
-        self._bias_arm = float(standing_com[0] - 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0]))
+        mount_centre_x = 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0])
+        self._bias_arm = float(standing_com[0] - mount_centre_x)
         self._thrust_n = 0.0
         self.configure(config)
         self._lift_off = np.zeros(3)
