@@ -154,10 +154,10 @@ def _finite(*arrays: np.ndarray) -> bool:
     return math.isfinite(float(np.abs(values).sum()))
 
 
-def _solve3(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray | None:
+def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
     """x with matrix @ x = vector for a 3 x 3 matrix (Cramer's rule in scalars), None if singular."""
     (a, b, c), (d, e, f), (g, h, i) = matrix.tolist()
-    x, y, z = vector.tolist()
+    x, y, z = (float(value) for value in vector)
     cof0, cof1, cof2 = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * cof0 + b * cof1 + c * cof2
     if not abs(det) > 1e-12:
@@ -168,9 +168,14 @@ def _solve3(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray | None:
                      a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for (3,) vectors (np.cross is slow for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _cross3(a: list[float], b: list[float]) -> list[float]:
+    """a x b for 3-vectors of floats."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
+    """matrix^T @ vector for a 3 x 3 nested list (world -> base_link with matrix = R_B)."""
+    return [matrix[0][i] * vector[0] + matrix[1][i] * vector[1] + matrix[2][i] * vector[2] for i in range(3)]
 
 
 class LegController:
@@ -307,42 +312,54 @@ class LegController:
         thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
         if clamped:
             self.thrust_clamps += 1
-        vertical_thrust = float(rotation[2, :] @ (thrust[0] + thrust[1]))
+        vertical_thrust = float(rotation[2] @ (thrust[0] + thrust[1]))
 
-        torques = np.empty(NUM_JOINTS)
+        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
+        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
+        r = rotation.tolist()
+        w = omega_base.tolist()
+        base_p = base.position.tolist()
+        torques = [0.0] * NUM_JOINTS
+
         # Stance leg: VLIP leg force towards the CoM holding height z0, plus torso roll and pitch.
-        stance_slice = slice(3 * stance, 3 * stance + 3)
-        jac_stance = kinematics[stance][1]
-        foot_rel = feet_rel[stance]
-        # d/dt (R r) = R (J q_dot + omega x r) with r and omega in base_link.
-        foot_vel_rel = rotation @ (jac_stance @ qd[stance_slice] + _cross(omega_base, kinematics[stance][0]))
+        foot_b, jac = (value.tolist() for value in kinematics[stance])
+        qd_stance = qd[3 * stance:3 * stance + 3].tolist()
+        # Foot velocity relative to the base, base_link: J q_dot + omega x r.
+        v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
+                 for i, c in enumerate(_cross3(w, foot_b))]
+        foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
+        foot_rel = feet_rel[stance].tolist()                       # base -> stance foot, world axes
         height = model.foot_radius - foot_rel[2]
         vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
-                    + config.height_kd * foot_vel_rel[2])
+                    + config.height_kd * foot_vel_z)
         vertical = max(vertical, 0.0)
-        leg_line = (com.position - base.position) - foot_rel       # stance foot -> CoM, world axes
+        com_p = com.position.tolist()
+        leg_line = [com_p[i] - base_p[i] - foot_rel[i] for i in range(3)]   # stance foot -> CoM
         if leg_line[2] < self._min_leg_height:                     # CoM not above the foot: push up only
-            leg_line = np.array([0.0, 0.0, 1.0])
-        force = (vertical / leg_line[2]) * leg_line
-        tau_stance = -(jac_stance.T @ (rotation.T @ force))
-        tau_stance[0] += config.stance_roll_kp * roll + config.stance_roll_kd * omega_base[0]
-        tau_stance[1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
-                          + config.stance_pitch_kd * omega_base[1])
-        torques[stance_slice] = tau_stance
+            leg_line = [0.0, 0.0, 1.0]
+        scale = vertical / leg_line[2]
+        force = _mtv(r, [scale * value for value in leg_line])   # ground reaction, base_link
+        for i in range(3):                                          # tau = -J^T f
+            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
+        torques[3 * stance] += config.stance_roll_kp * roll + config.stance_roll_kd * w[0]
+        torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
+                                    + config.stance_pitch_kd * w[1])
 
         # Swing leg: reference in odom -> base frame, IK + joint PD.
-        swing_slice = slice(3 * swing, 3 * swing + 3)
         ref_pos, ref_vel = swing_reference(phase, gait.step_duration_s, self._lift_off, self._target,
                                            config.swing_apex_m)
-        foot_des = rotation.T @ (ref_pos - base.position)
-        vel_des = rotation.T @ (ref_vel - base.linear_velocity) - _cross(omega_base, foot_des)
-        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0])
-        jac_swing = kinematics[swing][1]
-        qd_des = _solve3(jac_swing, vel_des)
-        if qd_des is None:                     # singular leg (stretched): no velocity feed-forward
-            qd_des = np.zeros(3)
-        torques[swing_slice] = (self._swing_kp * (q_des - q[swing_slice])
-                                + self._swing_kd * (qd_des - qd[swing_slice]))
+        ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
+        foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
+        vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
+                                         _cross3(w, foot_des))]
+        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0]).tolist()
+        qd_des = _solve3(kinematics[swing][1], vel_des)
+        qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
+        q_swing, qd_swing = q[3 * swing:3 * swing + 3].tolist(), qd[3 * swing:3 * swing + 3].tolist()
+        kp, kd = self._swing_kp, self._swing_kd
+        for i in range(3):
+            torques[3 * swing + i] = kp[i] * (q_des[i] - q_swing[i]) + kd[i] * (qd_des[i] - qd_swing[i])
+        torques = np.array(torques)
         np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
         return LegCommand(joint_command=JointCommand(stamp, torques),
                           thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
@@ -369,16 +386,19 @@ class LegController:
             return 0.0
         return float(-(rotation[2, :] @ pushed))
 
-    def _reachable_ik(self, leg: int, foot_des: np.ndarray, foot_now: np.ndarray) -> np.ndarray:
+    def _reachable_ik(self, leg: int, foot_des, foot_now: np.ndarray) -> np.ndarray:
         """IK of ``foot_des``; when out of reach, of the nearest reachable point towards the current
         foot position (counted in :attr:`ik_clips`)."""
-        for fraction in (1.0, 0.5, 0.25, 0.0):
+        try:
+            return inverse_kinematics(self.model, leg, foot_des)
+        except WorkspaceError:
+            foot_des = np.asarray(foot_des, dtype=float)
+        for fraction in (0.5, 0.25, 0.0):
             try:
                 result = inverse_kinematics(self.model, leg, foot_now + fraction * (foot_des - foot_now))
             except WorkspaceError:
                 continue
-            if fraction < 1.0:
-                self.ik_clips += 1
+            self.ik_clips += 1
             return result
         raise ValueError(f'leg {leg}: current foot position {foot_now.tolist()} has no IK solution')
 
