@@ -98,13 +98,13 @@ def test_whole_body_com_of_a_symmetric_pose(model):
 
 @pytest.mark.parametrize('leg', [0, 1])
 def test_fast_foot_position_and_jacobian_equal_the_reference_forms(model, leg):
-    # The scalar form used by the control loop must be the same eqs. (1)-(2) as foot_position and
-    # foot_jacobian (which are checked against geometry and finite differences above).
+    # The scalar form (behind foot_position and foot_jacobian) must be the same eqs. (1)-(2) as the
+    # chain of rotation matrices in leg_points (checked against geometry and PyBullet); its Jacobian
+    # is checked against finite differences above.
     rng = np.random.default_rng(11 + leg)
     for q in random_leg_angles(rng, 50):
-        position, jacobian = foot_position_and_jacobian(model, leg, q)
-        np.testing.assert_allclose(position, foot_position(model, leg, q), atol=1e-12)
-        np.testing.assert_allclose(jacobian, foot_jacobian(model, leg, q), atol=1e-12)
+        position, _ = foot_position_and_jacobian(model, leg, q)
+        np.testing.assert_allclose(position, leg_points(model, leg, q).foot, atol=1e-12)
 
 
 def test_forward_kinematics_matches_pybullet_link_positions(model):

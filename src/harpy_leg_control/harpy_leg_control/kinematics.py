@@ -21,25 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harpy_msgs_py import spatial
 from harpy_msgs_py.model import HarpyModel
 
 
 class WorkspaceError(ValueError):
     """A foot target outside the leg's reachable workspace."""
-
-
-def _rx(angle: float) -> tuple[np.ndarray, np.ndarray]:
-    """R_x(angle) and its derivative with respect to angle."""
-    c, s = np.cos(angle), np.sin(angle)
-    return (np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]),
-            np.array([[0.0, 0.0, 0.0], [0.0, -s, -c], [0.0, c, -s]]))
-
-
-def _ry(angle: float) -> tuple[np.ndarray, np.ndarray]:
-    """R_y(angle) and its derivative with respect to angle."""
-    c, s = np.cos(angle), np.sin(angle)
-    return (np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]),
-            np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]]))
 
 
 def l4_knee_to_foot(model: HarpyModel, phi_k: float) -> np.ndarray:
@@ -61,8 +48,8 @@ class LegPoints:
 def leg_points(model: HarpyModel, leg: int, q: np.ndarray) -> LegPoints:
     """Forward kinematics of leg ``leg`` at joint values ``q`` (3,), base frame."""
     gamma_h, phi_h, phi_k = q
-    rot_x, _ = _rx(gamma_h)
-    rot_xy = rot_x @ _ry(phi_h)[0]
+    rot_x = spatial.rot_x(gamma_h)
+    rot_xy = rot_x @ spatial.rot_y(phi_h)
     pelvis = model.hip_frontal_offset[leg].copy()                       # eq. (1)
     hip = pelvis + rot_x @ model.hip_sagittal_offset[leg]               # eq. (1)
     knee = hip + rot_xy @ np.array([0.0, 0.0, -model.femur_length])     # eq. (1)
@@ -71,21 +58,14 @@ def leg_points(model: HarpyModel, leg: int, q: np.ndarray) -> LegPoints:
 
 
 def foot_position(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
-    """Foot position p_F (3,) of one leg in the base frame, m (eqs. 1-2)."""
-    return leg_points(model, leg, q).foot
+    """Foot position p_F (3,) of one leg in the base frame, m (eqs. 1-2; scalar form of
+    :func:`leg_points`' foot)."""
+    return foot_position_and_jacobian(model, leg, q)[0]
 
 
 def foot_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
     """d p_F / d q (3, 3) of one leg in the base frame, m/rad; columns gamma_h, phi_h, phi_k."""
-    gamma_h, phi_h, phi_k = q
-    rot_x, d_rot_x = _rx(gamma_h)
-    rot_y, d_rot_y = _ry(phi_h)
-    leg_vector = np.array([0.0, 0.0, -model.femur_length]) + l4_knee_to_foot(model, phi_k)
-    below_pelvis = model.hip_sagittal_offset[leg] + rot_y @ leg_vector
-    d_l4 = np.array([model.tibia_length * np.sin(phi_k), 0.0, -model.tibia_length * np.cos(phi_k)])
-    return np.column_stack([d_rot_x @ below_pelvis,
-                            rot_x @ d_rot_y @ leg_vector,
-                            rot_x @ rot_y @ d_l4])
+    return foot_position_and_jacobian(model, leg, q)[1]
 
 
 def foot_position_and_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
