@@ -185,7 +185,7 @@ def test_bad_start_up_parameter_stops_the_node(ros_context):
         LegControllerNode(context=ros_context, parameter_overrides=[Parameter('thrust_n', value=100.0)])
 
 
-def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
+def test_parameter_file_loads_and_matches_the_core_defaults(ros_context, model):
     import rclpy
     import yaml
     from rclpy.context import Context
@@ -201,7 +201,8 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
         node = LegControllerNode(context=context)
         for name, value in from_file.items():
             assert node.get_parameter(name).value == pytest.approx(value), name
-        assert node.controller.config == LegControlConfig()
+        from harpy_leg_control.gait import GaitConfig
+        assert node.controller.config == LegControlConfig(gait=GaitConfig(step_period_s=model.step_period))
         node.destroy_node()
     finally:
         context.try_shutdown()
@@ -236,3 +237,10 @@ def test_realtime_mode_answers_every_joint_state_with_the_latest_estimate(ros_co
                                                                                             3 * TICK_NS]
     finally:
         rig.close()
+
+
+def test_subscribes_only_to_hardware_topics(rig):
+    names = {subscription.topic_name for subscription in rig.node.subscriptions}
+    assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,
+                     contract.FOOTSTEP.name}
+    assert all(contract.TOPICS_BY_NAME[name].hardware for name in names)

@@ -21,25 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harpy_msgs_py import spatial
 from harpy_msgs_py.model import HarpyModel
 
 
 class WorkspaceError(ValueError):
     """A foot target outside the leg's reachable workspace."""
-
-
-def _rx(angle: float) -> tuple[np.ndarray, np.ndarray]:
-    """R_x(angle) and its derivative with respect to angle."""
-    c, s = np.cos(angle), np.sin(angle)
-    return (np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]),
-            np.array([[0.0, 0.0, 0.0], [0.0, -s, -c], [0.0, c, -s]]))
-
-
-def _ry(angle: float) -> tuple[np.ndarray, np.ndarray]:
-    """R_y(angle) and its derivative with respect to angle."""
-    c, s = np.cos(angle), np.sin(angle)
-    return (np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]),
-            np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]]))
 
 
 def l4_knee_to_foot(model: HarpyModel, phi_k: float) -> np.ndarray:
@@ -61,8 +48,8 @@ class LegPoints:
 def leg_points(model: HarpyModel, leg: int, q: np.ndarray) -> LegPoints:
     """Forward kinematics of leg ``leg`` at joint values ``q`` (3,), base frame."""
     gamma_h, phi_h, phi_k = q
-    rot_x, _ = _rx(gamma_h)
-    rot_xy = rot_x @ _ry(phi_h)[0]
+    rot_x = spatial.rot_x(gamma_h)
+    rot_xy = rot_x @ spatial.rot_y(phi_h)
     pelvis = model.hip_frontal_offset[leg].copy()                       # eq. (1)
     hip = pelvis + rot_x @ model.hip_sagittal_offset[leg]               # eq. (1)
     knee = hip + rot_xy @ np.array([0.0, 0.0, -model.femur_length])     # eq. (1)
@@ -71,21 +58,14 @@ def leg_points(model: HarpyModel, leg: int, q: np.ndarray) -> LegPoints:
 
 
 def foot_position(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
-    """Foot position p_F (3,) of one leg in the base frame, m (eqs. 1-2)."""
-    return leg_points(model, leg, q).foot
+    """Foot position p_F (3,) of one leg in the base frame, m (eqs. 1-2; scalar form of
+    :func:`leg_points`' foot)."""
+    return foot_position_and_jacobian(model, leg, q)[0]
 
 
 def foot_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> np.ndarray:
     """d p_F / d q (3, 3) of one leg in the base frame, m/rad; columns gamma_h, phi_h, phi_k."""
-    gamma_h, phi_h, phi_k = q
-    rot_x, d_rot_x = _rx(gamma_h)
-    rot_y, d_rot_y = _ry(phi_h)
-    leg_vector = np.array([0.0, 0.0, -model.femur_length]) + l4_knee_to_foot(model, phi_k)
-    below_pelvis = model.hip_sagittal_offset[leg] + rot_y @ leg_vector
-    d_l4 = np.array([model.tibia_length * np.sin(phi_k), 0.0, -model.tibia_length * np.cos(phi_k)])
-    return np.column_stack([d_rot_x @ below_pelvis,
-                            rot_x @ d_rot_y @ leg_vector,
-                            rot_x @ rot_y @ d_l4])
+    return foot_position_and_jacobian(model, leg, q)[1]
 
 
 def foot_position_and_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,24 +103,27 @@ def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndar
     phi_k in [-pi/2, pi/2] (the tibia points backwards, as in the standing pose). Raises
     :class:`WorkspaceError` when the target is out of reach or above the hip.
     """
-    target = np.asarray(foot, dtype=float) - model.hip_frontal_offset[leg]
-    offset = model.hip_sagittal_offset[leg]
-    radial_sq = target[1] ** 2 + target[2] ** 2 - offset[1] ** 2
-    if radial_sq <= 0.0:
+    fx, fy, fz = (float(value) for value in foot)
+    l1, offset = model.hip_frontal_offset[leg], model.hip_sagittal_offset[leg]
+    tx, ty, tz = fx - float(l1[0]), fy - float(l1[1]), fz - float(l1[2])
+    ox, oy, oz = float(offset[0]), float(offset[1]), float(offset[2])
+    radial_sq = ty * ty + tz * tz - oy * oy
+    if not radial_sq > 0.0:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is too close to the hip axis')
-    plane_z = -np.sqrt(radial_sq)       # foot below the hip in the leg plane
-    gamma_h = np.arctan2(target[2], target[1]) - np.arctan2(plane_z, offset[1])
-    gamma_h = float(np.arctan2(np.sin(gamma_h), np.cos(gamma_h)))
-    sagittal = np.array([target[0] - offset[0], plane_z - offset[2]])
+    plane_z = -math.sqrt(radial_sq)     # foot below the hip in the leg plane
+    gamma_h = math.remainder(math.atan2(tz, ty) - math.atan2(plane_z, oy), math.tau)
+    sagittal_x, sagittal_z = tx - ox, plane_z - oz
     tibia, upper = model.tibia_length, model.femur_length + model.tarsus_length
-    sin_phi_k = (sagittal @ sagittal - tibia ** 2 - upper ** 2) / (2.0 * tibia * upper)
+    distance_sq = sagittal_x * sagittal_x + sagittal_z * sagittal_z
+    sin_phi_k = (distance_sq - tibia * tibia - upper * upper) / (2.0 * tibia * upper)
     if not -1.0 <= sin_phi_k <= 1.0:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is out of reach '
-                             f'(H -> foot distance {np.linalg.norm(sagittal):.4f} m)')
-    phi_k = float(np.arcsin(sin_phi_k))
-    leg_vector = np.array([0.0, 0.0, -model.femur_length]) + l4_knee_to_foot(model, phi_k)
-    phi_h = float(np.arctan2(sagittal[0], sagittal[1]) - np.arctan2(leg_vector[0], leg_vector[2]))
-    phi_h = float(np.arctan2(np.sin(phi_h), np.cos(phi_h)))
+                             f'(H -> foot distance {math.sqrt(distance_sq):.4f} m)')
+    phi_k = math.asin(sin_phi_k)
+    # Leg vector H -> foot in the femur frame: l3^H + l4^K(phi_k).
+    leg_x = -tibia * math.cos(phi_k)
+    leg_z = -(upper + tibia * sin_phi_k)
+    phi_h = math.remainder(math.atan2(sagittal_x, sagittal_z) - math.atan2(leg_x, leg_z), math.tau)
     return np.array([gamma_h, phi_h, phi_k])
 
 

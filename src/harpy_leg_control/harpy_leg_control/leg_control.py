@@ -14,6 +14,12 @@ gait state and the combined thrust setpoint:
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
 - thrusters (:mod:`harpy_leg_control.thrust_allocation`): combined thrust u_t vertical in the world
   and differential thrust for roll and yaw.
+- thrust pitch bias: the thrusters' mount centre c lies behind the whole-body CoM (c_x - x_CoM < 0 in
+  the standing pose), so the vertical u_t pitches the robot nose down with (x_CoM - c_x) u_t about
+  the CoM. On average only the legs' vertical ground force m g - u_t can cancel it, which needs the
+  feet (x_CoM - c_x) u_t / (m g - u_t) ahead of the CoM; the planner's foothold is shifted forward
+  (heading frame) by that constant (``thrust_bias_feedforward``). It uses the thrust setpoint and
+  the nominal geometry only, never the instantaneous thruster forces.
 
 Torques are clamped to the model's limits. Nothing non-finite ever leaves: bad inputs or a
 non-finite result give a joint-damping fallback command (counted in :attr:`LegController.fallbacks`).
@@ -35,8 +41,13 @@ from harpy_msgs_py.spatial import rotation_matrix
 from harpy_cp_planner import vlip
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (WorkspaceError, foot_position_and_jacobian,
-                                          inverse_kinematics)
+                                          inverse_kinematics, whole_body_com)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
+
+
+BIAS_RAMP_STEPS = 4
+"""The thrust-bias foothold shift grows over the first steps (0 on the first, full from this one on):
+starting from rest the CoM stands over the feet, and a full shift at once throws it backwards."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +62,8 @@ class LegControlConfig:
     """None: GaitConfig with the model's step period."""
     short_first_step: bool = True
     """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
+    thrust_bias_feedforward: bool = True
+    """Shift footholds to cancel the thrust's pitch moment about the CoM (see the module docstring)."""
     swing_apex_m: float = 0.05
     swing_freeze_phase: float = 0.9
     """After this swing phase the foothold no longer follows the planner."""
@@ -141,10 +154,10 @@ def _finite(*arrays: np.ndarray) -> bool:
     return math.isfinite(float(np.abs(values).sum()))
 
 
-def _solve3(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray | None:
+def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
     """x with matrix @ x = vector for a 3 x 3 matrix (Cramer's rule in scalars), None if singular."""
     (a, b, c), (d, e, f), (g, h, i) = matrix.tolist()
-    x, y, z = vector.tolist()
+    x, y, z = (float(value) for value in vector)
     cof0, cof1, cof2 = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * cof0 + b * cof1 + c * cof2
     if not abs(det) > 1e-12:
@@ -155,9 +168,14 @@ def _solve3(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray | None:
                      a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for (3,) vectors (np.cross is slow for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _cross3(a: list[float], b: list[float]) -> list[float]:
+    """a x b for 3-vectors of floats."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
+    """matrix^T @ vector for a 3 x 3 nested list (world -> base_link with matrix = R_B)."""
+    return [matrix[0][i] * vector[0] + matrix[1][i] * vector[1] + matrix[2][i] * vector[2] for i in range(3)]
 
 
 class LegController:
@@ -172,6 +190,9 @@ class LegController:
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._mass = model.total_mass
         self._min_leg_height = 0.25 * model.nominal_height
+        standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
+        mount_centre_x = 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0])
+        self._bias_arm = float(standing_com[0] - mount_centre_x)
         self._thrust_n = 0.0
         self.configure(config)
         self._lift_off = np.zeros(3)
@@ -187,11 +208,21 @@ class LegController:
     def configure(self, config: LegControlConfig) -> None:
         """Use new gains and settings from the next tick on; the gait state is kept (the gait
         settings themselves are fixed at construction). Raises ValueError for a bad thrust."""
-        self.set_thrust(config.thrust_n)
-        self.config = config
+        previous, self.config = self.config, config
+        try:
+            self.set_thrust(config.thrust_n)
+        except ValueError:
+            self.config = previous
+            raise
         self.height = self.model.nominal_height if config.height_m is None else float(config.height_m)
         self._swing_kp = np.asarray(config.swing_kp, dtype=float)
         self._swing_kd = np.asarray(config.swing_kd, dtype=float)
+
+    @property
+    def thrust_bias_offset_m(self) -> float:
+        """Forward foothold shift that cancels the thrust's pitch moment about the CoM, m (full value,
+        reached after the first BIAS_RAMP_STEPS steps)."""
+        return self._bias_offset
 
     @property
     def thrust_n(self) -> float:
@@ -209,6 +240,8 @@ class LegController:
             raise ValueError(f'combined thrust must be in [0, {limit:.3f}) N (weight {weight:.3f} N, '
                              f'two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
         self._thrust_n = thrust_n
+        self._bias_offset = (self._bias_arm * thrust_n / (weight - thrust_n)
+                             if self.config.thrust_bias_feedforward else 0.0)
 
     # ------------------------------------------------------------------ the tick
 
@@ -253,7 +286,8 @@ class LegController:
                 height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
                 load = self._vertical_load(kinematics[swing][1], joints.effort[3 * swing:3 * swing + 3],
                                            rotation)
-                touchdown = touchdown_detected(height, load, gait.config)
+                touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
+                                               gait.config)
             if gait.update(stamp, touchdown, feet_odom[swing]):
                 new_step = True
                 self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
@@ -264,7 +298,10 @@ class LegController:
         # belongs to the foot that has just landed, so the new swing keeps its lift-off target.
         if (footstep is not None and not new_step and phase < config.swing_freeze_phase
                 and _finite(footstep.position)):
-            self._target = np.array([footstep.position[0], footstep.position[1],
+            heading = yaw_angle(rotation)
+            bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
+            self._target = np.array([footstep.position[0] + bias * math.cos(heading),
+                                     footstep.position[1] + bias * math.sin(heading),
                                      self._ground_z - config.touchdown_depth_m])
 
         # Thrusters: u_t vertical in the world, roll and yaw by differential thrust.
@@ -275,42 +312,54 @@ class LegController:
         thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
         if clamped:
             self.thrust_clamps += 1
-        vertical_thrust = float(rotation[2, :] @ (thrust[0] + thrust[1]))
+        vertical_thrust = float(rotation[2] @ (thrust[0] + thrust[1]))
 
-        torques = np.empty(NUM_JOINTS)
+        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
+        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
+        r = rotation.tolist()
+        w = omega_base.tolist()
+        base_p = base.position.tolist()
+        torques = [0.0] * NUM_JOINTS
+
         # Stance leg: VLIP leg force towards the CoM holding height z0, plus torso roll and pitch.
-        stance_slice = slice(3 * stance, 3 * stance + 3)
-        jac_stance = kinematics[stance][1]
-        foot_rel = feet_rel[stance]
-        # d/dt (R r) = R (J q_dot + omega x r) with r and omega in base_link.
-        foot_vel_rel = rotation @ (jac_stance @ qd[stance_slice] + _cross(omega_base, kinematics[stance][0]))
+        foot_b, jac = (value.tolist() for value in kinematics[stance])
+        qd_stance = qd[3 * stance:3 * stance + 3].tolist()
+        # Foot velocity relative to the base, base_link: J q_dot + omega x r.
+        v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
+                 for i, c in enumerate(_cross3(w, foot_b))]
+        foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
+        foot_rel = feet_rel[stance].tolist()                       # base -> stance foot, world axes
         height = model.foot_radius - foot_rel[2]
         vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
-                    + config.height_kd * foot_vel_rel[2])
+                    + config.height_kd * foot_vel_z)
         vertical = max(vertical, 0.0)
-        leg_line = (com.position - base.position) - foot_rel       # stance foot -> CoM, world axes
+        com_p = com.position.tolist()
+        leg_line = [com_p[i] - base_p[i] - foot_rel[i] for i in range(3)]   # stance foot -> CoM
         if leg_line[2] < self._min_leg_height:                     # CoM not above the foot: push up only
-            leg_line = np.array([0.0, 0.0, 1.0])
-        force = (vertical / leg_line[2]) * leg_line
-        tau_stance = -(jac_stance.T @ (rotation.T @ force))
-        tau_stance[0] += config.stance_roll_kp * roll + config.stance_roll_kd * omega_base[0]
-        tau_stance[1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
-                          + config.stance_pitch_kd * omega_base[1])
-        torques[stance_slice] = tau_stance
+            leg_line = [0.0, 0.0, 1.0]
+        scale = vertical / leg_line[2]
+        force = _mtv(r, [scale * value for value in leg_line])   # ground reaction, base_link
+        for i in range(3):                                          # tau = -J^T f
+            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
+        torques[3 * stance] += config.stance_roll_kp * roll + config.stance_roll_kd * w[0]
+        torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
+                                    + config.stance_pitch_kd * w[1])
 
         # Swing leg: reference in odom -> base frame, IK + joint PD.
-        swing_slice = slice(3 * swing, 3 * swing + 3)
         ref_pos, ref_vel = swing_reference(phase, gait.step_duration_s, self._lift_off, self._target,
                                            config.swing_apex_m)
-        foot_des = rotation.T @ (ref_pos - base.position)
-        vel_des = rotation.T @ (ref_vel - base.linear_velocity) - _cross(omega_base, foot_des)
-        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0])
-        jac_swing = kinematics[swing][1]
-        qd_des = _solve3(jac_swing, vel_des)
-        if qd_des is None:                     # singular leg (stretched): no velocity feed-forward
-            qd_des = np.zeros(3)
-        torques[swing_slice] = (self._swing_kp * (q_des - q[swing_slice])
-                                + self._swing_kd * (qd_des - qd[swing_slice]))
+        ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
+        foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
+        vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
+                                         _cross3(w, foot_des))]
+        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0]).tolist()
+        qd_des = _solve3(kinematics[swing][1], vel_des)
+        qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
+        q_swing, qd_swing = q[3 * swing:3 * swing + 3].tolist(), qd[3 * swing:3 * swing + 3].tolist()
+        kp, kd = self._swing_kp, self._swing_kd
+        for i in range(3):
+            torques[3 * swing + i] = kp[i] * (q_des[i] - q_swing[i]) + kd[i] * (qd_des[i] - qd_swing[i])
+        torques = np.array(torques)
         np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
         return LegCommand(joint_command=JointCommand(stamp, torques),
                           thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
@@ -337,16 +386,19 @@ class LegController:
             return 0.0
         return float(-(rotation[2, :] @ pushed))
 
-    def _reachable_ik(self, leg: int, foot_des: np.ndarray, foot_now: np.ndarray) -> np.ndarray:
+    def _reachable_ik(self, leg: int, foot_des, foot_now: np.ndarray) -> np.ndarray:
         """IK of ``foot_des``; when out of reach, of the nearest reachable point towards the current
         foot position (counted in :attr:`ik_clips`)."""
-        for fraction in (1.0, 0.5, 0.25, 0.0):
+        try:
+            return inverse_kinematics(self.model, leg, foot_des)
+        except WorkspaceError:
+            foot_des = np.asarray(foot_des, dtype=float)
+        for fraction in (0.5, 0.25, 0.0):
             try:
                 result = inverse_kinematics(self.model, leg, foot_now + fraction * (foot_des - foot_now))
             except WorkspaceError:
                 continue
-            if fraction < 1.0:
-                self.ik_clips += 1
+            self.ik_clips += 1
             return result
         raise ValueError(f'leg {leg}: current foot position {foot_now.tolist()} has no IK solution')
 
