@@ -43,6 +43,7 @@ from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, 
 from harpy_msgs_py.samples import BaseState
 from harpy_msgs_py.spatial import tilt_angle
 
+from harpy_bringup.metrics import summarize
 from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
                                                default_stance)
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
@@ -107,9 +108,9 @@ class DirectLoopResult:
     survived: bool
     max_tilt_deg: float
     height_error_max_m: float        # max |base z - z0|
-    drift_m: float                   # max horizontal distance of the base from its start
+    drift_m: float                   # max horizontal distance of the base from its start (metrics)
     final_offset_m: float            # horizontal distance of the base from its start at the end
-    mean_velocity: np.ndarray        # (2,) (p_end - p_start) / duration, world x, y
+    mean_velocity: np.ndarray        # (2,) world x, y, after the first second (metrics.summarize)
     step_frequency_hz: float
     steps: int
     missed_touchdowns: int
@@ -271,15 +272,13 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     wall = clock() - wall_start
 
     series = {name: values[:count] for name, values in series.items()}
-    positions = series['base_position']
-    start = positions[0, :2]
-    horizontal = np.linalg.norm(positions[:, :2] - start, axis=1)
-    duration = count / config.control_rate_hz
+    switches = series['t'][np.flatnonzero(np.diff(series['stance'])) + 1]
+    run = summarize(series['t'], series['base_position'], series['base_orientation'], controller.height,
+                    switches)
     return DirectLoopResult(
-        **series, survived=survived, max_tilt_deg=float(series['tilt_deg'].max()),
-        height_error_max_m=float(np.abs(positions[:, 2] - controller.height).max()),
-        drift_m=float(horizontal.max()), final_offset_m=float(horizontal[-1]),
-        mean_velocity=(positions[-1, :2] - start) / duration,
-        step_frequency_hz=controller.gait.steps / duration, steps=controller.gait.steps,
+        **series, survived=survived, max_tilt_deg=run.max_tilt_deg,
+        height_error_max_m=run.height_error_max_m, drift_m=run.drift_m, final_offset_m=run.final_offset_m,
+        mean_velocity=np.array(run.mean_velocity), step_frequency_hz=run.step_frequency_hz,
+        steps=controller.gait.steps,
         missed_touchdowns=controller.gait.missed_touchdowns, leg_fallbacks=controller.fallbacks,
         planner_clips=planner_clips, wall_time_s=wall, stage_time_s=stage_time)

@@ -23,7 +23,8 @@ class RunSummary:
     height_min_m: float
     height_max_m: float
     height_error_max_m: float
-    drift_m: float
+    drift_m: float            # largest horizontal distance of the base from its start
+    final_offset_m: float     # horizontal distance of the base from its start at the end
     mean_velocity: tuple[float, float]
     step_frequency_hz: float
 
@@ -39,7 +40,8 @@ class RunSummary:
             f'{"max tilt":<18}{self.max_tilt_deg:.2f} deg',
             f'{"height range":<18}{self.height_min_m:.3f} .. {self.height_max_m:.3f} m '
             f'(max error {self.height_error_max_m * 100:.1f} cm)',
-            f'{"drift":<18}{self.drift_m:.3f} m (horizontal, final vs start)',
+            f'{"drift":<18}{self.drift_m:.3f} m max, {self.final_offset_m:.3f} m at the end '
+            '(horizontal, from the start)',
             f'{"mean velocity":<18}vx {self.mean_velocity[0]:+.3f}  vy {self.mean_velocity[1]:+.3f} m/s',
             f'{"step frequency":<18}{self.step_frequency_hz:.2f} Hz',
         ])
@@ -57,8 +59,8 @@ def summarize(times_s: np.ndarray, positions: np.ndarray, orientations: np.ndarr
               settle_s: float = 1.0) -> RunSummary:
     """Summarise a run from ground-truth base positions (N, 3) and orientations (N, 4).
 
-    ``nominal_height_m`` is the base height the controller holds. Drift is the horizontal distance
-    between the final and the initial base position. The mean velocity is taken after ``settle_s``
+    ``nominal_height_m`` is the base height the controller holds. Drift is the largest horizontal
+    distance of the base from its initial position. The mean velocity is taken after ``settle_s``
     (the first step starts from rest). The step frequency counts stance switches per second.
     """
     if len(times_s) < 2:
@@ -73,6 +75,7 @@ def summarize(times_s: np.ndarray, positions: np.ndarray, orientations: np.ndarr
     moved = positions[settled][-1, :2] - positions[settled][0, :2]
     mean_velocity = moved / span if span > 0 else np.zeros(2)
     switches = np.asarray(step_switch_times_s, dtype=float)
+    horizontal = np.linalg.norm(positions[:, :2] - positions[0, :2], axis=1)
     return RunSummary(
         duration_s=duration,
         survived=fell_at is None,
@@ -81,7 +84,8 @@ def summarize(times_s: np.ndarray, positions: np.ndarray, orientations: np.ndarr
         height_min_m=float(heights.min()),
         height_max_m=float(heights.max()),
         height_error_max_m=float(np.abs(heights - nominal_height_m).max()),
-        drift_m=float(np.linalg.norm(positions[-1, :2] - positions[0, :2])),
+        drift_m=float(horizontal.max()),
+        final_offset_m=float(horizontal[-1]),
         mean_velocity=(float(mean_velocity[0]), float(mean_velocity[1])),
         step_frequency_hz=float(len(switches) / duration) if duration > 0 else 0.0,
     )
