@@ -183,3 +183,27 @@ def test_thrust_bias_shift_balances_the_thrust_pitch_moment(model, thrust):
     controller.gait.steps = BIAS_RAMP_STEPS
     later = controller.update(joints, base, com, footstep)
     np.testing.assert_allclose(later.swing_target[:2], footstep.position[:2] + [shift, 0.0], atol=1e-12)
+
+
+def test_a_fall_latches_zero_thrust_and_joint_damping_until_reset(model):
+    # A fallen robot must not keep firing its thrusters: past the fall tilt (60 deg) the command is
+    # zero thrust and pure joint damping (tau = -kd qdot), and it stays so when the torso is
+    # upright again, until reset().
+    velocity = np.linspace(-1.0, 1.0, 6)
+    joints, base, com, height = standing_inputs(model, velocity=velocity)
+    controller = LegController(model, LegControlConfig(thrust_n=15.0, height_m=height))
+    assert np.linalg.norm(controller.update(joints, base, com, None).thrusters.forces.sum(axis=0)) > 14.0
+    tilted = math.radians(70.0)
+    fallen_base = BaseState(2_000_000, base.position, np.array([math.sin(tilted / 2), 0.0, 0.0,
+                                                                math.cos(tilted / 2)]),
+                            np.zeros(3), np.zeros(3))
+    joints.stamp_ns = 2_000_000
+    command = controller.update(joints, fallen_base, com, None)
+    assert controller.fallen and command.fallback
+    np.testing.assert_array_equal(command.thrusters.forces, np.zeros((2, 3)))
+    np.testing.assert_allclose(command.joint_command.effort, -LegControlConfig().damping_kd * velocity)
+    joints.stamp_ns = 4_000_000
+    assert controller.update(joints, base, com, None).fallback
+    controller.reset()
+    joints.stamp_ns = 6_000_000
+    assert not controller.update(joints, base, com, None).fallback

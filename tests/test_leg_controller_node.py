@@ -244,3 +244,22 @@ def test_subscribes_only_to_hardware_topics(rig):
     assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,
                      contract.FOOTSTEP.name}
     assert all(contract.TOPICS_BY_NAME[name].hardware for name in names)
+
+
+def test_sim_time_going_back_restarts_the_gait(rig, model):
+    # A sim reset restarts its clock at 0: a complete tick older than the last one starts the gait
+    # afresh (stance on the first foot again, step count 0) instead of being refused for ever.
+    def tick(stamp):
+        samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, stamp)))
+        before = len(rig.received['joint_commands'])
+        for name in ('joints', 'odom', 'com', 'footstep'):
+            rig.publish(name, samples[name])
+        rig.spin_until(lambda: len(rig.received['joint_commands']) > before, f'command for {stamp}')
+        return stamp_to_ns(rig.received['joint_commands'][-1].header.stamp)
+
+    for k in range(1, 200):
+        assert tick(k * TICK_NS) == k * TICK_NS
+    assert rig.node.controller.gait.steps > 0
+    assert tick(0) == 0
+    assert rig.node.controller.gait.steps == 0
+    assert tick(TICK_NS) == TICK_NS

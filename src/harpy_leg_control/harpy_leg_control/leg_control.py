@@ -86,6 +86,9 @@ class LegControlConfig:
     yaw_ref_rad: float = 0.0
     damping_kd: float = 1.0
     """Joint damping of the fallback command, N m s/rad."""
+    fall_tilt_rad: float = math.radians(60.0)
+    """Torso tilt beyond which the robot has fallen: from then on zero thrust and joint damping only
+    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`."""
 
 
 @dataclass
@@ -202,6 +205,8 @@ class LegController:
         self.fallbacks = 0
         self.ik_clips = 0
         self.thrust_clamps = 0
+        self.fallen = False
+        """Latched once the torso tilt exceeded ``fall_tilt_rad``."""
 
     # ------------------------------------------------------------------ run-time settings
 
@@ -252,6 +257,12 @@ class LegController:
                         base.orientation, base.linear_velocity, base.angular_velocity,
                         com.position, com.linear_velocity)
                 and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
+            return self._fallback(joints)
+        cos_tilt = 1.0 - 2.0 * (base.orientation[0] ** 2 + base.orientation[1] ** 2)   # R[2, 2]
+        if cos_tilt < math.cos(self.config.fall_tilt_rad):
+            self.fallen = True
+        if self.fallen:
+            self._last_thrust = np.zeros((2, 3))
             return self._fallback(joints)
         try:
             command = self._control(joints, base, com, footstep)
@@ -402,8 +413,12 @@ class LegController:
             return result
         raise ValueError(f'leg {leg}: current foot position {foot_now.tolist()} has no IK solution')
 
+    def reset(self) -> None:
+        """Forget a fall (after the robot was set upright again, e.g. a simulation reset)."""
+        self.fallen = False
+
     def _fallback(self, joints: JointStateSample) -> LegCommand:
-        """Joint damping (or zero torque if velocities are bad), last good thrust."""
+        """Joint damping (or zero torque if velocities are bad), last good thrust (zero once fallen)."""
         self.fallbacks += 1
         velocity = np.asarray(joints.velocity, dtype=float)
         if velocity.shape == (NUM_JOINTS,) and _finite(velocity):

@@ -147,6 +147,7 @@ class LegControllerNode(Node):
         self._commands = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
+        self._restarts = 0
 
         def publisher(topic: contract.Topic):
             return self.create_publisher(topic.msg_type, topic.name, topic.qos)
@@ -220,7 +221,7 @@ class LegControllerNode(Node):
             if name == 'joints' and 'odom' in self._latest and 'com' in self._latest:
                 self._compute(sample, self._latest['odom'], self._latest['com'], self._latest.get('footstep'))
             return
-        if self._last_stamp is not None and stamp <= self._last_stamp:
+        if stamp == self._last_stamp:
             self._rejected[f'{name}/old_stamp'] += 1
             return
         pending = self._pending[name]
@@ -234,8 +235,18 @@ class LegControllerNode(Node):
                 for old in [key for key in self._pending[other] if key < stamp]:
                     del self._pending[other][old]
                     self._rejected[f'{other}/unmatched_dropped'] += 1
+            if self._last_stamp is not None and stamp < self._last_stamp:
+                self._restart()
             self._last_stamp = stamp
             self._compute(*inputs)
+
+    def _restart(self) -> None:
+        """A complete tick older than the last one: the simulation was reset (its clock restarted).
+        Start the gait afresh and forget a fall."""
+        self.get_logger().info('sim time went back: restarting the gait')
+        controller = self.controller
+        self._controller = LegController(self._model, controller.config)
+        self._restarts += 1
 
     def _compute(self, joints, odom, com, footstep) -> None:
         controller = self.controller
@@ -258,6 +269,8 @@ class LegControllerNode(Node):
             'commands': self._commands,
             'rejected_total': rejected_total,
             'fallbacks': controller.fallbacks,
+            'fallen': controller.fallen,
+            'restarts': self._restarts,
             'ik_clips': controller.ik_clips,
             'thrust_clamps': controller.thrust_clamps,
             'steps': controller.gait.steps,
@@ -270,9 +283,11 @@ class LegControllerNode(Node):
         values.update({f'pending {name}': len(self._pending[name]) for name in _INPUTS})
         values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
         problems = rejected_total + controller.fallbacks
-        level = 'warn' if problems else 'ok'
+        level = 'error' if controller.fallen else 'warn' if problems else 'ok'
         message = (f'{rejected_total} inputs rejected, {controller.fallbacks} fallback commands'
                    if problems else 'ok')
+        if controller.fallen:
+            message = 'fallen: zero thrust, joint damping; ' + message
         status = diagnostic_status(f'{LEG_CONTROLLER_NODE}: control', 'harpy', level, message, values)
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
 
