@@ -11,6 +11,7 @@ harpy_sim:
                               # a publisher on /joint_commands and on /thrusters/command)
     safe_damping: 0.5         # N m s/rad, joint damping of the safe command
     push_duration: 0.1        # s of sim time a /sim/push force is applied
+    realtime_factor: 1.0      # realtime mode: sim seconds per wall second
     end_time_s: 0.0           # s of sim time at which the sim stops (0 = never)
     scripted_pushes: ''       # 'T:FX,FY[,FZ][:DUR];...' pushes on the torso (s, N world, s)
     gui: false                # PyBullet GUI

@@ -121,6 +121,16 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
     assert contract.FOOTSTEP.name in seen[LEG_CONTROLLER_NODE]
 
 
+def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
+    # Realtime mode uses the latest command each tick. The in-process chain here manages about
+    # 0.8 x real time at 500 Hz (bench/graph_speed.py), so paced at a third of the wall clock it
+    # keeps up and steps in place like the lockstep graph.
+    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.33), domain_id=domain_id)
+    assert result.summary.survived
+    assert result.summary.max_tilt_deg < MAX_TILT_DEG
+    assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
+
+
 def test_multiprocess_graph_walks(domain_id):
     result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True), domain_id=domain_id)
     assert result.summary.survived

@@ -314,6 +314,20 @@ def test_realtime_watchdog_engages_when_commands_stop(graph, model):
                     and int(peer.latest_diagnostics()['watchdog_engagements']) >= 1)
 
 
+def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
+    # realtime_factor 0.25: sim time may never run ahead of 0.25 x the wall time since tick 0 (plus
+    # one tick); on a loaded machine it may fall behind, but not below a fifth of that pace.
+    sim, peer = graph(mode='realtime', realtime_factor=0.25)
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) >= 1)
+    start = time.monotonic()
+    peer.spin_for(0.8)
+    elapsed = time.monotonic() - start
+    sim_time = sim.world.time_ns / 1e9
+    assert sim_time <= 0.25 * (elapsed + 0.05) + PERIOD_NS / 1e9
+    assert sim_time >= 0.2 * 0.25 * elapsed
+
+
 def test_reset_service_and_clock(graph, model, ros_context):
     # /clock carries the sim time of each tick; ~/reset returns the world to t = 0 standing.
     sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)

@@ -62,6 +62,9 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
                         help=f'simulated seconds (default {duration:g})')
     parser.add_argument('--realtime', action='store_true',
                         help='pace the sim to the wall clock instead of lockstep')
+    parser.add_argument('--rtf', type=_positive_float, default=1.0, metavar='F',
+                        help='with --realtime: sim seconds per wall second (default 1; lower it when the '
+                             'machine is too slow for the controllers to keep up)')
     parser.add_argument('--multiprocess', action='store_true',
                         help='run each node as its own process, over DDS')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
@@ -133,6 +136,7 @@ def _run(args: argparse.Namespace) -> int:
         _check_thrust(args.thrust)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
                            use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
+                           realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, multiprocess=args.multiprocess,
                            executor=args.executor,
                            progress=_progress if args.duration >= 5.0 else None)

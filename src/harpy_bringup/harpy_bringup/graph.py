@@ -56,6 +56,8 @@ class GraphOptions:
     use_qp: bool = True
     pushes: tuple[Push, ...] = ()
     realtime: bool = False
+    realtime_factor: float = 1.0
+    """Realtime mode: sim seconds per wall second."""
     gui: bool = False
     record_dir: Path | None = None
     multiprocess: bool = False
@@ -105,6 +107,7 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     recording = options.record_dir is not None
     sim = {
         'mode': 'realtime' if options.realtime else 'lockstep',
+        'realtime_factor': float(options.realtime_factor),
         'gui': options.gui,
         'end_time_s': float(options.duration_s),
         # Wait for the estimator and the leg controller (and the recorder) before tick 0.

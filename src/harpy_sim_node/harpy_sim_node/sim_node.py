@@ -84,6 +84,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               maximum=100.0),
     ParamSpec('push_duration', 0.1, 'duration of a /sim/push, sim seconds', minimum=0.001,
               maximum=10.0),
+    ParamSpec('realtime_factor', 1.0, 'realtime mode: sim seconds per wall second (below 1 on a machine '
+              'too slow for the controllers to keep up with the wall clock)', minimum=0.01, maximum=10.0,
+              read_only=True),
     ParamSpec('end_time_s', 0.0, 'sim time at which the simulation stops advancing, s (0 = never)',
               minimum=0.0, maximum=1.0e6),
     ParamSpec('scripted_pushes', '', "pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the "
@@ -161,7 +164,8 @@ class SimNode(Node):
         if self.lockstep:
             self.create_timer(START_CHECK_PERIOD_S, self._on_lockstep_timer, clock=steady)
         else:
-            self.create_timer(1.0 / p['control_rate_hz'], self._on_realtime_timer, clock=steady)
+            self.create_timer(1.0 / (p['control_rate_hz'] * p['realtime_factor']), self._on_realtime_timer,
+                              clock=steady)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=steady)
         self.get_logger().info(
             f'{p["mode"]} simulation at {p["control_rate_hz"]:g} Hz control / '
@@ -314,10 +318,11 @@ class SimNode(Node):
             return
         self._sync_gate()
         period_ns = self._world.control_period_ns
-        due = (now_ns - self._realtime_origin_ns) // period_ns - self._world.time_ns // period_ns
+        wall_period_ns = period_ns / self.params['realtime_factor']
+        due = int((now_ns - self._realtime_origin_ns) // wall_period_ns) - self._world.time_ns // period_ns
         if due > MAX_CATCH_UP_TICKS:
             self.realtime_overruns += 1
-            self._realtime_origin_ns += (due - MAX_CATCH_UP_TICKS) * period_ns
+            self._realtime_origin_ns += int((due - MAX_CATCH_UP_TICKS) * wall_period_ns)
             due = MAX_CATCH_UP_TICKS
         for _ in range(due):
             velocity = self._world.joint_states().velocity
