@@ -81,7 +81,8 @@ def test_compare_qp_returns_the_pushed_body_with_the_qp_only(tmp_path):
 
 def test_sweep_thrust_omega_falls_as_the_formula_says(tmp_path, model):
     thrusts = [0.0, 10.0, 20.0]
-    result = studies.sweep_thrust(tmp_path, thrusts=thrusts, duration_s=6.0)
+    push = Push(2.0, (10.0, 0.0, 0.0), 0.1)
+    result = studies.sweep_thrust(tmp_path, thrusts=thrusts, duration_s=4.0, push=push)
     rows = result.rows
     assert all(row.survived for row in rows)
     measured = np.array([row.fit.omega_frontal for row in rows])
@@ -92,4 +93,10 @@ def test_sweep_thrust_omega_falls_as_the_formula_says(tmp_path, model):
     # holds for the measured frontal pendulum within 0.1.
     np.testing.assert_allclose(measured / measured[0], formula / formula[0], atol=0.1)
     assert all(row.fit.correlation_frontal > 0.7 for row in rows)
+    # The push's impulse J gives dv = J / m; eq. 17 maps it to a capture point dv / omega, which grows
+    # with thrust as omega falls. The peak after the push must follow that prediction's trend.
+    peaks = np.array([row.capture_point_push_peak_m for row in rows])
+    predictions = np.array([row.capture_point_push_prediction_m for row in rows])
+    np.testing.assert_allclose(predictions, 1.0 / model.total_mass / formula)
+    assert np.all(np.diff(peaks) > 0), peaks
     assert result.plot.is_file()

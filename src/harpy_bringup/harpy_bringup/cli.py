@@ -18,6 +18,8 @@ from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
 from harpy_msgs_py.params import ParameterConfigError
 
 EXIT_USAGE = 2
+DEFAULT_PUSH = '2:10,0:0.1'
+"""The studies' push: 10 N along x for 0.1 s at t = 2 s, 1 N s (issue 4's push size)."""
 
 
 class CliError(Exception):
@@ -103,13 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
                                   description='Two recorded runs, QP on and off, with the same push.')
     _add_run_options(compare, 10.0)
     compare.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
-                         help='the push of both runs (default 2:10,0:0.1)')
+                         help=f'the push of both runs (default {DEFAULT_PUSH})')
     compare.add_argument('--out', type=Path, default=Path('runs/compare-qp'), metavar='DIR')
 
     sweep = commands.add_parser('sweep-thrust', help='capture point and omega against combined thrust',
                                 description='One recorded run per combined thrust value (newtons).')
     sweep.add_argument('thrusts', type=_float, nargs='+', metavar='N')
     _add_run_options(sweep, 10.0)
+    sweep.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
+                       help=f'the push of every run (default {DEFAULT_PUSH})')
     sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
     return parser
 
@@ -166,8 +170,7 @@ def _bag(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
-    from harpy_sim_node.world import Push
-    push = args.push if args.push is not None else Push(2.0, (10.0, 0.0, 0.0), 0.1)
+    push = args.push if args.push is not None else _push(DEFAULT_PUSH)
     result = studies.compare_qp(args.out, duration_s=args.duration, push=push, realtime=args.realtime,
                                 multiprocess=args.multiprocess, executor=args.executor)
     print(result.table())
@@ -178,7 +181,8 @@ def _sweep(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
     for thrust in args.thrusts:
         _check_thrust(thrust)
-    result = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration,
+    push = args.push if args.push is not None else _push(DEFAULT_PUSH)
+    result = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration, push=push,
                                   realtime=args.realtime, multiprocess=args.multiprocess,
                                   executor=args.executor)
     print(result.table())

@@ -148,8 +148,9 @@ class ThrustStats:
     omega_formula: float          # sqrt((g - u_t/m) / z0), rad/s
     omega_formula_height: float   # the same with the measured mean CoM height above the stance foot
     fit: OmegaFit
-    capture_point_mean_m: float   # mean |xi| (capture point minus CoM ground projection)
-    capture_point_max_m: float
+    capture_point_mean_m: float   # mean |xi| (capture point minus CoM ground projection), before the push
+    capture_point_push_peak_m: float  # largest |xi| in the second after the push
+    capture_point_push_prediction_m: float  # K dv / omega (eq. 17) with dv = push impulse / m
     survived: bool
 
 
@@ -199,7 +200,7 @@ def _com_and_stance(bag_dir: Path):
 NO_FIT = OmegaFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0)
 
 
-def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None) -> ThrustStats:
+def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None, push: Push) -> ThrustStats:
     """omega and capture-point statistics of one recorded run; a run that fell is analysed up to
     one second before the fall (the fit is NaN when too little is left)."""
     model = load_model()
@@ -216,16 +217,22 @@ def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None) 
         fit = NO_FIT
     # The capture point minus the CoM ground projection at the same stamp is xi of eq. 17.
     com_by_stamp = {state.stamp_ns: state.position for state, kept in zip(com, keep) if kept}
-    xi = np.array([point[:2] - com_by_stamp[stamp][:2]
-                   for stamp, point in zip(points.stamp_ns.tolist(), points.values) if stamp in com_by_stamp])
-    magnitude = np.linalg.norm(xi, axis=1) if len(xi) else np.array([math.nan])
+    rows = [(stamp * 1e-9, np.linalg.norm(point[:2] - com_by_stamp[stamp][:2]))
+            for stamp, point in zip(points.stamp_ns.tolist(), points.values) if stamp in com_by_stamp]
+    xi_times = np.array([row[0] for row in rows])
+    magnitude = np.array([row[1] for row in rows])
+    settled = (xi_times > 1.0) & (xi_times < push.start_s)
+    after = (xi_times >= push.start_s) & (xi_times < push.start_s + 1.0)
+    omega = vlip.omega(thrust_n, model.total_mass, model.nominal_height)
+    impulse = float(np.linalg.norm(push.force_world[:2])) * push.duration_s
     return ThrustStats(
         thrust_n=thrust_n,
-        omega_formula=vlip.omega(thrust_n, model.total_mass, model.nominal_height),
+        omega_formula=omega,
         omega_formula_height=float(np.sqrt((GRAVITY - thrust_n / model.total_mass) / fit.mean_height_m)),
         fit=fit,
-        capture_point_mean_m=float(magnitude.mean()),
-        capture_point_max_m=float(magnitude.max()),
+        capture_point_mean_m=float(magnitude[settled].mean()) if settled.any() else math.nan,
+        capture_point_push_peak_m=float(magnitude[after].max()) if after.any() else math.nan,
+        capture_point_push_prediction_m=impulse / model.total_mass / omega,
         survived=fell_at_s is None,
     )
 
@@ -235,36 +242,42 @@ class SweepResult:
     """A thrust sweep: one row per thrust, and the plot."""
 
     rows: tuple[ThrustStats, ...]
+    push: Push
     plot: Path
 
     def table(self) -> str:
         """The numbers behind the plot."""
         lines = [f'{"u_t N":>6}{"omega z0":>10}{"omega h":>9}{"meas. y":>9}{"(r)":>6}{"meas. x":>9}{"(r)":>6}'
-                 f'{"|xi| mean":>11}{"|xi| max":>10}{"survived":>10}',
-                 f'{"":>6}{"formula":>10}{"formula":>9}{"frontal":>9}{"":>6}{"sagittal":>9}']
+                 f'{"|xi| mean":>11}{"|xi| push":>11}{"predicted":>11}{"survived":>10}',
+                 f'{"":>6}{"formula":>10}{"formula":>9}{"frontal":>9}{"":>6}{"sagittal":>9}{"":>6}'
+                 f'{"(stepping)":>11}{"(peak)":>11}{"dv/omega":>11}']
         for row in self.rows:
             lines.append(f'{row.thrust_n:>6.1f}{row.omega_formula:>10.3f}{row.omega_formula_height:>9.3f}'
                          f'{row.fit.omega_frontal:>9.3f}{row.fit.correlation_frontal:>6.2f}'
                          f'{row.fit.omega_sagittal:>9.3f}{row.fit.correlation_sagittal:>6.2f}'
-                         f'{row.capture_point_mean_m:>11.4f}{row.capture_point_max_m:>10.4f}'
+                         f'{row.capture_point_mean_m:>11.4f}{row.capture_point_push_peak_m:>11.4f}'
+                         f'{row.capture_point_push_prediction_m:>11.4f}'
                          f'{str(row.survived):>10}')
         lines.append('omega in rad/s (formula with z0, and with the measured CoM height h above the foot);'
-                     ' r: correlation of the fit; |xi| in m')
+                     ' r: correlation of the fit')
+        lines.append(f'|xi| in m: mean while stepping before the push; peak in the second after the push '
+                     f'{self.push.as_text()} (T:FX,FY,FZ:DUR); predicted: eq. 17 with dv = impulse / m')
         lines.append(f'plot: {self.plot}')
         return '\n'.join(lines)
 
 
-def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, realtime: bool = False,
-                 multiprocess: bool = False, executor: str = 'events') -> SweepResult:
-    """One recorded run per thrust; write bags and a plot."""
+def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, push: Push,
+                 realtime: bool = False, multiprocess: bool = False, executor: str = 'events') -> SweepResult:
+    """One recorded run per thrust, each with the same push; write bags and a plot."""
     out_dir.mkdir(parents=True, exist_ok=True)
     stats = []
     for thrust in thrusts:
         bag_dir = out_dir / f'thrust_{thrust:g}N'
-        result = run_graph(GraphOptions(duration_s=duration_s, thrust_n=thrust, realtime=realtime,
-                                        record_dir=bag_dir, multiprocess=multiprocess, executor=executor))
-        stats.append(analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s))
-    return SweepResult(tuple(stats), _plot_sweep(stats, out_dir / 'sweep_thrust.png'))
+        result = run_graph(GraphOptions(duration_s=duration_s, thrust_n=thrust, pushes=(push,),
+                                        realtime=realtime, record_dir=bag_dir, multiprocess=multiprocess,
+                                        executor=executor))
+        stats.append(analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s, push))
+    return SweepResult(tuple(stats), push, _plot_sweep(stats, out_dir / 'sweep_thrust.png'))
 
 
 def _plot_sweep(stats: list[ThrustStats], path: Path) -> Path:
@@ -282,8 +295,10 @@ def _plot_sweep(stats: list[ThrustStats], path: Path) -> Path:
     top.set_ylabel('omega [rad/s]')
     top.legend()
     top.grid(True)
-    bottom.plot(thrusts, [row.capture_point_mean_m for row in stats], 'o-', label='mean |xi|')
-    bottom.plot(thrusts, [row.capture_point_max_m for row in stats], 's--', label='max |xi|')
+    bottom.plot(thrusts, [row.capture_point_mean_m for row in stats], 'o-', label='mean |xi| while stepping')
+    bottom.plot(thrusts, [row.capture_point_push_peak_m for row in stats], 's-', label='peak |xi| after the push')
+    bottom.plot(thrusts, [row.capture_point_push_prediction_m for row in stats], 'k:',
+                label='dv / omega (eq. 17)')
     bottom.set_xlabel('combined thrust u_t [N]')
     bottom.set_ylabel('capture point [m]')
     bottom.legend()
