@@ -127,3 +127,19 @@ def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, r
         output, _ = process.communicate(timeout=15)
         probe.destroy_node()
     assert process.returncode == 0, output
+
+
+CORES = ('harpy_msgs_py.names', 'harpy_msgs_py.model', 'harpy_msgs_py.samples', 'harpy_msgs_py.spatial',
+         'harpy_sim_node.world', 'harpy_sim_node.command_gate', 'harpy_cp_planner.vlip',
+         'harpy_cp_planner.condensed_qp', 'harpy_cp_planner.footstep_planner',
+         'harpy_leg_control.kinematics', 'harpy_leg_control.gait', 'harpy_leg_control.leg_control',
+         'harpy_leg_control.thrust_allocation', 'harpy_leg_control.estimator',
+         'harpy_bringup.direct_loop', 'harpy_bringup.metrics', 'harpy_bringup.bag_writer',
+         'harpy_bringup.bag_tools')
+
+
+@pytest.mark.parametrize('module', CORES)
+def test_cores_do_not_import_rclpy(module):
+    # Functional core, thin shell: the algorithms run (and are tested) without ROS.
+    probe = f'import sys, {module}; sys.exit(1 if any(m.startswith("rclpy") for m in sys.modules) else 0)'
+    assert subprocess.run([sys.executable, '-c', probe], capture_output=True, timeout=60).returncode == 0
