@@ -76,3 +76,24 @@ def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
     again = subprocess.run([HARPY, 'run', '--duration', '1', '--record', str(bag_dir)], capture_output=True,
                            text=True, timeout=120)
     assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1, again.stderr
+
+
+def test_ctrl_c_ends_the_run_cleanly_with_a_summary_and_a_complete_bag(tmp_path):
+    import signal
+    import time
+
+    from harpy_bringup import bag_tools
+    bag_dir = tmp_path / 'interrupted'
+    process = subprocess.Popen([HARPY, 'run', '--duration', '60', '--record', str(bag_dir)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    while not (bag_dir / 'metadata.yaml').is_file() or bag_tools.bag_info(bag_dir).message_count < 2000:
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err
+    assert 'interrupted' in out and 'survived' in out
+    assert 'Traceback' not in err and 'FATAL' not in err
+    info = bag_tools.bag_info(bag_dir)
+    assert info.complete and info.message_count >= 2000

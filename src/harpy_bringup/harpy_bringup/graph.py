@@ -17,6 +17,7 @@ import importlib
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,10 +27,11 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
@@ -210,7 +212,10 @@ def _wait_for(executor, condition: Callable[[], bool], timeout_s: float, what: s
 def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResult:
     """Run the graph per ``options`` and return what the monitor saw (see module docstring)."""
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    # Ctrl-C only asks the spin loop to stop (no KeyboardInterrupt inside a callback), so the run
+    # ends between ticks: nodes are destroyed in order and the bag is finalised.
+    stop = _StopRequest()
+    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     executor = _make_executor(options.executor, context)
     model = load_model()
     nodes: list[Node] = []
@@ -239,13 +244,10 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             sim = _build(SIM, context, overrides[SIM])
             executor.add_node(sim)
             nodes.append(sim)
-        interrupted = False
-        try:
-            _spin_until_done(executor, monitor, options, processes)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            interrupted = True
+        with stop:
+            _spin_until_done(executor, monitor, options, processes, stop)
         result = monitor.result(model.nominal_height)
-        result.interrupted = interrupted
+        result.interrupted = stop.requested
         result.bag_dir = options.record_dir
         result.wall_time_s = time.monotonic() - start
         return result
@@ -262,14 +264,38 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         context.try_shutdown()
 
 
+class _StopRequest:
+    """While active, SIGINT (Ctrl-C) and SIGTERM set :attr:`requested` instead of raising."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> '_StopRequest':
+        if threading.current_thread() is threading.main_thread():
+            for number in self.SIGNALS:
+                self._previous[number] = signal.signal(number, self._handle)
+        return self
+
+    def _handle(self, _number, _frame) -> None:
+        self.requested = True
+
+    def __exit__(self, *exc) -> None:
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+
 def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
-                     processes: list[subprocess.Popen]) -> None:
-    """Spin until the monitor has seen the sim reach the end time, then drain what is in flight."""
+                     processes: list[subprocess.Popen], stop: _StopRequest) -> None:
+    """Spin until the monitor has seen the sim reach the end time (or a stop is requested), then
+    drain what is in flight."""
     end_s = options.duration_s - 0.5e-3
     next_report = 1.0
     last_progress = time.monotonic()
     last_time = -1.0
-    while monitor.sim_time_s < end_s:
+    while monitor.sim_time_s < end_s and not stop.requested:
         executor.spin_once(timeout_sec=0.1)
         now_s = monitor.sim_time_s
         if now_s != last_time:
@@ -277,7 +303,7 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
         elif time.monotonic() - last_progress > 30.0:
             raise GraphError(f'the graph stopped advancing at sim time {now_s:.3f} s')
         for process in processes:
-            if process.poll() is not None:
+            if process.poll() is not None and not stop.requested:
                 raise GraphError(f'node process {process.args[0]} exited with code {process.returncode}')
         if options.progress is not None and now_s >= next_report:
             options.progress(now_s, options.duration_s)
