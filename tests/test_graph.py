@@ -76,6 +76,29 @@ def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
     assert ticks - 1 <= commands <= ticks + 1
 
 
+def test_graph_bag_passes_an_independent_reader(recorded_run):
+    # rosbags (not the project's reader) opens the bag, sees the contract's types, and decodes every
+    # message of the per-tick topics; its counts agree with the project's bag info.
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    _, bag_dir = recorded_run
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    info = bag_tools.bag_info(bag_dir)
+    with Reader(bag_dir) as reader:
+        connections = {c.topic: c for c in reader.connections}
+        for topic in (contract.JOINT_STATES, contract.IMU, contract.JOINT_COMMANDS, contract.FOOTSTEP,
+                      contract.STATE_ESTIMATE, contract.THRUSTER_COMMAND):
+            connection = connections[topic.name]
+            expected_type = topic.msg_type.__module__.split('.')[0] + '/msg/' + topic.msg_type.__name__
+            assert connection.msgtype == expected_type
+            decoded = [typestore.deserialize_cdr(raw, connection.msgtype)
+                       for _, _, raw in reader.messages(connections=[connection])]
+            assert len(decoded) == info.topic(topic.name).count > 0
+        joints = next(typestore.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')
+                      for _, _, raw in reader.messages(connections=[connections[contract.JOINT_STATES.name]]))
+        assert list(joints.name)[0] == 'left_hip_frontal'
+
+
 def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_run):
     # Determinism: a second run of the first 3 s gives bit-identical messages on every topic but
     # /diagnostics (which carries wall-clock solve times).

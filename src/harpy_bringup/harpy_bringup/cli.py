@@ -139,6 +139,9 @@ def _run(args: argparse.Namespace) -> int:
     from harpy_bringup.graph import GraphOptions, run_graph
     if args.thrust is not None:
         _check_thrust(args.thrust)
+    if args.record is not None and args.record.exists() and (not args.record.is_dir()
+                                                             or any(args.record.iterdir())):
+        raise CliError(f'{args.record} exists and is not an empty folder; choose a new bag folder')
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
                            use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
                            realtime_factor=args.rtf,
