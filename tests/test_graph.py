@@ -157,5 +157,6 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
 def test_multiprocess_graph_walks(domain_id):
     result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True), domain_id=domain_id)
     assert result.summary.survived
+    assert result.times_s[0] == 0.0 and result.summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M

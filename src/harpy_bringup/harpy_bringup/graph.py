@@ -112,8 +112,10 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         'realtime_factor': float(options.realtime_factor),
         'gui': options.gui,
         'end_time_s': float(options.duration_s),
-        # Wait for the estimator and the leg controller (and the recorder) before tick 0.
+        # Wait for the estimator and the leg controller (and the recorder) before tick 0, and for
+        # the monitor (and the recorder) on the ground truth, so both see the run from tick 0.
         'min_subscribers': 3 if recording else 2,
+        'min_tool_subscribers': 2 if recording else 1,
         'scripted_pushes': ';'.join(push.as_text() for push in options.pushes),
     }
     planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True}

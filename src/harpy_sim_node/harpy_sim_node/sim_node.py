@@ -80,6 +80,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0 '
               '(and, unless 0, a publisher on each command topic)',
               minimum=0, maximum=100),
+    ParamSpec('min_tool_subscribers', 0, 'lockstep: /sim/ground_truth/odom subscribers (monitors, '
+              'recorders) needed before tick 0, so that tools see the run from its start',
+              minimum=0, maximum=100),
     ParamSpec('safe_damping', 0.5, 'joint damping of the safe command, N m s/rad', minimum=0.0,
               maximum=100.0),
     ParamSpec('push_duration', 0.1, 'duration of a /sim/push, sim seconds', minimum=0.001,
@@ -287,6 +290,8 @@ class SimNode(Node):
         be lost, and the sim would wait at tick 0 for ever)."""
         needed = self.params['min_subscribers']
         if self._pub_joints.get_subscription_count() < needed:
+            return False
+        if self._pub_truth.get_subscription_count() < self.params['min_tool_subscribers']:
             return False
         return needed == 0 or all(subscription.get_publisher_count() >= 1
                                   for subscription in self._command_subscriptions)
