@@ -16,7 +16,7 @@ from harpy_bringup import cli
 HARPY = str(Path(sys.executable).parent / 'harpy')
 
 
-@pytest.mark.parametrize('command', [[], ['run'], ['bag'], ['bag', 'info'], ['bag', 'plot'],
+@pytest.mark.parametrize('command', [[], ['run'], ['bag'], ['bag', 'info'], ['bag', 'plot'], ['bag', 'recover'],
                                      ['compare-qp'], ['sweep-thrust']])
 def test_every_command_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_info:
@@ -72,6 +72,19 @@ def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
     assert len(pngs) == 4, pngs
     for path in plots.glob('*.png'):
         assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+    # A bag cut off as a killed recorder leaves it (no footer, last chunk torn) is read up to its
+    # last complete chunk, and `bag recover` rewrites it into a complete bag.
+    cut = tmp_path / 'cut'
+    cut.mkdir()
+    (cut / 'metadata.yaml').write_text((bag_dir / 'metadata.yaml').read_text().replace('run_0.mcap', 'cut_0.mcap'))
+    data = (bag_dir / 'run_0.mcap').read_bytes()
+    (cut / 'cut_0.mcap').write_bytes(data[:len(data) * 2 // 3])
+    info_cut = subprocess.run([HARPY, 'bag', 'info', str(cut)], capture_output=True, text=True, timeout=60)
+    assert info_cut.returncode == 0 and 'INCOMPLETE' in info_cut.stdout
+    recovered = subprocess.run([HARPY, 'bag', 'recover', str(cut), str(tmp_path / 'recovered')],
+                               capture_output=True, text=True, timeout=60)
+    assert recovered.returncode == 0 and 'complete' in recovered.stdout, recovered.stderr
 
     again = subprocess.run([HARPY, 'run', '--duration', '1', '--record', str(bag_dir)], capture_output=True,
                            text=True, timeout=120)

@@ -101,6 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument('bag_dir', type=Path, metavar='DIR')
     plot.add_argument('-o', '--output', type=Path, default=None, metavar='OUT',
                       help='folder for the PNGs (default DIR/plots)')
+    recover = bag_commands.add_parser('recover', help="rewrite a killed recorder's bag as a complete one",
+                                      description='Copy the readable part of DIR (up to its last complete '
+                                                  'chunk) into a new bag OUT that any rosbag2 reader opens.')
+    recover.add_argument('bag_dir', type=Path, metavar='DIR')
+    recover.add_argument('output', type=Path, metavar='OUT')
 
     compare = commands.add_parser('compare-qp', help='the same push with and without the QP',
                                   description='Two recorded runs, QP on and off, with the same push.')
@@ -165,6 +170,9 @@ def _bag(args: argparse.Namespace) -> int:
     from harpy_bringup import bag_tools
     if args.bag_command == 'info':
         print(bag_tools.format_bag_info(bag_tools.bag_info(args.bag_dir)))
+        return 0
+    if args.bag_command == 'recover':
+        print(bag_tools.format_bag_info(bag_tools.recover_bag(args.bag_dir, args.output)))
         return 0
     output = args.output if args.output is not None else args.bag_dir / 'plots'
     for path in bag_tools.plot_bag(args.bag_dir, output):
