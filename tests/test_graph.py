@@ -60,6 +60,11 @@ def test_lockstep_graph_reproduces_the_direct_loop(recorded_run, direct_referenc
     assert result.times_s[graph_index] == pytest.approx(direct_reference.t[direct_index], abs=1e-9)
     gap = np.linalg.norm(result.positions[graph_index] - direct_reference.base_position[direct_index])
     assert gap < 1e-3
+    # Stronger: over the whole first 5 s the two agree to float round-off (the odometry twist is
+    # rotated into base_link and back on the wire, REP 105), i.e. the same computation tick by tick.
+    ticks = graph_index + 1
+    np.testing.assert_array_equal(result.times_s[:ticks], direct_reference.t[:ticks])
+    assert np.abs(result.positions[:ticks] - direct_reference.base_position[:ticks]).max() < 1e-9
 
 
 def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
