@@ -159,6 +159,14 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
 
 
+def test_graph_walks_on_a_velocity_command(domain_id):
+    # /cmd_vel (published by the graph's monitor) makes the graph walk: issue 4's 0.2 m/s forward
+    # tracked within 0.05 m/s.
+    result = run_graph(GraphOptions(duration_s=6.0, cmd_vel=(0.2, 0.0)), domain_id=domain_id)
+    assert result.summary.survived
+    assert np.linalg.norm(np.array(result.summary.mean_velocity) - [0.2, 0.0]) < 0.05
+
+
 def test_multiprocess_graph_walks(domain_id):
     result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True), domain_id=domain_id)
     assert result.summary.survived

@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -43,6 +44,7 @@ from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NO
 from harpy_sim_node.world import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
+CMD_VEL_PERIOD_S = 0.2
 EXECUTORS = ('events', 'single')
 """'events' = rclpy.experimental.EventsExecutor (the default: measured faster, see bench/graph_speed.py),
 'single' = SingleThreadedExecutor."""
@@ -152,6 +154,10 @@ class GraphMonitor(Node):
         self._cmd_vel = Twist()
         self._cmd_vel.linear.x, self._cmd_vel.linear.y = float(cmd_vel[0]), float(cmd_vel[1])
         self.cmd_vel_publisher = self.create_publisher(Twist, contract.CMD_VEL.name, contract.CMD_VEL.qos)
+        # The command is re-sent on the wall clock: a planner that matched late still gets it, and
+        # an unchanged command changes nothing in the planner (lockstep stays deterministic).
+        self.create_timer(CMD_VEL_PERIOD_S, self.publish_cmd_vel,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(contract.GROUND_TRUTH.msg_type, contract.GROUND_TRUTH.name,
                                  self._on_ground_truth, contract.GROUND_TRUTH.qos)
         self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
@@ -178,6 +184,8 @@ class GraphMonitor(Node):
         self._last_foot = stance.foot
 
     def result(self, nominal_height: float) -> GraphResult:
+        if len(self.times_ns) < 2:
+            raise GraphError('the run ended before the simulation published any ground truth')
         times = np.array(self.times_ns, dtype=float) * 1e-9
         positions, orientations = np.array(self.positions), np.array(self.orientations)
         switches = np.array(self.switch_times_ns, dtype=float) * 1e-9
