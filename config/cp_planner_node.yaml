@@ -11,8 +11,9 @@ harpy_cp_planner:
     dt: 0.025                          # QP step, s: a tenth of the 0.25 s step period (N dt = 2 steps)
     u_max: [0.1, 0.1]                  # |u_k| per axis, m/s (paper: unpublished; 0.2+ fell at 0 N in the direct loop)
     x_d: [0.0, 0.0, 0.0, 0.0]          # state reference (paper)
-    thrust_source: parameter           # 'parameter' (thrust_n) or 'topic' (/thrusters/combined_setpoint z)
-    thrust_n: 0.0                      # combined vertical thrust, N (< m g)
+    thrust_source: topic               # 'topic': the u_t the leg controller applies (/thrusters/combined_setpoint z,
+                                       # set by its thrust_n), or 'parameter': thrust_n below
+    thrust_n: 0.0                      # combined vertical thrust, N (< m g): with 'parameter', and before the first setpoint
     use_qp: true                       # false: plain velocity capture point (paper's comparison)
     track_gait_orbit: true             # QP ignores the in-place gait's own lateral sway
     predict_touchdown: false           # true: plan from the LIP-predicted CoM state at step_start + T

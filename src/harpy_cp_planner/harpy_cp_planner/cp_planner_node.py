@@ -76,7 +76,7 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
                   minimum=0.05, maximum=2.0),
         ParamSpec('mass_kg', nominal.mass, 'robot mass m, kg (default: the model total)',
                   minimum=0.1, maximum=100.0),
-        ParamSpec('thrust_source', 'parameter', "combined thrust from 'parameter' (thrust_n) or 'topic' "
+        ParamSpec('thrust_source', 'topic', "combined thrust from 'parameter' (thrust_n) or 'topic' "
                   '(/thrusters/combined_setpoint z)', choices=THRUST_SOURCES),
         ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
                   minimum=0.0, maximum=1000.0),
