@@ -167,9 +167,16 @@ def test_graph_walks_on_a_velocity_command(domain_id):
     assert np.linalg.norm(np.array(result.summary.mean_velocity) - [0.2, 0.0]) < 0.05
 
 
-def test_multiprocess_graph_walks(domain_id):
-    result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True), domain_id=domain_id)
+def test_multiprocess_graph_walks_and_records(domain_id, tmp_path):
+    # Every node (and the recorder) its own process, over DDS.
+    bag_dir = tmp_path / 'multiprocess'
+    result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True, record_dir=bag_dir),
+                       domain_id=domain_id)
     assert result.summary.survived
     assert result.times_s[0] == 0.0 and result.summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
+    info = bag_tools.bag_info(bag_dir)
+    assert info.complete
+    ticks = round(DURATION_S * 500.0)
+    assert info.topic(contract.JOINT_STATES.name).count in (ticks, ticks + 1)
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
