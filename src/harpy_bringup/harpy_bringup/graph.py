@@ -153,15 +153,13 @@ class GraphMonitor(Node):
         self._last_foot: str | None = None
         self._cmd_vel = Twist()
         self._cmd_vel.linear.x, self._cmd_vel.linear.y = float(cmd_vel[0]), float(cmd_vel[1])
-        self.cmd_vel_publisher = self.create_publisher(Twist, contract.CMD_VEL.name, contract.CMD_VEL.qos)
+        self.cmd_vel_publisher = contract.CMD_VEL.publisher(self)
         # The command is re-sent on the wall clock: a planner that matched late still gets it, and
         # an unchanged command changes nothing in the planner (lockstep stays deterministic).
         self.create_timer(CMD_VEL_PERIOD_S, self.publish_cmd_vel,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(contract.GROUND_TRUTH.msg_type, contract.GROUND_TRUTH.name,
-                                 self._on_ground_truth, contract.GROUND_TRUTH.qos)
-        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
-                                 self._on_stance, contract.STANCE_FOOT.qos)
+        contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth)
+        contract.STANCE_FOOT.subscribe(self, self._on_stance)
 
     def publish_cmd_vel(self) -> None:
         self.cmd_vel_publisher.publish(self._cmd_vel)

@@ -145,25 +145,19 @@ class CpPlannerNode(Node):
         self._window_problems = 0
         self._last_omega = float('nan')
 
-        self._footstep_pub = self._publisher(contract.FOOTSTEP)
-        self._capture_pub = self._publisher(contract.CAPTURE_POINT)
-        self._effort_pub = self._publisher(contract.CONTROL_EFFORT)
-        self._diagnostics_pub = self._publisher(contract.DIAGNOSTICS)
-        self._subscribe(contract.COM_ESTIMATE, self._on_com)
-        self._subscribe(contract.CMD_VEL, self._on_cmd_vel)
-        self._subscribe(contract.STANCE_FOOT, self._on_stance)
-        self._subscribe(contract.THRUST_SETPOINT, self._on_thrust)
+        self._footstep_pub = contract.FOOTSTEP.publisher(self)
+        self._capture_pub = contract.CAPTURE_POINT.publisher(self)
+        self._effort_pub = contract.CONTROL_EFFORT.publisher(self)
+        self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
+        contract.COM_ESTIMATE.subscribe(self, self._on_com)
+        contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
+        contract.STANCE_FOOT.subscribe(self, self._on_stance)
+        contract.THRUST_SETPOINT.subscribe(self, self._on_thrust)
         self._diagnostics_timer = self.create_timer(
             self._params['diagnostics_period_s'], self._publish_diagnostics,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------ set-up helpers
-
-    def _publisher(self, topic: contract.Topic):
-        return self.create_publisher(topic.msg_type, topic.name, topic.qos)
-
-    def _subscribe(self, topic: contract.Topic, callback) -> None:
-        self.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
 
     def _check_parameters(self, values: dict[str, Any]) -> str | None:
         """Cross-parameter check (called on start and on every change); keeps the accepted config."""

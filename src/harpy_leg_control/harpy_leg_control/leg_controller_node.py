@@ -149,20 +149,16 @@ class LegControllerNode(Node):
         self._update_seconds = 0.0
         self._restarts = 0
 
-        def publisher(topic: contract.Topic):
-            return self.create_publisher(topic.msg_type, topic.name, topic.qos)
-
-        self._joint_pub = publisher(contract.JOINT_COMMANDS)
-        self._thruster_pub = publisher(contract.THRUSTER_COMMAND)
-        self._stance_pub = publisher(contract.STANCE_FOOT)
-        self._setpoint_pub = publisher(contract.THRUST_SETPOINT)
-        self._diag_pub = publisher(contract.DIAGNOSTICS)
+        self._joint_pub = contract.JOINT_COMMANDS.publisher(self)
+        self._thruster_pub = contract.THRUSTER_COMMAND.publisher(self)
+        self._stance_pub = contract.STANCE_FOOT.publisher(self)
+        self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
+        self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         for topic, name, convert in ((contract.JOINT_STATES, 'joints', joint_state_from_msg),
                                      (contract.STATE_ESTIMATE, 'odom', odometry_from_msg),
                                      (contract.COM_ESTIMATE, 'com', odometry_from_msg),
                                      (contract.FOOTSTEP, 'footstep', footstep_from_msg)):
-            self.create_subscription(topic.msg_type, topic.name,
-                                     self._make_callback(topic.name, name, convert), topic.qos)
+            topic.subscribe(self, self._make_callback(topic.name, name, convert))
         self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
         self._publish_setpoint()
 

@@ -93,20 +93,14 @@ class StateEstimatorNode(Node):
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
 
-        self._odom_pub = self.create_publisher(contract.STATE_ESTIMATE.msg_type,
-                                               contract.STATE_ESTIMATE.name, contract.STATE_ESTIMATE.qos)
-        self._com_pub = self.create_publisher(contract.COM_ESTIMATE.msg_type,
-                                              contract.COM_ESTIMATE.name, contract.COM_ESTIMATE.qos)
-        self._diag_pub = self.create_publisher(contract.DIAGNOSTICS.msg_type,
-                                               contract.DIAGNOSTICS.name, contract.DIAGNOSTICS.qos)
+        self._odom_pub = contract.STATE_ESTIMATE.publisher(self)
+        self._com_pub = contract.COM_ESTIMATE.publisher(self)
+        self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         # The stance foot first: rclpy's executors take ready subscriptions in creation order, so a
         # stance change waiting together with the next tick's sensors is applied before they are.
-        self.create_subscription(contract.STANCE_FOOT.msg_type, contract.STANCE_FOOT.name,
-                                 self._on_stance_foot, contract.STANCE_FOOT.qos)
-        self.create_subscription(contract.IMU.msg_type, contract.IMU.name, self._on_imu,
-                                 contract.IMU.qos)
-        self.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
-                                 self._on_joint_states, contract.JOINT_STATES.qos)
+        contract.STANCE_FOOT.subscribe(self, self._on_stance_foot)
+        contract.IMU.subscribe(self, self._on_imu)
+        contract.JOINT_STATES.subscribe(self, self._on_joint_states)
         self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
 
     @property

@@ -29,11 +29,15 @@ changes, /thrusters/command, /joint_commands (stamped t_k); sim steps once it ha
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, Twist, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
@@ -64,6 +68,14 @@ class Topic:
     qos: QoSProfile
     hardware: bool = True
     """False for simulation-only topics (``/sim/...``) that control nodes must never use."""
+
+    def publisher(self, node: Node) -> Publisher:
+        """A publisher of this topic on ``node`` with the contract's type and QoS."""
+        return node.create_publisher(self.msg_type, self.name, self.qos)
+
+    def subscribe(self, node: Node, callback: Callable, **kwargs) -> Subscription:
+        """A subscription to this topic on ``node`` with the contract's type and QoS."""
+        return node.create_subscription(self.msg_type, self.name, callback, self.qos, **kwargs)
 
 
 CLOCK = Topic('/clock', Clock, CLOCK_QOS)

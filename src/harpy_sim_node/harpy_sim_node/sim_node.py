@@ -145,21 +145,17 @@ class SimNode(Node):
         self._diagnostics_dirty = True
         self._ticks_per_diagnostics = max(1, round(DIAGNOSTICS_PERIOD_S * p['control_rate_hz']))
 
-        def publisher(topic: contract.Topic):
-            return self.create_publisher(topic.msg_type, topic.name, topic.qos)
-
-        self._pub_clock = publisher(contract.CLOCK)
-        self._pub_joints = publisher(contract.JOINT_STATES)
-        self._pub_imu = publisher(contract.IMU)
-        self._pub_truth = publisher(contract.GROUND_TRUTH)
-        self._pub_contacts = (publisher(contract.CONTACT_LEFT), publisher(contract.CONTACT_RIGHT))
-        self._pub_diagnostics = publisher(contract.DIAGNOSTICS)
+        self._pub_clock = contract.CLOCK.publisher(self)
+        self._pub_joints = contract.JOINT_STATES.publisher(self)
+        self._pub_imu = contract.IMU.publisher(self)
+        self._pub_truth = contract.GROUND_TRUTH.publisher(self)
+        self._pub_contacts = (contract.CONTACT_LEFT.publisher(self), contract.CONTACT_RIGHT.publisher(self))
+        self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
         self._command_subscriptions = [
-            self.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
+            topic.subscribe(self, callback)
             for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
                                     (contract.THRUSTER_COMMAND, self._on_thruster_command))]
-        self.create_subscription(contract.PUSH.msg_type, contract.PUSH.name, self._on_push,
-                                 contract.PUSH.qos)
+        contract.PUSH.subscribe(self, self._on_push)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
