@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +31,8 @@ from harpy_bringup.bag_writer import BagWriter, qos_profile_dict
 from harpy_bringup.recorder_node import RecorderNode
 from harpy_msgs_py import contract
 from harpy_msgs_py.names import JOINT_NAMES
+
+from ros_helpers import spin_until
 
 N = 40
 STEP_NS = 2_000_000                       # 500 Hz stamps, as a sim tick
@@ -72,13 +73,6 @@ def joint_effort(index: int, joint: str) -> float:
     return JOINT_NAMES.index(joint) + 0.1 * index
 
 
-def spin_until(executor, predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return predicate()
 
 
 PUBLISHED = {

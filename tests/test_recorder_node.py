@@ -28,17 +28,11 @@ from harpy_msgs_py import contract
 from harpy_msgs_py.names import JOINT_NAMES
 from harpy_msgs_py.params import ParameterConfigError
 
+from ros_helpers import spin_until
+
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
-def spin_until(executor, predicate, timeout: float = 10.0) -> bool:
-    """Spin until ``predicate()`` holds (True) or ``timeout`` seconds pass (False)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return predicate()
 
 
 def joint_state(index: int) -> JointState:
