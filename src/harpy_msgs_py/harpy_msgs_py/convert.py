@@ -2,13 +2,16 @@
 
 Every ``*_from_msg`` validates what it reads: NaN or inf, wrong array lengths, unknown, missing or
 repeated joint names and a wrong thruster layout raise :class:`MessageValidationError`, which nodes
-catch, count and report on /diagnostics instead of applying the message.
+catch, count and report on /diagnostics instead of applying the message. The validation of the hot-path
+types lives in field-level helpers (``*_from_fields``) that :mod:`harpy_msgs_py.wire` shares, so a
+message object and its CDR bytes are accepted, rejected and converted identically.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping
+from operator import itemgetter
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -26,6 +29,8 @@ from harpy_msgs_py.samples import (BaseState, ContactWrench, Footstep, ImuSample
 
 _JOINT_INDEX = {name: index for index, name in enumerate(JOINT_NAMES)}
 THRUSTER_LAYOUT_LABELS = ('thruster', 'axis')
+_THRUSTER_LAYOUT = ((THRUSTER_LAYOUT_LABELS[0], len(THRUSTERS)),
+                    (THRUSTER_LAYOUT_LABELS[1], len(THRUSTER_AXES)))
 
 
 class MessageValidationError(ValueError):
@@ -63,16 +68,38 @@ def finite_array(values: Iterable[float], length: int, what: str) -> np.ndarray:
     return array
 
 
+def _finite(values: Sequence[float], length: int, what: str) -> Sequence[float]:
+    """``values`` if it is ``length`` finite floats, else the same error as :func:`finite_array`."""
+    if len(values) != length:
+        raise MessageValidationError('wrong_length', f'{what}: expected {length} values, got {len(values)}')
+    if not all(map(math.isfinite, values)):
+        raise MessageValidationError('not_finite', f'{what}: contains NaN or inf: {list(values)}')
+    return values
+
+
+def _array3(values: Sequence[float], what: str) -> np.ndarray:
+    return np.array(_finite(values, 3, what), dtype=float)
+
+
 def _vector3(vector, what: str) -> np.ndarray:
-    return finite_array((vector.x, vector.y, vector.z), 3, what)
+    return _array3((vector.x, vector.y, vector.z), what)
 
 
-def _quaternion(quaternion, what: str) -> np.ndarray:
-    array = finite_array((quaternion.x, quaternion.y, quaternion.z, quaternion.w), 4, what)
-    norm = float(np.linalg.norm(array))
+def _unit_quaternion(values: Sequence[float], what: str) -> list[float]:
+    """(x, y, z, w) of norm 1 +- 1e-3, renormalised (as Python floats)."""
+    array = np.array(_finite(values, 4, what), dtype=float)
+    norm = math.sqrt(array.dot(array))  # what np.linalg.norm computes, bit for bit
     if abs(norm - 1.0) > 1e-3:
         raise MessageValidationError('bad_quaternion', f'{what}: norm {norm:.6f} is not 1')
-    return array / norm
+    return [value / norm for value in array.tolist()]  # what array / norm computes, bit for bit
+
+
+def _rotation(quaternion: np.ndarray) -> np.ndarray:
+    """rotation_matrix(quaternion) bit for bit, faster: on Python floats rather than numpy scalars.
+    Callers multiply with ``.dot``: the same BLAS gemv as ``@``, bit for bit, with less overhead."""
+    if isinstance(quaternion, np.ndarray) and quaternion.dtype == np.float64:
+        quaternion = quaternion.tolist()
+    return rotation_matrix(quaternion)
 
 
 def _set_vector3(target, values: np.ndarray) -> None:
@@ -83,17 +110,26 @@ def _set_quaternion(target, values: np.ndarray) -> None:
     target.x, target.y, target.z, target.w = (float(value) for value in values)
 
 
-def _joint_order(names: list[str]) -> np.ndarray:
-    """Index array mapping message order -> JOINT_NAMES order; exactly the six names required."""
-    if len(names) != len(set(names)):
-        raise MessageValidationError('duplicate_joint', f'repeated joint names in {names}')
-    unknown = [name for name in names if name not in _JOINT_INDEX]
-    if unknown:
-        raise MessageValidationError('unknown_joint', f'unknown joint names {unknown}')
-    missing = [name for name in JOINT_NAMES if name not in names]
-    if missing:
-        raise MessageValidationError('missing_joint', f'missing joint names {missing}')
-    return np.array([names.index(name) for name in JOINT_NAMES])
+_JOINT_PICKERS: dict[tuple[str, ...], Callable] = {}
+"""Valid name orders seen so far (at most 6! of them) -> their itemgetter."""
+
+
+def _joint_picker(names: Sequence[str]) -> Callable:
+    """itemgetter taking values in message order to JOINT_NAMES order; exactly the six names required."""
+    key = tuple(names)
+    picker = _JOINT_PICKERS.get(key)
+    if picker is None:
+        names = list(names)
+        if len(names) != len(set(names)):
+            raise MessageValidationError('duplicate_joint', f'repeated joint names in {names}')
+        unknown = [name for name in names if name not in _JOINT_INDEX]
+        if unknown:
+            raise MessageValidationError('unknown_joint', f'unknown joint names {unknown}')
+        missing = [name for name in JOINT_NAMES if name not in names]
+        if missing:
+            raise MessageValidationError('missing_joint', f'missing joint names {missing}')
+        picker = _JOINT_PICKERS[key] = itemgetter(*(names.index(name) for name in JOINT_NAMES))
+    return picker
 
 
 # ---------------------------------------------------------------- joints
@@ -113,11 +149,19 @@ def joint_state_to_msg(sample: JointStateSample) -> JointState:
 
 def joint_state_from_msg(msg: JointState) -> JointStateSample:
     """sensor_msgs/JointState (any name order) -> JointStateSample; position, velocity, effort required."""
-    order = _joint_order(list(msg.name))
-    values = [finite_array(field, NUM_JOINTS, f'joint_states.{label}')[order]
-              for label, field in (('position', msg.position), ('velocity', msg.velocity),
-                                   ('effort', msg.effort))]
-    return JointStateSample(stamp_to_ns(msg.header.stamp), *values)
+    return joint_state_from_fields(stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity,
+                                   msg.effort)
+
+
+def joint_state_from_fields(stamp_ns: int, names: Sequence[str], position: Sequence[float],
+                            velocity: Sequence[float], effort: Sequence[float]) -> JointStateSample:
+    """The fields of a sensor_msgs/JointState (any name order; rad, rad/s, N m) -> JointStateSample."""
+    pick = _joint_picker(names)
+    return JointStateSample(
+        stamp_ns,
+        np.array(pick(_finite(position, NUM_JOINTS, 'joint_states.position')), dtype=float),
+        np.array(pick(_finite(velocity, NUM_JOINTS, 'joint_states.velocity')), dtype=float),
+        np.array(pick(_finite(effort, NUM_JOINTS, 'joint_states.effort')), dtype=float))
 
 
 def joint_command_to_msg(command: JointCommand) -> JointState:
@@ -131,9 +175,14 @@ def joint_command_to_msg(command: JointCommand) -> JointState:
 
 def joint_command_from_msg(msg: JointState) -> JointCommand:
     """sensor_msgs/JointState with names and efforts -> JointCommand in JOINT_NAMES order."""
-    order = _joint_order(list(msg.name))
-    effort = finite_array(msg.effort, NUM_JOINTS, 'joint_commands.effort')[order]
-    return JointCommand(stamp_to_ns(msg.header.stamp), effort)
+    return joint_command_from_fields(stamp_to_ns(msg.header.stamp), msg.name, msg.effort)
+
+
+def joint_command_from_fields(stamp_ns: int, names: Sequence[str], effort: Sequence[float]) -> JointCommand:
+    """Names (any order) and efforts (N m) of a joint command -> JointCommand in JOINT_NAMES order."""
+    pick = _joint_picker(names)
+    return JointCommand(stamp_ns, np.array(pick(_finite(effort, NUM_JOINTS, 'joint_commands.effort')),
+                                           dtype=float))
 
 
 # ---------------------------------------------------------------- thrusters
@@ -155,14 +204,19 @@ def thruster_command_to_msg(command: ThrusterCommand) -> Float64MultiArray:
 
 def thruster_command_from_msg(msg: Float64MultiArray) -> ThrusterCommand:
     """Float64MultiArray with the thruster layout -> ThrusterCommand; any other layout is rejected."""
-    dims = msg.layout.dim
-    expected = ((THRUSTER_LAYOUT_LABELS[0], len(THRUSTERS)), (THRUSTER_LAYOUT_LABELS[1], len(THRUSTER_AXES)))
-    got = tuple((dim.label, dim.size) for dim in dims)
-    if got != expected or msg.layout.data_offset != 0:
+    return thruster_command_from_fields([(dim.label, dim.size) for dim in msg.layout.dim],
+                                        msg.layout.data_offset, msg.data)
+
+
+def thruster_command_from_fields(dims: Iterable[tuple[str, int]], data_offset: int,
+                                 data: Sequence[float]) -> ThrusterCommand:
+    """Layout (label, size) pairs, data_offset and data (N) of a Float64MultiArray -> ThrusterCommand."""
+    got = tuple(dims)
+    if got != _THRUSTER_LAYOUT or data_offset != 0:
         raise MessageValidationError(
-            'wrong_layout', f'thruster command layout must be {expected} with data_offset 0, '
-                            f'got {got} offset {msg.layout.data_offset}')
-    data = finite_array(msg.data, len(THRUSTERS) * len(THRUSTER_AXES), 'thrusters.command.data')
+            'wrong_layout', f'thruster command layout must be {_THRUSTER_LAYOUT} with data_offset 0, '
+                            f'got {got} offset {data_offset}')
+    data = np.array(_finite(data, len(THRUSTERS) * len(THRUSTER_AXES), 'thrusters.command.data'), dtype=float)
     return ThrusterCommand(data.reshape(len(THRUSTERS), len(THRUSTER_AXES)))
 
 
@@ -182,10 +236,18 @@ def imu_to_msg(sample: ImuSample) -> Imu:
 
 def imu_from_msg(msg: Imu) -> ImuSample:
     """sensor_msgs/Imu -> ImuSample."""
-    return ImuSample(stamp_to_ns(msg.header.stamp),
-                     _quaternion(msg.orientation, 'imu.orientation'),
-                     _vector3(msg.angular_velocity, 'imu.angular_velocity'),
-                     _vector3(msg.linear_acceleration, 'imu.linear_acceleration'))
+    orientation, angular, linear = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+    return imu_from_fields(stamp_to_ns(msg.header.stamp),
+                           (orientation.x, orientation.y, orientation.z, orientation.w),
+                           (angular.x, angular.y, angular.z), (linear.x, linear.y, linear.z))
+
+
+def imu_from_fields(stamp_ns: int, orientation: Sequence[float], angular_velocity: Sequence[float],
+                    linear_acceleration: Sequence[float]) -> ImuSample:
+    """Fields of a sensor_msgs/Imu (quaternion x y z w, rad/s, m/s^2) -> ImuSample (renormalised)."""
+    return ImuSample(stamp_ns, np.array(_unit_quaternion(orientation, 'imu.orientation')),
+                     _array3(angular_velocity, 'imu.angular_velocity'),
+                     _array3(linear_acceleration, 'imu.linear_acceleration'))
 
 
 # ---------------------------------------------------------------- odometry
@@ -200,21 +262,34 @@ def odometry_to_msg(state: BaseState, frame_id: str, child_frame_id: str = BASE_
     msg.child_frame_id = child_frame_id
     _set_vector3(msg.pose.pose.position, state.position)
     _set_quaternion(msg.pose.pose.orientation, state.orientation)
-    body_velocity = rotation_matrix(state.orientation).T @ state.linear_velocity
-    _set_vector3(msg.twist.twist.linear, body_velocity)
+    _set_vector3(msg.twist.twist.linear, body_linear_velocity(state))
     _set_vector3(msg.twist.twist.angular, state.angular_velocity)
     return msg
 
 
+def body_linear_velocity(state: BaseState) -> np.ndarray:
+    """Linear velocity (3,) of ``state`` rotated from its frame into base_link, m/s (odometry twist)."""
+    return _rotation(state.orientation).T.dot(state.linear_velocity)
+
+
 def odometry_from_msg(msg: Odometry) -> BaseState:
     """nav_msgs/Odometry (twist in the child frame) -> BaseState (linear velocity in the parent frame)."""
-    orientation = _quaternion(msg.pose.pose.orientation, 'odom.pose.orientation')
-    body_velocity = _vector3(msg.twist.twist.linear, 'odom.twist.linear')
-    return BaseState(stamp_to_ns(msg.header.stamp),
-                     _vector3(msg.pose.pose.position, 'odom.pose.position'),
-                     orientation,
-                     rotation_matrix(orientation) @ body_velocity,
-                     _vector3(msg.twist.twist.angular, 'odom.twist.angular'))
+    pose, twist = msg.pose.pose, msg.twist.twist
+    return odometry_from_fields(
+        stamp_to_ns(msg.header.stamp), (pose.position.x, pose.position.y, pose.position.z),
+        (pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w),
+        (twist.linear.x, twist.linear.y, twist.linear.z), (twist.angular.x, twist.angular.y, twist.angular.z))
+
+
+def odometry_from_fields(stamp_ns: int, position: Sequence[float], orientation: Sequence[float],
+                         twist_linear: Sequence[float], twist_angular: Sequence[float]) -> BaseState:
+    """Pose (m, quaternion x y z w) and child-frame twist (m/s, rad/s) of a nav_msgs/Odometry ->
+    BaseState, its linear velocity rotated into the parent frame."""
+    orientation = _unit_quaternion(orientation, 'odom.pose.orientation')
+    body_velocity = _array3(twist_linear, 'odom.twist.linear')
+    return BaseState(stamp_ns, _array3(position, 'odom.pose.position'), np.array(orientation),
+                     rotation_matrix(orientation).dot(body_velocity),
+                     _array3(twist_angular, 'odom.twist.angular'))
 
 
 # ---------------------------------------------------------------- contacts, planner, gait
