@@ -7,7 +7,7 @@ PACKAGES := harpy_msgs_py harpy_sim_node harpy_cp_planner harpy_leg_control harp
 STAMP := $(VENV)/.installed
 SETUP_FILES := requirements.txt $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 
-.PHONY: venv run test bench clean
+.PHONY: venv run test bench bench-all clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,9 @@ test: venv
 	$(BIN)/python -m pytest
 
 bench: venv
+	$(BIN)/python bench/bench.py
+
+bench-all: venv
 	for script in bench/*.py; do $(BIN)/python $$script || exit 1; done
 
 clean:

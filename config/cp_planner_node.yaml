@@ -1,6 +1,7 @@
 # Parameters of the harpy_cp_planner node (capture point + condensed QP footstep planner).
 # Run: harpy-cp-planner --ros-args --params-file config/cp_planner_node.yaml
-# Robot-derived values (z0, mass_kg, stance_half_width, step_period, reach_limit) default to
+# Robot-derived values (z0, mass_kg, stance_half_width, step_period, reach_limit, and rate_hz =
+# gait.footstep_rate_hz, which the leg controller shares) default to
 # config/harpy.yaml and are not repeated here; set them here only to override the model.
 harpy_cp_planner:
   ros__parameters:
@@ -23,4 +24,4 @@ harpy_cp_planner:
     eps_rel: 1.0e-7
     max_iter: 4000
     time_limit_s: 0.0                  # 0 = none (deterministic lockstep)
-    diagnostics_period_s: 0.5          # steady time, s
+    diagnostics_period_s: 1.0          # steady time, s

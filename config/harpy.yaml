@@ -51,6 +51,9 @@ thrusters:
 gait:
   step_period_s: 0.25            # paper / Drake model
   nominal_height_m: 0.5          # z0 of the VLIP (paper)
+  footstep_rate_hz: 250.0        # footholds are planned at this rate (the planner), and awaited at it in
+                                 # lockstep (the leg controller): every 2nd 500 Hz tick (at 100 Hz and
+                                 # below touchdowns were missed after pushes and at 25 N; 50 Hz fell)
 
 standing:                        # pose the simulation resets to (feet on the ground)
   base_height_m: 0.50

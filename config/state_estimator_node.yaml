@@ -3,7 +3,7 @@
 # Noise densities are per sqrt(s) (variance added per step = density^2 dt); the others are standard
 # deviations per sample. Defaults are those of harpy_leg_control.estimator.EstimatorConfig.
 # With the simulation add use_sim_time (e.g. -p use_sim_time:=true); the estimate itself is timed
-# by the sensor stamps only, the clock times the /diagnostics report.
+# by the sensor stamps only; /diagnostics goes out on the steady clock.
 harpy_state_estimator:
   ros__parameters:
     accel_noise_density: 0.2           # m/s^2/sqrt(Hz), IMU acceleration -> velocity process noise
@@ -17,5 +17,8 @@ harpy_state_estimator:
     initial_position_std: 0.001        # m
     initial_velocity_std: 0.1          # m/s
     rolling_feet: true                 # contact foot spheres roll without slipping (false: centres fixed)
-    diagnostics_period_s: 0.5          # s, /diagnostics at 2 Hz (read only)
+    lockstep: false                    # true: pair IMU and joint state of one stamp (read only)
+    sensor_qos: best_effort            # sensor reliability: best_effort matches every driver (read only)
+    max_imu_age_s: 0.02                # realtime: an IMU sample older than this is stale, s (read only)
+    diagnostics_period_s: 1.0          # s of steady time, /diagnostics at 1 Hz (read only)
     max_pending: 50                    # unpaired samples kept per sensor (read only)

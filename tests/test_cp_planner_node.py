@@ -1,6 +1,8 @@
-"""The harpy_cp_planner node over real rclpy/DDS: footsteps for CoM estimates, parameter refusal,
-rejection of bad estimates, thrust from the topic. Expected placements come from the closed-form
-capture point (eqs. 15-17) and the in-place lateral offset w (1 - tanh(omega T / 2))."""
+"""The harpy_cp_planner node over real rclpy/DDS: footsteps for CoM estimates at the planning rate,
+parameter refusal, rejection of bad estimates, thrust from the topic. Expected placements come from
+the closed-form capture point (eqs. 15-17) and the in-place lateral offset w (1 - tanh(omega T / 2));
+which estimates are planned from the rate gate's rule (the first estimate of each 1/rate_hz period of
+the stamps)."""
 
 from __future__ import annotations
 
@@ -25,6 +27,12 @@ from harpy_msgs_py.convert import (odometry_to_msg, stamp_to_ns, stance_foot_to_
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.samples import BaseState, StanceFoot
+
+
+def plan_period_ns(model) -> int:
+    """1 / rate_hz of the planner's default rate (gait.footstep_rate_hz), ns: estimates this far
+    apart lie in different planning periods, so each is planned."""
+    return round(1e9 / model.footstep_rate_hz)
 
 
 class Harness:
@@ -129,20 +137,22 @@ def test_footstep_for_com_estimate(make_harness, model):
 
 def test_qp_effort_published_and_used(make_harness, model):
     harness = make_harness()
+    second = 1_000_000 + plan_period_ns(model)                           # the next planning period
     harness.send_com(1_000_000, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0])       # sets the reference
     harness.footstep_for(1_000_000)
-    harness.send_com(3_000_000, [0.05, 0.0, 0.5], [0.0, 0.0, 0.0])
-    footstep = harness.footstep_for(3_000_000)
-    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == 3_000_000 for m in harness.efforts))
-    effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == 3_000_000).vector
+    harness.send_com(second, [0.05, 0.0, 0.5], [0.0, 0.0, 0.0])
+    footstep = harness.footstep_for(second)
+    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == second for m in harness.efforts))
+    effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == second).vector
     assert effort.x < 0.0                                                # body ahead: steer back
     assert effort.y == pytest.approx(0.0, abs=1e-9)                      # no gait yet: no lateral orbit
     omega = math.sqrt(GRAVITY / model.nominal_height)
     assert footstep.pose.position.x == pytest.approx(0.05 - effort.x / omega, abs=1e-9)
 
 
-def test_bad_parameters_refused_and_node_keeps_running(make_harness):
+def test_bad_parameters_refused_and_node_keeps_running(make_harness, model):
     harness = make_harness()
+    later = 4_000_000 + plan_period_ns(model)                            # the next planning period
     client = AsyncParameterClient(harness.peer, PLANNER_NODE)
     assert client.wait_for_services(timeout_sec=10.0) or harness.spin_until(client.services_are_ready)
 
@@ -164,27 +174,29 @@ def test_bad_parameters_refused_and_node_keeps_running(make_harness):
     harness.footstep_for(4_000_000)
     assert harness.planner.planner_config.q_diag == (200.0, 200.0, 0.1, 0.1)
     assert set_parameter('use_qp', False).successful
-    harness.send_com(5_000_000, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
-    harness.footstep_for(5_000_000)
-    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == 5_000_000 for m in harness.efforts))
-    effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == 5_000_000).vector
+    harness.send_com(later, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    harness.footstep_for(later)
+    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == later for m in harness.efforts))
+    effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == later).vector
     assert effort.x == 0.0 and effort.y == 0.0                           # the accepted change applies
 
 
-def test_nan_estimate_rejected_counted_and_never_published(make_harness):
+def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
+    # Estimates on planning ticks (one per planning period), as a lockstep leg controller awaits them.
     harness = make_harness(diagnostics_period_s=0.1)
-    harness.send_com(1_000_000, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
-    good = harness.footstep_for(1_000_000)
-    bad = odometry_to_msg(BaseState(2_000_000, np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 0.0, 1.0]),
+    first, second, third = (1_000_000 + k * plan_period_ns(model) for k in range(3))
+    harness.send_com(first, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    good = harness.footstep_for(first)
+    bad = odometry_to_msg(BaseState(second, np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 0.0, 1.0]),
                                     np.zeros(3), np.zeros(3)), ODOM_FRAME, COM_FRAME)
     bad.pose.pose.position.x = float('nan')
     harness.com_pub.publish(bad)
-    held = harness.footstep_for(2_000_000)                              # last good foothold, re-sent
+    held = harness.footstep_for(second)                                 # last good foothold, re-sent
     np.testing.assert_array_equal(_position(held), _position(good))
-    wrong_frame = odometry_to_msg(BaseState(3_000_000, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
+    wrong_frame = odometry_to_msg(BaseState(third, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
                                             np.zeros(3), np.zeros(3)), ODOM_FRAME, 'base_link')
     harness.com_pub.publish(wrong_frame)
-    harness.footstep_for(3_000_000)
+    harness.footstep_for(third)
     assert harness.planner.rejected == {'com:not_finite': 1, 'com:wrong_frame': 1}
     assert _all_finite(harness)
 
@@ -241,3 +253,57 @@ def test_yaml_names_only_declared_parameters(model):
     for name, value in values.items():
         assert specs[name].problem(value) is None, name
         assert type(value) is type(specs[name].default), name      # YAML types match the declarations
+
+
+def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
+    # rate_hz 100 on 500 Hz estimates (every 2 ms for 50 ms): the rate gate passes an estimate when
+    # its stamp lies in a later 10 ms period than the last planned one, so exactly the estimates at
+    # 0, 10, 20, 30 and 40 ms are planned (footstep, capture point and effort with their stamps);
+    # the others are not even decoded (a NaN one among them is not rejected). Time going back (a sim
+    # reset) passes at once.
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    harness = make_harness(rate_hz=100.0)
+    ms = 1_000_000
+    deep = {name: [] for name in ('footstep', 'capture', 'effort')}
+    for topic, name in ((contract.FOOTSTEP, 'footstep'), (contract.CAPTURE_POINT, 'capture'),
+                        (contract.CONTROL_EFFORT, 'effort')):
+        # Readers that keep every message (the footstep topic itself keeps only the latest).
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=topic.qos.durability)
+        harness.peer.create_subscription(topic.msg_type, topic.name, deep[name].append, qos)
+    assert harness.spin_until(lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
+        contract.FOOTSTEP, contract.CAPTURE_POINT, contract.CONTROL_EFFORT)))
+
+    def stamps(name):
+        return [stamp_to_ns(msg.header.stamp) for msg in deep[name]]
+
+    def send(stamp):
+        if stamp == 24 * ms:                                  # off the grid: never decoded
+            bad = odometry_to_msg(BaseState(stamp, np.array([0.0, 0.0, 0.5]),
+                                            np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3)),
+                                  ODOM_FRAME, COM_FRAME)
+            bad.pose.pose.position.x = float('nan')
+            harness.com_pub.publish(bad)
+        else:
+            harness.send_com(stamp, [0.001 * stamp / ms, 0.0, 0.5], [0.1, 0.0, 0.0])
+
+    # One 10 ms period at a time (five estimates; the subscription keeps the last 10), each until its
+    # plan is out; then a 50 ms estimate, planned after every earlier estimate was handled.
+    for period in range(5):
+        for stamp in range(10 * period * ms, (10 * period + 10) * ms, 2 * ms):
+            send(stamp)
+        assert harness.spin_until(lambda: 10 * period * ms in stamps('footstep'))
+    send(50 * ms)
+    assert harness.spin_until(lambda: 50 * ms in stamps('footstep') and 50 * ms in stamps('capture')
+                              and 50 * ms in stamps('effort'))
+    planned = [k * 10 * ms for k in range(6)]
+    for name in deep:
+        assert stamps(name) == planned, name
+    assert harness.planner.rejected == {}
+    # A sim reset: stamps restart below the last planned one; the first passes, then the rule again.
+    for stamp in (2 * ms, 4 * ms, 8 * ms, 10 * ms):
+        send(stamp)
+    assert harness.spin_until(lambda: all(stamps(name)[-1:] == [10 * ms] for name in deep))
+    for name in deep:
+        assert stamps(name)[len(planned):] == [2 * ms, 10 * ms], name
+    assert _all_finite(harness)

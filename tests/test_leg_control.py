@@ -101,15 +101,36 @@ def test_foothold_follows_the_planner_until_frozen(model):
     joints, base, com, height = standing_inputs(model)
     controller = LegController(model, LegControlConfig(height_m=height, short_first_step=False))
     controller.update(joints, base, com, None)
-    first = Footstep(0, np.array([0.05, -0.12, 0.0]))
+    # Footsteps are stamped with the estimate they answer (the tick's stamp), i.e. after the step
+    # began at stamp 0: only the freeze phase decides whether the swing follows them.
+    first = np.array([0.05, -0.12, 0.0])
     late = 0.5 * (controller.config.swing_freeze_phase + 1.0)
-    for fraction, footstep in ((0.5, first), (late, Footstep(0, np.array([0.2, -0.3, 0.0])))):
+    for fraction, position in ((0.5, first), (late, np.array([0.2, -0.3, 0.0]))):
         stamp = int(fraction * PERIOD_NS)
         joints.stamp_ns = base.stamp_ns = com.stamp_ns = stamp
-        command = controller.update(joints, base, com, footstep)
+        command = controller.update(joints, base, com, Footstep(stamp, position))
         assert not command.new_step
         # Swing foot (right) heads for the first foothold; after the freeze phase it keeps it.
-        np.testing.assert_allclose(command.swing_target[:2], first.position[:2])
+        np.testing.assert_allclose(command.swing_target[:2], first[:2])
+
+
+def test_a_footstep_planned_before_the_step_began_is_ignored(model):
+    # A footstep stamped at or before the current step's start was planned for the previous swing
+    # (the foot that has just landed): the new swing keeps its lift-off target until the planner
+    # answers the new stance with a footstep stamped after the step's start.
+    start = 10_000_000
+    joints, base, com, height = standing_inputs(model, stamp=start)
+    controller = LegController(model, LegControlConfig(height_m=height, short_first_step=False))
+    lift_off = controller.update(joints, base, com, None).swing_target      # the step begins
+    planned = np.array([0.05, -0.12, 0.0])
+    for tick, footstep_stamp in ((1, start - 2_000_000), (2, start)):
+        joints.stamp_ns = base.stamp_ns = com.stamp_ns = start + tick * 2_000_000
+        command = controller.update(joints, base, com, Footstep(footstep_stamp, planned))
+        np.testing.assert_array_equal(command.swing_target, lift_off)
+    stamp = start + 3 * 2_000_000
+    joints.stamp_ns = base.stamp_ns = com.stamp_ns = stamp
+    command = controller.update(joints, base, com, Footstep(stamp, planned))
+    np.testing.assert_allclose(command.swing_target[:2], planned[:2])
 
 
 @pytest.mark.parametrize('field', ['position', 'velocity', 'effort'])
@@ -176,7 +197,8 @@ def test_thrust_bias_shift_balances_the_thrust_pitch_moment(model, thrust):
     assert balance == pytest.approx(0.0, abs=1e-12)
     assert shift > 0.0                   # the mounts sit behind the CoM: feet go forward
     controller.update(joints, base, com, None)
-    footstep = Footstep(0, np.array([0.02, -0.1, 0.0]))
+    # Stamped with the tick it answers, after the step's start (an older one is the last step's).
+    footstep = Footstep(PERIOD_NS // 4, np.array([0.02, -0.1, 0.0]))
     joints.stamp_ns = base.stamp_ns = com.stamp_ns = PERIOD_NS // 4
     first = controller.update(joints, base, com, footstep)
     np.testing.assert_allclose(first.swing_target[:2], footstep.position[:2])     # no shift on step 0

@@ -1,6 +1,8 @@
-"""The leg controller node over real rclpy/DDS: lockstep pairing of the four inputs by stamp, the
-published commands equal the pure core's, gait state and thrust setpoint latched, rejections counted
-on /diagnostics, parameters refused with a reason. Waits are on conditions (matches, messages)."""
+"""The leg controller node over real rclpy/DDS: lockstep pairing of the inputs by stamp (the footstep
+awaited only on the planner's rate grid), realtime answers with the latest inputs and their age
+limit, best-effort and reliable sensor publishers, the published commands equal the pure core's,
+gait state and thrust setpoint latched, rejections and synchroniser counters on /diagnostics,
+parameters refused with a reason. Waits are on conditions (matches, messages, reports)."""
 
 from __future__ import annotations
 
@@ -27,6 +29,10 @@ from harpy_leg_control.leg_control import LegControlConfig, LegController
 from harpy_leg_control.leg_controller_node import LegControllerNode
 
 TICK_NS = 2_000_000
+LOCKSTEP = {'lockstep': True, 'sensor_qos': 'reliable'}
+"""What the lockstep graph sets: exact stamp pairing over reliable sensor delivery."""
+PLAN_RATE = {'footstep_rate_hz': 100.0}
+"""A planner at 100 Hz on 500 Hz ticks: its rate gate passes t = 0, 10, 20 ms (every 5th tick)."""
 
 
 def inputs(model, stamp):
@@ -40,6 +46,10 @@ def inputs(model, stamp):
                     np.zeros(3))
     footstep = Footstep(stamp, np.array([0.01, -0.1, 0.0]))
     return joints, base, com, footstep
+
+
+def overrides(**values):
+    return [Parameter(name, value=value) for name, value in values.items()]
 
 
 class Rig:
@@ -88,6 +98,16 @@ class Rig:
         status = self.received['diagnostics'][-1].status[0]
         return {value.key: value.value for value in status.values}, status
 
+    def wait_for_report(self, condition, what):
+        """Spin until the latest /diagnostics values satisfy ``condition``; return them. (A report
+        may predate the last inputs: a condition on counters should include the command count.)"""
+        self.spin_until(lambda: self.received['diagnostics']
+                        and condition(self.diagnostic_values()[0]), what)
+        return self.diagnostic_values()[0]
+
+    def command_stamps(self):
+        return [stamp_to_ns(msg.header.stamp) for msg in self.received['joint_commands']]
+
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
@@ -96,22 +116,34 @@ class Rig:
 
 @pytest.fixture
 def rig(ros_context):
-    rig = Rig(ros_context)
+    """The node in lockstep (as the lockstep graph runs it)."""
+    rig = Rig(ros_context, parameter_overrides=overrides(**LOCKSTEP))
     yield rig
     rig.close()
 
 
-def test_one_command_per_complete_stamp_equal_to_the_core(rig, model):
-    stamps = [k * TICK_NS for k in range(1, 4)]
-    for stamp in stamps:
-        samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, stamp)))
-        for name in ('footstep', 'com', 'joints', 'odom'):      # any order
-            rig.publish(name, samples[name])
-        # The latched footstep keeps only the last value: wait for each tick's command.
-        rig.spin_until(lambda: len(rig.received['joint_commands']) == stamps.index(stamp) + 1, 'command')
-    rig.spin_until(lambda: len(rig.received['thrusters']) == 3, 'thruster commands')
-    rig.spin_for(0.2)
-    assert [stamp_to_ns(msg.header.stamp) for msg in rig.received['joint_commands']] == stamps
+def test_one_command_per_complete_stamp_equal_to_the_core(ros_context, model):
+    # Ticks 2, 4, 6 ms with the planner at 100 Hz: the first tick is a planning tick (the footstep
+    # of its stamp is awaited); 4 and 6 ms lie in the same 10 ms period, where the planner does not
+    # plan: like the planner, the test sends the footstep only on the first tick; the others use it.
+    rig = Rig(ros_context, parameter_overrides=overrides(**LOCKSTEP, **PLAN_RATE))
+    try:
+        stamps = [k * TICK_NS for k in range(1, 4)]
+        footstep = inputs(model, stamps[0])[3]
+        orders = (('footstep', 'com', 'joints', 'odom'), ('odom', 'joints', 'com'),
+                  ('com', 'odom', 'joints'))
+        for stamp, order in zip(stamps, orders):
+            samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, stamp)))
+            for name in order:                                      # any order
+                rig.publish(name, samples[name])
+            # The latched footstep keeps only the last value: wait for each tick's command.
+            rig.spin_until(lambda: len(rig.received['joint_commands']) == stamps.index(stamp) + 1,
+                           'command')
+        rig.spin_until(lambda: len(rig.received['thrusters']) == 3, 'thruster commands')
+        rig.spin_for(0.2)
+        assert rig.command_stamps() == stamps
+    finally:
+        rig.close()
     # The gait state is published once (the first step), the thrust setpoint at start-up (latched).
     assert len(rig.received['stance']) == 1
     assert stance_foot_from_msg(rig.received['stance'][0]).foot == 'left_foot'
@@ -119,7 +151,7 @@ def test_one_command_per_complete_stamp_equal_to_the_core(rig, model):
     # The shell adds nothing: the core fed the same samples gives the same torques and thrust.
     core = LegController(model, LegControlConfig())
     for stamp, msg, thrust_msg in zip(stamps, rig.received['joint_commands'], rig.received['thrusters']):
-        expected = core.update(*inputs(model, stamp))
+        expected = core.update(*inputs(model, stamp)[:3], footstep)
         np.testing.assert_allclose(joint_command_from_msg(msg).effort, expected.joint_command.effort,
                                    atol=1e-9)
         np.testing.assert_allclose(thruster_command_from_msg(thrust_msg).forces, expected.thrusters.forces,
@@ -201,6 +233,11 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context, model):
         node = LegControllerNode(context=context)
         for name, value in from_file.items():
             assert node.get_parameter(name).value == pytest.approx(value), name
+        # The footstep grid defaults to the planner's rate (both from gait.footstep_rate_hz), so a
+        # lockstep leg controller awaits a footstep exactly on the ticks the planner plans.
+        assert node.get_parameter('footstep_rate_hz').value == model.footstep_rate_hz
+        from harpy_cp_planner.cp_planner_node import parameter_specs as planner_specs
+        assert {spec.name: spec.default for spec in planner_specs(model)}['rate_hz'] == model.footstep_rate_hz
         from harpy_leg_control.gait import GaitConfig
         assert node.controller.config == LegControlConfig(gait=GaitConfig(step_period_s=model.step_period))
         node.destroy_node()
@@ -221,7 +258,7 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
 
 
 def test_realtime_mode_answers_every_joint_state_with_the_latest_estimate(ros_context, model):
-    rig = Rig(ros_context, parameter_overrides=[Parameter('lockstep', value=False)])
+    rig = Rig(ros_context, parameter_overrides=overrides(lockstep=False))
     try:
         joints, base, com, _ = inputs(model, TICK_NS)
         rig.publish('joints', joints)
@@ -263,3 +300,223 @@ def test_sim_time_going_back_restarts_the_gait(rig, model):
     assert tick(0) == 0
     assert rig.node.controller.gait.steps == 0
     assert tick(TICK_NS) == TICK_NS
+    # The synchroniser's restart, on /diagnostics (the report after the last command).
+    values = rig.wait_for_report(lambda v: v['commands'] == '201', 'the report after the restart')
+    assert values['restarts'] == '1'
+
+
+# ------------------------------------------------------------------ sensor QoS (drivers)
+
+def _default_file_args(*extra):
+    from harpy_msgs_py.model import config_dir
+    return ['--ros-args', '--params-file', str(config_dir() / 'leg_controller_node.yaml'), *extra]
+
+
+def _driver_qos(reliability):
+    """A driver's /joint_states QoS: rclpy's sensor-data profile (best effort), or it made reliable."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    if reliability == 'best_effort':
+        return qos_profile_sensor_data
+    return QoSProfile(history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
+
+
+def _joint_subscription(node):
+    return next(sub for sub in node.subscriptions if sub.topic_name == contract.JOINT_STATES.name)
+
+
+@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
+def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_context, model, reliability):
+    # Started alone with its parameter file, as a user runs it next to a driver: a driver publishing
+    # /joint_states best effort (rclpy's sensor-data profile) or reliable is matched, and its joint
+    # states are answered (realtime mode: at once, with the latest estimate).
+    from sensor_msgs.msg import JointState
+    rig = Rig(ros_context, cli_args=_default_file_args())
+    try:
+        assert rig.node.get_parameter('lockstep').value is False
+        assert rig.node.get_parameter('sensor_qos').value == 'best_effort'
+        driver = rig.probe.create_publisher(JointState, contract.JOINT_STATES.name, _driver_qos(reliability))
+        rig.spin_until(lambda: driver.get_subscription_count() == 1, 'the driver matched')
+        sent = []
+        deadline = time.monotonic() + 10.0
+        k = 0
+        while not rig.received['joint_commands']:         # best effort: repeat until answered
+            assert time.monotonic() < deadline, 'no command for the driver\'s joint states'
+            k += 1
+            joints, base, com, _ = inputs(model, k * TICK_NS)
+            rig.publish('odom', base)
+            rig.publish('com', com)
+            driver.publish(joint_state_to_msg(joints))      # only the driver sends joint states
+            sent.append(k * TICK_NS)
+            for _ in range(5):
+                rig.executor.spin_once(timeout_sec=0.01)
+        assert set(rig.command_stamps()) <= set(sent)
+        assert np.all(np.isfinite(joint_command_from_msg(rig.received['joint_commands'][0]).effort))
+    finally:
+        rig.close()
+
+
+def test_reliable_sensor_qos_does_not_match_a_best_effort_driver(ros_context, model):
+    # The DDS rule the default works around: a reliable subscription never matches a best-effort
+    # publisher. The incompatible-QoS event on the driver's publisher says discovery has seen the
+    # pair and refused it; the subscription then has only the reliable publisher matched.
+    from rclpy.event_handler import PublisherEventCallbacks
+    from sensor_msgs.msg import JointState
+    rig = Rig(ros_context, cli_args=_default_file_args('-p', 'sensor_qos:=reliable'))
+    try:
+        refused = []
+        driver = rig.probe.create_publisher(
+            JointState, contract.JOINT_STATES.name, _driver_qos('best_effort'),
+            event_callbacks=PublisherEventCallbacks(incompatible_qos=refused.append))
+        rig.spin_until(lambda: refused and rig.node.count_publishers(contract.JOINT_STATES.name) == 2,
+                       'the incompatible-QoS event')
+        assert driver.get_subscription_count() == 0
+        assert _joint_subscription(rig.node).get_publisher_count() == 1      # the probe's reliable one
+        # Its joint states never reach the node; the reliable publisher's do (answered at once with
+        # the latest estimate: repeated with new stamps until the estimate is in before a joint state).
+        driver_stamp = TICK_NS
+        driver.publish(joint_state_to_msg(inputs(model, driver_stamp)[0]))
+        deadline = time.monotonic() + 10.0
+        k = 1
+        while not rig.received['joint_commands']:
+            assert time.monotonic() < deadline, 'no command for the reliable joint states'
+            k += 1
+            joints, base, com, _ = inputs(model, k * TICK_NS)
+            rig.publish('odom', base)
+            rig.publish('com', com)
+            rig.publish('joints', joints)
+            for _ in range(5):
+                rig.executor.spin_once(timeout_sec=0.01)
+        assert driver_stamp not in rig.command_stamps()
+        assert driver.get_subscription_count() == 0
+    finally:
+        rig.close()
+
+
+# ------------------------------------------------------------------ lockstep footstep grid
+
+def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, model):
+    # Ticks every 2 ms; the planner plans at footstep_rate_hz = 100 Hz on the same stamps (its rate
+    # gate: the first tick, then the first tick of each new 10 ms period), so the footstep of t is
+    # awaited at t = 0, 10, 20 ms only. Off the grid the newest footstep received is used.
+    rig = Rig(ros_context, parameter_overrides=overrides(**LOCKSTEP, **PLAN_RATE, diagnostics_period_s=0.05))
+    ms = 1_000_000
+    footsteps = {stamp: Footstep(stamp, np.array(position)) for stamp, position in (
+        (0, [0.01, -0.10, 0.0]), (10 * ms, [0.04, -0.13, 0.0]), (14 * ms, [-0.03, -0.16, 0.0]),
+        (20 * ms, [0.02, -0.11, 0.0]))}
+    late = Footstep(4 * ms, np.array([0.3, -0.3, 0.0]))     # an old plan arriving late
+
+    def tick(stamp):
+        joints, base, com, _ = inputs(model, stamp)
+        for name, sample in (('joints', joints), ('odom', base), ('com', com)):
+            rig.publish(name, sample)
+
+    def commanded(stamp):
+        rig.spin_until(lambda: rig.command_stamps()[-1:] == [stamp], f'the command for {stamp} ns')
+
+    def waiting(commands):
+        """The tick's three inputs are held (pending) and no command came for it."""
+        values = rig.wait_for_report(
+            lambda v: v['commands'] == str(commands)
+            and all(v[f'pending {name}'] == '1' for name in ('joints', 'odom', 'com')), 'a waiting tick')
+        assert values['pending footstep'] == '0'
+        assert len(rig.command_stamps()) == commands
+
+    try:
+        rig.publish('footstep', footsteps[0])
+        tick(0)
+        commanded(0)
+        for stamp in (2 * ms, 4 * ms, 6 * ms, 8 * ms):        # off the grid: no footstep needed
+            tick(stamp)
+            commanded(stamp)
+        tick(10 * ms)                                         # on the grid without its footstep
+        waiting(5)
+        rig.publish('footstep', footsteps[10 * ms])
+        commanded(10 * ms)
+        tick(12 * ms)
+        commanded(12 * ms)
+        rig.publish('footstep', footsteps[10 * ms])           # the same plan again: a duplicate
+        rig.wait_for_report(lambda v: v.get('sync footstep.duplicate') == '1', 'the duplicate counted')
+        rig.publish('footstep', footsteps[14 * ms])           # an extra plan between grid ticks
+        rig.wait_for_report(lambda v: v['commands'] == '7' and v['pending footstep'] == '1',
+                            'the extra footstep held')
+        tick(14 * ms)
+        commanded(14 * ms)
+        tick(16 * ms)
+        commanded(16 * ms)
+        rig.publish('footstep', late)                         # older than the last tick
+        rig.wait_for_report(lambda v: v['commands'] == '9' and v['pending footstep'] == '1',
+                            'the late footstep held')
+        tick(18 * ms)
+        commanded(18 * ms)
+        tick(20 * ms)                                         # the next grid tick waits again
+        waiting(10)
+        rig.publish('footstep', footsteps[20 * ms])
+        commanded(20 * ms)
+        values = rig.wait_for_report(lambda v: v['commands'] == '11' and v['pending footstep'] == '0',
+                                     'the final report')
+    finally:
+        rig.close()
+    stamps = [k * TICK_NS for k in range(11)]
+    assert rig.command_stamps() == stamps
+    # The late plan was discarded unused as out of order, the repeated one as a duplicate; nothing
+    # else was dropped, and lockstep never counts stale or missing inputs.
+    assert {key: value for key, value in values.items() if key.startswith('sync ')} == {
+        'sync footstep.duplicate': '1', 'sync footstep.out_of_order': '1'}
+    assert all(values[f'pending {name}'] == '0' for name in ('joints', 'odom', 'com', 'footstep'))
+    assert values['restarts'] == '0'
+    # Each command is the core's for the footstep in use: the tick's own on the grid, else the newest
+    # one received (0 ms for 2-8 ms, 10 ms for 12 ms, the extra 14 ms plan for 14-18 ms).
+    in_use = {0: 0, 2: 0, 4: 0, 6: 0, 8: 0, 10: 10, 12: 10, 14: 14, 16: 14, 18: 14, 20: 20}
+
+    def core_efforts(footstep_of):
+        core = LegController(model, LegControlConfig())
+        return [core.update(*inputs(model, stamp)[:3], footstep_of(stamp)).joint_command.effort
+                for stamp in stamps]
+
+    expected = core_efforts(lambda stamp: footsteps[in_use[stamp // ms] * ms])
+    for stamp, msg, effort in zip(stamps, rig.received['joint_commands'], expected):
+        np.testing.assert_allclose(joint_command_from_msg(msg).effort, effort, atol=1e-9, err_msg=str(stamp))
+    # The extra plan changed the command (the comparison can tell the footsteps apart).
+    without_extra = core_efforts(lambda stamp: footsteps[(10 if in_use[stamp // ms] == 14 else
+                                                          in_use[stamp // ms]) * ms])
+    assert np.max(np.abs(without_extra[7] - expected[7])) > 1e-6
+
+
+# ------------------------------------------------------------------ realtime input age
+
+def test_realtime_estimate_older_than_max_input_age_gives_no_command(ros_context, model):
+    # Default (realtime) mode, max_input_age_s 0.02: a joint state is answered with the latest
+    # estimate while that is at most 20 ms older than the joint state; an older one is stale: no
+    # command (the driver's watchdog takes over), counted per input.
+    rig = Rig(ros_context, parameter_overrides=overrides(diagnostics_period_s=0.05))
+    ms = 1_000_000
+    try:
+        assert rig.node.get_parameter('max_input_age_s').value == 0.02
+        _, base, com, _ = inputs(model, 2 * ms)
+        rig.publish('odom', base)
+        rig.publish('com', com)
+        rig.wait_for_report(lambda v: v['pending odom'] == '1' and v['pending com'] == '1',
+                            'the estimate received')
+        rig.publish('joints', inputs(model, 22 * ms)[0])      # 20 ms after the estimate: not older
+        rig.spin_until(lambda: rig.command_stamps() == [22 * ms], 'the command for 22 ms')
+        rig.publish('joints', inputs(model, 24 * ms)[0])      # 22 ms after it: stale
+        values = rig.wait_for_report(lambda v: v.get('sync odom.stale') == '1'
+                                     and v.get('sync com.stale') == '1', 'the stale estimate counted')
+        assert values['commands'] == '1'
+        assert rig.command_stamps() == [22 * ms]
+        # A fresh estimate: joint states are answered again.
+        deadline = time.monotonic() + 10.0
+        k = 12
+        while len(rig.command_stamps()) < 2:
+            assert time.monotonic() < deadline, 'no command after a fresh estimate'
+            k += 1
+            joints, base, com, _ = inputs(model, k * TICK_NS)
+            rig.publish('odom', base)
+            rig.publish('com', com)
+            rig.publish('joints', joints)
+            for _ in range(5):
+                rig.executor.spin_once(timeout_sec=0.01)
+        assert rig.command_stamps()[1] > 24 * ms
+    finally:
+        rig.close()

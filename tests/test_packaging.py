@@ -66,8 +66,11 @@ def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context
     executor.add_node(node)
     clocks = []
     node.create_subscription(Clock, contract.CLOCK.name, clocks.append, contract.CLOCK.qos)
+    # Realtime, like lockstep, starts its clock once its peers are there (min_subscribers); alone,
+    # with no controller, it needs min_subscribers 0 to start.
     process = subprocess.Popen(
-        [str(executable), '--ros-args', '--params-file', str(params), '-p', 'mode:=realtime'],
+        [str(executable), '--ros-args', '--params-file', str(params), '-p', 'mode:=realtime',
+         '-p', 'min_subscribers:=0'],
         env=env, cwd=install_tree, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 20.0

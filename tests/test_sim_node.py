@@ -1,4 +1,5 @@
-"""The harpy_sim node over real rclpy/DDS: lockstep pairing, determinism, watchdog, rejections.
+"""The harpy_sim node over real rclpy/DDS: lockstep pairing, determinism, watchdog, rejections, the
+tool outputs' rate, /diagnostics on the steady clock with the loop timing figures.
 
 Each test runs the sim node and a peer node in one executor on the session's own ROS domain and
 waits on matches and messages, never on fixed sleeps.
@@ -423,11 +424,13 @@ def test_parameters_come_from_the_yaml_file_and_are_validated(ros_context):
         build_sim_node(context=ros_context, parameter_overrides={'control_rate_hz': 300.0})
 
 
-def test_lockstep_starts_only_when_sensors_and_commands_are_matched(ros_context):
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_tick_0_waits_until_sensors_and_commands_are_matched(ros_context, mode):
     # Tick 0 needs a /joint_states subscriber AND publishers on both command topics: a command sent
-    # before its publisher matched would be lost and the lockstep would wait at tick 0 for ever.
+    # before its publisher matched would be lost and the lockstep would wait at tick 0 for ever. In
+    # realtime, as on hardware, the clock too starts once the controllers are there.
     executor = SingleThreadedExecutor(context=ros_context)
-    sim = build_sim_node(context=ros_context, parameter_overrides={'lockstep_timeout': 60.0})
+    sim = build_sim_node(context=ros_context, parameter_overrides={'lockstep_timeout': 60.0, 'mode': mode})
     listener = Node('sim_start_listener', context=ros_context)
     for node in (sim, listener):
         executor.add_node(node)
@@ -446,7 +449,10 @@ def test_lockstep_starts_only_when_sensors_and_commands_are_matched(ros_context)
         deadline = time.monotonic() + 10.0
         while not ticks and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.01)
-        assert [stamp_to_ns(msg.header.stamp) for msg in ticks] == [0]
+        if mode == 'lockstep':
+            assert [stamp_to_ns(msg.header.stamp) for msg in ticks] == [0]
+        else:                                   # realtime keeps ticking with the safe command
+            assert stamp_to_ns(ticks[0].header.stamp) == 0
     finally:
         executor.shutdown()
         listener.destroy_node()
@@ -475,3 +481,108 @@ def test_bad_scripted_pushes_stop_start_up(ros_context, pushes):
     from harpy_msgs_py.params import ParameterConfigError
     with pytest.raises(ParameterConfigError, match='scripted_pushes'):
         build_sim_node(context=ros_context, parameter_overrides={'scripted_pushes': pushes})
+
+
+# ------------------------------------------------------------------ rates and loop timing
+
+TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fraction', 'overruns',
+               'ticks', 'rtf')
+
+
+def _deep_subscription(peer, topic, store):
+    """A reader that keeps every message of ``topic`` (the contract's keeps the last 10)."""
+    from rclpy.qos import QoSProfile
+    qos = QoSProfile(history=topic.qos.history, depth=1000, reliability=topic.qos.reliability,
+                     durability=topic.qos.durability)
+    return peer.node.create_subscription(topic.msg_type, topic.name, store.append, qos)
+
+
+@pytest.mark.parametrize('end_ms, final_extra', [(46, True), (40, False)])
+def test_lockstep_tools_at_tool_rate_and_on_the_final_tick(graph, model, end_ms, final_extra):
+    # 500 Hz ticks, tool_rate_hz 100: ground truth and contacts go out on the ticks a 100 Hz rate gate
+    # passes (t = 0, 10, 20, ... ms: every 5th tick) and on the final tick before end_time_s (46 ms:
+    # one more; 40 ms is a tool tick anyway). /diagnostics comes on the steady timer (60 s here: never
+    # during the run) and once when the end time is reached, with the loop timing figures.
+    from nav_msgs.msg import Odometry
+    ms = 1_000_000
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, end_time_s=end_ms / 1000.0,
+                      tool_rate_hz=100.0, diagnostics_period_s=60.0)
+    truth, left, right = [], [], []
+    readers = [_deep_subscription(peer, topic, store) for topic, store in (
+        (contract.GROUND_TRUTH, truth), (contract.CONTACT_LEFT, left), (contract.CONTACT_RIGHT, right))]
+    # Volatile topics: matched before tick 0 (the sim starts when the peer listens to /joint_states).
+    peer.spin_until(lambda: all(reader.get_publisher_count() >= 1 for reader in readers))
+    target = model.standing_joint_positions
+    peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.listen()
+    ticks = end_ms * ms // PERIOD_NS + 1                       # ticks 0 .. end published
+    peer.spin_until(lambda: len(peer.states) == ticks and peer.diagnostics)
+    expected = list(range(0, end_ms * ms + 1, 10 * ms)) + ([end_ms * ms] if final_extra else [])
+    peer.spin_until(lambda: len(truth) >= len(expected) and len(left) >= len(expected)
+                    and len(right) >= len(expected))
+    assert [stamp_to_ns(msg.header.stamp) for msg in truth] == expected
+    assert all(isinstance(msg, Odometry) for msg in truth)
+    for contacts in (left, right):
+        assert [stamp_to_ns(msg.header.stamp) for msg in contacts] == expected
+    assert [s.stamp_ns for s in peer.states] == [k * PERIOD_NS for k in range(ticks)]
+    # The one report of the run: at the end time, with the timing keys.
+    assert len(peer.diagnostics) == 1
+    report = peer.latest_diagnostics()
+    assert float(report['sim_time_s']) == pytest.approx(end_ms / 1000.0)
+    assert set(TIMING_KEYS) <= set(report)
+    # Every step used the command of its own tick (lockstep): none late; ticks - 1 steps so far,
+    # ticks 0 .. end - 1 answered (the report goes out with the final tick's sensors).
+    assert int(report['ticks']) == ticks - 1
+    assert float(report['late_tick_fraction']) == 0.0
+    assert int(report['overruns']) == 0
+    assert 0.0 < float(report['command_latency_p50_ms']) <= float(report['command_latency_p99_ms'])
+    assert float(report['rtf']) > 0.0
+
+
+def _latency_p50_ms(make, model, delay_s):
+    """Lockstep run of 40 ticks with a peer answering each tick ``delay_s`` of wall time after its
+    joint state arrives; the sim's p50 command latency from its end-of-run report."""
+    sim, peer = make(mode='lockstep', lockstep_timeout=60.0, end_time_s=0.08, diagnostics_period_s=60.0)
+    target = model.standing_joint_positions
+
+    def answer(sample):
+        if delay_s:
+            time.sleep(delay_s)        # the peer's compute time
+        peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: peer.diagnostics)
+    report = peer.latest_diagnostics()
+    make.dispose()
+    assert report['sim_time_s'] == '0.08' and report['lockstep_timeouts'] == '0'
+    return float(report['command_latency_p50_ms'])
+
+
+def test_command_latency_includes_the_peers_answer_time(graph, model):
+    # The latency of tick k runs from publishing its sensors to receiving the command answering it,
+    # so a peer that answers only after a fixed wall delay D has every latency >= D (a lower bound:
+    # the reported percentile is never below the true value); an immediate answer is well below D.
+    delay_ms = 6.0
+    delayed = _latency_p50_ms(graph, model, delay_ms / 1000.0)
+    immediate = _latency_p50_ms(graph, model, 0.0)
+    assert delayed >= delay_ms
+    assert immediate < 0.5 * delay_ms
+
+
+def test_realtime_reports_the_loop_timing_on_the_steady_clock(graph, model):
+    # Realtime with a peer that answers every tick: the periodic report (0.2 s of steady time)
+    # carries the figures. Sim time never runs ahead of the wall clock (rtf <= 1, plus one tick).
+    sim, peer = graph(mode='realtime', diagnostics_period_s=0.2)
+    target = model.standing_joint_positions
+    peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.listen()
+    peer.spin_until(lambda: peer.diagnostics and float(peer.latest_diagnostics()['sim_time_s']) >= 0.2
+                    and int(peer.latest_diagnostics()['ticks']) > 0)
+    report = peer.latest_diagnostics()
+    assert set(TIMING_KEYS) <= set(report)
+    ticks = int(report['ticks'])
+    assert ticks >= 1 and int(report['overruns']) >= 0
+    assert 0.0 <= float(report['late_tick_fraction']) <= 1.0
+    assert 0.0 < float(report['command_latency_p50_ms']) <= float(report['command_latency_p99_ms'])
+    sim_time = float(report['sim_time_s'])
+    assert 0.0 < float(report['rtf']) <= 1.0 + PERIOD_NS / 1e9 / sim_time + 0.01

@@ -1,5 +1,7 @@
-"""The state estimator node over real rclpy/DDS: pairing by stamp, rejections on /diagnostics,
-parameter refusal. Every wait is on a condition (messages received, peers matched), not a sleep."""
+"""The state estimator node over real rclpy/DDS: pairing by stamp (lockstep) and with the latest IMU
+sample (realtime, with its age limit), best-effort and reliable sensor drivers, rejections and
+synchroniser counters on /diagnostics (on the steady clock), parameter refusal. Every wait is on a
+condition (messages received, peers matched, reports), not a sleep."""
 
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ from harpy_leg_control.kinematics import foot_position
 from harpy_leg_control.state_estimator_node import StateEstimatorNode
 
 TICK_NS = 2_000_000
+LOCKSTEP = [Parameter('lockstep', value=True), Parameter('sensor_qos', value='reliable')]
+"""What the lockstep graph sets: exact stamp pairing over reliable sensor delivery."""
 
 
 def standing_samples(model, stamp_ns):
@@ -77,6 +81,11 @@ class Rig:
         status = self.diagnostics[-1].status[0]
         return {value.key: value.value for value in status.values}, status
 
+    def wait_for_report(self, condition, what):
+        """Spin until the latest /diagnostics values satisfy ``condition``; return them."""
+        self.spin_until(lambda: self.diagnostics and condition(self.latest_diagnostic_values()[0]), what)
+        return self.latest_diagnostic_values()[0]
+
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
@@ -85,7 +94,8 @@ class Rig:
 
 @pytest.fixture
 def rig(ros_context):
-    rig = Rig(ros_context)
+    """The node in lockstep (as the lockstep graph runs it)."""
+    rig = Rig(ros_context, parameter_overrides=LOCKSTEP)
     yield rig
     rig.close()
 
@@ -236,27 +246,27 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
     assert 'accel_noise_density' in done.stderr and done.stderr.count('\n') == 1
 
 
-def test_diagnostics_follow_sim_time(ros_context):
-    # With use_sim_time the 2 Hz report runs on /clock: its stamp is sim time, not wall time.
+def test_diagnostics_run_on_the_steady_clock_stamped_with_sim_time(ros_context):
+    # The report is timed by the steady clock, so it keeps coming while sim time stands still (a
+    # paused or finished sim); with use_sim_time it is stamped with the node's clock: sim time.
     from builtin_interfaces.msg import Time
     from rosgraph_msgs.msg import Clock
 
-    rig = Rig(ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)])
+    rig = Rig(ros_context, parameter_overrides=[Parameter('use_sim_time', value=True),
+                                                Parameter('diagnostics_period_s', value=0.1)])
     try:
         clock_pub = rig.probe.create_publisher(contract.CLOCK.msg_type, contract.CLOCK.name,
                                                contract.CLOCK.qos)
         rig.spin_until(lambda: clock_pub.get_subscription_count() > 0, 'the clock subscription')
-        sim_ns = 7_000_000_000
-
-        def advanced():
-            nonlocal sim_ns
-            sim_ns += 100_000_000
-            clock_pub.publish(Clock(clock=Time(sec=sim_ns // 1_000_000_000,
-                                               nanosec=sim_ns % 1_000_000_000)))
-            return bool(rig.diagnostics)
-        rig.spin_until(advanced, 'a diagnostics report on sim time')
-        stamp = stamp_to_ns(rig.diagnostics[0].header.stamp)
-        assert 7_000_000_000 < stamp <= sim_ns
+        sim_ns = 7_250_000_000
+        clock_pub.publish(Clock(clock=Time(sec=sim_ns // 1_000_000_000, nanosec=sim_ns % 1_000_000_000)))
+        rig.spin_until(lambda: rig.node.get_clock().now().nanoseconds == sim_ns, 'the node on sim time')
+        seen = len(rig.diagnostics)
+        # No further /clock: sim time stands still, and reports keep coming.
+        rig.spin_until(lambda: len(rig.diagnostics) >= seen + 3, 'reports while sim time stands still')
+        stamps = [stamp_to_ns(msg.header.stamp) for msg in rig.diagnostics[seen:]]
+        assert set(stamps) <= {0, sim_ns}                    # 0: reported before the first /clock
+        assert stamps[-2:] == [sim_ns, sim_ns]
     finally:
         rig.close()
 
@@ -279,7 +289,10 @@ def test_repeated_tick_is_dropped_and_time_going_back_restarts_the_estimate(rig,
     np.testing.assert_array_equal(odometry_from_msg(rig.odom[3]).position,
                                   odometry_from_msg(rig.odom[0]).position)   # started afresh
     values, _ = rig.latest_diagnostic_values()
-    assert values['rejected sensors/repeated_stamp'] == '1'
+    # The repeated tick: each of its samples is a duplicate of the last match's (synchroniser rule).
+    assert values['sync imu.duplicate'] == '1' and values['sync joints.duplicate'] == '1'
+    assert not [key for key in values if key.startswith('sync ') and not key.endswith('.duplicate')]
+    assert values['rejected_total'] == '0'
     assert values['estimates'] == '4'
 
 
@@ -310,7 +323,7 @@ def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, mode
         world.step(pd(joints.position, joints.velocity), np.zeros((2, 3)))
     world.close()
 
-    estimator = StateEstimatorNode(context=ros_context)
+    estimator = StateEstimatorNode(context=ros_context, parameter_overrides=LOCKSTEP)
     probe = Node('lockstep_probe', context=ros_context)
     sim = build_sim_node(context=ros_context,
                          parameter_overrides={'min_subscribers': 2, 'seed': 3, **noise})
@@ -368,3 +381,140 @@ def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, mode
     np.testing.assert_allclose([s.position for s in got], [s.position for s in expected], atol=1e-12)
     np.testing.assert_allclose([s.linear_velocity for s in got], [s.linear_velocity for s in expected],
                                atol=1e-12)
+
+
+# ------------------------------------------------------------------ sensor QoS (drivers)
+
+def _default_file_args(*extra):
+    from harpy_msgs_py.model import config_dir
+    return ['--ros-args', '--params-file', str(config_dir() / 'state_estimator_node.yaml'), *extra]
+
+
+def _driver_qos(reliability):
+    """A driver's sensor QoS: rclpy's sensor-data profile (best effort), or it made reliable."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    if reliability == 'best_effort':
+        return qos_profile_sensor_data
+    return QoSProfile(history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
+
+
+def _subscription(node, topic):
+    return next(sub for sub in node.subscriptions if sub.topic_name == topic.name)
+
+
+@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
+def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_context, model, reliability):
+    # Started alone with its parameter file, as a user runs it next to drivers: drivers publishing
+    # /joint_states and /imu/data best effort (rclpy's sensor-data profile) or reliable are matched,
+    # and their samples are estimated (realtime mode: each joint state with the latest IMU sample).
+    rig = Rig(ros_context, cli_args=_default_file_args())
+    try:
+        assert rig.node.get_parameter('lockstep').value is False
+        assert rig.node.get_parameter('sensor_qos').value == 'best_effort'
+        qos = _driver_qos(reliability)
+        imu_driver = rig.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name, qos)
+        joint_driver = rig.probe.create_publisher(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
+                                                  qos)
+        rig.spin_until(lambda: imu_driver.get_subscription_count() == 1
+                       and joint_driver.get_subscription_count() == 1, 'the drivers matched')
+        sent = []
+        deadline = time.monotonic() + 10.0
+        k = 0
+        while not rig.odom:                                  # best effort: repeat until estimated
+            assert time.monotonic() < deadline, 'no estimate from the drivers\' samples'
+            k += 1
+            imu, joints = standing_samples(model, k * TICK_NS)
+            imu_driver.publish(imu_to_msg(imu))               # only the drivers send sensor data
+            joint_driver.publish(joint_state_to_msg(joints))
+            sent.append(k * TICK_NS)
+            for _ in range(5):
+                rig.executor.spin_once(timeout_sec=0.01)
+        rig.spin_until(lambda: rig.com, 'the CoM estimate')
+        assert {stamp_to_ns(msg.header.stamp) for msg in rig.odom + rig.com} <= set(sent)
+        standing_height = model.foot_radius - foot_position(model, 0, model.standing_joint_positions[:3])[2]
+        assert odometry_from_msg(rig.odom[0]).position[2] == pytest.approx(standing_height, abs=1e-9)
+    finally:
+        rig.close()
+
+
+def test_reliable_sensor_qos_does_not_match_best_effort_drivers(ros_context, model):
+    # The DDS rule the default works around: a reliable subscription never matches a best-effort
+    # publisher. The incompatible-QoS event on each driver's publisher says discovery has seen the
+    # pair and refused it; the subscriptions have only the probe's reliable publishers matched.
+    from rclpy.event_handler import PublisherEventCallbacks
+    rig = Rig(ros_context, cli_args=_default_file_args('-p', 'sensor_qos:=reliable'))
+    try:
+        refused = {contract.IMU.name: [], contract.JOINT_STATES.name: []}
+        drivers = {topic.name: rig.probe.create_publisher(
+            topic.msg_type, topic.name, _driver_qos('best_effort'),
+            event_callbacks=PublisherEventCallbacks(incompatible_qos=refused[topic.name].append))
+            for topic in (contract.IMU, contract.JOINT_STATES)}
+        rig.spin_until(lambda: all(refused.values())
+                       and rig.node.count_publishers(contract.IMU.name) == 2
+                       and rig.node.count_publishers(contract.JOINT_STATES.name) == 2,
+                       'the incompatible-QoS events')
+        for topic in (contract.IMU, contract.JOINT_STATES):
+            assert drivers[topic.name].get_subscription_count() == 0
+            assert _subscription(rig.node, topic).get_publisher_count() == 1     # the probe's reliable one
+        # The drivers' samples never reach the node; the reliable publishers' do.
+        imu, joints = standing_samples(model, TICK_NS)
+        drivers[contract.IMU.name].publish(imu_to_msg(imu))
+        drivers[contract.JOINT_STATES.name].publish(joint_state_to_msg(joints))
+        deadline = time.monotonic() + 10.0
+        k = 1
+        while not rig.odom:
+            assert time.monotonic() < deadline, 'no estimate from the reliable publishers'
+            k += 1
+            imu, joints = standing_samples(model, k * TICK_NS)
+            rig.imu_pub.publish(imu_to_msg(imu))
+            rig.joint_pub.publish(joint_state_to_msg(joints))
+            for _ in range(5):
+                rig.executor.spin_once(timeout_sec=0.01)
+        assert TICK_NS not in {stamp_to_ns(msg.header.stamp) for msg in rig.odom}
+        assert all(driver.get_subscription_count() == 0 for driver in drivers.values())
+    finally:
+        rig.close()
+
+
+def test_realtime_imu_older_than_max_imu_age_gives_no_estimate(ros_context, model):
+    # Default (realtime) mode, max_imu_age_s 0.02: a joint state is estimated with the latest IMU
+    # sample while that is at most 20 ms older; an older one is stale: no estimate, counted.
+    rig = Rig(ros_context, parameter_overrides=[Parameter('diagnostics_period_s', value=0.05)])
+    ms = 1_000_000
+    try:
+        assert rig.node.get_parameter('max_imu_age_s').value == 0.02
+        rig.imu_pub.publish(imu_to_msg(standing_samples(model, 2 * ms)[0]))
+        rig.wait_for_report(lambda v: v['pending imu'] == '1', 'the IMU sample received')
+        rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, 22 * ms)[1]))   # 20 ms: not older
+        rig.spin_until(lambda: len(rig.odom) == 1, 'the estimate for 22 ms')
+        rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, 24 * ms)[1]))   # 22 ms: stale
+        values = rig.wait_for_report(lambda v: v.get('sync imu.stale') == '1', 'the stale IMU counted')
+        assert values['estimates'] == '1'
+        assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [22 * ms]
+    finally:
+        rig.close()
+
+
+def test_realtime_estimates_every_joint_state_with_the_latest_imu_sample(ros_context, model):
+    # Default (realtime) mode, an IMU slower than the joint states: each joint state is estimated at
+    # once with the latest IMU sample, and the estimate carries the joint state's stamp.
+    rig = Rig(ros_context, parameter_overrides=[Parameter('diagnostics_period_s', value=0.05)])
+    try:
+        rig.imu_pub.publish(imu_to_msg(standing_samples(model, TICK_NS)[0]))
+        rig.wait_for_report(lambda v: v['pending imu'] == '1', 'the IMU sample received')
+        stamps = [k * TICK_NS for k in (1, 2, 3)]
+        for stamp in stamps:
+            rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, stamp)[1]))
+        rig.spin_until(lambda: len(rig.odom) == 3 and len(rig.com) == 3, 'three estimates')
+        rig.wait_for_report(lambda v: v['estimates'] == '3', 'three estimates reported')
+    finally:
+        rig.close()
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == stamps
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.com] == stamps
+    # Standing still, IMU reading +g: at rest at the standing height.
+    standing_height = model.foot_radius - foot_position(model, 0, model.standing_joint_positions[:3])[2]
+    for msg in rig.odom:
+        state = odometry_from_msg(msg)
+        np.testing.assert_allclose(state.linear_velocity, 0.0, atol=1e-9)
+        assert state.position[2] == pytest.approx(standing_height, abs=1e-9)

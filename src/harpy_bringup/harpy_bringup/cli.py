@@ -158,12 +158,39 @@ def _run(args: argparse.Namespace) -> int:
         print('interrupted: summary of the run so far')
     print(result.summary.table())
     print(f'{"wall time":<18}{result.wall_time_s:.1f} s '
-          f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time)')
+          f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time, with start-up)')
+    print(_timing_lines(result.timing, args.realtime))
+    cpu = _cpu_per_tick(result.cpu_s, result.timing.get('ticks'))
+    if cpu:
+        print(f'{"cpu per tick":<18}' + ', '.join(f'{name} {us:.0f} us' for name, us in cpu.items()))
     if args.record is not None:
         print(f'{"bag":<18}{args.record}')
     if args.json is not None:
-        args.json.write_text(json.dumps(result.summary.as_dict(), indent=2))
+        args.json.write_text(json.dumps({**result.summary.as_dict(), **result.timing,
+                                         'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu},
+                                        indent=2))
     return 0
+
+
+def _timing_lines(timing: dict[str, float | None], realtime: bool) -> str:
+    """The sim's loop timing as summary lines ('n/a' where it has no figure)."""
+    def text(key: str, form: str) -> str:
+        value = timing.get(key)
+        return 'n/a' if value is None else format(value, form)
+    lines = [f'{"command latency":<18}p50 {text("command_latency_p50_ms", ".3f")} ms, '
+             f'p99 {text("command_latency_p99_ms", ".3f")} ms (sensors out -> command in)',
+             f'{"sim rtf":<18}{text("rtf", ".2f")} (sim s per wall s since tick 0)']
+    if realtime:
+        lines.append(f'{"late ticks":<18}{text("late_tick_fraction", ".4f")} of the ticks, '
+                     f'{text("overruns", ".0f")} overruns')
+    return '\n'.join(lines)
+
+
+def _cpu_per_tick(cpu_s: dict[str, float], ticks: float | None) -> dict[str, float]:
+    """CPU microseconds per sim tick of each process of the graph (empty without ticks)."""
+    if not ticks:
+        return {}
+    return {name: seconds * 1e6 / ticks for name, seconds in cpu_s.items()}
 
 
 def _bag(args: argparse.Namespace) -> int:

@@ -7,8 +7,8 @@ It is the reference the ROS graph must reproduce, so each tick follows the locks
       sensors(k):      joint states and IMU of t_k                      (/joint_states, /imu/data)
       estimate(k):     estimator(IMU, joints, stance foot of k-1)       (/state_estimate/odom, /com)
       plan(k):         planner(CoM estimate, stance of k-1, cmd_vel, thrust setpoint of k-1)
-                                                                        (/planner/footstep, ...)
-      control(k):      leg controller(joints, odom, com, footstep)      (/gait/stance_foot,
+                       on the ticks its rate gate passes (footstep_rate_hz)  (/planner/footstep, ...)
+      control(k):      leg controller(joints, odom, com, latest footstep)   (/gait/stance_foot,
                                                                          /thrusters/*, /joint_commands)
       world.step(joint torques, thruster forces)
 
@@ -40,6 +40,7 @@ import numpy as np
 
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, WORLD_FRAME
+from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState
 from harpy_msgs_py.spatial import tilt_angle
 
@@ -72,6 +73,8 @@ class DirectLoopConfig:
     planner_overrides: tuple[tuple[str, object], ...] = ()
     """Extra PlannerConfig.from_model keywords (``use_qp`` comes from :attr:`use_qp`)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    footstep_rate_hz: float | None = None
+    """Planning rate, Hz (None: ``gait.footstep_rate_hz`` of the model), as the planner node runs."""
     via_messages: bool = False
     """Round-trip every topic crossing through the message converters (see the module docstring)."""
     fall_tilt_deg: float = 45.0
@@ -202,6 +205,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
     cmd_vel = np.array(config.cmd_vel, dtype=float)
     wire = _Wire(config.via_messages)
+    plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)
+    plan = footstep = None
 
     ticks = int(round(config.duration_s * config.control_rate_hz))
     series = {name: np.zeros((ticks,) + shape) for name, shape in (
@@ -233,11 +238,13 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
             base, com = estimate.base, estimate.com
         base, com = wire.odometry(base, BASE_FRAME), wire.odometry(com, COM_FRAME)
         t2 = clock()
-        plan_stance = stance if stance is not None else default_stance(com, planner_config.stance_half_width)
-        plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint,
-                            stepping=stance is not None)
+        if plan_gate.take(com.stamp_ns):
+            plan_stance = stance if stance is not None else default_stance(com, planner_config.stance_half_width)
+            plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint,
+                                stepping=stance is not None)
+            footstep = wire.footstep(plan.footstep)
         t3 = clock()
-        command = controller.update(joints, base, com, wire.footstep(plan.footstep))
+        command = controller.update(joints, base, com, footstep)
         t4 = clock()
         world.step(command.joint_command.effort, command.thrusters.forces)
         t5 = clock()

@@ -14,12 +14,14 @@ the sim reaches ``duration_s`` of sim time (the sim stops there by itself) or on
 from __future__ import annotations
 
 import importlib
+import math
+import os
 import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -33,6 +35,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
@@ -44,7 +47,12 @@ from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NO
 from harpy_sim_node.world import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
+TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fraction', 'overruns', 'rtf',
+               'ticks')
+"""Loop timing the sim reports on /diagnostics (see :mod:`harpy_sim_node.sim_node`)."""
 CMD_VEL_PERIOD_S = 0.2
+CHECK_PERIOD_S = 0.25
+"""Wall seconds between the graph script's checks (progress, stalls, node processes)."""
 EXECUTORS = ('events', 'single')
 """'events' = rclpy.experimental.EventsExecutor (the default: measured faster, see bench/graph_speed.py),
 'single' = SingleThreadedExecutor."""
@@ -84,6 +92,11 @@ class GraphResult:
     wall_time_s: float = 0.0
     interrupted: bool = False
     """True when Ctrl-C ended the run before ``duration_s``."""
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    """CPU seconds (user + system, every thread) spent by each node process while the graph ran
+    (multiprocess; in-process: this process, as ``graph``)."""
+    timing: dict[str, float | None] = field(default_factory=dict)
+    """The sim's loop timing from its last /diagnostics (keys :data:`TIMING_KEYS`; None: no data)."""
 
 
 @dataclass(frozen=True)
@@ -120,15 +133,19 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         'min_tool_subscribers': 2 if recording else 1,
         'scripted_pushes': ';'.join(push.as_text() for push in options.pushes),
     }
+    # Lockstep pairs by stamp over reliable delivery (the sim waits for every tick's answer);
+    # realtime takes the latest inputs over best effort, as next to hardware drivers.
+    sync = {'use_sim_time': True, 'lockstep': not options.realtime,
+            'sensor_qos': 'best_effort' if options.realtime else 'reliable'}
     planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True}
-    leg: dict[str, object] = {'use_sim_time': True}
+    leg: dict[str, object] = dict(sync)
     if options.thrust_n is not None:
         # Planner and leg controller get the same u_t as parameters, so both use it from tick 0
         # (as the direct loop does), rather than the planner learning it one tick late by topic.
         leg['thrust_n'] = float(options.thrust_n)
         planner['thrust_n'] = float(options.thrust_n)
         planner['thrust_source'] = 'parameter'
-    result = {SIM: sim, ESTIMATOR: {'use_sim_time': True}, PLANNER: planner, LEG_CONTROLLER: leg}
+    result = {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
     if recording:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
     return result
@@ -143,7 +160,7 @@ class GraphMonitor(Node):
     """Tool node of the graph script: publishes the velocity command and records ground truth (a
     tool may read /sim/...; the control nodes never do)."""
 
-    def __init__(self, cmd_vel: tuple[float, float], **node_kwargs) -> None:
+    def __init__(self, cmd_vel: tuple[float, float], duration_s: float, **node_kwargs) -> None:
         super().__init__(MONITOR_NODE, **node_kwargs)
         self.times_ns: list[int] = []
         self.positions: list[np.ndarray] = []
@@ -151,6 +168,10 @@ class GraphMonitor(Node):
         self.velocities: list[np.ndarray] = []
         self.switch_times_ns: list[int] = []
         self._last_foot: str | None = None
+        self._end_ns = round((duration_s - 0.5e-3) * 1e9)
+        self.finished = Future()
+        """Done once the ground truth has reached ``duration_s`` (half a millisecond early, for
+        float round-off)."""
         self._cmd_vel = Twist()
         self._cmd_vel.linear.x, self._cmd_vel.linear.y = float(cmd_vel[0]), float(cmd_vel[1])
         self.cmd_vel_publisher = contract.CMD_VEL.publisher(self)
@@ -158,8 +179,10 @@ class GraphMonitor(Node):
         # an unchanged command changes nothing in the planner (lockstep stays deterministic).
         self.create_timer(CMD_VEL_PERIOD_S, self.publish_cmd_vel,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.sim_diagnostics: dict[str, str] = {}
         contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
+        contract.DIAGNOSTICS.subscribe(self, self._on_diagnostics)
 
     def publish_cmd_vel(self) -> None:
         self.cmd_vel_publisher.publish(self._cmd_vel)
@@ -174,6 +197,8 @@ class GraphMonitor(Node):
         self.positions.append(state.position)
         self.orientations.append(state.orientation)
         self.velocities.append(state.linear_velocity)
+        if state.stamp_ns >= self._end_ns and not self.finished.done():
+            self.finished.set_result(True)
 
     def _on_stance(self, msg) -> None:
         stance = stance_foot_from_msg(msg)
@@ -181,14 +206,33 @@ class GraphMonitor(Node):
             self.switch_times_ns.append(stance.step_start_ns)
         self._last_foot = stance.foot
 
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.hardware_id == SIM_NODE:
+                self.sim_diagnostics = {item.key: item.value for item in status.values}
+
+    def timing(self) -> dict[str, float | None]:
+        """The sim's latest loop timing figures (None where it has no data)."""
+        return {key: _number(self.sim_diagnostics.get(key)) for key in TIMING_KEYS}
+
     def result(self, nominal_height: float) -> GraphResult:
+        """What the monitor saw, summarised."""
         if len(self.times_ns) < 2:
             raise GraphError('the run ended before the simulation published any ground truth')
         times = np.array(self.times_ns, dtype=float) * 1e-9
         positions, orientations = np.array(self.positions), np.array(self.orientations)
         switches = np.array(self.switch_times_ns, dtype=float) * 1e-9
         return GraphResult(summarize(times, positions, orientations, nominal_height, switches),
-                           times, positions, orientations, np.array(self.velocities), switches)
+                           times, positions, orientations, np.array(self.velocities), switches,
+                           timing=self.timing())
+
+
+def _number(text: str | None) -> float | None:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
 
 
 def _node_kwargs(entry: _NodeEntry, context: Context, overrides: dict[str, object]) -> dict:
@@ -230,7 +274,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     processes: list[subprocess.Popen] = []
     start = time.monotonic()
     try:
-        monitor = GraphMonitor(options.cmd_vel, context=context)
+        monitor = GraphMonitor(options.cmd_vel, options.duration_s, context=context)
         executor.add_node(monitor)
         nodes.append(monitor)
         overrides = _overrides(options)
@@ -252,9 +296,12 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             sim = _build(SIM, context, overrides[SIM])
             executor.add_node(sim)
             nodes.append(sim)
+        cpu_start = _cpu_seconds(processes)
         with stop:
             _spin_until_done(executor, monitor, options, processes, stop)
+        cpu_end = _cpu_seconds(processes)
         result = monitor.result(model.nominal_height)
+        result.cpu_s = {name: cpu_end[name] - cpu_start.get(name, 0.0) for name in cpu_end}
         result.interrupted = stop.requested
         result.bag_dir = options.record_dir
         result.wall_time_s = time.monotonic() - start
@@ -299,12 +346,13 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
                      processes: list[subprocess.Popen], stop: _StopRequest) -> None:
     """Spin until the monitor has seen the sim reach the end time (or a stop is requested), then
     drain what is in flight."""
-    end_s = options.duration_s - 0.5e-3
     next_report = 1.0
     last_progress = time.monotonic()
     last_time = -1.0
-    while monitor.sim_time_s < end_s and not stop.requested:
-        executor.spin_once(timeout_sec=0.1)
+    # The executor spins in C++ until the monitor's future completes (or a check is due): a Python
+    # loop around spin_once would add its overhead to every one of the ~12 callbacks of a tick.
+    while not monitor.finished.done() and not stop.requested:
+        executor.spin_until_future_complete(monitor.finished, timeout_sec=CHECK_PERIOD_S)
         now_s = monitor.sim_time_s
         if now_s != last_time:
             last_time, last_progress = now_s, time.monotonic()
@@ -319,6 +367,23 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
     drain_until = time.monotonic() + 0.3
     while time.monotonic() < drain_until:
         executor.spin_once(timeout_sec=0.05)
+
+
+def _cpu_seconds(processes: list[subprocess.Popen]) -> dict[str, float]:
+    """CPU seconds so far of each node process by executable name (from /proc), or of this whole
+    process as ``graph`` when the graph runs in-process."""
+    if not processes:
+        return {'graph': time.process_time()}
+    ticks_per_s = os.sysconf('SC_CLK_TCK')
+    seconds = {}
+    for process in processes:
+        try:
+            stat = Path(f'/proc/{process.pid}/stat').read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(')') + 2:].split()
+        seconds[Path(process.args[0]).name] = (int(fields[11]) + int(fields[12])) / ticks_per_s
+    return seconds
 
 
 def _spawn(entry: _NodeEntry, overrides: dict[str, object]) -> subprocess.Popen:

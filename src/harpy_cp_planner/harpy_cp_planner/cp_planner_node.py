@@ -1,8 +1,11 @@
 """``harpy_cp_planner`` node: thin ROS shell around :class:`FootstepPlanner`.
 
 Subscribes
-- /state_estimate/com (nav_msgs/Odometry, frame ``odom``, child ``com``): whole-body CoM; every
-  valid estimate is planned at once and answered with a footstep stamped with the estimate's stamp.
+- /state_estimate/com (nav_msgs/Odometry, frame ``odom``, child ``com``): whole-body CoM. The
+  planner runs at ``rate_hz`` (default ``gait.footstep_rate_hz`` of config/harpy.yaml): the first
+  estimate of each period (:class:`harpy_msgs_py.rates.RateGate`, decided on the stamps, so the
+  lockstep leg controller knows which ticks bring a footstep) is planned at once and answered with a
+  footstep stamped with the estimate's stamp; the others are not decoded.
 - /cmd_vel (geometry_msgs/Twist): linear x, y in the robot's heading frame (base_link convention),
   rotated into odom with the estimate's yaw. Zero until the first message.
 - /gait/stance_foot (nav_msgs/Odometry, see harpy_msgs_py.contract): the stance foot. Until the first
@@ -36,15 +39,15 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from harpy_msgs_py import contract
+from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   finite_array, footstep_to_msg, ns_to_stamp, odometry_from_msg,
-                                   point_to_msg, stamp_to_ns, stance_foot_from_msg, vector_from_msg,
-                                   vector_to_msg)
+                                   finite_array, footstep_to_msg, ns_to_stamp, point_to_msg,
+                                   stance_foot_from_msg, vector_from_msg, vector_to_msg)
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import StanceFoot
 
 from harpy_cp_planner import vlip
@@ -101,7 +104,10 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('time_limit_s', nominal.solver.time_limit_s,
                   'OSQP time limit, s (0 = none; a limit makes lockstep runs load dependent)',
                   minimum=0.0, maximum=1.0),
-        ParamSpec('diagnostics_period_s', 0.5, 'period of /diagnostics, steady (wall) time, s',
+        ParamSpec('rate_hz', model.footstep_rate_hz, 'planning rate, Hz: the first CoM estimate of '
+                  'each 1/rate_hz period of its stamps is planned (default: gait.footstep_rate_hz)',
+                  minimum=0.1, maximum=10000.0, read_only=True),
+        ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
                   minimum=0.05, maximum=60.0, read_only=True),
     ]
 
@@ -131,6 +137,7 @@ class CpPlannerNode(Node):
         self._config: PlannerConfig | None = None
         self._params = declare_parameters(self, parameter_specs(self._model), self._check_parameters)
         self._planner = FootstepPlanner(self._model, self._config)
+        self._rate = RateGate(self._params['rate_hz'])
 
         self._cmd_heading = np.zeros(2)
         self._stance: StanceFoot | None = None
@@ -149,7 +156,7 @@ class CpPlannerNode(Node):
         self._capture_pub = contract.CAPTURE_POINT.publisher(self)
         self._effort_pub = contract.CONTROL_EFFORT.publisher(self)
         self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
-        contract.COM_ESTIMATE.subscribe(self, self._on_com)
+        contract.COM_ESTIMATE.subscribe(self, self._on_com, raw=True)
         contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
         contract.THRUST_SETPOINT.subscribe(self, self._on_thrust)
@@ -231,14 +238,20 @@ class CpPlannerNode(Node):
 
     # ------------------------------------------------------------ planning
 
-    def _on_com(self, msg: Odometry) -> None:
-        stamp_ns = stamp_to_ns(msg.header.stamp)
+    def _on_com(self, data: bytes) -> None:
         try:
-            if msg.header.frame_id != ODOM_FRAME or msg.child_frame_id != COM_FRAME:
+            stamp_ns = wire.stamp_ns_of(data)
+        except MessageValidationError as error:
+            self._reject('com', error.reason, str(error))
+            return
+        if not self._rate.take(stamp_ns):
+            return
+        try:
+            com, frame_id, child_frame_id = wire.decode_odometry(data)
+            if frame_id != ODOM_FRAME or child_frame_id != COM_FRAME:
                 raise MessageValidationError(
                     'wrong_frame', f'CoM estimate must be {ODOM_FRAME!r} -> {COM_FRAME!r}, got '
-                                   f'{msg.header.frame_id!r} -> {msg.child_frame_id!r}')
-            com = odometry_from_msg(msg)
+                                   f'{frame_id!r} -> {child_frame_id!r}')
         except MessageValidationError as error:
             self._reject('com', error.reason, str(error))
             self._hold(stamp_ns)

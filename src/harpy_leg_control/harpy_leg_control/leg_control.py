@@ -305,10 +305,11 @@ class LegController:
         stance, swing = gait.stance_leg, gait.swing_leg
         phase = gait.phase(stamp)
 
-        # The footstep of this tick was planned for the previous tick's step: after a swap it
-        # belongs to the foot that has just landed, so the new swing keeps its lift-off target.
-        if (footstep is not None and not new_step and phase < config.swing_freeze_phase
-                and _finite(footstep.position)):
+        # A footstep planned before this step began (stamped at or before its start) belongs to the
+        # foot that has just landed: until the planner answers the new stance, the swing keeps its
+        # lift-off target.
+        if (footstep is not None and footstep.stamp_ns > gait.step_start_ns
+                and phase < config.swing_freeze_phase and _finite(footstep.position)):
             heading = yaw_angle(rotation)
             bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
             self._target = np.array([footstep.position[0] + bias * math.cos(heading),

@@ -6,18 +6,25 @@ Subscribes /joint_states, /state_estimate/odom, /state_estimate/com and /planner
 u_t in N as the z of a Vector3Stamped in the world frame; published at start-up and whenever the
 ``thrust_n`` parameter changes). Never uses /sim/... topics.
 
-Lockstep (``lockstep: true``, the default; the cycle of :mod:`harpy_msgs_py.contract`): one command
-per tick, computed once the joint state, odometry, CoM estimate and footstep of the same stamp t_k have
-all arrived, in any order. With ``lockstep: false`` (hardware, real time) every joint state is
-answered at once with the latest estimate and footstep (no command before the first estimate).
-Malformed messages are rejected, counted per topic and reason, and reported on /diagnostics, as are
-the core's fallbacks (damping commands), IK clips, thrust clamps and missed touchdowns.
+Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggered by the joint
+states. ``lockstep: false`` (the default: hardware, real time): every joint state is answered at once
+with the latest estimate and footstep; an estimate older than ``max_input_age_s`` is stale (no
+command: the driver's watchdog takes over) and none is sent before the first estimate. ``lockstep:
+true`` (the graph with a lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per
+tick, computed once the joint state, odometry and CoM estimate of the same stamp t_k have arrived, in
+any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
+applied to the same stamps) its footstep of t_k too; on the other ticks the latest footstep is used.
+The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every driver).
+The hot-path topics travel as raw CDR (:mod:`harpy_msgs_py.wire`). Malformed messages are rejected,
+counted per topic and reason, and reported on /diagnostics, as are the synchroniser's drops and
+stale inputs, the core's fallbacks (damping commands), IK clips, thrust clamps and missed touchdowns.
 
 Parameters (config/leg_controller_node.yaml): ``thrust_n``, the gains of
 :class:`~harpy_leg_control.leg_control.LegControlConfig` and ``thrust_bias_feedforward``
 (changeable at run time; a bad value is refused with the reason); the gait settings of
 :class:`~harpy_leg_control.gait.GaitConfig` (the step period comes from config/harpy.yaml),
-``short_first_step``, ``lockstep``, ``diagnostics_period_s`` and ``max_pending`` (read only).
+``short_first_step``, ``lockstep``, ``sensor_qos``, ``footstep_rate_hz``, ``max_input_age_s``,
+``diagnostics_period_s`` and ``max_pending`` (read only).
 """
 
 from __future__ import annotations
@@ -28,17 +35,20 @@ from dataclasses import fields, replace
 from typing import Any, Sequence
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from harpy_msgs_py import contract
+from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   footstep_from_msg, joint_command_to_msg, joint_state_from_msg,
-                                   odometry_from_msg, stance_foot_to_msg, thruster_command_to_msg,
-                                   vector_to_msg)
+                                   footstep_from_msg, stance_foot_to_msg, vector_to_msg)
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import FOOT_FRAMES, LEG_CONTROLLER_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.samples import BaseState
+from harpy_msgs_py.synchronizer import Match, StampSynchronizer
 
 from harpy_leg_control.gait import GaitConfig
 from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
@@ -99,9 +109,15 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('contact_load_fraction', _GAIT_DEFAULTS.contact_load_fraction,
               'effort-implied swing foot load, as a fraction of m g - u_t, that counts as landed',
               minimum=0.01, maximum=0.99, read_only=True),
-    ParamSpec('lockstep', True, 'compute once joints, odom, com and footstep of one stamp are here',
+    ParamSpec('lockstep', False, 'compute once joints, odom and com (and, on planning ticks, the '
+              'footstep) of one stamp are here; false: answer each joint state with the latest inputs',
               read_only=True),
-    ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
+    ParamSpec('sensor_qos', 'best_effort', 'reliability of the /joint_states subscription (best_effort '
+              'matches reliable and best-effort drivers)', choices=tuple(contract.SENSOR_RELIABILITY),
+              read_only=True),
+    ParamSpec('max_input_age_s', 0.02, 'realtime: odometry or CoM estimate older than this (against the '
+              'joint state stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
+    ParamSpec('diagnostics_period_s', 1.0, 'period of the /diagnostics report, steady (wall) time, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unmatched messages kept per input while waiting for the others',
               minimum=1, maximum=10000, read_only=True),
@@ -127,6 +143,18 @@ def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> L
 _INPUTS = ('joints', 'odom', 'com', 'footstep')
 
 
+def _decode_state(data: bytes) -> BaseState:
+    return wire.decode_odometry(data)[0]
+
+
+def parameter_specs(model: HarpyModel) -> tuple[ParamSpec, ...]:
+    """The node's parameters; ``footstep_rate_hz`` defaults to the model's ``gait.footstep_rate_hz``."""
+    return PARAMETERS + (
+        ParamSpec('footstep_rate_hz', model.footstep_rate_hz, 'lockstep: the planner\'s rate, Hz (its '
+                  'footstep is awaited on the ticks its rate gate passes; default gait.footstep_rate_hz)',
+                  minimum=0.1, maximum=10000.0, read_only=True),)
+
+
 class LegControllerNode(Node):
     """The ``harpy_leg_controller`` node; ``node_kwargs`` go to rclpy's Node (context,
     parameter_overrides, ...), ``model`` defaults to config/harpy.yaml."""
@@ -135,31 +163,38 @@ class LegControllerNode(Node):
         super().__init__(LEG_CONTROLLER_NODE, **node_kwargs)
         self._model = model if model is not None else load_model()
         self._controller: LegController | None = None
-        self._values = declare_parameters(self, PARAMETERS, on_change=self._on_parameters)
+        self._values = declare_parameters(self, parameter_specs(self._model), on_change=self._on_parameters)
+        values = self._values
         gait = GaitConfig(step_period_s=self._model.step_period,
-                          **{name: self._values[name] for name in _GAIT_PARAMETERS})
-        self._controller = LegController(self._model, replace(config_from(self._values), gait=gait))
-        self._lockstep = bool(self._values['lockstep'])
-        self._max_pending = int(self._values['max_pending'])
-        self._pending: dict[str, dict[int, Any]] = {name: {} for name in _INPUTS}
-        self._latest: dict[str, Any] = {}
-        self._last_stamp: int | None = None
+                          **{name: values[name] for name in _GAIT_PARAMETERS})
+        self._controller = LegController(self._model, replace(config_from(values), gait=gait))
+        lockstep = bool(values['lockstep'])
+        self._footstep_gate = RateGate(values['footstep_rate_hz'])
+        odometry_age = round(values['max_input_age_s'] * 1e9)
+        self._sync = StampSynchronizer(
+            _INPUTS, trigger='joints', mode='exact' if lockstep else 'latest',
+            max_pending=int(values['max_pending']),
+            max_age_ns={'joints': None, 'odom': odometry_age, 'com': odometry_age, 'footstep': None},
+            required=self._required)
+        self._lockstep = lockstep
         self._commands = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
-        self._restarts = 0
 
         self._joint_pub = contract.JOINT_COMMANDS.publisher(self)
         self._thruster_pub = contract.THRUSTER_COMMAND.publisher(self)
         self._stance_pub = contract.STANCE_FOOT.publisher(self)
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
-        for topic, name, convert in ((contract.JOINT_STATES, 'joints', joint_state_from_msg),
-                                     (contract.STATE_ESTIMATE, 'odom', odometry_from_msg),
-                                     (contract.COM_ESTIMATE, 'com', odometry_from_msg),
-                                     (contract.FOOTSTEP, 'footstep', footstep_from_msg)):
-            topic.subscribe(self, self._make_callback(topic.name, name, convert))
-        self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
+        sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
+        for topic, name, decode, qos, raw in (
+                (contract.JOINT_STATES, 'joints', wire.decode_joint_state, sensor_qos, True),
+                (contract.STATE_ESTIMATE, 'odom', _decode_state, None, True),
+                (contract.COM_ESTIMATE, 'com', _decode_state, None, True),
+                (contract.FOOTSTEP, 'footstep', footstep_from_msg, None, False)):
+            topic.subscribe(self, self._make_callback(topic.name, name, decode), qos=qos, raw=raw)
+        self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_setpoint()
 
     @property
@@ -196,65 +231,46 @@ class LegControllerNode(Node):
 
     # ------------------------------------------------------------ inputs
 
+    def _required(self, name: str, stamp_ns: int) -> bool:
+        """Lockstep: the footstep is awaited only on the ticks the planner plans (its rate gate)."""
+        return name != 'footstep' or (self._lockstep and self._footstep_gate.due(stamp_ns))
+
     def _reject(self, topic: str, reason: str, detail: str) -> None:
         self._rejected[f'{topic}/{reason}'] += 1
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
-    def _make_callback(self, topic: str, name: str, convert):
-        def callback(msg) -> None:
+    def _make_callback(self, topic: str, name: str, decode):
+        offer = self._sync.offer
+
+        def callback(data) -> None:
             try:
-                sample = convert(msg)
+                sample = decode(data)
             except MessageValidationError as error:
                 self._reject(topic, error.reason, str(error))
                 return
-            self._arrive(name, sample)
+            match = offer(name, sample.stamp_ns, sample)
+            if match is not None:
+                self._on_match(match)
         return callback
 
-    def _arrive(self, name: str, sample) -> None:
-        stamp = int(sample.stamp_ns)
-        if not self._lockstep:
-            self._latest[name] = sample
-            if name == 'joints' and 'odom' in self._latest and 'com' in self._latest:
-                self._compute(sample, self._latest['odom'], self._latest['com'], self._latest.get('footstep'))
-            return
-        if stamp == self._last_stamp:
-            self._rejected[f'{name}/old_stamp'] += 1
-            return
-        pending = self._pending[name]
-        pending[stamp] = sample
-        if len(pending) > self._max_pending:
-            del pending[min(pending)]
-            self._rejected[f'{name}/unmatched_dropped'] += 1
-        if all(stamp in self._pending[other] for other in _INPUTS):
-            inputs = [self._pending[other].pop(stamp) for other in _INPUTS]
-            for other in _INPUTS:
-                for old in [key for key in self._pending[other] if key < stamp]:
-                    del self._pending[other][old]
-                    self._rejected[f'{other}/unmatched_dropped'] += 1
-            if self._last_stamp is not None and stamp < self._last_stamp:
-                self._restart()
-            self._last_stamp = stamp
-            self._compute(*inputs)
-
-    def _restart(self) -> None:
-        """A complete tick older than the last one: the simulation was reset (its clock restarted).
-        Start the gait afresh and forget a fall."""
-        self.get_logger().info('sim time went back: restarting the gait')
-        controller = self.controller
-        self._controller = LegController(self._model, controller.config)
-        self._restarts += 1
-
-    def _compute(self, joints, odom, com, footstep) -> None:
+    def _on_match(self, match: Match) -> None:
+        if match.restarted:
+            # Time went back (the simulation was reset, its clock restarted): start the gait
+            # afresh and forget a fall.
+            self.get_logger().info('sensor time went back: restarting the gait')
+            self._controller = LegController(self._model, self.controller.config)
+            self._footstep_gate.reset()
+        self._footstep_gate.take(match.stamp_ns)
         controller = self.controller
         had_stance = controller.gait.started
         start = time.perf_counter()
-        command: LegCommand = controller.update(joints, odom, com, footstep)
+        command: LegCommand = controller.update(*match.samples.values())
         self._update_seconds = time.perf_counter() - start
         self._commands += 1
         if command.new_step or not had_stance:
             self._stance_pub.publish(stance_foot_to_msg(command.stance))
-        self._thruster_pub.publish(thruster_command_to_msg(command.thrusters))
-        self._joint_pub.publish(joint_command_to_msg(command.joint_command))
+        self._thruster_pub.publish(wire.encode_thruster_command(command.thrusters))
+        self._joint_pub.publish(wire.encode_joint_command(command.joint_command))
 
     # ------------------------------------------------------------ diagnostics
 
@@ -266,18 +282,19 @@ class LegControllerNode(Node):
             'rejected_total': rejected_total,
             'fallbacks': controller.fallbacks,
             'fallen': controller.fallen,
-            'restarts': self._restarts,
+            'restarts': self._sync.restarts,
             'ik_clips': controller.ik_clips,
             'thrust_clamps': controller.thrust_clamps,
             'steps': controller.gait.steps,
             'missed_touchdowns': controller.gait.missed_touchdowns,
             'stance_foot': controller.gait.stance_foot().foot if controller.gait.started else 'none',
             'thrust_n': controller.thrust_n,
-            'last_stamp_ns': self._last_stamp if self._last_stamp is not None else 'none',
+            'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'update_time_us': self._update_seconds * 1e6,
         }
-        values.update({f'pending {name}': len(self._pending[name]) for name in _INPUTS})
+        values.update({f'pending {name}': count for name, count in self._sync.pending_counts().items()})
         values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
+        values.update({f'sync {key}': count for key, count in sorted(self._sync.counters.items())})
         problems = rejected_total + controller.fallbacks
         level = 'error' if controller.fallen else 'warn' if problems else 'ok'
         message = (f'{rejected_total} inputs rejected, {controller.fallbacks} fallback commands'

@@ -1,37 +1,43 @@
 """ROS 2 shell around :class:`harpy_leg_control.estimator.StateEstimator` (node ``harpy_state_estimator``).
 
 Subscribes /imu/data, /joint_states and /gait/stance_foot; publishes /state_estimate/odom (odom ->
-base_link) and /state_estimate/com (odom -> com), stamped with the sensor stamp. Lockstep: one estimate
-per tick, computed when the IMU sample and the joint state with the same stamp have both arrived (in
-either order), with the latest stance foot received. A repeated tick is dropped; a complete tick
-older than the last one means time restarted (sim reset): the estimator starts again from it.
-Malformed messages are rejected, counted per topic and reason, and reported on /diagnostics.
-Never uses /sim/... topics.
+base_link) and /state_estimate/com (odom -> com), stamped with the joint-state stamp, as raw CDR
+(:mod:`harpy_msgs_py.wire`). Pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`,
+triggered by the joint states: with ``lockstep: true`` one estimate per tick, once the IMU sample and
+the joint state of the same stamp have both arrived (in either order); with ``lockstep: false`` (the
+default: hardware) every joint state is estimated at once with the latest IMU sample, unless that is
+older than ``max_imu_age_s`` (stale: counted, no estimate). The latest stance foot received is used.
+A complete tick older than the last one means time restarted (sim reset): the estimator starts again
+from it. The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every
+driver). Malformed messages are rejected, counted per topic and reason, and reported on
+/diagnostics, as are the synchroniser's drops. Never uses /sim/... topics.
 
 Parameters (config/state_estimator_node.yaml): the settings of
 :class:`~harpy_leg_control.estimator.EstimatorConfig` (changeable at run time; a bad value is
-refused with the reason), ``diagnostics_period_s`` and ``max_pending`` (read only).
+refused with the reason); ``lockstep``, ``sensor_qos``, ``max_imu_age_s``, ``diagnostics_period_s``
+and ``max_pending`` (read only).
 """
 
 from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any, Sequence
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from harpy_msgs_py import contract
+from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   imu_from_msg, joint_state_from_msg, odometry_to_msg,
                                    stance_foot_from_msg)
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
-from harpy_msgs_py.samples import ImuSample, JointStateSample
+from harpy_msgs_py.synchronizer import Match, StampSynchronizer
 from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
@@ -62,7 +68,14 @@ def _spec(name: str) -> ParamSpec:
 
 
 PARAMETERS: tuple[ParamSpec, ...] = tuple(_spec(name) for name in ESTIMATOR_PARAMETERS) + (
-    ParamSpec('diagnostics_period_s', 0.5, 'period of the /diagnostics report, s',
+    ParamSpec('lockstep', False, 'estimate once the IMU sample and joint state of one stamp are here; '
+              'false: each joint state with the latest IMU sample', read_only=True),
+    ParamSpec('sensor_qos', 'best_effort', 'reliability of the /joint_states and /imu/data subscriptions '
+              '(best_effort matches reliable and best-effort drivers)',
+              choices=tuple(contract.SENSOR_RELIABILITY), read_only=True),
+    ParamSpec('max_imu_age_s', 0.02, 'realtime: an IMU sample older than this (against the joint state '
+              'stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
+    ParamSpec('diagnostics_period_s', 1.0, 'period of the /diagnostics report, steady (wall) time, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unpaired samples kept per sensor while waiting for the partner',
               minimum=1, maximum=10000, read_only=True),
@@ -83,13 +96,12 @@ class StateEstimatorNode(Node):
         self._values = declare_parameters(self, PARAMETERS, on_change=self._on_parameters)
         self._estimator = StateEstimator(model if model is not None else load_model(),
                                          _config_from(self._values))
-        self._max_pending = int(self._values['max_pending'])
-        self._pending_imu: dict[int, ImuSample] = {}
-        self._pending_joints: dict[int, JointStateSample] = {}
+        values = self._values
+        self._sync = StampSynchronizer(
+            ('joints', 'imu'), trigger='joints', mode='exact' if values['lockstep'] else 'latest',
+            max_pending=int(values['max_pending']), max_age_ns=round(values['max_imu_age_s'] * 1e9))
         self._stance_foot: str | None = None
-        self._last_stamp: int | None = None
         self._estimates = 0
-        self._time_resets = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
 
@@ -99,9 +111,14 @@ class StateEstimatorNode(Node):
         # The stance foot first: rclpy's executors take ready subscriptions in creation order, so a
         # stance change waiting together with the next tick's sensors is applied before they are.
         contract.STANCE_FOOT.subscribe(self, self._on_stance_foot)
-        contract.IMU.subscribe(self, self._on_imu)
-        contract.JOINT_STATES.subscribe(self, self._on_joint_states)
-        self.create_timer(float(self._values['diagnostics_period_s']), self._publish_diagnostics)
+        sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
+        contract.IMU.subscribe(self, self._make_callback(contract.IMU.name, 'imu', wire.decode_imu),
+                               qos=sensor_qos, raw=True)
+        contract.JOINT_STATES.subscribe(
+            self, self._make_callback(contract.JOINT_STATES.name, 'joints', wire.decode_joint_state),
+            qos=sensor_qos, raw=True)
+        self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def estimator(self) -> StateEstimator:
@@ -125,21 +142,19 @@ class StateEstimatorNode(Node):
         self._rejected[f'{topic}/{reason}'] += 1
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
-    def _on_imu(self, msg) -> None:
-        try:
-            sample = imu_from_msg(msg)
-        except MessageValidationError as error:
-            self._reject(contract.IMU.name, error.reason, str(error))
-            return
-        self._arrive(sample.stamp_ns, sample, self._pending_imu)
+    def _make_callback(self, topic: str, name: str, decode):
+        offer = self._sync.offer
 
-    def _on_joint_states(self, msg) -> None:
-        try:
-            sample = joint_state_from_msg(msg)
-        except MessageValidationError as error:
-            self._reject(contract.JOINT_STATES.name, error.reason, str(error))
-            return
-        self._arrive(sample.stamp_ns, sample, self._pending_joints)
+        def callback(data: bytes) -> None:
+            try:
+                sample = decode(data)
+            except MessageValidationError as error:
+                self._reject(topic, error.reason, str(error))
+                return
+            match = offer(name, sample.stamp_ns, sample)
+            if match is not None:
+                self._estimate(match)
+        return callback
 
     def _on_stance_foot(self, msg) -> None:
         try:
@@ -147,47 +162,34 @@ class StateEstimatorNode(Node):
         except MessageValidationError as error:
             self._reject(contract.STANCE_FOOT.name, error.reason, str(error))
 
-    def _arrive(self, stamp: int, sample, pending: dict) -> None:
-        """Store a validated sample; estimate once both samples of its stamp are here."""
-        pending[stamp] = sample
-        if len(pending) > self._max_pending:
-            del pending[min(pending)]
-            self._rejected['sensors/unpaired_dropped'] += 1
-        if stamp in self._pending_imu and stamp in self._pending_joints:
-            self._estimate(stamp)
-
-    def _estimate(self, stamp: int) -> None:
-        imu = self._pending_imu.pop(stamp)
-        joints = self._pending_joints.pop(stamp)
-        if self._last_stamp is not None and stamp == self._last_stamp:
-            self._rejected['sensors/repeated_stamp'] += 1
-            return
-        if self._last_stamp is not None and stamp < self._last_stamp:
+    def _estimate(self, match: Match) -> None:
+        if match.restarted:
             # A complete tick older than the last one: time restarted (e.g. the sim was reset).
-            self.get_logger().info(f'sensor time went back from {self._last_stamp} to {stamp} ns: '
+            self.get_logger().info(f'sensor time went back to {match.stamp_ns} ns: '
                                    'estimator reset, stance foot forgotten')
-            self._time_resets += 1
             self._estimator.reset()
             self._stance_foot = None
-            self._pending_imu.clear()
-            self._pending_joints.clear()
-        for pending in (self._pending_imu, self._pending_joints):
-            for old in [key for key in pending if key < stamp]:
-                del pending[old]
-                self._rejected['sensors/unpaired_dropped'] += 1
-        self._last_stamp = stamp
+        samples = match.samples
+        imu = samples['imu']
+        if imu.stamp_ns != match.stamp_ns:
+            # Realtime: the latest IMU reading, held until the joint state's time. The core takes
+            # its time from the IMU stamp, so without this a joint state paired with an IMU sample
+            # already used would not be estimated (the core repeats its previous output) and the
+            # estimate would carry the IMU's stamp instead of the joint state's.
+            imu = replace(imu, stamp_ns=match.stamp_ns)
         start = time.perf_counter()
         try:
-            output = self._estimator.update(imu, joints, self._stance_foot)
+            output = self._estimator.update(imu, samples['joints'], self._stance_foot)
         except ValueError as error:
             self._reject('estimator', 'invalid_input', str(error))
             return
         self._update_seconds = time.perf_counter() - start
         self._estimates += 1
-        odom = odometry_to_msg(output.base, ODOM_FRAME, BASE_FRAME)
-        _set_covariances(odom, output.covariance, rotation_matrix(output.base.orientation))
-        self._odom_pub.publish(odom)
-        self._com_pub.publish(odometry_to_msg(output.com, ODOM_FRAME, COM_FRAME))
+        pose_covariance, twist_covariance = _covariances(output.covariance,
+                                                         rotation_matrix(output.base.orientation))
+        self._odom_pub.publish(wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME,
+                                                    pose_covariance, twist_covariance))
+        self._com_pub.publish(wire.encode_odometry(output.com, ODOM_FRAME, COM_FRAME))
 
     # ------------------------------------------------------------ diagnostics
 
@@ -196,32 +198,32 @@ class StateEstimatorNode(Node):
         output = self._estimator.last_output
         values: dict[str, object] = {
             'estimates': self._estimates,
-            'time_resets': self._time_resets,
+            'time_resets': self._sync.restarts,
             'rejected_total': rejected_total,
-            'last_stamp_ns': self._last_stamp if self._last_stamp is not None else 'none',
+            'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'stance_foot': self._stance_foot or 'unknown (from kinematics)',
             'contact_left': output.contact[0] if output else 'none',
             'contact_right': output.contact[1] if output else 'none',
-            'pending_imu': len(self._pending_imu),
-            'pending_joint_states': len(self._pending_joints),
             'update_time_us': self._update_seconds * 1e6,
         }
+        values.update({f'pending {name}': count for name, count in self._sync.pending_counts().items()})
         values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
+        values.update({f'sync {key}': count for key, count in sorted(self._sync.counters.items())})
         level = 'warn' if rejected_total else 'ok'
         message = f'{rejected_total} inputs rejected' if rejected_total else 'ok'
         status = diagnostic_status(f'{ESTIMATOR_NODE}: estimate', 'harpy', level, message, values)
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
 
 
-def _set_covariances(msg, covariance: np.ndarray, rotation: np.ndarray) -> None:
-    """Position (odom) and linear velocity (base_link, as the twist is) covariances of the filter into
-    the Odometry message; orientation and angular rates are the IMU's and stay 0 (not estimated)."""
+def _covariances(covariance: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose and twist covariances (36,) of the Odometry message from the filter's: position (odom)
+    and linear velocity (base_link, as the twist is); orientation and angular rates are the IMU's
+    and stay 0 (not estimated)."""
     pose = np.zeros((6, 6))
     pose[:3, :3] = covariance[:3, :3]
     twist = np.zeros((6, 6))
     twist[:3, :3] = rotation.T @ covariance[3:6, 3:6] @ rotation
-    msg.pose.covariance = pose.reshape(-1).tolist()
-    msg.twist.covariance = twist.reshape(-1).tolist()
+    return pose.reshape(-1), twist.reshape(-1)
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -1,10 +1,13 @@
 """The topic contract: every topic's name, message type and QoS, in one place.
 
 QoS choices:
-- ``SENSOR_QOS`` (reliable, keep last 10, volatile): joint states, IMU, odometry, contacts. Reliable
-  rather than the best-effort ``qos_profile_sensor_data`` because lockstep simulation advances only
-  when every tick's message arrives; a hardware driver may publish best effort only if the graph
-  runs in realtime mode (a reliable subscriber does not match a best-effort publisher).
+- ``SENSOR_QOS`` (reliable, keep last 10, volatile): what the stack *publishes* on joint states,
+  IMU, odometry and contacts. A reliable publisher matches reliable and best-effort subscribers.
+- Subscriptions to a driver's /joint_states and /imu/data take their reliability from the node's
+  ``sensor_qos`` parameter (:func:`sensor_subscription_qos`): ``best_effort`` by default, since a
+  reliable subscription never matches a best-effort publisher and many drivers (and ROS's own
+  sensor-data profile) publish best effort; the lockstep graph asks for ``reliable``, because the
+  sim advances only when every tick's message arrives.
 - ``COMMAND_QOS`` (reliable, keep last 10, volatile): joint and thruster commands, user commands.
 - ``LATCHED_QOS`` (reliable, keep last 1, transient local): the current plan and gait state, so a
   late-joining node gets the latest value at once.
@@ -59,6 +62,17 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              durability=DurabilityPolicy.VOLATILE)
 
 
+SENSOR_RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
+"""Choices of the ``sensor_qos`` parameter of the nodes that read hardware sensors."""
+
+
+def sensor_subscription_qos(reliability: str) -> QoSProfile:
+    """QoS of a subscription to a sensor driver's topic: ``SENSOR_QOS`` with ``reliability``
+    ('best_effort' matches every publisher, 'reliable' only reliable ones)."""
+    return QoSProfile(history=SENSOR_QOS.history, depth=SENSOR_QOS.depth,
+                      reliability=SENSOR_RELIABILITY[reliability], durability=SENSOR_QOS.durability)
+
+
 @dataclass(frozen=True)
 class Topic:
     """One topic of the contract."""
@@ -73,9 +87,11 @@ class Topic:
         """A publisher of this topic on ``node`` with the contract's type and QoS."""
         return node.create_publisher(self.msg_type, self.name, self.qos)
 
-    def subscribe(self, node: Node, callback: Callable, **kwargs) -> Subscription:
-        """A subscription to this topic on ``node`` with the contract's type and QoS."""
-        return node.create_subscription(self.msg_type, self.name, callback, self.qos, **kwargs)
+    def subscribe(self, node: Node, callback: Callable, qos: QoSProfile | None = None,
+                  raw: bool = False) -> Subscription:
+        """A subscription to this topic on ``node`` with the contract's type and QoS (or ``qos``);
+        with ``raw`` the callback receives the serialized CDR bytes (see :mod:`harpy_msgs_py.wire`)."""
+        return node.create_subscription(self.msg_type, self.name, callback, qos or self.qos, raw=raw)
 
 
 CLOCK = Topic('/clock', Clock, CLOCK_QOS)

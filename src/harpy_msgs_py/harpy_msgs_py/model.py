@@ -103,6 +103,7 @@ class HarpyModel:
     max_thrust_per_thruster: float    # N
     step_period: float                # s
     nominal_height: float             # z0, m
+    footstep_rate_hz: float           # rate of footstep planning, Hz
     standing_base_height: float       # m
     standing_joint_positions: np.ndarray  # (6,) rad, JOINT_NAMES order
 
@@ -253,6 +254,7 @@ def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
         max_thrust_per_thruster=reader.number('thrusters.max_force_per_thruster_n', non_negative=True),
         step_period=reader.number('gait.step_period_s', positive=True),
         nominal_height=nominal_height,
+        footstep_rate_hz=reader.number('gait.footstep_rate_hz', positive=True),
         standing_base_height=reader.number('standing.base_height_m', positive=True),
         standing_joint_positions=_read_only(standing),
     )

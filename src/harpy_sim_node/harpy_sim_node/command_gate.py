@@ -47,6 +47,8 @@ class CommandGate:
         self._tick_joint: np.ndarray | None = None
         self._tick_thrust: np.ndarray | None = None
         self._latest_joint: np.ndarray | None = None
+        self.latest_joint_stamp_ns: int | None = None
+        """Stamp of the latest valid joint command (the sensor tick it answers), None before one."""
         self._latest_thrust: np.ndarray | None = None
         self._joint_received_ns: int | None = None
         self._thrust_received_ns: int | None = None
@@ -63,6 +65,7 @@ class CommandGate:
         the current tick, else why it is ignored in lockstep ('stale_stamp', 'duplicate_stamp',
         'future_stamp'). In realtime every valid command is accepted as the latest one."""
         self._latest_joint = np.array(command.effort, dtype=float)
+        self.latest_joint_stamp_ns = int(command.stamp_ns)
         self._joint_received_ns = self.tick_ns
         self.any_command = True
         if not self.lockstep:

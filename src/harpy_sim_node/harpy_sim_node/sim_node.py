@@ -1,8 +1,9 @@
 """ROS 2 node ``harpy_sim``: a thin shell around :class:`HarpyWorld` that speaks the topic contract.
 
-Every control tick it publishes /clock, /joint_states, /imu/data, /sim/ground_truth/odom and
-/sim/contacts/{left,right}, all stamped with the tick's sim time; it applies /joint_commands and
-/thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
+Every control tick it publishes /clock, /joint_states and /imu/data, stamped with the tick's sim
+time; the tool-only /sim/ground_truth/odom and /sim/contacts/{left,right} go out at ``tool_rate_hz``
+(:class:`harpy_msgs_py.rates.RateGate` on the sim time) and on the last tick before ``end_time_s``.
+It applies /joint_commands and /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
 
 - ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers
   and both command topics have a publisher;
@@ -12,13 +13,22 @@ Every control tick it publishes /clock, /joint_states, /imu/data, /sim/ground_tr
   count it on /diagnostics.
 - ``mode: realtime``: a wall-clock timer at the control rate steps with the latest commands.
 
+Loop timing as hardware would report it (:class:`harpy_msgs_py.tick_timing.TickTiming`): for every
+tick, the wall time from publishing its sensors to receiving the joint command that answers it
+(``command_latency_p50_ms``, ``command_latency_p99_ms``); the late ticks (stepped with a command
+that does not answer the tick just before: in lockstep only the safe command of a lockstep timeout,
+``late_tick_fraction``); in realtime the overruns (ticks the sim itself stepped more than a period
+late, ``overruns``); ``ticks`` stepped; and ``rtf``, sim seconds per wall second since tick 0. All go to /diagnostics. The sensors, /clock and the commands
+travel as raw CDR (:mod:`harpy_msgs_py.wire`).
+
 The node is the clock source, so its own timers run on the steady wall clock, never on sim time.
 Bad messages are rejected with the converters' reason, counted and reported on /diagnostics
-(about 2 Hz of sim time, and on the wall clock while the sim stands still).
+(every ``diagnostics_period_s`` of steady time, and once more when the sim reaches its end time).
 """
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from typing import Any, Sequence
 
@@ -27,26 +37,24 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from harpy_msgs_py import contract
+from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, contact_to_msg, diagnostic_array,
-                                   diagnostic_status, imu_to_msg, joint_command_from_msg,
-                                   joint_state_to_msg, ns_to_stamp, odometry_to_msg,
-                                   thruster_command_from_msg, wrench_force_from_msg)
+                                   diagnostic_status, wrench_force_from_msg)
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.tick_timing import TickTiming
 from harpy_sim_node.command_gate import AppliedCommand, CommandGate
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig, parse_pushes
 
 START_CHECK_PERIOD_S = 0.01
-DIAGNOSTICS_PERIOD_S = 0.5
 MAX_CATCH_UP_TICKS = 5
 """Realtime: ticks a late timer callback may run to catch up with the wall clock; beyond that the
-sim falls behind (counted as ``realtime_overruns``) instead of spiralling."""
+sim falls behind (each tick more than a period late counts as an overrun) instead of spiralling."""
 
 
 def _rates_problem(values: dict[str, Any]) -> str | None:
@@ -90,6 +98,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('realtime_factor', 1.0, 'realtime mode: sim seconds per wall second (below 1 on a machine '
               'too slow for the controllers to keep up with the wall clock)', minimum=0.01, maximum=10.0,
               read_only=True),
+    ParamSpec('tool_rate_hz', 100.0, 'rate of the tool-only outputs (ground truth, contacts), Hz',
+              minimum=0.1, maximum=10000.0, read_only=True),
+    ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
+              minimum=0.05, maximum=60.0, read_only=True),
     ParamSpec('end_time_s', 0.0, 'sim time at which the simulation stops advancing, s (0 = never)',
               minimum=0.0, maximum=1.0e6),
     ParamSpec('scripted_pushes', '', "pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the "
@@ -134,16 +146,15 @@ class SimNode(Node):
         self.lockstep = p['mode'] == 'lockstep'
         self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep)
         self.rejected: Counter[str] = Counter()
+        self.timing = TickTiming()
         self.lockstep_timeouts = 0
-        self.realtime_overruns = 0
         self.watchdog_engagements = 0
         self._watchdog = (False, False)
         self._last_command: AppliedCommand | None = None
         self._started = False
         self._tick_wall_ns = 0          # steady-clock time the current tick was published
-        self._realtime_origin_ns = 0    # steady-clock time of realtime tick 0
-        self._diagnostics_dirty = True
-        self._ticks_per_diagnostics = max(1, round(DIAGNOSTICS_PERIOD_S * p['control_rate_hz']))
+        self._origin_wall_ns = 0        # steady-clock time of tick 0 (realtime: shifted by skipped ticks)
+        self._tool_gate = RateGate(p['tool_rate_hz'])
 
         self._pub_clock = contract.CLOCK.publisher(self)
         self._pub_joints = contract.JOINT_STATES.publisher(self)
@@ -152,20 +163,21 @@ class SimNode(Node):
         self._pub_contacts = (contract.CONTACT_LEFT.publisher(self), contract.CONTACT_RIGHT.publisher(self))
         self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
         self._command_subscriptions = [
-            topic.subscribe(self, callback)
+            topic.subscribe(self, callback, raw=True)
             for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
                                     (contract.THRUSTER_COMMAND, self._on_thruster_command))]
         contract.PUSH.subscribe(self, self._on_push)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
+        # Timers on the steady clock; wall times are read with time.monotonic_ns (the same
+        # CLOCK_MONOTONIC, without rclpy's Time objects on the tick path).
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._steady = steady
         if self.lockstep:
             self.create_timer(START_CHECK_PERIOD_S, self._on_lockstep_timer, clock=steady)
         else:
             self.create_timer(1.0 / (p['control_rate_hz'] * p['realtime_factor']), self._on_realtime_timer,
                               clock=steady)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics_timer, clock=steady)
+        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics, clock=steady)
         self.get_logger().info(
             f'{p["mode"]} simulation at {p["control_rate_hz"]:g} Hz control / '
             f'{p["physics_rate_hz"]:g} Hz physics, model {model.source}')
@@ -188,17 +200,18 @@ class SimNode(Node):
     def _publish_tick(self) -> None:
         world = self._world
         stamp_ns = world.time_ns
-        clock = ClockMsg()
-        clock.clock = ns_to_stamp(stamp_ns)
-        self._pub_clock.publish(clock)
-        self._pub_joints.publish(joint_state_to_msg(world.joint_states()))
-        self._pub_imu.publish(imu_to_msg(world.imu()))
-        self._pub_truth.publish(odometry_to_msg(world.ground_truth(), WORLD_FRAME, BASE_FRAME))
-        for publisher, contact in zip(self._pub_contacts, world.contact_forces()):
-            publisher.publish(contact_to_msg(contact, WORLD_FRAME))
+        self._pub_clock.publish(wire.encode_clock(stamp_ns))
+        self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
+        self._pub_imu.publish(wire.encode_imu(world.imu()))
+        self._tick_wall_ns = time.monotonic_ns()
+        self.timing.sensors_published(stamp_ns // world.control_period_ns, self._tick_wall_ns)
         self.gate.new_tick(stamp_ns)
-        self._tick_wall_ns = self._steady.now().nanoseconds
-        if (stamp_ns // world.control_period_ns) % self._ticks_per_diagnostics == 0:
+        finished = self.finished
+        if self._tool_gate.take(stamp_ns) or finished:
+            self._pub_truth.publish(wire.encode_odometry(world.ground_truth(), WORLD_FRAME, BASE_FRAME))
+            for publisher, contact in zip(self._pub_contacts, world.contact_forces()):
+                publisher.publish(contact_to_msg(contact, WORLD_FRAME))
+        if finished:
             self._publish_diagnostics()
 
     @property
@@ -211,14 +224,21 @@ class SimNode(Node):
         """Step the world with ``command``, track the watchdog, publish the new tick."""
         if self.finished:
             return
+        period_ns = self._world.control_period_ns
+        tick = self._world.time_ns // period_ns
+        if command.joint_watchdog:
+            answered = None
+        elif self.lockstep:
+            answered = tick             # lockstep pairs the command of exactly this tick
+        else:
+            answered = self.gate.latest_joint_stamp_ns // period_ns
+        self.timing.tick_stepped(tick, answered)
         self._world.step(command.torques, command.thrust)
         self._last_command = command
         watchdog = (command.joint_watchdog, command.thrust_watchdog)
         if any(watchdog) and not any(self._watchdog):
             self.watchdog_engagements += 1
             self.get_logger().warning('command watchdog: applying zero thrust / joint damping')
-        if watchdog != self._watchdog:
-            self._diagnostics_dirty = True
         self._watchdog = watchdog
         self._publish_tick()
 
@@ -228,21 +248,21 @@ class SimNode(Node):
         if self.rejected[reason] == 0:
             self.get_logger().warning(f'rejected input ({reason}): {detail}')
         self.rejected[reason] += 1
-        self._diagnostics_dirty = True
 
-    def _on_joint_command(self, msg) -> None:
+    def _on_joint_command(self, data: bytes) -> None:
         try:
-            command = joint_command_from_msg(msg)
+            command = wire.decode_joint_command(data)
         except MessageValidationError as error:
             self._reject(error.reason, str(error))
             return
-        if self.gate.offer_joint(command) is not None:
-            self._diagnostics_dirty = True
+        self.timing.command_received(command.stamp_ns // self._world.control_period_ns,
+                                     time.monotonic_ns())
+        self.gate.offer_joint(command)
         self._try_lockstep_advance()
 
-    def _on_thruster_command(self, msg) -> None:
+    def _on_thruster_command(self, data: bytes) -> None:
         try:
-            command = thruster_command_from_msg(msg)
+            command = wire.decode_thruster_command(data)
         except MessageValidationError as error:
             self._reject(error.reason, str(error))
             return
@@ -264,11 +284,10 @@ class SimNode(Node):
 
     def _on_reset(self, request, response):
         self._world.reset()
-        self._realtime_origin_ns = self._steady.now().nanoseconds
+        self._origin_wall_ns = time.monotonic_ns()
         self._sync_gate()
         self.gate.reset()
         self._watchdog = (False, False)
-        self._diagnostics_dirty = True
         if self._started:
             self._publish_tick()
         response.success = True
@@ -298,12 +317,12 @@ class SimNode(Node):
         if not self._started:
             if self._peers_matched():
                 self._started = True
+                self._origin_wall_ns = time.monotonic_ns()
                 self._publish_tick()
             return
-        waited_s = (self._steady.now().nanoseconds - self._tick_wall_ns) / 1e9
+        waited_s = (time.monotonic_ns() - self._tick_wall_ns) / 1e9
         if self.gate.any_command and waited_s > self.params['lockstep_timeout']:
             self.lockstep_timeouts += 1
-            self._diagnostics_dirty = True
             self._sync_gate()
             velocity = self._world.joint_states().velocity
             self._advance(self.gate.safe_command(velocity))
@@ -311,27 +330,34 @@ class SimNode(Node):
     def _on_realtime_timer(self) -> None:
         if self.finished:
             return
-        now_ns = self._steady.now().nanoseconds
+        now_ns = time.monotonic_ns()
         if not self._started:
-            self._started = True
-            self._realtime_origin_ns = now_ns
-            self._publish_tick()
+            # As on hardware, the clock starts once the controllers are there (min_subscribers).
+            if self._peers_matched():
+                self._started = True
+                self._origin_wall_ns = now_ns
+                self._publish_tick()
             return
         self._sync_gate()
         period_ns = self._world.control_period_ns
         wall_period_ns = period_ns / self.params['realtime_factor']
-        due = int((now_ns - self._realtime_origin_ns) // wall_period_ns) - self._world.time_ns // period_ns
+        due = int((now_ns - self._origin_wall_ns) // wall_period_ns) - self._world.time_ns // period_ns
+        for _ in range(due - 1):
+            self.timing.overrun()       # a tick stepped more than one period after its wall time
         if due > MAX_CATCH_UP_TICKS:
-            self.realtime_overruns += 1
-            self._realtime_origin_ns += int((due - MAX_CATCH_UP_TICKS) * wall_period_ns)
+            self._origin_wall_ns += int((due - MAX_CATCH_UP_TICKS) * wall_period_ns)
             due = MAX_CATCH_UP_TICKS
         for _ in range(due):
             velocity = self._world.joint_states().velocity
             self._advance(self.gate.latest_command(self._world.time_ns, velocity))
 
-    def _on_diagnostics_timer(self) -> None:
-        if self._diagnostics_dirty:
-            self._publish_diagnostics()
+    @property
+    def rtf(self) -> float | None:
+        """Sim seconds per wall second since tick 0 (None before it)."""
+        if not self._started:
+            return None
+        wall_ns = time.monotonic_ns() - self._origin_wall_ns
+        return self._world.time_ns / wall_ns if wall_ns > 0 else None
 
     # ------------------------------------------------------------------------------ diagnostics
 
@@ -345,7 +371,8 @@ class SimNode(Node):
             'watchdog_thrust': self._watchdog[1],
             'watchdog_engagements': self.watchdog_engagements,
             'lockstep_timeouts': self.lockstep_timeouts,
-            'realtime_overruns': self.realtime_overruns,
+            'rtf': self.rtf,
+            **self.timing.as_dict(),
         }
         for reason, count in sorted(self.rejected.items()):
             values[f'rejected.{reason}'] = count
@@ -368,7 +395,6 @@ class SimNode(Node):
         status = diagnostic_status(f'{SIM_NODE}: commands', SIM_NODE, level,
                                    '; '.join(problems) or 'ok', values)
         self._pub_diagnostics.publish(diagnostic_array(self._world.time_ns, [status]))
-        self._diagnostics_dirty = False
 
     def destroy_node(self) -> None:
         if self._world is not None:

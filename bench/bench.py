@@ -1,0 +1,201 @@
+"""The stack's speed table (``make bench``): physics, direct loop, node graph in lockstep and real time.
+
+Every graph row is a real ``harpy run`` process (with ``--json``), so it measures what a user gets;
+its rtf is the sim's own figure (sim seconds per wall second since tick 0, start-up excluded) and
+its peak RSS comes from the kernel (``os.wait4``). Rows:
+
+- physics: HarpyWorld alone, stepping with torque commands and the sensor read-out of every tick;
+- direct loop: the four cores without ROS, with the per-stage cost per tick;
+- graph lockstep in-process, the same recording every topic, and multiprocess (one process per
+  node over DDS, with each process's CPU per tick);
+- real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
+  t = 10 s; survived, late-tick fraction and command latency as the sim measured them.
+
+Prints one table with the targets of the real-time issue and writes ``bench/results/bench.json``.
+``--quick`` shortens every run (for a smoke test of the script itself; the figures then mean less).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from harpy_bringup.bag_tools import bag_info
+from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
+from harpy_msgs_py.model import load_model
+from harpy_sim_node.world import HarpyWorld, SimConfig
+
+RESULTS = Path(__file__).resolve().parent / 'results' / 'bench.json'
+HARPY = Path(sys.executable).parent / 'harpy'
+CONTROL_RATE_HZ = 500.0
+PUSH = '10:10,0:0.1'
+"""1 N s along x at t = 10 s (10 N for 0.1 s)."""
+TARGETS = {
+    'rtf_graph_lockstep': 2.0, 'lockstep_vs_direct': 0.6, 'rtf_multiprocess_lockstep': 1.0,
+    'recording_cost': 0.10, 'late_tick_fraction': 0.005, 'command_latency_p99_ms': 2.0,
+    'rss_peak_mb': 400.0,
+}
+
+
+def physics_rtf(sim_seconds: float) -> float:
+    """Sim seconds per wall second of HarpyWorld stepping the standing robot with joint PD torques
+    and reading the control sensors every tick (no ROS)."""
+    model = load_model()
+    world = HarpyWorld(model, SimConfig())
+    try:
+        target = np.array(model.standing_joint_positions)
+        ticks = int(sim_seconds * CONTROL_RATE_HZ)
+        start = time.perf_counter()
+        for _ in range(ticks):
+            joints = world.joint_states()
+            world.imu()
+            world.step(100.0 * (target - joints.position) - 2.0 * joints.velocity, np.zeros((2, 3)))
+        return sim_seconds / (time.perf_counter() - start)
+    finally:
+        world.close()
+
+
+def direct_loop(sim_seconds: float) -> dict:
+    """The cores composed without ROS: rtf and the cost of each stage per tick."""
+    result = run_direct_loop(DirectLoopConfig(duration_s=sim_seconds))
+    ticks = len(result.t)
+    return {'rtf': result.rtf, 'survived': result.survived,
+            'us_per_tick': {stage: result.stage_time_s[stage] * 1e6 / ticks for stage in STAGES}}
+
+
+def harpy_run(arguments: list[str], scratch: Path, name: str) -> dict:
+    """One ``harpy run`` process: its JSON summary plus peak RSS (MB) and wall time (s)."""
+    summary = scratch / f'{name}.json'
+    start = time.monotonic()
+    process = subprocess.Popen([str(HARPY), 'run', *arguments, '--json', str(summary)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode != 0:
+        raise RuntimeError(f'harpy run {" ".join(arguments)} exited with {process.returncode}')
+    result = json.loads(summary.read_text())
+    result['rss_peak_mb'] = usage.ru_maxrss / 1024.0
+    result['wall_s'] = time.monotonic() - start
+    return result
+
+
+def realtime_row(result: dict) -> dict:
+    return {key: result.get(key) for key in ('survived', 'late_tick_fraction', 'command_latency_p50_ms',
+                                             'command_latency_p99_ms', 'overruns', 'rtf')}
+
+
+def measure(quick: bool) -> dict:
+    lockstep_s, realtime_s = (3.0, 12.0) if quick else (20.0, 60.0)
+    report: dict = {'machine': {'cpus': os.cpu_count(), 'python': platform.python_version()}}
+    report['rtf_physics'] = physics_rtf(lockstep_s / 2)
+    direct = direct_loop(lockstep_s)
+    report['rtf_direct'] = direct['rtf']
+    report['direct_us_per_tick'] = direct['us_per_tick']
+    with tempfile.TemporaryDirectory() as folder:
+        scratch = Path(folder)
+        duration = ['--duration', f'{lockstep_s:g}']
+        lockstep = harpy_run(duration, scratch, 'lockstep')
+        bag = scratch / 'bag'
+        recording = harpy_run(duration + ['--record', str(bag)], scratch, 'recording')
+        recorded_joint_states = bag_info(bag).topic('/joint_states').count
+        multiprocess = harpy_run(duration + ['--multiprocess'], scratch, 'multiprocess')
+        realtime = ['--duration', f'{realtime_s:g}', '--realtime', '--push', PUSH]
+        realtime_inprocess = harpy_run(realtime, scratch, 'realtime_inprocess')
+        realtime_multiprocess = harpy_run(realtime + ['--multiprocess'], scratch, 'realtime_multiprocess')
+    ticks = int(round(lockstep_s * CONTROL_RATE_HZ)) + 1
+    report.update({
+        'rtf_graph_lockstep': lockstep['rtf'],
+        'rtf_graph_recording': recording['rtf'],
+        'recording_cost': 1.0 - recording['rtf'] / lockstep['rtf'],
+        'recorded_joint_states': recorded_joint_states, 'published_joint_states': ticks,
+        'rtf_multiprocess_lockstep': multiprocess['rtf'],
+        'realtime_inprocess': realtime_row(realtime_inprocess),
+        'realtime_multiprocess': realtime_row(realtime_multiprocess),
+        'rss_peak_mb': lockstep['rss_peak_mb'],
+        'graph_us_per_tick': lockstep['cpu_us_per_tick'],
+        'multiprocess_us_per_tick': multiprocess['cpu_us_per_tick'],
+        'realtime_multiprocess_us_per_tick': realtime_multiprocess['cpu_us_per_tick'],
+        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, multiprocess)),
+        'durations_s': {'lockstep': lockstep_s, 'realtime': realtime_s},
+    })
+    return report
+
+
+def _verdict(value: float | None, target: float, higher_is_better: bool) -> str:
+    if value is None:
+        return 'n/a'
+    return 'met' if (value >= target if higher_is_better else value <= target) else 'MISSED'
+
+
+def table(report: dict) -> str:
+    def number(value, form='.2f'):
+        return 'n/a' if value is None else format(value, form)
+    lockstep_vs_direct = report['rtf_graph_lockstep'] / report['rtf_direct']
+    rows = [
+        ('physics alone (HarpyWorld + sensor read-out)', f'{report["rtf_physics"]:.2f} x real time', '', ''),
+        ('direct loop (four cores, no ROS)', f'{report["rtf_direct"]:.2f} x real time', '', ''),
+        ('graph lockstep, in-process', f'{report["rtf_graph_lockstep"]:.2f} x real time', '>= 2.0',
+         _verdict(report['rtf_graph_lockstep'], TARGETS['rtf_graph_lockstep'], True)),
+        ('  ... against the direct loop', f'{lockstep_vs_direct:.2f}', '>= 0.6',
+         _verdict(lockstep_vs_direct, TARGETS['lockstep_vs_direct'], True)),
+        ('graph lockstep, recording every topic', f'{report["rtf_graph_recording"]:.2f} x real time', '', ''),
+        ('  ... cost of recording', f'{100 * report["recording_cost"]:.1f} %', '<= 10 %',
+         _verdict(report['recording_cost'], TARGETS['recording_cost'], False)),
+        ('  ... /joint_states in the bag', f'{report["recorded_joint_states"]} of '
+         f'{report["published_joint_states"]}', 'all',
+         'met' if report['recorded_joint_states'] == report['published_joint_states'] else 'MISSED'),
+        ('graph lockstep, multiprocess', f'{report["rtf_multiprocess_lockstep"]:.2f} x real time', '>= 1.0',
+         _verdict(report['rtf_multiprocess_lockstep'], TARGETS['rtf_multiprocess_lockstep'], True)),
+        ('peak RSS, in-process graph', f'{report["rss_peak_mb"]:.0f} MB', '< 400 MB',
+         _verdict(report['rss_peak_mb'], TARGETS['rss_peak_mb'], False)),
+    ]
+    for key, label in (('realtime_inprocess', 'real time rtf 1, in-process'),
+                       ('realtime_multiprocess', 'real time rtf 1, multiprocess')):
+        row = report[key]
+        rows.append((f'{label}: survived', str(row['survived']), 'True',
+                     'met' if row['survived'] else 'MISSED'))
+        rows.append(('  ... late tick fraction', number(row['late_tick_fraction'], '.4f'), '<= 0.005',
+                     _verdict(row['late_tick_fraction'], TARGETS['late_tick_fraction'], False)))
+        rows.append(('  ... command latency p50 / p99',
+                     f'{number(row["command_latency_p50_ms"], ".3f")} / '
+                     f'{number(row["command_latency_p99_ms"], ".3f")} ms', 'p99 <= 2 ms',
+                     _verdict(row['command_latency_p99_ms'], TARGETS['command_latency_p99_ms'], False)))
+    width = max(len(row[0]) for row in rows) + 2
+    lines = [f'{"benchmark":<{width}}{"result":>24}  {"target":>12}  verdict', '-' * (width + 47)]
+    lines += [f'{name:<{width}}{value:>24}  {target:>12}  {verdict}' for name, value, target, verdict in rows]
+    lines.append('')
+    lines.append('CPU per tick, us: direct loop ' + ', '.join(
+        f'{stage} {us:.0f}' for stage, us in report['direct_us_per_tick'].items()))
+    for key, label in (('graph_us_per_tick', 'in-process graph'),
+                       ('multiprocess_us_per_tick', 'multiprocess lockstep'),
+                       ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
+        lines.append(f'CPU per tick, us: {label} ' + ', '.join(
+            f'{name} {us:.0f}' for name, us in report[key].items()))
+    return '\n'.join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--quick', action='store_true', help='short runs (smoke test of the script)')
+    args = parser.parse_args(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    report = measure(args.quick)
+    print(table(report))
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(report, indent=2))
+    print(f'\nwritten {RESULTS}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
