@@ -534,3 +534,52 @@ def test_other_encapsulations_are_unsupported(header):
 def test_encapsulation_options_are_ignored():
     data = wire.encode_imu(_imu(np.random.default_rng(10)))
     _assert_identical(wire.decode_imu(data[:2] + b'\x00\x03' + data[4:]), wire.decode_imu(data))
+
+
+# ---------------------------------------------------------------- planner and contact outputs
+
+
+@pytest.mark.parametrize('frame_id', FRAMES)
+def test_stamped_geometry_encoders_are_what_rclpy_reads(frame_id):
+    # The planner's and the sim's 100-250 Hz outputs: rclpy must read exactly what convert writes.
+    from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
+
+    from harpy_msgs_py.samples import ContactWrench, Footstep
+    rng = np.random.default_rng(len(frame_id))
+    stamp, values = int(rng.integers(MAX_STAMP)), rng.normal(size=3)
+    cases = (
+        (wire.encode_point_stamped(stamp, frame_id, values), PointStamped,
+         convert.point_to_msg(stamp, frame_id, values)),
+        (wire.encode_vector3_stamped(stamp, frame_id, values), Vector3Stamped,
+         convert.vector_to_msg(stamp, frame_id, values)),
+        (wire.encode_contact(ContactWrench(stamp, values), frame_id), WrenchStamped,
+         convert.contact_to_msg(ContactWrench(stamp, values), frame_id)),
+    )
+    for data, msg_type, expected in cases:
+        assert deserialize_message(data, msg_type) == expected
+    footstep = Footstep(stamp, values)
+    assert deserialize_message(wire.encode_footstep(footstep), PoseStamped) == convert.footstep_to_msg(footstep)
+
+
+def test_footstep_decoding_is_the_message_path_and_rejects_alike():
+    from geometry_msgs.msg import PoseStamped
+
+    from harpy_msgs_py.samples import Footstep
+    footstep = Footstep(123_456_789, np.array([0.1, -0.2, 0.0]))
+    msg = convert.footstep_to_msg(footstep)
+    decoded = wire.decode_footstep(serialize_message(msg))
+    assert decoded.stamp_ns == footstep.stamp_ns
+    np.testing.assert_array_equal(decoded.position, convert.footstep_from_msg(msg).position)
+    bad_frame = PoseStamped()
+    bad_frame.header.frame_id = 'world'
+    not_finite = convert.footstep_to_msg(Footstep(0, np.array([math.nan, 0.0, 0.0])))
+    for bad, reason in ((bad_frame, 'wrong_frame'), (not_finite, 'not_finite')):
+        with pytest.raises(MessageValidationError) as via_wire:
+            wire.decode_footstep(serialize_message(bad))
+        with pytest.raises(MessageValidationError) as via_message:
+            convert.footstep_from_msg(bad)
+        assert via_wire.value.reason == via_message.value.reason == reason
+    data = serialize_message(msg)
+    for end in range(len(data) - 8):
+        with pytest.raises(MessageValidationError):
+            wire.decode_footstep(data[:end])

@@ -34,21 +34,20 @@ from collections import Counter
 from typing import Any, Sequence
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
+from geometry_msgs.msg import Twist, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   finite_array, footstep_to_msg, ns_to_stamp, point_to_msg,
-                                   stance_foot_from_msg, vector_from_msg, vector_to_msg)
+                                   finite_array, stance_foot_from_msg, vector_from_msg)
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import StanceFoot
+from harpy_msgs_py.samples import Footstep, StanceFoot
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, SolverSettings
@@ -272,12 +271,11 @@ class CpPlannerNode(Node):
             self._reject('plan', 'not_finite', 'planner output is not finite')
             self._hold(stamp_ns)
             return
-        footstep_msg = footstep_to_msg(result.footstep)
-        self._footstep_pub.publish(footstep_msg)
-        self._last_footstep = footstep_msg
-        self._capture_pub.publish(point_to_msg(stamp_ns, ODOM_FRAME, result.capture_point))
-        effort = np.array([result.control_effort[0], result.control_effort[1], 0.0])
-        self._effort_pub.publish(vector_to_msg(stamp_ns, ODOM_FRAME, effort))
+        self._footstep_pub.publish(wire.encode_footstep(result.footstep))
+        self._last_footstep = result.footstep
+        self._capture_pub.publish(wire.encode_point_stamped(stamp_ns, ODOM_FRAME, result.capture_point))
+        effort = (result.control_effort[0], result.control_effort[1], 0.0)
+        self._effort_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, effort))
         self._plans += 1
         self._statuses[result.qp_status] += 1
         self._fallbacks += int(result.fallback_used)
@@ -291,11 +289,7 @@ class CpPlannerNode(Node):
         """Re-send the last good footstep with ``stamp_ns`` (keeps a lockstep consumer going)."""
         if self._last_footstep is None:
             return
-        held = PoseStamped()
-        held.header.frame_id = self._last_footstep.header.frame_id
-        held.header.stamp = ns_to_stamp(stamp_ns)
-        held.pose = self._last_footstep.pose
-        self._footstep_pub.publish(held)
+        self._footstep_pub.publish(wire.encode_footstep(Footstep(stamp_ns, self._last_footstep.position)))
 
     # ------------------------------------------------------------ diagnostics
 

@@ -41,7 +41,7 @@ from rclpy.node import Node
 from harpy_msgs_py import contract
 from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   footstep_from_msg, stance_foot_to_msg, vector_to_msg)
+                                   stance_foot_to_msg, vector_to_msg)
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import FOOT_FRAMES, LEG_CONTROLLER_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -187,12 +187,12 @@ class LegControllerNode(Node):
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
-        for topic, name, decode, qos, raw in (
-                (contract.JOINT_STATES, 'joints', wire.decode_joint_state, sensor_qos, True),
-                (contract.STATE_ESTIMATE, 'odom', _decode_state, None, True),
-                (contract.COM_ESTIMATE, 'com', _decode_state, None, True),
-                (contract.FOOTSTEP, 'footstep', footstep_from_msg, None, False)):
-            topic.subscribe(self, self._make_callback(topic.name, name, decode), qos=qos, raw=raw)
+        for topic, name, decode, qos in (
+                (contract.JOINT_STATES, 'joints', wire.decode_joint_state, sensor_qos),
+                (contract.STATE_ESTIMATE, 'odom', _decode_state, None),
+                (contract.COM_ESTIMATE, 'com', _decode_state, None),
+                (contract.FOOTSTEP, 'footstep', wire.decode_footstep, None)):
+            topic.subscribe(self, self._make_callback(topic.name, name, decode), qos=qos, raw=True)
         self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_setpoint()

@@ -326,10 +326,17 @@ def footstep_to_msg(footstep: Footstep) -> PoseStamped:
 
 def footstep_from_msg(msg: PoseStamped) -> Footstep:
     """PoseStamped in odom -> Footstep."""
-    if msg.header.frame_id != ODOM_FRAME:
+    position = msg.pose.position
+    return footstep_from_fields(stamp_to_ns(msg.header.stamp), msg.header.frame_id,
+                                (position.x, position.y, position.z))
+
+
+def footstep_from_fields(stamp_ns: int, frame_id: str, position: Sequence[float]) -> Footstep:
+    """A footstep's fields (stamp ns, frame, position (3,) m) -> validated Footstep in odom."""
+    if frame_id != ODOM_FRAME:
         raise MessageValidationError('wrong_frame', f'footstep frame must be {ODOM_FRAME!r}, '
-                                                    f'got {msg.header.frame_id!r}')
-    return Footstep(stamp_to_ns(msg.header.stamp), _vector3(msg.pose.position, 'footstep.position'))
+                                                    f'got {frame_id!r}')
+    return Footstep(stamp_ns, _array3(position, 'footstep.position'))
 
 
 def stance_foot_to_msg(stance: StanceFoot) -> Odometry:

@@ -1,16 +1,21 @@
-"""Shared ``main()`` for the stack's nodes: init, build, spin, clean shutdown, clear start-up errors.
+"""Shared ``main()`` for the stack's nodes: init, build, spin, clean stop, clear start-up errors.
 
-Executor: rclpy's EventsExecutor (about 7 x the message rate of the SingleThreadedExecutor that
-``rclpy.spin`` uses), always spun with a finite deadline. In rclpy 7.1.6 (the wheel in .venv) every
+Executor: rclpy's EventsExecutor (several times the message rate of the SingleThreadedExecutor that
+``rclpy.spin`` uses), always spun with a finite deadline. In rclpy 7.1.6 (the wheel in .venv) an
 EventsExecutor call without a timeout -- ``spin()``, ``spin_once()``, ``spin_until_future_complete``
-without ``timeout_sec``, and so ``rclpy.spin(node, executor)`` -- waits on its events queue until
-``steady_clock::time_point::max()``. The wheel's libstdc++ (built without
-``pthread_cond_clockwait``) converts that steady deadline to the system clock, the conversion
-overflows into the past, and the wait returns at once, forever: a busy loop that holds the queue's
-mutex. The DDS threads that enqueue new messages, the thread that fires timers and rclpy's signal
-thread (Ctrl-C) then starve on that mutex: timers stop firing, messages stop arriving, SIGINT is
-ignored. A finite deadline takes the working path (one real timed wait), so the node spins in
-slices of ``SPIN_SLICE_S`` until its context is shut down.
+without ``timeout_sec``, and so also ``rclpy.spin(node, executor)`` -- waits on its events queue
+until ``steady_clock::time_point::max()``. The wheel is built without ``pthread_cond_clockwait``, so
+libstdc++ converts that steady deadline to the system clock; the conversion overflows into the past
+and the wait returns at once, for ever: a busy loop that holds the queue's mutex. The DDS threads
+that enqueue arriving messages, the thread that fires timers and rclpy's signal thread then starve
+on that mutex: timers stop firing, messages stop arriving, Ctrl-C is ignored (the lockstep graph
+stood still at t = 0). A finite deadline is one real timed wait, so the node spins in slices of
+``SPIN_SLICE_S``.
+
+Ctrl-C / SIGTERM: rclpy's own handler shuts the context down from its signal thread while a callback
+may still be publishing on the main thread (``RCLError: publisher's context is invalid``, exit 1).
+Here the signal only asks the spin loop to stop; the node is destroyed and the context shut down
+after the last callback has returned, and the process exits 0.
 
 ``HARPY_EXECUTOR=single`` in the environment selects the SingleThreadedExecutor instead.
 """
@@ -18,13 +23,16 @@ slices of ``SPIN_SLICE_S`` until its context is shut down.
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from harpy_msgs_py.model import ModelConfigError
@@ -33,9 +41,10 @@ from harpy_msgs_py.params import ParameterConfigError
 START_UP_ERRORS = (ModelConfigError, ParameterConfigError)
 EXECUTOR_ENV = 'HARPY_EXECUTOR'
 EXECUTORS = ('events', 'single')
-SPIN_SLICE_S = 0.5
-"""Deadline of one EventsExecutor spin call. Messages and timers are dispatched as they come
-whatever its length; it only bounds how long a missed stop request could go unnoticed."""
+SPIN_SLICE_S = 0.1
+"""Deadline of one spin call. Messages and timers are dispatched as they come whatever its length;
+it bounds how long an idle node takes to notice a stop request."""
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def executor_name() -> str:
@@ -46,35 +55,70 @@ def executor_name() -> str:
     return name
 
 
-def spin_node(node: Node, name: str = 'events') -> None:
-    """Spin ``node`` until its context is shut down (Ctrl-C, SIGTERM, ``rclpy.shutdown``).
+class StopRequest:
+    """While active (main thread only), SIGINT and SIGTERM set :attr:`requested` and call
+    :attr:`on_request` instead of raising KeyboardInterrupt or killing the process."""
 
-    Raises :class:`ExternalShutdownException` (or ``KeyboardInterrupt``) when it ends that way.
-    """
+    def __init__(self) -> None:
+        self.requested = False
+        self.on_request: Callable[[], None] | None = None
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> 'StopRequest':
+        if threading.current_thread() is threading.main_thread():
+            for number in STOP_SIGNALS:
+                self._previous[number] = signal.signal(number, self._handle)
+        return self
+
+    def _handle(self, _number, _frame) -> None:
+        # Python runs this on the main thread between two bytecodes, possibly inside a callback.
+        self.requested = True
+        if self.on_request is not None:
+            self.on_request()
+
+    def __exit__(self, *exc) -> None:
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+        self._previous.clear()
+
+
+def spin_node(node: Node, stop: StopRequest, name: str = 'events') -> None:
+    """Spin ``node`` until ``stop`` is requested or its context is shut down (then raises
+    :class:`ExternalShutdownException`)."""
     context = node.context
     if name == 'single':
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         try:
-            executor.spin()
+            while not stop.requested:   # spin_once returns after each callback or the slice
+                executor.spin_once(timeout_sec=SPIN_SLICE_S)
         finally:
             executor.shutdown()
         return
     executor = EventsExecutor(context=context)
     executor.add_node(node)
-    never = Future()
+    done = Future()
+
+    def finish() -> None:
+        if not done.done():
+            done.set_result(None)       # stops the spin_until_future_complete in progress
+
+    # A busy EventsExecutor only returns at its deadline once its queue is empty, so a stop request
+    # is queued as a task; it runs after the callback in progress (the signal handler itself must
+    # not touch the future: it may have interrupted the executor inside the future's lock).
+    stop.on_request = lambda: executor.create_task(finish)
     try:
         # Never without a timeout: see the module docstring.
-        while context.ok():
-            executor.spin_until_future_complete(never, timeout_sec=SPIN_SLICE_S)
-        raise ExternalShutdownException()
+        while not stop.requested:
+            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
     finally:
+        stop.on_request = None
         # Unregisters the executor's rcl callbacks before the node's entities are destroyed.
         executor.shutdown(timeout_sec=5.0)
 
 
 def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Run the node made by ``build`` until Ctrl-C or shutdown; return the process exit code.
+    """Run the node made by ``build`` until Ctrl-C, SIGTERM or shutdown; return the exit code.
 
     A bad robot model or parameter file (or ``HARPY_EXECUTOR`` value) stops start-up with one line
     naming the problem (exit 2).
@@ -84,18 +128,22 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> in
     except ValueError as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    rclpy.init(args=list(args) if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    try:
-        node = build()
-        spin_node(node, name)
-    except START_UP_ERRORS as error:
-        print(f'error: {error}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    # Active until the process is done: a second Ctrl-C during clean-up is only another request.
+    with StopRequest() as stop:
+        try:
+            node = build()
+            if not stop.requested:
+                spin_node(node, stop, name)
+        except START_UP_ERRORS as error:
+            print(f'error: {error}', file=sys.stderr)
+            return 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0

@@ -27,10 +27,12 @@ from typing import Sequence
 import numpy as np
 
 from harpy_msgs_py.convert import (THRUSTER_LAYOUT_LABELS, MessageValidationError, body_linear_velocity,
-                                   imu_from_fields, joint_command_from_fields, joint_state_from_fields,
-                                   odometry_from_fields, thruster_command_from_fields)
-from harpy_msgs_py.names import BASE_FRAME, JOINT_NAMES, NUM_JOINTS, THRUSTER_AXES, THRUSTERS
-from harpy_msgs_py.samples import BaseState, ImuSample, JointCommand, JointStateSample, ThrusterCommand
+                                   footstep_from_fields, imu_from_fields, joint_command_from_fields,
+                                   joint_state_from_fields, odometry_from_fields,
+                                   thruster_command_from_fields)
+from harpy_msgs_py.names import BASE_FRAME, JOINT_NAMES, NUM_JOINTS, ODOM_FRAME, THRUSTER_AXES, THRUSTERS
+from harpy_msgs_py.samples import (BaseState, ContactWrench, Footstep, ImuSample, JointCommand,
+                                   JointStateSample, ThrusterCommand)
 
 Bytes = bytes | bytearray | memoryview
 
@@ -55,7 +57,8 @@ _ODOMETRY = _structs('7d288x6d288x')  # pose position + orientation, covariance,
 _MAX_COUNT = 17
 _FLOAT64S = {order: [Struct(f'{order}{count}d').unpack_from for count in range(_MAX_COUNT)] for order in '<>'}
 _JOINT_VALUES_LE = Struct('<6dI4x6dI4x6d')  # position, velocity count + padding + values, effort ...
-_SIX_LE, _SEVEN_LE = Struct('<6d'), Struct('<7d')
+_THREE_LE, _SIX_LE, _SEVEN_LE = Struct('<3d'), Struct('<6d'), Struct('<7d')
+_POSE_VALUES = _structs('7d')  # geometry_msgs/Pose: position, orientation
 _ZERO_COVARIANCE = bytes(36 * 8)
 
 
@@ -369,3 +372,39 @@ def decode_thruster_command(data: Bytes) -> ThrusterCommand:
         dims.append((label, size))
     data_offset = reader.uint32()
     return thruster_command_from_fields(dims, data_offset, reader.float64s())
+
+
+# ---------------------------------------------------------------- geometry_msgs stamped types
+
+
+def encode_point_stamped(stamp_ns: int, frame_id: str, point: Sequence[float]) -> bytes:
+    """(3,) point -> geometry_msgs/PointStamped, as convert.point_to_msg."""
+    return b''.join((_header(stamp_ns), _frames(frame_id), _THREE_LE.pack(*map(float, point))))
+
+
+def encode_vector3_stamped(stamp_ns: int, frame_id: str, vector: Sequence[float]) -> bytes:
+    """(3,) vector -> geometry_msgs/Vector3Stamped, as convert.vector_to_msg (the layout of
+    PointStamped: a header and three float64)."""
+    return encode_point_stamped(stamp_ns, frame_id, vector)
+
+
+def encode_contact(contact: ContactWrench, frame_id: str) -> bytes:
+    """ContactWrench -> geometry_msgs/WrenchStamped (force, zero torque), as convert.contact_to_msg."""
+    return b''.join((_header(contact.stamp_ns), _frames(frame_id),
+                     _SIX_LE.pack(*map(float, contact.force), 0.0, 0.0, 0.0)))
+
+
+def encode_footstep(footstep: Footstep) -> bytes:
+    """Footstep -> geometry_msgs/PoseStamped in odom, identity orientation, as convert.footstep_to_msg."""
+    return b''.join((_header(footstep.stamp_ns), _frames(ODOM_FRAME),
+                     _SEVEN_LE.pack(*map(float, footstep.position), 0.0, 0.0, 0.0, 1.0)))
+
+
+def decode_footstep(data: Bytes) -> Footstep:
+    """geometry_msgs/PoseStamped in odom -> Footstep, validated as convert.footstep_from_msg
+    (orientation not read)."""
+    reader = _Reader(data)
+    stamp_ns = reader.stamp()
+    frame_id = reader.string()
+    values = reader.float64_block(_POSE_VALUES)
+    return footstep_from_fields(stamp_ns, frame_id, values[0:3])

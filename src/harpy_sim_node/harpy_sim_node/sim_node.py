@@ -40,8 +40,8 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from harpy_msgs_py import contract, wire
-from harpy_msgs_py.convert import (MessageValidationError, contact_to_msg, diagnostic_array,
-                                   diagnostic_status, wrench_force_from_msg)
+from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
+                                   wrench_force_from_msg)
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -98,6 +98,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('realtime_factor', 1.0, 'realtime mode: sim seconds per wall second (below 1 on a machine '
               'too slow for the controllers to keep up with the wall clock)', minimum=0.01, maximum=10.0,
               read_only=True),
+    ParamSpec('clock_rate_hz', 500.0, 'rate of /clock, Hz (sim time as node clocks see it; at the '
+              'control rate or below)', minimum=0.1, maximum=10000.0, read_only=True),
     ParamSpec('tool_rate_hz', 100.0, 'rate of the tool-only outputs (ground truth, contacts), Hz',
               minimum=0.1, maximum=10000.0, read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
@@ -155,6 +157,7 @@ class SimNode(Node):
         self._tick_wall_ns = 0          # steady-clock time the current tick was published
         self._origin_wall_ns = 0        # steady-clock time of tick 0 (realtime: shifted by skipped ticks)
         self._tool_gate = RateGate(p['tool_rate_hz'])
+        self._clock_gate = RateGate(p['clock_rate_hz'])
 
         self._pub_clock = contract.CLOCK.publisher(self)
         self._pub_joints = contract.JOINT_STATES.publisher(self)
@@ -200,7 +203,8 @@ class SimNode(Node):
     def _publish_tick(self) -> None:
         world = self._world
         stamp_ns = world.time_ns
-        self._pub_clock.publish(wire.encode_clock(stamp_ns))
+        if self._clock_gate.take(stamp_ns):
+            self._pub_clock.publish(wire.encode_clock(stamp_ns))
         self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
         self._pub_imu.publish(wire.encode_imu(world.imu()))
         self._tick_wall_ns = time.monotonic_ns()
@@ -210,7 +214,7 @@ class SimNode(Node):
         if self._tool_gate.take(stamp_ns) or finished:
             self._pub_truth.publish(wire.encode_odometry(world.ground_truth(), WORLD_FRAME, BASE_FRAME))
             for publisher, contact in zip(self._pub_contacts, world.contact_forces()):
-                publisher.publish(contact_to_msg(contact, WORLD_FRAME))
+                publisher.publish(wire.encode_contact(contact, WORLD_FRAME))
         if finished:
             self._publish_diagnostics()
 
