@@ -34,6 +34,6 @@ harpy_leg_controller:
     contact_load_fraction: 0.18           # effort-implied load / (m g - u_t) that counts as landed (read only)
     lockstep: false                       # true: pair joints, odom, com (+ footstep on planning ticks) by stamp (read only)
     sensor_qos: best_effort               # /joint_states reliability: best_effort matches every driver (read only)
-    max_input_age_s: 0.02                 # realtime: an estimate older than this is stale, s (read only)
+    max_input_age_s: 0.02                 # realtime: joints or odom older than the CoM estimate by this are stale, s (read only)
     diagnostics_period_s: 1.0             # period of the /diagnostics report, steady time, s (read only)
     max_pending: 50                       # unmatched messages kept per input while waiting (read only)

@@ -13,6 +13,7 @@ harpy_sim:
     safe_damping: 0.5         # N m s/rad, joint damping of the safe command
     push_duration: 0.1        # s of sim time a /sim/push force is applied
     realtime_factor: 1.0      # realtime mode: sim seconds per wall second
+    clock_rate_hz: 100.0      # Hz, /clock (node clocks step in 10 ms; message stamps are exact)
     tool_rate_hz: 100.0       # Hz, ground truth and contacts (tools only)
     diagnostics_period_s: 1.0 # s of steady time between /diagnostics reports
     end_time_s: 0.0           # s of sim time at which the sim stops (0 = never)

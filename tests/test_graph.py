@@ -62,9 +62,11 @@ def test_lockstep_graph_reproduces_the_direct_loop(recorded_run, direct_referenc
     assert gap < 1e-3
     # Stronger: over the whole first 5 s the two agree to float round-off (the odometry twist is
     # rotated into base_link and back on the wire, REP 105), i.e. the same computation tick by tick.
-    ticks = graph_index + 1
-    np.testing.assert_array_equal(result.times_s[:ticks], direct_reference.t[:ticks])
-    assert np.abs(result.positions[:ticks] - direct_reference.base_position[:ticks]).max() < 1e-9
+    # The graph's ground truth comes at the sim's tool rate (100 Hz): compare at its ticks.
+    samples = graph_index + 1
+    ticks = np.round(result.times_s[:samples] * 500.0).astype(int)
+    np.testing.assert_array_equal(result.times_s[:samples], direct_reference.t[ticks])
+    assert np.abs(result.positions[:samples] - direct_reference.base_position[ticks]).max() < 1e-9
 
 
 def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
@@ -73,9 +75,10 @@ def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
     assert info.complete
     ticks = round(DURATION_S * 500.0)
     # The sim publishes one message per tick on each sensor topic (tick 0 .. the end tick): none
-    # may be dropped in lockstep.
-    for topic in (contract.JOINT_STATES.name, contract.IMU.name, contract.GROUND_TRUTH.name):
+    # may be dropped in lockstep. Ground truth goes out on every 5th tick (100 Hz of 500 Hz).
+    for topic in (contract.JOINT_STATES.name, contract.IMU.name):
         assert info.topic(topic).count in (ticks, ticks + 1), topic
+    assert info.topic(contract.GROUND_TRUTH.name).count in (ticks // 5, ticks // 5 + 1)
     # Every tick's command answers one sensor tick.
     commands = info.topic(contract.JOINT_COMMANDS.name).count
     assert ticks - 1 <= commands <= ticks + 1
@@ -104,7 +107,7 @@ def test_graph_bag_passes_an_independent_reader(recorded_run):
         assert list(joints.name)[0] == 'left_hip_frontal'
 
 
-def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_run):
+def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_run, model):
     # Determinism: a second run of the first 3 s gives bit-identical messages on every topic but
     # /diagnostics (which carries wall-clock solve times).
     _, first_dir = recorded_run
@@ -112,12 +115,15 @@ def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_r
     run_graph(GraphOptions(duration_s=3.0, record_dir=second_dir), domain_id=domain_id)
     first = bag_tools.read_bag(first_dir)
     second = bag_tools.read_bag(second_dir)
-    for topic in (contract.JOINT_STATES.name, contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name,
-                  contract.FOOTSTEP.name, contract.STATE_ESTIMATE.name, contract.GROUND_TRUTH.name):
+    # The second run covers 3 s: 1,500 ticks; footsteps at gait.footstep_rate_hz, ground truth at
+    # the sim's tool rate (100 Hz), the others once per tick.
+    rates_hz = {contract.JOINT_STATES.name: 500.0, contract.JOINT_COMMANDS.name: 500.0,
+                contract.THRUSTER_COMMAND.name: 500.0, contract.STATE_ESTIMATE.name: 500.0,
+                contract.FOOTSTEP.name: model.footstep_rate_hz, contract.GROUND_TRUTH.name: 100.0}
+    for topic, rate_hz in rates_hz.items():
         a = [m.data for m in first.messages[topic]]
         b = [m.data for m in second.messages[topic]]
-        # The second run covers 3 s: 1,500 ticks, one message per tick on each of these topics.
-        assert len(b) >= 1490, topic
+        assert len(b) >= 3.0 * rate_hz - 2, topic
         assert a[:len(b)] == b, topic
 
 
@@ -150,13 +156,20 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
 
 
 def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
-    # Realtime mode uses the latest command each tick. The in-process chain here manages about
-    # 0.8 x real time at 500 Hz (bench/graph_speed.py), so paced at a third of the wall clock it
-    # keeps up and steps in place like the lockstep graph.
-    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.33), domain_id=domain_id)
+    # Realtime mode: the sim steps on the wall clock with the latest command, the controllers pair
+    # the latest inputs over best-effort sensor topics. Paced at half the wall clock (a wide margin:
+    # the in-process lockstep graph runs about 2 x real time here, bench/bench.py) the chain
+    # answers nearly every tick within its period and the robot steps in place like the lockstep
+    # graph. The sim's loop timing is reported: latencies are positive and below the 4 ms wall
+    # period of a tick at rtf 0.5 for most ticks.
+    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.5), domain_id=domain_id)
     assert result.summary.survived
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
+    timing = result.timing
+    assert 0.0 < timing['command_latency_p50_ms'] < 4.0
+    assert timing['late_tick_fraction'] < 0.05
+    assert timing['rtf'] == pytest.approx(0.5, rel=0.05)
 
 
 def test_graph_walks_on_a_velocity_command(domain_id):

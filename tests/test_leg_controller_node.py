@@ -257,21 +257,42 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
     assert 'height_kp' in done.stderr and done.stderr.count('\n') == 1
 
 
-def test_realtime_mode_answers_every_joint_state_with_the_latest_estimate(ros_context, model):
-    rig = Rig(ros_context, parameter_overrides=overrides(lockstep=False))
+def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_context, model):
+    # Realtime (the default): the CoM estimate is the trigger. Each one is answered at once with the
+    # newest joint state and odometry (the command carries the joint state's stamp); joint states
+    # and odometry alone never produce a command, and a CoM estimate before any of them has none.
+    rig = Rig(ros_context, parameter_overrides=overrides(lockstep=False, diagnostics_period_s=0.05))
     try:
         joints, base, com, _ = inputs(model, TICK_NS)
-        rig.publish('joints', joints)
-        rig.spin_for(0.3)
-        assert rig.received['joint_commands'] == []          # no estimate yet: nothing to answer with
-        rig.publish('odom', base)
         rig.publish('com', com)
-        rig.spin_for(0.3)
+        values = rig.wait_for_report(lambda v: v.get('sync joints.missing') == '1'
+                                     and v.get('sync odom.missing') == '1', 'the missing inputs counted')
+        assert values['commands'] == '0'
+        rig.publish('joints', joints)
+        rig.publish('odom', base)
+        values = rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['pending odom'] == '1',
+                                     'the joint state and odometry received')
+        assert values['commands'] == '0'                     # they do not trigger
         for k in (2, 3):                                      # no footstep at all: feet hold their places
-            rig.publish('joints', inputs(model, k * TICK_NS)[0])
+            rig.publish('com', inputs(model, k * TICK_NS)[2])
         rig.spin_until(lambda: len(rig.received['joint_commands']) == 2, 'two commands')
-        assert [stamp_to_ns(msg.header.stamp) for msg in rig.received['joint_commands']] == [2 * TICK_NS,
-                                                                                            3 * TICK_NS]
+        assert rig.command_stamps() == [TICK_NS, TICK_NS]     # both with the newest joint state
+        # Newer joint state and odometry: the next estimate is answered with them. (The older ones
+        # sent again after them are refused as out of order: their counts say the newer ones are in.)
+        joints, base, _, _ = inputs(model, 4 * TICK_NS)
+        rig.publish('joints', joints)
+        rig.publish('odom', base)
+        old_joints, old_base, _, _ = inputs(model, TICK_NS)
+        rig.publish('joints', old_joints)
+        rig.publish('odom', old_base)
+        rig.wait_for_report(lambda v: v.get('sync joints.out_of_order') == '1'
+                            and v.get('sync odom.out_of_order') == '1', 'the old inputs refused')
+        rig.publish('com', inputs(model, 5 * TICK_NS)[2])
+        rig.spin_until(lambda: len(rig.received['joint_commands']) == 3, 'the third command')
+        assert rig.command_stamps() == [TICK_NS, TICK_NS, 4 * TICK_NS]
+        values = rig.wait_for_report(lambda v: v['commands'] == '3', 'the report after the commands')
+        assert values['sync joints.missing'] == '1' and values['sync odom.missing'] == '1'
+        assert 'sync joints.stale' not in values and 'sync odom.stale' not in values
     finally:
         rig.close()
 
@@ -329,7 +350,8 @@ def _joint_subscription(node):
 def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_context, model, reliability):
     # Started alone with its parameter file, as a user runs it next to a driver: a driver publishing
     # /joint_states best effort (rclpy's sensor-data profile) or reliable is matched, and its joint
-    # states are answered (realtime mode: at once, with the latest estimate).
+    # states are used (realtime mode: each CoM estimate is answered at once with the newest joint
+    # state, and the command carries that joint state's stamp).
     from sensor_msgs.msg import JointState
     rig = Rig(ros_context, cli_args=_default_file_args())
     try:
@@ -372,8 +394,9 @@ def test_reliable_sensor_qos_does_not_match_a_best_effort_driver(ros_context, mo
                        'the incompatible-QoS event')
         assert driver.get_subscription_count() == 0
         assert _joint_subscription(rig.node).get_publisher_count() == 1      # the probe's reliable one
-        # Its joint states never reach the node; the reliable publisher's do (answered at once with
-        # the latest estimate: repeated with new stamps until the estimate is in before a joint state).
+        # Its joint states never reach the node; the reliable publisher's do (a command, stamped
+        # with the newest joint state, answers each CoM estimate: repeated with new stamps until a
+        # joint state is in before an estimate).
         driver_stamp = TICK_NS
         driver.publish(joint_state_to_msg(inputs(model, driver_stamp)[0]))
         deadline = time.monotonic() + 10.0
@@ -485,38 +508,42 @@ def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, mod
 
 # ------------------------------------------------------------------ realtime input age
 
-def test_realtime_estimate_older_than_max_input_age_gives_no_command(ros_context, model):
-    # Default (realtime) mode, max_input_age_s 0.02: a joint state is answered with the latest
-    # estimate while that is at most 20 ms older than the joint state; an older one is stale: no
-    # command (the driver's watchdog takes over), counted per input.
+def test_realtime_inputs_older_than_max_input_age_give_no_command(ros_context, model):
+    # Default (realtime) mode, max_input_age_s 0.02: a CoM estimate is answered with the newest joint
+    # state and odometry while each is at most 20 ms older than the estimate; an older one is stale:
+    # no command (the driver's watchdog takes over), counted per input, once per estimate.
     rig = Rig(ros_context, parameter_overrides=overrides(diagnostics_period_s=0.05))
     ms = 1_000_000
     try:
         assert rig.node.get_parameter('max_input_age_s').value == 0.02
-        _, base, com, _ = inputs(model, 2 * ms)
+        joints = inputs(model, 2 * ms)[0]
+        base = inputs(model, 6 * ms)[1]
+        rig.publish('joints', joints)
         rig.publish('odom', base)
-        rig.publish('com', com)
-        rig.wait_for_report(lambda v: v['pending odom'] == '1' and v['pending com'] == '1',
-                            'the estimate received')
-        rig.publish('joints', inputs(model, 22 * ms)[0])      # 20 ms after the estimate: not older
-        rig.spin_until(lambda: rig.command_stamps() == [22 * ms], 'the command for 22 ms')
-        rig.publish('joints', inputs(model, 24 * ms)[0])      # 22 ms after it: stale
-        values = rig.wait_for_report(lambda v: v.get('sync odom.stale') == '1'
-                                     and v.get('sync com.stale') == '1', 'the stale estimate counted')
+        rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['pending odom'] == '1',
+                            'the joint state and odometry received')
+        rig.publish('com', inputs(model, 22 * ms)[2])         # joints 20 ms older: not older than the limit
+        rig.spin_until(lambda: rig.command_stamps() == [2 * ms], 'the command for the 22 ms estimate')
+        rig.publish('com', inputs(model, 24 * ms)[2])         # joints 22 ms older: stale; odom 18 ms: fresh
+        values = rig.wait_for_report(lambda v: v.get('sync joints.stale') == '1', 'the stale joint state')
+        assert 'sync odom.stale' not in values
+        rig.publish('com', inputs(model, 28 * ms)[2])         # joints 26 ms, odom 22 ms older: both stale
+        values = rig.wait_for_report(lambda v: v.get('sync joints.stale') == '2'
+                                     and v.get('sync odom.stale') == '1', 'both inputs stale')
         assert values['commands'] == '1'
-        assert rig.command_stamps() == [22 * ms]
-        # A fresh estimate: joint states are answered again.
+        assert rig.command_stamps() == [2 * ms]
+        # A fresh joint state and odometry: CoM estimates are answered again.
         deadline = time.monotonic() + 10.0
-        k = 12
+        k = 14
         while len(rig.command_stamps()) < 2:
-            assert time.monotonic() < deadline, 'no command after a fresh estimate'
+            assert time.monotonic() < deadline, 'no command after a fresh joint state and odometry'
             k += 1
             joints, base, com, _ = inputs(model, k * TICK_NS)
+            rig.publish('joints', joints)
             rig.publish('odom', base)
             rig.publish('com', com)
-            rig.publish('joints', joints)
             for _ in range(5):
                 rig.executor.spin_once(timeout_sec=0.01)
-        assert rig.command_stamps()[1] > 24 * ms
+        assert rig.command_stamps()[1] >= 30 * ms
     finally:
         rig.close()

@@ -329,9 +329,17 @@ def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
     assert sim_time >= 0.2 * 0.25 * elapsed
 
 
-def test_reset_service_and_clock(graph, model, ros_context):
-    # /clock carries the sim time of each tick; ~/reset returns the world to t = 0 standing.
-    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)
+@pytest.mark.parametrize('clock_rate_hz, clock_ms', [
+    (None, [0, 10, 20, 30, 40]),             # the 100 Hz default: the first tick of each 10 ms bucket
+    (500.0, list(range(0, 41, 2))),          # at the control rate: every tick
+])
+def test_reset_service_and_clock(graph, model, ros_context, clock_rate_hz, clock_ms):
+    # /clock carries the sim time at clock_rate_hz (a RateGate on the tick stamps: on the 2 ms tick
+    # grid from t = 0 a 100 Hz gate passes t = 0, 10, 20, ... ms); ~/reset returns the world to
+    # t = 0 standing, and the clock goes back to 0 with it (time going back passes the gate).
+    rate = {} if clock_rate_hz is None else {'clock_rate_hz': clock_rate_hz}
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, **rate)
+    assert sim.get_parameter('clock_rate_hz').value == (100.0 if clock_rate_hz is None else clock_rate_hz)
     clocks = []
     peer.node.create_subscription(Clock, contract.CLOCK.name,
                                   lambda msg: clocks.append(stamp_to_ns(msg.clock)),
@@ -343,16 +351,20 @@ def test_reset_service_and_clock(graph, model, ros_context):
             peer.send(sample.stamp_ns, np.zeros(6))
     peer.on_state = answer
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == 21 and len(clocks) == 21)
-    assert clocks == [k * PERIOD_NS for k in range(21)]
+    expected = [ms * 1_000_000 for ms in clock_ms]
+    peer.spin_until(lambda: len(peer.states) == 21 and len(clocks) == len(expected))
+    assert [state.stamp_ns for state in peer.states] == [k * PERIOD_NS for k in range(21)]
+    peer.spin_for(0.1)                        # no tick after 40 ms (unanswered): no further clock
+    assert clocks == expected
     client = peer.node.create_client(Trigger, f'/{sim.get_name()}/reset')
     peer.spin_until(client.service_is_ready)
     future = client.call_async(Trigger.Request())
     peer.spin_until(future.done)
     assert future.result().success
     assert sim.world.time_ns == 0
-    peer.spin_until(lambda: len(peer.states) == 22)
+    peer.spin_until(lambda: len(peer.states) == 22 and len(clocks) == len(expected) + 1)
     assert peer.states[-1].stamp_ns == 0
+    assert clocks[-1] == 0
     np.testing.assert_allclose(peer.states[-1].position, model.standing_joint_positions, atol=1e-12)
 
 

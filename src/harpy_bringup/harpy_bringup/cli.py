@@ -52,6 +52,19 @@ def _float(text: str) -> float:
     return value
 
 
+def _pin(text: str) -> tuple[str, str]:
+    from harpy_msgs_py.node_main import parse_cpus
+    node, separator, cpus = text.partition('=')
+    if not separator or not node:
+        raise argparse.ArgumentTypeError(f'expected NODE=CPUS such as harpy_sim=0, got {text!r}')
+    try:
+        if not parse_cpus(cpus):
+            raise ValueError('no CPU given')
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return node, cpus
+
+
 def _push(text: str):
     from harpy_sim_node.world import parse_push
     try:
@@ -71,7 +84,7 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
     parser.add_argument('--multiprocess', action='store_true',
                         help='run each node as its own process, over DDS')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
-                        help='in-process executor (default: events, the faster one)')
+                        help='executor of the graph, or of each node process (default: events, the faster one)')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--gui', action='store_true', help='open the PyBullet GUI')
     run.add_argument('--record', type=Path, default=None, metavar='DIR', help='write a rosbag2 MCAP bag to DIR')
     run.add_argument('--json', type=Path, default=None, metavar='FILE', help='also write the summary as JSON')
+    run.add_argument('--cpu-affinity', type=_pin, action='append', default=[], metavar='NODE=CPUS',
+                     help="with --multiprocess: pin a node's process, e.g. harpy_sim=0 or "
+                          'harpy_leg_controller=0,1; repeatable')
 
     bag = commands.add_parser('bag', help='inspect or plot a recorded bag')
     bag_commands = bag.add_subparsers(dest='bag_command', required=True, parser_class=_Parser)
@@ -151,7 +167,7 @@ def _run(args: argparse.Namespace) -> int:
                            use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, multiprocess=args.multiprocess,
-                           executor=args.executor,
+                           executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
                            progress=_progress if args.duration >= 5.0 else None)
     result = run_graph(options)
     if result.interrupted:

@@ -42,6 +42,7 @@ from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
+from harpy_msgs_py.node_main import EXECUTOR_ENV
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, RECORDER_NODE,
                                  SIM_NODE)
 from harpy_sim_node.world import Push
@@ -74,6 +75,9 @@ class GraphOptions:
     record_dir: Path | None = None
     multiprocess: bool = False
     executor: str = 'events'
+    """In-process: the graph's executor; multiprocess: every node process's (``HARPY_EXECUTOR``)."""
+    cpu_affinity: tuple[tuple[str, str], ...] = ()
+    """Multiprocess: (node name, CPUs such as '1' or '0,1') pins for the node processes."""
     progress: Callable[[float, float], None] | None = None
     """Called as progress(sim_time_s, duration_s) about once per simulated second."""
 
@@ -116,7 +120,11 @@ LEG_CONTROLLER = _NodeEntry(LEG_CONTROLLER_NODE, 'harpy_leg_control.leg_controll
                             'harpy-leg-controller', 'leg_controller_node.yaml')
 RECORDER = _NodeEntry(RECORDER_NODE, 'harpy_bringup.recorder_node:RecorderNode', 'harpy-recorder',
                       'recorder_node.yaml')
-CONTROL_NODES = (ESTIMATOR, PLANNER, LEG_CONTROLLER)
+CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
+"""In creation order. In one process DDS hands a message to its subscriptions in the order they were
+created, and the executor runs them in that order: the leg controller answers a CoM estimate before
+the planner plans on it, so the planner's work is not on the command's path (it uses the latest
+footstep anyway; lockstep waits for it on planning ticks, whatever the order)."""
 
 
 def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
@@ -148,6 +156,16 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     result = {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
     if recording:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
+    pins = dict(options.cpu_affinity)
+    unknown = sorted(set(pins) - {entry.node_name for entry in result})
+    if unknown:
+        raise GraphError(f'cpu affinity for unknown nodes {unknown}; the nodes are '
+                         f'{sorted(entry.node_name for entry in result)}')
+    if pins and not options.multiprocess:
+        raise GraphError('cpu affinity pins node processes: it needs the multiprocess graph')
+    for entry, overrides in result.items():
+        if entry.node_name in pins:
+            overrides['cpu_affinity'] = pins[entry.node_name]
     return result
 
 
@@ -280,7 +298,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         overrides = _overrides(options)
         entries = list(CONTROL_NODES) + ([RECORDER] if options.record_dir is not None else [])
         if options.multiprocess:
-            processes = [_spawn(entry, overrides[entry]) for entry in entries]
+            processes = [_spawn(entry, overrides[entry], options.executor) for entry in entries]
         else:
             for entry in entries:
                 node = _build(entry, context, overrides[entry])
@@ -291,7 +309,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
                   'the planner to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
         if options.multiprocess:
-            processes.append(_spawn(SIM, overrides[SIM]))
+            processes.append(_spawn(SIM, overrides[SIM], options.executor))
         else:
             sim = _build(SIM, context, overrides[SIM])
             executor.add_node(sim)
@@ -386,12 +404,12 @@ def _cpu_seconds(processes: list[subprocess.Popen]) -> dict[str, float]:
     return seconds
 
 
-def _spawn(entry: _NodeEntry, overrides: dict[str, object]) -> subprocess.Popen:
+def _spawn(entry: _NodeEntry, overrides: dict[str, object], executor: str) -> subprocess.Popen:
     executable = Path(sys.executable).parent / entry.executable
     args = [str(executable), '--ros-args', '--params-file', str(params_file(entry))]
     for name, value in overrides.items():
         args += ['-p', f'{name}:={_param_text(value)}']
-    return subprocess.Popen(args, stdin=subprocess.DEVNULL)
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL, env={**os.environ, EXECUTOR_ENV: executor})
 
 
 def _param_text(value: object) -> str:

@@ -6,10 +6,11 @@ Subscribes /joint_states, /state_estimate/odom, /state_estimate/com and /planner
 u_t in N as the z of a Vector3Stamped in the world frame; published at start-up and whenever the
 ``thrust_n`` parameter changes). Never uses /sim/... topics.
 
-Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggered by the joint
-states. ``lockstep: false`` (the default: hardware, real time): every joint state is answered at once
-with the latest estimate and footstep; an estimate older than ``max_input_age_s`` is stale (no
-command: the driver's watchdog takes over) and none is sent before the first estimate. ``lockstep:
+Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggered by the CoM
+estimate (the estimator's last output of a tick). ``lockstep: false`` (the default: hardware, real
+time): every CoM estimate is answered at once with the latest joint state, odometry and footstep; a
+joint state or odometry older than ``max_input_age_s`` is stale (no command: the driver's watchdog
+takes over) and none is sent before the first estimate. ``lockstep:
 true`` (the graph with a lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per
 tick, computed once the joint state, odometry and CoM estimate of the same stamp t_k have arrived, in
 any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
@@ -115,8 +116,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('sensor_qos', 'best_effort', 'reliability of the /joint_states subscription (best_effort '
               'matches reliable and best-effort drivers)', choices=tuple(contract.SENSOR_RELIABILITY),
               read_only=True),
-    ParamSpec('max_input_age_s', 0.02, 'realtime: odometry or CoM estimate older than this (against the '
-              'joint state stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
+    ParamSpec('max_input_age_s', 0.02, 'realtime: a joint state or odometry older than this (against '
+              'the CoM estimate stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'period of the /diagnostics report, steady (wall) time, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unmatched messages kept per input while waiting for the others',
@@ -170,11 +171,14 @@ class LegControllerNode(Node):
         self._controller = LegController(self._model, replace(config_from(values), gait=gait))
         lockstep = bool(values['lockstep'])
         self._footstep_gate = RateGate(values['footstep_rate_hz'])
-        odometry_age = round(values['max_input_age_s'] * 1e9)
+        max_age = round(values['max_input_age_s'] * 1e9)
+        # Triggered by the CoM estimate, the last message of a tick to arrive (the estimator publishes
+        # odom, then com, after the joint state it answers): in realtime every input is then the
+        # one of this tick, not the previous tick's.
         self._sync = StampSynchronizer(
-            _INPUTS, trigger='joints', mode='exact' if lockstep else 'latest',
+            _INPUTS, trigger='com', mode='exact' if lockstep else 'latest',
             max_pending=int(values['max_pending']),
-            max_age_ns={'joints': None, 'odom': odometry_age, 'com': odometry_age, 'footstep': None},
+            max_age_ns={'joints': max_age, 'odom': max_age, 'com': None, 'footstep': None},
             required=self._required)
         self._lockstep = lockstep
         self._commands = 0

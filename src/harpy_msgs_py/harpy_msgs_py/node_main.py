@@ -18,6 +18,9 @@ Here the signal only asks the spin loop to stop; the node is destroyed and the c
 after the last callback has returned, and the process exits 0.
 
 ``HARPY_EXECUTOR=single`` in the environment selects the SingleThreadedExecutor instead.
+
+CPU affinity: every node started this way has a read-only parameter ``cpu_affinity`` ('' = any CPU;
+e.g. '1' or '0,1'): all threads of its process, DDS threads included, are pinned to those CPUs.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from harpy_msgs_py.model import ModelConfigError
-from harpy_msgs_py.params import ParameterConfigError
+from harpy_msgs_py.params import ParamSpec, ParameterConfigError, declare_parameters
 
 START_UP_ERRORS = (ModelConfigError, ParameterConfigError)
 EXECUTOR_ENV = 'HARPY_EXECUTOR'
@@ -45,6 +48,68 @@ SPIN_SLICE_S = 0.1
 """Deadline of one spin call. Messages and timers are dispatched as they come whatever its length;
 it bounds how long an idle node takes to notice a stop request."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def parse_cpus(text: str) -> set[int]:
+    """CPU numbers of ``text`` ('0', '0,1', '0-3'; '' = none), each one this process may use."""
+    cpus: set[int] = set()
+    for part in filter(None, (item.strip() for item in text.split(','))):
+        first, dash, last = part.partition('-')
+        try:
+            low = int(first)
+            high = int(last) if dash else low
+        except ValueError:
+            raise ValueError(f"cpu_affinity: {part!r} is not a CPU number or range like '0-1'") from None
+        if high < low:
+            raise ValueError(f"cpu_affinity: {part!r} is an empty range (write it low-high, like '0-1')")
+        cpus.update(range(low, high + 1))
+    unavailable = sorted(cpus - os.sched_getaffinity(0))
+    if unavailable:
+        raise ValueError(f'cpu_affinity: CPUs {unavailable} are not available '
+                         f'(available: {sorted(os.sched_getaffinity(0))})')
+    return cpus
+
+
+def _cpus_text(value: object) -> str:
+    """The parameter's value as CPU text: ``-p cpu_affinity:=1`` (like ``cpu_affinity: 1`` in a
+    parameter file) arrives as an integer, '0,1' and '0-1' as strings."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    if isinstance(value, str):
+        return value
+    raise ValueError(f"cpu_affinity: expected CPUs such as '1' or '0,1', got {value!r}")
+
+
+def _cpus_problem(value: object) -> str | None:
+    try:
+        parse_cpus(_cpus_text(value))
+    except ValueError as error:
+        return str(error)
+    return None
+
+
+class _AnyTypeSpec(ParamSpec):
+    """A parameter whose override may have any type (its check decides): a single CPU given on
+    the command line is typed as an integer by ROS, not as the string default's type."""
+
+    def descriptor(self):
+        descriptor = super().descriptor()
+        descriptor.dynamic_typing = True
+        return descriptor
+
+
+AFFINITY = _AnyTypeSpec('cpu_affinity', '', "CPUs of this node's process, e.g. '1' or '0,1' ('' = any); "
+                        'every thread, DDS threads included, is pinned', check=_cpus_problem,
+                        read_only=True)
+
+
+def pin_process(cpus: set[int]) -> None:
+    """Pin every thread of this process (and so the threads it starts later) to ``cpus``."""
+    for thread_id in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setaffinity(int(thread_id), cpus)
+        except ProcessLookupError:
+            pass    # the thread ended meanwhile
 
 
 def executor_name() -> str:
@@ -135,6 +200,10 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> in
     with StopRequest() as stop:
         try:
             node = build()
+            cpus = parse_cpus(_cpus_text(declare_parameters(node, (AFFINITY,))[AFFINITY.name]))
+            if cpus:
+                pin_process(cpus)
+                node.get_logger().info(f'pinned to CPUs {sorted(cpus)}')
             if not stop.requested:
                 spin_node(node, stop, name)
         except START_UP_ERRORS as error:

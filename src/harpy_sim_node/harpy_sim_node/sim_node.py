@@ -98,7 +98,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('realtime_factor', 1.0, 'realtime mode: sim seconds per wall second (below 1 on a machine '
               'too slow for the controllers to keep up with the wall clock)', minimum=0.01, maximum=10.0,
               read_only=True),
-    ParamSpec('clock_rate_hz', 500.0, 'rate of /clock, Hz (sim time as node clocks see it; at the '
+    ParamSpec('clock_rate_hz', 100.0, 'rate of /clock, Hz (sim time as node clocks see it; at the '
               'control rate or below)', minimum=0.1, maximum=10000.0, read_only=True),
     ParamSpec('tool_rate_hz', 100.0, 'rate of the tool-only outputs (ground truth, contacts), Hz',
               minimum=0.1, maximum=10000.0, read_only=True),
@@ -205,8 +205,9 @@ class SimNode(Node):
         stamp_ns = world.time_ns
         if self._clock_gate.take(stamp_ns):
             self._pub_clock.publish(wire.encode_clock(stamp_ns))
-        self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
+        # The IMU first: the estimator estimates on each joint state with the newest IMU sample.
         self._pub_imu.publish(wire.encode_imu(world.imu()))
+        self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
         self._tick_wall_ns = time.monotonic_ns()
         self.timing.sensors_published(stamp_ns // world.control_period_ns, self._tick_wall_ns)
         self.gate.new_tick(stamp_ns)
@@ -345,7 +346,10 @@ class SimNode(Node):
         self._sync_gate()
         period_ns = self._world.control_period_ns
         wall_period_ns = period_ns / self.params['realtime_factor']
-        due = int((now_ns - self._origin_wall_ns) // wall_period_ns) - self._world.time_ns // period_ns
+        # Ticks due by now, rounded to the nearest period: the timer fires about one period apart at
+        # its own phase, so a firing a little before a tick's wall time steps that tick (flooring
+        # would step none, then two back to back at the next firing, the second one late).
+        due = int((now_ns - self._origin_wall_ns) / wall_period_ns + 0.5) - self._world.time_ns // period_ns
         for _ in range(due - 1):
             self.timing.overrun()       # a tick stepped more than one period after its wall time
         if due > MAX_CATCH_UP_TICKS:
