@@ -36,6 +36,11 @@ def test_every_command_has_help(command, capsys):
     (['sweep-thrust'], 'required'),
     (['frobnicate'], 'invalid choice'),
     (['bag', 'info', '/no/such/bag'], 'bag'),
+    (['run', '--cpu-affinity', 'bad'], 'NODE=CPUS'),
+    (['run', '--cpu-affinity', '=0'], 'NODE=CPUS'),
+    (['run', '--cpu-affinity', 'harpy_sim='], 'no CPU'),
+    (['run', '--cpu-affinity', 'harpy_sim=zero'], 'not a CPU number'),
+    (['run', '--cpu-affinity', f'harpy_sim={max(os.sched_getaffinity(0)) + 1}'], 'not available'),
 ])
 def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     try:
@@ -46,6 +51,23 @@ def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     error = capsys.readouterr().err.strip()
     assert len(error.splitlines()) == 1, error
     assert problem in error
+
+
+@pytest.mark.parametrize('arguments, problem', [
+    (['--cpu-affinity', 'harpy_sim=0'], 'multiprocess'),
+    (['--multiprocess', '--cpu-affinity', 'harpy_nobody=0'], 'unknown nodes'),
+])
+def test_cpu_affinity_the_graph_refuses_is_one_line_and_exit_2(domain_id, arguments, problem):
+    # Valid NODE=CPUS text that the graph refuses (GraphError) before any node starts: pins are for
+    # node processes (the multiprocess graph only), and for the graph's own nodes. Through the
+    # console script, as a user runs it (the graph runs its own rclpy context).
+    done = subprocess.run([HARPY, 'run', '--duration', '1', *arguments], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2, done.stderr
+    error = done.stderr.strip()
+    assert len(error.splitlines()) == 1, error
+    assert error.startswith('harpy: error:') and problem in error
+    assert done.stdout == ''
 
 
 def test_run_records_a_bag_that_info_and_plot_read(tmp_path):

@@ -50,6 +50,10 @@ it bounds how long an idle node takes to notice a stop request."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
+MAX_CPUS = 8192
+"""The Linux kernel's largest CPU count (CONFIG_NR_CPUS); a longer range is a typo."""
+
+
 def parse_cpus(text: str) -> set[int]:
     """CPU numbers of ``text`` ('0', '0,1', '0-3'; '' = none), each one this process may use."""
     cpus: set[int] = set()
@@ -62,6 +66,8 @@ def parse_cpus(text: str) -> set[int]:
             raise ValueError(f"cpu_affinity: {part!r} is not a CPU number or range like '0-1'") from None
         if high < low:
             raise ValueError(f"cpu_affinity: {part!r} is an empty range (write it low-high, like '0-1')")
+        if high - low >= MAX_CPUS:
+            raise ValueError(f'cpu_affinity: {part!r} spans more CPUs than Linux supports ({MAX_CPUS})')
         cpus.update(range(low, high + 1))
     unavailable = sorted(cpus - os.sched_getaffinity(0))
     if unavailable:

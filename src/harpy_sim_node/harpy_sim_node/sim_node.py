@@ -1,7 +1,8 @@
 """ROS 2 node ``harpy_sim``: a thin shell around :class:`HarpyWorld` that speaks the topic contract.
 
-Every control tick it publishes /clock, /joint_states and /imu/data, stamped with the tick's sim
-time; the tool-only /sim/ground_truth/odom and /sim/contacts/{left,right} go out at ``tool_rate_hz``
+Every control tick it publishes /imu/data, then /joint_states (the estimator estimates on each joint
+state with the newest IMU sample), stamped with the tick's sim time; /clock goes out at
+``clock_rate_hz`` (node clocks step in 1 / clock_rate_hz; message stamps are exact), the tool-only /sim/ground_truth/odom and /sim/contacts/{left,right} go out at ``tool_rate_hz``
 (:class:`harpy_msgs_py.rates.RateGate` on the sim time) and on the last tick before ``end_time_s``.
 It applies /joint_commands and /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
 
