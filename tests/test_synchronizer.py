@@ -519,3 +519,26 @@ def test_an_unknown_input_name_raises_key_error():
     for mode in ('exact', 'latest'):
         with pytest.raises(KeyError):
             StampSynchronizer(('a', 'b'), 'a', mode=mode).offer('c', 0, None)
+
+
+def test_synchronized_callback_decodes_offers_and_rejects():
+    # The node shells' subscription callback: a decoded sample is offered under its stamp, a match
+    # reaches on_match, a message the decoder refuses reaches reject and is never offered.
+    from types import SimpleNamespace
+
+    from harpy_msgs_py.synchronizer import synchronized_callback
+    sync = StampSynchronizer(('a', 'b'), trigger='a', mode='exact')
+    matches, rejected = [], []
+
+    def decode(message):
+        if message is None:
+            raise ValueError('bad message')
+        return SimpleNamespace(stamp_ns=message)
+    feed_a = synchronized_callback(sync, 'a', decode, matches.append, rejected.append)
+    feed_b = synchronized_callback(sync, 'b', decode, matches.append, rejected.append)
+    feed_a(None)
+    feed_a(5)
+    assert matches == [] and [str(error) for error in rejected] == ['bad message']
+    feed_b(5)
+    assert [match.stamp_ns for match in matches] == [5]
+    assert sync.pending_counts() == {'a': 0, 'b': 0}

@@ -41,15 +41,14 @@ from rclpy.node import Node
 
 from harpy_msgs_py import contract
 from harpy_msgs_py import wire
-from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   stance_foot_to_msg, vector_to_msg)
+from harpy_msgs_py.convert import diagnostic_array, diagnostic_status, stance_foot_to_msg, vector_to_msg
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import FOOT_FRAMES, LEG_CONTROLLER_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState
-from harpy_msgs_py.synchronizer import Match, StampSynchronizer
+from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 
 from harpy_leg_control.gait import GaitConfig
 from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
@@ -244,18 +243,9 @@ class LegControllerNode(Node):
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
     def _make_callback(self, topic: str, name: str, decode):
-        offer = self._sync.offer
-
-        def callback(data) -> None:
-            try:
-                sample = decode(data)
-            except MessageValidationError as error:
-                self._reject(topic, error.reason, str(error))
-                return
-            match = offer(name, sample.stamp_ns, sample)
-            if match is not None:
-                self._on_match(match)
-        return callback
+        def reject(error: ValueError) -> None:
+            self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
+        return synchronized_callback(self._sync, name, decode, self._on_match, reject)
 
     def _on_match(self, match: Match) -> None:
         if match.restarted:

@@ -37,7 +37,7 @@ from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
-from harpy_msgs_py.synchronizer import Match, StampSynchronizer
+from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
@@ -143,18 +143,9 @@ class StateEstimatorNode(Node):
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
     def _make_callback(self, topic: str, name: str, decode):
-        offer = self._sync.offer
-
-        def callback(data: bytes) -> None:
-            try:
-                sample = decode(data)
-            except MessageValidationError as error:
-                self._reject(topic, error.reason, str(error))
-                return
-            match = offer(name, sample.stamp_ns, sample)
-            if match is not None:
-                self._estimate(match)
-        return callback
+        def reject(error: ValueError) -> None:
+            self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
+        return synchronized_callback(self._sync, name, decode, self._estimate, reject)
 
     def _on_stance_foot(self, msg) -> None:
         try:

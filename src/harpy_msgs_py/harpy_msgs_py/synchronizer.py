@@ -279,3 +279,24 @@ class StampSynchronizer:
         if restarted:
             self.restarts += 1
         return Match(stamp, dict(used), restarted)
+
+
+def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[Any], Any],
+                          on_match: Callable[[Match], None],
+                          reject: Callable[[ValueError], None]) -> Callable[[Any], None]:
+    """A subscription callback for input ``name`` of ``sync``: ``decode`` the message into a sample
+    with a ``stamp_ns``, offer it, and call ``on_match`` when that completes (or triggers) a
+    computation. A message ``decode`` refuses (``ValueError``, e.g. convert's MessageValidationError)
+    goes to ``reject`` and is not offered."""
+    offer = sync.offer
+
+    def callback(message: Any) -> None:
+        try:
+            sample = decode(message)
+        except ValueError as error:
+            reject(error)
+            return
+        match = offer(name, sample.stamp_ns, sample)
+        if match is not None:
+            on_match(match)
+    return callback
