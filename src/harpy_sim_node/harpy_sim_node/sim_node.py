@@ -157,6 +157,7 @@ class SimNode(Node):
         self._started = False
         self._tick_wall_ns = 0          # steady-clock time the current tick was published
         self._origin_wall_ns = 0        # steady-clock time of tick 0 (realtime: shifted by skipped ticks)
+        self._finished_wall_ns = 0      # steady-clock time the end time was reached (0: not yet)
         self._tool_gate = RateGate(p['tool_rate_hz'])
         self._clock_gate = RateGate(p['clock_rate_hz'])
 
@@ -218,6 +219,7 @@ class SimNode(Node):
             for publisher, contact in zip(self._pub_contacts, world.contact_forces()):
                 publisher.publish(wire.encode_contact(contact, WORLD_FRAME))
         if finished:
+            self._finished_wall_ns = self._tick_wall_ns
             self._publish_diagnostics()
 
     @property
@@ -291,6 +293,7 @@ class SimNode(Node):
     def _on_reset(self, request, response):
         self._world.reset()
         self._origin_wall_ns = time.monotonic_ns()
+        self._finished_wall_ns = 0
         self._sync_gate()
         self.gate.reset()
         self._watchdog = (False, False)
@@ -362,10 +365,11 @@ class SimNode(Node):
 
     @property
     def rtf(self) -> float | None:
-        """Sim seconds per wall second since tick 0 (None before it)."""
+        """Sim seconds per wall second from tick 0 to now, or to the end time once reached (None
+        before tick 0)."""
         if not self._started:
             return None
-        wall_ns = time.monotonic_ns() - self._origin_wall_ns
+        wall_ns = (self._finished_wall_ns or time.monotonic_ns()) - self._origin_wall_ns
         return self._world.time_ns / wall_ns if wall_ns > 0 else None
 
     # ------------------------------------------------------------------------------ diagnostics
