@@ -133,6 +133,7 @@ def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, r
 
 
 CORES = ('harpy_msgs_py.names', 'harpy_msgs_py.model', 'harpy_msgs_py.samples', 'harpy_msgs_py.spatial',
+         'harpy_msgs_py.rates', 'harpy_msgs_py.synchronizer', 'harpy_msgs_py.tick_timing', 'harpy_msgs_py.wire',
          'harpy_sim_node.world', 'harpy_sim_node.command_gate', 'harpy_cp_planner.vlip',
          'harpy_cp_planner.condensed_qp', 'harpy_cp_planner.footstep_planner',
          'harpy_leg_control.kinematics', 'harpy_leg_control.gait', 'harpy_leg_control.leg_control',
