@@ -32,7 +32,7 @@ harpy_leg_controller:
     late_touchdown_phase: 1.2             # without a detected touchdown the step ends at this phase (read only)
     contact_height_m: 0.015               # swing foot this close above the stance foot is on the ground, m (read only)
     contact_load_fraction: 0.18           # effort-implied load / (m g - u_t) that counts as landed (read only)
-    lockstep: false                       # true: pair joints, odom, com (+ footstep on planning ticks) by stamp (read only)
+    lockstep: false                       # false: answer each CoM estimate with the latest inputs; true: pair by stamp (read only)
     sensor_qos: best_effort               # /joint_states reliability: best_effort matches every driver (read only)
     max_input_age_s: 0.02                 # realtime: joints or odom older than the CoM estimate by this are stale, s (read only)
     diagnostics_period_s: 1.0             # period of the /diagnostics report, steady time, s (read only)

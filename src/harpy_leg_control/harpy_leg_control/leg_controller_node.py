@@ -10,9 +10,8 @@ Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggere
 estimate (the estimator's last output of a tick). ``lockstep: false`` (the default: hardware, real
 time): every CoM estimate is answered at once with the latest joint state, odometry and footstep; a
 joint state or odometry older than ``max_input_age_s`` is stale (no command: the driver's watchdog
-takes over) and none is sent before the first estimate. ``lockstep:
-true`` (the graph with a lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per
-tick, computed once the joint state, odometry and CoM estimate of the same stamp t_k have arrived, in
+takes over) and none is sent before the first estimate. ``lockstep: true`` (the graph with a
+lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per tick, computed once the joint state, odometry and CoM estimate of the same stamp t_k have arrived, in
 any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
 applied to the same stamps) its footstep of t_k too; on the other ticks the latest footstep is used.
 The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every driver).
@@ -110,7 +109,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'effort-implied swing foot load, as a fraction of m g - u_t, that counts as landed',
               minimum=0.01, maximum=0.99, read_only=True),
     ParamSpec('lockstep', False, 'compute once joints, odom and com (and, on planning ticks, the '
-              'footstep) of one stamp are here; false: answer each joint state with the latest inputs',
+              'footstep) of one stamp are here; false: answer each CoM estimate with the latest inputs',
               read_only=True),
     ParamSpec('sensor_qos', 'best_effort', 'reliability of the /joint_states subscription (best_effort '
               'matches reliable and best-effort drivers)', choices=tuple(contract.SENSOR_RELIABILITY),

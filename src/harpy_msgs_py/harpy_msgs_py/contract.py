@@ -23,10 +23,17 @@ it was planned from. Which foot and the touchdown time come from /gait/stance_fo
 footstep is for the other (swing) foot, planned to touch down at that start plus the step period
 (``gait.step_period_s`` in config/harpy.yaml).
 
-Lockstep cycle for sim tick k (all stamped t_k): sim -> /joint_states, /imu/data; estimator ->
-/state_estimate/odom, /state_estimate/com; planner -> /planner/footstep (+ capture point, effort);
-leg controller (waits for joint states, odom, com and footstep of t_k) -> /gait/stance_foot when it
-changes, /thrusters/command, /joint_commands (stamped t_k); sim steps once it has both commands.
+Lockstep cycle for sim tick k (all stamped t_k): sim -> /imu/data, /joint_states; estimator ->
+/state_estimate/odom, /state_estimate/com; planner, on the ticks its rate gate passes
+(``gait.footstep_rate_hz``, :mod:`harpy_msgs_py.rates`) -> /planner/footstep (+ capture point,
+effort); leg controller (waits for the joint states, odom and com of t_k, and on planning ticks for
+the footstep of t_k; else it uses the latest footstep) -> /gait/stance_foot when it changes,
+/thrusters/command, /joint_commands (stamped t_k); sim steps once it has both commands.
+
+Rates: sensors, estimates and commands every control tick; footsteps at ``gait.footstep_rate_hz``;
+/clock at the sim's ``clock_rate_hz``; ground truth and contacts at its ``tool_rate_hz``;
+/diagnostics about once a second of steady time. The hot-path topics are published and subscribed as
+raw CDR bytes (:mod:`harpy_msgs_py.wire`); on the wire they are the standard types below.
 """
 
 from __future__ import annotations
