@@ -84,7 +84,8 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
     parser.add_argument('--multiprocess', action='store_true',
                         help='run each node as its own process, over DDS')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
-                        help='executor of the graph, or of each node process (default: events, the faster one)')
+                        help='executor of the graph, or of each node process (default: events, '
+                             'the faster one)')
 
 
 def build_parser() -> argparse.ArgumentParser:

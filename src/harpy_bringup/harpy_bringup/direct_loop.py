@@ -239,9 +239,10 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         base, com = wire.odometry(base, BASE_FRAME), wire.odometry(com, COM_FRAME)
         t2 = clock()
         if plan_gate.take(com.stamp_ns):
-            plan_stance = stance if stance is not None else default_stance(com, planner_config.stance_half_width)
-            plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation), thrust_setpoint,
-                                stepping=stance is not None)
+            plan_stance = (stance if stance is not None
+                           else default_stance(com, planner_config.stance_half_width))
+            plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation),
+                                thrust_setpoint, stepping=stance is not None)
             footstep = wire.footstep(plan.footstep)
         t3 = clock()
         command = controller.update(joints, base, com, footstep)

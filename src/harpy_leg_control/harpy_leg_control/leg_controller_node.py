@@ -11,8 +11,8 @@ estimate (the estimator's last output of a tick). ``lockstep: false`` (the defau
 time): every CoM estimate is answered at once with the latest joint state, odometry and footstep; a
 joint state or odometry older than ``max_input_age_s`` is stale (no command: the driver's watchdog
 takes over) and none is sent before the first estimate. ``lockstep: true`` (the graph with a
-lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per tick, computed once the joint state, odometry and CoM estimate of the same stamp t_k have arrived, in
-any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
+lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per tick, computed once the
+joint state, odometry and CoM estimate of the same stamp t_k have arrived, in any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
 applied to the same stamps) its footstep of t_k too; on the other ticks the latest footstep is used.
 The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every driver).
 The hot-path topics travel as raw CDR (:mod:`harpy_msgs_py.wire`). Malformed messages are rejected,

@@ -2,8 +2,10 @@
 
 Every control tick it publishes /imu/data, then /joint_states (the estimator estimates on each joint
 state with the newest IMU sample), stamped with the tick's sim time; /clock goes out at
-``clock_rate_hz`` (node clocks step in 1 / clock_rate_hz; message stamps are exact), the tool-only /sim/ground_truth/odom and /sim/contacts/{left,right} go out at ``tool_rate_hz``
-(:class:`harpy_msgs_py.rates.RateGate` on the sim time) and on the last tick before ``end_time_s``.
+``clock_rate_hz`` (node clocks step in 1 / clock_rate_hz; message stamps are exact), the tool-only
+/sim/ground_truth/odom and /sim/contacts/{left,right} at ``tool_rate_hz`` (each a
+:class:`harpy_msgs_py.rates.RateGate` on the sim time), and both on the last tick before
+``end_time_s``.
 It applies /joint_commands and /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
 
 - ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers
@@ -19,8 +21,8 @@ tick, the wall time from publishing its sensors to receiving the joint command t
 (``command_latency_p50_ms``, ``command_latency_p99_ms``); the late ticks (stepped with a command
 that does not answer the tick just before: in lockstep only the safe command of a lockstep timeout,
 ``late_tick_fraction``); in realtime the overruns (ticks the sim itself stepped more than a period
-late, ``overruns``); ``ticks`` stepped; and ``rtf``, sim seconds per wall second since tick 0. All go to /diagnostics. The sensors, /clock and the commands
-travel as raw CDR (:mod:`harpy_msgs_py.wire`).
+late, ``overruns``); ``ticks`` stepped; and ``rtf``, sim seconds per wall second since tick 0. All
+go to /diagnostics. The sensors, /clock and the commands travel as raw CDR (:mod:`harpy_msgs_py.wire`).
 
 The node is the clock source, so its own timers run on the steady wall clock, never on sim time.
 Bad messages are rejected with the converters' reason, counted and reported on /diagnostics
