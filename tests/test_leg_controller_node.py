@@ -28,6 +28,8 @@ from harpy_leg_control.kinematics import foot_position, whole_body_com
 from harpy_leg_control.leg_control import LegControlConfig, LegController
 from harpy_leg_control.leg_controller_node import LegControllerNode
 
+from driver_qos import default_file_args, driver_qos
+
 TICK_NS = 2_000_000
 LOCKSTEP = {'lockstep': True, 'sensor_qos': 'reliable'}
 """What the lockstep graph sets: exact stamp pairing over reliable sensor delivery."""
@@ -329,17 +331,7 @@ def test_sim_time_going_back_restarts_the_gait(rig, model):
 # ------------------------------------------------------------------ sensor QoS (drivers)
 
 def _default_file_args(*extra):
-    from harpy_msgs_py.model import config_dir
-    return ['--ros-args', '--params-file', str(config_dir() / 'leg_controller_node.yaml'), *extra]
-
-
-def _driver_qos(reliability):
-    """A driver's /joint_states QoS: rclpy's sensor-data profile (best effort), or it made reliable."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-    if reliability == 'best_effort':
-        return qos_profile_sensor_data
-    return QoSProfile(history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
+    return default_file_args('leg_controller_node.yaml', *extra)
 
 
 def _joint_subscription(node):
@@ -357,7 +349,7 @@ def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_con
     try:
         assert rig.node.get_parameter('lockstep').value is False
         assert rig.node.get_parameter('sensor_qos').value == 'best_effort'
-        driver = rig.probe.create_publisher(JointState, contract.JOINT_STATES.name, _driver_qos(reliability))
+        driver = rig.probe.create_publisher(JointState, contract.JOINT_STATES.name, driver_qos(reliability))
         rig.spin_until(lambda: driver.get_subscription_count() == 1, 'the driver matched')
         sent = []
         deadline = time.monotonic() + 10.0
@@ -388,7 +380,7 @@ def test_reliable_sensor_qos_does_not_match_a_best_effort_driver(ros_context, mo
     try:
         refused = []
         driver = rig.probe.create_publisher(
-            JointState, contract.JOINT_STATES.name, _driver_qos('best_effort'),
+            JointState, contract.JOINT_STATES.name, driver_qos('best_effort'),
             event_callbacks=PublisherEventCallbacks(incompatible_qos=refused.append))
         rig.spin_until(lambda: refused and rig.node.count_publishers(contract.JOINT_STATES.name) == 2,
                        'the incompatible-QoS event')

@@ -25,6 +25,8 @@ from harpy_leg_control.estimator import StateEstimator
 from harpy_leg_control.kinematics import foot_position
 from harpy_leg_control.state_estimator_node import StateEstimatorNode
 
+from driver_qos import default_file_args, driver_qos
+
 TICK_NS = 2_000_000
 LOCKSTEP = [Parameter('lockstep', value=True), Parameter('sensor_qos', value='reliable')]
 """What the lockstep graph sets: exact stamp pairing over reliable sensor delivery."""
@@ -386,17 +388,7 @@ def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, mode
 # ------------------------------------------------------------------ sensor QoS (drivers)
 
 def _default_file_args(*extra):
-    from harpy_msgs_py.model import config_dir
-    return ['--ros-args', '--params-file', str(config_dir() / 'state_estimator_node.yaml'), *extra]
-
-
-def _driver_qos(reliability):
-    """A driver's sensor QoS: rclpy's sensor-data profile (best effort), or it made reliable."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-    if reliability == 'best_effort':
-        return qos_profile_sensor_data
-    return QoSProfile(history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=qos_profile_sensor_data.durability)
+    return default_file_args('state_estimator_node.yaml', *extra)
 
 
 def _subscription(node, topic):
@@ -412,7 +404,7 @@ def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_con
     try:
         assert rig.node.get_parameter('lockstep').value is False
         assert rig.node.get_parameter('sensor_qos').value == 'best_effort'
-        qos = _driver_qos(reliability)
+        qos = driver_qos(reliability)
         imu_driver = rig.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name, qos)
         joint_driver = rig.probe.create_publisher(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
                                                   qos)
@@ -447,7 +439,7 @@ def test_reliable_sensor_qos_does_not_match_best_effort_drivers(ros_context, mod
     try:
         refused = {contract.IMU.name: [], contract.JOINT_STATES.name: []}
         drivers = {topic.name: rig.probe.create_publisher(
-            topic.msg_type, topic.name, _driver_qos('best_effort'),
+            topic.msg_type, topic.name, driver_qos('best_effort'),
             event_callbacks=PublisherEventCallbacks(incompatible_qos=refused[topic.name].append))
             for topic in (contract.IMU, contract.JOINT_STATES)}
         rig.spin_until(lambda: all(refused.values())
