@@ -22,7 +22,8 @@ harpy_leg_controller:
     thruster_yaw_kp: 5.0                  # differential-thrust yaw stiffness, N m/rad
     thruster_yaw_kd: 1.0                  # differential-thrust yaw damping, N m s/rad
     yaw_ref_rad: 0.0                      # heading reference, rad (odom)
-    damping_kd: 1.0                       # joint damping of the fallback command, N m s/rad
+    damping_kd: 0.1                       # joint damping of the fallback command, N m s/rad (stable up to ~48 ms latency)
+    footstep_timeout_s: 0.1               # footstep older than this (sim s): own capture-point foot placement
     swing_kp: [150.0, 150.0, 150.0]       # swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad
     swing_kd: [4.0, 4.0, 4.0]             # swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
@@ -35,5 +36,7 @@ harpy_leg_controller:
     lockstep: false                       # false: answer each CoM estimate with the latest inputs; true: pair by stamp (read only)
     sensor_qos: best_effort               # /joint_states reliability: best_effort matches every driver (read only)
     max_input_age_s: 0.02                 # realtime: joints or odom older than the CoM estimate by this are stale, s (read only)
+    max_estimate_age_s: 0.02              # realtime: joint state this long after the last estimate -> zero thrust, damping, s (read only)
+    footstep_wait_s: 0.5                  # lockstep: wall s a tick waits for the footstep before the planner counts as gone (read only)
     diagnostics_period_s: 1.0             # period of the /diagnostics report, steady time, s (read only)
     max_pending: 50                       # unmatched messages kept per input while waiting (read only)

@@ -146,3 +146,21 @@ def test_message_round_trips_leave_the_trajectory_unchanged():
     assert len(direct.t) == len(wired.t)
     assert np.abs(direct.base_position - wired.base_position).max() < 1e-9
     np.testing.assert_allclose(direct.joint_torque, wired.joint_torque, atol=1e-6)
+
+
+@pytest.mark.parametrize('thrust', [0.0, 15.0])
+def test_a_dead_planner_is_replaced_by_the_leg_controllers_own_capture_point(thrust):
+    # Issue 9: the planner stops for 11 s. Once its last footstep is footstep_timeout_s old the leg
+    # controller places the feet itself, so every tick of the outage but the first timeout's worth
+    # uses its own foothold, the robot keeps stepping within the stepping limits, and the planner
+    # takes over again when it is back. Without the fallback (a timeout longer than the run) the
+    # same outage is a fall.
+    outage = (1.0, 12.0)
+    config = DirectLoopConfig(duration_s=13.0, thrust_n=thrust, planner_outage_s=outage)
+    result = run_direct_loop(config)
+    check_stepping(result)
+    timeout = config.leg_control.footstep_timeout_s
+    expected_ticks = (outage[1] - outage[0] - timeout) * config.control_rate_hz
+    assert abs(result.planner_fallback_ticks - expected_ticks) <= 2
+    no_fallback = replace(config, leg_control=replace(config.leg_control, footstep_timeout_s=100.0))
+    assert not run_direct_loop(no_fallback).survived

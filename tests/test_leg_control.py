@@ -229,3 +229,99 @@ def test_a_fall_latches_zero_thrust_and_joint_damping_until_reset(model):
     controller.reset()
     joints.stamp_ns = 6_000_000
     assert not controller.update(joints, base, com, None).fallback
+
+
+def test_a_stale_footstep_hands_the_foothold_to_the_controllers_own_capture_point(model):
+    # A footstep older than footstep_timeout_s (sim time, against the CoM stamp) counts as a dead
+    # planner: the swing target becomes the capture-point foothold of the planner without the QP,
+    # computed here independently with the planner itself, and a fresh footstep takes over again.
+    from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
+    joints, base, com, height = standing_inputs(model)
+    config = LegControlConfig(height_m=height, short_first_step=False, footstep_timeout_s=0.02)
+    controller = LegController(model, config)
+    planned = np.array([0.01, -0.1, 0.0])
+    controller.update(joints, base, com, Footstep(0, planned))
+    com = BaseState(0, com.position, com.orientation, np.array([0.2, 0.05, 0.0]), np.zeros(3))
+    for stamp, stale in ((20_000_000, False), (22_000_000, True)):
+        joints.stamp_ns = base.stamp_ns = com.stamp_ns = stamp
+        command = controller.update(joints, base, com, Footstep(0, planned))
+        assert controller.planner_stale == stale
+    reference = FootstepPlanner(model, PlannerConfig.from_model(model, z0=height, use_qp=False))
+    expected = reference.plan(com, controller.gait.stance_foot(), np.zeros(2), 0.0).footstep.position
+    np.testing.assert_allclose(command.swing_target[:2], expected[:2], atol=1e-12)
+    assert controller.planner_fallback_ticks == 1
+    # The planner is back: its (fresh) footstep is followed again.
+    joints.stamp_ns = base.stamp_ns = com.stamp_ns = 24_000_000
+    command = controller.update(joints, base, com, Footstep(24_000_000, planned))
+    assert not controller.planner_stale
+    np.testing.assert_allclose(command.swing_target[:2], planned[:2])
+
+
+def test_safe_command_is_zero_thrust_and_joint_damping(model):
+    velocity = np.linspace(-2.0, 2.0, 6)
+    joints, base, com, height = standing_inputs(model, velocity=velocity)
+    controller = LegController(model, LegControlConfig(thrust_n=15.0, height_m=height))
+    controller.update(joints, base, com, None)
+    command = controller.safe_command(joints)
+    np.testing.assert_array_equal(command.thrusters.forces, np.zeros((2, 3)))
+    np.testing.assert_allclose(command.joint_command.effort, -controller.config.damping_kd * velocity)
+    assert command.fallback and command.joint_command.stamp_ns == joints.stamp_ns
+
+
+def _smallest_joint_space_inertia(world) -> float:
+    """Smallest eigenvalue of the 6 x 6 joint-space mass matrix with the floating base free, kg m^2:
+    PyBullet's mass matrix over base and 8 joints, reduced by the tarsus gear (tarsus = -knee),
+    then the base eliminated (the joint block of the inverse, inverted)."""
+    import pybullet
+    from harpy_msgs_py.names import JOINT_NAMES
+    cid, robot = world.client_id, world.robot_id
+    movable = [index for index in range(pybullet.getNumJoints(robot, physicsClientId=cid))
+               if pybullet.getJointInfo(robot, index, physicsClientId=cid)[2] != pybullet.JOINT_FIXED]
+    names = [pybullet.getJointInfo(robot, index, physicsClientId=cid)[1].decode() for index in movable]
+    positions = [pybullet.getJointState(robot, index, physicsClientId=cid)[0] for index in movable]
+    mass = np.array(pybullet.calculateMassMatrix(robot, positions, physicsClientId=cid))
+    base = mass.shape[0] - len(movable)
+    reduce = np.zeros((mass.shape[0], base + len(JOINT_NAMES)))
+    reduce[:base, :base] = np.eye(base)
+    for column, name in enumerate(JOINT_NAMES):
+        reduce[base + names.index(name), base + column] = 1.0
+        if name.endswith('knee'):
+            reduce[base + names.index(name.replace('knee', 'tarsus')), base + column] = -1.0
+    inverse = np.linalg.inv(reduce.T @ mass @ reduce)
+    return float(np.linalg.eigvalsh(np.linalg.inv(inverse[base:, base:]))[0])
+
+
+def _fallen_joint_speed(world, damping_kd: float, delay_ticks: int, seconds: float = 6.0) -> float:
+    """Robot dropped on its side, zero thrust, tau = -kd q_dot computed delay_ticks control ticks
+    before it is applied; the largest |q_dot| over the last second, rad/s."""
+    from collections import deque
+    world.reset()
+    tilt = math.radians(80.0)
+    world.place_base(np.array([0.0, 0.0, 0.35]), np.array([math.sin(tilt / 2), 0.0, 0.0, math.cos(tilt / 2)]))
+    queue, largest = deque(), 0.0
+    ticks = int(seconds * 500)
+    for tick in range(ticks):
+        velocity = np.asarray(world.joint_states().velocity)
+        queue.append(-damping_kd * velocity)
+        world.step(queue.popleft() if len(queue) > delay_ticks else np.zeros(6), np.zeros((2, 3)))
+        if tick >= ticks - 500:
+            largest = max(largest, float(np.abs(velocity).max()))
+    return largest
+
+
+def test_fallback_damping_stays_stable_under_twenty_milliseconds_of_command_latency(model):
+    # Delayed damping I s + kd e^(-s tau) loses its phase margin at kd tau = (pi/2) I (see
+    # leg_control's module docstring). With I the smallest joint-space inertia from PyBullet's mass
+    # matrix, the default kd must keep 20 ms of latency (the robustness study's largest) well inside
+    # that bound, and the simulation must agree: at 20 ms the default damping brings a fallen robot
+    # to rest, while twice the critical gain for 20 ms sets it shaking (the energy gain that a
+    # fallen robot showed in real time with kd = 1).
+    from harpy_sim_node.world import HarpyWorld, SimConfig
+    with HarpyWorld(model, SimConfig()) as world:
+        inertia = _smallest_joint_space_inertia(world)
+        latency_s, delay_ticks = 0.02, 10          # 10 ticks of 2 ms
+        critical_kd = 0.5 * math.pi * inertia / latency_s
+        default_kd = LegControlConfig().damping_kd
+        assert default_kd < 0.5 * critical_kd
+        assert _fallen_joint_speed(world, default_kd, delay_ticks) < 0.05
+        assert _fallen_joint_speed(world, 2.0 * critical_kd, delay_ticks) > 1.0

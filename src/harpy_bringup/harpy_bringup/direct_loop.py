@@ -77,6 +77,9 @@ class DirectLoopConfig:
     """Planning rate, Hz (None: ``gait.footstep_rate_hz`` of the model), as the planner node runs."""
     via_messages: bool = False
     """Round-trip every topic crossing through the message converters (see the module docstring)."""
+    planner_outage_s: tuple[float, float] | None = None
+    """(start, end) sim seconds during which the planner plans nothing (a dead planner: the leg
+    controller's own foot placement takes over once its footsteps go stale)."""
     fall_tilt_deg: float = 45.0
     fall_height_m: float = 0.30
     """The run stops as a fall when the torso tilts more or the base drops lower than this."""
@@ -118,6 +121,8 @@ class DirectLoopResult:
     steps: int
     missed_touchdowns: int
     leg_fallbacks: int
+    planner_fallback_ticks: int
+    """Ticks on which the leg controller placed the swing foot itself (stale footstep)."""
     planner_clips: int
     wall_time_s: float
     stage_time_s: dict[str, float]
@@ -138,6 +143,7 @@ class DirectLoopResult:
             'final_offset_m': self.final_offset_m, 'mean_velocity_m_s': self.mean_velocity.tolist(),
             'step_frequency_hz': self.step_frequency_hz, 'steps': self.steps,
             'missed_touchdowns': self.missed_touchdowns, 'leg_fallbacks': self.leg_fallbacks,
+            'planner_fallback_ticks': self.planner_fallback_ticks,
             'planner_clips': self.planner_clips,
             'time_share': {**{stage: self.stage_time_s[stage] / total for stage in STAGES},
                            'other': other / total},
@@ -207,6 +213,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     wire = _Wire(config.via_messages)
     plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)
     plan = footstep = None
+    outage_ns = (None if config.planner_outage_s is None
+                 else tuple(round(value * 1e9) for value in config.planner_outage_s))
 
     ticks = int(round(config.duration_s * config.control_rate_hz))
     series = {name: np.zeros((ticks,) + shape) for name, shape in (
@@ -238,7 +246,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
             base, com = estimate.base, estimate.com
         base, com = wire.odometry(base, BASE_FRAME), wire.odometry(com, COM_FRAME)
         t2 = clock()
-        if plan_gate.take(com.stamp_ns):
+        planner_alive = outage_ns is None or not outage_ns[0] <= com.stamp_ns < outage_ns[1]
+        if planner_alive and plan_gate.take(com.stamp_ns):
             plan_stance = (stance if stance is not None
                            else default_stance(com, planner_config.stance_half_width))
             plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation),
@@ -289,4 +298,4 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         mean_velocity=np.array(run.mean_velocity), step_frequency_hz=run.step_frequency_hz,
         steps=controller.gait.steps,
         missed_touchdowns=controller.gait.missed_touchdowns, leg_fallbacks=controller.fallbacks,
-        planner_clips=planner_clips, wall_time_s=wall, stage_time_s=stage_time)
+        planner_fallback_ticks=controller.planner_fallback_ticks, planner_clips=planner_clips, wall_time_s=wall, stage_time_s=stage_time)

@@ -23,6 +23,22 @@ gait state and the combined thrust setpoint:
 
 Torques are clamped to the model's limits. Nothing non-finite ever leaves: bad inputs or a
 non-finite result give a joint-damping fallback command (counted in :attr:`LegController.fallbacks`).
+
+Planner loss: a footstep older than ``footstep_timeout_s`` (sim time, against the CoM stamp), or none
+that long after the gait started, is stale. The controller then places the swing foot itself with
+the planner's capture-point placement without the QP (eq. (17) of the same VLIP, stepping in place:
+:class:`harpy_cp_planner.footstep_planner.FootstepPlanner` with ``use_qp=False``), and counts the
+ticks in :attr:`LegController.planner_fallback_ticks`; a fresh footstep takes over again.
+
+Damping under latency: the damping command tau = -k_d q_dot is computed from a joint velocity that is
+one command latency tau_d old when applied. On a mode of effective inertia I (the other joints and
+the floating base free) the loop I s + k_d e^(-s tau_d) has crossover k_d / I and phase margin
+pi/2 - k_d tau_d / I, so it pumps energy in once k_d tau_d > (pi/2) I. Harpy's most mobile mode (both
+legs swinging at hip and knee against the torso) has I = 3.0e-3 kg m^2, the smallest eigenvalue of
+the joint-space mass matrix with the base free (tests/test_leg_control.py computes it from
+PyBullet's), so the default k_d = 0.1 N m s/rad stays stable up to about 48 ms of latency, about the
+sim's command timeout (beyond it the driver's own, local damping takes over). The earlier 1.0 was
+stable only up to about 5 ms, which is what made a fallen robot gain energy in real time.
 """
 
 from __future__ import annotations
@@ -39,6 +55,7 @@ from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointState
 from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_cp_planner import vlip
+from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
@@ -84,8 +101,12 @@ class LegControlConfig:
     thruster_yaw_kp: float = 5.0
     thruster_yaw_kd: float = 1.0
     yaw_ref_rad: float = 0.0
-    damping_kd: float = 1.0
-    """Joint damping of the fallback command, N m s/rad."""
+    damping_kd: float = 0.1
+    """Joint damping of the fallback command, N m s/rad (kept low enough to stay stable under command
+    latency: see the module docstring)."""
+    footstep_timeout_s: float = 0.1
+    """A footstep older than this (sim s, against the CoM stamp) is stale: the controller then
+    places the swing foot itself (see the module docstring)."""
     fall_tilt_rad: float = math.radians(60.0)
     """Torso tilt beyond which the robot has fallen: from then on zero thrust and joint damping only
     (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`."""
@@ -203,6 +224,12 @@ class LegController:
         self._ground_z = 0.0
         self._last_thrust = np.zeros((2, 3))
         self.fallbacks = 0
+        self.planner_fallback_ticks = 0
+        """Ticks on which the swing foot followed the controller's own capture-point placement."""
+        self._own_planner = FootstepPlanner(model, PlannerConfig.from_model(
+            model, z0=self.height, use_qp=False))
+        self._gait_start_ns: int | None = None
+        self._planner_stale = False
         self.ik_clips = 0
         self.thrust_clamps = 0
         self.fallen = False
@@ -265,13 +292,33 @@ class LegController:
             self._last_thrust = np.zeros((2, 3))
             return self._fallback(joints)
         try:
-            command = self._control(joints, base, com, footstep)
+            command = self._control(joints, base, com, self._fresh_footstep(footstep, com))
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
         if not _finite(command.joint_command.effort, command.thrusters.forces):
             return self._fallback(joints)
         self._last_thrust = command.thrusters.forces
         return command
+
+    @property
+    def planner_stale(self) -> bool:
+        """True while the last tick used the controller's own foot placement (planner silent)."""
+        return self._planner_stale
+
+    def _fresh_footstep(self, footstep: Footstep | None, com: BaseState) -> Footstep | None:
+        """The planner's footstep, or while it is stale the controller's own (None before the gait
+        has run ``footstep_timeout_s``: the swing then keeps its lift-off target)."""
+        timeout_ns = round(self.config.footstep_timeout_s * 1e9)
+        if footstep is not None and com.stamp_ns - footstep.stamp_ns <= timeout_ns:
+            self._planner_stale = False
+            return footstep
+        if not self.gait.started or self._gait_start_ns is None \
+                or com.stamp_ns - self._gait_start_ns <= timeout_ns:
+            return footstep
+        self._planner_stale = True
+        self.planner_fallback_ticks += 1
+        plan = self._own_planner.plan(com, self.gait.stance_foot(), np.zeros(2), self._thrust_n)
+        return plan.footstep
 
     def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
                  footstep: Footstep | None) -> LegCommand:
@@ -289,6 +336,7 @@ class LegController:
             first = first_step_duration(vlip.omega(self._thrust_n, self._mass, self.height), gait.period_s) \
                 if config.short_first_step else None
             gait.start(stamp, feet_odom[gait.stance_leg], first)
+            self._gait_start_ns = stamp
             self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
         else:
             swing = gait.swing_leg
@@ -417,6 +465,12 @@ class LegController:
     def reset(self) -> None:
         """Forget a fall (after the robot was set upright again, e.g. a simulation reset)."""
         self.fallen = False
+
+    def safe_command(self, joints: JointStateSample) -> LegCommand:
+        """Zero thrust and joint damping, stamped with ``joints`` (an input is lost, e.g. the state
+        estimate stopped); counted in :attr:`fallbacks`."""
+        self._last_thrust = np.zeros((2, 3))
+        return self._fallback(joints)
 
     def _fallback(self, joints: JointStateSample) -> LegCommand:
         """Joint damping (or zero torque if velocities are bad), last good thrust (zero once fallen)."""

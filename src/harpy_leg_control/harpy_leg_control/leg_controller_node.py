@@ -15,6 +15,14 @@ lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per tick,
 joint state, odometry and CoM estimate of the same stamp t_k have arrived, in any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
 applied to the same stamps) its footstep of t_k too; on the other ticks the latest footstep is used.
 The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every driver).
+
+Faults: a footstep older than ``footstep_timeout_s`` makes the core place the swing foot itself
+(:mod:`harpy_leg_control.leg_control`, "planner loss"). In lockstep a tick whose only missing input
+is the footstep waits at most ``footstep_wait_s`` of wall time; then the planner counts as gone and
+footsteps are no longer awaited until one arrives again (a restarted planner takes over). In
+realtime a joint state that arrives while the last answered CoM estimate is more than
+``max_estimate_age_s`` older is answered with zero thrust and joint damping (the estimator is
+silent). Each is reported on /diagnostics and logged when it begins and ends.
 The hot-path topics travel as raw CDR (:mod:`harpy_msgs_py.wire`). Malformed messages are rejected,
 counted per topic and reason, and reported on /diagnostics, as are the synchroniser's drops and
 stale inputs, the core's fallbacks (damping commands), IK clips, thrust clamps and missed touchdowns.
@@ -24,7 +32,7 @@ Parameters (config/leg_controller_node.yaml): ``thrust_n``, the gains of
 (changeable at run time; a bad value is refused with the reason); the gait settings of
 :class:`~harpy_leg_control.gait.GaitConfig` (the step period comes from config/harpy.yaml),
 ``short_first_step``, ``lockstep``, ``sensor_qos``, ``footstep_rate_hz``, ``max_input_age_s``,
-``diagnostics_period_s`` and ``max_pending`` (read only).
+``max_estimate_age_s``, ``footstep_wait_s``, ``diagnostics_period_s`` and ``max_pending`` (read only).
 """
 
 from __future__ import annotations
@@ -73,6 +81,8 @@ _GAINS: dict[str, str] = {
     'thruster_yaw_kd': 'differential-thrust yaw damping, N m s/rad',
     'yaw_ref_rad': 'heading reference, rad (odom)',
     'damping_kd': 'joint damping of the fallback command, N m s/rad',
+    'footstep_timeout_s': 'a footstep older than this (sim s, against the CoM stamp) is stale: the '
+                          'controller places the swing foot itself',
 }
 _VECTOR_GAINS: dict[str, str] = {
     'swing_kp': 'swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad',
@@ -116,6 +126,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('max_input_age_s', 0.02, 'realtime: a joint state or odometry older than this (against '
               'the CoM estimate stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
+    ParamSpec('max_estimate_age_s', 0.02, 'realtime: a joint state arriving this long (sim s) after the '
+              'last answered CoM estimate gets zero thrust and joint damping', minimum=0.001,
+              maximum=10.0, read_only=True),
+    ParamSpec('footstep_wait_s', 0.5, 'lockstep: wall seconds a tick waits for the planner\'s footstep '
+              'before the planner counts as gone', minimum=0.001, maximum=3600.0, read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'period of the /diagnostics report, steady (wall) time, s',
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unmatched messages kept per input while waiting for the others',
@@ -179,6 +194,16 @@ class LegControllerNode(Node):
             max_age_ns={'joints': max_age, 'odom': max_age, 'com': None, 'footstep': None},
             required=self._required)
         self._lockstep = lockstep
+        self._planner_present = True
+        """Lockstep: footsteps are awaited on planning ticks (False once a wait timed out, until the
+        next footstep arrives)."""
+        self._max_estimate_age_ns = round(values['max_estimate_age_s'] * 1e9)
+        self._footstep_wait_s = float(values['footstep_wait_s'])
+        self._com_wall = time.monotonic()
+        self._estimate_lost = False
+        self.estimate_timeouts = 0
+        """Realtime: joint states answered with the safe command because the estimate was silent."""
+        self._was_planner_stale = False
         self._commands = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
@@ -189,14 +214,17 @@ class LegControllerNode(Node):
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
-        for topic, name, decode, qos in (
-                (contract.JOINT_STATES, 'joints', wire.decode_joint_state, sensor_qos),
-                (contract.STATE_ESTIMATE, 'odom', _decode_state, None),
-                (contract.COM_ESTIMATE, 'com', _decode_state, None),
-                (contract.FOOTSTEP, 'footstep', wire.decode_footstep, None)):
-            topic.subscribe(self, self._make_callback(topic.name, name, decode), qos=qos, raw=True)
-        self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        contract.JOINT_STATES.subscribe(self, self._on_joint_state, qos=sensor_qos, raw=True)
+        for topic, name, decode in (
+                (contract.STATE_ESTIMATE, 'odom', _decode_state),
+                (contract.COM_ESTIMATE, 'com', self._decode_com),
+                (contract.FOOTSTEP, 'footstep', self._decode_footstep)):
+            topic.subscribe(self, self._make_callback(topic.name, name, decode), raw=True)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics, clock=steady)
+        if lockstep:
+            self.create_timer(min(0.05, 0.5 * self._footstep_wait_s), self._check_footstep_wait,
+                              clock=steady)
         self._publish_setpoint()
 
     @property
@@ -234,8 +262,57 @@ class LegControllerNode(Node):
     # ------------------------------------------------------------ inputs
 
     def _required(self, name: str, stamp_ns: int) -> bool:
-        """Lockstep: the footstep is awaited only on the ticks the planner plans (its rate gate)."""
-        return name != 'footstep' or (self._lockstep and self._footstep_gate.due(stamp_ns))
+        """Lockstep: the footstep is awaited only on the ticks the planner plans (its rate gate),
+        while the planner is there."""
+        return name != 'footstep' or (self._lockstep and self._planner_present
+                                      and self._footstep_gate.due(stamp_ns))
+
+    def _decode_com(self, data: bytes) -> BaseState:
+        self._com_wall = time.monotonic()
+        return _decode_state(data)
+
+    def _decode_footstep(self, data: bytes):
+        footstep = wire.decode_footstep(data)
+        if not self._planner_present:
+            self._planner_present = True
+            self.get_logger().info('footsteps arrive again: awaiting them on planning ticks')
+        return footstep
+
+    def _on_joint_state(self, data: bytes) -> None:
+        try:
+            joints = wire.decode_joint_state(data)
+        except ValueError as error:
+            self._reject(contract.JOINT_STATES.name, getattr(error, 'reason', 'invalid'), str(error))
+            return
+        match = self._sync.offer('joints', joints.stamp_ns, joints)
+        if match is not None:
+            self._on_match(match)
+            return
+        last = self._sync.last_stamp_ns
+        if self._lockstep or last is None or joints.stamp_ns - last <= self._max_estimate_age_ns:
+            return
+        # Realtime, the estimate is silent: the driver gets zero thrust and damping from us rather
+        # than the last command held until its watchdog fires.
+        if not self._estimate_lost:
+            self._estimate_lost = True
+            self.get_logger().error(f'no state estimate for {(joints.stamp_ns - last) / 1e9:.3f} s: '
+                                    'zero thrust and joint damping')
+        self.estimate_timeouts += 1
+        self._publish_command(self.controller.safe_command(joints))
+
+    def _check_footstep_wait(self) -> None:
+        """Lockstep: a tick complete but for the footstep, waiting longer than footstep_wait_s."""
+        if not self._planner_present or not self._sync.pending_counts()['com'] \
+                or time.monotonic() - self._com_wall < self._footstep_wait_s:
+            return
+        self._planner_present = False
+        match = self._sync.retry()
+        if match is None:           # something else is missing too: not the planner's fault
+            self._planner_present = True
+            return
+        self.get_logger().warning(f'no footstep for {self._footstep_wait_s:g} s: the planner counts as '
+                                  'gone, the feet follow the controller\'s own capture point')
+        self._on_match(match)
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
         self._rejected[f'{topic}/{reason}'] += 1
@@ -254,14 +331,27 @@ class LegControllerNode(Node):
             self._controller = LegController(self._model, self.controller.config)
             self._footstep_gate.reset()
         self._footstep_gate.take(match.stamp_ns)
+        if self._estimate_lost:
+            self._estimate_lost = False
+            self.get_logger().info('state estimate back: control resumes')
         controller = self.controller
         had_stance = controller.gait.started
         start = time.perf_counter()
         command: LegCommand = controller.update(*match.samples.values())
         self._update_seconds = time.perf_counter() - start
-        self._commands += 1
+        if controller.planner_stale != self._was_planner_stale:
+            self._was_planner_stale = controller.planner_stale
+            if controller.planner_stale:
+                self.get_logger().warning('footstep stale: the swing foot follows the controller\'s own '
+                                          'capture point')
+            else:
+                self.get_logger().info('fresh footsteps again: following the planner')
         if command.new_step or not had_stance:
             self._stance_pub.publish(stance_foot_to_msg(command.stance))
+        self._publish_command(command)
+
+    def _publish_command(self, command: LegCommand) -> None:
+        self._commands += 1
         self._thruster_pub.publish(wire.encode_thruster_command(command.thrusters))
         self._joint_pub.publish(wire.encode_joint_command(command.joint_command))
 
@@ -275,6 +365,11 @@ class LegControllerNode(Node):
             'rejected_total': rejected_total,
             'fallbacks': controller.fallbacks,
             'fallen': controller.fallen,
+            'planner_stale': controller.planner_stale,
+            'planner_fallback_ticks': controller.planner_fallback_ticks,
+            'planner_present': self._planner_present,
+            'estimate_lost': self._estimate_lost,
+            'estimate_timeouts': self.estimate_timeouts,
             'restarts': self._sync.restarts,
             'ik_clips': controller.ik_clips,
             'thrust_clamps': controller.thrust_clamps,
@@ -289,9 +384,14 @@ class LegControllerNode(Node):
         values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
         values.update({f'sync {key}': count for key, count in sorted(self._sync.counters.items())})
         problems = rejected_total + controller.fallbacks
-        level = 'error' if controller.fallen else 'warn' if problems else 'ok'
+        level = 'error' if controller.fallen or self._estimate_lost else 'warn' \
+            if problems or controller.planner_stale else 'ok'
         message = (f'{rejected_total} inputs rejected, {controller.fallbacks} fallback commands'
                    if problems else 'ok')
+        if controller.planner_stale:
+            message = 'planner silent: own capture-point foot placement; ' + message
+        if self._estimate_lost:
+            message = 'no state estimate: zero thrust, joint damping; ' + message
         if controller.fallen:
             message = 'fallen: zero thrust, joint damping; ' + message
         status = diagnostic_status(f'{LEG_CONTROLLER_NODE}: control', 'harpy', level, message, values)

@@ -7,7 +7,9 @@ and whether time went back. One input is the ``trigger`` (the one whose ticks dr
 computation, e.g. joint states). ``required(name, stamp_ns)`` says whether an input is needed at a
 tick (default: always); the trigger is required at every tick and ``required`` is never asked
 about it. ``required`` must depend on its arguments only (e.g. footsteps planned at 100 Hz on a
-500 Hz tick: required on the 10 ms grid).
+500 Hz tick: required on the 10 ms grid), except when the caller knows an input has gone (e.g. its
+publisher died): it may then stop requiring it and call :meth:`~StampSynchronizer.retry`, which
+completes the oldest pending tick that is complete without it.
 
 Rejected and discarded samples are counted in ``counters`` (a Counter) under
 ``'<input>.<reason>'``. In exact mode every sample offered is thus used in a match, still pending,
@@ -164,6 +166,18 @@ class StampSynchronizer:
         if self._exact:
             return self._offer_exact(name, stamp_ns, sample)
         return self._offer_latest(name, stamp_ns, sample)
+
+    def retry(self) -> Match | None:
+        """Exact mode: the match of the oldest pending trigger stamp that is complete under what
+        ``required`` says now, else None (latest mode: always None)."""
+        if not self._exact:
+            return None
+        required = self._required
+        for stamp in sorted(self._pending[self.trigger]):
+            if all(stamp in self._pending[other] or (required is not None and not required(other, stamp))
+                   for other in self._others):
+                return self._match_exact(stamp)
+        return None
 
     # ------------------------------------------------------------------ exact
 
