@@ -36,7 +36,7 @@ harpy_leg_controller:
     lockstep: false                       # false: answer each CoM estimate with the latest inputs; true: pair by stamp (read only)
     sensor_qos: best_effort               # /joint_states reliability: best_effort matches every driver (read only)
     max_input_age_s: 0.02                 # realtime: joints or odom older than the CoM estimate by this are stale, s (read only)
-    max_estimate_age_s: 0.02              # realtime: joint state this long after the last estimate -> zero thrust, damping, s (read only)
+    max_estimate_age_s: 0.04              # realtime: joint state this long after the last estimate -> zero thrust, damping, s (read only)
     footstep_wait_s: 0.5                  # lockstep: wall s a tick waits for the footstep before the planner counts as gone (read only)
     diagnostics_period_s: 1.0             # period of the /diagnostics report, steady time, s (read only)
     max_pending: 50                       # unmatched messages kept per input while waiting (read only)

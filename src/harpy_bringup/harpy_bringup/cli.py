@@ -65,6 +65,19 @@ def _pin(text: str) -> tuple[str, str]:
     return node, cpus
 
 
+def _kill(text: str) -> tuple[str, float]:
+    node, separator, at = text.partition('@')
+    if not separator or not node:
+        raise argparse.ArgumentTypeError(f'expected NODE@T such as harpy_cp_planner@5, got {text!r}')
+    try:
+        at_s = _float(at)
+    except argparse.ArgumentTypeError as error:
+        raise argparse.ArgumentTypeError(f'kill time: {error}') from None
+    if at_s < 0.0:
+        raise argparse.ArgumentTypeError(f'kill time must be >= 0 s, got {at}')
+    return node, at_s
+
+
 def _push(text: str):
     from harpy_sim_node.world import parse_push
     try:
@@ -109,6 +122,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--cpu-affinity', type=_pin, action='append', default=[], metavar='NODE=CPUS',
                      help="with --multiprocess: pin a node's process, e.g. harpy_sim=0 or "
                           'harpy_leg_controller=0,1; repeatable')
+    run.add_argument('--network', action='store_true',
+                     help='let DDS discovery leave this host (default: localhost only; see README)')
+    run.add_argument('--respawn', action='store_true',
+                     help='start a node again when it dies (as launch respawn does; not the sim)')
+    run.add_argument('--kill', type=_kill, action='append', default=[], metavar='NODE@T',
+                     help='fault drill: the node dies at sim time T (SIGKILL with --multiprocess); '
+                          'repeatable')
 
     bag = commands.add_parser('bag', help='inspect or plot a recorded bag')
     bag_commands = bag.add_subparsers(dest='bag_command', required=True, parser_class=_Parser)
@@ -169,10 +189,14 @@ def _run(args: argparse.Namespace) -> int:
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, multiprocess=args.multiprocess,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
-                           progress=_progress if args.duration >= 5.0 else None)
+                           progress=_progress if args.duration >= 5.0 else None,
+                           kills=tuple(args.kill), respawn=args.respawn, network=args.network,
+                           on_event=_event)
     result = run_graph(options)
     if result.interrupted:
         print('interrupted: summary of the run so far')
+    if result.sim_died:
+        print('the sim died: summary of the run so far')
     print(result.summary.table())
     print(f'{"wall time":<18}{result.wall_time_s:.1f} s '
           f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time, with start-up)')
@@ -184,9 +208,14 @@ def _run(args: argparse.Namespace) -> int:
         print(f'{"bag":<18}{args.record}')
     if args.json is not None:
         args.json.write_text(json.dumps({**result.summary.as_dict(), **result.timing,
-                                         'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu},
+                                         'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu,
+                                         'node_events': result.events, 'sim_died': result.sim_died},
                                         indent=2))
     return 0
+
+
+def _event(line: str) -> None:
+    print(f'\n{line}', file=sys.stderr, flush=True)
 
 
 def _timing_lines(timing: dict[str, float | None], realtime: bool) -> str:

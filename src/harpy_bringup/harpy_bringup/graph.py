@@ -9,6 +9,14 @@ else), so the same graph also runs across machines with a shared ROS_DOMAIN_ID.
 Lockstep (default) is deterministic: the sim advances one tick when the commands answering the
 previous tick arrive (see the lockstep cycle in :mod:`harpy_msgs_py.contract`). The run ends when
 the sim reaches ``duration_s`` of sim time (the sim stops there by itself) or on Ctrl-C.
+
+Node faults, as under launch: a node process that dies is reported in one line (its name and exit
+code) and the others keep running; with ``respawn`` it is started again. When the sim dies the run
+ends there, with its summary and a finalised bag. ``kills`` scripts such faults as a drill: at a
+sim time the node dies (its process gets SIGKILL; in-process, the node is destroyed).
+
+Discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless ``network`` is set;
+then the environment's discovery settings apply (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS).
 """
 
 from __future__ import annotations
@@ -52,6 +60,8 @@ TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fr
                'ticks')
 """Loop timing the sim reports on /diagnostics (see :mod:`harpy_sim_node.sim_node`)."""
 CMD_VEL_PERIOD_S = 0.2
+DRAIN_S = 0.1
+"""Wall seconds the executor runs queued events of a node removed in-process before it is destroyed."""
 CHECK_PERIOD_S = 0.25
 """Wall seconds between the graph script's checks (progress, stalls, node processes)."""
 EXECUTORS = ('events', 'single')
@@ -80,6 +90,14 @@ class GraphOptions:
     """Multiprocess: (node name, CPUs such as '1' or '0,1') pins for the node processes."""
     progress: Callable[[float, float], None] | None = None
     """Called as progress(sim_time_s, duration_s) about once per simulated second."""
+    kills: tuple[tuple[str, float], ...] = ()
+    """Fault drill: (node name, sim time s) pairs; the node dies at that time (see module docstring)."""
+    respawn: bool = False
+    """Start a node again when it died (the sim excepted: its death ends the run)."""
+    network: bool = False
+    """False: DDS discovery on this host only; True: the environment's discovery settings."""
+    on_event: Callable[[str], None] | None = None
+    """Called with one line for each node fault (death, respawn) as it happens."""
 
 
 @dataclass
@@ -101,6 +119,12 @@ class GraphResult:
     (multiprocess; in-process: this process, as ``graph``)."""
     timing: dict[str, float | None] = field(default_factory=dict)
     """The sim's loop timing from its last /diagnostics (keys :data:`TIMING_KEYS`; None: no data)."""
+    events: list[str] = field(default_factory=list)
+    """One line per node fault (death, respawn), in order."""
+    sim_died: bool = False
+    """True when the run ended early because the sim (process) died."""
+    diagnostics: dict[str, dict[str, object]] = field(default_factory=dict)
+    """The last /diagnostics status of each node by status name (level, message and its values)."""
 
 
 @dataclass(frozen=True)
@@ -190,6 +214,12 @@ class GraphMonitor(Node):
         self.finished = Future()
         """Done once the ground truth has reached ``duration_s`` (half a millisecond early, for
         float round-off)."""
+        self.check_due = Future()
+        """Done every CHECK_PERIOD_S of wall time and when the run has finished; the graph script
+        spins until then, then calls :meth:`rearm_check`. (rclpy 7.1.6's EventsExecutor does not
+        end a spin_until_future_complete at its timeout while events keep coming, and busy-loops
+        without one: the timer's future ends the spin, the timeout only guards an idle graph.)"""
+        self.create_timer(CHECK_PERIOD_S, self._on_check_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._cmd_vel = Twist()
         self._cmd_vel.linear.x, self._cmd_vel.linear.y = float(cmd_vel[0]), float(cmd_vel[1])
         self.cmd_vel_publisher = contract.CMD_VEL.publisher(self)
@@ -198,9 +228,21 @@ class GraphMonitor(Node):
         self.create_timer(CMD_VEL_PERIOD_S, self.publish_cmd_vel,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.sim_diagnostics: dict[str, str] = {}
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        """The latest /diagnostics status of every node, by status name: level, message and values."""
         contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
         contract.DIAGNOSTICS.subscribe(self, self._on_diagnostics)
+
+    def _on_check_timer(self) -> None:
+        if not self.check_due.done():
+            self.check_due.set_result(True)
+
+    def rearm_check(self) -> None:
+        """A new :attr:`check_due` (already done once the run has finished)."""
+        self.check_due = Future()
+        if self.finished.done():
+            self.check_due.set_result(True)
 
     def publish_cmd_vel(self) -> None:
         self.cmd_vel_publisher.publish(self._cmd_vel)
@@ -217,6 +259,7 @@ class GraphMonitor(Node):
         self.velocities.append(state.linear_velocity)
         if state.stamp_ns >= self._end_ns and not self.finished.done():
             self.finished.set_result(True)
+            self._on_check_timer()
 
     def _on_stance(self, msg) -> None:
         stance = stance_foot_from_msg(msg)
@@ -226,8 +269,12 @@ class GraphMonitor(Node):
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
+            values = {item.key: item.value for item in status.values}
+            self.diagnostics[status.name] = {'level': int.from_bytes(status.level, 'little')
+                                             if isinstance(status.level, bytes) else int(status.level),
+                                             'message': status.message, **values}
             if status.hardware_id == SIM_NODE:
-                self.sim_diagnostics = {item.key: item.value for item in status.values}
+                self.sim_diagnostics = values
 
     def timing(self) -> dict[str, float | None]:
         """The sim's latest loop timing figures (None where it has no data)."""
@@ -242,7 +289,7 @@ class GraphMonitor(Node):
         switches = np.array(self.switch_times_ns, dtype=float) * 1e-9
         return GraphResult(summarize(times, positions, orientations, nominal_height, switches),
                            times, positions, orientations, np.array(self.velocities), switches,
-                           timing=self.timing())
+                           timing=self.timing(), diagnostics=dict(self.diagnostics))
 
 
 def _number(text: str | None) -> float | None:
@@ -279,62 +326,159 @@ def _wait_for(executor, condition: Callable[[], bool], timeout_s: float, what: s
         executor.spin_once(timeout_sec=0.05)
 
 
+DISCOVERY_RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+
+
+def _discovery_env(options: GraphOptions) -> dict[str, str]:
+    """Environment variables the graph's DDS participants start with (localhost unless network)."""
+    return {} if options.network else {DISCOVERY_RANGE_ENV: 'LOCALHOST'}
+
+
+class _Members:
+    """The graph's nodes by name, as processes (multiprocess) or on the executor (in-process):
+    starts them, carries out scripted kills, notices deaths and respawns (see the module docstring)."""
+
+    def __init__(self, options: GraphOptions, executor, context: Context,
+                 overrides: dict[_NodeEntry, dict[str, object]]) -> None:
+        self._options = options
+        self._executor = executor
+        self._context = context
+        self._overrides = overrides
+        self._entries: dict[str, _NodeEntry] = {}
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.nodes: dict[str, Node] = {}
+        self._kills = sorted(options.kills, key=lambda kill: kill[1])
+        self.events: list[str] = []
+        self.sim_died = False
+
+    def start(self, entry: _NodeEntry) -> None:
+        self._entries[entry.node_name] = entry
+        options = self._options
+        if options.multiprocess:
+            self.processes[entry.node_name] = _spawn(entry, self._overrides[entry], options.executor,
+                                                     _discovery_env(options))
+        else:
+            node = _build(entry, self._context, self._overrides[entry])
+            self._executor.add_node(node)
+            self.nodes[entry.node_name] = node
+
+    def check(self, sim_time_s: float) -> None:
+        """Carry out the kills due by ``sim_time_s`` and handle node processes that died."""
+        while self._kills and self._kills[0][1] <= sim_time_s:
+            name = self._kills.pop(0)[0]
+            if name in self.processes:
+                self.processes[name].kill()
+                self.processes[name].wait()
+            elif name in self.nodes:
+                node = self.nodes.pop(name)
+                self._executor.remove_node(node)
+                # The executor may hold events of the node taken before its removal: let them run
+                # before the node's handles go (a destroyed publisher raises).
+                drain_until = time.monotonic() + DRAIN_S
+                while time.monotonic() < drain_until:
+                    self._executor.spin_once(timeout_sec=0.01)
+                node.destroy_node()
+                self._died(name, 'was destroyed (fault drill)')
+        for name, process in list(self.processes.items()):
+            if process.poll() is not None:
+                self._died(name, f'exited with code {process.returncode}')
+
+    def _died(self, name: str, how: str) -> None:
+        self.processes.pop(name, None)
+        if name == SIM_NODE:
+            self.sim_died = True
+            self._event(f'node {name} {how}: the run ends here')
+        elif self._options.respawn:
+            self._event(f'node {name} {how}: respawning it')
+            self.start(self._entries[name])
+        else:
+            self._event(f'node {name} {how}: the other nodes keep running')
+
+    def _event(self, line: str) -> None:
+        self.events.append(line)
+        if self._options.on_event is not None:
+            self._options.on_event(line)
+
+
+def _check_kills(options: GraphOptions, names: set[str]) -> None:
+    for name, at_s in options.kills:
+        if name not in names:
+            raise GraphError(f'cannot kill unknown node {name!r}; the nodes are {sorted(names)}')
+        if not (math.isfinite(at_s) and at_s >= 0.0):
+            raise GraphError(f'kill time of {name} must be a finite sim time >= 0 s, got {at_s}')
+
+
 def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResult:
     """Run the graph per ``options`` and return what the monitor saw (see module docstring)."""
     context = Context()
     # Ctrl-C only asks the spin loop to stop (no KeyboardInterrupt inside a callback), so the run
     # ends between ticks: nodes are destroyed in order and the bag is finalised.
     stop = _StopRequest()
-    rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    with _environment(_discovery_env(options)):
+        rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     executor = _make_executor(options.executor, context)
     model = load_model()
-    nodes: list[Node] = []
-    processes: list[subprocess.Popen] = []
+    monitor: GraphMonitor | None = None
+    members: _Members | None = None
     start = time.monotonic()
     try:
         monitor = GraphMonitor(options.cmd_vel, options.duration_s, context=context)
         executor.add_node(monitor)
-        nodes.append(monitor)
         overrides = _overrides(options)
-        entries = list(CONTROL_NODES) + ([RECORDER] if options.record_dir is not None else [])
-        if options.multiprocess:
-            processes = [_spawn(entry, overrides[entry], options.executor) for entry in entries]
-        else:
-            for entry in entries:
-                node = _build(entry, context, overrides[entry])
-                executor.add_node(node)
-                nodes.append(node)
+        _check_kills(options, {entry.node_name for entry in overrides})
+        members = _Members(options, executor, context, overrides)
+        for entry in list(CONTROL_NODES) + ([RECORDER] if options.record_dir is not None else []):
+            members.start(entry)
         # Deliver the velocity command before the first tick: the planner must be matched.
         _wait_for(executor, lambda: monitor.cmd_vel_publisher.get_subscription_count() > 0, 60.0,
                   'the planner to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
-        if options.multiprocess:
-            processes.append(_spawn(SIM, overrides[SIM], options.executor))
-        else:
-            sim = _build(SIM, context, overrides[SIM])
-            executor.add_node(sim)
-            nodes.append(sim)
-        cpu_start = _cpu_seconds(processes)
+        members.start(SIM)
+        cpu_start = _cpu_seconds(members.processes)
         with stop:
-            _spin_until_done(executor, monitor, options, processes, stop)
-        cpu_end = _cpu_seconds(processes)
+            _spin_until_done(executor, monitor, options, members, stop)
+        cpu_end = _cpu_seconds(members.processes)
         result = monitor.result(model.nominal_height)
         result.cpu_s = {name: cpu_end[name] - cpu_start.get(name, 0.0) for name in cpu_end}
         result.interrupted = stop.requested
         result.bag_dir = options.record_dir
         result.wall_time_s = time.monotonic() - start
+        result.events = list(members.events)
+        result.sim_died = members.sim_died
         return result
     finally:
+        nodes = ([] if monitor is None else [monitor]) + ([] if members is None else list(members.nodes.values()))
         for node in reversed(nodes):
             finalize = getattr(node, 'finalize', None)
             if finalize is not None:
                 finalize()
-        _stop(processes)
+        if members is not None:
+            _stop(list(members.processes.values()))
         for node in reversed(nodes):
             executor.remove_node(node)
             node.destroy_node()
         executor.shutdown()
         context.try_shutdown()
+
+
+class _environment:
+    """Sets environment variables for the duration of a ``with`` block, then restores them."""
+
+    def __init__(self, variables: dict[str, str]) -> None:
+        self._variables = variables
+        self._saved: dict[str, str | None] = {}
+
+    def __enter__(self) -> None:
+        for name, value in self._variables.items():
+            self._saved[name] = os.environ.get(name)
+            os.environ[name] = value
+
+    def __exit__(self, *exc) -> None:
+        for name, value in self._saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 class _StopRequest:
@@ -360,25 +504,27 @@ class _StopRequest:
             signal.signal(number, handler)
 
 
-def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
-                     processes: list[subprocess.Popen], stop: _StopRequest) -> None:
-    """Spin until the monitor has seen the sim reach the end time (or a stop is requested), then
-    drain what is in flight."""
+def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions, members: _Members,
+                     stop: _StopRequest) -> None:
+    """Spin until the monitor has seen the sim reach the end time (or a stop is requested, or the
+    sim died), then drain what is in flight."""
     next_report = 1.0
     last_progress = time.monotonic()
     last_time = -1.0
-    # The executor spins in C++ until the monitor's future completes (or a check is due): a Python
-    # loop around spin_once would add its overhead to every one of the ~12 callbacks of a tick.
+    # The executor spins in C++ until a check is due or the run has finished: a Python loop around
+    # spin_once would add its overhead to every one of the ~12 callbacks of a tick.
     while not monitor.finished.done() and not stop.requested:
-        executor.spin_until_future_complete(monitor.finished, timeout_sec=CHECK_PERIOD_S)
+        executor.spin_until_future_complete(monitor.check_due, timeout_sec=CHECK_PERIOD_S)
+        monitor.rearm_check()
         now_s = monitor.sim_time_s
+        if not stop.requested:
+            members.check(now_s)
+        if members.sim_died:
+            break
         if now_s != last_time:
             last_time, last_progress = now_s, time.monotonic()
         elif time.monotonic() - last_progress > 30.0:
             raise GraphError(f'the graph stopped advancing at sim time {now_s:.3f} s')
-        for process in processes:
-            if process.poll() is not None and not stop.requested:
-                raise GraphError(f'node process {process.args[0]} exited with code {process.returncode}')
         if options.progress is not None and now_s >= next_report:
             options.progress(now_s, options.duration_s)
             next_report = np.floor(now_s) + 1.0
@@ -387,14 +533,14 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions,
         executor.spin_once(timeout_sec=0.05)
 
 
-def _cpu_seconds(processes: list[subprocess.Popen]) -> dict[str, float]:
+def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, float]:
     """CPU seconds so far of each node process by executable name (from /proc), or of this whole
     process as ``graph`` when the graph runs in-process."""
     if not processes:
         return {'graph': time.process_time()}
     ticks_per_s = os.sysconf('SC_CLK_TCK')
     seconds = {}
-    for process in processes:
+    for process in processes.values():
         try:
             stat = Path(f'/proc/{process.pid}/stat').read_text()
         except OSError:
@@ -404,12 +550,14 @@ def _cpu_seconds(processes: list[subprocess.Popen]) -> dict[str, float]:
     return seconds
 
 
-def _spawn(entry: _NodeEntry, overrides: dict[str, object], executor: str) -> subprocess.Popen:
+def _spawn(entry: _NodeEntry, overrides: dict[str, object], executor: str,
+           environment: dict[str, str]) -> subprocess.Popen:
     executable = Path(sys.executable).parent / entry.executable
     args = [str(executable), '--ros-args', '--params-file', str(params_file(entry))]
     for name, value in overrides.items():
         args += ['-p', f'{name}:={_param_text(value)}']
-    return subprocess.Popen(args, stdin=subprocess.DEVNULL, env={**os.environ, EXECUTOR_ENV: executor})
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL,
+                            env={**os.environ, **environment, EXECUTOR_ENV: executor})
 
 
 def _param_text(value: object) -> str:

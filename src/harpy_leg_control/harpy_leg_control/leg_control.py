@@ -27,7 +27,8 @@ non-finite result give a joint-damping fallback command (counted in :attr:`LegCo
 Planner loss: a footstep older than ``footstep_timeout_s`` (sim time, against the CoM stamp), or none
 that long after the gait started, is stale. The controller then places the swing foot itself with
 the planner's capture-point placement without the QP (eq. (17) of the same VLIP, stepping in place:
-:class:`harpy_cp_planner.footstep_planner.FootstepPlanner` with ``use_qp=False``), and counts the
+:class:`harpy_cp_planner.footstep_planner.FootstepPlanner` with ``use_qp=False``, at the model's
+``gait.footstep_rate_hz`` like the planner), and counts the
 ticks in :attr:`LegController.planner_fallback_ticks`; a fresh footstep takes over again.
 
 Damping under latency: the damping command tau = -k_d q_dot is computed from a joint velocity that is
@@ -50,6 +51,7 @@ import numpy as np
 
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import NUM_JOINTS
+from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointStateSample, StanceFoot,
                                    ThrusterCommand)
 from harpy_msgs_py.spatial import rotation_matrix
@@ -228,6 +230,8 @@ class LegController:
         """Ticks on which the swing foot followed the controller's own capture-point placement."""
         self._own_planner = FootstepPlanner(model, PlannerConfig.from_model(
             model, z0=self.height, use_qp=False))
+        self._own_plan_gate = RateGate(model.footstep_rate_hz)
+        self._own_footstep: Footstep | None = None
         self._gait_start_ns: int | None = None
         self._planner_stale = False
         self.ik_clips = 0
@@ -317,8 +321,10 @@ class LegController:
             return footstep
         self._planner_stale = True
         self.planner_fallback_ticks += 1
-        plan = self._own_planner.plan(com, self.gait.stance_foot(), np.zeros(2), self._thrust_n)
-        return plan.footstep
+        if self._own_plan_gate.take(com.stamp_ns) or self._own_footstep is None:
+            self._own_footstep = self._own_planner.plan(com, self.gait.stance_foot(), np.zeros(2),
+                                                        self._thrust_n).footstep
+        return self._own_footstep
 
     def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
                  footstep: Footstep | None) -> LegCommand:

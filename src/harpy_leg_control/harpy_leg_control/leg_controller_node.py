@@ -126,7 +126,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('max_input_age_s', 0.02, 'realtime: a joint state or odometry older than this (against '
               'the CoM estimate stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
-    ParamSpec('max_estimate_age_s', 0.02, 'realtime: a joint state arriving this long (sim s) after the '
+    ParamSpec('max_estimate_age_s', 0.04, 'realtime: a joint state arriving this long (sim s) after the '
               'last answered CoM estimate gets zero thrust and joint damping', minimum=0.001,
               maximum=10.0, read_only=True),
     ParamSpec('footstep_wait_s', 0.5, 'lockstep: wall seconds a tick waits for the planner\'s footstep '
