@@ -41,6 +41,10 @@ def test_every_command_has_help(command, capsys):
     (['run', '--cpu-affinity', 'harpy_sim='], 'no CPU'),
     (['run', '--cpu-affinity', 'harpy_sim=zero'], 'not a CPU number'),
     (['run', '--cpu-affinity', f'harpy_sim={max(os.sched_getaffinity(0)) + 1}'], 'not available'),
+    (['run', '--kill', 'harpy_cp_planner'], 'NODE@T'),
+    (['run', '--kill', 'harpy_cp_planner@-1'], '>= 0'),
+    (['run', '--kill', 'harpy_cp_planner@inf'], 'finite'),
+    (['run', '--record', '/proc/harpy_bag'], 'cannot write the bag folder'),
 ])
 def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     try:
@@ -56,6 +60,7 @@ def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
 @pytest.mark.parametrize('arguments, problem', [
     (['--cpu-affinity', 'harpy_sim=0'], 'multiprocess'),
     (['--multiprocess', '--cpu-affinity', 'harpy_nobody=0'], 'unknown nodes'),
+    (['--kill', 'harpy_nobody@1'], 'cannot kill unknown node'),
 ])
 def test_cpu_affinity_the_graph_refuses_is_one_line_and_exit_2(domain_id, arguments, problem):
     # Valid NODE=CPUS text that the graph refuses (GraphError) before any node starts: pins are for
@@ -132,3 +137,23 @@ def test_ctrl_c_ends_the_run_cleanly_with_a_summary_and_a_complete_bag(tmp_path)
     assert 'Traceback' not in err and 'FATAL' not in err
     info = bag_tools.bag_info(bag_dir)
     assert info.complete and info.message_count >= 2000
+
+
+def test_a_full_disk_is_a_clear_error_and_the_run_goes_on(tmp_path):
+    # A disk that fills up mid-run, made with a file size limit (RLIMIT_FSIZE, with SIGXFSZ ignored
+    # so writes fail with EFBIG as they would with ENOSPC): the recorder logs the failed writes and
+    # that the bag could not be finished, and the graph runs to its end and prints its summary.
+    import resource
+    import signal
+
+    def limit_file_size():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    bag = tmp_path / 'run'
+    completed = subprocess.run([HARPY, 'run', '--duration', '3', '--record', str(bag)],
+                               preexec_fn=limit_file_size, capture_output=True, text=True, timeout=180)
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    assert 'survived' in completed.stdout
+    assert 'could not be finished' in completed.stderr
+    assert 'could not be written' in completed.stderr

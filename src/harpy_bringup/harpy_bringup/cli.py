@@ -177,13 +177,25 @@ def _progress(now_s: float, duration_s: float) -> None:
         print(file=sys.stderr)
 
 
+def _check_bag_folder(path: Path) -> None:
+    """The bag folder must be new or empty, and writable (tried: permissions do not bind root)."""
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise CliError(f'{path} exists and is not an empty folder; choose a new bag folder')
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / '.harpy_write_probe'
+        probe.write_bytes(b'probe')
+        probe.unlink()
+    except OSError as error:
+        raise CliError(f'cannot write the bag folder {path}: {error.strerror or error}') from None
+
+
 def _run(args: argparse.Namespace) -> int:
     from harpy_bringup.graph import GraphOptions, run_graph
     if args.thrust is not None:
         _check_thrust(args.thrust)
-    if args.record is not None and args.record.exists() and (not args.record.is_dir()
-                                                             or any(args.record.iterdir())):
-        raise CliError(f'{args.record} exists and is not an empty folder; choose a new bag folder')
+    if args.record is not None:
+        _check_bag_folder(args.record)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
                            use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
                            realtime_factor=args.rtf,

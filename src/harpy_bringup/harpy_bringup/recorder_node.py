@@ -298,7 +298,11 @@ class RecorderNode(Node):
         if self._held:
             self._release_held(self._now_ns() or 0)
         writer, self._writer = self._writer, None
-        writer.close()
+        try:
+            writer.close()
+        except (OSError, BagError) as error:
+            self._report(f'bag {writer.path} could not be finished ({error}); `harpy bag recover` '
+                         'rebuilds what was written', error=True)
         for subscription in self._subscriptions_by_topic.values():
             self.destroy_subscription(subscription)
         for timer in (self._flush_timer, self._discovery_timer):
@@ -306,8 +310,14 @@ class RecorderNode(Node):
                 self.destroy_timer(timer)
         message = (f'bag {writer.path}: {writer.message_count} messages on {len(writer.topics)} '
                    f'topics ({drained} taken at shutdown)')
+        if self.write_errors:
+            message += f'; {self.write_errors} messages could not be written'
+        self._report(message, error=bool(self.write_errors))
+
+    def _report(self, message: str, error: bool = False) -> None:
+        """Log ``message``, or print it once the context is shut down (at exit)."""
         if self.context.ok():
-            self.get_logger().info(message)
+            (self.get_logger().error if error else self.get_logger().info)(message)
         else:
             print(f'[{RECORDER_NODE}] {message}', file=sys.stderr)
 
