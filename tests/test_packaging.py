@@ -147,3 +147,16 @@ def test_cores_do_not_import_rclpy(module):
     # Functional core, thin shell: the algorithms run (and are tested) without ROS.
     probe = f'import sys, {module}; sys.exit(1 if any(m.startswith("rclpy") for m in sys.modules) else 0)'
     assert subprocess.run([sys.executable, '-c', probe], capture_output=True, timeout=60).returncode == 0
+
+
+def test_building_the_contract_package_without_config_fails_loudly_naming_the_path(tmp_path):
+    # A workspace holding only the package (copied in on its own, no config/ beside src/): the build
+    # must stop with the missing model's path, not install a package whose nodes cannot start.
+    workspace = tmp_path / 'ws'
+    (workspace / 'src').mkdir(parents=True)
+    package = workspace / 'src' / 'harpy_msgs_py'
+    subprocess.run(['cp', '-r', str(REPO / 'src' / 'harpy_msgs_py'), str(package)], check=True)
+    result = subprocess.run([sys.executable, 'setup.py', '--name'], cwd=package, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode != 0
+    assert str(workspace / 'config' / 'harpy.yaml') in result.stderr

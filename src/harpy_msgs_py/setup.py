@@ -7,8 +7,13 @@ PACKAGE = 'harpy_msgs_py'
 # The robot model and node parameter files live in the repository's config/ folder;
 # they are installed with the contract package so that installed nodes find them.
 HERE = os.path.dirname(os.path.abspath(__file__))
-CONFIG_FILES = sorted(
-    os.path.relpath(path, HERE) for path in glob.glob(os.path.join(HERE, '..', '..', 'config', '*.yaml')))
+CONFIG_DIR = os.path.normpath(os.path.join(HERE, '..', '..', 'config'))
+CONFIG_FILES = sorted(os.path.relpath(path, HERE) for path in glob.glob(os.path.join(CONFIG_DIR, '*.yaml')))
+if not os.path.isfile(os.path.join(CONFIG_DIR, 'harpy.yaml')):
+    # Without them every node stops at start with "cannot read robot model": fail the build instead.
+    raise SystemExit(f'harpy_msgs_py: the robot model {os.path.join(CONFIG_DIR, "harpy.yaml")} is missing; '
+                     'build from a checkout of the whole repository (src/ and config/ side by side), '
+                     'or link config/ next to src/ in the workspace')
 
 setup(
     name=PACKAGE,
