@@ -24,4 +24,5 @@ harpy_cp_planner:
     eps_rel: 1.0e-7
     max_iter: 4000
     time_limit_s: 0.0                  # 0 = none (deterministic lockstep)
+    max_cmd_vel: [0.3, 0.15]           # |cmd_vel| limit per axis (x, y), m/s; beyond it clamped (0.4 and 0.2 fall)
     diagnostics_period_s: 1.0          # steady time, s

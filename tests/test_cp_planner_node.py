@@ -225,6 +225,20 @@ def test_thrust_from_topic(make_harness, model):
     assert footstep.pose.position.x == pytest.approx(0.3 / omega, abs=1e-9)
 
 
+def test_cmd_vel_beyond_the_limits_is_clamped_per_axis_and_counted(make_harness):
+    from geometry_msgs.msg import Twist
+    harness = make_harness(max_cmd_vel=[0.3, 0.15])
+    publisher = harness._publisher(contract.CMD_VEL)
+    assert harness.spin_until(lambda: publisher.get_subscription_count() >= 1)
+    command = Twist()
+    command.linear.x, command.linear.y = 5.0, -1e9
+    publisher.publish(command)
+    assert harness.spin_until(lambda: harness.planner.cmd_vel.tolist() == [0.3, -0.15])
+    command.linear.x, command.linear.y = 0.1, 0.05          # within the limits: used as sent
+    publisher.publish(command)
+    assert harness.spin_until(lambda: harness.planner.cmd_vel.tolist() == [0.1, 0.05])
+
+
 def test_console_script_reads_yaml_and_refuses_bad_start_up_values():
     config = Path(__file__).resolve().parents[1] / 'config' / 'cp_planner_node.yaml'
     script = Path(sys.executable).parent / 'harpy-cp-planner'

@@ -22,7 +22,8 @@ time, /diagnostics (solve times, QP status counts, fallbacks, clips, rejected in
 Rejections: a CoM estimate with NaN/inf, a bad quaternion or wrong frames, or one the planner refuses
 (e.g. thrust >= m g), is counted by reason and not planned; if a good footstep exists it is re-sent
 with the rejected estimate's stamp so a lockstep consumer is not stalled. No NaN is ever published.
-Bad cmd_vel, stance or thrust messages are counted and ignored (the previous value stays).
+Bad cmd_vel, stance or thrust messages are counted and ignored (the previous value stays). A
+cmd_vel beyond ``max_cmd_vel`` is clamped per axis, logged with the reason and counted.
 
 Parameters (config/cp_planner_node.yaml) are validated on start and on every change; a bad
 ``ros2 param set`` is refused with the reason.
@@ -106,6 +107,9 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('rate_hz', model.footstep_rate_hz, 'planning rate, Hz: the first CoM estimate of '
                   'each 1/rate_hz period of its stamps is planned (default: gait.footstep_rate_hz)',
                   minimum=0.1, maximum=10000.0, read_only=True),
+        ParamSpec('max_cmd_vel', [0.3, 0.15], '|cmd_vel| limit per axis (x, y), m/s: a larger command is '
+                  'clamped (measured in the direct loop: 0.3 forward and 0.15 sideways walk, 0.4 and '
+                  '0.2 fall)', length=2, minimum=0.0, maximum=10.0),
         ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
                   minimum=0.05, maximum=60.0, read_only=True),
     ]
@@ -143,6 +147,7 @@ class CpPlannerNode(Node):
         self._thrust_topic: float | None = None
         self._last_footstep = None
         self._rejected: Counter[str] = Counter()
+        self._clamped_cmd_vel = 0
         self._statuses: Counter[str] = Counter()
         self._clips: Counter[str] = Counter()
         self._plans = 0
@@ -188,6 +193,11 @@ class CpPlannerNode(Node):
         return self._stance
 
     @property
+    def cmd_vel(self) -> np.ndarray:
+        """The velocity command in use (x, y), heading frame, m/s (after clamping to max_cmd_vel)."""
+        return self._cmd_heading.copy()
+
+    @property
     def topic_thrust(self) -> float | None:
         """Latest valid combined thrust from the setpoint topic, N (None before the first)."""
         return self._thrust_topic
@@ -206,9 +216,16 @@ class CpPlannerNode(Node):
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         try:
-            self._cmd_heading = finite_array((msg.linear.x, msg.linear.y), 2, 'cmd_vel.linear')
+            command = finite_array((msg.linear.x, msg.linear.y), 2, 'cmd_vel.linear')
         except MessageValidationError as error:
             self._reject('cmd_vel', error.reason, str(error))
+            return
+        limit = np.asarray(self._params['max_cmd_vel'], dtype=float)
+        self._cmd_heading = np.clip(command, -limit, limit)
+        if not np.array_equal(self._cmd_heading, command):
+            self._clamped_cmd_vel += 1
+            self.get_logger().warning(f'cmd_vel {command.tolist()} m/s beyond max_cmd_vel {limit.tolist()}: '
+                                      f'clamped to {self._cmd_heading.tolist()}', throttle_duration_sec=1.0)
 
     def _on_stance(self, msg: Odometry) -> None:
         try:
@@ -308,6 +325,7 @@ class CpPlannerNode(Node):
             'solve_time_median_ms': float(np.median(times_ms)) if times_ms.size else float('nan'),
             'solve_time_max_ms': float(np.max(times_ms)) if times_ms.size else float('nan'),
             'fallbacks': self._fallbacks,
+            'cmd_vel_clamped': self._clamped_cmd_vel,
         }
         values.update({f'status[{status}]': count for status, count in sorted(self._statuses.items())})
         values.update({f'clipped[{reason}]': count for reason, count in sorted(self._clips.items())})
