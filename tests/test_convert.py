@@ -88,8 +88,13 @@ def test_imu_round_trip_and_quaternion_check():
     back = convert.imu_from_msg(convert.imu_to_msg(sample))
     np.testing.assert_allclose(back.orientation, sample.orientation, atol=1e-15)
     msg = Imu()
+    msg.header.frame_id = 'base_link'
     msg.orientation.w = 2.0
     with pytest.raises(MessageValidationError, match='bad_quaternion'):
+        convert.imu_from_msg(msg)
+    msg.orientation.w = 1.0
+    msg.header.frame_id = 'imu_link'
+    with pytest.raises(MessageValidationError, match='wrong_frame'):
         convert.imu_from_msg(msg)
 
 

@@ -21,7 +21,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from harpy_msgs_py import convert, wire
 from harpy_msgs_py.convert import MessageValidationError
-from harpy_msgs_py.names import JOINT_NAMES
+from harpy_msgs_py.names import BASE_FRAME, JOINT_NAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointCommand, JointStateSample, ThrusterCommand
 from harpy_msgs_py.spatial import rotation_matrix
 
@@ -249,7 +249,12 @@ def test_joint_states_commands_and_imu_at_every_alignment(frame_id):
         message.header.frame_id = frame_id
         typename = 'sensor_msgs/msg/Imu' if isinstance(message, Imu) else 'sensor_msgs/msg/JointState'
         for encoded in _encodings(message, typename).values():
-            _assert_identical(decode(encoded), from_msg(message))
+            if isinstance(message, Imu) and frame_id != BASE_FRAME:   # the IMU measures in base_link
+                for refuse in (lambda: decode(encoded), lambda: from_msg(message)):
+                    with pytest.raises(MessageValidationError, match='wrong_frame'):
+                        refuse()
+            else:
+                _assert_identical(decode(encoded), from_msg(message))
 
 
 def test_joint_names_in_any_order_are_reordered():
@@ -334,14 +339,25 @@ def _imus():
                                 ((math.nan, 0.0, 0.0, 1.0), 'not_finite'),
                                 ((0.0, 0.0, 0.0, math.inf), 'not_finite')):
         msg = Imu()
+        msg.header.frame_id = BASE_FRAME
         msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = orientation
         cases.append((msg, reason))
     for field in ('angular_velocity', 'linear_acceleration'):
         for axis in 'xyz':
             msg = Imu()
+            msg.header.frame_id = BASE_FRAME
             msg.orientation.w = 1.0
             setattr(getattr(msg, field), axis, -math.inf if axis == 'y' else math.nan)
             cases.append((msg, 'not_finite'))
+        msg = Imu()
+        msg.header.frame_id = BASE_FRAME
+        msg.orientation.w = 1.0
+        setattr(getattr(msg, field), 'z', 1e9)
+        cases.append((msg, 'out_of_range'))
+    msg = Imu()
+    msg.header.frame_id = 'imu_link'
+    msg.orientation.w = 1.0
+    cases.append((msg, 'wrong_frame'))
     return cases
 
 

@@ -48,7 +48,7 @@ from rclpy.task import Future
 from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract
-from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
+from harpy_msgs_py.convert import MessageValidationError, odometry_from_msg, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, RECORDER_NODE,
@@ -62,6 +62,8 @@ TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fr
 CMD_VEL_PERIOD_S = 0.2
 DRAIN_S = 0.1
 """Wall seconds the executor runs queued events of a node removed in-process before it is destroyed."""
+STALL_S = 30.0
+"""Wall seconds without sim progress after which the run is given up as stalled."""
 CHECK_PERIOD_S = 0.25
 """Wall seconds between the graph script's checks (progress, stalls, node processes)."""
 EXECUTORS = ('events', 'single')
@@ -227,6 +229,8 @@ class GraphMonitor(Node):
         # an unchanged command changes nothing in the planner (lockstep stays deterministic).
         self.create_timer(CMD_VEL_PERIOD_S, self.publish_cmd_vel,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.rejected = 0
+        """Malformed ground truth or stance messages ignored."""
         self.sim_diagnostics: dict[str, str] = {}
         self.diagnostics: dict[str, dict[str, str]] = {}
         """The latest /diagnostics status of every node, by status name: level, message and values."""
@@ -252,7 +256,11 @@ class GraphMonitor(Node):
         return self.times_ns[-1] * 1e-9 if self.times_ns else 0.0
 
     def _on_ground_truth(self, msg) -> None:
-        state = odometry_from_msg(msg)
+        try:
+            state = odometry_from_msg(msg)
+        except MessageValidationError:
+            self.rejected += 1
+            return
         self.times_ns.append(state.stamp_ns)
         self.positions.append(state.position)
         self.orientations.append(state.orientation)
@@ -262,7 +270,11 @@ class GraphMonitor(Node):
             self._on_check_timer()
 
     def _on_stance(self, msg) -> None:
-        stance = stance_foot_from_msg(msg)
+        try:
+            stance = stance_foot_from_msg(msg)
+        except MessageValidationError:
+            self.rejected += 1
+            return
         if self._last_foot is not None and stance.foot != self._last_foot:
             self.switch_times_ns.append(stance.step_start_ns)
         self._last_foot = stance.foot
@@ -523,7 +535,7 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions, mem
             break
         if now_s != last_time:
             last_time, last_progress = now_s, time.monotonic()
-        elif time.monotonic() - last_progress > 30.0:
+        elif time.monotonic() - last_progress > STALL_S:
             raise GraphError(f'the graph stopped advancing at sim time {now_s:.3f} s')
         if options.progress is not None and now_s >= next_report:
             options.progress(now_s, options.duration_s)

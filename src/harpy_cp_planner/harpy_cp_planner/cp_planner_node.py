@@ -229,9 +229,6 @@ class CpPlannerNode(Node):
 
     def _on_stance(self, msg: Odometry) -> None:
         try:
-            if msg.header.frame_id != ODOM_FRAME:
-                raise MessageValidationError('wrong_frame', f'stance foot frame must be {ODOM_FRAME!r}, '
-                                                            f'got {msg.header.frame_id!r}')
             self._stance = stance_foot_from_msg(msg)
         except MessageValidationError as error:
             self._reject('stance_foot', error.reason, str(error))
@@ -260,7 +257,7 @@ class CpPlannerNode(Node):
         except MessageValidationError as error:
             self._reject('com', error.reason, str(error))
             return
-        if not self._rate.take(stamp_ns):
+        if not self._rate.due(stamp_ns):
             return
         try:
             com, frame_id, child_frame_id = wire.decode_odometry(data)
@@ -269,9 +266,11 @@ class CpPlannerNode(Node):
                     'wrong_frame', f'CoM estimate must be {ODOM_FRAME!r} -> {COM_FRAME!r}, got '
                                    f'{frame_id!r} -> {child_frame_id!r}')
         except MessageValidationError as error:
+            # Not taken by the rate gate: a malformed message must not use up a planning period.
             self._reject('com', error.reason, str(error))
             self._hold(stamp_ns)
             return
+        self._rate.take(stamp_ns)
         if self._planner.config is not self._config:
             self._planner.reconfigure(self._config)
         stance = self._stance if self._stance is not None else default_stance(

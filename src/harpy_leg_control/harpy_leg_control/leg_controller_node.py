@@ -48,9 +48,11 @@ from rclpy.node import Node
 
 from harpy_msgs_py import contract
 from harpy_msgs_py import wire
-from harpy_msgs_py.convert import diagnostic_array, diagnostic_status, stance_foot_to_msg, vector_to_msg
+from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
+                                   stance_foot_to_msg, vector_to_msg)
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
-from harpy_msgs_py.names import FOOT_FRAMES, LEG_CONTROLLER_NODE, WORLD_FRAME
+from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
+                                 WORLD_FRAME)
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
@@ -157,8 +159,19 @@ def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> L
 _INPUTS = ('joints', 'odom', 'com', 'footstep')
 
 
-def _decode_state(data: bytes) -> BaseState:
-    return wire.decode_odometry(data)[0]
+def _state_decoder(child_frame: str):
+    """Decoder of an estimate in odom whose child frame must be ``child_frame``."""
+    def decode(data: bytes) -> BaseState:
+        state, frame_id, child_frame_id = wire.decode_odometry(data)
+        if (frame_id, child_frame_id) != (ODOM_FRAME, child_frame):
+            raise MessageValidationError('wrong_frame', f'estimate must be {ODOM_FRAME!r} -> {child_frame!r}, '
+                                                        f'got {frame_id!r} -> {child_frame_id!r}')
+        return state
+    return decode
+
+
+_decode_state = _state_decoder(BASE_FRAME)
+_decode_com_state = _state_decoder(COM_FRAME)
 
 
 def parameter_specs(model: HarpyModel) -> tuple[ParamSpec, ...]:
@@ -268,8 +281,9 @@ class LegControllerNode(Node):
                                       and self._footstep_gate.due(stamp_ns))
 
     def _decode_com(self, data: bytes) -> BaseState:
+        state = _decode_com_state(data)
         self._com_wall = time.monotonic()
-        return _decode_state(data)
+        return state
 
     def _decode_footstep(self, data: bytes):
         footstep = wire.decode_footstep(data)

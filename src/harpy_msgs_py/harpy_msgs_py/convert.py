@@ -57,6 +57,24 @@ def ns_to_stamp(stamp_ns: int) -> Time:
 
 # ---------------------------------------------------------------- validation helpers
 
+# Plausibility bounds: a finite value beyond them is no measurement or command of this robot (far
+# beyond any sensor's full scale or actuator's reach) and is rejected as 'out_of_range'.
+MAX_JOINT_POSITION_RAD = 2.0 * math.pi
+"""One full turn; every joint's range is a fraction of it."""
+MAX_JOINT_VELOCITY_RAD_S = 500.0
+MAX_JOINT_EFFORT_NM = 1000.0
+"""Tens of times the torque limits; commands within it are clamped to the limits by the driver."""
+MAX_ANGULAR_RATE_RAD_S = 100.0
+"""MEMS gyros saturate at about 35-70 rad/s (2000-4000 deg/s)."""
+MAX_ACCELERATION_M_S2 = 1000.0
+"""About 100 g; MEMS accelerometers saturate at 16-32 g."""
+MAX_POSITION_M = 10000.0
+MAX_SPEED_M_S = 100.0
+MAX_THRUST_N = 1000.0
+"""Per thruster axis; the driver clamps each thruster to its own maximum."""
+MAX_PUSH_N = 10000.0
+"""A /sim/push force (a test disturbance)."""
+
 
 def finite_array(values: Iterable[float], length: int, what: str) -> np.ndarray:
     """Array of ``length`` finite floats, else :class:`MessageValidationError`."""
@@ -77,12 +95,20 @@ def _finite(values: Sequence[float], length: int, what: str) -> Sequence[float]:
     return values
 
 
-def _array3(values: Sequence[float], what: str) -> np.ndarray:
-    return np.array(_finite(values, 3, what), dtype=float)
+def _bounded(values: Sequence[float], length: int, limit: float, what: str) -> Sequence[float]:
+    """``values`` if it is ``length`` finite floats of magnitude <= ``limit``."""
+    values = _finite(values, length, what)
+    if max(map(abs, values), default=0.0) > limit:
+        raise MessageValidationError('out_of_range', f'{what}: beyond +-{limit:g}: {list(values)}')
+    return values
 
 
-def _vector3(vector, what: str) -> np.ndarray:
-    return _array3((vector.x, vector.y, vector.z), what)
+def _array3(values: Sequence[float], what: str, limit: float = math.inf) -> np.ndarray:
+    return np.array(_bounded(values, 3, limit, what), dtype=float)
+
+
+def _vector3(vector, what: str, limit: float = math.inf) -> np.ndarray:
+    return _array3((vector.x, vector.y, vector.z), what, limit)
 
 
 def _unit_quaternion(values: Sequence[float], what: str) -> list[float]:
@@ -159,9 +185,11 @@ def joint_state_from_fields(stamp_ns: int, names: Sequence[str], position: Seque
     pick = _joint_picker(names)
     return JointStateSample(
         stamp_ns,
-        np.array(pick(_finite(position, NUM_JOINTS, 'joint_states.position')), dtype=float),
-        np.array(pick(_finite(velocity, NUM_JOINTS, 'joint_states.velocity')), dtype=float),
-        np.array(pick(_finite(effort, NUM_JOINTS, 'joint_states.effort')), dtype=float))
+        np.array(pick(_bounded(position, NUM_JOINTS, MAX_JOINT_POSITION_RAD, 'joint_states.position')),
+                 dtype=float),
+        np.array(pick(_bounded(velocity, NUM_JOINTS, MAX_JOINT_VELOCITY_RAD_S, 'joint_states.velocity')),
+                 dtype=float),
+        np.array(pick(_bounded(effort, NUM_JOINTS, MAX_JOINT_EFFORT_NM, 'joint_states.effort')), dtype=float))
 
 
 def joint_command_to_msg(command: JointCommand) -> JointState:
@@ -181,8 +209,8 @@ def joint_command_from_msg(msg: JointState) -> JointCommand:
 def joint_command_from_fields(stamp_ns: int, names: Sequence[str], effort: Sequence[float]) -> JointCommand:
     """Names (any order) and efforts (N m) of a joint command -> JointCommand in JOINT_NAMES order."""
     pick = _joint_picker(names)
-    return JointCommand(stamp_ns, np.array(pick(_finite(effort, NUM_JOINTS, 'joint_commands.effort')),
-                                           dtype=float))
+    return JointCommand(stamp_ns, np.array(pick(_bounded(effort, NUM_JOINTS, MAX_JOINT_EFFORT_NM,
+                                                         'joint_commands.effort')), dtype=float))
 
 
 # ---------------------------------------------------------------- thrusters
@@ -216,7 +244,8 @@ def thruster_command_from_fields(dims: Iterable[tuple[str, int]], data_offset: i
         raise MessageValidationError(
             'wrong_layout', f'thruster command layout must be {_THRUSTER_LAYOUT} with data_offset 0, '
                             f'got {got} offset {data_offset}')
-    data = np.array(_finite(data, len(THRUSTERS) * len(THRUSTER_AXES), 'thrusters.command.data'), dtype=float)
+    data = np.array(_bounded(data, len(THRUSTERS) * len(THRUSTER_AXES), MAX_THRUST_N,
+                             'thrusters.command.data'), dtype=float)
     return ThrusterCommand(data.reshape(len(THRUSTERS), len(THRUSTER_AXES)))
 
 
@@ -239,15 +268,19 @@ def imu_from_msg(msg: Imu) -> ImuSample:
     orientation, angular, linear = msg.orientation, msg.angular_velocity, msg.linear_acceleration
     return imu_from_fields(stamp_to_ns(msg.header.stamp),
                            (orientation.x, orientation.y, orientation.z, orientation.w),
-                           (angular.x, angular.y, angular.z), (linear.x, linear.y, linear.z))
+                           (angular.x, angular.y, angular.z), (linear.x, linear.y, linear.z),
+                           msg.header.frame_id)
 
 
 def imu_from_fields(stamp_ns: int, orientation: Sequence[float], angular_velocity: Sequence[float],
-                    linear_acceleration: Sequence[float]) -> ImuSample:
-    """Fields of a sensor_msgs/Imu (quaternion x y z w, rad/s, m/s^2) -> ImuSample (renormalised)."""
+                    linear_acceleration: Sequence[float], frame_id: str = BASE_FRAME) -> ImuSample:
+    """Fields of a sensor_msgs/Imu (quaternion x y z w, rad/s, m/s^2) -> ImuSample (renormalised).
+    The contract's IMU measures in base_link: another frame is rejected ('wrong_frame')."""
+    if frame_id != BASE_FRAME:
+        raise MessageValidationError('wrong_frame', f'imu frame must be {BASE_FRAME!r}, got {frame_id!r}')
     return ImuSample(stamp_ns, np.array(_unit_quaternion(orientation, 'imu.orientation')),
-                     _array3(angular_velocity, 'imu.angular_velocity'),
-                     _array3(linear_acceleration, 'imu.linear_acceleration'))
+                     _array3(angular_velocity, 'imu.angular_velocity', MAX_ANGULAR_RATE_RAD_S),
+                     _array3(linear_acceleration, 'imu.linear_acceleration', MAX_ACCELERATION_M_S2))
 
 
 # ---------------------------------------------------------------- odometry
@@ -286,10 +319,10 @@ def odometry_from_fields(stamp_ns: int, position: Sequence[float], orientation: 
     """Pose (m, quaternion x y z w) and child-frame twist (m/s, rad/s) of a nav_msgs/Odometry ->
     BaseState, its linear velocity rotated into the parent frame."""
     orientation = _unit_quaternion(orientation, 'odom.pose.orientation')
-    body_velocity = _array3(twist_linear, 'odom.twist.linear')
-    return BaseState(stamp_ns, _array3(position, 'odom.pose.position'), np.array(orientation),
+    body_velocity = _array3(twist_linear, 'odom.twist.linear', MAX_SPEED_M_S)
+    return BaseState(stamp_ns, _array3(position, 'odom.pose.position', MAX_POSITION_M), np.array(orientation),
                      rotation_matrix(orientation).dot(body_velocity),
-                     _array3(twist_angular, 'odom.twist.angular'))
+                     _array3(twist_angular, 'odom.twist.angular', MAX_ANGULAR_RATE_RAD_S))
 
 
 # ---------------------------------------------------------------- contacts, planner, gait
@@ -311,7 +344,7 @@ def contact_from_msg(msg: WrenchStamped) -> ContactWrench:
 
 def wrench_force_from_msg(msg: WrenchStamped) -> np.ndarray:
     """Force (3,) of a WrenchStamped, N, validated (used for /sim/push)."""
-    return _vector3(msg.wrench.force, 'wrench.force')
+    return _vector3(msg.wrench.force, 'wrench.force', MAX_PUSH_N)
 
 
 def footstep_to_msg(footstep: Footstep) -> PoseStamped:
@@ -336,7 +369,7 @@ def footstep_from_fields(stamp_ns: int, frame_id: str, position: Sequence[float]
     if frame_id != ODOM_FRAME:
         raise MessageValidationError('wrong_frame', f'footstep frame must be {ODOM_FRAME!r}, '
                                                     f'got {frame_id!r}')
-    return Footstep(stamp_ns, _array3(position, 'footstep.position'))
+    return Footstep(stamp_ns, _array3(position, 'footstep.position', MAX_POSITION_M))
 
 
 def stance_foot_to_msg(stance: StanceFoot) -> Odometry:
@@ -351,12 +384,17 @@ def stance_foot_to_msg(stance: StanceFoot) -> Odometry:
 
 
 def stance_foot_from_msg(msg: Odometry) -> StanceFoot:
-    """Odometry of the stance foot -> StanceFoot."""
+    """Odometry of the stance foot (in odom, child frame the foot) -> StanceFoot."""
+    if msg.header.frame_id != ODOM_FRAME:
+        raise MessageValidationError('wrong_frame', f'stance foot frame must be {ODOM_FRAME!r}, '
+                                                    f'got {msg.header.frame_id!r}')
     if msg.child_frame_id not in FOOT_FRAMES:
         raise MessageValidationError('unknown_foot', f'stance foot must be one of {FOOT_FRAMES}, '
                                                      f'got {msg.child_frame_id!r}')
+    orientation = msg.pose.pose.orientation
+    _unit_quaternion((orientation.x, orientation.y, orientation.z, orientation.w), 'stance_foot.orientation')
     return StanceFoot(stamp_to_ns(msg.header.stamp), msg.child_frame_id,
-                      _vector3(msg.pose.pose.position, 'stance_foot.position'))
+                      _vector3(msg.pose.pose.position, 'stance_foot.position', MAX_POSITION_M))
 
 
 def point_to_msg(stamp_ns: int, frame_id: str, point: np.ndarray) -> PointStamped:

@@ -310,13 +310,13 @@ def encode_imu(sample: ImuSample) -> bytes:
 
 
 def decode_imu(data: Bytes) -> ImuSample:
-    """sensor_msgs/Imu -> ImuSample, quaternion checked and renormalised as convert.imu_from_msg
-    (frame_id and covariances not checked)."""
+    """sensor_msgs/Imu -> ImuSample, frame and quaternion checked (renormalised) as
+    convert.imu_from_msg (covariances not checked)."""
     reader = _Reader(data)
     stamp_ns = reader.stamp()
-    reader.string()
+    frame_id = reader.string()
     values = reader.float64_block(_IMU)
-    return imu_from_fields(stamp_ns, values[0:4], values[4:7], values[7:10])
+    return imu_from_fields(stamp_ns, values[0:4], values[4:7], values[7:10], frame_id)
 
 
 # ---------------------------------------------------------------- nav_msgs/Odometry
