@@ -19,6 +19,9 @@ from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
 from harpy_msgs_py.params import ParameterConfigError
 
 EXIT_USAGE = 2
+CHECK_FAILED = 1
+"""Exit code of ``harpy check-driver`` when a check failed."""
+MIN_CHECK_DURATION_S = 1.0
 DEFAULT_PUSH = '2:10,0:0.1'
 """The studies' push: 10 N along x for 0.1 s at t = 2 s, 1 N s (issue 4's push size)."""
 
@@ -138,7 +141,33 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                        help=f'the push of every run (default {DEFAULT_PUSH})')
     sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
+    _add_check_driver(commands)
     return parser
+
+
+def _check_duration(text: str) -> float:
+    value = _float(text)
+    if value < MIN_CHECK_DURATION_S:
+        raise argparse.ArgumentTypeError(f'must be >= {MIN_CHECK_DURATION_S:g} s (sensors, commands and the '
+                                         f'watchdog each need part of it), got {text}')
+    return value
+
+
+def _add_check_driver(commands) -> None:
+    check = commands.add_parser(
+        'check-driver', help='check that a hardware driver (or the sim in realtime mode) speaks the contract',
+        description='Record /joint_states, /imu/data and /diagnostics, send a small torque (zero thrust), stop, '
+                    'and print one table of checks: topics and QoS, joints, IMU, timing, command path, '
+                    'watchdog, diagnostics. Run it with the driver alone (no controllers) and the robot '
+                    'hanging free. Exit code 0: every check passed or warned; 1: a check failed.')
+    check.add_argument('--duration', type=_check_duration, default=3.0, metavar='S',
+                       help='wall seconds to record from the first joint state (default 3)')
+    check.add_argument('--json', type=Path, default=None, metavar='FILE', help='also write the report as JSON')
+    check.add_argument('--sensor-qos', choices=('best_effort', 'reliable'), default=None,
+                       help="the control nodes' sensor_qos to check QoS against (default: their parameter "
+                            'files in config/; reliable is what the lockstep graph uses)')
+    check.add_argument('--wait', type=_positive_float, default=10.0, metavar='S',
+                       help='seconds to wait for the first joint state (default 10)')
 
 
 def _check_thrust(thrust: float) -> None:
@@ -245,7 +274,20 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep}
+def _check_driver(args: argparse.Namespace) -> int:
+    from harpy_bringup.driver_check_node import default_expectations, run_check, write_json
+    try:
+        expect = default_expectations(args.sensor_qos)
+    except ValueError as error:
+        raise CliError(str(error)) from None
+    report = run_check(args.duration, expect, wait_s=args.wait)
+    print(report.table())
+    if args.json is not None:
+        write_json(report, args.json)
+    return 0 if report.passed else CHECK_FAILED
+
+
+COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep, 'check-driver': _check_driver}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
