@@ -1,9 +1,9 @@
 # `make run` and `make test` each do the whole set-up on a fresh machine: create .venv when missing,
-# install the pinned requirements and the five packages (editable), then run.
+# install the pinned requirements and the six packages (editable), then run.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-PACKAGES := harpy_msgs_py harpy_sim_node harpy_cp_planner harpy_leg_control harpy_bringup
+PACKAGES := harpy_msgs_py harpy_sim_node harpy_cp_planner harpy_leg_control harpy_bringup harpy_driver_template
 STAMP := $(VENV)/.installed
 SETUP_FILES := requirements.txt $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 

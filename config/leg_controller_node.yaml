@@ -37,3 +37,5 @@ harpy_leg_controller:
     max_input_age_s: 0.02                 # realtime: joints or odom older than the CoM estimate by this are stale, s (read only)
     diagnostics_period_s: 1.0             # period of the /diagnostics report, steady time, s (read only)
     max_pending: 50                       # unmatched messages kept per input while waiting (read only)
+    joint_command_output: joint_state     # joint_state | effort_array (ros2_control Float64MultiArray) | both (read only)
+    effort_command_topic: /effort_controller/commands  # topic of the effort array commands (read only)

@@ -27,3 +27,6 @@ harpy_sim:
     encoder_std: 0.0          # rad
     encoder_velocity_std: 0.0 # rad/s
     robot_model: ''           # '' = config/harpy.yaml of the installation
+    joint_command_input: joint_state          # joint_state: /joint_commands; effort_array: Float64MultiArray
+                                              # of six efforts in contract order (the ros2_control form)
+    effort_command_topic: /effort_controller/commands   # topic of the effort array commands

@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--no-qp', action='store_true', help='plain capture point (the QP input u is zero)')
     run.add_argument('--push', type=_push, action='append', default=[], metavar='T:FX,FY[:DUR]',
                      help='push the torso with FX, FY newtons at sim time T for DUR s (default 0.1); repeatable')
+    run.add_argument('--effort-array', action='store_true',
+                     help='send joint torques as the ros2_control Float64MultiArray (/effort_controller/commands)')
     run.add_argument('--gui', action='store_true', help='open the PyBullet GUI')
     run.add_argument('--record', type=Path, default=None, metavar='DIR', help='write a rosbag2 MCAP bag to DIR')
     run.add_argument('--json', type=Path, default=None, metavar='FILE', help='also write the summary as JSON')
@@ -198,6 +200,7 @@ def _run(args: argparse.Namespace) -> int:
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, multiprocess=args.multiprocess,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
+                           effort_array_commands=args.effort_array,
                            progress=_progress if args.duration >= 5.0 else None)
     result = run_graph(options)
     if result.interrupted:

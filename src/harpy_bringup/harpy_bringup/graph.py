@@ -80,6 +80,9 @@ class GraphOptions:
     """Multiprocess: (node name, CPUs such as '1' or '0,1') pins for the node processes."""
     progress: Callable[[float, float], None] | None = None
     """Called as progress(sim_time_s, duration_s) about once per simulated second."""
+    effort_array_commands: bool = False
+    """Joint torques travel in the ros2_control form (Float64MultiArray on
+    ``contract.EFFORT_ARRAY_TOPIC``) instead of /joint_commands."""
 
 
 @dataclass
@@ -153,6 +156,9 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         leg['thrust_n'] = float(options.thrust_n)
         planner['thrust_n'] = float(options.thrust_n)
         planner['thrust_source'] = 'parameter'
+    if options.effort_array_commands:
+        sim['joint_command_input'] = 'effort_array'
+        leg['joint_command_output'] = 'effort_array'
     result = {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
     if recording:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}

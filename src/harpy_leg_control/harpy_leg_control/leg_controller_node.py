@@ -24,7 +24,9 @@ Parameters (config/leg_controller_node.yaml): ``thrust_n``, the gains of
 (changeable at run time; a bad value is refused with the reason); the gait settings of
 :class:`~harpy_leg_control.gait.GaitConfig` (the step period comes from config/harpy.yaml),
 ``short_first_step``, ``lockstep``, ``sensor_qos``, ``footstep_rate_hz``, ``max_input_age_s``,
-``diagnostics_period_s`` and ``max_pending`` (read only).
+``diagnostics_period_s``, ``max_pending`` and ``joint_command_output`` / ``effort_command_topic`` (read
+only: the joint torques also or instead as the Float64MultiArray a ros2_control effort controller takes,
+see config/ros2_control_controllers.yaml; thruster commands stay on /thrusters/command).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from typing import Any, Sequence
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
 
 from harpy_msgs_py import contract
 from harpy_msgs_py import wire
@@ -52,6 +55,7 @@ from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_ca
 from harpy_leg_control.gait import GaitConfig
 from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
 
+JOINT_COMMAND_OUTPUTS = ('joint_state', 'effort_array', 'both')
 _DEFAULTS = LegControlConfig()
 _GAIT_DEFAULTS = GaitConfig()
 _GAIT_PARAMETERS = ('first_stance', 'early_touchdown_phase', 'late_touchdown_phase', 'contact_height_m',
@@ -120,6 +124,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.01, maximum=60.0, read_only=True),
     ParamSpec('max_pending', 50, 'unmatched messages kept per input while waiting for the others',
               minimum=1, maximum=10000, read_only=True),
+    ParamSpec('joint_command_output', 'joint_state', 'joint_state: /joint_commands (sensor_msgs/JointState); '
+              'effort_array: std_msgs/Float64MultiArray of the six efforts in contract joint order on '
+              'effort_command_topic, for a ros2_control effort controller; both: each command on both',
+              choices=JOINT_COMMAND_OUTPUTS, read_only=True),
+    ParamSpec('effort_command_topic', contract.EFFORT_ARRAY_TOPIC, 'topic of the effort array commands',
+              read_only=True),
 )
 _CONFIG_FIELDS = {field.name for field in fields(LegControlConfig)}
 
@@ -183,7 +193,11 @@ class LegControllerNode(Node):
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
 
-        self._joint_pub = contract.JOINT_COMMANDS.publisher(self)
+        output = values['joint_command_output']
+        self._joint_pub = contract.JOINT_COMMANDS.publisher(self) if output != 'effort_array' else None
+        self._effort_array_pub = (self.create_publisher(Float64MultiArray, values['effort_command_topic'],
+                                                        contract.COMMAND_QOS)
+                                  if output != 'joint_state' else None)
         self._thruster_pub = contract.THRUSTER_COMMAND.publisher(self)
         self._stance_pub = contract.STANCE_FOOT.publisher(self)
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
@@ -263,7 +277,10 @@ class LegControllerNode(Node):
         if command.new_step or not had_stance:
             self._stance_pub.publish(stance_foot_to_msg(command.stance))
         self._thruster_pub.publish(wire.encode_thruster_command(command.thrusters))
-        self._joint_pub.publish(wire.encode_joint_command(command.joint_command))
+        if self._effort_array_pub is not None:
+            self._effort_array_pub.publish(wire.encode_effort_array(command.joint_command.effort))
+        if self._joint_pub is not None:
+            self._joint_pub.publish(wire.encode_joint_command(command.joint_command))
 
     # ------------------------------------------------------------ diagnostics
 

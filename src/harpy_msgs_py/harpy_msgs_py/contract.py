@@ -128,3 +128,13 @@ ALL_TOPICS: tuple[Topic, ...] = (
     GROUND_TRUTH, CONTACT_LEFT, CONTACT_RIGHT, PUSH,
 )
 TOPICS_BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL_TOPICS}
+
+EFFORT_ARRAY_TOPIC = '/effort_controller/commands'
+"""Default topic of the ros2_control form of the joint command: std_msgs/Float64MultiArray of the six
+efforts (N m) in JOINT_NAMES order, as effort_controllers/JointGroupEffortController named
+``effort_controller`` subscribes it (see config/ros2_control_controllers.yaml), with ``COMMAND_QOS``
+(reliable, volatile: matches the controller's system-default QoS). A parameter of the nodes that use
+it, so not in ``ALL_TOPICS``."""
+JOINT_COMMAND_INPUTS: tuple[str, ...] = ('joint_state', 'effort_array')
+"""How a sim or driver takes joint commands: /joint_commands (sensor_msgs/JointState) or the effort
+array above."""

@@ -31,6 +31,8 @@ _JOINT_INDEX = {name: index for index, name in enumerate(JOINT_NAMES)}
 THRUSTER_LAYOUT_LABELS = ('thruster', 'axis')
 _THRUSTER_LAYOUT = ((THRUSTER_LAYOUT_LABELS[0], len(THRUSTERS)),
                     (THRUSTER_LAYOUT_LABELS[1], len(THRUSTER_AXES)))
+EFFORT_ARRAY_LABEL = 'joint'
+"""Layout label of the ros2_control effort array (one dimension of the six joints)."""
 
 
 class MessageValidationError(ValueError):
@@ -218,6 +220,26 @@ def thruster_command_from_fields(dims: Iterable[tuple[str, int]], data_offset: i
                             f'got {got} offset {data_offset}')
     data = np.array(_finite(data, len(THRUSTERS) * len(THRUSTER_AXES), 'thrusters.command.data'), dtype=float)
     return ThrusterCommand(data.reshape(len(THRUSTERS), len(THRUSTER_AXES)))
+
+
+def effort_array_to_msg(effort: np.ndarray) -> Float64MultiArray:
+    """Six joint efforts, N m, in JOINT_NAMES order -> Float64MultiArray as a ros2_control
+    forward_command_controller (effort_controllers/JointGroupEffortController) takes it."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=EFFORT_ARRAY_LABEL, size=NUM_JOINTS, stride=NUM_JOINTS)]
+    msg.data = np.asarray(effort, dtype=float).tolist()
+    return msg
+
+
+def effort_array_from_fields(dims: Iterable[tuple[str, int]], data_offset: int,
+                             data: Sequence[float]) -> np.ndarray:
+    """Layout (label, size) pairs, data_offset and data of an effort array -> (6,) N m in JOINT_NAMES
+    order. The layout may be empty (what ros2_control users usually send) or one dimension of six."""
+    got = tuple(dims)
+    if (got and (len(got) != 1 or got[0][1] != NUM_JOINTS)) or data_offset != 0:
+        raise MessageValidationError('wrong_layout', f'effort array layout must be empty or one dimension of '
+                                                     f'{NUM_JOINTS}, data_offset 0; got {got} offset {data_offset}')
+    return np.array(_finite(data, NUM_JOINTS, 'effort_array.data'), dtype=float)
 
 
 # ---------------------------------------------------------------- IMU

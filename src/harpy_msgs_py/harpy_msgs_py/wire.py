@@ -26,8 +26,8 @@ from typing import Sequence
 
 import numpy as np
 
-from harpy_msgs_py.convert import (THRUSTER_LAYOUT_LABELS, MessageValidationError, body_linear_velocity,
-                                   footstep_from_fields, imu_from_fields, joint_command_from_fields,
+from harpy_msgs_py.convert import (EFFORT_ARRAY_LABEL, THRUSTER_LAYOUT_LABELS, MessageValidationError,
+                                   body_linear_velocity, effort_array_from_fields, footstep_from_fields, imu_from_fields, joint_command_from_fields,
                                    joint_state_from_fields, odometry_from_fields,
                                    thruster_command_from_fields)
 from harpy_msgs_py.names import BASE_FRAME, JOINT_NAMES, NUM_JOINTS, ODOM_FRAME, THRUSTER_AXES, THRUSTERS
@@ -244,6 +244,9 @@ _THRUSTER_PREFIX = CDR_LE + (  # layout.dim (label, size, stride each), layout.d
     _Writer(0).uint32(2).string(THRUSTER_LAYOUT_LABELS[0]).uint32(len(THRUSTERS)).uint32(_THRUSTER_VALUES)
     .string(THRUSTER_LAYOUT_LABELS[1]).uint32(len(THRUSTER_AXES)).uint32(len(THRUSTER_AXES))
     .uint32(0).uint32(_THRUSTER_VALUES).align(8).bytes())
+_EFFORT_ARRAY_PREFIX = CDR_LE + (  # one layout dim (label, size, stride), data_offset, data count
+    _Writer(0).uint32(1).string(EFFORT_ARRAY_LABEL).uint32(NUM_JOINTS).uint32(NUM_JOINTS)
+    .uint32(0).uint32(NUM_JOINTS).align(8).bytes())
 
 
 # ---------------------------------------------------------------- rosgraph_msgs/Clock
@@ -361,6 +364,11 @@ def encode_thruster_command(command: ThrusterCommand) -> bytes:
 def decode_thruster_command(data: Bytes) -> ThrusterCommand:
     """Float64MultiArray with the thruster layout -> ThrusterCommand; any other layout is rejected, as
     convert.thruster_command_from_msg does."""
+    return thruster_command_from_fields(*_multi_array_fields(data))
+
+
+def _multi_array_fields(data: Bytes) -> tuple[list[tuple[str, int]], int, tuple[float, ...]]:
+    """(layout (label, size) pairs, data_offset, data) of a Float64MultiArray."""
     reader = _Reader(data)
     count = reader.uint32()
     if count > (len(reader.data) - reader.pos) // 12:  # label >= 4 bytes, size, stride
@@ -371,7 +379,17 @@ def decode_thruster_command(data: Bytes) -> ThrusterCommand:
         reader.uint32()  # stride, not checked
         dims.append((label, size))
     data_offset = reader.uint32()
-    return thruster_command_from_fields(dims, data_offset, reader.float64s())
+    return dims, data_offset, reader.float64s()
+
+
+def encode_effort_array(effort: np.ndarray) -> bytes:
+    """Six efforts, N m, JOINT_NAMES order -> Float64MultiArray as convert.effort_array_to_msg."""
+    return _EFFORT_ARRAY_PREFIX + _SIX_LE.pack(*np.asarray(effort, dtype=float).tolist())
+
+
+def decode_effort_array(data: Bytes) -> np.ndarray:
+    """Float64MultiArray of six efforts -> (6,) N m, validated as convert.effort_array_from_fields."""
+    return effort_array_from_fields(*_multi_array_fields(data))
 
 
 # ---------------------------------------------------------------- geometry_msgs stamped types

@@ -6,7 +6,9 @@ state with the newest IMU sample), stamped with the tick's sim time; /clock goes
 /sim/ground_truth/odom and /sim/contacts/{left,right} at ``tool_rate_hz`` (each a
 :class:`harpy_msgs_py.rates.RateGate` on the sim time), and both on the last tick before
 ``end_time_s``.
-It applies /joint_commands and /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
+It applies /joint_commands (or, with ``joint_command_input: effort_array``, the ros2_control form: a
+std_msgs/Float64MultiArray of six efforts on ``effort_command_topic``, which has no stamp and answers
+the tick it arrives in, as a thruster command does) and /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
 
 - ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers
   and both command topics have a publisher;
@@ -40,6 +42,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from harpy_msgs_py import contract, wire
@@ -50,6 +53,7 @@ from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.samples import JointCommand
 from harpy_msgs_py.tick_timing import TickTiming
 from harpy_sim_node.command_gate import AppliedCommand, CommandGate
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig, parse_pushes
@@ -127,6 +131,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=100.0, read_only=True),
     ParamSpec('robot_model', '', "robot model YAML; '' = the installed config/harpy.yaml",
               read_only=True),
+    ParamSpec('joint_command_input', 'joint_state', "joint_state: /joint_commands (sensor_msgs/JointState, "
+              "stamped); effort_array: six efforts in contract order (std_msgs/Float64MultiArray, the "
+              "ros2_control form) on effort_command_topic, each answering the tick it arrives in",
+              choices=contract.JOINT_COMMAND_INPUTS, read_only=True),
+    ParamSpec('effort_command_topic', contract.EFFORT_ARRAY_TOPIC, 'topic of the effort array commands',
+              read_only=True),
 )
 
 
@@ -169,10 +179,14 @@ class SimNode(Node):
         self._pub_truth = contract.GROUND_TRUTH.publisher(self)
         self._pub_contacts = (contract.CONTACT_LEFT.publisher(self), contract.CONTACT_RIGHT.publisher(self))
         self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
+        if p['joint_command_input'] == 'effort_array':
+            joint_subscription = self.create_subscription(
+                Float64MultiArray, p['effort_command_topic'], self._on_effort_array, contract.COMMAND_QOS,
+                raw=True)
+        else:
+            joint_subscription = contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, raw=True)
         self._command_subscriptions = [
-            topic.subscribe(self, callback, raw=True)
-            for topic, callback in ((contract.JOINT_COMMANDS, self._on_joint_command),
-                                    (contract.THRUSTER_COMMAND, self._on_thruster_command))]
+            joint_subscription, contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, raw=True)]
         contract.PUSH.subscribe(self, self._on_push)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
@@ -267,6 +281,18 @@ class SimNode(Node):
             return
         self.timing.command_received(command.stamp_ns // self._world.control_period_ns,
                                      time.monotonic_ns())
+        self.gate.offer_joint(command)
+        self._try_lockstep_advance()
+
+    def _on_effort_array(self, data: bytes) -> None:
+        try:
+            effort = wire.decode_effort_array(data)
+        except MessageValidationError as error:
+            self._reject(error.reason, str(error))
+            return
+        # No stamp in the array: like the thruster command, it answers the tick it arrives in.
+        command = JointCommand(self.gate.tick_ns, effort)
+        self.timing.command_received(command.stamp_ns // self._world.control_period_ns, time.monotonic_ns())
         self.gate.offer_joint(command)
         self._try_lockstep_advance()
 

@@ -1,0 +1,203 @@
+"""Template of a Harpy hardware driver (node ``harpy_driver``): copy it, replace the fake bus.
+
+What a driver must do to stand in for the sim node (``harpy check-driver`` checks each point):
+
+- **Publish** /imu/data (sensor_msgs/Imu, frame ``base_link``, unit quaternion of base_link in a
+  z-up world, rad/s, proper acceleration m/s^2: +g up at rest) and then /joint_states
+  (sensor_msgs/JointState: the six names in contract order, position rad, velocity rad/s, effort
+  N m) once per bus cycle at the control rate, both stamped with that cycle's time, so that the
+  estimator pairs them; with ``contract.SENSOR_QOS`` (reliable, volatile): a reliable publisher
+  matches best-effort and reliable subscriptions.
+- **Stamp** with the time the bus sampled, never going back: here the node's clock at start plus
+  cycle number x period (a bus with distributed clocks gives the same).
+- **Subscribe** /joint_commands (sensor_msgs/JointState: names and effort N m; its stamp is the
+  joint state it answers) and /thrusters/command (std_msgs/Float64MultiArray, thruster(2) x axis(3),
+  N in base_link) with ``contract.COMMAND_QOS``; or, with ``joint_command_input: effort_array``, a
+  ros2_control-style std_msgs/Float64MultiArray of six efforts in contract order on
+  ``effort_command_topic``. Decode with :mod:`harpy_msgs_py.wire`, which validates (names, sizes,
+  NaN/inf): a bad command is rejected, counted and never written to the bus.
+- **Watchdog**: a joint command older than ``command_timeout`` (of bus time) is replaced by joint
+  damping (tau = -safe_damping x velocity), a thruster command that old by zero thrust
+  (:class:`harpy_sim_node.command_gate.CommandGate`, the sim's own rule). Before the first command the
+  driver is in that safe state.
+- **Report** on /diagnostics about once per ``diagnostics_period_s``: watchdog state, rejected
+  commands, dropped bus frames.
+
+The bus I/O is in :meth:`DriverNode._on_cycle`: ``self._bus.read`` (receive the frames of the bus
+cycles since the last call) and ``self._bus.write`` (send torques and thrust). A real driver puts
+its bus there (and, for a bus that must be serviced on time, a thread of its own that hands frames
+to this node); the rest stays. Defaults of the control rate and the watchdog come from the
+reference driver's parameters (config/sim_node.yaml); the file is config/driver_template.yaml.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from typing import Any, Sequence
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from harpy_bringup.driver_check import reference_timing
+from harpy_driver_template.fake_bus import BusFrame, FakeBus, FakeBusConfig
+from harpy_msgs_py import contract, wire
+from harpy_msgs_py.convert import MessageValidationError, diagnostic_array, diagnostic_status
+from harpy_msgs_py.model import load_model
+from harpy_msgs_py.node_main import run_node
+from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.samples import ImuSample, JointCommand, JointStateSample
+from harpy_sim_node.command_gate import CommandGate
+
+DRIVER_NODE = 'harpy_driver'
+_REFERENCE = reference_timing()
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('control_rate_hz', _REFERENCE.control_rate_hz, 'bus cycle and publishing rate, Hz '
+              '(default: the reference driver, config/sim_node.yaml)', minimum=1.0, maximum=5000.0,
+              read_only=True),
+    ParamSpec('command_timeout', _REFERENCE.command_timeout_s, 'watchdog: seconds of bus time without a valid '
+              'command before zero thrust and joint damping', minimum=0.001, maximum=10.0),
+    ParamSpec('safe_damping', 0.5, 'joint damping of the safe state, N m s/rad', minimum=0.0, maximum=100.0),
+    ParamSpec('joint_command_input', 'joint_state', "joint_state: /joint_commands (sensor_msgs/JointState); "
+              "effort_array: six efforts in contract order (std_msgs/Float64MultiArray) on effort_command_topic",
+              choices=contract.JOINT_COMMAND_INPUTS, read_only=True),
+    ParamSpec('effort_command_topic', contract.EFFORT_ARRAY_TOPIC, 'topic of the effort array commands',
+              read_only=True),
+    ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s', minimum=0.05,
+              maximum=60.0, read_only=True),
+)
+
+
+class DriverNode(Node):
+    """The ``harpy_driver`` node on the fake bus; ``node_kwargs`` go to rclpy's Node."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(DRIVER_NODE, **node_kwargs)
+        self.params = declare_parameters(self, PARAMETERS)
+        p = self.params
+        self._bus = FakeBus(load_model(), FakeBusConfig(rate_hz=p['control_rate_hz']))
+        self._period_ns = round(1e9 / p['control_rate_hz'])
+        self._gate = CommandGate(self._timeout_ns(), p['safe_damping'], lockstep=False)
+        self._rejected: Counter[str] = Counter()
+        self._watchdog_engagements = 0
+        self._safe = (True, True)
+
+        self._pub_imu = contract.IMU.publisher(self)
+        self._pub_joints = contract.JOINT_STATES.publisher(self)
+        self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
+        if p['joint_command_input'] == 'effort_array':
+            self.create_subscription(Float64MultiArray, p['effort_command_topic'], self._on_effort_array,
+                                     contract.COMMAND_QOS, raw=True)
+        else:
+            contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, raw=True)
+        contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, raw=True)
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._epoch_ns = self.get_clock().now().nanoseconds     # ROS time of bus cycle 0
+        self._bus_start_ns = time.monotonic_ns()                 # steady time of bus cycle 0
+        self.create_timer(1.0 / p['control_rate_hz'], self._on_cycle, clock=steady)
+        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics, clock=steady)
+        self.get_logger().info(f'driver on the fake bus at {p["control_rate_hz"]:g} Hz, command timeout '
+                               f'{p["command_timeout"]:g} s, joint commands as {p["joint_command_input"]}')
+
+    def _timeout_ns(self) -> int:
+        return round(self.params['command_timeout'] * 1e9)
+
+    # ------------------------------------------------------------------------------ bus cycle
+
+    def _on_cycle(self) -> None:
+        # Bus I/O, part 1: receive the frames of every cycle since the last call.
+        frames = self._bus.read((time.monotonic_ns() - self._bus_start_ns) * 1e-9)
+        if not frames:
+            return
+        for frame in frames:
+            self._publish(frame)
+        latest = frames[-1]
+        stamp_ns = self._stamp_ns(latest)
+        self._gate.command_timeout_ns = self._timeout_ns()
+        self._gate.safe_damping = float(self.params['safe_damping'])
+        self._gate.new_tick(stamp_ns)
+        command = self._gate.latest_command(stamp_ns, latest.velocity)
+        safe = (command.joint_watchdog, command.thrust_watchdog)
+        if any(safe) and not any(self._safe):
+            self._watchdog_engagements += 1
+            self.get_logger().warning('command watchdog: zero thrust, joint damping')
+        self._safe = safe
+        # Bus I/O, part 2: send the torques and thrust for the next cycle.
+        self._bus.write(command.torques, command.thrust)
+
+    def _stamp_ns(self, frame: BusFrame) -> int:
+        return self._epoch_ns + frame.cycle * self._period_ns
+
+    def _publish(self, frame: BusFrame) -> None:
+        stamp_ns = self._stamp_ns(frame)
+        self._pub_imu.publish(wire.encode_imu(ImuSample(stamp_ns, frame.orientation, frame.angular_velocity,
+                                                        frame.linear_acceleration)))
+        self._pub_joints.publish(wire.encode_joint_state(JointStateSample(stamp_ns, frame.position,
+                                                                          frame.velocity, frame.effort)))
+
+    # ------------------------------------------------------------------------------ commands
+
+    def _reject(self, error: MessageValidationError) -> None:
+        if self._rejected[error.reason] == 0:
+            self.get_logger().warning(f'rejected command ({error.reason}): {error}')
+        self._rejected[error.reason] += 1
+
+    def _on_joint_command(self, data: bytes) -> None:
+        try:
+            command = wire.decode_joint_command(data)
+        except MessageValidationError as error:
+            self._reject(error)
+            return
+        self._gate.offer_joint(command)
+
+    def _on_effort_array(self, data: bytes) -> None:
+        try:
+            effort = wire.decode_effort_array(data)
+        except MessageValidationError as error:
+            self._reject(error)
+            return
+        # The array carries no stamp: it answers the latest cycle.
+        self._gate.offer_joint(JointCommand(self._gate.tick_ns, effort))
+
+    def _on_thruster_command(self, data: bytes) -> None:
+        try:
+            command = wire.decode_thruster_command(data)
+        except MessageValidationError as error:
+            self._reject(error)
+            return
+        self._gate.offer_thrust(command.forces)
+
+    # ------------------------------------------------------------------------------ diagnostics
+
+    def _publish_diagnostics(self) -> None:
+        values: dict[str, object] = {
+            'watchdog_joint': self._safe[0],
+            'watchdog_thrust': self._safe[1],
+            'watchdog_engagements': self._watchdog_engagements,
+            'dropped_bus_frames': self._bus.dropped_frames,
+            'applied_thrust_n': float(np.linalg.norm(self._bus.thrust)),
+        }
+        values.update({f'rejected.{reason}': count for reason, count in sorted(self._rejected.items())})
+        problems = []
+        if any(self._safe):
+            problems.append('command watchdog engaged (zero thrust, joint damping)')
+        if self._rejected:
+            problems.append(f'{sum(self._rejected.values())} rejected commands')
+        if self._bus.dropped_frames:
+            problems.append(f'{self._bus.dropped_frames} bus frames dropped')
+        status = diagnostic_status(f'{DRIVER_NODE}: bus', DRIVER_NODE, 'warn' if problems else 'ok',
+                                   '; '.join(problems) or 'ok', values)
+        self._pub_diagnostics.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point ``harpy-driver-template`` / ``ros2 run harpy_driver_template driver_node``."""
+    return run_node(DriverNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
