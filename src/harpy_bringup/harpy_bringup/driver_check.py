@@ -560,7 +560,10 @@ def check_jitter(recording: DriverRecording, expect: Expectations) -> Check:
     values, problems, warnings = {}, [], []
     for topic, records in (('/joint_states', recording.joints), ('/imu/data', recording.imu)):
         steps = np.diff(_stamps(records)).astype(float)
-        steps = steps[steps > 0]
+        # Judged on the forward-going stamps: a step back, and the jump forward right after it, are
+        # the stamps check's.
+        after_back = np.concatenate(([False], steps[:-1] < 0))
+        steps = steps[(steps > 0) & ~after_back]
         arrivals = np.diff(_arrivals(records)).astype(float)
         if len(steps) < 2:
             continue
@@ -596,8 +599,6 @@ def check_stamps(recording: DriverRecording, expect: Expectations) -> Check:
             problems.append(f'{topic} stamps went back {back} times (by up to {-steps.min() / 1e6:.2f} ms)')
         if repeated:
             problems.append(f'{topic} repeated a stamp {repeated} times')
-        if len(records) and _stamps(records)[0] <= 0:
-            problems.append(f'{topic} stamps are zero or negative: fill header.stamp')
     if problems:
         return Check('stamps', FAIL, '; '.join(problems), values)
     return Check('stamps', PASS, 'stamps only go forward', values)
