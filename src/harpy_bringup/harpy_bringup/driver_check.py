@@ -604,18 +604,36 @@ def check_stamps(recording: DriverRecording, expect: Expectations) -> Check:
     return Check('stamps', PASS, 'stamps only go forward', values)
 
 
+def _nearest(sorted_values: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Index into ``sorted_values`` of the entry nearest to each of ``values``."""
+    right = np.clip(np.searchsorted(sorted_values, values), 0, len(sorted_values) - 1)
+    left = np.maximum(right - 1, 0)
+    return np.where(np.abs(values - sorted_values[left]) <= np.abs(values - sorted_values[right]), left, right)
+
+
 def check_pairing(recording: DriverRecording, expect: Expectations) -> Check:
-    joints, imu = _stamps(recording.joints), np.sort(_stamps(recording.imu))
-    if not len(joints) or not len(imu):
+    """Two figures: the stamp gap between each joint state and the IMU sample that arrived nearest in
+    time (median: a systematic offset, e.g. the IMU stamped on another clock or a tick late), and to the
+    IMU sample nearest in stamp (p99: joint states without an IMU sample of their tick)."""
+    if not recording.joints or not recording.imu:
         return Check('pairing', FAIL, 'needs both /joint_states and /imu/data')
-    positions = np.clip(np.searchsorted(imu, joints), 1, len(imu) - 1) if len(imu) > 1 else np.zeros(len(joints), int)
-    nearest = np.minimum(np.abs(joints - imu[positions]), np.abs(joints - imu[np.maximum(positions - 1, 0)]))
-    gap = _p99(nearest.astype(float))
-    values = {'stamp_gap_p99_ms': gap / 1e6}
-    if gap > PAIRING_PERIODS * expect.period_ns:
-        return Check('pairing', FAIL, f'joint states and IMU samples are {gap / 1e6:.2f} ms apart (p99), more '
-                                      'than one period: stamp both with the time of one bus cycle', values)
-    return Check('pairing', PASS, f'joint states and IMU within {gap / 1e6:.2f} ms (p99)', values)
+    joints = _stamps(recording.joints)
+    order = np.argsort(_arrivals(recording.imu), kind='stable')
+    imu_arrivals, imu_by_arrival = _arrivals(recording.imu)[order], _stamps(recording.imu)[order]
+    arrival_gap = float(np.median(np.abs(joints - imu_by_arrival[_nearest(imu_arrivals, _arrivals(recording.joints))])))
+    imu_stamps = np.sort(_stamps(recording.imu))
+    stamp_gap = _p99(np.abs(joints - imu_stamps[_nearest(imu_stamps, joints)]).astype(float))
+    values = {'arrival_paired_gap_median_ms': arrival_gap / 1e6, 'nearest_stamp_gap_p99_ms': stamp_gap / 1e6}
+    limit = PAIRING_PERIODS * expect.period_ns
+    if arrival_gap > limit:
+        return Check('pairing', FAIL, f'joint states and the IMU samples arriving with them are stamped '
+                                      f'{arrival_gap / 1e6:.2f} ms apart (median), more than one period: stamp '
+                                      'both with the time of one bus cycle', values)
+    if stamp_gap > limit:
+        return Check('pairing', FAIL, f'{stamp_gap / 1e6:.2f} ms (p99) from a joint state to the nearest IMU '
+                                      'stamp: IMU samples missing', values)
+    return Check('pairing', PASS, f'joint states and IMU {arrival_gap / 1e6:.2f} ms apart (median of arrival '
+                                  f'pairs), {stamp_gap / 1e6:.2f} ms to the nearest stamp (p99)', values)
 
 
 def _reflected(effort: np.ndarray, torques: np.ndarray) -> np.ndarray:
@@ -643,7 +661,9 @@ def check_command_effort(recording: DriverRecording, expect: Expectations) -> Ch
     window = [r for r in recording.joints if first_ns + SETTLE_S * 1e9 <= r.stamp_ns <= last_ns]
     if not window:
         return Check('command_effort', FAIL, 'no joint states while commanding')
-    effort = np.nanmedian(_effort_matrix(window, expect.joint_names), axis=0)
+    columns = _effort_matrix(window, expect.joint_names).T
+    effort = np.array([np.median(column[np.isfinite(column)]) if np.isfinite(column).any() else np.nan
+                       for column in columns])
     values = {'commanded_nm': torques.tolist(), 'reported_nm': effort.tolist()}
     ok = _reflected(effort, torques)
     if ok.all():
@@ -655,12 +675,13 @@ def check_command_effort(recording: DriverRecording, expect: Expectations) -> Ch
         if not np.isfinite(effort[index]):
             problems.append(f'{name}: no effort')
             continue
-        others = [expect.joint_names[j] for j in range(len(torques))
+        others = [j for j in range(len(torques))
                   if j != index and _reflected(np.array([effort[index]]), torques[j:j + 1])[0]]
-        if others:
-            problems.append(f'{name} shows the command of {others[0]} (joint mapping)')
-        elif _reflected(np.array([-effort[index]]), torques[index:index + 1])[0]:
+        if _reflected(np.array([-effort[index]]), torques[index:index + 1])[0]:
             problems.append(f'{name} shows the command with the opposite sign (direction convention)')
+        elif others:
+            closest = min(others, key=lambda j: abs(effort[index] - torques[j]))
+            problems.append(f'{name} shows the command of {expect.joint_names[closest]} (joint mapping)')
         else:
             problems.append(f'{name} {effort[index]:+.3f} N m for {torques[index]:+.3f} commanded')
     return Check('command_effort', FAIL, 'effort does not follow the command: ' + '; '.join(problems), values)
