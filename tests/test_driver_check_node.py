@@ -24,6 +24,7 @@ from fake_drivers import FakeDriver
 from harpy_bringup.driver_check import FAIL, PASS
 from harpy_bringup.driver_check_node import default_expectations, run_check
 from harpy_driver_template.driver_node import DriverNode
+from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
 
 DURATION_S = 1.5
 BIN = Path(sys.executable).parent
@@ -67,16 +68,21 @@ def test_the_driver_template_passes(ros_context):
     assert 'harpy_driver' in report.check('topics').reason
 
 
-def test_the_driver_template_takes_the_effort_array(ros_context):
-    """With joint_command_input: effort_array the template listens to the ros2_control form only, so the
-    checker's /joint_commands reach nobody: the command path fails, and says so."""
+def test_the_driver_template_takes_the_ros2_control_effort_array(ros_context):
+    """With joint_command_input: effort_array the template listens to the ros2_control form: checked
+    with the commands in that form it passes; with /joint_commands (which reach nobody) the command
+    path fails and says so, and the watchdog check cannot see a command taken."""
     driver = DriverNode(context=ros_context, cli_args=default_file_args(
         'driver_template.yaml', '-p', 'joint_command_input:=effort_array'))
     try:
-        report = run_check(DURATION_S, default_expectations(), context=ros_context, extra_nodes=[driver])
+        as_array = run_check(DURATION_S, default_expectations(effort_topic=EFFORT_ARRAY_TOPIC),
+                             context=ros_context, extra_nodes=[driver], effort_topic=EFFORT_ARRAY_TOPIC)
+        as_joint_state = run_check(DURATION_S, default_expectations(), context=ros_context, extra_nodes=[driver])
     finally:
         driver.destroy_node()
-    assert report.check('command_effort').status == FAIL
+    _assert_passes(as_array)
+    assert 'command_effort' in as_joint_state.failed
+    assert 'effort does not follow the command' in as_joint_state.check('command_effort').reason
 
 
 FAULT_CASES = {

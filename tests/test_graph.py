@@ -193,3 +193,20 @@ def test_multiprocess_graph_walks_and_records(domain_id, tmp_path):
     assert info.topic(contract.JOINT_STATES.name).count in (ticks, ticks + 1)
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
+
+
+def test_ros2_control_effort_array_commands_step_in_place_as_before(recorded_run, domain_id):
+    # The leg controller sends its joint torques as the ros2_control Float64MultiArray (contract
+    # joint order, /effort_controller/commands) and the sim takes that form instead of
+    # /joint_commands: the robot steps in place for 20 s within issue 4's thresholds, and, since
+    # lockstep pairs the array with the tick it arrives in as it pairs the stamped command, along
+    # the very same trajectory as the default run.
+    reference, _ = recorded_run
+    result = run_graph(GraphOptions(duration_s=DURATION_S, effort_array_commands=True), domain_id=domain_id)
+    summary = result.summary
+    assert summary.survived and summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
+    assert summary.max_tilt_deg < MAX_TILT_DEG
+    assert summary.height_error_max_m < MAX_HEIGHT_ERROR_M
+    assert summary.drift_m < MAX_DRIFT_M
+    np.testing.assert_array_equal(result.times_s, reference.times_s)
+    assert np.abs(result.positions - reference.positions).max() < 1e-9

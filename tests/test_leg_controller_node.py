@@ -539,3 +539,35 @@ def test_realtime_inputs_older_than_max_input_age_give_no_command(ros_context, m
         assert rig.command_stamps()[1] >= 30 * ms
     finally:
         rig.close()
+
+
+@pytest.mark.parametrize('output', ['both', 'effort_array'])
+def test_effort_array_output_carries_the_torques_in_contract_order(ros_context, model, output):
+    # joint_command_output: the torques of each command also (both) or only (effort_array) as the
+    # Float64MultiArray a ros2_control effort controller takes: the efforts of the core's command in
+    # JOINT_NAMES order; thruster commands stay on /thrusters/command.
+    from std_msgs.msg import Float64MultiArray
+    rig = Rig(ros_context, parameter_overrides=overrides(**LOCKSTEP, joint_command_output=output))
+    arrays = []
+    try:
+        rig.probe.create_subscription(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC, arrays.append,
+                                      contract.COMMAND_QOS)
+        rig.spin_until(lambda: rig.node.count_subscribers(contract.EFFORT_ARRAY_TOPIC) > 0, 'array subscription')
+        samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, TICK_NS)))
+        for name, sample in samples.items():
+            rig.publish(name, sample)
+        rig.spin_until(lambda: arrays and rig.received['thrusters'], 'array and thrust')
+        rig.spin_for(0.2)
+        publishers = rig.node.count_publishers(contract.JOINT_COMMANDS.name)
+    finally:
+        rig.close()
+    expected = LegController(model, LegControlConfig()).update(*inputs(model, TICK_NS))
+    assert len(arrays) == 1
+    assert [(dim.label, dim.size) for dim in arrays[0].layout.dim] == [('joint', 6)]
+    np.testing.assert_allclose(arrays[0].data, expected.joint_command.effort, atol=1e-9)
+    if output == 'both':
+        assert publishers == 1
+        np.testing.assert_array_equal(joint_command_from_msg(rig.received['joint_commands'][0]).effort,
+                                      np.array(arrays[0].data))
+    else:
+        assert publishers == 0 and rig.received['joint_commands'] == []

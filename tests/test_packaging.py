@@ -17,7 +17,7 @@ from harpy_msgs_py import contract
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('harpy_msgs_py', 'harpy_sim_node', 'harpy_cp_planner', 'harpy_leg_control',
-            'harpy_bringup')
+            'harpy_bringup', 'harpy_driver_template')
 
 
 @pytest.fixture(scope='module')

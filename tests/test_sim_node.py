@@ -598,3 +598,38 @@ def test_realtime_reports_the_loop_timing_on_the_steady_clock(graph, model):
     assert 0.0 < float(report['command_latency_p50_ms']) <= float(report['command_latency_p99_ms'])
     sim_time = float(report['sim_time_s'])
     assert 0.0 < float(report['rtf']) <= 1.0 + PERIOD_NS / 1e9 / sim_time + 0.01
+
+
+def test_lockstep_takes_the_ros2_control_effort_array(graph, model):
+    # joint_command_input: effort_array: the sim takes the six efforts (contract order) as a
+    # Float64MultiArray, with the validation of /joint_commands (bad arrays rejected, counted, never
+    # applied) and the lockstep pairing of the thruster command (the newest since the last advance).
+    from harpy_msgs_py.convert import effort_array_to_msg
+    sim = build_sim_node(context=graph.context, parameter_overrides=dict(
+        mode='lockstep', lockstep_timeout=60.0, joint_command_input='effort_array'))
+    graph.executor.add_node(sim)
+    peer = Peer(graph.context, graph.executor)
+    graph.made.append((sim, peer))
+    array_pub = peer.node.create_publisher(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC, contract.COMMAND_QOS)
+    peer.spin_until(lambda: array_pub.get_subscription_count() >= 1 and peer.thrust.get_subscription_count() >= 1)
+    assert peer.joints.get_subscription_count() == 0   # /joint_commands is not listened to
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == 1)
+    effort = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+    nan_array = effort_array_to_msg(effort)
+    nan_array.data[3] = math.nan
+    short_array = effort_array_to_msg(effort)
+    short_array.data = short_array.data[:5]
+    two_dims = thruster_command_to_msg(ThrusterCommand(np.ones((2, 3))))
+    for msg in (nan_array, short_array, two_dims):
+        array_pub.publish(msg)
+    peer.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
+    peer.spin_until(lambda: sum(sim.rejected.values()) == 3)
+    assert dict(sim.rejected) == {'not_finite': 1, 'wrong_length': 1, 'wrong_layout': 1}
+    peer.spin_for(0.2)
+    assert len(peer.states) == 1
+    bare = Float64MultiArray(data=effort.tolist())     # no layout, as ros2_control users send it
+    array_pub.publish(bare)
+    peer.spin_until(lambda: len(peer.states) == 2)
+    np.testing.assert_array_equal(peer.states[1].effort, effort)
+    assert sim.lockstep_timeouts == 0

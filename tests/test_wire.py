@@ -583,3 +583,46 @@ def test_footstep_decoding_is_the_message_path_and_rejects_alike():
     for end in range(len(data) - 8):
         with pytest.raises(MessageValidationError):
             wire.decode_footstep(data[:end])
+
+
+def _effort_arrays():
+    efforts = [0.5, -1.0, 1.5, -2.0, 2.5, -3.0]
+
+    def make(dims, data=efforts, offset=0):
+        msg = Float64MultiArray(data=data)
+        msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims]
+        msg.layout.data_offset = offset
+        return msg
+
+    return [(make([]), None), (make([('joint', 6, 6)]), None), (make([('', 6, 0)]), None),
+            (make([('joint', 5, 5)]), 'wrong_layout'), (make([('thruster', 2, 6), ('axis', 3, 3)]), 'wrong_layout'),
+            (make([], offset=1), 'wrong_layout'), (make([], efforts[:5]), 'wrong_length'),
+            (make([], efforts + [0.0]), 'wrong_length'), (make([], [math.nan] + efforts[1:]), 'not_finite')]
+
+
+def test_effort_array_bytes_are_what_rclpy_reads_and_rosbags_writes():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        effort = rng.normal(size=6)
+        data = wire.encode_effort_array(effort)
+        msg = deserialize_message(data, Float64MultiArray)
+        assert msg == convert.effort_array_to_msg(effort)
+        assert data == _rosbags_cdr(msg, 'std_msgs/msg/Float64MultiArray', True)
+        np.testing.assert_array_equal(wire.decode_effort_array(data), effort)
+
+
+@pytest.mark.parametrize('msg, reason', _effort_arrays())
+def test_effort_array_decoding_and_rejections_are_the_message_paths(msg, reason):
+    typename = 'std_msgs/msg/Float64MultiArray'
+    if reason is None:
+        expected = convert.effort_array_from_msg(msg)
+        for data in _encodings(msg, typename).values():
+            np.testing.assert_array_equal(wire.decode_effort_array(data), expected)
+        return
+    with pytest.raises(MessageValidationError) as from_msg_error:
+        convert.effort_array_from_msg(msg)
+    assert from_msg_error.value.reason == reason
+    for data in _encodings(msg, typename).values():
+        with pytest.raises(MessageValidationError) as error:
+            wire.decode_effort_array(data)
+        assert (error.value.reason, str(error.value)) == (reason, str(from_msg_error.value))

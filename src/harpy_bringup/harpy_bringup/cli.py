@@ -15,6 +15,7 @@ from typing import Sequence
 
 from harpy_bringup.bag_writer import BagError
 from harpy_bringup.errors import GraphError
+from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
 from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
 from harpy_msgs_py.params import ParameterConfigError
 
@@ -107,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--push', type=_push, action='append', default=[], metavar='T:FX,FY[:DUR]',
                      help='push the torso with FX, FY newtons at sim time T for DUR s (default 0.1); repeatable')
     run.add_argument('--effort-array', action='store_true',
-                     help='send joint torques as the ros2_control Float64MultiArray (/effort_controller/commands)')
+                     help=f'send joint torques as the ros2_control Float64MultiArray ({EFFORT_ARRAY_TOPIC})')
     run.add_argument('--gui', action='store_true', help='open the PyBullet GUI')
     run.add_argument('--record', type=Path, default=None, metavar='DIR', help='write a rosbag2 MCAP bag to DIR')
     run.add_argument('--json', type=Path, default=None, metavar='FILE', help='also write the summary as JSON')
@@ -168,6 +169,9 @@ def _add_check_driver(commands) -> None:
     check.add_argument('--sensor-qos', choices=('best_effort', 'reliable'), default=None,
                        help="the control nodes' sensor_qos to check QoS against (default: their parameter "
                             'files in config/; reliable is what the lockstep graph uses)')
+    check.add_argument('--effort-array', nargs='?', const=EFFORT_ARRAY_TOPIC, default=None, metavar='TOPIC',
+                       help='send the joint torques as the ros2_control Float64MultiArray (contract joint order) '
+                            f'on TOPIC (default {EFFORT_ARRAY_TOPIC}) instead of /joint_commands')
     check.add_argument('--wait', type=_positive_float, default=10.0, metavar='S',
                        help='seconds to wait for the first joint state (default 10)')
 
@@ -280,10 +284,10 @@ def _sweep(args: argparse.Namespace) -> int:
 def _check_driver(args: argparse.Namespace) -> int:
     from harpy_bringup.driver_check_node import default_expectations, run_check, write_json
     try:
-        expect = default_expectations(args.sensor_qos)
+        expect = default_expectations(args.sensor_qos, effort_topic=args.effort_array)
     except ValueError as error:
         raise CliError(str(error)) from None
-    report = run_check(args.duration, expect, wait_s=args.wait)
+    report = run_check(args.duration, expect, wait_s=args.wait, effort_topic=args.effort_array)
     print(report.table())
     if args.json is not None:
         write_json(report, args.json)

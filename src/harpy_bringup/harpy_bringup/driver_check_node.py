@@ -27,6 +27,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.task import Future
+from std_msgs.msg import Float64MultiArray
 
 from harpy_bringup.driver_check import (CommandRecord, DriverRecording, DriverReport, Endpoint, Expectations,
                                         ImuRecord, JointRecord, NodeRequest, QosSpec, ReferenceTiming,
@@ -42,7 +43,6 @@ COMMAND_START, COMMAND_STOP = 0.35, 0.6
 """Fractions of the recording: commands are sent between them."""
 PHASE_PERIOD_S = 0.005
 SENSOR_TOPICS = (contract.JOINT_STATES, contract.IMU)
-COMMAND_TOPICS = (contract.JOINT_COMMANDS, contract.THRUSTER_COMMAND)
 SENSOR_READERS = ((ESTIMATOR_NODE, 'state_estimator_node.yaml', (contract.JOINT_STATES, contract.IMU)),
                   (LEG_CONTROLLER_NODE, 'leg_controller_node.yaml', (contract.JOINT_STATES,)))
 """Control nodes that subscribe the driver's sensors: node, parameter file, topics."""
@@ -89,26 +89,41 @@ def node_requests(sensor_qos: str | None = None) -> tuple[NodeRequest, ...]:
     return tuple(requests)
 
 
-def default_expectations(sensor_qos: str | None = None, timing: ReferenceTiming | None = None) -> Expectations:
-    """Expectations from config/harpy.yaml, config/sim_node.yaml (or ``timing``) and the contract."""
+def command_topic_names(effort_topic: str | None = None) -> tuple[str, str]:
+    """The joint command topic (/joint_commands, or the ros2_control effort array's) and /thrusters/command."""
+    return (effort_topic or contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name)
+
+
+def default_expectations(sensor_qos: str | None = None, timing: ReferenceTiming | None = None,
+                         effort_topic: str | None = None) -> Expectations:
+    """Expectations from config/harpy.yaml, config/sim_node.yaml (or ``timing``) and the contract; the
+    joint commands on /joint_commands, or as the effort array on ``effort_topic``."""
     return expectations_from(load_model(), timing or reference_timing(),
                              {topic.name: type_name(topic.msg_type) for topic in SENSOR_TOPICS},
                              node_requests(sensor_qos),
-                             {topic.name: qos_spec(topic.qos) for topic in COMMAND_TOPICS})
+                             {topic: qos_spec(contract.COMMAND_QOS) for topic in command_topic_names(effort_topic)})
 
 
 class DriverCheckNode(Node):
     """Records the driver (see the module docstring); :attr:`done` completes at the end."""
 
-    def __init__(self, duration_s: float, torques: np.ndarray, **node_kwargs) -> None:
+    def __init__(self, duration_s: float, torques: np.ndarray, effort_topic: str | None = None,
+                 **node_kwargs) -> None:
         super().__init__(CHECK_NODE, **node_kwargs)
         self.duration_ns = int(duration_s * 1e9)
         self.torques = np.asarray(torques, dtype=float)
+        self.effort_topic = effort_topic
         self.recording = DriverRecording({}, {})
         self.done = Future()
         self._start_ns: int | None = None
         self._commanding = False
-        self._joint_pub = contract.JOINT_COMMANDS.publisher(self)
+        if effort_topic is None:
+            self._joint_pub = contract.JOINT_COMMANDS.publisher(self)
+            self._encode = lambda stamp: wire.encode_joint_command(JointCommand(stamp, self.torques))
+        else:
+            self._joint_pub = self.create_publisher(Float64MultiArray, effort_topic, contract.COMMAND_QOS)
+            effort_array = wire.encode_effort_array(self.torques)
+            self._encode = lambda stamp: effort_array
         self._thrust_pub = contract.THRUSTER_COMMAND.publisher(self)
         self._zero_thrust = wire.encode_thruster_command(ThrusterCommand(np.zeros((2, 3))))
         self.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name, self._on_joints,
@@ -131,7 +146,7 @@ class DriverCheckNode(Node):
         if self._commanding:
             # Thrust first: the driver has both commands when the joint command (answering this tick) lands.
             self._thrust_pub.publish(self._zero_thrust)
-            self._joint_pub.publish(wire.encode_joint_command(JointCommand(stamp, self.torques)))
+            self._joint_pub.publish(self._encode(stamp))
             self.recording.commands.append(CommandRecord(time.monotonic_ns(), stamp, tuple(self.torques.tolist())))
 
     def _on_imu(self, msg) -> None:
@@ -158,11 +173,11 @@ class DriverCheckNode(Node):
                     for info in infos if info.node_name != self.get_name()]
         self.recording.publishers = {topic.name: endpoints(self.get_publishers_info_by_topic(topic.name))
                                      for topic in SENSOR_TOPICS}
+        command_topics = command_topic_names(self.effort_topic)
         self.recording.command_subscriptions = {
-            topic.name: endpoints(self.get_subscriptions_info_by_topic(topic.name)) for topic in COMMAND_TOPICS}
+            topic: endpoints(self.get_subscriptions_info_by_topic(topic)) for topic in command_topics}
         self.recording.command_publishers = {
-            topic.name: [e.node for e in endpoints(self.get_publishers_info_by_topic(topic.name))]
-            for topic in COMMAND_TOPICS}
+            topic: [e.node for e in endpoints(self.get_publishers_info_by_topic(topic))] for topic in command_topics}
 
 
 def record(node: DriverCheckNode, executor, wait_s: float) -> DriverRecording:
@@ -179,17 +194,18 @@ def record(node: DriverCheckNode, executor, wait_s: float) -> DriverRecording:
 
 def run_check(duration_s: float, expect: Expectations, wait_s: float = 10.0,
               domain_id: int | None = None, extra_nodes: Sequence[Node] = (),
-              context: Context | None = None) -> DriverReport:
+              context: Context | None = None, effort_topic: str | None = None) -> DriverReport:
     """Record a driver for ``duration_s`` and evaluate it. With ``context`` (initialised) the checker
     joins it and ``extra_nodes`` spin on its executor too (tests start fake drivers that way);
-    otherwise it makes and shuts down a context of its own on ``domain_id``."""
+    otherwise it makes and shuts down a context of its own on ``domain_id``. With ``effort_topic`` the
+    joint commands go out as the ros2_control effort array on that topic."""
     import rclpy
     own = context is None
     if own:
         context = Context()
         rclpy.init(context=context, domain_id=domain_id)
     executor = EventsExecutor(context=context)
-    node = DriverCheckNode(duration_s, expect.check_torques(), context=context)
+    node = DriverCheckNode(duration_s, expect.check_torques(), effort_topic, context=context)
     try:
         for extra in (*extra_nodes, node):
             executor.add_node(extra)

@@ -231,6 +231,12 @@ def effort_array_to_msg(effort: np.ndarray) -> Float64MultiArray:
     return msg
 
 
+def effort_array_from_msg(msg: Float64MultiArray) -> np.ndarray:
+    """Float64MultiArray of six efforts -> (6,) N m in JOINT_NAMES order (see effort_array_from_fields)."""
+    return effort_array_from_fields([(dim.label, dim.size) for dim in msg.layout.dim], msg.layout.data_offset,
+                                    msg.data)
+
+
 def effort_array_from_fields(dims: Iterable[tuple[str, int]], data_offset: int,
                              data: Sequence[float]) -> np.ndarray:
     """Layout (label, size) pairs, data_offset and data of an effort array -> (6,) N m in JOINT_NAMES
