@@ -57,19 +57,15 @@ class FakeDriver(Node):
         self.command_ns = stamp_to_ns(msg.header.stamp)
 
     def _on_cycle(self) -> None:
-        frames = self.bus.read((time.monotonic_ns() - self.start_ns) * 1e-9)
-        for frame in frames:
+        while (frame := self.bus.read((time.monotonic_ns() - self.start_ns) * 1e-9)) is not None:
             stamp_ns = self.epoch_ns + frame.cycle * self.period_ns
+            now_ns = stamp_ns
             if self.fault == 'stamps_back' and frame.cycle % BACK_EVERY == BACK_EVERY - 1:
                 stamp_ns -= 3 * self.period_ns
             self._publish(frame, stamp_ns)
-        if not frames:
-            return
-        now_ns = self.epoch_ns + frames[-1].cycle * self.period_ns
-        fresh = self.command_ns is not None and now_ns - self.command_ns <= TIMEOUT_S * 1e9
-        holding = self.fault == 'no_watchdog' and self.command_ns is not None
-        torques = self.torques if fresh or holding else -0.5 * frames[-1].velocity
-        self.bus.write(torques, np.zeros((2, 3)))
+            fresh = self.command_ns is not None and now_ns - self.command_ns <= TIMEOUT_S * 1e9
+            holding = self.fault == 'no_watchdog' and self.command_ns is not None
+            self.bus.write(self.torques if fresh or holding else -0.5 * frame.velocity, np.zeros((2, 3)))
 
     def _publish(self, frame, stamp_ns: int) -> None:
         imu = Imu()

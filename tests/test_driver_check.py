@@ -177,7 +177,21 @@ def test_joint_limits_and_values(expect):
 def test_rate_100_hz_instead_of_500(expect):
     report = evaluate(conforming(expect, rate_hz=100.0), expect)
     assert report.failed == ('rate',)
-    assert report.check('rate').values['rate_hz']['/imu/data'] == pytest.approx(100.0, rel=1e-6)
+    assert report.check('rate').values['/imu/data']['rate_hz'] == pytest.approx(100.0, rel=1e-6)
+
+
+def test_rate_from_stamps_warns_when_arrivals_lag_or_cycles_are_missing(expect):
+    lagging = conforming(expect)   # stamps at 500 Hz, arriving at 2/3 of that in wall time
+    for records in (lagging.joints, lagging.imu):
+        records[:] = [dataclasses.replace(r, received_ns=int(r.stamp_ns * 1.5)) for r in records]
+    report = evaluate(lagging, expect)
+    assert report.check('rate').status == 'warn' and '1.50 x slower than its stamps' in report.check('rate').reason
+    gaps = conforming(expect)      # every third cycle missing: median interval still one period
+    gaps.joints, gaps.imu = gaps.joints[::3] + gaps.joints[1::3], gaps.imu[::3] + gaps.imu[1::3]
+    gaps.joints.sort(key=lambda r: r.stamp_ns)
+    gaps.imu.sort(key=lambda r: r.stamp_ns)
+    report = evaluate(gaps, expect)
+    assert report.check('rate').status == 'warn' and '33% of the cycles missing' in report.check('rate').reason
 
 
 def test_stamps_going_back_or_repeating(expect):

@@ -32,8 +32,8 @@ BIN = Path(sys.executable).parent
 
 def _assert_passes(report) -> None:
     assert report.passed, report.table()
-    # Warnings are allowed only where this machine's load shows (arrival jitter).
-    assert {check.name for check in report.checks if check.status != PASS} <= {'jitter'}, report.table()
+    # Warnings are allowed only where this machine's load shows (arrivals late or lost).
+    assert {check.name for check in report.checks if check.status != PASS} <= {'jitter', 'rate'}, report.table()
 
 
 def test_the_sim_in_realtime_mode_passes(tmp_path, domain_id):
@@ -51,7 +51,7 @@ def test_the_sim_in_realtime_mode_passes(tmp_path, domain_id):
     report = json.loads(out.read_text())
     assert report['passed'] and report['failed'] == []
     statuses = {check['name']: check['status'] for check in report['checks']}
-    assert {name for name, status in statuses.items() if status != PASS} <= {'jitter'}, result.stdout
+    assert {name for name, status in statuses.items() if status != PASS} <= {'jitter', 'rate'}, result.stdout
     # The sim's watchdog is command_timeout (50 ms of sim time) plus about a tick.
     watchdog = next(check for check in report['checks'] if check['name'] == 'watchdog')
     assert 0.05 <= watchdog['values']['safe_after_s'] < 0.07
@@ -118,7 +118,7 @@ def test_each_fake_driver_fails_with_its_reason(ros_context, fault):
     assert check.status == FAIL, report.table()
     assert words in check.reason, check.reason
     if fault == 'rate_100hz':
-        assert check.values['rate_hz']['/joint_states'] == pytest.approx(100.0, rel=0.2)
+        assert check.values['/joint_states']['rate_hz'] == pytest.approx(100.0, rel=0.2)
     # The checker is specific: nothing else fails (the 100 Hz driver also has stamps 10 ms apart,
     # which only the rate check judges).
     assert report.failed == (check_name,), report.table()

@@ -74,8 +74,8 @@ EFFORT_TOLERANCE_NM = 0.02
 SETTLE_S = 0.02
 """Effort is compared from this long after the first command (delivery and one driver cycle)."""
 WATCHDOG_SLACK_PERIODS = 10
-"""The safe state may come this many periods after ``command_timeout`` (at least a fifth of it):
-delivery latency and the driver's cycle, measured in the driver's stamps."""
+"""The safe state may come this many of the driver's periods after ``command_timeout`` (at least a
+fifth of it): delivery latency and the driver's cycle, measured in the driver's stamps."""
 CHECK_NAMES = ('topics', 'qos', 'joint_names', 'joint_limits', 'joint_values', 'imu_frame',
                'imu_quaternion', 'imu_gravity', 'imu_gyro_units', 'rate', 'jitter', 'stamps', 'pairing',
                'command_effort', 'watchdog', 'diagnostics')
@@ -538,20 +538,34 @@ def _arrivals(records) -> np.ndarray:
 
 
 def check_rate(recording: DriverRecording, expect: Expectations) -> Check:
-    rates, problems = {}, []
+    """The driver's rate from its stamps (the median interval: immune to this machine's load and to
+    lost messages), judged against the control rate; it warns when the messages arrive slower in wall
+    time than their stamps advance, or cycles are missing (the driver falls behind real time or skips cycles, or
+    the checking machine dropped them: run it again on an idle machine to tell)."""
+    values, problems, warnings = {}, [], []
     for topic, records in (('/joint_states', recording.joints), ('/imu/data', recording.imu)):
-        arrivals = _arrivals(records)
-        if len(arrivals) < 3:
-            problems.append(f'{topic}: {len(arrivals)} messages')
+        stamps, arrivals = np.unique(_stamps(records)), _arrivals(records)
+        if len(stamps) < 3:
+            problems.append(f'{topic}: {len(records)} messages')
             continue
-        rate = (len(arrivals) - 1) / ((arrivals[-1] - arrivals[0]) * 1e-9)
-        rates[topic] = rate
+        rate = 1e9 / float(np.median(np.diff(stamps)))
+        stamp_span = float(stamps[-1] - stamps[0])
+        slowdown = float(arrivals.max() - arrivals.min()) / stamp_span
+        delivered = (len(stamps) - 1) / (stamp_span / expect.period_ns)
+        values[topic] = {'rate_hz': rate, 'wall_per_stamp_time': slowdown, 'delivered_fraction': delivered}
         if abs(rate - expect.control_rate_hz) > RATE_TOLERANCE * expect.control_rate_hz:
             problems.append(f'{topic} at {rate:.0f} Hz, expected {expect.control_rate_hz:g} Hz')
-    values = {'rate_hz': rates}
+        elif slowdown > 1.0 / (1.0 - RATE_TOLERANCE):
+            warnings.append(f'{topic} arrives {slowdown:.2f} x slower than its stamps advance (the driver falls '
+                            'behind real time, or this machine is loaded)')
+        elif delivered < 1.0 - RATE_TOLERANCE:
+            warnings.append(f'{topic}: {1.0 - delivered:.0%} of the cycles missing (skipped by the driver, '
+                            'or dropped on a loaded machine)')
     if problems:
         return Check('rate', FAIL, '; '.join(problems), values)
-    return Check('rate', PASS, ', '.join(f'{topic} {rate:.0f} Hz' for topic, rate in rates.items())
+    if warnings:
+        return Check('rate', WARN, '; '.join(warnings), values)
+    return Check('rate', PASS, ', '.join(f'{topic} {v["rate_hz"]:.0f} Hz' for topic, v in values.items())
                  + f' (expected {expect.control_rate_hz:g} +- {RATE_TOLERANCE:.0%})', values)
 
 
@@ -694,24 +708,29 @@ def check_watchdog(recording: DriverRecording, expect: Expectations) -> Check:
     last_ns = recording.commands[-1].stamp_ns
     after = [r for r in recording.joints if r.stamp_ns > last_ns]
     timeout_ns = expect.command_timeout_s * 1e9
-    limit_ns = timeout_ns + max(WATCHDOG_SLACK_PERIODS * expect.period_ns, 0.2 * timeout_ns)
+    # Slack in the driver's own period (a slow driver reacts in its steps: that is the rate check's).
+    steps = np.diff(np.unique(_stamps(recording.joints)))
+    period_ns = max(expect.period_ns, float(np.median(steps))) if len(steps) else expect.period_ns
+    limit_ns = timeout_ns + max(WATCHDOG_SLACK_PERIODS * period_ns, 0.2 * timeout_ns)
     if not after or after[-1].stamp_ns - last_ns < limit_ns:
         return Check('watchdog', FAIL, f'too short a recording after the last command to see the safe state '
                                        f'(needs {limit_ns / 1e9:.3f} s)')
     efforts = _effort_matrix(after, expect.joint_names)
     safe = ~np.all(_reflected(efforts, torques), axis=1)
     values = {'command_timeout_s': expect.command_timeout_s}
-    if not safe.any():
+    if not safe[-1]:
         span = (after[-1].stamp_ns - last_ns) / 1e9
         return Check('watchdog', FAIL, f'no watchdog: the last command still applies {span:.2f} s after commands '
                                        f'stopped (command_timeout {expect.command_timeout_s:g} s)', values)
-    delay_ns = after[int(np.argmax(safe))].stamp_ns - last_ns
+    # The last entry into the safe state (a command delivered late may take the driver out of it once
+    # more: that is not the watchdog's fault).
+    applying = np.flatnonzero(~safe)
+    entered = int(applying[-1]) + 1 if len(applying) else 0
+    delay_ns = after[entered].stamp_ns - last_ns
     values['safe_after_s'] = delay_ns / 1e9
     if delay_ns > limit_ns:
         return Check('watchdog', FAIL, f'safe state {delay_ns / 1e6:.1f} ms after the last command, later than '
                                        f'command_timeout {expect.command_timeout_s * 1e3:g} ms', values)
-    if not safe[int(np.argmax(safe)):].all():
-        return Check('watchdog', FAIL, 'the driver left the safe state again without a new command', values)
     return Check('watchdog', PASS, f'safe state {delay_ns / 1e6:.1f} ms after the last command '
                                    f'(command_timeout {expect.command_timeout_s * 1e3:g} ms)', values)
 

@@ -23,8 +23,8 @@ What a driver must do to stand in for the sim node (``harpy check-driver`` check
 - **Report** on /diagnostics about once per ``diagnostics_period_s``: watchdog state, rejected
   commands, dropped bus frames.
 
-The bus I/O is in :meth:`DriverNode._on_cycle`: ``self._bus.read`` (receive the frames of the bus
-cycles since the last call) and ``self._bus.write`` (send torques and thrust). A real driver puts
+The bus I/O is in :meth:`DriverNode._on_cycle`: ``self._bus.read`` (receive the frame of each bus
+cycle since the last call) and ``self._bus.write`` (send torques and thrust for the next cycle). A real driver puts
 its bus there (and, for a bus that must be serviced on time, a thread of its own that hands frames
 to this node); the rest stays. Defaults of the control rate and the watchdog come from the
 reference driver's parameters (config/sim_node.yaml); the file is config/driver_template.yaml.
@@ -109,25 +109,22 @@ class DriverNode(Node):
     # ------------------------------------------------------------------------------ bus cycle
 
     def _on_cycle(self) -> None:
-        # Bus I/O, part 1: receive the frames of every cycle since the last call.
-        frames = self._bus.read((time.monotonic_ns() - self._bus_start_ns) * 1e-9)
-        if not frames:
-            return
-        for frame in frames:
+        now_s = (time.monotonic_ns() - self._bus_start_ns) * 1e-9
+        # Bus I/O, part 1: receive the frame of each cycle since the last call, oldest first.
+        while (frame := self._bus.read(now_s)) is not None:
             self._publish(frame)
-        latest = frames[-1]
-        stamp_ns = self._stamp_ns(latest)
-        self._gate.command_timeout_ns = self._timeout_ns()
-        self._gate.safe_damping = float(self.params['safe_damping'])
-        self._gate.new_tick(stamp_ns)
-        command = self._gate.latest_command(stamp_ns, latest.velocity)
-        safe = (command.joint_watchdog, command.thrust_watchdog)
-        if any(safe) and not any(self._safe):
-            self._watchdog_engagements += 1
-            self.get_logger().warning('command watchdog: zero thrust, joint damping')
-        self._safe = safe
-        # Bus I/O, part 2: send the torques and thrust for the next cycle.
-        self._bus.write(command.torques, command.thrust)
+            stamp_ns = self._stamp_ns(frame)
+            self._gate.command_timeout_ns = self._timeout_ns()
+            self._gate.safe_damping = float(self.params['safe_damping'])
+            self._gate.new_tick(stamp_ns)
+            command = self._gate.latest_command(stamp_ns, frame.velocity)
+            safe = (command.joint_watchdog, command.thrust_watchdog)
+            if any(safe) and not any(self._safe):
+                self._watchdog_engagements += 1
+                self.get_logger().warning('command watchdog: zero thrust, joint damping')
+            self._safe = safe
+            # Bus I/O, part 2: send the torques and thrust for the next cycle.
+            self._bus.write(command.torques, command.thrust)
 
     def _stamp_ns(self, frame: BusFrame) -> int:
         return self._epoch_ns + frame.cycle * self._period_ns

@@ -1,8 +1,10 @@
 """A fake hardware bus: the robot hanging in a harness, as the motor controllers and the IMU report it
 (no ROS imports). It stands in for the real bus (CAN, EtherCAT, serial) in the driver template.
 
-One frame per bus cycle (``rate_hz``), numbered from 0; frames not yet read wait in a receive queue,
-as they would in a CAN socket's buffer, up to ``queue_frames`` (older ones are dropped and counted).
+One frame per bus cycle (``rate_hz``), numbered from 0. A cycle runs with the torques written before
+it, and its frame waits in a receive queue (as in a CAN socket's buffer) until read, oldest first;
+a driver that reads late gets the cycles it missed one by one and can answer each, and beyond
+``queue_frames`` unread frames the oldest cycles are dropped (run with the last torque, counted).
 Joints: each a rotor of inertia ``joint_inertia`` with viscous friction ``joint_friction``, driven
 by the last torque written (clamped to the model's torque limit; that is also the effort reported,
 as motor controllers report current times torque constant) and stopped at the model's position
@@ -32,7 +34,7 @@ class FakeBusConfig:
     joint_friction: float = 2.0       # N m s/rad
     sway_amplitude_rad: float = 0.1
     sway_period_s: float = 2.0
-    queue_frames: int = 50
+    queue_frames: int = 250           # 0.5 s at 500 Hz
 
 
 @dataclass(frozen=True)
@@ -76,19 +78,20 @@ class FakeBus:
         self._torque = np.clip(np.asarray(torques, dtype=float), -self._torque_limits, self._torque_limits)
         self.thrust = np.asarray(thrust, dtype=float).reshape(2, 3).copy()
 
-    def read(self, time_s: float) -> list[BusFrame]:
-        """Every frame of the cycles up to ``time_s`` not read yet, oldest first (at most
-        ``queue_frames``; older ones are dropped)."""
+    def read(self, time_s: float) -> BusFrame | None:
+        """The oldest unread frame of the cycles due by ``time_s``, or None when none is (cycles
+        beyond ``queue_frames`` unread ones are dropped first)."""
         due = int(math.floor(time_s / self.period_s + 1e-9))
-        frames = []
-        while self._next_cycle <= due:
+        while due - self._next_cycle + 1 > self.config.queue_frames:
             self._advance()
-            frames.append(self._frame(self._next_cycle))
             self._next_cycle += 1
-        if len(frames) > self.config.queue_frames:
-            self.dropped_frames += len(frames) - self.config.queue_frames
-            frames = frames[-self.config.queue_frames:]
-        return frames
+            self.dropped_frames += 1
+        if self._next_cycle > due:
+            return None
+        self._advance()
+        frame = self._frame(self._next_cycle)
+        self._next_cycle += 1
+        return frame
 
     def _advance(self) -> None:
         """One cycle of the joint rotors (semi-implicit Euler), stopped at the limits."""
