@@ -17,7 +17,7 @@ HARPY = str(Path(sys.executable).parent / 'harpy')
 
 
 @pytest.mark.parametrize('command', [[], ['run'], ['bag'], ['bag', 'info'], ['bag', 'plot'], ['bag', 'recover'],
-                                     ['compare-qp'], ['sweep-thrust']])
+                                     ['compare-qp'], ['sweep-thrust'], ['check-driver']])
 def test_every_command_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli.main([*command, '--help'])
@@ -41,6 +41,9 @@ def test_every_command_has_help(command, capsys):
     (['run', '--cpu-affinity', 'harpy_sim='], 'no CPU'),
     (['run', '--cpu-affinity', 'harpy_sim=zero'], 'not a CPU number'),
     (['run', '--cpu-affinity', f'harpy_sim={max(os.sched_getaffinity(0)) + 1}'], 'not available'),
+    (['check-driver', '--duration', '0.5'], 'must be >= 1'),
+    (['check-driver', '--sensor-qos', 'fast'], 'invalid choice'),
+    (['check-driver', '--wait', '0'], 'must be > 0'),
 ])
 def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     try:

@@ -298,8 +298,8 @@ def _profile(spec: QosSpec) -> QoSProfile:
 
 
 _SPECS = [QosSpec(r, d, deadline, live, lease)
-          for r, d, deadline, live, lease in itertools.product(_RELIABILITY, _DURABILITY, (None, 10_000_000, 50_000_000),
-                                                               _LIVELINESS, (None, 100_000_000))]
+          for r, d, deadline, live, lease in itertools.product(
+              _RELIABILITY, _DURABILITY, (None, 10_000_000, 50_000_000), _LIVELINESS, (None, 100_000_000))]
 
 
 def test_qos_rules_agree_with_the_rmw():

@@ -8,7 +8,8 @@ state with the newest IMU sample), stamped with the tick's sim time; /clock goes
 ``end_time_s``.
 It applies /joint_commands (or, with ``joint_command_input: effort_array``, the ros2_control form: a
 std_msgs/Float64MultiArray of six efforts on ``effort_command_topic``, which has no stamp and answers
-the tick it arrives in, as a thruster command does) and /thrusters/command as :mod:`harpy_sim_node.command_gate` decides:
+the tick it arrives in, as a thruster command does) and /thrusters/command as
+:mod:`harpy_sim_node.command_gate` decides:
 
 - ``mode: lockstep``: tick 0 is published once /joint_states has ``min_subscribers`` subscribers
   and both command topics have a publisher;
