@@ -20,7 +20,7 @@ from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, LivelinessPolicy, QoSCompatibility, QoSProfile, ReliabilityPolicy,
                        qos_check_compatible)
 
-from harpy_bringup.driver_check import (CHECK_NAMES, FAIL, PASS, CommandRecord, DriverRecording, Endpoint,
+from harpy_bringup.driver_check import (CHECK_NAMES, PASS, CommandRecord, DriverRecording, Endpoint,
                                         ImuRecord, JointRecord, NodeRequest, QosSpec, ReferenceTiming, evaluate,
                                         expectations_from, qos_incompatibility, reference_timing)
 from harpy_msgs_py.model import GRAVITY

@@ -11,7 +11,6 @@ on this shared 2-core machine.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
