@@ -100,6 +100,9 @@ class GraphOptions:
     """False: DDS discovery on this host only; True: the environment's discovery settings."""
     on_event: Callable[[str], None] | None = None
     """Called with one line for each node fault (death, respawn) as it happens."""
+    effort_array_commands: bool = False
+    """Joint torques travel in the ros2_control form (Float64MultiArray on
+    ``contract.EFFORT_ARRAY_TOPIC``) instead of /joint_commands."""
 
 
 @dataclass
@@ -179,6 +182,9 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         leg['thrust_n'] = float(options.thrust_n)
         planner['thrust_n'] = float(options.thrust_n)
         planner['thrust_source'] = 'parameter'
+    if options.effort_array_commands:
+        sim['joint_command_input'] = 'effort_array'
+        leg['joint_command_output'] = 'effort_array'
     result = {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
     if recording:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
