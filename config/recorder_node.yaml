@@ -22,6 +22,8 @@ harpy_recorder:
       - /sim/contacts/left
       - /sim/contacts/right
       - /sim/push
+      - /robot_description
+      - /visualization/markers
     compression: zstd          # zstd | lz4 | none (MCAP chunk compression)
     chunk_size: 262144         # bytes, uncompressed, per chunk
     flush_period_s: 1.0        # wall-clock period of writing out the chunk in progress

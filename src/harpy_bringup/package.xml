@@ -12,6 +12,7 @@
   <exec_depend>harpy_sim_node</exec_depend>
   <exec_depend>harpy_cp_planner</exec_depend>
   <exec_depend>harpy_leg_control</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

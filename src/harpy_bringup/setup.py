@@ -21,6 +21,8 @@ setup(
             'harpy_graph = harpy_bringup.cli:graph_main',
             'recorder_node = harpy_bringup.recorder_node:main',
             'harpy-recorder = harpy_bringup.recorder_node:main',
+            'marker_node = harpy_bringup.marker_node:main',
+            'harpy-markers = harpy_bringup.marker_node:main',
             'harpy = harpy_bringup.cli:main',
         ],
     },

@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--gui', action='store_true', help='open the PyBullet GUI')
     run.add_argument('--record', type=Path, default=None, metavar='DIR', help='write a rosbag2 MCAP bag to DIR')
     run.add_argument('--json', type=Path, default=None, metavar='FILE', help='also write the summary as JSON')
+    run.add_argument('--no-markers', action='store_true',
+                     help='leave out the marker node (no /robot_description, no /visualization/markers)')
     run.add_argument('--cpu-affinity', type=_pin, action='append', default=[], metavar='NODE=CPUS',
                      help="with --multiprocess: pin a node's process, e.g. harpy_sim=0 or "
                           'harpy_leg_controller=0,1; repeatable')
@@ -123,6 +125,24 @@ def build_parser() -> argparse.ArgumentParser:
                                                   'chunk) into a new bag OUT that any rosbag2 reader opens.')
     recover.add_argument('bag_dir', type=Path, metavar='DIR')
     recover.add_argument('output', type=Path, metavar='OUT')
+    render = bag_commands.add_parser(
+        'render', help='animation of the run: side and front views (GIF or MP4)',
+        description='Draw the estimated robot (stick figure, feet with the stance foot marked, planned '
+                    'foothold, capture point, CoM, thrust arrows; ground truth as a ghost) in side and '
+                    'front views at the bag\'s sim time.')
+    render.add_argument('bag_dir', type=Path, metavar='DIR')
+    render.add_argument('-o', '--output', type=Path, required=True, metavar='FILE',
+                        help='run.gif (pillow) or run.mp4 (ffmpeg of imageio-ffmpeg)')
+    render.add_argument('--speed', type=_positive_float, default=1.0, metavar='X',
+                        help='sim seconds per second of animation (default 1)')
+    render.add_argument('--fps', type=_positive_float, default=20.0, metavar='F',
+                        help='frames per second of the animation (default 20)')
+
+    urdf = commands.add_parser('urdf', help='write the robot description (URDF) of config/harpy.yaml',
+                               description='The URDF the simulation loads and the marker node publishes '
+                                           'on /robot_description.')
+    urdf.add_argument('-o', '--output', type=Path, default=None, metavar='FILE',
+                      help='file to write (default: standard output)')
 
     compare = commands.add_parser('compare-qp', help='the same push with and without the QP',
                                   description='Two recorded runs, QP on and off, with the same push.')
@@ -167,7 +187,8 @@ def _run(args: argparse.Namespace) -> int:
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
                            use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
                            realtime_factor=args.rtf,
-                           gui=args.gui, record_dir=args.record, multiprocess=args.multiprocess,
+                           gui=args.gui, record_dir=args.record, markers=not args.no_markers,
+                           multiprocess=args.multiprocess,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
                            progress=_progress if args.duration >= 5.0 else None)
     result = run_graph(options)
@@ -218,9 +239,35 @@ def _bag(args: argparse.Namespace) -> int:
     if args.bag_command == 'recover':
         print(bag_tools.format_bag_info(bag_tools.recover_bag(args.bag_dir, args.output)))
         return 0
+    if args.bag_command == 'render':
+        from harpy_bringup import render
+        path = render.render_bag(args.bag_dir, args.output, speed=args.speed, fps=args.fps,
+                                 progress=_render_progress)
+        print(path)
+        return 0
     output = args.output if args.output is not None else args.bag_dir / 'plots'
     for path in bag_tools.plot_bag(args.bag_dir, output):
         print(path)
+    return 0
+
+
+def _render_progress(done: int, total: int) -> None:
+    width = 30
+    filled = width * done // max(total, 1)
+    print(f'\r  rendering [{"#" * filled}{"." * (width - filled)}] {done}/{total} frames', end='',
+          file=sys.stderr, flush=True)
+    if done >= total:
+        print(file=sys.stderr)
+
+
+def _urdf(args: argparse.Namespace) -> int:
+    from harpy_msgs_py.urdf import harpy_urdf
+    text = harpy_urdf(load_model())
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        args.output.write_text(text)
+        print(args.output)
     return 0
 
 
@@ -245,7 +292,7 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep}
+COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep, 'urdf': _urdf}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,8 +1,8 @@
 """The whole Harpy graph from one script, standing in for a launch file.
 
-In-process (default): the sim, state estimator, planner and leg controller nodes (and the recorder
-with ``record_dir``) run in one process on one executor, each with its own parameter file from
-``config/``. ``--multiprocess``: each node is its own process (its console script with
+In-process (default): the sim, state estimator, planner and leg controller nodes, the marker node
+(/robot_description and /visualization/markers) and, with ``record_dir``, the recorder run in one
+process on one executor, each with its own parameter file from ``config/``. ``--multiprocess``: each node is its own process (its console script with
 ``--ros-args --params-file``), talking over DDS; this process keeps only the monitor (and nothing
 else), so the same graph also runs across machines with a shared ROS_DOMAIN_ID.
 
@@ -43,8 +43,8 @@ from harpy_msgs_py import contract
 from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV
-from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, RECORDER_NODE,
-                                 SIM_NODE)
+from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
+                                 RECORDER_NODE, SIM_NODE)
 from harpy_sim_node.world import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
@@ -73,6 +73,9 @@ class GraphOptions:
     """Realtime mode: sim seconds per wall second."""
     gui: bool = False
     record_dir: Path | None = None
+    markers: bool = True
+    """Run the marker node (/robot_description, /visualization/markers); off only to measure
+    the graph without it."""
     multiprocess: bool = False
     executor: str = 'events'
     """In-process: the graph's executor; multiprocess: every node process's (``HARPY_EXECUTOR``)."""
@@ -120,6 +123,10 @@ LEG_CONTROLLER = _NodeEntry(LEG_CONTROLLER_NODE, 'harpy_leg_control.leg_controll
                             'harpy-leg-controller', 'leg_controller_node.yaml')
 RECORDER = _NodeEntry(RECORDER_NODE, 'harpy_bringup.recorder_node:RecorderNode', 'harpy-recorder',
                       'recorder_node.yaml')
+MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy-markers',
+                     'marker_node.yaml')
+"""Tool node of every graph run: /robot_description and /visualization/markers (off the control path:
+created after the control nodes, so in one process its callbacks run after theirs)."""
 CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
 """In creation order. In one process DDS hands a message to its subscriptions in the order they were
 created, and the executor runs them in that order: the leg controller answers a CoM estimate before
@@ -130,15 +137,17 @@ footstep anyway; lockstep waits for it on planning ticks, whatever the order).""
 def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     """Per-node parameter overrides implied by the options (on top of each node's YAML file)."""
     recording = options.record_dir is not None
+    tools = int(recording) + int(options.markers)
     sim = {
         'mode': 'realtime' if options.realtime else 'lockstep',
         'realtime_factor': float(options.realtime_factor),
         'gui': options.gui,
         'end_time_s': float(options.duration_s),
-        # Wait for the estimator and the leg controller (and the recorder) before tick 0, and for
-        # the monitor (and the recorder) on the ground truth, so both see the run from tick 0.
-        'min_subscribers': 3 if recording else 2,
-        'min_tool_subscribers': 2 if recording else 1,
+        # Wait for the estimator and the leg controller (and the marker node and the recorder) before
+        # tick 0, and for the monitor (and the marker node and the recorder) on the ground truth, so
+        # all of them see the run from tick 0.
+        'min_subscribers': 2 + tools,
+        'min_tool_subscribers': 1 + tools,
         'scripted_pushes': ';'.join(push.as_text() for push in options.pushes),
     }
     # Lockstep pairs by stamp over reliable delivery (the sim waits for every tick's answer);
@@ -154,6 +163,8 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         planner['thrust_n'] = float(options.thrust_n)
         planner['thrust_source'] = 'parameter'
     result = {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
+    if options.markers:
+        result[MARKERS] = {'use_sim_time': True}
     if recording:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
     pins = dict(options.cpu_affinity)
@@ -296,7 +307,8 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         executor.add_node(monitor)
         nodes.append(monitor)
         overrides = _overrides(options)
-        entries = list(CONTROL_NODES) + ([RECORDER] if options.record_dir is not None else [])
+        entries = (list(CONTROL_NODES) + ([MARKERS] if options.markers else [])
+                   + ([RECORDER] if options.record_dir is not None else []))
         if options.multiprocess:
             processes = [_spawn(entry, overrides[entry], options.executor) for entry in entries]
         else:

@@ -14,6 +14,9 @@ QoS choices:
 - ``CLOCK_QOS`` (reliable, keep last 1): /clock; rclpy's time source subscribes best effort, which
   matches a reliable publisher.
 - ``DIAGNOSTICS_QOS`` (reliable, keep last 10, volatile).
+- ``VISUALIZATION_QOS`` (reliable, keep last 10, volatile): /visualization/markers, for viewers
+  and the recorder; /robot_description is ``LATCHED_QOS``, so a viewer that starts later still
+  gets it (as robot_state_publisher offers it).
 
 Footstep encoding (/planner/footstep, geometry_msgs/PoseStamped): ``header.frame_id`` is ``odom``,
 ``pose.position`` the foothold (z = ground height), ``header.stamp`` the stamp of the state estimate
@@ -32,8 +35,10 @@ the footstep of t_k; else it uses the latest footstep) -> /gait/stance_foot when
 
 Rates: sensors, estimates and commands every control tick; footsteps at ``gait.footstep_rate_hz``;
 /clock at the sim's ``clock_rate_hz``; ground truth and contacts at its ``tool_rate_hz``;
-/diagnostics about once a second of steady time. The hot-path topics are published and subscribed as
-raw CDR bytes (:mod:`harpy_msgs_py.wire`); on the wire they are the standard types below.
+/diagnostics about once a second of steady time; markers at the marker node's ``rate_hz`` (decided
+on the estimate stamps, default 30 Hz); /robot_description once (latched). The hot-path topics are
+published and subscribed as raw CDR bytes (:mod:`harpy_msgs_py.wire`); on the wire they are the
+standard types below.
 """
 
 from __future__ import annotations
@@ -50,7 +55,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
+from visualization_msgs.msg import MarkerArray
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -67,6 +73,9 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+VISUALIZATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
 
 
 SENSOR_RELIABILITY = {'best_effort': ReliabilityPolicy.BEST_EFFORT, 'reliable': ReliabilityPolicy.RELIABLE}
@@ -121,10 +130,14 @@ GROUND_TRUTH = Topic('/sim/ground_truth/odom', Odometry, SENSOR_QOS, hardware=Fa
 CONTACT_LEFT = Topic('/sim/contacts/left', WrenchStamped, SENSOR_QOS, hardware=False)
 CONTACT_RIGHT = Topic('/sim/contacts/right', WrenchStamped, SENSOR_QOS, hardware=False)
 PUSH = Topic('/sim/push', WrenchStamped, COMMAND_QOS, hardware=False)
+ROBOT_DESCRIPTION = Topic('/robot_description', String, LATCHED_QOS)
+"""URDF of the robot (:mod:`harpy_msgs_py.urdf`), published once by the marker node."""
+MARKERS = Topic('/visualization/markers', MarkerArray, VISUALIZATION_QOS)
+"""3-D scene: estimated robot in ``odom``, ground truth in ``world`` (:mod:`harpy_bringup.scene`)."""
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK, JOINT_STATES, IMU, JOINT_COMMANDS, THRUSTER_COMMAND, CMD_VEL, STATE_ESTIMATE, COM_ESTIMATE,
     CAPTURE_POINT, FOOTSTEP, CONTROL_EFFORT, STANCE_FOOT, THRUST_SETPOINT, DIAGNOSTICS,
-    GROUND_TRUTH, CONTACT_LEFT, CONTACT_RIGHT, PUSH,
+    GROUND_TRUTH, CONTACT_LEFT, CONTACT_RIGHT, PUSH, ROBOT_DESCRIPTION, MARKERS,
 )
 TOPICS_BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL_TOPICS}

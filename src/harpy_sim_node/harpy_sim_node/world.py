@@ -1,11 +1,12 @@
 """HarpyWorld: the PyBullet simulation of Harpy, built from ``config/harpy.yaml`` (no ROS imports).
 
-The model uses primitive shapes only. Frames: ``world`` (z up, ground plane at z = 0) and
-``base_link`` (torso centre, which is also the torso's centre of mass, so PyBullet's base pose is the
-base_link pose). Each leg is the chain torso -P(x)- hip -H(y)- femur -K(-y)- tibia -T(-y)- tarsus -
-foot; the passive tarsus joint T is geared to the knee (tarsus angle = -knee angle), which realises
-the paper's parallel linkage: the tarsus keeps the femur frame's orientation, so the foot relative to
-the knee is l4^K = [-l4a cos(phi_k), 0, -(l4b + l4a sin(phi_k))] in the femur frame (eq. 2).
+The model is the URDF of :mod:`harpy_msgs_py.urdf` (primitive shapes only). Frames: ``world`` (z
+up, ground plane at z = 0) and ``base_link`` (torso centre, which is also the torso's centre of
+mass, so PyBullet's base pose is the base_link pose). Each leg is the chain torso -P(x)- hip -H(y)-
+femur -K(-y)- tibia -T(-y)- tarsus - foot; the passive tarsus joint T is geared to the knee (tarsus
+angle = -knee angle), which realises the paper's parallel linkage: the tarsus keeps the femur
+frame's orientation, so the foot relative to the knee is l4^K = [-l4a cos(phi_k), 0, -(l4b + l4a
+sin(phi_k))] in the femur frame (eq. 2).
 
 One :meth:`HarpyWorld.step` is one control period: the commanded joint torques and thruster forces
 are clamped and re-applied on every physics substep (PyBullet clears them after each
@@ -38,11 +39,11 @@ def _import_pybullet():
 
 pybullet = _import_pybullet()
 
-from harpy_msgs_py.model import (GRAVITY, HarpyModel, box_inertia, cylinder_inertia,
-                                 sphere_inertia)
+from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import JOINT_NAMES, LEGS, NUM_JOINTS
 from harpy_msgs_py.samples import BaseState, ContactWrench, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.urdf import harpy_urdf
 
 NS_PER_S = 1_000_000_000
 _GEAR_MAX_FORCE = 1.0e4
@@ -126,104 +127,6 @@ class SimConfig:
     pushes: tuple[Push, ...] = ()
     gravity: float = GRAVITY
 
-
-# ----------------------------------------------------------------------------------------------
-# Model description (URDF generated from the robot model)
-
-def _vec(values) -> str:
-    return ' '.join(f'{float(v):.9g}' for v in values)
-
-
-def _inertial(mass: float, com, inertia) -> str:
-    ixx, iyy, izz = inertia
-    return (f'<inertial><origin xyz="{_vec(com)}" rpy="0 0 0"/><mass value="{mass:.9g}"/>'
-            f'<inertia ixx="{ixx:.9g}" ixy="0" ixz="0" iyy="{iyy:.9g}" iyz="0" izz="{izz:.9g}"/>'
-            f'</inertial>')
-
-
-def _shape(geometry: str, origin, rpy=(0.0, 0.0, 0.0), collide: bool = False) -> str:
-    origin_tag = f'<origin xyz="{_vec(origin)}" rpy="{_vec(rpy)}"/>'
-    text = f'<visual>{origin_tag}<geometry>{geometry}</geometry></visual>'
-    if collide:
-        text += f'<collision>{origin_tag}<geometry>{geometry}</geometry></collision>'
-    return text
-
-
-def _link(name: str, mass: float, com, inertia, shapes: str) -> str:
-    return f'<link name="{name}">{_inertial(mass, com, inertia)}{shapes}</link>'
-
-
-def _joint(name: str, kind: str, parent: str, child: str, origin, axis=None, limits=None) -> str:
-    text = (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-            f'<origin xyz="{_vec(origin)}" rpy="0 0 0"/>')
-    if axis is not None:
-        text += f'<axis xyz="{_vec(axis)}"/>'
-    if limits is not None:
-        text += (f'<limit lower="{limits.lower_rad:.9g}" upper="{limits.upper_rad:.9g}" '
-                 f'effort="{limits.max_torque_nm:.9g}" velocity="{limits.max_velocity_rad_s:.9g}"/>')
-    return text + '<dynamics damping="0" friction="0"/></joint>'
-
-
-def harpy_urdf(model: HarpyModel) -> str:
-    """URDF text of Harpy from the robot model: primitive shapes, inertias of those shapes.
-
-    Only the torso, thrusters and feet collide (the feet are the only intended ground contacts).
-    """
-    m = model.masses
-    r = model.limb_radius
-    parts = ['<?xml version="1.0"?><robot name="harpy">']
-    parts.append(_link('base_link', m.torso, (0, 0, 0), box_inertia(m.torso, model.torso_box),
-                       _shape(f'<box size="{_vec(model.torso_box)}"/>', (0, 0, 0), collide=True)))
-    cylinder_along_x = (0.0, math.pi / 2.0, 0.0)
-    for i, side in enumerate(LEGS):
-        thruster = f'{side}_thruster'
-        parts.append(_link(thruster, m.thruster, (0, 0, 0),
-                           cylinder_inertia(m.thruster, model.thruster_radius, model.thruster_length),
-                           _shape(f'<cylinder radius="{model.thruster_radius:.9g}" '
-                                  f'length="{model.thruster_length:.9g}"/>', (0, 0, 0), collide=True)))
-        parts.append(_joint(f'{thruster}_mount', 'fixed', 'base_link', thruster,
-                            model.thruster_mount[i]))
-
-        l2 = model.hip_sagittal_offset[i]
-        l3, l4a, l4b = model.femur_length, model.tibia_length, model.tarsus_length
-        limits = model.joint_limits[3 * i:3 * i + 3]
-        hip_com = 0.5 * l2
-        parts.append(_link(f'{side}_hip', m.hip, hip_com, box_inertia(m.hip, model.hip_box),
-                           _shape(f'<box size="{_vec(model.hip_box)}"/>', hip_com)))
-        parts.append(_joint(JOINT_NAMES[3 * i], 'revolute', 'base_link', f'{side}_hip',
-                            model.hip_frontal_offset[i], (1, 0, 0), limits[0]))
-
-        femur_inertia = cylinder_inertia(m.femur, r, l3)
-        parts.append(_link(f'{side}_femur', m.femur, (0, 0, -l3 / 2), femur_inertia,
-                           _shape(f'<cylinder radius="{r:.9g}" length="{l3:.9g}"/>', (0, 0, -l3 / 2))))
-        parts.append(_joint(JOINT_NAMES[3 * i + 1], 'revolute', f'{side}_hip', f'{side}_femur',
-                            l2, (0, 1, 0), limits[1]))
-
-        # The tibia points along -x in its zero configuration: cylinder inertia with the axis along x.
-        transverse, _, axial = cylinder_inertia(m.tibia, r, l4a)
-        parts.append(_link(f'{side}_tibia', m.tibia, (-l4a / 2, 0, 0), (axial, transverse, transverse),
-                           _shape(f'<cylinder radius="{r:.9g}" length="{l4a:.9g}"/>',
-                                  (-l4a / 2, 0, 0), cylinder_along_x)))
-        parts.append(_joint(JOINT_NAMES[3 * i + 2], 'revolute', f'{side}_femur', f'{side}_tibia',
-                            (0, 0, -l3), (0, -1, 0), limits[2]))
-
-        parts.append(_link(f'{side}_tarsus', m.tarsus, (0, 0, -l4b / 2),
-                           cylinder_inertia(m.tarsus, r, l4b),
-                           _shape(f'<cylinder radius="{r:.9g}" length="{l4b:.9g}"/>',
-                                  (0, 0, -l4b / 2))))
-        parts.append(_joint(f'{side}_tarsus', 'continuous', f'{side}_tibia', f'{side}_tarsus',
-                            (-l4a, 0, 0), (0, -1, 0)))
-
-        parts.append(_link(f'{side}_foot', m.foot, (0, 0, 0), sphere_inertia(m.foot, model.foot_radius),
-                           _shape(f'<sphere radius="{model.foot_radius:.9g}"/>', (0, 0, 0),
-                                  collide=True)))
-        parts.append(_joint(f'{side}_foot_fixed', 'fixed', f'{side}_tarsus', f'{side}_foot',
-                            (0, 0, -l4b)))
-    parts.append('</robot>')
-    return ''.join(parts)
-
-
-# ----------------------------------------------------------------------------------------------
 
 def _check_finite(name: str, values: np.ndarray) -> None:
     if not np.all(np.isfinite(values)):
