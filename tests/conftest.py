@@ -34,3 +34,19 @@ def model():
     """The robot model from config/harpy.yaml."""
     from harpy_msgs_py.model import load_model
     return load_model()
+
+
+WALK_DURATION_S = 3.0
+WALK_VELOCITY_M_S = 0.2
+
+
+@pytest.fixture(scope='session')
+def walking_bag(tmp_path_factory, domain_id):
+    """Bag of a short recorded lockstep graph run walking forward at WALK_VELOCITY_M_S for
+    WALK_DURATION_S of sim time (shared by the marker and render tests: one run for both)."""
+    from harpy_bringup.graph import GraphOptions, run_graph
+    bag_dir = tmp_path_factory.mktemp('walking') / 'bag'
+    result = run_graph(GraphOptions(duration_s=WALK_DURATION_S, cmd_vel=(WALK_VELOCITY_M_S, 0.0),
+                                    record_dir=bag_dir), domain_id=domain_id)
+    assert result.summary.survived
+    return bag_dir
