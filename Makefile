@@ -22,6 +22,7 @@ run: venv
 	rm -rf runs/latest
 	$(BIN)/harpy run --duration 20 --record runs/latest
 	$(BIN)/harpy bag plot runs/latest -o runs/latest/plots
+	$(BIN)/harpy bag render runs/latest -o runs/latest/plots/run.gif
 
 test: venv
 	$(BIN)/python -m pytest
