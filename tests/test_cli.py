@@ -17,6 +17,7 @@ HARPY = str(Path(sys.executable).parent / 'harpy')
 
 
 @pytest.mark.parametrize('command', [[], ['run'], ['bag'], ['bag', 'info'], ['bag', 'plot'], ['bag', 'recover'],
+                                     ['bag', 'render'], ['urdf'],
                                      ['compare-qp'], ['sweep-thrust']])
 def test_every_command_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_info:
