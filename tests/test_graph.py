@@ -8,7 +8,6 @@ exactly; any gap comes from a difference in data flow).
 
 from __future__ import annotations
 
-import threading
 
 import numpy as np
 import pytest
