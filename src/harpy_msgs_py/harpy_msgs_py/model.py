@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from harpy_msgs_py.names import JOINT_NAMES, LEGS
+from harpy_msgs_py.names import JOINT_NAMES
 
 GRAVITY = 9.81
 """Gravitational acceleration, m/s^2 (the paper's g)."""
