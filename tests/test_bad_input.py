@@ -195,7 +195,9 @@ def hostile_run(tmp_path_factory, domain_id):
 def test_the_graph_steps_on_through_the_whole_table(hostile_run, model):
     result, _, sent = hostile_run
     assert sent > 5 * sum(len(cases) for _, cases in TABLE)   # every case, several times
-    assert result.summary.survived
+    assert result.summary.survived, {name: {key: value for key, value in values.items()
+                                            if not key.startswith('rejected')}
+                                     for name, values in result.diagnostics.items()}
     assert result.summary.max_tilt_deg < 15.0
     assert result.summary.step_frequency_hz == pytest.approx(1.0 / model.step_period, rel=0.2)
 

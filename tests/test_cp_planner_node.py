@@ -186,18 +186,23 @@ def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
     harness = make_harness(diagnostics_period_s=0.1)
     first, second, third = (1_000_000 + k * plan_period_ns(model) for k in range(3))
     harness.send_com(first, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
-    good = harness.footstep_for(first)
+    harness.footstep_for(first)
     bad = odometry_to_msg(BaseState(second, np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 0.0, 1.0]),
                                     np.zeros(3), np.zeros(3)), ODOM_FRAME, COM_FRAME)
     bad.pose.pose.position.x = float('nan')
     harness.com_pub.publish(bad)
-    held = harness.footstep_for(second)                                 # last good foothold, re-sent
-    np.testing.assert_array_equal(_position(held), _position(good))
     wrong_frame = odometry_to_msg(BaseState(third, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
                                             np.zeros(3), np.zeros(3)), ODOM_FRAME, 'base_link')
     harness.com_pub.publish(wrong_frame)
-    harness.footstep_for(third)
+    assert harness.spin_until(lambda: sum(harness.planner.rejected.values()) == 2)
     assert harness.planner.rejected == {'com:not_finite': 1, 'com:wrong_frame': 1}
+    # A malformed estimate is not answered: its stamp cannot be trusted either (a lockstep leg
+    # controller goes on without the footstep after its footstep_wait_s).
+    stamps = [stamp_to_ns(m.header.stamp) for m in harness.footsteps]
+    assert second not in stamps and third not in stamps
+    # The rate gate was not used up: a good estimate in the malformed one's period is planned.
+    harness.send_com(second + 1, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    harness.footstep_for(second + 1)
     assert _all_finite(harness)
 
     def reported():

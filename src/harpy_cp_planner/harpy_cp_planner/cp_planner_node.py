@@ -266,9 +266,9 @@ class CpPlannerNode(Node):
                     'wrong_frame', f'CoM estimate must be {ODOM_FRAME!r} -> {COM_FRAME!r}, got '
                                    f'{frame_id!r} -> {child_frame_id!r}')
         except MessageValidationError as error:
-            # Not taken by the rate gate: a malformed message must not use up a planning period.
+            # Not answered (its stamp cannot be trusted either) and not taken by the rate gate: a
+            # malformed message must not use up a planning period.
             self._reject('com', error.reason, str(error))
-            self._hold(stamp_ns)
             return
         self._rate.take(stamp_ns)
         if self._planner.config is not self._config:
