@@ -24,7 +24,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 import rclpy
-from harpy_bringup.bag_tools import (BagError, bag_info, control_effort_bounds, format_bag_info,
+from harpy_bringup.bag_tools import (BagError, bag_info, control_effort_bounds, decode_messages, format_bag_info,
                                      joint_effort_series, odometry_series, plot_bag,
                                      quaternion_to_rpy, read_bag, recover_bag, vector_series)
 from harpy_bringup.bag_writer import BagWriter, qos_profile_dict
@@ -319,7 +319,10 @@ def test_bad_input_is_a_bag_error(recorded, tmp_path):
         bag_info(broken('bad_yaml', metadata='rosbag2_bagfile_information: [unclosed'))
     with pytest.raises(BagError, match='rosbag2_bagfile_information'):
         bag_info(broken('not_mapping', metadata='- 1\n- 2\n'))
-    with pytest.raises(BagError, match="storage 'sqlite3'"):
+    with pytest.raises(BagError, match="storage 'hdf5' is not supported"):
+        bag_info(broken('hdf5', metadata='rosbag2_bagfile_information:\n  storage_identifier: hdf5\n'
+                        '  relative_file_paths: [run_0.h5]\n'))
+    with pytest.raises(BagError, match='run_0.db3: bag file is missing'):
         bag_info(broken('sqlite', metadata='rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n'
                         '  relative_file_paths: [run_0.db3]\n'))
     with pytest.raises(BagError, match='empty file'):
@@ -332,3 +335,127 @@ def test_bad_input_is_a_bag_error(recorded, tmp_path):
     (missing / 'run_0.mcap').unlink()
     with pytest.raises(BagError, match='missing'):
         bag_info(missing)
+
+
+# ------------------------------------------------------------------ bags from other recorders
+
+BEAT_DEFINITION = 'uint32 count\nfloat64 level\n'
+"""A message type no ROS distribution has: its definition travels only inside the bag."""
+
+
+def rosbags_bag(path: Path, storage: str) -> Path:
+    """A bag written by rosbags' Writer (rosbag2 version 9) in ``storage``, with bytes from rosbags'
+    own CDR serializer: odometry and joint commands harpy plots, a std_msgs/String topic, a topic
+    under a plotted name with another type, a custom type defined only in the bag, and one whose
+    type is defined nowhere."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg(BEAT_DEFINITION, 'harpy_test/msg/Beat'))
+    Odometry_, Header, Time = (store.types[name] for name in (
+        'nav_msgs/msg/Odometry', 'std_msgs/msg/Header', 'builtin_interfaces/msg/Time'))
+    plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        odom = writer.add_connection('/state_estimate/odom', 'nav_msgs/msg/Odometry', typestore=store)
+        joints = writer.add_connection('/joint_commands', 'sensor_msgs/msg/JointState', typestore=store)
+        chatter = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
+        wrong = writer.add_connection('/planner/control_effort', 'std_msgs/msg/String', typestore=store)
+        beat = writer.add_connection('/beat', 'harpy_test/msg/Beat', typestore=store)
+        unknown = writer.add_connection('/mystery', 'mystery_msgs/msg/Thing', msgdef='', rihs01='RIHS01_' + '0' * 64)
+        template = store.deserialize_cdr(store.serialize_cdr(
+            Odometry_(Header(Time(0, 0), 'odom'), 'base_link',
+                      store.types['geometry_msgs/msg/PoseWithCovariance'](
+                          store.types['geometry_msgs/msg/Pose'](
+                              store.types['geometry_msgs/msg/Point'](0.0, 0.0, 0.5),
+                              store.types['geometry_msgs/msg/Quaternion'](*euler_quaternion(ROLL, PITCH, YAW))),
+                          np.zeros(36)),
+                      store.types['geometry_msgs/msg/TwistWithCovariance'](
+                          store.types['geometry_msgs/msg/Twist'](
+                              store.types['geometry_msgs/msg/Vector3'](0.2, 0.0, 0.0),
+                              store.types['geometry_msgs/msg/Vector3'](0.0, 0.0, 0.0)),
+                          np.zeros(36))), 'nav_msgs/msg/Odometry'), 'nav_msgs/msg/Odometry')
+        for i in range(N):
+            t = i * STEP_NS
+            stamp_ = Time(*divmod(t, 1_000_000_000))
+            template.header.stamp = stamp_
+            template.pose.pose.position.x = 0.01 * i
+            writer.write(odom, t, store.serialize_cdr(template, 'nav_msgs/msg/Odometry'))
+            command = store.types['sensor_msgs/msg/JointState'](
+                Header(stamp_, ''), SHUFFLED, np.zeros(0), np.zeros(0),
+                np.array([joint_effort(i, joint) for joint in SHUFFLED]))
+            writer.write(joints, t, store.serialize_cdr(command, 'sensor_msgs/msg/JointState'))
+            text = store.types['std_msgs/msg/String'](f'hello {i}')
+            writer.write(chatter, t, store.serialize_cdr(text, 'std_msgs/msg/String'))
+            if i % 4 == 0:
+                writer.write(wrong, t, store.serialize_cdr(text, 'std_msgs/msg/String'))
+                writer.write(beat, t, store.serialize_cdr(store.types['harpy_test/msg/Beat'](i, 0.5 * i),
+                                                          'harpy_test/msg/Beat'))
+                writer.write(unknown, t, b'\x00\x01\x00\x00\x07\x00\x00\x00')
+    return path
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_bag_from_rosbags_writer_is_read_listed_and_plotted(tmp_path, storage):
+    bag_dir = rosbags_bag(tmp_path / storage, storage)
+    info = bag_info(bag_dir)
+    assert info.complete and info.storage == storage and info.version == 9
+    counts = {'/state_estimate/odom': N, '/joint_commands': N, '/chatter': N, '/planner/control_effort': N // 4,
+              '/beat': N // 4, '/mystery': N // 4}
+    assert {t.name: t.count for t in info.topics} == counts
+    assert info.topic('/mystery').type == 'mystery_msgs/msg/Thing'
+    assert info.topic('/joint_commands').rate_hz == pytest.approx(1e9 / STEP_NS)
+    text = format_bag_info(info)
+    assert 'plotted by harpy bag plot: /joint_commands, /state_estimate/odom;' in text
+    assert '/mystery' in text and '/beat' in text
+
+    bag = read_bag(bag_dir)
+    odom = odometry_series(bag, '/state_estimate/odom')
+    np.testing.assert_array_equal(odom.stamp_ns, np.arange(N) * STEP_NS)
+    np.testing.assert_allclose(odom.position[:, 0], 0.01 * np.arange(N))
+    np.testing.assert_allclose(odom.rpy, np.tile([ROLL, PITCH, YAW], (N, 1)), atol=1e-12)
+    expected = np.array([[joint_effort(i, joint) for joint in JOINT_NAMES] for i in range(N)])
+    np.testing.assert_allclose(joint_effort_series(bag, '/joint_commands').effort, expected)
+    # a type only the bag defines decodes with that definition; one defined nowhere is listed only
+    beats = [message for _, message in decode_messages(bag, '/beat')]
+    assert [(b.count, b.level) for b in beats] == [(i, 0.5 * i) for i in range(0, N, 4)]
+    assert not bag.can_decode('/mystery')
+    with pytest.raises(BagError, match='mystery_msgs/msg/Thing cannot be decoded'):
+        decode_messages(bag, '/mystery')
+
+    skipped: list[str] = []
+    paths = plot_bag(bag_dir, tmp_path / f'{storage}_plots', skipped=skipped)
+    assert [p.name for p in paths] == ['states.png', 'joint_torques.png']
+    assert any('/planner/control_effort has type std_msgs/msg/String' in note for note in skipped)
+    assert any('/planner/capture_point' in note for note in skipped)
+
+
+def rosbags_copy(source: Path, target: Path, storage: str) -> None:
+    """Copy a bag message by message with rosbags' Reader and Writer (not the project's code)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+    with Reader(source) as reader, Writer(target, version=9, storage_plugin=plugin) as writer:
+        copies = {connection.id: writer.add_connection(
+            connection.topic, connection.msgtype, msgdef=connection.msgdef.data, rihs01=connection.digest,
+            offered_qos_profiles=connection.ext.offered_qos_profiles) for connection in reader.connections}
+        for connection, timestamp, data in reader.messages():
+            writer.write(copies[connection.id], timestamp, data)
+
+
+def test_the_recorders_bag_as_sqlite3_reads_the_same_as_the_mcap_original(recorded, tmp_path):
+    sqlite = tmp_path / 'as_sqlite3'
+    rosbags_copy(recorded, sqlite, 'sqlite3')
+    original, copy = bag_info(recorded), bag_info(sqlite)
+    assert copy.storage == 'sqlite3' and copy.complete
+    published = {name: (t.type, t.count, t.first_ns, t.last_ns) for t in original.topics
+                 if (name := t.name) in PUBLISHED}
+    assert {t.name: (t.type, t.count, t.first_ns, t.last_ns) for t in copy.topics if t.count} == published
+    np.testing.assert_array_equal(odometry_series(read_bag(sqlite), '/state_estimate/odom').position,
+                                  odometry_series(read_bag(recorded), '/state_estimate/odom').position)
+    assert control_effort_bounds(read_bag(sqlite))[0] == (3.0, 2.5)
+
+
+def test_plotted_types_are_the_contracts():
+    from harpy_bringup.bag_tools import PLOTTED_TYPES
+    for name, type_name in PLOTTED_TYPES.items():
+        msg_type = contract.TOPICS_BY_NAME[name].msg_type
+        assert type_name == f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'

@@ -1,17 +1,25 @@
-"""Reading, summarising and plotting the stack's rosbag2 MCAP bags (pure Python, no rclpy).
+"""Reading, summarising and plotting rosbag2 bags (pure Python, no rclpy).
 
-:func:`read_bag` reads a bag directory written by :class:`~harpy_bringup.bag_writer.BagWriter` (or by
-rosbag2 with the MCAP storage). It reads the MCAP file as a stream, record by record, and stops at the
-first record that is cut off or fails its CRC, so a bag whose recorder was killed reads up to its last
-complete chunk and is flagged ``complete=False``. Anything that is not a readable bag raises
-:class:`BagError` with one clear line.
+:func:`read_bag` reads a rosbag2 bag directory in MCAP or sqlite3 storage, whoever recorded it
+(``ros2 bag record`` on Humble or Jazzy, rosbags' Writer, or :class:`~harpy_bringup.bag_writer.BagWriter`),
+through the ``rosbags`` reader; messages decode with the bag's own message definitions, or with
+rosbags' ROS 2 Jazzy types where a bag carries none. A topic whose type cannot be decoded is
+still listed with its count; only reading its messages as values raises :class:`BagError`.
+
+One case needs more than rosbags: an MCAP bag whose recorder was killed has no footer and no
+index, which rosbags (like rosbag2) refuses. Such a file is read with ``mcap``'s stream reader,
+record by record, up to the first record that is cut off or fails its CRC, so the bag reads up to
+its last complete chunk and is flagged ``complete=False``. Anything that is not a readable bag
+raises :class:`BagError` with one clear line.
 
 :func:`bag_info` / :func:`format_bag_info` give the summary ``harpy bag info`` prints;
 :func:`plot_bag` writes the paper's figures as PNG files (``harpy bag plot``).
 
-Times: message times are the bag's log times (the recorder's clock: sim time in the graph). Time
-series use the header stamp where the message has one, else the log time; plots show sim-time
-stamps as they are and wall-clock stamps as seconds from the first sample drawn.
+Times: message times are the bag's log times (the recorder's clock: sim time in the graph).
+rosbag2 storages keep no publish time except MCAP's, and rosbags does not return it: messages read
+through rosbags carry their log time as ``publish_time_ns`` (the stream reader keeps the MCAP
+publish time). Time series use the header stamp where the message has one, else the log time;
+plots show sim-time stamps as they are and wall-clock stamps as seconds from the first sample drawn.
 
 :func:`recover_bag` copies the readable part of a damaged bag into a complete one that rosbag2
 readers (which need the MCAP footer) open.
@@ -30,9 +38,13 @@ import numpy as np
 import yaml
 import zstandard
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Footer, Header, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
-from mcap_ros2.decoder import DecoderFactory
+from rosbags.interfaces import MessageDefinitionFormat
+from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
 
 from harpy_bringup.bag_writer import METADATA_FILE, BagError
 from harpy_msgs_py.names import JOINT_NAMES
@@ -41,14 +53,23 @@ __all__ = [
     'BagError', 'BagMessage', 'TopicInfo', 'BagInfo', 'Bag', 'read_bag', 'bag_info',
     'format_bag_info', 'recover_bag', 'decode_messages', 'decode_first', 'OdometrySeries',
     'VectorSeries', 'JointSeries', 'odometry_series', 'vector_series', 'joint_effort_series',
-    'quaternion_to_rpy', 'control_effort_bounds', 'plot_bag',
+    'quaternion_to_rpy', 'control_effort_bounds', 'plot_bag', 'STORAGES', 'PLOTTED_TYPES',
 ]
 
 LOG = logging.getLogger(__name__)
 
+STORAGES = ('mcap', 'sqlite3')
+"""rosbag2 storage plugins whose bags harpy reads."""
+
 _DAMAGED = (McapError, EOFError, struct.error, ValueError, UnicodeDecodeError, RuntimeError,
             zstandard.ZstdError, MemoryError)
 """What parsing the cut-off or corrupted tail of an MCAP file can raise (RuntimeError: lz4)."""
+
+_ROSBAGS_FAILED = (ReaderError, OSError, KeyError, ValueError, AssertionError, struct.error,
+                   zstandard.ZstdError, RuntimeError)
+"""What rosbags raises on a bag it cannot read (AssertionError: some malformed MCAP records)."""
+
+_DEFINITION_SEPARATOR = '=' * 80 + '\n'
 
 
 # ------------------------------------------------------------------ reading
@@ -65,7 +86,7 @@ class BagMessage:
 
 @dataclass(frozen=True)
 class TopicInfo:
-    """One topic of a bag. ``count`` is what was read from the MCAP data; ``declared_count`` what
+    """One topic of a bag. ``count`` is what was read from the bag's data; ``declared_count`` what
     metadata.yaml lists (they differ in a bag whose recorder was killed)."""
 
     name: str
@@ -114,15 +135,17 @@ class BagInfo:
 
 @dataclass
 class Bag:
-    """A bag read into memory: its summary, messages per topic (in file order) and schemas."""
+    """A bag read into memory: its summary, messages per topic (in log-time order for complete
+    bags, file order for a damaged MCAP file) and message definitions."""
 
     info: BagInfo
     messages: dict[str, list[BagMessage]]
     schemas: dict[str, Schema]
-    """Schema record per topic (``ros2msg`` definitions, used for decoding)."""
+    """The bag's message definition per topic, as an MCAP schema record (encoding ``ros2msg`` or
+    ``ros2idl``; ``name`` the type). Topics whose bag carries no definition have none here."""
     channels: dict[str, Channel] = field(default_factory=dict)
     """Channel record per topic (message encoding, offered QoS and type hash metadata)."""
-    _decoders: DecoderFactory = field(default_factory=DecoderFactory, repr=False)
+    _typestores: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
     def complete(self) -> bool:
@@ -131,6 +154,16 @@ class Bag:
     def count(self, topic: str) -> int:
         """Messages read on ``topic``."""
         return len(self.messages.get(topic, ()))
+
+    def type_of(self, topic: str) -> str | None:
+        """The message type of ``topic`` (``pkg/msg/Type``), or None when the bag has no such topic."""
+        found = self.info.topic(topic)
+        return found.type if found is not None else None
+
+    def can_decode(self, topic: str) -> bool:
+        """Whether the messages of ``topic`` can be decoded (a definition in the bag, or a known
+        ROS 2 Jazzy type)."""
+        return _typestore_for(self, topic) is not None
 
 
 def _load_metadata(path: Path) -> dict[str, Any]:
@@ -149,8 +182,9 @@ def _load_metadata(path: Path) -> dict[str, Any]:
     if not isinstance(info, dict):
         raise BagError(f'{metadata_path}: no rosbag2_bagfile_information mapping')
     storage = info.get('storage_identifier')
-    if storage != 'mcap':
-        raise BagError(f'{metadata_path}: storage {storage!r} is not supported (only mcap)')
+    if storage not in STORAGES:
+        raise BagError(f'{metadata_path}: storage {storage!r} is not supported (harpy reads '
+                       f'{" and ".join(STORAGES)})')
     files = info.get('relative_file_paths')
     if not isinstance(files, list) or not files or not all(isinstance(f, str) for f in files):
         raise BagError(f'{metadata_path}: relative_file_paths must list the bag files')
@@ -160,19 +194,36 @@ def _load_metadata(path: Path) -> dict[str, Any]:
     return info
 
 
-def _declared_topics(metadata: Mapping[str, Any]) -> dict[str, tuple[str, int]]:
-    declared: dict[str, tuple[str, int]] = {}
+@dataclass(frozen=True)
+class _Declared:
+    """A topic as metadata.yaml lists it."""
+
+    type: str
+    count: int
+    offered_qos: str
+    """The offered QoS profiles as YAML text (version 9 stores a list, older versions a string)."""
+    type_hash: str
+
+
+def _declared_topics(metadata: Mapping[str, Any]) -> dict[str, _Declared]:
+    declared: dict[str, _Declared] = {}
     for entry in metadata.get('topics_with_message_count') or []:
         try:
             topic = entry['topic_metadata']
-            declared[str(topic['name'])] = (str(topic['type']), int(entry.get('message_count', 0)))
-        except (KeyError, TypeError, ValueError) as error:
+            offered = topic.get('offered_qos_profiles') or ''
+            declared[str(topic['name'])] = _Declared(
+                str(topic['type']), int(entry.get('message_count', 0)),
+                offered if isinstance(offered, str) else yaml.safe_dump(offered, sort_keys=False),
+                str(topic.get('type_description_hash') or ''))
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
             raise BagError(f'metadata.yaml: bad topic entry {entry!r}: {error}') from error
     return declared
 
 
 @dataclass
 class _Scan:
+    """What reading a bag's files gave, keyed by channel (MCAP) or connection (rosbags) id."""
+
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     counts: dict[int, int] = field(default_factory=dict)
@@ -182,26 +233,53 @@ class _Scan:
     messages: dict[int, list[BagMessage]] = field(default_factory=dict)
     problem: str | None = None
 
+    def take(self, key: int, topic: str, log_time_ns: int, publish_time_ns: int, data: bytes,
+             keep: Callable[[str], bool] | None) -> None:
+        """Count one message of channel ``key``; keep its bytes when ``keep(topic)``."""
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.first[key] = min(self.first.get(key, log_time_ns), log_time_ns)
+        self.last[key] = max(self.last.get(key, log_time_ns), log_time_ns)
+        if keep is not None and keep(topic):
+            self.messages.setdefault(key, []).append(BagMessage(topic, log_time_ns, publish_time_ns,
+                                                                bytes(data)))
 
-def _scan_file(path: Path, scan: _Scan, keep: Callable[[str], bool] | None) -> None:
-    """Read one MCAP file into ``scan``; stop (and note why) at the first damaged record."""
-    if not path.is_file():
-        raise BagError(f'{path}: bag file is missing')
+
+def _scan_with_rosbags(bag_dir: Path, storage: str, files: Sequence[Path],
+                       declared: Mapping[str, _Declared], keep: Callable[[str], bool] | None) -> _Scan:
+    """Read a complete bag (either storage) with rosbags' rosbag2 reader."""
+    scan = _Scan()
+    with Reader(bag_dir) as reader:
+        for connection in reader.connections:
+            schema_id = 0
+            if connection.msgdef.format != MessageDefinitionFormat.NONE and connection.msgdef.data:
+                schema_id = connection.id
+                encoding = 'ros2msg' if connection.msgdef.format == MessageDefinitionFormat.MSG else 'ros2idl'
+                scan.schemas[schema_id] = Schema(id=schema_id, name=connection.msgtype, encoding=encoding,
+                                                 data=connection.msgdef.data.encode())
+            entry = declared.get(connection.topic)
+            scan.channels[connection.id] = Channel(
+                id=connection.id, schema_id=schema_id, topic=connection.topic, message_encoding='cdr',
+                metadata={'offered_qos_profiles': entry.offered_qos if entry else '',
+                          'topic_type_hash': connection.digest or (entry.type_hash if entry else '')})
+        for connection, log_time_ns, data in reader.messages():
+            scan.take(connection.id, connection.topic, log_time_ns, log_time_ns, data, keep)
+        if reader.compression_mode:
+            scan.compressions.add(f'{reader.compression_format} per {reader.compression_mode}')
+    if storage == 'mcap':
+        for path in files:
+            with path.open('rb') as stream:
+                summary = make_reader(stream).get_summary()
+            scan.compressions.update(index.compression or 'none'
+                                     for index in (summary.chunk_indexes if summary else ()))
+    return scan
+
+
+def _scan_mcap_stream(path: Path, scan: _Scan, keep: Callable[[str], bool] | None) -> None:
+    """Read one MCAP file record by record into ``scan``; stop (and note why) at the first
+    damaged record."""
     size = path.stat().st_size
     if size == 0:
         raise BagError(f'{path}: empty file, not an MCAP file')
-
-    def take(record: Message) -> None:
-        channel = scan.channels.get(record.channel_id)
-        if channel is None:
-            raise McapError(f'message on unknown channel {record.channel_id}')
-        key = record.channel_id
-        scan.counts[key] = scan.counts.get(key, 0) + 1
-        scan.first[key] = min(scan.first.get(key, record.log_time), record.log_time)
-        scan.last[key] = max(scan.last.get(key, record.log_time), record.log_time)
-        if keep is not None and keep(channel.topic):
-            scan.messages.setdefault(key, []).append(
-                BagMessage(channel.topic, record.log_time, record.publish_time, record.data))
 
     def add(record: Any) -> None:
         if isinstance(record, Schema):
@@ -209,7 +287,11 @@ def _scan_file(path: Path, scan: _Scan, keep: Callable[[str], bool] | None) -> N
         elif isinstance(record, Channel):
             scan.channels[record.id] = record
         elif isinstance(record, Message):
-            take(record)
+            channel = scan.channels.get(record.channel_id)
+            if channel is None:
+                raise McapError(f'message on unknown channel {record.channel_id}')
+            scan.take(record.channel_id, channel.topic, record.log_time, record.publish_time,
+                      record.data, keep)
 
     with path.open('rb') as stream:
         reader = StreamReader(stream, emit_chunks=True, record_size_limit=size)
@@ -246,26 +328,40 @@ def _read(path: str | Path, keep: Callable[[str], bool] | None) -> tuple[BagInfo
     bag_dir = Path(path)
     metadata = _load_metadata(bag_dir)
     declared = _declared_topics(metadata)
-    scan = _Scan()
-    for name in metadata['relative_file_paths']:
-        _scan_file(bag_dir / Path(name).name, scan, keep)
-        if scan.problem:
-            break
+    storage = metadata['storage_identifier']
+    files = [bag_dir / Path(name).name for name in metadata['relative_file_paths']]
+    for file in files:
+        if not file.is_file():
+            raise BagError(f'{file}: bag file is missing')
+    try:
+        scan = _scan_with_rosbags(bag_dir, storage, files, declared, keep)
+    except _ROSBAGS_FAILED as error:
+        if storage != 'mcap':
+            raise BagError(f'{bag_dir}: the {storage} bag cannot be read: {error}') from error
+        # A recorder killed before closing its MCAP file leaves no footer or index: read the
+        # file as a stream, up to its last complete chunk.
+        LOG.info('%s: rosbags cannot read it (%s); reading the MCAP files as a stream', bag_dir, error)
+        scan = _Scan()
+        for file in files:
+            _scan_mcap_stream(file, scan, keep)
+            if scan.problem:
+                break
     by_topic: dict[str, TopicInfo] = {}
     for key, channel in scan.channels.items():
         schema = scan.schemas.get(channel.schema_id)
-        type_name = schema.name if schema is not None else declared.get(channel.topic, ('?', 0))[0]
+        entry = declared.get(channel.topic)
+        type_name = schema.name if schema is not None else (entry.type if entry else '?')
         by_topic[channel.topic] = TopicInfo(
             name=channel.topic, type=type_name, count=scan.counts.get(key, 0),
-            declared_count=declared.get(channel.topic, (type_name, 0))[1],
+            declared_count=entry.count if entry else 0,
             first_ns=scan.first.get(key), last_ns=scan.last.get(key))
-    for name, (type_name, count) in declared.items():
+    for name, entry in declared.items():
         if name not in by_topic:
-            by_topic[name] = TopicInfo(name, type_name, 0, count, None, None)
+            by_topic[name] = TopicInfo(name, entry.type, 0, entry.count, None, None)
     firsts = [t.first_ns for t in by_topic.values() if t.first_ns is not None]
     lasts = [t.last_ns for t in by_topic.values() if t.last_ns is not None]
     info = BagInfo(
-        path=bag_dir, version=int(metadata.get('version', 0)), storage='mcap',
+        path=bag_dir, version=int(metadata.get('version', 0)), storage=storage,
         files=tuple(str(name) for name in metadata['relative_file_paths']),
         compression=', '.join(sorted(scan.compressions)) or 'none',
         topics=tuple(sorted(by_topic.values(), key=lambda t: t.name)),
@@ -294,7 +390,7 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Bag:
 
 def recover_bag(path: str | Path, output: str | Path) -> BagInfo:
     """Copy what is readable of the bag at ``path`` (e.g. one whose recorder was killed) into a new,
-    complete bag at ``output`` that any rosbag2 reader opens; return the new bag's summary.
+    complete MCAP bag at ``output`` that any rosbag2 reader opens; return the new bag's summary.
 
     Messages keep their times and bytes and are written in log-time order; topics keep their
     offered QoS and type hash from the channel metadata.
@@ -319,18 +415,20 @@ def recover_bag(path: str | Path, output: str | Path) -> BagInfo:
 
 
 def format_bag_info(info: BagInfo) -> str:
-    """The text ``harpy bag info`` prints: a header and one table row per topic."""
+    """The text ``harpy bag info`` prints: a header, one table row per topic, and which topics
+    harpy's plots use (the others are listed only)."""
     if info.complete:
         state = 'complete'
     else:
         state = f'INCOMPLETE (recorder did not close the bag): {info.problem}'
     start = f'{info.start_ns * 1e-9:.3f} s' if info.start_ns is not None else '-'
     end = f'{info.end_ns * 1e-9:.3f} s' if info.end_ns is not None else '-'
+    where = '(MCAP chunks)' if info.storage == 'mcap' else '(rosbag2 file/message compression)'
     lines = [
         f'bag:         {info.path}',
         f'state:       {state}',
         f'storage:     {info.storage} (rosbag2 version {info.version}), files: {", ".join(info.files)}',
-        f'compression: {info.compression} (MCAP chunks)',
+        f'compression: {info.compression} {where}',
         f'duration:    {info.duration_s:.3f} s (first {start}, last {end})',
         f'messages:    {info.message_count}',
         '',
@@ -342,32 +440,79 @@ def format_bag_info(info: BagInfo) -> str:
     for topic in info.topics:
         rate = f'{topic.rate_hz:9.1f}' if topic.rate_hz is not None else f'{"-":>9}'
         lines.append(f'{topic.name:<{name_width}}  {topic.type:<{type_width}}  {topic.count:>8}  {rate}')
+    plotted = [t.name for t in info.topics if PLOTTED_TYPES.get(t.name) == t.type and t.count]
+    lines.append('')
+    lines.append(f'plotted by harpy bag plot: {", ".join(plotted) or "none"}; other topics are listed only')
     return '\n'.join(lines)
 
 
 # ------------------------------------------------------------------ decoding to time series
 
+_JAZZY_TYPES: list[Any] = []
+"""rosbags' ROS 2 Jazzy typestore, built on first use (for bags without message definitions)."""
+
+
+def _jazzy_typestore() -> Any:
+    if not _JAZZY_TYPES:
+        _JAZZY_TYPES.append(get_typestore(Stores.ROS2_JAZZY))
+    return _JAZZY_TYPES[0]
+
+
+def _types_of(schema: Schema) -> dict[str, Any]:
+    """Parse trees of a schema's ``ros2msg`` or ``ros2idl`` definition (with its dependencies)."""
+    text = schema.data.decode()
+    if schema.encoding == 'ros2msg':
+        return get_types_from_msg(text, schema.name)
+    types: dict[str, Any] = {}
+    parts = text.split(_DEFINITION_SEPARATOR)[1:] if text.startswith(f'{_DEFINITION_SEPARATOR}IDL: ') else [text]
+    for part in parts:
+        types.update(get_types_from_idl(part.split('\n', 1)[1] if part.startswith('IDL: ') else part))
+    return types
+
+
+def _typestore_for(bag: Bag, topic: str) -> Any | None:
+    """A typestore that decodes ``topic``: one built from the bag's own definition of its type,
+    else rosbags' Jazzy types when they know it, else None."""
+    type_name = bag.type_of(topic)
+    if type_name is None:
+        return None
+    if topic not in bag._typestores:
+        store = None
+        schema = bag.schemas.get(topic)
+        if schema is not None:
+            try:
+                store = get_typestore(Stores.EMPTY)
+                store.register(_types_of(schema))
+            except (TypesysError, UnicodeDecodeError, ValueError) as error:
+                LOG.info('%s: topic %s: unusable message definition (%s); trying the Jazzy types',
+                         bag.info.path, topic, error)
+                store = None
+        if store is None and type_name in _jazzy_typestore().fielddefs:
+            store = _jazzy_typestore()
+        bag._typestores[topic] = store
+    return bag._typestores[topic]
+
+
 def _decoder(bag: Bag, topic: str) -> Callable[[BagMessage], Any]:
-    schema = bag.schemas.get(topic)
-    if schema is None:
-        raise BagError(f'{bag.info.path}: no schema for topic {topic}')
-    decode = bag._decoders.decoder_for('cdr', schema)
-    if decode is None:
-        raise BagError(f'{bag.info.path}: topic {topic}: schema encoding {schema.encoding!r} '
-                       'cannot be decoded (need ros2msg)')
+    store = _typestore_for(bag, topic)
+    type_name = bag.type_of(topic)
+    if store is None:
+        raise BagError(f'{bag.info.path}: topic {topic}: type {type_name or "unknown"} cannot be decoded '
+                       '(no definition in the bag, and not a ROS 2 Jazzy type)')
 
     def decode_record(record: BagMessage) -> Any:
         try:
-            return decode(record.data)
-        except _DAMAGED as error:
+            return store.deserialize_cdr(record.data, type_name)
+        except (SerdeError, *_DAMAGED, IndexError, KeyError) as error:
             raise BagError(f'{bag.info.path}: topic {topic}: message at {record.log_time_ns} ns '
-                           f'does not decode as {schema.name}: {error}') from error
+                           f'does not decode as {type_name}: {error}') from error
 
     return decode_record
 
 
 def decode_messages(bag: Bag, topic: str) -> list[tuple[BagMessage, Any]]:
-    """(record, decoded message) for every message on ``topic``; BagError without a schema."""
+    """(record, decoded message) for every message on ``topic``; BagError when its type cannot be
+    decoded."""
     decode = _decoder(bag, topic)
     return [(record, decode(record)) for record in bag.messages.get(topic, ())]
 
@@ -509,8 +654,8 @@ def control_effort_bounds(bag: Bag | None = None,
     ``config/cp_planner_node.yaml`` (``harpy_cp_planner: ros__parameters:``, same keys);
     ``(None, reason)`` when neither has them.
     """
-    if bag is not None and bag.schemas.get('/diagnostics') is not None:
-        for _, message in reversed(decode_messages(bag, '/diagnostics')):
+    if bag is not None and bag.type_of(DIAGNOSTICS) == PLOTTED_TYPES[DIAGNOSTICS] and bag.can_decode(DIAGNOSTICS):
+        for _, message in reversed(decode_messages(bag, DIAGNOSTICS)):
             for status in message.status:
                 values = {kv.key: kv.value for kv in status.values}
                 if bounds := _bounds_in_mapping(values):
@@ -540,6 +685,16 @@ CONTROL_EFFORT = '/planner/control_effort'
 JOINT_COMMANDS = '/joint_commands'
 CAPTURE_POINT = '/planner/capture_point'
 FOOTSTEP = '/planner/footstep'
+DIAGNOSTICS = '/diagnostics'
+PLOTTED_TYPES = {
+    ESTIMATE: 'nav_msgs/msg/Odometry', GROUND_TRUTH: 'nav_msgs/msg/Odometry', COM: 'nav_msgs/msg/Odometry',
+    CONTROL_EFFORT: 'geometry_msgs/msg/Vector3Stamped', JOINT_COMMANDS: 'sensor_msgs/msg/JointState',
+    CAPTURE_POINT: 'geometry_msgs/msg/PointStamped', FOOTSTEP: 'geometry_msgs/msg/PoseStamped',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+}
+"""The topics ``harpy bag plot`` reads and the type it reads each as (the topic contract's; a test
+checks them against :mod:`harpy_msgs_py.contract`). Topics of other names or types are listed by
+``harpy bag info`` and left out of the plots."""
 _PLOTTED = (ESTIMATE, GROUND_TRUTH, COM, CONTROL_EFFORT, JOINT_COMMANDS, CAPTURE_POINT, FOOTSTEP)
 _WALL_CLOCK_NS = 10 ** 17
 """Stamps below this (about 3 years after the epoch) are sim time and are plotted as they are;
@@ -569,7 +724,23 @@ class _Figures:
         return self._odometry[topic]
 
     def has(self, topic: str) -> bool:
-        return self.bag.count(topic) > 0 and topic in self.bag.schemas
+        return self.why_not(topic) is None
+
+    def why_not(self, *topics: str) -> str | None:
+        """Why none of ``topics`` can be plotted (None when the first can): no messages, another
+        type than harpy plots it as, or a type that cannot be decoded."""
+        reasons = []
+        for topic in topics:
+            type_name = self.bag.type_of(topic)
+            if self.bag.count(topic) == 0:
+                reasons.append(f'the bag has no messages on {topic}')
+            elif type_name != PLOTTED_TYPES[topic]:
+                reasons.append(f'{topic} has type {type_name}, harpy plots it as {PLOTTED_TYPES[topic]}')
+            elif not self.bag.can_decode(topic):
+                reasons.append(f'{topic}: type {type_name} cannot be decoded (no definition in the bag)')
+            else:
+                return None
+        return '; '.join(reasons)
 
     def seconds(self, stamps: np.ndarray) -> np.ndarray:
         return (stamps - self.origin_ns) * 1e-9
@@ -593,7 +764,7 @@ def _plot_states(f: _Figures) -> Path | None:
               for label, topic in (('estimate', ESTIMATE), ('ground truth', GROUND_TRUTH))
               if f.has(topic)}
     if not series:
-        f.skip('states', f'the bag has no messages on {ESTIMATE} or {GROUND_TRUTH}')
+        f.skip('states', f.why_not(ESTIMATE, GROUND_TRUTH))
         return None
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
@@ -620,7 +791,7 @@ def _plot_states(f: _Figures) -> Path | None:
 
 def _plot_control_effort(f: _Figures) -> Path | None:
     if not f.has(CONTROL_EFFORT):
-        f.skip('control effort', f'the bag has no messages on {CONTROL_EFFORT}')
+        f.skip('control effort', f.why_not(CONTROL_EFFORT))
         return None
     data = vector_series(f.bag, CONTROL_EFFORT)
     bounds, source = control_effort_bounds(f.bag)
@@ -648,7 +819,7 @@ def _plot_control_effort(f: _Figures) -> Path | None:
 
 def _plot_joint_torques(f: _Figures) -> Path | None:
     if not f.has(JOINT_COMMANDS):
-        f.skip('joint torques', f'the bag has no messages on {JOINT_COMMANDS}')
+        f.skip('joint torques', f.why_not(JOINT_COMMANDS))
         return None
     from harpy_msgs_py.model import load_model
     limits = load_model().torque_limits
@@ -674,7 +845,7 @@ def _plot_joint_torques(f: _Figures) -> Path | None:
 
 def _plot_capture_point(f: _Figures) -> Path | None:
     if not f.has(CAPTURE_POINT):
-        f.skip('capture point', f'the bag has no messages on {CAPTURE_POINT}')
+        f.skip('capture point', f.why_not(CAPTURE_POINT))
         return None
     xi = vector_series(f.bag, CAPTURE_POINT)
     import matplotlib.pyplot as plt
