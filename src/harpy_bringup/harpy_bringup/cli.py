@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Sequence
 
 from harpy_bringup.bag_writer import BagError
-from harpy_bringup.errors import GraphError
+from harpy_bringup.errors import GraphError, StudyError
+from harpy_bringup.pool import PoolError
 from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
 from harpy_msgs_py.params import ParameterConfigError
 
@@ -88,6 +89,31 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
                              'the faster one)')
 
 
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a whole number: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {text}')
+    return value
+
+
+def _add_study_options(parser: argparse.ArgumentParser) -> None:
+    """Options every study takes: backend, worker pool or cluster, JSON output."""
+    parser.add_argument('--backend', choices=('graph', 'direct'), default='graph',
+                        help='graph: each run is the ROS graph, recorded to a bag (default); direct: the '
+                             'direct loop (the same cores without ROS, no bag)')
+    parser.add_argument('--workers', type=_workers, default=None, metavar='N',
+                        help=f'runs at once, one process each (default: the number of cores, '
+                             f'{os.cpu_count()} here); 1 runs them one after another')
+    parser.add_argument('--cluster', default=None, metavar='ADDRESS',
+                        help='run the cases on the Dask cluster whose scheduler is at ADDRESS '
+                             '(e.g. tcp://10.0.0.5:8786) instead of local processes')
+    parser.add_argument('--json', type=Path, default=None, metavar='FILE',
+                        help='also write the results (every run, where it ran, errors) as JSON')
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``harpy`` command."""
     parser = _Parser(prog='harpy', description='Harpy walking stack: run, record, inspect.')
@@ -130,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                          help=f'the push of both runs (default {DEFAULT_PUSH})')
     compare.add_argument('--out', type=Path, default=Path('runs/compare-qp'), metavar='DIR')
+    _add_study_options(compare)
 
     sweep = commands.add_parser('sweep-thrust', help='capture point and omega against combined thrust',
                                 description='One recorded run per combined thrust value (newtons).')
@@ -138,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                        help=f'the push of every run (default {DEFAULT_PUSH})')
     sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
+    _add_study_options(sweep)
     return parser
 
 
@@ -224,25 +252,57 @@ def _bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study_progress(done: int, failed: int, total: int, outcome) -> None:
+    state = 'ok' if outcome.ok else 'FAILED'
+    print(f'  cases {done}/{total} done, {failed} failed ({outcome.label}: {state}, '
+          f'{outcome.wall_time_s:.1f} s)', file=sys.stderr, flush=True)
+
+
+def _study_options(args: argparse.Namespace):
+    from harpy_bringup.studies import RunOptions
+    if args.cluster is not None and args.workers is not None:
+        raise CliError('--workers sets local processes; with --cluster the cluster has its own workers')
+    return RunOptions(backend=args.backend, realtime=args.realtime, multiprocess=args.multiprocess,
+                      executor=args.executor, workers=args.workers, cluster=args.cluster,
+                      progress=_study_progress)
+
+
+def _json_ready(value):
+    """NaN and infinities as null: JSON has no numbers for them."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _json_ready(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(item) for item in value]
+    return value
+
+
+def _finish_study(result, json_path: Path | None) -> int:
+    """Print the study's table, write its JSON; exit code 1 when a case failed."""
+    print(result.table())
+    if json_path is not None:
+        json_path.write_text(json.dumps(_json_ready(result.as_dict()), indent=2))
+    return 0 if all(outcome.ok for outcome in result.outcomes) else 1
+
+
 def _compare(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
     push = args.push if args.push is not None else _push(DEFAULT_PUSH)
-    result = studies.compare_qp(args.out, duration_s=args.duration, push=push, realtime=args.realtime,
-                                multiprocess=args.multiprocess, executor=args.executor)
-    print(result.table())
-    return 0
+    result = studies.compare_qp(args.out, duration_s=args.duration, push=push, options=_study_options(args))
+    return _finish_study(result, args.json)
 
 
 def _sweep(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
     for thrust in args.thrusts:
         _check_thrust(thrust)
+    if len(set(args.thrusts)) != len(args.thrusts):
+        raise CliError(f'each thrust once, please: got {" ".join(f"{t:g}" for t in args.thrusts)}')
     push = args.push if args.push is not None else _push(DEFAULT_PUSH)
     result = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration, push=push,
-                                  realtime=args.realtime, multiprocess=args.multiprocess,
-                                  executor=args.executor)
-    print(result.table())
-    return 0
+                                  options=_study_options(args))
+    return _finish_study(result, args.json)
 
 
 COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep}
@@ -260,7 +320,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Output piped into a command that stopped reading (e.g. `| head`): not an error.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (CliError, ModelConfigError, ParameterConfigError, BagError, GraphError, OSError) as error:
+    except (CliError, ModelConfigError, ParameterConfigError, BagError, GraphError, StudyError, PoolError,
+            OSError) as error:
         print(f'harpy: error: {error}', file=sys.stderr)
         return EXIT_USAGE
 

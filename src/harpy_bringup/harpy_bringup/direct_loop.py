@@ -107,6 +107,8 @@ class DirectLoopResult:
     thrust: np.ndarray               # (n, 2, 3) N, base_link, as commanded
     thrust_setpoint: np.ndarray      # (n,) N
     stance: np.ndarray               # (n,) 0 left, 1 right
+    stance_position: np.ndarray      # (n, 3) stance foot (odom), as /gait/stance_foot gives it
+    stance_start_s: np.ndarray       # (n,) s, start of the current step
     tilt_deg: np.ndarray             # (n,) ground truth
     survived: bool
     max_tilt_deg: float
@@ -215,7 +217,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         ('estimate_position', (3,)), ('estimate_velocity', (3,)), ('estimate_orientation', (4,)),
         ('estimate_com_position', (3,)), ('estimate_com_velocity', (3,)), ('footstep', (3,)),
         ('capture_point', (3,)), ('control_effort', (2,)), ('omega', ()), ('joint_torque', (6,)),
-        ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()), ('tilt_deg', ()))}
+        ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()), ('stance_position', (3,)),
+        ('stance_start_s', ()), ('tilt_deg', ()))}
     stage_time = dict.fromkeys(STAGES, 0.0)
     clock = time.perf_counter
     stance = None                         # /gait/stance_foot as of tick k-1
@@ -270,7 +273,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
                ('control_effort', plan.control_effort), ('omega', plan.omega),
                ('joint_torque', command.joint_command.effort), ('thrust', command.thrusters.forces),
                ('thrust_setpoint', command.thrust_setpoint_n),
-               ('stance', FOOT_FRAMES.index(command.stance.foot)), ('tilt_deg', math.degrees(tilt)))
+               ('stance', FOOT_FRAMES.index(command.stance.foot)), ('stance_position', stance.position),
+               ('stance_start_s', stance.step_start_ns * 1e-9), ('tilt_deg', math.degrees(tilt)))
         for name, value in row:
             series[name][k] = value
         count = k + 1

@@ -6,18 +6,27 @@
   motion (a least-squares fit of the horizontal VLIP, eqs. 11-12: c'' = omega^2 (c - f) with f the
   stance foot) and set against the formula omega = sqrt((g - u_t/m)/z0); the capture-point
   statistics are reported as the runs give them.
+
+Each run is a :class:`~harpy_bringup.pool.Case` (plain data) run by :mod:`harpy_bringup.pool`:
+``workers`` processes at once (default one per core) or a Dask cluster, with the same results as
+one after another. ``backend='graph'`` (the default) runs the ROS graph, records a bag per run and
+analyses the bag; ``backend='direct'`` runs the direct loop (the same cores without ROS, no bag)
+and analyses its per-tick series. Every row says which it used and where it ran (``ran_on``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 
 from harpy_bringup import bag_tools
-from harpy_bringup.graph import GraphOptions, run_graph
+from harpy_bringup.errors import StudyError
+from harpy_bringup.metrics import summarize
+from harpy_bringup.pool import Case, CaseOutcome, ProgressCallback, run_cases
 from harpy_cp_planner import vlip
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
@@ -26,6 +35,67 @@ from harpy_sim_node.world import Push
 
 SWITCH_GUARD_S = 0.03
 """Samples this close after a stance switch are left out of the omega fit (impact transient)."""
+
+BACKENDS = ('graph', 'direct')
+"""'graph': the ROS graph, recorded and analysed from its bag; 'direct': the direct loop (no ROS)."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How each run of a study runs: backend, graph options (graph backend only), pool."""
+
+    backend: str = 'graph'
+    realtime: bool = False
+    multiprocess: bool = False
+    executor: str = 'events'
+    workers: int | None = None
+    """Local worker processes (None: one per core)."""
+    cluster: str | None = None
+    """Dask scheduler address: run the cases on that cluster instead."""
+    progress: ProgressCallback | None = field(default=None, compare=False)
+
+    def check(self) -> None:
+        """StudyError when the options contradict each other."""
+        if self.backend not in BACKENDS:
+            raise StudyError(f'backend must be one of {BACKENDS}, got {self.backend!r}')
+        if self.backend == 'direct' and (self.realtime or self.multiprocess):
+            raise StudyError('the direct loop runs neither in real time nor as several processes: '
+                             'use the graph backend for --realtime or --multiprocess')
+
+    def graph_params(self) -> dict[str, Any]:
+        """The graph options of a case, as plain data."""
+        return {'realtime': self.realtime, 'multiprocess': self.multiprocess, 'executor': self.executor}
+
+
+def push_params(push: Push) -> dict[str, Any]:
+    """A push as plain data (exact floats), for a case's parameters."""
+    return {'start_s': push.start_s, 'force_world': list(push.force_world), 'duration_s': push.duration_s}
+
+
+def push_from_params(params: Mapping[str, Any]) -> Push:
+    """The push of :func:`push_params`."""
+    return Push(float(params['start_s']), tuple(float(f) for f in params['force_world']),
+                float(params['duration_s']))
+
+
+def _run_study(cases: list[Case], options: RunOptions) -> list[CaseOutcome]:
+    options.check()
+    return run_cases(cases, workers=options.workers, cluster=options.cluster, progress=options.progress)
+
+
+def _failures(outcomes: tuple[CaseOutcome, ...]) -> list[str]:
+    return [f'FAILED {outcome.label}: {outcome.error} ({outcome.ran_on})' for outcome in outcomes
+            if not outcome.ok]
+
+
+def _run_lines(outcomes: tuple[CaseOutcome, ...]) -> list[str]:
+    """Where each case ran, and how long it took."""
+    return [f'  {outcome.label}: {outcome.ran_on}, {outcome.wall_time_s:.1f} s' for outcome in outcomes]
+
+
+def _direct_config(duration_s: float, thrust_n: float, use_qp: bool, push: Push):
+    from harpy_bringup.direct_loop import DirectLoopConfig
+    return DirectLoopConfig(duration_s=duration_s, thrust_n=thrust_n, use_qp=use_qp, pushes=(push,))
 
 
 # ---------------------------------------------------------------- QP on / off
@@ -59,12 +129,46 @@ def _ground_truth(bag_dir: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
+class CompareRun:
+    """One run of the QP comparison: ground-truth base positions (world, m) at times (s)."""
+
+    label: str
+    survived: bool
+    stats: DisplacementStats
+    times_s: np.ndarray
+    positions: np.ndarray
+
+
+def compare_case(params: Mapping[str, Any], domain_id: int | None) -> CompareRun:
+    """One run of :func:`compare_qp` (a pool case): QP on or off, the study's push."""
+    push = push_from_params(params['push'])
+    if params['backend'] == 'direct':
+        from harpy_bringup.direct_loop import run_direct_loop
+        run = run_direct_loop(_direct_config(params['duration_s'], 0.0, params['use_qp'], push))
+        times, positions, survived = run.t, run.base_position, run.survived
+    else:
+        from harpy_bringup.graph import GraphOptions, run_graph
+        bag_dir = Path(params['bag_dir'])
+        graph = params['graph']
+        result = run_graph(GraphOptions(duration_s=params['duration_s'], use_qp=params['use_qp'], pushes=(push,),
+                                        realtime=graph['realtime'], record_dir=bag_dir,
+                                        multiprocess=graph['multiprocess'], executor=graph['executor']),
+                           domain_id=domain_id)
+        times, positions = _ground_truth(bag_dir)
+        survived = result.summary.survived
+    return CompareRun(params['label'], survived, displacement_stats(times, positions, push.start_s),
+                      times, positions)
+
+
+@dataclass(frozen=True)
 class CompareResult:
-    """QP on and off after the same push: per run (label, survived, displacement), and the plot."""
+    """QP on and off after the same push: per run (label, survived, displacement), the plot, and
+    each case's outcome (where it ran, or why it failed)."""
 
     push: Push
     rows: tuple[tuple[str, bool, DisplacementStats], ...]
-    plot: Path
+    plot: Path | None
+    outcomes: tuple[CaseOutcome, ...] = ()
 
     def stats(self, label: str) -> DisplacementStats:
         return next(stats for name, _, stats in self.rows if name == label)
@@ -80,26 +184,46 @@ class CompareResult:
                          f'{stats.returned_fraction:>9.0%}')
         lines.append('displacement: horizontal distance of the base from its start (the reference);'
                      ' final = mean over the last second')
+        lines += _failures(self.outcomes)
+        lines.append('ran on:')
+        lines += _run_lines(self.outcomes)
         lines.append(f'plot: {self.plot}')
         return '\n'.join(lines)
 
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: the push, one entry per run (numbers, where it ran, error), the plot."""
+        runs = []
+        for outcome in self.outcomes:
+            entry: dict[str, Any] = {'label': outcome.label, 'ran_on': outcome.ran_on,
+                                     'wall_time_s': outcome.wall_time_s, 'error': outcome.error}
+            if outcome.ok:
+                entry.update(survived=outcome.value.survived, **asdict(outcome.value.stats))
+            runs.append(entry)
+        return {'study': 'compare-qp', 'push': push_params(self.push), 'runs': runs,
+                'plot': str(self.plot) if self.plot else None}
+
+
+COMPARE_LABELS = (('qp_on', True), ('qp_off', False))
+
 
 def compare_qp(out_dir: Path, duration_s: float, push: Push, realtime: bool = False,
-               multiprocess: bool = False, executor: str = 'events') -> CompareResult:
-    """Run QP on and QP off with the same push; write bags and a plot."""
+               multiprocess: bool = False, executor: str = 'events',
+               options: RunOptions | None = None) -> CompareResult:
+    """Run QP on and QP off with the same push (two pool cases); write bags (graph backend) and a
+    plot. ``options`` (backend, workers, cluster, progress) overrides realtime/multiprocess/executor."""
+    options = options or RunOptions(realtime=realtime, multiprocess=multiprocess, executor=executor)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = []
-    series = {}
-    for label, use_qp in (('qp_on', True), ('qp_off', False)):
-        bag_dir = out_dir / label
-        result = run_graph(GraphOptions(duration_s=duration_s, use_qp=use_qp, pushes=(push,),
-                                        realtime=realtime, record_dir=bag_dir, multiprocess=multiprocess,
-                                        executor=executor))
-        times, positions = _ground_truth(bag_dir)
-        stats = displacement_stats(times, positions, push.start_s)
-        series[label] = (times, positions)
-        rows.append((label, result.summary.survived, stats))
-    return CompareResult(push, tuple(rows), _plot_compare(series, push, out_dir / 'compare_qp.png'))
+    cases = [Case(label, 'harpy_bringup.studies:compare_case',
+                  {'label': label, 'use_qp': use_qp, 'duration_s': float(duration_s), 'push': push_params(push),
+                   'backend': options.backend, 'graph': options.graph_params(),
+                   'bag_dir': str((out_dir / label).resolve())},
+                  needs_graph=options.backend == 'graph')
+             for label, use_qp in COMPARE_LABELS]
+    outcomes = tuple(_run_study(cases, options))
+    runs = [outcome.value for outcome in outcomes if outcome.ok]
+    plot = (_plot_compare({run.label: (run.times_s, run.positions) for run in runs}, push,
+                          out_dir / 'compare_qp.png') if runs else None)
+    return CompareResult(push, tuple((run.label, run.survived, run.stats) for run in runs), plot, outcomes)
 
 
 def _plot_compare(series: dict, push: Push, path: Path) -> Path:
@@ -200,27 +324,22 @@ def _com_and_stance(bag_dir: Path):
 NO_FIT = OmegaFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0)
 
 
-def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None, push: Push) -> ThrustStats:
-    """omega and capture-point statistics of one recorded run; a run that fell is analysed up to
-    one second before the fall (the fit is NaN when too little is left)."""
+def thrust_stats(thrust_n: float, fell_at_s: float | None, push: Push, times_s: np.ndarray,
+                 com_positions: np.ndarray, com_velocities: np.ndarray, stance_times_s: np.ndarray,
+                 stance_positions: np.ndarray, xi_times_s: np.ndarray, xi_magnitude_m: np.ndarray) -> ThrustStats:
+    """omega and capture-point statistics of one run from its series: CoM estimate (odom, m, m/s)
+    at ``times_s``, stance foot from ``stance_times_s`` on, and |xi| (capture point minus the CoM
+    ground projection, m) at ``xi_times_s``. A run that fell is analysed up to one second before
+    the fall (the fit is NaN when too little is left)."""
     model = load_model()
-    com, stance, points = _com_and_stance(bag_dir)
-    times = np.array([state.stamp_ns for state in com], dtype=float) * 1e-9
-    keep = times < fell_at_s - 1.0 if fell_at_s is not None else np.ones(len(times), dtype=bool)
-    stance_times = np.array([s.step_start_ns for s in stance], dtype=float) * 1e-9
-    stance_positions = np.array([s.position for s in stance])
+    before_fall = (lambda t: t < fell_at_s - 1.0) if fell_at_s is not None else (lambda t: np.ones(len(t), bool))
+    keep = before_fall(times_s)
     try:
-        fit = fit_omega(times[keep], np.array([state.position for state in com])[keep],
-                        np.array([state.linear_velocity for state in com])[keep],
-                        stance_times, stance_positions)
+        fit = fit_omega(times_s[keep], com_positions[keep], com_velocities[keep], stance_times_s, stance_positions)
     except ValueError:
         fit = NO_FIT
-    # The capture point minus the CoM ground projection at the same stamp is xi of eq. 17.
-    com_by_stamp = {state.stamp_ns: state.position for state, kept in zip(com, keep) if kept}
-    rows = [(stamp * 1e-9, np.linalg.norm(point[:2] - com_by_stamp[stamp][:2]))
-            for stamp, point in zip(points.stamp_ns.tolist(), points.values) if stamp in com_by_stamp]
-    xi_times = np.array([row[0] for row in rows])
-    magnitude = np.array([row[1] for row in rows])
+    kept_xi = before_fall(xi_times_s)
+    xi_times, magnitude = xi_times_s[kept_xi], xi_magnitude_m[kept_xi]
     settled = (xi_times > 1.0) & (xi_times < push.start_s)
     after = (xi_times >= push.start_s) & (xi_times < push.start_s + 1.0)
     omega = vlip.omega(thrust_n, model.total_mass, model.nominal_height)
@@ -237,13 +356,54 @@ def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None, 
     )
 
 
+def analyse_thrust_run(bag_dir: Path, thrust_n: float, fell_at_s: float | None, push: Push) -> ThrustStats:
+    """:func:`thrust_stats` of one recorded run (CoM estimate, stance foot, capture point topics)."""
+    com, stance, points = _com_and_stance(bag_dir)
+    times = np.array([state.stamp_ns for state in com], dtype=float) * 1e-9
+    # The capture point minus the CoM ground projection at the same stamp is xi of eq. 17.
+    com_by_stamp = {state.stamp_ns: state.position for state in com}
+    rows = [(stamp * 1e-9, np.linalg.norm(point[:2] - com_by_stamp[stamp][:2]))
+            for stamp, point in zip(points.stamp_ns.tolist(), points.values) if stamp in com_by_stamp]
+    return thrust_stats(thrust_n, fell_at_s, push, times, np.array([state.position for state in com]),
+                        np.array([state.linear_velocity for state in com]),
+                        np.array([s.step_start_ns for s in stance], dtype=float) * 1e-9,
+                        np.array([s.position for s in stance]),
+                        np.array([row[0] for row in rows]), np.array([row[1] for row in rows]))
+
+
+def thrust_case(params: Mapping[str, Any], domain_id: int | None) -> ThrustStats:
+    """One run of :func:`sweep_thrust` (a pool case) at combined thrust ``params['thrust_n']``."""
+    push = push_from_params(params['push'])
+    thrust = float(params['thrust_n'])
+    if params['backend'] == 'direct':
+        from harpy_bringup.direct_loop import run_direct_loop
+        model = load_model()
+        run = run_direct_loop(_direct_config(params['duration_s'], thrust, True, push), model)
+        switches = run.t[np.flatnonzero(np.diff(run.stance)) + 1]
+        fell_at = summarize(run.t, run.base_position, run.base_orientation, model.nominal_height,
+                            switches).fell_at_s
+        xi = np.linalg.norm(run.capture_point[:, :2] - run.estimate_com_position[:, :2], axis=1)
+        return thrust_stats(thrust, fell_at, push, run.t, run.estimate_com_position, run.estimate_com_velocity,
+                            run.stance_start_s, run.stance_position, run.t, xi)
+    from harpy_bringup.graph import GraphOptions, run_graph
+    bag_dir = Path(params['bag_dir'])
+    graph = params['graph']
+    result = run_graph(GraphOptions(duration_s=params['duration_s'], thrust_n=thrust, pushes=(push,),
+                                    realtime=graph['realtime'], record_dir=bag_dir,
+                                    multiprocess=graph['multiprocess'], executor=graph['executor']),
+                       domain_id=domain_id)
+    return analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s, push)
+
+
 @dataclass(frozen=True)
 class SweepResult:
     """A thrust sweep: one row per thrust, and the plot."""
 
     rows: tuple[ThrustStats, ...]
     push: Push
-    plot: Path
+    plot: Path | None
+    outcomes: tuple[CaseOutcome, ...] = ()
+    """Each case's outcome (where it ran, or why it failed), in thrust order."""
 
     def table(self) -> str:
         """The numbers behind the plot."""
@@ -262,22 +422,45 @@ class SweepResult:
                      ' r: correlation of the fit')
         lines.append(f'|xi| in m: mean while stepping before the push; peak in the second after the push '
                      f'{self.push.as_text()} (T:FX,FY,FZ:DUR); predicted: eq. 17 with dv = impulse / m')
+        lines += _failures(self.outcomes)
+        lines.append('ran on:')
+        lines += _run_lines(self.outcomes)
         lines.append(f'plot: {self.plot}')
         return '\n'.join(lines)
 
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: the push, one entry per thrust (its numbers, where it ran, error), the plot."""
+        runs = []
+        for outcome in self.outcomes:
+            entry: dict[str, Any] = {'label': outcome.label, 'ran_on': outcome.ran_on,
+                                     'wall_time_s': outcome.wall_time_s, 'error': outcome.error}
+            if outcome.ok:
+                entry.update(asdict(outcome.value))
+            runs.append(entry)
+        return {'study': 'sweep-thrust', 'push': push_params(self.push), 'runs': runs,
+                'plot': str(self.plot) if self.plot else None}
+
 
 def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, push: Push,
-                 realtime: bool = False, multiprocess: bool = False, executor: str = 'events') -> SweepResult:
-    """One recorded run per thrust, each with the same push; write bags and a plot."""
+                 realtime: bool = False, multiprocess: bool = False, executor: str = 'events',
+                 options: RunOptions | None = None) -> SweepResult:
+    """One run per thrust (one pool case each), each with the same push; write bags (graph
+    backend) and a plot. ``options`` (backend, workers, cluster, progress) overrides
+    realtime/multiprocess/executor."""
+    options = options or RunOptions(realtime=realtime, multiprocess=multiprocess, executor=executor)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stats = []
+    cases = []
     for thrust in thrusts:
-        bag_dir = out_dir / f'thrust_{thrust:g}N'
-        result = run_graph(GraphOptions(duration_s=duration_s, thrust_n=thrust, pushes=(push,),
-                                        realtime=realtime, record_dir=bag_dir, multiprocess=multiprocess,
-                                        executor=executor))
-        stats.append(analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s, push))
-    return SweepResult(tuple(stats), push, _plot_sweep(stats, out_dir / 'sweep_thrust.png'))
+        label = f'thrust_{thrust:g}N'
+        cases.append(Case(label, 'harpy_bringup.studies:thrust_case',
+                          {'thrust_n': float(thrust), 'duration_s': float(duration_s), 'push': push_params(push),
+                           'backend': options.backend, 'graph': options.graph_params(),
+                           'bag_dir': str((out_dir / label).resolve())},
+                          needs_graph=options.backend == 'graph'))
+    outcomes = tuple(_run_study(cases, options))
+    stats = [outcome.value for outcome in outcomes if outcome.ok]
+    plot = _plot_sweep(stats, out_dir / 'sweep_thrust.png') if stats else None
+    return SweepResult(tuple(stats), push, plot, outcomes)
 
 
 def _plot_sweep(stats: list[ThrustStats], path: Path) -> Path:
