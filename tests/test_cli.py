@@ -41,6 +41,11 @@ def test_every_command_has_help(command, capsys):
     (['run', '--cpu-affinity', 'harpy_sim='], 'no CPU'),
     (['run', '--cpu-affinity', 'harpy_sim=zero'], 'not a CPU number'),
     (['run', '--cpu-affinity', f'harpy_sim={max(os.sched_getaffinity(0)) + 1}'], 'not available'),
+    (['sweep-thrust', '0', '--workers', '0'], 'must be >= 1'),
+    (['sweep-thrust', '0', '10', '0'], 'each thrust once'),
+    (['sweep-thrust', '0', '--backend', 'direct', '--realtime'], 'direct loop runs neither'),
+    (['compare-qp', '--backend', 'direct', '--multiprocess'], 'direct loop runs neither'),
+    (['compare-qp', '--workers', '2', '--cluster', 'tcp://127.0.0.1:9'], 'with --cluster'),
 ])
 def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     try:
@@ -132,3 +137,18 @@ def test_ctrl_c_ends_the_run_cleanly_with_a_summary_and_a_complete_bag(tmp_path)
     assert 'Traceback' not in err and 'FATAL' not in err
     info = bag_tools.bag_info(bag_dir)
     assert info.complete and info.message_count >= 2000
+
+
+def test_a_study_writes_json_with_where_each_case_ran(tmp_path):
+    report = tmp_path / 'sweep.json'
+    done = subprocess.run([HARPY, 'sweep-thrust', '0', '10', '--duration', '1.5', '--backend', 'direct',
+                           '--workers', '2', '--out', str(tmp_path / 'out'), '--json', str(report)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert 'cases 2/2 done, 0 failed' in done.stderr
+    document = json.loads(report.read_text())   # strict JSON: NaN written as null
+    assert document['study'] == 'sweep-thrust'
+    assert [run['thrust_n'] for run in document['runs']] == [0.0, 10.0]
+    assert all(run['ran_on'].startswith('direct loop (no ROS)') and run['error'] is None
+               for run in document['runs'])
+    assert 'thrust_10N: direct loop (no ROS)' in done.stdout

@@ -100,3 +100,24 @@ def test_sweep_thrust_omega_falls_as_the_formula_says(tmp_path, model):
     np.testing.assert_allclose(predictions, 1.0 / model.total_mass / formula)
     assert np.all(np.diff(peaks) > 0), peaks
     assert result.plot.is_file()
+
+
+def test_the_graph_sweep_on_two_workers_gives_the_serial_numbers(tmp_path):
+    push = Push(1.2, (10.0, 0.0, 0.0), 0.1)
+    serial = studies.sweep_thrust(tmp_path / 'serial', [0.0, 15.0], 2.0, push,
+                                  options=studies.RunOptions(workers=1))
+    parallel = studies.sweep_thrust(tmp_path / 'parallel', [0.0, 15.0], 2.0, push,
+                                    options=studies.RunOptions(workers=2))
+    assert all(outcome.ok for outcome in serial.outcomes + parallel.outcomes)
+    # Lockstep graph runs are deterministic: the same numbers to the last bit (repr of every float,
+    # NaN included), whichever process ran which case.
+    assert repr(parallel.rows) == repr(serial.rows)
+    assert all('graph, ROS domain' in outcome.ran_on for outcome in parallel.outcomes)
+    assert (tmp_path / 'parallel' / 'thrust_15N' / 'metadata.yaml').is_file()
+    assert 'ran on:' in parallel.table() and 'thrust_15N: graph, ROS domain' in parallel.table()
+
+
+def test_the_direct_backend_refuses_graph_only_options(tmp_path):
+    with pytest.raises(studies.StudyError, match='direct loop'):
+        studies.sweep_thrust(tmp_path, [0.0], 1.0, Push(0.5, (1.0, 0.0, 0.0), 0.1),
+                             options=studies.RunOptions(backend='direct', realtime=True))

@@ -44,6 +44,8 @@ below Fast DDS's port limit of 232). At most this many graph cases run at once o
 
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'harpy-ros-domains'
 DISCOVERY_RANGE = 'LOCALHOST'
+CLUSTER_CONNECT_TIMEOUT_S = 20.0
+"""How long to try reaching a Dask scheduler before giving up, s."""
 
 
 class PoolError(RuntimeError):
@@ -186,7 +188,7 @@ def _on_cluster(cases: Sequence[Case], address: str) -> Iterator[CaseOutcome]:
     except ImportError as error:
         raise PoolError(f'--cluster needs Dask distributed (pinned in requirements.txt): {error}') from error
     try:
-        client = Client(address, timeout='20s')
+        client = Client(address, timeout=f'{CLUSTER_CONNECT_TIMEOUT_S}s')
     except (OSError, TimeoutError, ValueError) as error:
         raise PoolError(f'cannot reach the Dask scheduler at {address}: {error}') from error
     with client:
