@@ -459,3 +459,16 @@ def test_plotted_types_are_the_contracts():
     for name, type_name in PLOTTED_TYPES.items():
         msg_type = contract.TOPICS_BY_NAME[name].msg_type
         assert type_name == f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
+def test_harpy_bag_info_and_plot_take_an_sqlite3_bag(tmp_path, capsys):
+    from harpy_bringup import cli
+    bag_dir = rosbags_bag(tmp_path / 'humble_style', 'sqlite3')
+    assert cli.main(['bag', 'info', str(bag_dir)]) == 0
+    out = capsys.readouterr().out
+    assert 'storage:     sqlite3 (rosbag2 version 9)' in out
+    assert next(line for line in out.splitlines() if line.startswith('/mystery ')).split()[1:3] == [
+        'mystery_msgs/msg/Thing', str(N // 4)]
+    assert cli.main(['bag', 'plot', str(bag_dir), '-o', str(tmp_path / 'plots')]) == 0
+    assert sorted(p.name for p in (tmp_path / 'plots').iterdir()) == ['joint_torques.png', 'states.png']
+    assert 'control effort: skipped, /planner/control_effort has type std_msgs/msg/String' in capsys.readouterr().err

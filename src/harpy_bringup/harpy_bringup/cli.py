@@ -247,8 +247,11 @@ def _bag(args: argparse.Namespace) -> int:
         print(bag_tools.format_bag_info(bag_tools.recover_bag(args.bag_dir, args.output)))
         return 0
     output = args.output if args.output is not None else args.bag_dir / 'plots'
-    for path in bag_tools.plot_bag(args.bag_dir, output):
+    skipped: list[str] = []
+    for path in bag_tools.plot_bag(args.bag_dir, output, skipped=skipped):
         print(path)
+    for note in skipped:
+        print(note, file=sys.stderr)
     return 0
 
 
