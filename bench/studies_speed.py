@@ -30,6 +30,7 @@ THRUSTS = [0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5]
 DURATION_S = 4.0
 PUSH = Push(2.0, (10.0, 0.0, 0.0), 0.1)
 TARGET_SPEED_UP = 1.7
+RECORDED_RUN_S = 20.0
 
 
 def timed_sweep(out_dir: Path, backend: str, workers: int):
@@ -62,10 +63,10 @@ def rosbags_copy(source: Path, target: Path) -> None:
 
 
 def bag_rows(work: Path) -> tuple[list[dict], dict]:
-    mcap_bag, sqlite_bag = work / 'run20_mcap', work / 'run20_sqlite3'
+    mcap_bag, sqlite_bag = work / 'run_mcap', work / 'run_sqlite3'
     harpy = str(Path(sys.executable).parent / 'harpy')
     with lease_domain():        # a ROS domain of its own, localhost only (exported to the run)
-        subprocess.run([harpy, 'run', '--duration', '20', '--record', str(mcap_bag)], check=True,
+        subprocess.run([harpy, 'run', '--duration', f'{RECORDED_RUN_S:g}', '--record', str(mcap_bag)], check=True,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rosbags_copy(mcap_bag, sqlite_bag)
     timings = {}
