@@ -352,8 +352,8 @@ def rosbags_bag(path: Path, storage: str) -> Path:
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
     store.register(get_types_from_msg(BEAT_DEFINITION, 'harpy_test/msg/Beat'))
-    Odometry_, Header, Time = (store.types[name] for name in (
-        'nav_msgs/msg/Odometry', 'std_msgs/msg/Header', 'builtin_interfaces/msg/Time'))
+    T = store.types
+    Header, Time = T['std_msgs/msg/Header'], T['builtin_interfaces/msg/Time']
     plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         odom = writer.add_connection('/state_estimate/odom', 'nav_msgs/msg/Odometry', typestore=store)
@@ -361,35 +361,31 @@ def rosbags_bag(path: Path, storage: str) -> Path:
         chatter = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
         wrong = writer.add_connection('/planner/control_effort', 'std_msgs/msg/String', typestore=store)
         beat = writer.add_connection('/beat', 'harpy_test/msg/Beat', typestore=store)
-        unknown = writer.add_connection('/mystery', 'mystery_msgs/msg/Thing', msgdef='', rihs01='RIHS01_' + '0' * 64)
-        template = store.deserialize_cdr(store.serialize_cdr(
-            Odometry_(Header(Time(0, 0), 'odom'), 'base_link',
-                      store.types['geometry_msgs/msg/PoseWithCovariance'](
-                          store.types['geometry_msgs/msg/Pose'](
-                              store.types['geometry_msgs/msg/Point'](0.0, 0.0, 0.5),
-                              store.types['geometry_msgs/msg/Quaternion'](*euler_quaternion(ROLL, PITCH, YAW))),
-                          np.zeros(36)),
-                      store.types['geometry_msgs/msg/TwistWithCovariance'](
-                          store.types['geometry_msgs/msg/Twist'](
-                              store.types['geometry_msgs/msg/Vector3'](0.2, 0.0, 0.0),
-                              store.types['geometry_msgs/msg/Vector3'](0.0, 0.0, 0.0)),
-                          np.zeros(36))), 'nav_msgs/msg/Odometry'), 'nav_msgs/msg/Odometry')
+        unknown = writer.add_connection('/mystery', 'mystery_msgs/msg/Thing', msgdef='',
+                                        rihs01='RIHS01_' + '0' * 64)
+
+        def odometry_at(index: int, stamp_: object) -> object:
+            pose = T['geometry_msgs/msg/Pose'](T['geometry_msgs/msg/Point'](0.01 * index, 0.0, 0.5),
+                                               T['geometry_msgs/msg/Quaternion'](*euler_quaternion(ROLL, PITCH, YAW)))
+            twist = T['geometry_msgs/msg/Twist'](T['geometry_msgs/msg/Vector3'](0.2, 0.0, 0.0),
+                                                 T['geometry_msgs/msg/Vector3'](0.0, 0.0, 0.0))
+            return T['nav_msgs/msg/Odometry'](Header(stamp_, 'odom'), 'base_link',
+                                              T['geometry_msgs/msg/PoseWithCovariance'](pose, np.zeros(36)),
+                                              T['geometry_msgs/msg/TwistWithCovariance'](twist, np.zeros(36)))
+
         for i in range(N):
             t = i * STEP_NS
             stamp_ = Time(*divmod(t, 1_000_000_000))
-            template.header.stamp = stamp_
-            template.pose.pose.position.x = 0.01 * i
-            writer.write(odom, t, store.serialize_cdr(template, 'nav_msgs/msg/Odometry'))
-            command = store.types['sensor_msgs/msg/JointState'](
+            writer.write(odom, t, store.serialize_cdr(odometry_at(i, stamp_), 'nav_msgs/msg/Odometry'))
+            command = T['sensor_msgs/msg/JointState'](
                 Header(stamp_, ''), SHUFFLED, np.zeros(0), np.zeros(0),
                 np.array([joint_effort(i, joint) for joint in SHUFFLED]))
             writer.write(joints, t, store.serialize_cdr(command, 'sensor_msgs/msg/JointState'))
-            text = store.types['std_msgs/msg/String'](f'hello {i}')
+            text = T['std_msgs/msg/String'](f'hello {i}')
             writer.write(chatter, t, store.serialize_cdr(text, 'std_msgs/msg/String'))
             if i % 4 == 0:
                 writer.write(wrong, t, store.serialize_cdr(text, 'std_msgs/msg/String'))
-                writer.write(beat, t, store.serialize_cdr(store.types['harpy_test/msg/Beat'](i, 0.5 * i),
-                                                          'harpy_test/msg/Beat'))
+                writer.write(beat, t, store.serialize_cdr(T['harpy_test/msg/Beat'](i, 0.5 * i), 'harpy_test/msg/Beat'))
                 writer.write(unknown, t, b'\x00\x01\x00\x00\x07\x00\x00\x00')
     return path
 
