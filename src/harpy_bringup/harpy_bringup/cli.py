@@ -105,8 +105,8 @@ def _add_study_options(parser: argparse.ArgumentParser) -> None:
                         help='graph: each run is the ROS graph, recorded to a bag (default); direct: the '
                              'direct loop (the same cores without ROS, no bag)')
     parser.add_argument('--workers', type=_workers, default=None, metavar='N',
-                        help=f'runs at once, one process each (default: the number of cores, '
-                             f'{os.cpu_count()} here); 1 runs them one after another')
+                        help='runs at once, one process each (default: the number of cores this '
+                             'process may use); 1 runs them one after another')
     parser.add_argument('--cluster', default=None, metavar='ADDRESS',
                         help='run the cases on the Dask cluster whose scheduler is at ADDRESS '
                              '(e.g. tcp://10.0.0.5:8786) instead of local processes')

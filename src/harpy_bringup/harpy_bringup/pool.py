@@ -143,7 +143,9 @@ def run_case(case: Case) -> CaseOutcome:
 
 
 def default_workers() -> int:
-    """One worker per core."""
+    """One worker per core this process may run on."""
+    if hasattr(os, 'sched_getaffinity'):
+        return len(os.sched_getaffinity(0)) or 1
     return os.cpu_count() or 1
 
 
