@@ -305,6 +305,10 @@ def test_bad_input_is_a_bag_error(recorded, tmp_path):
         bag_info(tmp_path / 'empty_dir')
     with pytest.raises(BagError, match='no metadata.yaml'):
         plot_bag(tmp_path / 'empty_dir', tmp_path / 'plots')
+    (tmp_path / 'no_metadata').mkdir()
+    shutil.copy(recorded / 'run_0.mcap', tmp_path / 'no_metadata' / 'run_0.mcap')
+    with pytest.raises(BagError, match='holds run_0.mcap.*ros2 bag reindex'):
+        bag_info(tmp_path / 'no_metadata')
 
     def broken(name: str, metadata: str | None = None, mcap: bytes | None = None) -> Path:
         bag = tmp_path / name

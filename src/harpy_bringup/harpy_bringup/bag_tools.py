@@ -173,7 +173,10 @@ def _load_metadata(path: Path) -> dict[str, Any]:
         raise BagError(f'{path}: not a bag directory (a bag is a directory with {METADATA_FILE})')
     metadata_path = path / METADATA_FILE
     if not metadata_path.is_file():
-        raise BagError(f'{path}: not a bag directory (no {METADATA_FILE})')
+        storage_files = sorted(p.name for p in path.iterdir() if p.suffix in ('.mcap', '.db3'))
+        hint = (f'; it holds {", ".join(storage_files)}: a recorder stopped before writing '
+                f'{METADATA_FILE}? `ros2 bag reindex {path}` rebuilds it' if storage_files else '')
+        raise BagError(f'{path}: not a bag directory (no {METADATA_FILE}{hint})')
     try:
         document = yaml.safe_load(metadata_path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
