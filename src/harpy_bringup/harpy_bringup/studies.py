@@ -93,9 +93,12 @@ def _run_lines(outcomes: tuple[CaseOutcome, ...]) -> list[str]:
     return [f'  {outcome.label}: {outcome.ran_on}, {outcome.wall_time_s:.1f} s' for outcome in outcomes]
 
 
-def _direct_config(duration_s: float, thrust_n: float, use_qp: bool, push: Push):
+def _direct_config(duration_s: float, thrust_n: float | None, use_qp: bool, push: Push):
+    """The direct loop's run; thrust None keeps its default (as the graph keeps the leg
+    controller's parameter file)."""
     from harpy_bringup.direct_loop import DirectLoopConfig
-    return DirectLoopConfig(duration_s=duration_s, thrust_n=thrust_n, use_qp=use_qp, pushes=(push,))
+    thrust = {} if thrust_n is None else {'thrust_n': thrust_n}
+    return DirectLoopConfig(duration_s=duration_s, use_qp=use_qp, pushes=(push,), **thrust)
 
 
 # ---------------------------------------------------------------- QP on / off
@@ -144,7 +147,7 @@ def compare_case(params: Mapping[str, Any], domain_id: int | None) -> CompareRun
     push = push_from_params(params['push'])
     if params['backend'] == 'direct':
         from harpy_bringup.direct_loop import run_direct_loop
-        run = run_direct_loop(_direct_config(params['duration_s'], 0.0, params['use_qp'], push))
+        run = run_direct_loop(_direct_config(params['duration_s'], None, params['use_qp'], push))
         times, positions, survived = run.t, run.base_position, run.survived
     else:
         from harpy_bringup.graph import GraphOptions, run_graph
