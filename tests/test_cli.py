@@ -49,6 +49,11 @@ def test_every_command_has_help(command, capsys):
     (['check-driver', '--duration', '0.5'], 'must be >= 1'),
     (['check-driver', '--sensor-qos', 'fast'], 'invalid choice'),
     (['check-driver', '--wait', '0'], 'must be > 0'),
+    (['sweep-thrust', '0', '--workers', '0'], 'must be >= 1'),
+    (['sweep-thrust', '0', '10', '0'], 'each thrust once'),
+    (['sweep-thrust', '0', '--backend', 'direct', '--realtime'], 'direct loop runs neither'),
+    (['compare-qp', '--backend', 'direct', '--multiprocess'], 'direct loop runs neither'),
+    (['compare-qp', '--workers', '2', '--cluster', 'tcp://127.0.0.1:9'], 'with --cluster'),
 ])
 def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     try:
@@ -161,3 +166,18 @@ def test_a_full_disk_is_a_clear_error_and_the_run_goes_on(tmp_path):
     assert 'survived' in completed.stdout
     assert 'could not be finished' in completed.stderr
     assert 'could not be written' in completed.stderr
+
+
+def test_a_study_writes_json_with_where_each_case_ran(tmp_path):
+    report = tmp_path / 'sweep.json'
+    done = subprocess.run([HARPY, 'sweep-thrust', '0', '10', '--duration', '1.5', '--backend', 'direct',
+                           '--workers', '2', '--out', str(tmp_path / 'out'), '--json', str(report)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert 'cases 2/2 done, 0 failed' in done.stderr
+    document = json.loads(report.read_text())   # strict JSON: NaN written as null
+    assert document['study'] == 'sweep-thrust'
+    assert [run['thrust_n'] for run in document['runs']] == [0.0, 10.0]
+    assert all(run['ran_on'].startswith('direct loop (no ROS)') and run['error'] is None
+               for run in document['runs'])
+    assert 'thrust_10N: direct loop (no ROS)' in done.stdout
