@@ -19,7 +19,9 @@ harpy_sim:
     end_time_s: 0.0           # s of sim time at which the sim stops (0 = never)
     scripted_pushes: ''       # 'T:FX,FY[,FZ][:DUR];...' pushes on the torso (s, N world, s)
     gui: false                # PyBullet GUI
-    seed: 0                   # sensor noise seed
+    seed: 0                   # seed of the sensor noise and of the command drops
+    command_latency_s: 0.0    # s of sim time, injected command latency (robustness studies)
+    command_drop_fraction: 0.0  # injected loss: fraction of commands dropped (seeded)
     gyro_std: 0.0             # rad/s
     gyro_bias: [0.0, 0.0, 0.0]      # rad/s, base_link
     accel_std: 0.0            # m/s^2

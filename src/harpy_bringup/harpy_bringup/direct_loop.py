@@ -10,6 +10,7 @@ It is the reference the ROS graph must reproduce, so each tick follows the locks
                        on the ticks its rate gate passes (footstep_rate_hz)  (/planner/footstep, ...)
       control(k):      leg controller(joints, odom, com, latest footstep)   (/gait/stance_foot,
                                                                          /thrusters/*, /joint_commands)
+      command gate:    the sim's CommandGate pairs the commands of t_k      (as the sim node does)
       world.step(joint torques, thruster forces)
 
 Before the first leg-controller tick there is no stance foot: the estimator then decides contact
@@ -19,6 +20,11 @@ The thrust setpoint of "k = -1" is the leg controller's configured u_t (the node
 latched setpoint at start-up). ``cmd_vel`` is in
 the robot's heading frame, as /cmd_vel gives it, and is turned into odom with the CoM estimate's
 orientation (``cmd_vel_to_odom``) as the planner node does.
+
+The commands reach the world through :class:`harpy_sim_node.command_gate.CommandGate` in lockstep, as
+in the sim node: without injected faults it applies exactly the commands of tick k;
+``command_latency_s`` and ``command_drop_fraction`` inject the sim node's link faults (same gate, seeded
+from ``seed``), with its watchdog (``command_timeout_s``, ``safe_damping``).
 
 With ``use_ground_truth`` the estimator is bypassed (base and whole-body CoM from the simulation,
 world = odom), for tests of the control alone.
@@ -44,11 +50,12 @@ from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState
 from harpy_msgs_py.spatial import tilt_angle
 
-from harpy_bringup.metrics import summarize
+from harpy_bringup.metrics import RunSummary, summarize
 from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
                                                default_stance)
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
 from harpy_leg_control.leg_control import LegControlConfig, LegController
+from harpy_sim_node.command_gate import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING, CommandGate
 from harpy_sim_node.world import HarpyWorld, Push, SensorNoise, SimConfig
 
 STAGES = ('physics', 'estimator', 'planner', 'leg_controller')
@@ -77,6 +84,14 @@ class DirectLoopConfig:
     """Planning rate, Hz (None: ``gait.footstep_rate_hz`` of the model), as the planner node runs."""
     via_messages: bool = False
     """Round-trip every topic crossing through the message converters (see the module docstring)."""
+    command_latency_s: float = 0.0
+    """Injected command latency, sim seconds (the sim node's ``command_latency_s``)."""
+    command_drop_fraction: float = 0.0
+    """Injected loss, fraction of commands dropped (the sim node's ``command_drop_fraction``)."""
+    command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S
+    safe_damping: float = DEFAULT_SAFE_DAMPING
+    """The sim's watchdog: commands older than this (s) are replaced by zero thrust and this joint
+    damping (N m s/rad)."""
     fall_tilt_deg: float = 45.0
     fall_height_m: float = 0.30
     """The run stops as a fall when the torso tilts more or the base drops lower than this."""
@@ -104,6 +119,7 @@ class DirectLoopResult:
     control_effort: np.ndarray       # (n, 2) QP u_0, m/s
     omega: np.ndarray                # (n,) rad/s
     joint_torque: np.ndarray         # (n, 6) N m, as commanded
+    applied_joint_torque: np.ndarray  # (n, 6) N m, as the command gate let it through (before clamping)
     thrust: np.ndarray               # (n, 2, 3) N, base_link, as commanded
     thrust_setpoint: np.ndarray      # (n,) N
     stance: np.ndarray               # (n,) 0 left, 1 right
@@ -121,6 +137,9 @@ class DirectLoopResult:
     planner_clips: int
     wall_time_s: float
     stage_time_s: dict[str, float]
+    dropped_commands: dict[str, int]  # per kind, by the injected loss
+    watchdog_ticks: int              # ticks stepped with a safe (watchdog) joint or thrust command
+    run_summary: RunSummary          # metrics.summarize of the ground truth (the fall thresholds)
 
     @property
     def rtf(self) -> float:
@@ -138,7 +157,8 @@ class DirectLoopResult:
             'final_offset_m': self.final_offset_m, 'mean_velocity_m_s': self.mean_velocity.tolist(),
             'step_frequency_hz': self.step_frequency_hz, 'steps': self.steps,
             'missed_touchdowns': self.missed_touchdowns, 'leg_fallbacks': self.leg_fallbacks,
-            'planner_clips': self.planner_clips,
+            'planner_clips': self.planner_clips, 'dropped_commands': dict(self.dropped_commands),
+            'watchdog_ticks': self.watchdog_ticks,
             'time_share': {**{stage: self.stage_time_s[stage] / total for stage in STAGES},
                            'other': other / total},
         }
@@ -206,6 +226,10 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     cmd_vel = np.array(config.cmd_vel, dtype=float)
     wire = _Wire(config.via_messages)
     plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)
+    gate = CommandGate(round(config.command_timeout_s * 1e9), config.safe_damping, lockstep=True,
+                       latency_ns=round(config.command_latency_s * 1e9),
+                       drop_fraction=config.command_drop_fraction, seed=config.seed)
+    watchdog_ticks = 0
     plan = footstep = None
 
     ticks = int(round(config.duration_s * config.control_rate_hz))
@@ -215,7 +239,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         ('estimate_position', (3,)), ('estimate_velocity', (3,)), ('estimate_orientation', (4,)),
         ('estimate_com_position', (3,)), ('estimate_com_velocity', (3,)), ('footstep', (3,)),
         ('capture_point', (3,)), ('control_effort', (2,)), ('omega', ()), ('joint_torque', (6,)),
-        ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()), ('tilt_deg', ()))}
+        ('applied_joint_torque', (6,)), ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()),
+        ('tilt_deg', ()))}
     stage_time = dict.fromkeys(STAGES, 0.0)
     clock = time.perf_counter
     stance = None                         # /gait/stance_foot as of tick k-1
@@ -247,7 +272,12 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         t3 = clock()
         command = controller.update(joints, base, com, footstep)
         t4 = clock()
-        world.step(command.joint_command.effort, command.thrusters.forces)
+        gate.new_tick(joints.stamp_ns)
+        gate.offer_joint(command.joint_command)
+        gate.offer_thrust(command.thrusters.forces)
+        applied = gate.lockstep_command(joints.velocity)
+        watchdog_ticks += int(applied.joint_watchdog or applied.thrust_watchdog)
+        world.step(applied.torques, applied.thrust)
         t5 = clock()
         stage_time['physics'] += (t1 - t0) + (t5 - t4)
         stage_time['estimator'] += t2 - t1
@@ -268,7 +298,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
                ('estimate_com_position', com.position), ('estimate_com_velocity', com.linear_velocity),
                ('footstep', plan.footstep.position), ('capture_point', plan.capture_point),
                ('control_effort', plan.control_effort), ('omega', plan.omega),
-               ('joint_torque', command.joint_command.effort), ('thrust', command.thrusters.forces),
+               ('joint_torque', command.joint_command.effort), ('applied_joint_torque', applied.torques),
+               ('thrust', command.thrusters.forces),
                ('thrust_setpoint', command.thrust_setpoint_n),
                ('stance', FOOT_FRAMES.index(command.stance.foot)), ('tilt_deg', math.degrees(tilt)))
         for name, value in row:
@@ -289,4 +320,6 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         mean_velocity=np.array(run.mean_velocity), step_frequency_hz=run.step_frequency_hz,
         steps=controller.gait.steps,
         missed_touchdowns=controller.gait.missed_touchdowns, leg_fallbacks=controller.fallbacks,
-        planner_clips=planner_clips, wall_time_s=wall, stage_time_s=stage_time)
+        planner_clips=planner_clips, wall_time_s=wall, stage_time_s=stage_time,
+        dropped_commands={kind: gate.dropped[kind] for kind in CommandGate.KINDS},
+        watchdog_ticks=watchdog_ticks, run_summary=run)

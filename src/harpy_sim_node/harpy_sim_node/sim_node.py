@@ -16,6 +16,11 @@ It applies /joint_commands and /thrusters/command as :mod:`harpy_sim_node.comman
   count it on /diagnostics.
 - ``mode: realtime``: a wall-clock timer at the control rate steps with the latest commands.
 
+``command_latency_s`` and ``command_drop_fraction`` inject a delay (on sim time) and seeded losses
+(seed ``seed``) into the command link, for robustness studies; in lockstep the sim then still waits
+for each tick's commands but steps with the latest delivered ones (see
+:mod:`harpy_sim_node.command_gate`); drops are counted on /diagnostics (``dropped.*``).
+
 Loop timing as hardware would report it (:class:`harpy_msgs_py.tick_timing.TickTiming`): for every
 tick, the wall time from publishing its sensors to receiving the joint command that answers it
 (``command_latency_p50_ms``, ``command_latency_p99_ms``); the late ticks (stepped with a command
@@ -51,7 +56,8 @@ from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.tick_timing import TickTiming
-from harpy_sim_node.command_gate import AppliedCommand, CommandGate
+from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
+                                         AppliedCommand, CommandGate)
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig, parse_pushes
 
 START_CHECK_PERIOD_S = 0.01
@@ -84,8 +90,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('physics_rate_hz', 1000.0, 'physics step rate, Hz (integer multiple of the control '
               'rate)', minimum=1.0, maximum=20000.0, read_only=True),
-    ParamSpec('command_timeout', 0.05, 'watchdog: sim seconds without a valid command before zero '
-              'thrust and joint damping only', minimum=0.0, maximum=10.0),
+    ParamSpec('command_timeout', DEFAULT_COMMAND_TIMEOUT_S, 'watchdog: sim seconds without a valid '
+              'command before zero thrust and joint damping only', minimum=0.0, maximum=10.0),
     ParamSpec('lockstep_timeout', 1.0, 'lockstep: wall seconds to wait for the commands of a tick '
               'before stepping with the safe command', minimum=0.001, maximum=3600.0),
     ParamSpec('min_subscribers', 1, 'lockstep: /joint_states subscribers needed before tick 0 '
@@ -94,8 +100,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('min_tool_subscribers', 0, 'lockstep: /sim/ground_truth/odom subscribers (monitors, '
               'recorders) needed before tick 0, so that tools see the run from its start',
               minimum=0, maximum=100),
-    ParamSpec('safe_damping', 0.5, 'joint damping of the safe command, N m s/rad', minimum=0.0,
-              maximum=100.0),
+    ParamSpec('safe_damping', DEFAULT_SAFE_DAMPING, 'joint damping of the safe command, N m s/rad',
+              minimum=0.0, maximum=100.0),
     ParamSpec('push_duration', 0.1, 'duration of a /sim/push, sim seconds', minimum=0.001,
               maximum=10.0),
     ParamSpec('realtime_factor', 1.0, 'realtime mode: sim seconds per wall second (below 1 on a machine '
@@ -112,7 +118,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('scripted_pushes', '', "pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the "
               "world frame, s; DUR default 0.1)", check=_pushes_problem, read_only=True),
     ParamSpec('gui', False, 'open the PyBullet GUI', read_only=True),
-    ParamSpec('seed', 0, 'seed of the sensor noise', minimum=0, maximum=2 ** 31 - 1, read_only=True),
+    ParamSpec('seed', 0, 'seed of the sensor noise and of the command drops', minimum=0,
+              maximum=2 ** 31 - 1, read_only=True),
+    ParamSpec('command_latency_s', 0.0, 'injected command latency, sim seconds (a command applies from '
+              'the first tick at least this long after it arrived)', minimum=0.0, maximum=1.0,
+              read_only=True),
+    ParamSpec('command_drop_fraction', 0.0, 'injected loss: fraction of valid commands dropped '
+              '(seeded draws)', minimum=0.0, maximum=0.99, read_only=True),
     ParamSpec('gyro_std', 0.0, 'gyro noise standard deviation, rad/s', minimum=0.0, maximum=10.0,
               read_only=True),
     ParamSpec('gyro_bias', [0.0, 0.0, 0.0], 'constant gyro bias (x, y, z) in base_link, rad/s',
@@ -149,7 +161,9 @@ class SimNode(Node):
             gui=p['gui'], noise=noise, seed=p['seed'],
             pushes=parse_pushes(p['scripted_pushes'])))
         self.lockstep = p['mode'] == 'lockstep'
-        self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep)
+        self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep,
+                                latency_ns=round(p['command_latency_s'] * 1e9),
+                                drop_fraction=p['command_drop_fraction'], seed=p['seed'])
         self.rejected: Counter[str] = Counter()
         self.timing = TickTiming()
         self.lockstep_timeouts = 0
@@ -238,7 +252,7 @@ class SimNode(Node):
         tick = self._world.time_ns // period_ns
         if command.joint_watchdog:
             answered = None
-        elif self.lockstep:
+        elif self.lockstep and not self.gate.injecting:
             answered = tick             # lockstep pairs the command of exactly this tick
         else:
             answered = self.gate.latest_joint_stamp_ns // period_ns
@@ -308,7 +322,7 @@ class SimNode(Node):
     def _try_lockstep_advance(self) -> None:
         if self.lockstep and self._started and self.gate.lockstep_ready():
             self._sync_gate()
-            self._advance(self.gate.lockstep_command())
+            self._advance(self.gate.lockstep_command(self._world.joint_states().velocity))
 
     def _peers_matched(self) -> bool:
         """Lockstep start condition: enough /joint_states subscribers and, unless min_subscribers
@@ -393,6 +407,8 @@ class SimNode(Node):
             values[f'rejected.{reason}'] = count
         for reason, count in sorted(self.gate.ignored.items()):
             values[f'ignored.{reason}'] = count
+        for kind, count in sorted(self.gate.dropped.items()):
+            values[f'dropped.{kind}'] = count
         if self._last_command is not None:
             values['applied_thrust_n'] = float(np.linalg.norm(self._world.applied_thrust))
         return values
