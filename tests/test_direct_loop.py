@@ -146,3 +146,31 @@ def test_message_round_trips_leave_the_trajectory_unchanged():
     assert len(direct.t) == len(wired.t)
     assert np.abs(direct.base_position - wired.base_position).max() < 1e-9
     np.testing.assert_allclose(direct.joint_torque, wired.joint_torque, atol=1e-6)
+
+
+def test_injected_latency_delays_the_applied_torques_by_exactly_the_latency():
+    # The sim's command gate in the loop: by definition a command computed at t_k applies from the
+    # first tick at or after t_k + latency, here 10 ms = 5 ticks later; the first 5 ticks have no
+    # delivered command and step with the watchdog's safe command. (Whether the robot survives the
+    # latency is the robustness study's question, not this test's.)
+    delay_ticks = 5
+    result = run_direct_loop(DirectLoopConfig(duration_s=0.3, command_latency_s=0.010))
+    assert len(result.t) > 20 * delay_ticks
+    np.testing.assert_array_equal(result.applied_joint_torque[delay_ticks:],
+                                  result.joint_torque[:-delay_ticks])
+    assert result.watchdog_ticks == delay_ticks
+    assert not any(result.dropped_commands.values())
+
+
+def test_injected_drops_match_the_seeded_fraction():
+    # Binomial(n, p) drops per command kind; a tick whose joint command was dropped repeats the
+    # latest delivered one, so exactly n - dropped ticks apply their own command.
+    fraction = 0.1
+    result = run_direct_loop(DirectLoopConfig(duration_s=2.0, command_drop_fraction=fraction, seed=2))
+    ticks = len(result.t)
+    assert ticks == 1000
+    for kind, dropped in result.dropped_commands.items():
+        assert abs(dropped - ticks * fraction) <= 4.0 * np.sqrt(ticks * fraction * (1 - fraction)), kind
+    own = np.all(result.applied_joint_torque == result.joint_torque, axis=1)
+    assert own.sum() == ticks - result.dropped_commands['joint_command']
+    assert result.watchdog_ticks == 0

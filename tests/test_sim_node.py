@@ -598,3 +598,52 @@ def test_realtime_reports_the_loop_timing_on_the_steady_clock(graph, model):
     assert 0.0 < float(report['command_latency_p50_ms']) <= float(report['command_latency_p99_ms'])
     sim_time = float(report['sim_time_s'])
     assert 0.0 < float(report['rtf']) <= 1.0 + PERIOD_NS / 1e9 / sim_time + 0.01
+
+
+def test_injected_latency_applies_each_command_exactly_that_much_later(graph, model):
+    # command_latency_s = 6 ms at a 2 ms tick: by definition the command answering tick k (received
+    # at t_k) applies from t_k + 6 ms, i.e. during step k + 3, which the joint state of tick k + 4
+    # reports as its effort. Before then the sim has no delivered command: joint damping only. The
+    # lockstep sim still advances once per answered tick.
+    delay_ticks, ticks = 3, 60
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, command_latency_s=0.006,
+                      safe_damping=0.5, end_time_s=ticks * PERIOD_NS * 1e-9)
+    assert sim.gate.injecting
+
+    def effort(tick):
+        return np.full(6, 0.001 * (tick + 1))
+    peer.on_state = lambda sample: peer.send(sample.stamp_ns, effort(sample.stamp_ns // PERIOD_NS))
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == ticks + 1)
+    for index, state in enumerate(peer.states[1:], start=1):
+        stepped = index - 1                       # the step this state's effort was applied in
+        if stepped < delay_ticks:
+            np.testing.assert_array_equal(state.effort, -0.5 * peer.states[stepped].velocity)
+        else:
+            np.testing.assert_array_equal(state.effort, effort(stepped - delay_ticks))
+    assert sim.lockstep_timeouts == 0
+
+
+def test_injected_drops_are_counted_on_diagnostics_and_never_stall_lockstep(graph, model):
+    # Each command is dropped with probability 0.2 (Binomial(n, 0.2) per kind); lockstep then steps
+    # with the latest delivered command, so the sim reaches its end time without a lockstep timeout.
+    ticks, fraction = 400, 0.2
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, command_drop_fraction=fraction, seed=5,
+                      end_time_s=ticks * PERIOD_NS * 1e-9)
+    target = model.standing_joint_positions
+    end_ns = ticks * PERIOD_NS
+
+    def answer(sample):
+        if sample.stamp_ns < end_ns:
+            peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.on_state = answer
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) == ticks + 1)
+    peer.spin_until(lambda: peer.diagnostics
+                    and float(peer.latest_diagnostics()['sim_time_s']) == pytest.approx(end_ns * 1e-9))
+    values = peer.latest_diagnostics()
+    bound = 4.0 * math.sqrt(ticks * fraction * (1.0 - fraction))
+    for kind in ('joint_command', 'thruster_command'):
+        assert int(values[f'dropped.{kind}']) == sim.gate.dropped[kind]
+        assert abs(sim.gate.dropped[kind] - ticks * fraction) <= bound
+    assert sim.lockstep_timeouts == 0 and sim.finished
