@@ -18,9 +18,10 @@ from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix, tilt_angle
 
-from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, StateEstimator,
-                                         estimation_errors, estimation_errors_from_arrays,
-                                         estimation_violations)
+from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, GyroBiasEstimator,
+                                         StateEstimator, estimation_errors,
+                                         estimation_errors_from_arrays, estimation_violations,
+                                         rotation_vector)
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_kinematics, whole_body_com
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
@@ -434,3 +435,127 @@ def test_estimate_meets_the_limits_against_simulated_ground_truth(model, scenari
     com_velocity_rms = np.sqrt(np.mean(np.sum(com_error[:, 3:] ** 2, axis=1)))
     assert com_velocity_rms < ESTIMATION_LIMITS['velocity_rms_m_s']
     assert np.linalg.norm(com_error[:, :3] - com_error[0, :3], axis=1).max() < 0.02
+
+
+# ---------------------------------------------------------------- gyro bias
+
+MEMS_GYRO_BIAS = np.radians([1.0, -1.0, 0.5])
+"""rad/s: a MEMS gyro's zero-rate offset of up to 1 deg/s per axis (e.g. Bosch BMI088 datasheet)."""
+MEMS_GYRO_STD = 0.0055
+"""rad/s per 500 Hz sample: 0.014 deg/s/sqrt(Hz) noise density (BMI088) times sqrt(500 Hz)."""
+
+
+def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a b of quaternions (x, y, z, w)."""
+    (ax, ay, az, aw), (bx, by, bz, bw) = a, b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
+
+
+def test_rotation_vector_inverts_the_axis_angle_rotation():
+    rng = np.random.default_rng(4)
+    for angle in (0.0, 1e-8, 1e-3, 0.3, 2.0, 3.0):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        rotation = rotation_matrix(quaternion_about(axis, angle) if angle else IDENTITY)
+        np.testing.assert_allclose(rotation_vector(rotation), axis * angle, atol=1e-9)
+
+
+ROCKING_AMPLITUDE, ROCKING_RATE = 0.2, 2 * np.pi * 1.0      # rad, rad/s
+
+
+def rocking_motion(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Torso rocking about a fixed tilted axis: angle A sin(W t), body rate = angle rate x axis."""
+    axis = np.array([1.0, 0.5, 0.2]) / np.linalg.norm([1.0, 0.5, 0.2])
+    angle = ROCKING_AMPLITUDE * np.sin(ROCKING_RATE * t)
+    rate = ROCKING_AMPLITUDE * ROCKING_RATE * np.cos(ROCKING_RATE * t)
+    return quaternion_about(axis, angle), rate * axis
+
+
+def spinning_motion(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """A constant body rate from a tilted start: q(t) = q0 exp(omega t) in closed form."""
+    rate = np.array([0.3, -0.2, 0.5])
+    start = quaternion_about(np.array([0.0, 1.0, 0.0]), 0.3)
+    return quaternion_multiply(start, quaternion_about(rate, np.linalg.norm(rate) * t)), rate
+
+
+@pytest.mark.parametrize('motion, model_error', [
+    (spinning_motion, 0.0),
+    # Trapezoid rule against the exact integral of a sinusoidal rate: at most dt^2 A W^3 / 12.
+    (rocking_motion, (DT_NS * 1e-9) ** 2 * ROCKING_AMPLITUDE * ROCKING_RATE ** 3 / 12)],
+    ids=['spinning', 'rocking'])
+def test_gyro_bias_converges_to_an_injected_constant_bias(motion, model_error):
+    # Exact orientations, gyro = true body rate + constant bias + white noise. The estimate's error
+    # is the averaged noise, std sigma sqrt(dt / (2 tau)) (see GyroBiasEstimator), plus the
+    # trapezoid rule's error for a non-constant rate: 4 std + that bound, from 3 tau on.
+    tau, dt = 2.0, DT_NS * 1e-9
+    tolerance = 4.0 * MEMS_GYRO_STD * np.sqrt(dt / (2.0 * tau)) + model_error
+    rng = np.random.default_rng(11)
+    estimator = GyroBiasEstimator(tau)
+    for k in range(int(12.0 / dt)):
+        quaternion, rate = motion(k * dt)
+        gyro = rate + MEMS_GYRO_BIAS + rng.normal(0.0, MEMS_GYRO_STD, 3)
+        bias = estimator.update(k * DT_NS, rotation_matrix(quaternion), gyro)
+        if k * dt >= 3 * tau and k % 500 == 0:
+            assert np.abs(bias - MEMS_GYRO_BIAS).max() < tolerance, (k * dt, bias - MEMS_GYRO_BIAS)
+    assert estimator.samples == int(12.0 / dt) - 1
+
+
+def test_gyro_bias_takes_each_reading_once_at_its_own_time_and_skips_gaps(model):
+    # A constant rate with a bias, no noise: every difference gives the bias exactly. A reading
+    # reused (restamped) for a later joint state must not count as "no rotation": it is skipped by
+    # its own stamp. A gap longer than MAX_GAP_S is not differenced.
+    bias = np.array([0.01, -0.02, 0.005])
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+
+    def feed(stamp_ns, reading_stamp_ns):
+        quaternion, rate = spinning_motion(reading_stamp_ns * 1e-9)
+        imu, joints = synthesise(model, stamp_ns, base, np.zeros(3), np.zeros(3), quaternion,
+                                 rate, feet, np.zeros((2, 3)))
+        imu.angular_velocity += bias
+        return estimator.update(imu, joints, None, imu_reading_stamp_ns=reading_stamp_ns)
+    feed(0, 0)
+    feed(DT_NS, DT_NS)
+    feed(2 * DT_NS, DT_NS)                              # the previous reading, restamped
+    out = feed(3 * DT_NS, 3 * DT_NS)
+    assert estimator.gyro_bias.samples == 2
+    np.testing.assert_allclose(out.gyro_bias, bias, atol=1e-9)
+    gap_ns = int(GyroBiasEstimator.MAX_GAP_S * 1e9) + DT_NS
+    feed(3 * DT_NS + gap_ns, 3 * DT_NS + gap_ns)
+    assert estimator.gyro_bias.samples == 2
+
+
+def test_estimator_removes_the_gyro_bias_from_rates_and_leg_odometry(model):
+    # At rest with a biased gyro the orientation does not change, so the bias is the reading itself.
+    # The estimate must report zero angular velocity and zero base velocity; uncorrected, the
+    # leg-odometry velocity would be off by |b x r| (about 1 cm/s at this bias and leg length).
+    estimator = StateEstimator(model)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+    for k in range(200):
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY,
+                                 np.zeros(3), feet, np.zeros((2, 3)))
+        imu.angular_velocity += MEMS_GYRO_BIAS
+        out = estimator.update(imu, joints, None)
+    np.testing.assert_allclose(out.gyro_bias, MEMS_GYRO_BIAS, atol=1e-12)
+    np.testing.assert_allclose(out.base.angular_velocity, np.zeros(3), atol=1e-12)
+    assert np.linalg.norm(out.base.linear_velocity) < 1e-6
+    lever = np.linalg.norm(feet[0] - base)
+    assert np.linalg.norm(np.cross(MEMS_GYRO_BIAS, feet[0] - base)) > 0.5 * 0.017 * lever
+    estimator.reset()
+    assert not estimator.gyro_bias.bias.any() and estimator.gyro_bias.samples == 0
+
+
+def test_gyro_bias_estimate_while_stepping_in_the_simulation():
+    # The direct loop stepping in place (impacts, the sim's own integrator) with a MEMS gyro's bias
+    # and noise. Requirement: from 2 s on the estimate removes at least 90 % of the bias on every
+    # axis (then leg odometry errs by < 1 mm/s from it).
+    from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+    noise = SensorNoise(gyro_std=MEMS_GYRO_STD, gyro_bias=tuple(MEMS_GYRO_BIAS))
+    result = run_direct_loop(DirectLoopConfig(duration_s=6.0, noise=noise, seed=1))
+    assert result.survived
+    settled = result.t >= 2.0
+    error = np.abs(result.estimate_gyro_bias[settled] - MEMS_GYRO_BIAS)
+    assert np.all(error < 0.1 * np.abs(MEMS_GYRO_BIAS)), error.max(axis=0)

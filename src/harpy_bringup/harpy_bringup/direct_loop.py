@@ -114,6 +114,7 @@ class DirectLoopResult:
     estimate_orientation: np.ndarray  # (n, 4)
     estimate_com_position: np.ndarray  # (n, 3)
     estimate_com_velocity: np.ndarray  # (n, 3)
+    estimate_gyro_bias: np.ndarray   # (n, 3) rad/s, base_link (zero with use_ground_truth)
     footstep: np.ndarray             # (n, 3) planner foothold (odom)
     capture_point: np.ndarray        # (n, 3)
     control_effort: np.ndarray       # (n, 2) QP u_0, m/s
@@ -237,7 +238,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         ('t', ()), ('base_position', (3,)), ('base_orientation', (4,)), ('base_velocity', (3,)),
         ('base_angular_velocity', (3,)), ('com_position', (3,)), ('com_velocity', (3,)),
         ('estimate_position', (3,)), ('estimate_velocity', (3,)), ('estimate_orientation', (4,)),
-        ('estimate_com_position', (3,)), ('estimate_com_velocity', (3,)), ('footstep', (3,)),
+        ('estimate_com_position', (3,)), ('estimate_com_velocity', (3,)),
+        ('estimate_gyro_bias', (3,)), ('footstep', (3,)),
         ('capture_point', (3,)), ('control_effort', (2,)), ('omega', ()), ('joint_torque', (6,)),
         ('applied_joint_torque', (6,)), ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()),
         ('tilt_deg', ()))}
@@ -261,6 +263,7 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         else:
             estimate = estimator.update(imu, joints, None if stance is None else stance.foot)
             base, com = estimate.base, estimate.com
+            series['estimate_gyro_bias'][k] = estimate.gyro_bias
         base, com = wire.odometry(base, BASE_FRAME), wire.odometry(com, COM_FRAME)
         t2 = clock()
         if plan_gate.take(com.stamp_ns):

@@ -23,7 +23,8 @@ In the walking direct loop at 0.2 m/s this term is the difference between ~0.5 c
 position drift per 10 s (``EstimatorConfig.rolling_feet`` switches it off).
 
 The measurement matrix is constant for a given set of contact feet, so the three possible matrices are
-built once. Orientation and angular velocity are the IMU's own (hardware IMUs estimate orientation).
+built once. Orientation is the IMU's own (hardware IMUs estimate orientation); the angular velocity is
+the gyro's minus its bias, which :class:`GyroBiasEstimator` estimates from the IMU orientation.
 
 Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
 within ``contact_height_tolerance_m`` of it (double support when standing).
@@ -84,6 +85,8 @@ class EstimatorConfig:
     rolling_feet: bool = True
     """Contact feet are spheres rolling without slipping (their centres move as the leg turns);
     False holds the foot centre fixed."""
+    gyro_bias_time_constant_s: float = 2.0
+    """Averaging time of the gyro bias estimate, s (:class:`GyroBiasEstimator`)."""
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -99,13 +102,15 @@ class EstimatorOutput:
     base_link). ``com``: whole-body CoM position and velocity in odom, with the base's orientation and
     angular velocity. ``feet``: (2, 3) estimated foot centres in odom (left, right), m. ``contact``:
     which feet the update treated as fixed on the ground (left, right). ``covariance``: (6, 6) filter
-    covariance of (base position, base linear velocity) in odom, m^2, m^2/s, m^2/s^2."""
+    covariance of (base position, base linear velocity) in odom, m^2, m^2/s, m^2/s^2. ``gyro_bias``:
+    (3,) estimated gyro bias in base_link, rad/s, already removed from the angular velocities."""
 
     base: BaseState
     com: BaseState
     feet: np.ndarray
     contact: tuple[bool, bool]
     covariance: np.ndarray
+    gyro_bias: np.ndarray
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -122,6 +127,76 @@ def _finite(values: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray
     return array
 
 
+def rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis times angle, rad) of a rotation matrix (3, 3) with angle < pi: the
+    matrix logarithm, angle = acos((trace - 1) / 2), axis from the skew-symmetric part."""
+    skew = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0],
+                     rotation[1, 0] - rotation[0, 1]])
+    cos_angle = min(max(0.5 * (rotation[0, 0] + rotation[1, 1] + rotation[2, 2] - 1.0), -1.0), 1.0)
+    angle = math.acos(cos_angle)
+    if angle < 1e-6:
+        return 0.5 * skew                       # sin(angle) / angle -> 1
+    return angle / (2.0 * math.sin(angle)) * skew
+
+
+class GyroBiasEstimator:
+    """Constant gyro bias b (base_link, rad/s) from the IMU's own orientation output (no ROS).
+
+    Between consecutive IMU samples the orientation turns by R_rel = R_{k-1}^T R_k, whose rotation
+    vector phi is the body rate integrated over the interval dt. The gyro reads omega + b + noise;
+    the trapezoid mean of two readings integrates the rate to second order in dt, so
+
+        r_k = (w_{k-1} + w_k) / 2 - phi / dt = b + noise + O(dt^2)
+
+    and b is the running mean of r (the Kalman filter of a constant: gain 1/n) until n reaches
+    tau / dt, then an exponential average over tau (gain dt / tau), which follows a slowly drifting
+    bias. With white gyro noise of std sigma per sample the estimate's std is about
+    sigma sqrt(dt / (2 tau)) (r is the mean of two samples, whose low-frequency power is a
+    sample's).
+
+    It needs an orientation that the bias does not corrupt: the sim's IMU (exact orientation), or
+    an AHRS whose roll and pitch are referenced to gravity and its yaw to a magnetometer. Where the
+    IMU's orientation is the integral of the same biased gyro, r is 0 and so is the estimate (no
+    correction, no harm). After a gap longer than ``MAX_GAP_S``, or a turn of more than
+    ``MAX_TURN_RAD`` between samples, the differencing starts again from the new sample. A reading
+    not newer than the previous one (the same reading reused for a later joint state by realtime
+    pairing, or an out-of-order one) is skipped.
+    """
+
+    MAX_GAP_S = 0.02
+    MAX_TURN_RAD = 0.5
+
+    def __init__(self, time_constant_s: float) -> None:
+        self.time_constant_s = float(time_constant_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate and the previous sample."""
+        self.bias = np.zeros(3)
+        self.samples = 0
+        """Differences averaged so far."""
+        self._previous: tuple[int, np.ndarray, np.ndarray] | None = None
+
+    def update(self, stamp_ns: int, rotation: np.ndarray, gyro: np.ndarray) -> np.ndarray:
+        """Take one IMU reading (its own stamp, orientation as a rotation matrix body -> odom, raw gyro
+        rad/s in base_link); returns the bias estimate (3,) rad/s."""
+        previous = self._previous
+        if previous is not None and stamp_ns <= previous[0]:
+            return self.bias
+        self._previous = (stamp_ns, rotation, gyro)
+        if previous is None:
+            return self.bias
+        dt = (stamp_ns - previous[0]) * 1e-9
+        turn = rotation_vector(previous[1].T @ rotation)
+        if dt > self.MAX_GAP_S or float(np.linalg.norm(turn)) > self.MAX_TURN_RAD:
+            return self.bias
+        residual = 0.5 * (previous[2] + gyro) - turn / dt
+        self.samples += 1
+        gain = max(1.0 / self.samples, dt / self.time_constant_s)
+        self.bias = self.bias + gain * (residual - self.bias)
+        return self.bias
+
+
 class StateEstimator:
     """Contact-aided Kalman filter for the base (see the module docstring). Call :meth:`update` once
     per sensor tick; samples with a stamp not newer than the last one are ignored."""
@@ -129,6 +204,8 @@ class StateEstimator:
     def __init__(self, model: HarpyModel, config: EstimatorConfig = EstimatorConfig()) -> None:
         self.model = model
         self._gravity = np.array([0.0, 0.0, -GRAVITY])
+        self.gyro_bias = GyroBiasEstimator(config.gyro_bias_time_constant_s)
+        """The gyro bias estimate (reset with :meth:`reset`)."""
         self.configure(config)
         self.reset()
 
@@ -136,6 +213,7 @@ class StateEstimator:
         """Use new noise settings from the next update on, keeping the current estimate."""
         self.config = config
         self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
+        self.gyro_bias.time_constant_s = config.gyro_bias_time_constant_s
 
     def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """H and the measurement variances for a set of contact feet (rows: both relative foot
@@ -166,18 +244,21 @@ class StateEstimator:
         self._covariance = np.zeros((_STATE_SIZE, _STATE_SIZE))
         self._last_stamp: int | None = None
         self._last_output: EstimatorOutput | None = None
+        self.gyro_bias.reset()
 
     @property
     def last_output(self) -> EstimatorOutput | None:
         """The latest estimate, or None before the first update."""
         return self._last_output
 
-    def update(self, imu: ImuSample, joints: JointStateSample,
-               stance_foot: str | None) -> EstimatorOutput:
+    def update(self, imu: ImuSample, joints: JointStateSample, stance_foot: str | None,
+               imu_reading_stamp_ns: int | None = None) -> EstimatorOutput:
         """Fuse one tick (time = the IMU stamp; the joint sample is taken as simultaneous).
 
         ``stance_foot``: the gait's stance foot ('left_foot' or 'right_foot'), or None to decide contact
-        from the kinematics. Raises ValueError on non-finite or misshaped input (the state is then
+        from the kinematics. ``imu_reading_stamp_ns``: when ``imu`` carries the joint state's stamp
+        instead of its own (realtime pairing with the latest reading), the stamp the IMU gave it; the
+        gyro bias estimate takes each reading once, at that time. Raises ValueError on non-finite or misshaped input (the state is then
         unchanged). A stamp not newer than the previous one returns the previous output unchanged.
         """
         if stance_foot is not None and stance_foot not in FOOT_FRAMES:
@@ -196,6 +277,9 @@ class StateEstimator:
 
         quaternion = quaternion / norm
         rotation = rotation_matrix(quaternion)
+        bias = self.gyro_bias.update(stamp if imu_reading_stamp_ns is None else int(imu_reading_stamp_ns),
+                                     rotation, omega)
+        omega = omega - bias
         relative = np.empty((2, 3))
         velocity_from_foot = np.empty((2, 3))
         rolling = np.empty((2, 3))
@@ -308,7 +392,7 @@ class StateEstimator:
         com = BaseState(stamp, com_position, quaternion.copy(), com_velocity, omega.copy())
         feet = np.vstack([self._state[_FEET[0]], self._state[_FEET[1]]])
         return EstimatorOutput(base, com, feet, (0 in contacts, 1 in contacts),
-                               self._covariance[:6, :6].copy())
+                               self._covariance[:6, :6].copy(), self.gyro_bias.bias.copy())
 
 
 # ---------------------------------------------------------------- checking against ground truth

@@ -55,6 +55,7 @@ _DESCRIPTIONS = {
     'initial_position_std': 'initial base position uncertainty (std), m',
     'initial_velocity_std': 'initial base velocity uncertainty (std), m/s',
     'rolling_feet': 'contact feet roll without slipping (false: foot centres held fixed)',
+    'gyro_bias_time_constant_s': 'averaging time of the gyro bias estimate (from the IMU orientation), s',
 }
 _DEFAULTS = EstimatorConfig()
 ESTIMATOR_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
@@ -162,6 +163,7 @@ class StateEstimatorNode(Node):
             self._stance_foot = None
         samples = match.samples
         imu = samples['imu']
+        reading_stamp_ns = imu.stamp_ns
         if imu.stamp_ns != match.stamp_ns:
             # Realtime: the latest IMU reading, held until the joint state's time. The core takes
             # its time from the IMU stamp, so without this a joint state paired with an IMU sample
@@ -170,7 +172,7 @@ class StateEstimatorNode(Node):
             imu = replace(imu, stamp_ns=match.stamp_ns)
         start = time.perf_counter()
         try:
-            output = self._estimator.update(imu, samples['joints'], self._stance_foot)
+            output = self._estimator.update(imu, samples['joints'], self._stance_foot, reading_stamp_ns)
         except ValueError as error:
             self._reject('estimator', 'invalid_input', str(error))
             return
@@ -196,6 +198,8 @@ class StateEstimatorNode(Node):
             'contact_left': output.contact[0] if output else 'none',
             'contact_right': output.contact[1] if output else 'none',
             'update_time_us': self._update_seconds * 1e6,
+            'gyro_bias_rad_s': (' '.join(f'{value:.6f}' for value in output.gyro_bias) if output
+                                else 'none'),
         }
         values.update({f'pending {name}': count for name, count in self._sync.pending_counts().items()})
         values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
