@@ -138,7 +138,34 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                        help=f'the push of every run (default {DEFAULT_PUSH})')
     sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
+    _add_robustness_parser(commands)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {text}')
+    return value
+
+
+def _add_robustness_parser(commands) -> None:
+    robustness = commands.add_parser(
+        'robustness', help='push limits, command latency and drops, sensor noise (direct loop)',
+        description='Robustness figures of the controller in the direct loop (the cores without ROS: '
+                    'deterministic, fixed seeds): push limits by bisection at several gait phases, '
+                    'injected command latency and drops, MEMS-level sensor noise. The full study '
+                    'takes about 10 minutes of one core here; --quick about 3.')
+    robustness.add_argument('--json', type=Path, default=None, metavar='FILE',
+                            help='also write the figures as JSON')
+    robustness.add_argument('--workers', type=_positive_int, default=1, metavar='N',
+                            help='run the cases in N processes (default 1; the figures do not depend on it)')
+    robustness.add_argument('--quick', action='store_true',
+                            help='two gait phases, forward sagittal pushes only, 0.5 N s resolution, '
+                                 '10 s holds')
 
 
 def _check_thrust(thrust: float) -> None:
@@ -245,7 +272,25 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep}
+def _robustness(args: argparse.Namespace) -> int:
+    from harpy_bringup import robustness
+
+    def progress(done: int, total: int, what: str) -> None:
+        print(f'  [{done}/{total}] {what}', file=sys.stderr, flush=True)
+    if args.json is not None and not args.json.parent.is_dir():
+        raise CliError(f'{args.json.parent} is not a folder; --json needs an existing folder')
+    settings = robustness.QUICK if args.quick else robustness.StudySettings()
+    print(f'robustness study ({"quick" if args.quick else "full"}), {robustness.LOOP_NOTE}',
+          file=sys.stderr, flush=True)
+    result = robustness.run_study(settings, workers=args.workers, progress=progress)
+    print(result.table())
+    if args.json is not None:
+        args.json.write_text(json.dumps(result.as_json(), indent=2))
+    return 0
+
+
+COMMANDS = {'run': _run, 'bag': _bag, 'compare-qp': _compare, 'sweep-thrust': _sweep,
+            'robustness': _robustness}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -258,8 +258,9 @@ class StateEstimator:
         ``stance_foot``: the gait's stance foot ('left_foot' or 'right_foot'), or None to decide contact
         from the kinematics. ``imu_reading_stamp_ns``: when ``imu`` carries the joint state's stamp
         instead of its own (realtime pairing with the latest reading), the stamp the IMU gave it; the
-        gyro bias estimate takes each reading once, at that time. Raises ValueError on non-finite or misshaped input (the state is then
-        unchanged). A stamp not newer than the previous one returns the previous output unchanged.
+        gyro bias estimate takes each reading once, at that time. Raises ValueError on non-finite or
+        misshaped input (the state is then unchanged). A stamp not newer than the previous one returns
+        the previous output unchanged.
         """
         if stance_foot is not None and stance_foot not in FOOT_FRAMES:
             raise ValueError(f'stance_foot must be one of {FOOT_FRAMES} or None, got {stance_foot!r}')
