@@ -106,6 +106,9 @@ class StudySettings:
     latencies_ms: tuple[float, ...] = (0.0, 2.0, 5.0, 10.0, 20.0)
     drop_percent: tuple[float, ...] = (1.0, 5.0, 10.0)
     seed: int = 1
+    """Seed of the command drops (and of everything else but the noise runs)."""
+    noise_seeds: tuple[int, ...] = (1, 2, 3)
+    """One noise run per seed and thrust: the noise figures vary with the draw."""
 
     def __post_init__(self) -> None:
         if not self.thrusts_n or not self.phases:
@@ -114,13 +117,16 @@ class StudySettings:
             raise ValueError(f'phases are fractions of a stride in [0, 1), got {self.phases}')
         if not (self.impulse_resolution_ns > 0.0 and 0.0 < self.impulse_start_ns <= self.impulse_max_ns):
             raise ValueError('need impulse_resolution_ns > 0 and 0 < impulse_start_ns <= impulse_max_ns')
+        if not self.noise_seeds:
+            raise ValueError('the noise case needs at least one seed')
         if any(sign not in (1, -1) for sign in self.sagittal_signs):
             raise ValueError(f'sagittal_signs are +1 and/or -1, got {self.sagittal_signs}')
 
 
-QUICK = StudySettings(phases=(0.25, 0.75), sagittal_signs=(1,), impulse_resolution_ns=0.5, hold_s=10.0)
+QUICK = StudySettings(phases=(0.25, 0.75), sagittal_signs=(1,), impulse_resolution_ns=0.5, hold_s=10.0,
+                      noise_seeds=(1,))
 """``--quick``: two phases (mid-step in each stance), forward sagittal pushes only, 0.5 N s
-resolution, 10 s holds."""
+resolution, 10 s holds, one noise seed."""
 
 
 # ---------------------------------------------------------------- bisection
@@ -286,6 +292,7 @@ class HoldCase:
     kind: str
     value: float
     thrust_n: float
+    seed: int
     effective: float
     run: RunFigures
     dropped_commands: dict[str, int]
@@ -294,9 +301,10 @@ class HoldCase:
     """Noise: largest error of the estimator's gyro bias over the second half of the run."""
 
 
-def hold_config(kind: str, value: float, thrust_n: float, settings: StudySettings) -> DirectLoopConfig:
+def hold_config(kind: str, value: float, thrust_n: float, seed: int, settings: StudySettings
+                ) -> DirectLoopConfig:
     """The direct loop configuration of one hold case."""
-    config = DirectLoopConfig(duration_s=settings.hold_s, thrust_n=thrust_n, seed=settings.seed)
+    config = DirectLoopConfig(duration_s=settings.hold_s, thrust_n=thrust_n, seed=seed)
     if kind == 'latency':
         return replace(config, command_latency_s=value * 1e-3)
     if kind == 'drop':
@@ -306,9 +314,9 @@ def hold_config(kind: str, value: float, thrust_n: float, settings: StudySetting
     raise ValueError(f'unknown hold case kind {kind!r}')
 
 
-def hold_case(kind: str, value: float, thrust_n: float, settings: StudySettings) -> HoldCase:
+def hold_case(kind: str, value: float, thrust_n: float, seed: int, settings: StudySettings) -> HoldCase:
     """Run one hold case."""
-    result = run_direct_loop(hold_config(kind, value, thrust_n, settings))
+    result = run_direct_loop(hold_config(kind, value, thrust_n, seed, settings))
     period_ms = 1e3 / _CONTROL_RATE_HZ
     effective = math.ceil(value / period_ms - 1e-9) * period_ms if kind == 'latency' else value
     bias_error = None
@@ -316,8 +324,8 @@ def hold_case(kind: str, value: float, thrust_n: float, settings: StudySettings)
         second_half = result.t >= 0.5 * result.t[-1]
         bias_error = float(np.abs(result.estimate_gyro_bias[second_half]
                                   - np.array(MEMS_NOISE.gyro_bias)).max())
-    return HoldCase(kind, value, thrust_n, effective, RunFigures.of(result), dict(result.dropped_commands),
-                    result.watchdog_ticks, bias_error)
+    return HoldCase(kind, value, thrust_n, seed, effective, RunFigures.of(result),
+                    dict(result.dropped_commands), result.watchdog_ticks, bias_error)
 
 
 # ---------------------------------------------------------------- the study
@@ -433,7 +441,7 @@ class RobustnessResult:
         lines.append(f'{"at":<10}' + ''.join(f'{case.direction + " @ " + format(case.phase, ".2f"):>16}'
                                              for case in worst))
         lines += ['', f'Faults and noise: {s.hold_s:g} s stepping in place each',
-                  f'{"case":<22} {"u_t N":>6} {"survived":>9} {"fell at s":>10} {"tilt deg":>9}'
+                  f'{"case":<22} {"u_t N":>6} {"seed":>4} {"survived":>9} {"fell at s":>10} {"tilt deg":>9}'
                   f' {"drift m":>8} {"height err m":>13} {"dropped":>8} {"watchdog":>9}']
         for case in self.hold_cases:
             if case.kind == 'latency':
@@ -444,15 +452,15 @@ class RobustnessResult:
             else:
                 name = 'MEMS IMU + 14-bit enc.'
             fell = f'{case.run.fell_at_s:.2f}' if case.run.fell_at_s is not None else '-'
-            lines.append(f'{name:<22} {case.thrust_n:>6g} {str(case.run.survived):>9} {fell:>10}'
+            lines.append(f'{name:<22} {case.thrust_n:>6g} {case.seed:>4} {str(case.run.survived):>9}'
+                         f' {fell:>10}'
                          f' {case.run.max_tilt_deg:>9.2f} {case.run.drift_m:>8.3f}'
                          f' {case.run.height_error_max_m:>13.3f} {sum(case.dropped_commands.values()):>8}'
                          f' {case.watchdog_ticks:>9}')
         noise = [case for case in self.hold_cases if case.kind == 'noise']
         if noise:
             lines.append('MEMS noise: ' + MEMS_NOISE_SUMMARY + '; gyro bias estimate error (2nd half): '
-                         + ', '.join(f'{case.gyro_bias_error_rad_s:.1e} rad/s at {case.thrust_n:g} N'
-                                     for case in noise))
+                         + ', '.join(f'{case.gyro_bias_error_rad_s:.1e} rad/s' for case in noise))
         lines += ['', 'Targets of the issue']
         for name, row in self.targets().items():
             value = row['value']
@@ -472,10 +480,11 @@ def _survived_up_to(survived: dict[str, bool]) -> float | None:
     return best
 
 
-def _hold_tasks(settings: StudySettings) -> list[tuple[str, float, float]]:
-    kinds = ([('latency', value) for value in settings.latencies_ms]
-             + [('drop', value) for value in settings.drop_percent] + [('noise', 0.0)])
-    return [(kind, value, thrust) for kind, value in kinds for thrust in settings.thrusts_n]
+def _hold_tasks(settings: StudySettings) -> list[tuple[str, float, float, int]]:
+    kinds = ([('latency', value, settings.seed) for value in settings.latencies_ms]
+             + [('drop', value, settings.seed) for value in settings.drop_percent]
+             + [('noise', 0.0, seed) for seed in settings.noise_seeds])
+    return [(kind, value, thrust, seed) for kind, value, seed in kinds for thrust in settings.thrusts_n]
 
 
 def _push_tasks(settings: StudySettings) -> list[tuple[str, int, float]]:
@@ -520,13 +529,13 @@ def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
                    f'{result.limit_ns:.2f} N s')
         else:
             hold_cases.append(result)
-            report(f'{result.kind} {result.value:g} at {result.thrust_n:g} N: '
+            report(f'{result.kind} {result.value:g} at {result.thrust_n:g} N (seed {result.seed}): '
                    f'{"survived" if result.run.survived else "fell"}, tilt {result.run.max_tilt_deg:.1f} deg,'
                    f' drift {result.run.drift_m:.3f} m')
         return []
 
     tasks = [(gait_reference, thrust, settings) for thrust in settings.thrusts_n]
-    tasks += [(hold_case, kind, value, thrust, settings) for kind, value, thrust in holds]
+    tasks += [(hold_case, kind, value, thrust, seed, settings) for kind, value, thrust, seed in holds]
     if workers == 1:
         while tasks:
             function, *arguments = tasks.pop(0)
@@ -540,7 +549,7 @@ def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
                 pending.remove(finished)
                 pending |= {pool.submit(*task) for task in collect(finished.result())}
     order = {key: index for index, key in enumerate(holds)}
-    hold_cases.sort(key=lambda case: order[(case.kind, case.value, case.thrust_n)])
+    hold_cases.sort(key=lambda case: order[(case.kind, case.value, case.thrust_n, case.seed)])
     push_cases.sort(key=lambda case: (case.thrust_n, case.axis, case.direction, case.phase))
     return RobustnessResult(settings, references, push_cases, hold_cases, time.monotonic() - start,
                             workers)
