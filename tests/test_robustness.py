@@ -79,6 +79,8 @@ def reduced():
 
 def test_reduced_study_brackets_each_limit_with_real_runs(reduced):
     for case in reduced.push_cases:
+        # Phase 0.25 of a stride (two steps) is half-way through the first step.
+        assert case.step_fraction == pytest.approx(0.5, abs=0.1)
         recovered = dict(case.evaluations)
         if case.limit_ns > 0.0:
             assert recovered[case.limit_ns] and case.limit_run.survived

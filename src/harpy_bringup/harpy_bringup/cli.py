@@ -158,7 +158,7 @@ def _add_robustness_parser(commands) -> None:
         description='Robustness figures of the controller in the direct loop (the cores without ROS: '
                     'deterministic, fixed seeds): push limits by bisection at several gait phases, '
                     'injected command latency and drops, MEMS-level sensor noise. The full study '
-                    'takes about 10 minutes of one core here; --quick about 3.')
+                    'simulates about 23 minutes (11 minutes of one core here); --quick about 6 (3).')
     robustness.add_argument('--json', type=Path, default=None, metavar='FILE',
                             help='also write the figures as JSON')
     robustness.add_argument('--workers', type=_positive_int, default=1, metavar='N',

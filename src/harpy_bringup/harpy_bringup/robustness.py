@@ -213,10 +213,12 @@ class GaitReference:
         return round((self.reference_s + phase * self.stride_s) * _CONTROL_RATE_HZ) / _CONTROL_RATE_HZ
 
     def stance_at(self, time_s: float) -> tuple[str, float]:
-        """Stance foot at ``time_s`` and the fraction of its step done by then."""
-        index = int(np.searchsorted(self.switch_times_s, time_s, side='right')) - 1
-        start, end = self.switch_times_s[index], self.switch_times_s[index + 1]
-        return self.stance_after[index], (time_s - start) / (end - start)
+        """Stance foot at ``time_s`` and the fraction of its step done by then (compared on whole
+        control ticks: a push at a touchdown's tick is at the start of the new step)."""
+        ticks = np.round(np.array(self.switch_times_s) * _CONTROL_RATE_HZ)
+        tick = round(time_s * _CONTROL_RATE_HZ)
+        index = int(np.searchsorted(ticks, tick, side='right')) - 1
+        return self.stance_after[index], float((tick - ticks[index]) / (ticks[index + 1] - ticks[index]))
 
 
 def gait_reference(thrust_n: float, settings: StudySettings) -> GaitReference:
