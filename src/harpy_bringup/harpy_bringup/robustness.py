@@ -123,10 +123,10 @@ class StudySettings:
             raise ValueError(f'sagittal_signs are +1 and/or -1, got {self.sagittal_signs}')
 
 
-QUICK = StudySettings(phases=(0.25, 0.75), sagittal_signs=(1,), impulse_resolution_ns=0.5, hold_s=10.0,
+QUICK = StudySettings(phases=(0.0, 0.25), sagittal_signs=(1,), impulse_resolution_ns=0.5, hold_s=10.0,
                       noise_seeds=(1,))
-"""``--quick``: two phases (mid-step in each stance), forward sagittal pushes only, 0.5 N s
-resolution, 10 s holds, one noise seed."""
+"""``--quick``: two phases (a touchdown, where pushes hurt most, and the mid-stance after it),
+forward sagittal pushes only, 0.5 N s resolution, 10 s holds, one noise seed."""
 
 
 # ---------------------------------------------------------------- bisection
