@@ -150,11 +150,11 @@ def test_message_round_trips_leave_the_trajectory_unchanged():
 
 def test_injected_latency_delays_the_applied_torques_by_exactly_the_latency():
     # The sim's command gate in the loop: by definition a command computed at t_k applies from the
-    # first tick at or after t_k + latency, here 10 ms = 5 ticks later; the first 5 ticks have no
-    # delivered command and step with the watchdog's safe command. (Whether the robot survives the
-    # latency is the robustness study's question, not this test's.)
-    delay_ticks = 5
-    result = run_direct_loop(DirectLoopConfig(duration_s=0.3, command_latency_s=0.010))
+    # first tick at or after t_k + latency, here 5 ms -> 3 ticks (6 ms) later; the first 3 ticks
+    # have no delivered command and step with the watchdog's safe command. (Whether the robot
+    # survives the latency is the robustness study's question, not this test's.)
+    delay_ticks = 3
+    result = run_direct_loop(DirectLoopConfig(duration_s=0.3, command_latency_s=0.005))
     assert len(result.t) > 20 * delay_ticks
     np.testing.assert_array_equal(result.applied_joint_torque[delay_ticks:],
                                   result.joint_torque[:-delay_ticks])

@@ -21,7 +21,7 @@ from harpy_msgs_py.spatial import rotation_matrix, tilt_angle
 from harpy_leg_control.estimator import (ESTIMATION_LIMITS, EstimatorConfig, GyroBiasEstimator,
                                          StateEstimator, estimation_errors,
                                          estimation_errors_from_arrays, estimation_violations,
-                                         rotation_vector)
+                                         relative_rotation_vector)
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, inverse_kinematics, whole_body_com
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
@@ -452,13 +452,18 @@ def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
 
 
-def test_rotation_vector_inverts_the_axis_angle_rotation():
+def test_relative_rotation_vector_inverts_the_axis_angle_turn():
+    # q_to = q_from exp(angle axis): the turn seen in q_from's body frame is angle * axis, whichever
+    # sign the quaternions carry.
     rng = np.random.default_rng(4)
+    start = quaternion_about(np.array([0.3, -1.0, 0.2]), 0.8)
     for angle in (0.0, 1e-8, 1e-3, 0.3, 2.0, 3.0):
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
-        rotation = rotation_matrix(quaternion_about(axis, angle) if angle else IDENTITY)
-        np.testing.assert_allclose(rotation_vector(rotation), axis * angle, atol=1e-9)
+        end = quaternion_multiply(start, quaternion_about(axis, angle) if angle else IDENTITY)
+        for sign in (1.0, -1.0):
+            np.testing.assert_allclose(relative_rotation_vector(start, sign * end), axis * angle,
+                                       atol=1e-9)
 
 
 ROCKING_AMPLITUDE, ROCKING_RATE = 0.2, 2 * np.pi * 1.0      # rad, rad/s
@@ -495,7 +500,7 @@ def test_gyro_bias_converges_to_an_injected_constant_bias(motion, model_error):
     for k in range(int(12.0 / dt)):
         quaternion, rate = motion(k * dt)
         gyro = rate + MEMS_GYRO_BIAS + rng.normal(0.0, MEMS_GYRO_STD, 3)
-        bias = estimator.update(k * DT_NS, rotation_matrix(quaternion), gyro)
+        bias = estimator.update(k * DT_NS, quaternion, gyro)
         if k * dt >= 3 * tau and k % 500 == 0:
             assert np.abs(bias - MEMS_GYRO_BIAS).max() < tolerance, (k * dt, bias - MEMS_GYRO_BIAS)
     assert estimator.samples == int(12.0 / dt) - 1

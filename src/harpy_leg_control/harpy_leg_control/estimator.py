@@ -127,24 +127,30 @@ def _finite(values: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray
     return array
 
 
-def rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis times angle, rad) of a rotation matrix (3, 3) with angle < pi: the
-    matrix logarithm, angle = acos((trace - 1) / 2), axis from the skew-symmetric part."""
-    skew = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0],
-                     rotation[1, 0] - rotation[0, 1]])
-    cos_angle = min(max(0.5 * (rotation[0, 0] + rotation[1, 1] + rotation[2, 2] - 1.0), -1.0), 1.0)
-    angle = math.acos(cos_angle)
-    if angle < 1e-6:
-        return 0.5 * skew                       # sin(angle) / angle -> 1
-    return angle / (2.0 * math.sin(angle)) * skew
+def relative_rotation_vector(q_from: Sequence[float], q_to: Sequence[float]) -> list[float]:
+    """Rotation vector (axis times angle, rad, in the ``q_from`` body frame) of the turn from unit
+    quaternion ``q_from`` to ``q_to`` (x, y, z, w): the logarithm of q_from^-1 q_to, the shorter way
+    round. Plain floats: this runs on every estimator tick."""
+    x1, y1, z1, w1 = q_from
+    x2, y2, z2, w2 = q_to
+    x = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
+    y = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
+    z = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
+    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    sine = math.sqrt(x * x + y * y + z * z)                 # sin(angle / 2)
+    scale = 2.0 / w if sine < 1e-9 else 2.0 * math.atan2(sine, w) / sine
+    return [scale * x, scale * y, scale * z]
 
 
 class GyroBiasEstimator:
     """Constant gyro bias b (base_link, rad/s) from the IMU's own orientation output (no ROS).
 
-    Between consecutive IMU samples the orientation turns by R_rel = R_{k-1}^T R_k, whose rotation
-    vector phi is the body rate integrated over the interval dt. The gyro reads omega + b + noise;
-    the trapezoid mean of two readings integrates the rate to second order in dt, so
+    Between consecutive IMU samples the orientation turns by q_{k-1}^-1 q_k, whose rotation vector
+    phi (:func:`relative_rotation_vector`) is the body rate integrated over the interval dt. The
+    gyro reads omega + b + noise; the trapezoid mean of two readings integrates the rate to second
+    order in dt, so
 
         r_k = (w_{k-1} + w_k) / 2 - phi / dt = b + noise + O(dt^2)
 
@@ -175,25 +181,28 @@ class GyroBiasEstimator:
         self.bias = np.zeros(3)
         self.samples = 0
         """Differences averaged so far."""
-        self._previous: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._previous: tuple[int, list[float], list[float]] | None = None
 
-    def update(self, stamp_ns: int, rotation: np.ndarray, gyro: np.ndarray) -> np.ndarray:
-        """Take one IMU reading (its own stamp, orientation as a rotation matrix body -> odom, raw gyro
-        rad/s in base_link); returns the bias estimate (3,) rad/s."""
+    def update(self, stamp_ns: int, quaternion: np.ndarray, gyro: np.ndarray) -> np.ndarray:
+        """Take one IMU reading (its own stamp, unit orientation quaternion x, y, z, w of base_link
+        in odom, raw gyro rad/s in base_link); returns the bias estimate (3,) rad/s."""
         previous = self._previous
         if previous is not None and stamp_ns <= previous[0]:
             return self.bias
-        self._previous = (stamp_ns, rotation, gyro)
+        reading = (stamp_ns, np.asarray(quaternion, dtype=float).tolist(),
+                   np.asarray(gyro, dtype=float).tolist())
+        self._previous = reading
         if previous is None:
             return self.bias
         dt = (stamp_ns - previous[0]) * 1e-9
-        turn = rotation_vector(previous[1].T @ rotation)
-        if dt > self.MAX_GAP_S or float(np.linalg.norm(turn)) > self.MAX_TURN_RAD:
+        turn = relative_rotation_vector(previous[1], reading[1])
+        if dt > self.MAX_GAP_S or math.hypot(*turn) > self.MAX_TURN_RAD:
             return self.bias
-        residual = 0.5 * (previous[2] + gyro) - turn / dt
         self.samples += 1
         gain = max(1.0 / self.samples, dt / self.time_constant_s)
-        self.bias = self.bias + gain * (residual - self.bias)
+        bias = self.bias.tolist()
+        self.bias = np.array([b + gain * (0.5 * (w0 + w1) - phi / dt - b)
+                              for b, w0, w1, phi in zip(bias, previous[2], reading[2], turn)])
         return self.bias
 
 
@@ -279,7 +288,7 @@ class StateEstimator:
         quaternion = quaternion / norm
         rotation = rotation_matrix(quaternion)
         bias = self.gyro_bias.update(stamp if imu_reading_stamp_ns is None else int(imu_reading_stamp_ns),
-                                     rotation, omega)
+                                     quaternion, omega)
         omega = omega - bias
         relative = np.empty((2, 3))
         velocity_from_foot = np.empty((2, 3))
