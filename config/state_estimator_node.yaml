@@ -17,7 +17,7 @@ harpy_state_estimator:
     initial_position_std: 0.001        # m
     initial_velocity_std: 0.1          # m/s
     rolling_feet: true                 # contact foot spheres roll without slipping (false: centres fixed)
-    gyro_bias_time_constant_s: 2.0     # s, averaging time of the gyro bias estimate (from the IMU orientation)
+    gyro_bias_time_constant_s: 2.0     # s, averaging time of the gyro bias estimate (IMU orientation)
     lockstep: false                    # true: pair IMU and joint state of one stamp (read only)
     sensor_qos: best_effort            # sensor reliability: best_effort matches every driver (read only)
     max_imu_age_s: 0.02                # realtime: an IMU sample older than this is stale, s (read only)
