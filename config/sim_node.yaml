@@ -10,6 +10,7 @@ harpy_sim:
     min_subscribers: 1        # /joint_states subscribers before lockstep tick 0 (and, unless 0,
                               # a publisher on /joint_commands and on /thrusters/command)
     min_tool_subscribers: 0   # /sim/ground_truth/odom subscribers (tools) before lockstep tick 0
+    start_delay_s: 0.0        # wall s between the peers matching and tick 0 (read only)
     safe_damping: 0.5         # N m s/rad, joint damping of the safe command
     push_duration: 0.1        # s of sim time a /sim/push force is applied
     realtime_factor: 1.0      # realtime mode: sim seconds per wall second

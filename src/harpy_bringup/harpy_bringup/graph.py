@@ -177,6 +177,9 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         # all of them see the run from tick 0.
         'min_subscribers': 2 + tools,
         'min_tool_subscribers': 1 + tools,
+        # Across processes a subscription the sim already counts may still be finishing discovery
+        # (a recorder then missed the first ticks): start half a second after the peers matched.
+        'start_delay_s': 0.5 if options.multiprocess else 0.0,
         'scripted_pushes': ';'.join(push.as_text() for push in options.pushes),
     }
     # Lockstep pairs by stamp over reliable delivery (the sim waits for every tick's answer);

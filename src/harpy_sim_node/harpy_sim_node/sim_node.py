@@ -105,6 +105,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('min_tool_subscribers', 0, 'lockstep: /sim/ground_truth/odom subscribers (monitors, '
               'recorders) needed before tick 0, so that tools see the run from its start',
               minimum=0, maximum=100),
+    ParamSpec('start_delay_s', 0.0, 'wall seconds between the peers matching and tick 0 (lets the '
+              'subscribers of other processes finish discovery, so they see tick 0)', minimum=0.0,
+              maximum=60.0, read_only=True),
     ParamSpec('safe_damping', DEFAULT_SAFE_DAMPING, 'joint damping of the safe command, N m s/rad',
               minimum=0.0, maximum=100.0),
     ParamSpec('push_duration', 0.1, 'duration of a /sim/push, sim seconds', minimum=0.001,
@@ -182,6 +185,7 @@ class SimNode(Node):
         self._watchdog = (False, False)
         self._last_command: AppliedCommand | None = None
         self._started = False
+        self._matched_wall_ns: int | None = None
         self._tick_wall_ns = 0          # steady-clock time the current tick was published
         self._origin_wall_ns = 0        # steady-clock time of tick 0 (realtime: shifted by skipped ticks)
         self._finished_wall_ns = 0      # steady-clock time the end time was reached (0: not yet)
@@ -363,11 +367,21 @@ class SimNode(Node):
         return needed == 0 or all(subscription.get_publisher_count() >= 1
                                   for subscription in self._command_subscriptions)
 
+    def _ready_to_start(self) -> bool:
+        """The peers have matched, ``start_delay_s`` of wall time ago."""
+        if not self._peers_matched():
+            self._matched_wall_ns = None
+            return False
+        now_ns = time.monotonic_ns()
+        if self._matched_wall_ns is None:
+            self._matched_wall_ns = now_ns
+        return now_ns - self._matched_wall_ns >= self.params['start_delay_s'] * 1e9
+
     def _on_lockstep_timer(self) -> None:
         if self.finished:
             return
         if not self._started:
-            if self._peers_matched():
+            if self._ready_to_start():
                 self._started = True
                 self._origin_wall_ns = time.monotonic_ns()
                 self._publish_tick()
@@ -385,7 +399,7 @@ class SimNode(Node):
         now_ns = time.monotonic_ns()
         if not self._started:
             # As on hardware, the clock starts once the controllers are there (min_subscribers).
-            if self._peers_matched():
+            if self._ready_to_start():
                 self._started = True
                 self._origin_wall_ns = now_ns
                 self._publish_tick()
