@@ -22,7 +22,7 @@ harpy_leg_controller:
     thruster_yaw_kp: 5.0                  # differential-thrust yaw stiffness, N m/rad
     thruster_yaw_kd: 1.0                  # differential-thrust yaw damping, N m s/rad
     yaw_ref_rad: 0.0                      # heading reference, rad (odom)
-    damping_kd: 0.1                       # joint damping of the fallback command, N m s/rad (stable up to ~48 ms latency)
+    damping_kd: 0.05                      # joint damping of the fallback command, N m s/rad (stable up to ~95 ms latency)
     footstep_timeout_s: 0.1               # footstep older than this (sim s): own capture-point foot placement
     swing_kp: [150.0, 150.0, 150.0]       # swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad
     swing_kd: [4.0, 4.0, 4.0]             # swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad

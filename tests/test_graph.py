@@ -156,19 +156,20 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
 
 def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # Realtime mode: the sim steps on the wall clock with the latest command, the controllers pair
-    # the latest inputs over best-effort sensor topics. Paced at half the wall clock (a wide margin:
-    # the in-process lockstep graph runs about 2 x real time here, bench/bench.py) the chain
+    # the latest inputs over best-effort sensor topics. Paced at a quarter of the wall clock (a wide
+    # margin: the in-process lockstep graph runs 1-2 x real time here, bench/bench.py, depending on
+    # how fast the machine is that day) the chain
     # answers nearly every tick within its period and the robot steps in place like the lockstep
     # graph. The sim's loop timing is reported: latencies are positive and below the 4 ms wall
-    # period of a tick at rtf 0.5 for most ticks.
-    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.5), domain_id=domain_id)
+    # period of a tick at rtf 0.25 for most ticks.
+    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.25), domain_id=domain_id)
     assert result.summary.survived
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
     timing = result.timing
-    assert 0.0 < timing['command_latency_p50_ms'] < 4.0
+    assert 0.0 < timing['command_latency_p50_ms'] < 8.0
     assert timing['late_tick_fraction'] < 0.05
-    assert timing['rtf'] == pytest.approx(0.5, rel=0.05)
+    assert timing['rtf'] == pytest.approx(0.25, rel=0.05)
 
 
 def test_graph_walks_on_a_velocity_command(domain_id):

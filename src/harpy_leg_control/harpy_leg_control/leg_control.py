@@ -37,9 +37,10 @@ the floating base free) the loop I s + k_d e^(-s tau_d) has crossover k_d / I an
 pi/2 - k_d tau_d / I, so it pumps energy in once k_d tau_d > (pi/2) I. Harpy's most mobile mode (both
 legs swinging at hip and knee against the torso) has I = 3.0e-3 kg m^2, the smallest eigenvalue of
 the joint-space mass matrix with the base free (tests/test_leg_control.py computes it from
-PyBullet's), so the default k_d = 0.1 N m s/rad stays stable up to about 48 ms of latency, about the
-sim's command timeout (beyond it the driver's own, local damping takes over). The earlier 1.0 was
-stable only up to about 5 ms, which is what made a fallen robot gain energy in real time.
+PyBullet's), so the default k_d = 0.05 N m s/rad stays stable up to about 95 ms of latency: beyond
+the 50 ms for which a driver holds the last command before its watchdog's own, local damping takes
+over, plus the pipeline. The earlier 1.0 was stable only up to about 5 ms, which is what made a
+fallen robot gain energy in real time (0.1, stable to 48 ms, still shook on a starved machine).
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ class LegControlConfig:
     thruster_yaw_kp: float = 5.0
     thruster_yaw_kd: float = 1.0
     yaw_ref_rad: float = 0.0
-    damping_kd: float = 0.1
+    damping_kd: float = 0.05
     """Joint damping of the fallback command, N m s/rad (kept low enough to stay stable under command
     latency: see the module docstring)."""
     footstep_timeout_s: float = 0.1
