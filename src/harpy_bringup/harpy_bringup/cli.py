@@ -245,16 +245,6 @@ def _add_check_driver(commands) -> None:
                        help='seconds to wait for the first joint state (default 10)')
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {text}')
-    return value
-
-
 def _add_robustness_parser(commands) -> None:
     robustness = commands.add_parser(
         'robustness', help='push limits, command latency and drops, sensor noise (direct loop)',
@@ -264,7 +254,7 @@ def _add_robustness_parser(commands) -> None:
                     'simulates about 23 minutes (11 minutes of one core here); --quick about 6 (3).')
     robustness.add_argument('--json', type=Path, default=None, metavar='FILE',
                             help='also write the figures as JSON')
-    robustness.add_argument('--workers', type=_positive_int, default=1, metavar='N',
+    robustness.add_argument('--workers', type=_workers, default=1, metavar='N',
                             help='run the cases in N processes (default 1; the figures do not depend on it)')
     robustness.add_argument('--quick', action='store_true',
                             help='two gait phases, forward sagittal pushes only, 0.5 N s resolution, '

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -91,6 +91,25 @@ def _failures(outcomes: tuple[CaseOutcome, ...]) -> list[str]:
 def _run_lines(outcomes: tuple[CaseOutcome, ...]) -> list[str]:
     """Where each case ran, and how long it took."""
     return [f'  {outcome.label}: {outcome.ran_on}, {outcome.wall_time_s:.1f} s' for outcome in outcomes]
+
+
+def _outcome_lines(outcomes: tuple[CaseOutcome, ...], plot) -> list[str]:
+    """The end of a study's table: failed cases, where each case ran, the plot."""
+    return _failures(outcomes) + ['ran on:'] + _run_lines(outcomes) + [f'plot: {plot}']
+
+
+def _study_dict(study: str, push: Push, outcomes: tuple[CaseOutcome, ...], plot,
+                numbers: Callable[[Any], dict[str, Any]]) -> dict[str, Any]:
+    """JSON-ready study: the push, one entry per case (``numbers`` of its value, where it ran, its
+    error), the plot."""
+    runs = []
+    for outcome in outcomes:
+        entry: dict[str, Any] = {'label': outcome.label, 'ran_on': outcome.ran_on,
+                                 'wall_time_s': outcome.wall_time_s, 'error': outcome.error}
+        if outcome.ok:
+            entry.update(numbers(outcome.value))
+        runs.append(entry)
+    return {'study': study, 'push': push_params(push), 'runs': runs, 'plot': str(plot) if plot else None}
 
 
 def _direct_config(duration_s: float, thrust_n: float | None, use_qp: bool, push: Push):
@@ -187,23 +206,12 @@ class CompareResult:
                          f'{stats.returned_fraction:>9.0%}')
         lines.append('displacement: horizontal distance of the base from its start (the reference);'
                      ' final = mean over the last second')
-        lines += _failures(self.outcomes)
-        lines.append('ran on:')
-        lines += _run_lines(self.outcomes)
-        lines.append(f'plot: {self.plot}')
-        return '\n'.join(lines)
+        return '\n'.join(lines + _outcome_lines(self.outcomes, self.plot))
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: the push, one entry per run (numbers, where it ran, error), the plot."""
-        runs = []
-        for outcome in self.outcomes:
-            entry: dict[str, Any] = {'label': outcome.label, 'ran_on': outcome.ran_on,
-                                     'wall_time_s': outcome.wall_time_s, 'error': outcome.error}
-            if outcome.ok:
-                entry.update(survived=outcome.value.survived, **asdict(outcome.value.stats))
-            runs.append(entry)
-        return {'study': 'compare-qp', 'push': push_params(self.push), 'runs': runs,
-                'plot': str(self.plot) if self.plot else None}
+        return _study_dict('compare-qp', self.push, self.outcomes, self.plot,
+                           lambda value: dict(survived=value.survived, **asdict(value.stats)))
 
 
 COMPARE_LABELS = (('qp_on', True), ('qp_off', False))
@@ -425,23 +433,11 @@ class SweepResult:
                      ' r: correlation of the fit')
         lines.append(f'|xi| in m: mean while stepping before the push; peak in the second after the push '
                      f'{self.push.as_text()} (T:FX,FY,FZ:DUR); predicted: eq. 17 with dv = impulse / m')
-        lines += _failures(self.outcomes)
-        lines.append('ran on:')
-        lines += _run_lines(self.outcomes)
-        lines.append(f'plot: {self.plot}')
-        return '\n'.join(lines)
+        return '\n'.join(lines + _outcome_lines(self.outcomes, self.plot))
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: the push, one entry per thrust (its numbers, where it ran, error), the plot."""
-        runs = []
-        for outcome in self.outcomes:
-            entry: dict[str, Any] = {'label': outcome.label, 'ran_on': outcome.ran_on,
-                                     'wall_time_s': outcome.wall_time_s, 'error': outcome.error}
-            if outcome.ok:
-                entry.update(asdict(outcome.value))
-            runs.append(entry)
-        return {'study': 'sweep-thrust', 'push': push_params(self.push), 'runs': runs,
-                'plot': str(self.plot) if self.plot else None}
+        return _study_dict('sweep-thrust', self.push, self.outcomes, self.plot, asdict)
 
 
 def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, push: Push,

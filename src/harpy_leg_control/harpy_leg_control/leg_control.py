@@ -252,6 +252,7 @@ class LegController:
             self.config = previous
             raise
         self.height = self.model.nominal_height if config.height_m is None else float(config.height_m)
+        self._footstep_timeout_ns = round(config.footstep_timeout_s * 1e9)
         self._swing_kp = np.asarray(config.swing_kp, dtype=float)
         self._swing_kd = np.asarray(config.swing_kd, dtype=float)
 
@@ -313,7 +314,7 @@ class LegController:
     def _fresh_footstep(self, footstep: Footstep | None, com: BaseState) -> Footstep | None:
         """The planner's footstep, or while it is stale the controller's own (None before the gait
         has run ``footstep_timeout_s``: the swing then keeps its lift-off target)."""
-        timeout_ns = round(self.config.footstep_timeout_s * 1e9)
+        timeout_ns = self._footstep_timeout_ns
         if footstep is not None and com.stamp_ns - footstep.stamp_ns <= timeout_ns:
             self._planner_stale = False
             return footstep
