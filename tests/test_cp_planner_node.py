@@ -326,3 +326,25 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
     for name in deep:
         assert stamps(name)[len(planned):] == [2 * ms, 10 * ms], name
     assert _all_finite(harness)
+
+
+def test_a_repeated_estimate_of_the_last_planned_tick_gets_the_same_footstep_again(make_harness):
+    # A lockstep sim sends a tick again when no command answered it (a message lost at start-up);
+    # the planner answers the repeated estimate with the footstep it sent, not a new plan.
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    harness = make_harness()
+    footsteps = []
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=contract.FOOTSTEP.qos.durability)
+    harness.peer.create_subscription(contract.FOOTSTEP.msg_type, contract.FOOTSTEP.name,
+                                     footsteps.append, qos)
+    assert harness.spin_until(lambda: harness.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
+    harness.send_com(0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    assert harness.spin_until(lambda: len(footsteps) == 1)
+    harness.send_com(0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    assert harness.spin_until(lambda: len(footsteps) == 2)
+    assert footsteps[1] == footsteps[0]
+    assert harness.spin_until(lambda: harness.diagnostics and {
+        kv.key: kv.value for kv in harness.diagnostics[-1].status[0].values}['repeated_answers'] == '1')
+    values = {kv.key: kv.value for kv in harness.diagnostics[-1].status[0].values}
+    assert values['plans'] == '1'

@@ -19,7 +19,7 @@ from harpy_bringup import bag_tools
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
-from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE
+from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
 
 DURATION_S = 20.0
 MAX_TILT_DEG = 15.0
@@ -180,8 +180,10 @@ def test_graph_walks_on_a_velocity_command(domain_id):
     assert np.linalg.norm(np.array(result.summary.mean_velocity) - [0.2, 0.0]) < 0.05
 
 
-def test_multiprocess_graph_walks_and_records(domain_id, tmp_path):
-    # Every node (and the recorder) its own process, over DDS.
+def test_multiprocess_graph_walks_and_records(domain_id, tmp_path, monkeypatch):
+    # Every node (and the recorder) its own process, over DDS, on the domain given to run_graph
+    # (not in the environment here: the node processes must get it from the graph script).
+    monkeypatch.delenv('ROS_DOMAIN_ID')
     bag_dir = tmp_path / 'multiprocess'
     result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True, record_dir=bag_dir),
                        domain_id=domain_id)
@@ -189,7 +191,9 @@ def test_multiprocess_graph_walks_and_records(domain_id, tmp_path):
     assert result.times_s[0] == 0.0 and result.summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
     info = bag_tools.bag_info(bag_dir)
     assert info.complete
-    ticks = round(DURATION_S * 500.0)
+    # One joint state per tick, plus tick 0 sent again for each second without an answer at start-up
+    # (a message lost between two node processes that had not matched yet).
+    ticks = round(DURATION_S * 500.0) + int(result.diagnostics[f'{SIM_NODE}: commands']['repeated_ticks'])
     assert info.topic(contract.JOINT_STATES.name).count in (ticks, ticks + 1)
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M

@@ -170,6 +170,23 @@ def test_an_incomplete_tick_waits(rig, model):
     rig.spin_until(lambda: len(rig.received['joint_commands']) == 1, 'the completed tick')
 
 
+def test_a_repeated_joint_state_of_the_last_tick_gets_the_same_command_again(rig, model):
+    # A lockstep sim sends a tick again when no command answered it (lost at start-up, before the
+    # peers matched): the controller sends the command it computed, not a second update of the gait.
+    joints, base, com, footstep = inputs(model, TICK_NS)
+    for name, sample in (('footstep', footstep), ('odom', base), ('com', com), ('joints', joints)):
+        rig.publish(name, sample)
+    rig.spin_until(lambda: len(rig.received['joint_commands']) == 1
+                   and len(rig.received['thrusters']) == 1, 'the command')
+    rig.publish('joints', joints)
+    rig.spin_until(lambda: len(rig.received['joint_commands']) == 2
+                   and len(rig.received['thrusters']) == 2, 'the command again')
+    assert rig.received['joint_commands'][1] == rig.received['joint_commands'][0]
+    assert rig.received['thrusters'][1] == rig.received['thrusters'][0]
+    values = rig.wait_for_report(lambda values: values['repeated_answers'] == '1', 'the repeat')
+    assert values['commands'] == '1'
+
+
 def test_bad_messages_are_rejected_counted_and_never_produce_nan(rig, model):
     joints, base, com, footstep = inputs(model, TICK_NS)
     bad_joints = joint_state_to_msg(joints)

@@ -471,6 +471,31 @@ def test_tick_0_waits_until_sensors_and_commands_are_matched(ros_context, mode):
         sim.destroy_node()
 
 
+def test_lockstep_sends_tick_0_again_until_a_command_answers_it(graph, model):
+    # The sim sees only its own matches: tick 0's sensors, or an answer between two other nodes, can
+    # go to a peer that has not matched yet and be lost. Until the first command, every
+    # lockstep_timeout of wall time without one sends the same tick again (same stamp, same state);
+    # the answer to a repeat advances the world as the answer to the original would.
+    sim, peer = graph(mode='lockstep', lockstep_timeout=0.2)
+    peer.listen()
+    peer.spin_until(lambda: len(peer.states) >= 3)
+    assert [state.stamp_ns for state in peer.states] == [0, 0, 0]
+    for repeat in peer.states[1:]:
+        np.testing.assert_array_equal(repeat.position, peer.states[0].position)
+        np.testing.assert_array_equal(repeat.velocity, peer.states[0].velocity)
+    assert sim.world.time_ns == 0 and sim.lockstep_timeouts == 0
+    target = model.standing_joint_positions
+    peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.send(0, pd_torques(peer.states[0], target))
+    peer.spin_until(lambda: peer.states[-1].stamp_ns >= 5 * PERIOD_NS)
+    stamps = [state.stamp_ns for state in peer.states]
+    repeats = stamps.count(0) - 1
+    assert stamps[repeats:] == [k * PERIOD_NS for k in range(len(stamps) - repeats)]
+    peer.spin_until(lambda: peer.diagnostics
+                    and int(peer.latest_diagnostics()['repeated_ticks']) == repeats)
+    assert sim.repeated_ticks == repeats and sim.lockstep_timeouts == 0
+
+
 def test_end_time_stops_the_lockstep_sim_and_scripted_pushes_come_from_the_parameter(graph, model):
     # end_time_s = 0.04 s at 500 Hz is 20 ticks: ticks 0..20 are published, then the sim stands
     # still however long the peer keeps answering (no lockstep timeouts are counted either).

@@ -273,7 +273,7 @@ def test_diagnostics_run_on_the_steady_clock_stamped_with_sim_time(ros_context):
         rig.close()
 
 
-def test_repeated_tick_is_dropped_and_time_going_back_restarts_the_estimate(rig, model):
+def test_repeated_tick_is_answered_again_and_time_going_back_restarts_the_estimate(rig, model):
     def publish(stamp):
         imu, joints = standing_samples(model, stamp)
         rig.imu_pub.publish(imu_to_msg(imu))
@@ -281,21 +281,24 @@ def test_repeated_tick_is_dropped_and_time_going_back_restarts_the_estimate(rig,
     for stamp in (1 * TICK_NS, 2 * TICK_NS, 3 * TICK_NS):
         publish(stamp)
     rig.spin_until(lambda: len(rig.odom) == 3, 'three estimates')
-    publish(3 * TICK_NS)                      # the same tick again: no second estimate
+    publish(3 * TICK_NS)                      # the same tick again (the sim's start-up repeat)
+    rig.spin_until(lambda: len(rig.odom) == 4 and len(rig.com) == 4, 'the repeated answer')
     publish(1 * TICK_NS)                      # time went back (sim reset): a fresh estimate
-    rig.spin_until(lambda: len(rig.odom) == 4, 'the estimate after the reset')
+    rig.spin_until(lambda: len(rig.odom) == 5, 'the estimate after the reset')
     rig.spin_for(0.3)
-    assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [k * TICK_NS for k in (1, 2, 3, 1)]
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [k * TICK_NS for k in (1, 2, 3, 3, 1)]
+    # The repeat is the same answer, not a second estimate from the same samples.
+    assert rig.odom[3] == rig.odom[2] and rig.com[3] == rig.com[2]
     rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['time_resets'] == '1',
                    'the reset on /diagnostics')
-    np.testing.assert_array_equal(odometry_from_msg(rig.odom[3]).position,
+    np.testing.assert_array_equal(odometry_from_msg(rig.odom[4]).position,
                                   odometry_from_msg(rig.odom[0]).position)   # started afresh
     values, _ = rig.latest_diagnostic_values()
     # The repeated tick: each of its samples is a duplicate of the last match's (synchroniser rule).
     assert values['sync imu.duplicate'] == '1' and values['sync joints.duplicate'] == '1'
     assert not [key for key in values if key.startswith('sync ') and not key.endswith('.duplicate')]
     assert values['rejected_total'] == '0'
-    assert values['estimates'] == '4'
+    assert values['estimates'] == '4' and values['repeated_answers'] == '1'
 
 
 def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, model):

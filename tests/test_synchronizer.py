@@ -542,3 +542,34 @@ def test_synchronized_callback_decodes_offers_and_rejects():
     feed_b(5)
     assert [match.stamp_ns for match in matches] == [5]
     assert sync.pending_counts() == {'a': 0, 'b': 0}
+
+
+@pytest.mark.parametrize('mode', ['exact', 'latest'])
+def test_synchronized_callback_reports_a_repeat_of_the_last_trigger_stamp_in_exact_mode(mode):
+    # A lockstep sim sends a tick again when no answer came; the node must then answer again. Only
+    # the trigger's repeat of the last match counts (a second 'b' sample, a trigger sample of an
+    # older or pending tick, do not); in latest mode a repeated stamp is only a duplicate.
+    from types import SimpleNamespace
+
+    from harpy_msgs_py.synchronizer import synchronized_callback
+    sync = StampSynchronizer(('a', 'b'), trigger='a', mode=mode)
+    matches, repeats = [], []
+
+    def decode(message):
+        return SimpleNamespace(stamp_ns=message)
+
+    def feed(name):
+        return synchronized_callback(sync, name, decode, matches.append, pytest.fail,
+                                     on_repeat=lambda: repeats.append(sync.last_stamp_ns))
+    feed_a, feed_b = feed('a'), feed('b')
+    feed_b(5)
+    feed_a(5)
+    assert [match.stamp_ns for match in matches] == [5] and repeats == []
+    feed_b(5)
+    assert repeats == []
+    feed_a(5)
+    feed_a(5)
+    assert repeats == ([5, 5] if mode == 'exact' else [])
+    feed_a(7)                            # pending (exact) for want of 'b': not a repeat
+    feed_a(7)
+    assert repeats == ([5, 5] if mode == 'exact' else [])

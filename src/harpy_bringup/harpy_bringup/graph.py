@@ -361,9 +361,13 @@ def _wait_for(executor, condition: Callable[[], bool], timeout_s: float, what: s
 DISCOVERY_RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 
 
-def _discovery_env(options: GraphOptions) -> dict[str, str]:
-    """Environment variables the graph's DDS participants start with (localhost unless network)."""
-    return {} if options.network else {DISCOVERY_RANGE_ENV: 'LOCALHOST'}
+def _discovery_env(options: GraphOptions, domain_id: int | None) -> dict[str, str]:
+    """Environment variables the graph's DDS participants start with: localhost unless network,
+    and the run's domain id when one is given (node processes must join the graph script's)."""
+    env = {} if options.network else {DISCOVERY_RANGE_ENV: 'LOCALHOST'}
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
 
 
 class _Members:
@@ -371,8 +375,9 @@ class _Members:
     starts them, carries out scripted kills, notices deaths and respawns (see the module docstring)."""
 
     def __init__(self, options: GraphOptions, executor, context: Context,
-                 overrides: dict[_NodeEntry, dict[str, object]]) -> None:
+                 overrides: dict[_NodeEntry, dict[str, object]], env: dict[str, str]) -> None:
         self._options = options
+        self._env = env
         self._executor = executor
         self._context = context
         self._overrides = overrides
@@ -388,7 +393,7 @@ class _Members:
         options = self._options
         if options.multiprocess:
             self.processes[entry.node_name] = _spawn(entry, self._overrides[entry], options.executor,
-                                                     _discovery_env(options))
+                                                     self._env)
         else:
             node = _build(entry, self._context, self._overrides[entry])
             self._executor.add_node(node)
@@ -446,7 +451,8 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     # Ctrl-C only asks the spin loop to stop (no KeyboardInterrupt inside a callback), so the run
     # ends between ticks: nodes are destroyed in order and the bag is finalised.
     stop = _StopRequest()
-    with _environment(_discovery_env(options)):
+    env = _discovery_env(options, domain_id)
+    with _environment(env):
         rclpy.init(context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     executor = _make_executor(options.executor, context)
     model = load_model()
@@ -458,7 +464,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         executor.add_node(monitor)
         overrides = _overrides(options)
         _check_kills(options, {entry.node_name for entry in overrides})
-        members = _Members(options, executor, context, overrides)
+        members = _Members(options, executor, context, overrides, env)
         for entry in (list(CONTROL_NODES) + ([MARKERS] if options.markers else [])
                       + ([RECORDER] if options.record_dir is not None else [])):
             members.start(entry)

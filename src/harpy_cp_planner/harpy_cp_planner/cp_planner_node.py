@@ -146,6 +146,9 @@ class CpPlannerNode(Node):
         self._stance: StanceFoot | None = None
         self._thrust_topic: float | None = None
         self._last_footstep = None
+        self._answered_stamp_ns: int | None = None  # stamp of the last footstep sent, and its bytes
+        self._answer: bytes = b''
+        self.repeated_answers = 0
         self._rejected: Counter[str] = Counter()
         self._clamped_cmd_vel = 0
         self._statuses: Counter[str] = Counter()
@@ -258,6 +261,11 @@ class CpPlannerNode(Node):
             self._reject('com', error.reason, str(error))
             return
         if not self._rate.due(stamp_ns):
+            if stamp_ns == self._answered_stamp_ns:
+                # Lockstep: the estimate of the last planned tick came again (the sim sent the tick
+                # again because its answer was lost): send the footstep again.
+                self.repeated_answers += 1
+                self._footstep_pub.publish(self._answer)
             return
         try:
             com, frame_id, child_frame_id = wire.decode_odometry(data)
@@ -287,8 +295,7 @@ class CpPlannerNode(Node):
             self._reject('plan', 'not_finite', 'planner output is not finite')
             self._hold(stamp_ns)
             return
-        self._footstep_pub.publish(wire.encode_footstep(result.footstep))
-        self._last_footstep = result.footstep
+        self._send_footstep(result.footstep)
         self._capture_pub.publish(wire.encode_point_stamped(stamp_ns, ODOM_FRAME, result.capture_point))
         effort = (result.control_effort[0], result.control_effort[1], 0.0)
         self._effort_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, effort))
@@ -305,7 +312,13 @@ class CpPlannerNode(Node):
         """Re-send the last good footstep with ``stamp_ns`` (keeps a lockstep consumer going)."""
         if self._last_footstep is None:
             return
-        self._footstep_pub.publish(wire.encode_footstep(Footstep(stamp_ns, self._last_footstep.position)))
+        self._send_footstep(Footstep(stamp_ns, self._last_footstep.position))
+
+    def _send_footstep(self, footstep: Footstep) -> None:
+        self._answer = wire.encode_footstep(footstep)
+        self._answered_stamp_ns = footstep.stamp_ns
+        self._last_footstep = footstep
+        self._footstep_pub.publish(self._answer)
 
     # ------------------------------------------------------------ diagnostics
 
@@ -316,6 +329,7 @@ class CpPlannerNode(Node):
         self._window_problems = 0
         values: dict[str, object] = {
             'plans': self._plans,
+            'repeated_answers': self.repeated_answers,
             'omega_rad_s': self._last_omega,
             'thrust_n': self._thrust(),
             'thrust_source': self._params['thrust_source'],

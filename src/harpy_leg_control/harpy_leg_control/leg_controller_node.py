@@ -229,6 +229,8 @@ class LegControllerNode(Node):
         """Realtime: joint states answered with the safe command because the estimate was silent."""
         self._was_planner_stale = False
         self._commands = 0
+        self._last_answer: list[tuple[Any, bytes]] = []   # publisher and bytes of the last command
+        self.repeated_answers = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
 
@@ -318,6 +320,13 @@ class LegControllerNode(Node):
             self._on_match(match)
             return
         last = self._sync.last_stamp_ns
+        if self._lockstep and joints.stamp_ns == last:
+            # The sim sent the last tick again: its command was lost (at start-up, before every
+            # peer had matched). Send it again.
+            self.repeated_answers += 1
+            for publisher, data in self._last_answer:
+                publisher.publish(data)
+            return
         if self._lockstep or last is None or joints.stamp_ns - last <= self._max_estimate_age_ns:
             return
         # Realtime, the estimate is silent: the driver gets zero thrust and damping from us rather
@@ -381,11 +390,14 @@ class LegControllerNode(Node):
 
     def _publish_command(self, command: LegCommand) -> None:
         self._commands += 1
-        self._thruster_pub.publish(wire.encode_thruster_command(command.thrusters))
+        answer = [(self._thruster_pub, wire.encode_thruster_command(command.thrusters))]
         if self._effort_array_pub is not None:
-            self._effort_array_pub.publish(wire.encode_effort_array(command.joint_command.effort))
+            answer.append((self._effort_array_pub, wire.encode_effort_array(command.joint_command.effort)))
         if self._joint_pub is not None:
-            self._joint_pub.publish(wire.encode_joint_command(command.joint_command))
+            answer.append((self._joint_pub, wire.encode_joint_command(command.joint_command)))
+        for publisher, data in answer:
+            publisher.publish(data)
+        self._last_answer = answer
 
     # ------------------------------------------------------------ diagnostics
 
@@ -394,6 +406,7 @@ class LegControllerNode(Node):
         rejected_total = sum(self._rejected.values())
         values: dict[str, object] = {
             'commands': self._commands,
+            'repeated_answers': self.repeated_answers,
             'rejected_total': rejected_total,
             'fallbacks': controller.fallbacks,
             'fallen': controller.fallen,

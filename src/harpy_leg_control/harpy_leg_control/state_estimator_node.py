@@ -105,6 +105,8 @@ class StateEstimatorNode(Node):
         self._estimates = 0
         self._rejected: Counter[str] = Counter()
         self._update_seconds = 0.0
+        self._last_answer: tuple[bytes, bytes] | None = None     # odom and com of the last estimate
+        self.repeated_answers = 0
 
         self._odom_pub = contract.STATE_ESTIMATE.publisher(self)
         self._com_pub = contract.COM_ESTIMATE.publisher(self)
@@ -146,7 +148,17 @@ class StateEstimatorNode(Node):
     def _make_callback(self, topic: str, name: str, decode):
         def reject(error: ValueError) -> None:
             self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
-        return synchronized_callback(self._sync, name, decode, self._estimate, reject)
+        return synchronized_callback(self._sync, name, decode, self._estimate, reject,
+                                     on_repeat=self._repeat_answer)
+
+    def _repeat_answer(self) -> None:
+        """Lockstep: the sim sent the last tick again (its answer was lost): send the estimate again."""
+        if self._last_answer is None:
+            return
+        self.repeated_answers += 1
+        odom, com = self._last_answer
+        self._odom_pub.publish(odom)
+        self._com_pub.publish(com)
 
     def _on_stance_foot(self, msg) -> None:
         try:
@@ -180,9 +192,11 @@ class StateEstimatorNode(Node):
         self._estimates += 1
         pose_covariance, twist_covariance = _covariances(output.covariance,
                                                          rotation_matrix(output.base.orientation))
-        self._odom_pub.publish(wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME,
-                                                    pose_covariance, twist_covariance))
-        self._com_pub.publish(wire.encode_odometry(output.com, ODOM_FRAME, COM_FRAME))
+        odom = wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME, pose_covariance, twist_covariance)
+        com = wire.encode_odometry(output.com, ODOM_FRAME, COM_FRAME)
+        self._odom_pub.publish(odom)
+        self._com_pub.publish(com)
+        self._last_answer = (odom, com)
 
     # ------------------------------------------------------------ diagnostics
 
@@ -191,6 +205,7 @@ class StateEstimatorNode(Node):
         output = self._estimator.last_output
         values: dict[str, object] = {
             'estimates': self._estimates,
+            'repeated_answers': self.repeated_answers,
             'time_resets': self._sync.restarts,
             'rejected_total': rejected_total,
             'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',

@@ -297,12 +297,16 @@ class StampSynchronizer:
 
 def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[Any], Any],
                           on_match: Callable[[Match], None],
-                          reject: Callable[[ValueError], None]) -> Callable[[Any], None]:
+                          reject: Callable[[ValueError], None],
+                          on_repeat: Callable[[], None] | None = None) -> Callable[[Any], None]:
     """A subscription callback for input ``name`` of ``sync``: ``decode`` the message into a sample
     with a ``stamp_ns``, offer it, and call ``on_match`` when that completes (or triggers) a
     computation. A message ``decode`` refuses (``ValueError``, e.g. convert's MessageValidationError)
-    goes to ``reject`` and is not offered."""
+    goes to ``reject`` and is not offered. ``on_repeat`` (exact mode) is called when a trigger sample
+    repeats the stamp of the last match: the publisher sent that tick again because the answer did
+    not arrive (a lockstep sim does so at start-up), and the node sends its answer again."""
     offer = sync.offer
+    repeats = on_repeat is not None and sync.mode == 'exact' and name == sync.trigger
 
     def callback(message: Any) -> None:
         try:
@@ -313,4 +317,6 @@ def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[
         match = offer(name, sample.stamp_ns, sample)
         if match is not None:
             on_match(match)
+        elif repeats and sample.stamp_ns == sync.last_stamp_ns:
+            on_repeat()
     return callback

@@ -16,7 +16,10 @@ the tick it arrives in, as a thruster command does) and /thrusters/command as
   after tick k the world advances only when a joint command stamped t_k and a thruster command
   received since the last advance are both in. Once any command has arrived, ``lockstep_timeout``
   seconds of wall time without them apply the safe command (zero thrust, joint damping), step, and
-  count it on /diagnostics.
+  count it on /diagnostics. Before any command has arrived, ``lockstep_timeout`` seconds without one
+  send the tick's sensors again (``repeated_ticks``): the sim sees only its own matches, and a
+  message sent between two other nodes before they matched is lost on a volatile topic; every
+  lockstep node answers a repeated tick by sending its answer again.
 - ``mode: realtime``: a wall-clock timer at the control rate steps with the latest commands.
 
 ``command_latency_s`` and ``command_drop_fraction`` inject a delay (on sim time) and seeded losses
@@ -187,6 +190,8 @@ class SimNode(Node):
         self._started = False
         self._matched_wall_ns: int | None = None
         self._tick_wall_ns = 0          # steady-clock time the current tick was published
+        self._repeat_wall_ns = 0        # ... or last sent again (lockstep start-up)
+        self.repeated_ticks = 0
         self._origin_wall_ns = 0        # steady-clock time of tick 0 (realtime: shifted by skipped ticks)
         self._finished_wall_ns = 0      # steady-clock time the end time was reached (0: not yet)
         self._tool_gate = RateGate(p['tool_rate_hz'])
@@ -245,7 +250,7 @@ class SimNode(Node):
         # The IMU first: the estimator estimates on each joint state with the newest IMU sample.
         self._pub_imu.publish(wire.encode_imu(world.imu()))
         self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
-        self._tick_wall_ns = time.monotonic_ns()
+        self._tick_wall_ns = self._repeat_wall_ns = time.monotonic_ns()
         self.timing.sensors_published(stamp_ns // world.control_period_ns, self._tick_wall_ns)
         self.gate.new_tick(stamp_ns)
         finished = self.finished
@@ -386,8 +391,17 @@ class SimNode(Node):
                 self._origin_wall_ns = time.monotonic_ns()
                 self._publish_tick()
             return
-        waited_s = (time.monotonic_ns() - self._tick_wall_ns) / 1e9
-        if self.gate.any_command and waited_s > self.params['lockstep_timeout']:
+        waited_s = (time.monotonic_ns() - self._repeat_wall_ns) / 1e9
+        if not self.gate.any_command and waited_s > self.params['lockstep_timeout']:
+            # No command yet: the tick's sensors (or an answer on the way) went to a peer that had not
+            # matched yet. Send the tick again; every node answers a repeated tick again.
+            self.repeated_ticks += 1
+            self.get_logger().warning(f'no command for tick {self._world.time_ns} ns in {waited_s:.1f} s: '
+                                      'sending it again')
+            self._repeat_wall_ns = time.monotonic_ns()
+            self._pub_imu.publish(wire.encode_imu(self._world.imu()))
+            self._pub_joints.publish(wire.encode_joint_state(self._world.joint_states()))
+        elif self.gate.any_command and waited_s > self.params['lockstep_timeout']:
             self.lockstep_timeouts += 1
             self._sync_gate()
             velocity = self._world.joint_states().velocity
@@ -441,6 +455,7 @@ class SimNode(Node):
             'watchdog_thrust': self._watchdog[1],
             'watchdog_engagements': self.watchdog_engagements,
             'lockstep_timeouts': self.lockstep_timeouts,
+            'repeated_ticks': self.repeated_ticks,
             'rtf': self.rtf,
             **self.timing.as_dict(),
         }
