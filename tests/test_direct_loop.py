@@ -8,6 +8,8 @@ three points of a step (recovery depends on the gait phase at the push). Every
 run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
 """
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -36,16 +38,19 @@ NOISE = SensorNoise(gyro_std=0.005, accel_std=0.05, encoder_std=0.0005, encoder_
 
 @pytest.fixture(scope='module')
 def runs():
-    results = {('in_place',) + key: run_direct_loop(config) for key, config in IN_PLACE.items()}
-    results[('noisy',)] = run_direct_loop(DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1))
+    # The runs are independent and deterministic: two worker processes (the CI machine's two cores)
+    # give the results a serial run would.
+    configs = {('in_place',) + key: config for key, config in IN_PLACE.items()}
+    configs[('noisy',)] = DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1)
     for name, cmd_vel in WALKS.items():
-        results[('walk', name)] = run_direct_loop(DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel))
+        configs[('walk', name)] = DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel)
     for name, force in PUSHES.items():
         for start in PUSH_STARTS_S:
             push = Push(start, force, PUSH_DURATION_S)
-            results[('push', name, start)] = run_direct_loop(DirectLoopConfig(
-                duration_s=start + PUSH_DURATION_S + RECOVERY_S, pushes=(push,)))
-    return results
+            configs[('push', name, start)] = DirectLoopConfig(
+                duration_s=start + PUSH_DURATION_S + RECOVERY_S, pushes=(push,))
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('spawn')) as pool:
+        return dict(zip(configs, pool.map(run_direct_loop, configs.values())))
 
 
 def check_stepping(result):

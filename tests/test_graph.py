@@ -183,17 +183,19 @@ def test_graph_walks_on_a_velocity_command(domain_id):
 def test_multiprocess_graph_walks_and_records(domain_id, tmp_path, monkeypatch):
     # Every node (and the recorder) its own process, over DDS, on the domain given to run_graph
     # (not in the environment here: the node processes must get it from the graph script).
+    # The thresholds over 20 s are the in-process run's concern; 8 s show the processes keep stepping.
     monkeypatch.delenv('ROS_DOMAIN_ID')
     bag_dir = tmp_path / 'multiprocess'
-    result = run_graph(GraphOptions(duration_s=DURATION_S, multiprocess=True, record_dir=bag_dir),
+    duration_s = 8.0
+    result = run_graph(GraphOptions(duration_s=duration_s, multiprocess=True, record_dir=bag_dir),
                        domain_id=domain_id)
     assert result.summary.survived
-    assert result.times_s[0] == 0.0 and result.summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
+    assert result.times_s[0] == 0.0 and result.summary.duration_s == pytest.approx(duration_s, abs=0.01)
     info = bag_tools.bag_info(bag_dir)
     assert info.complete
     # One joint state per tick, plus tick 0 sent again for each second without an answer at start-up
     # (a message lost between two node processes that had not matched yet).
-    ticks = round(DURATION_S * 500.0) + int(result.diagnostics[f'{SIM_NODE}: commands']['repeated_ticks'])
+    ticks = round(duration_s * 500.0) + int(result.diagnostics[f'{SIM_NODE}: commands']['repeated_ticks'])
     assert info.topic(contract.JOINT_STATES.name).count in (ticks, ticks + 1)
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
@@ -202,15 +204,13 @@ def test_multiprocess_graph_walks_and_records(domain_id, tmp_path, monkeypatch):
 def test_ros2_control_effort_array_commands_step_in_place_as_before(recorded_run, domain_id):
     # The leg controller sends its joint torques as the ros2_control Float64MultiArray (contract
     # joint order, /effort_controller/commands) and the sim takes that form instead of
-    # /joint_commands: the robot steps in place for 20 s within issue 4's thresholds, and, since
-    # lockstep pairs the array with the tick it arrives in as it pairs the stamped command, along
-    # the very same trajectory as the default run.
+    # /joint_commands: since lockstep pairs the array with the tick it arrives in as it pairs the
+    # stamped command, the robot follows the very same trajectory as the default run (its first
+    # 6 s; the default run's 20 s meet issue 4's thresholds).
     reference, _ = recorded_run
-    result = run_graph(GraphOptions(duration_s=DURATION_S, effort_array_commands=True), domain_id=domain_id)
-    summary = result.summary
-    assert summary.survived and summary.duration_s == pytest.approx(DURATION_S, abs=0.01)
-    assert summary.max_tilt_deg < MAX_TILT_DEG
-    assert summary.height_error_max_m < MAX_HEIGHT_ERROR_M
-    assert summary.drift_m < MAX_DRIFT_M
-    np.testing.assert_array_equal(result.times_s, reference.times_s)
-    assert np.abs(result.positions - reference.positions).max() < 1e-9
+    duration_s = 6.0
+    result = run_graph(GraphOptions(duration_s=duration_s, effort_array_commands=True), domain_id=domain_id)
+    assert result.summary.survived and result.summary.duration_s == pytest.approx(duration_s, abs=0.01)
+    samples = len(result.times_s)
+    np.testing.assert_array_equal(result.times_s, reference.times_s[:samples])
+    assert np.abs(result.positions - reference.positions[:samples]).max() < 1e-9
