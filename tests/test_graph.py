@@ -69,18 +69,21 @@ def test_lockstep_graph_reproduces_the_direct_loop(recorded_run, direct_referenc
 
 
 def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
-    _, bag_dir = recorded_run
+    result, bag_dir = recorded_run
     info = bag_tools.bag_info(bag_dir)
     assert info.complete
     ticks = round(DURATION_S * 500.0)
     # The sim publishes one message per tick on each sensor topic (tick 0 .. the end tick): none
-    # may be dropped in lockstep. Ground truth goes out on every 5th tick (100 Hz of 500 Hz).
+    # may be dropped in lockstep. Tick 0 goes out once more for each second it waited for its first
+    # command (a slow start; a node that had answered it answers again). Ground truth goes out on every 5th
+    # tick (100 Hz of 500 Hz).
+    repeats = int(result.diagnostics[f'{SIM_NODE}: commands']['repeated_ticks'])
     for topic in (contract.JOINT_STATES.name, contract.IMU.name):
-        assert info.topic(topic).count in (ticks, ticks + 1), topic
+        assert info.topic(topic).count - repeats in (ticks, ticks + 1), topic
     assert info.topic(contract.GROUND_TRUTH.name).count in (ticks // 5, ticks // 5 + 1)
     # Every tick's command answers one sensor tick.
     commands = info.topic(contract.JOINT_COMMANDS.name).count
-    assert ticks - 1 <= commands <= ticks + 1
+    assert ticks - 1 <= commands <= ticks + 1 + repeats
 
 
 def test_graph_bag_passes_an_independent_reader(recorded_run):
