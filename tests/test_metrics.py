@@ -5,17 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from harpy_bringup.metrics import summarize, tilt_degrees
+from harpy_bringup.metrics import summarize
 
 
 def _quaternion_about_x(angle):
     return np.array([math.sin(angle / 2), 0.0, 0.0, math.cos(angle / 2)])
-
-
-def test_tilt_of_a_roll_rotation_is_its_angle():
-    angles = np.radians([0.0, 10.0, 90.0])
-    np.testing.assert_allclose(tilt_degrees(np.array([_quaternion_about_x(a) for a in angles])),
-                               [0.0, 10.0, 90.0], atol=1e-9)
 
 
 def test_summary_of_steady_walking():

@@ -50,7 +50,7 @@ from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState
 from harpy_msgs_py.spatial import tilt_angle
 
-from harpy_bringup.metrics import RunSummary, summarize
+from harpy_bringup.metrics import RunSummary, has_fallen, summarize
 from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
                                                default_stance)
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
@@ -95,9 +95,6 @@ class DirectLoopConfig:
     safe_damping: float = DEFAULT_SAFE_DAMPING
     """The sim's watchdog: commands older than this (s) are replaced by zero thrust and this joint
     damping (N m s/rad)."""
-    fall_tilt_deg: float = 45.0
-    fall_height_m: float = 0.30
-    """The run stops as a fall when the torso tilts more or the base drops lower than this."""
 
 
 @dataclass
@@ -257,7 +254,6 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
     clock = time.perf_counter
     stance = None                         # /gait/stance_foot as of tick k-1
     thrust_setpoint = wire.thrust_setpoint(controller.thrust_n)  # /thrusters/combined_setpoint, k-1
-    fall_tilt = math.radians(config.fall_tilt_deg)
     survived = True
     planner_clips = 0
     wall_start = clock()
@@ -320,7 +316,7 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         for name, value in row:
             series[name][k] = value
         count = k + 1
-        if tilt > fall_tilt or truth.position[2] < config.fall_height_m:
+        if has_fallen(math.degrees(tilt), truth.position[2], controller.height):
             survived = False
             break
     wall = clock() - wall_start

@@ -1,6 +1,12 @@
 """Run summaries from ground-truth time series (numpy only): the numbers `harpy run` prints and the
-acceptance tests check. Thresholds are the issue's: a run survives while the torso tilt stays under
-``FALL_TILT_DEG`` and the base stays above ``FALL_HEIGHT_FRACTION`` of its nominal height."""
+acceptance tests check, and the estimator's errors against ground truth with their acceptance limits.
+
+The run's fall verdict is :func:`has_fallen`, the one definition used by :func:`summarize` (so by the
+graph's monitor and every study) and by the direct loop to stop a run: a run survives while the
+torso tilt stays under ``FALL_TILT_DEG`` and the base stays above ``FALL_HEIGHT_FRACTION`` of its
+nominal height (0.30 m for z0 = 0.5 m). The leg controller's own fall latch
+(``LegControlConfig.fall_tilt_rad``) is a different fact: an actuation safety cut-off, set beyond
+this verdict on purpose (see there)."""
 
 from __future__ import annotations
 
@@ -8,8 +14,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from harpy_msgs_py.spatial import tilt_angle
+
 FALL_TILT_DEG = 45.0
 FALL_HEIGHT_FRACTION = 0.6
+
+
+def has_fallen(tilt_deg, height_m, nominal_height_m: float):
+    """The run's fall verdict: torso tilt (deg) above ``FALL_TILT_DEG`` or base height (m) below
+    ``FALL_HEIGHT_FRACTION`` of ``nominal_height_m``; element-wise on arrays."""
+    return (tilt_deg > FALL_TILT_DEG) | (height_m < FALL_HEIGHT_FRACTION * nominal_height_m)
 
 
 @dataclass(frozen=True)
@@ -47,13 +61,6 @@ class RunSummary:
         ])
 
 
-def tilt_degrees(orientations: np.ndarray) -> np.ndarray:
-    """Tilt of the body z axis from the vertical, deg, for (N, 4) quaternions (x, y, z, w)."""
-    x, y = orientations[:, 0], orientations[:, 1]
-    cos_tilt = 1.0 - 2.0 * (x * x + y * y)       # R[2, 2] of each quaternion
-    return np.degrees(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
-
-
 def summarize(times_s: np.ndarray, positions: np.ndarray, orientations: np.ndarray,
               nominal_height_m: float, step_switch_times_s: np.ndarray,
               settle_s: float = 1.0) -> RunSummary:
@@ -65,9 +72,9 @@ def summarize(times_s: np.ndarray, positions: np.ndarray, orientations: np.ndarr
     """
     if len(times_s) < 2:
         raise ValueError('a run summary needs at least two samples')
-    tilt = tilt_degrees(orientations)
+    tilt = np.degrees(tilt_angle(orientations))
     heights = positions[:, 2]
-    fallen = (tilt > FALL_TILT_DEG) | (heights < FALL_HEIGHT_FRACTION * nominal_height_m)
+    fallen = has_fallen(tilt, heights, nominal_height_m)
     fell_at = float(times_s[np.argmax(fallen)]) if fallen.any() else None
     duration = float(times_s[-1] - times_s[0])
     settled = times_s >= times_s[0] + min(settle_s, 0.5 * duration)

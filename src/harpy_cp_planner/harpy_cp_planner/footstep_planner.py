@@ -56,9 +56,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES, LEGS
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
+from harpy_msgs_py.spatial import yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import (DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, NUM_INPUTS, CondensedQP,
@@ -78,12 +80,6 @@ def default_reach_limit(model: HarpyModel, z0: float, margin: float = REACH_MARG
     return math.sqrt(leg * leg - drop * drop)
 
 
-def yaw_of(orientation: np.ndarray) -> float:
-    """Heading (rotation about the world z axis), rad, of a quaternion (x, y, z, w)."""
-    x, y, z, w = orientation
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def heading_matrix(yaw: float) -> np.ndarray:
     """2 x 2 rotation from the heading frame to odom."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -92,7 +88,7 @@ def heading_matrix(yaw: float) -> np.ndarray:
 
 def cmd_vel_to_odom(linear_xy: np.ndarray, orientation: np.ndarray) -> np.ndarray:
     """Commanded (vx, vy) in the robot's heading frame (as /cmd_vel gives it) -> odom, m/s."""
-    return heading_matrix(yaw_of(orientation)) @ np.asarray(linear_xy, dtype=float)
+    return heading_matrix(yaw_angle(orientation)) @ np.asarray(linear_xy, dtype=float)
 
 
 def swing_foot_of(stance_foot: str) -> str:
@@ -110,7 +106,7 @@ def side_sign(foot: str) -> float:
 def default_stance(com: BaseState, half_width: float) -> StanceFoot:
     """Stance assumed before the gait reports one: left foot at the CoM ground position offset by the
     half width to the left (heading frame), step starting at the estimate's stamp."""
-    offset = heading_matrix(yaw_of(com.orientation)) @ np.array([0.0, half_width])
+    offset = heading_matrix(yaw_angle(com.orientation)) @ np.array([0.0, half_width])
     position = np.array([com.position[0] + offset[0], com.position[1] + offset[1], 0.0])
     return StanceFoot(step_start_ns=com.stamp_ns, foot=FOOT_FRAMES[0], position=position)
 
@@ -270,11 +266,11 @@ class FootstepPlanner:
         thrust >= m g; never returns NaN.
         """
         config = self.config
-        position = vlip.as_finite('com.position', com.position)
-        velocity = vlip.as_finite('com.linear_velocity', com.linear_velocity)
-        orientation = vlip.as_finite('com.orientation', com.orientation)
-        cmd = vlip.as_finite('cmd_vel', cmd_vel).reshape(-1)
-        stance_xy = vlip.as_finite('stance.position', stance.position)[:2]
+        position = finite_array('com.position', com.position)
+        velocity = finite_array('com.linear_velocity', com.linear_velocity)
+        orientation = finite_array('com.orientation', com.orientation)
+        cmd = finite_array('cmd_vel', cmd_vel).reshape(-1)
+        stance_xy = finite_array('stance.position', stance.position)[:2]
         if cmd.size != NUM_INPUTS:
             raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
         swing = swing_foot_of(stance.foot)
@@ -302,7 +298,7 @@ class FootstepPlanner:
             reference = reference + cmd * touchdown_in
             elapsed = period
 
-        heading = heading_matrix(yaw_of(orientation))
+        heading = heading_matrix(yaw_angle(orientation))
         xi_0 = vlip.velocity_capture_point(com_velocity, cmd, omega, self._gain)      # eq. (17)
         state = np.concatenate([com_xy - reference, xi_0])
         if config.track_gait_orbit and stepping:

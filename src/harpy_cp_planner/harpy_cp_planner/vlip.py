@@ -25,27 +25,29 @@ import math
 
 import numpy as np
 
+from harpy_msgs_py.finite import finite_array, finite_float
 from harpy_msgs_py.model import GRAVITY
 
 
-def _finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be finite, got {value}')
-    return value
+def check_thrust_below_weight(thrust_n: float, mass: float, g: float = GRAVITY,
+                              what: str = 'combined thrust') -> float:
+    """``thrust_n`` (N, vertical) if it is finite and below the weight m g, else ``ValueError``.
 
-
-def as_finite(name: str, value) -> np.ndarray:
-    """``value`` as a float array; ``ValueError`` naming ``name`` if any entry is NaN or inf."""
-    array = np.asarray(value, dtype=float)
-    if not np.isfinite(array).all():
-        raise ValueError(f'{name} must be finite, got {array.tolist()}')
-    return array
+    The one statement of the rule every layer checks: at or above m g the VLIP has no real omega
+    (g - u_t / m <= 0) and the stance leg, which can only push, would have to pull. Callers that also
+    need u_t >= 0 (thrusters only push) check that themselves.
+    """
+    thrust_n = finite_float(what, thrust_n)
+    weight = finite_float('mass', mass) * finite_float('g', g)
+    if thrust_n >= weight:
+        raise ValueError(f'{what} {thrust_n:.4g} N must stay below the weight m g = {weight:.4g} N: at '
+                         f'or above it the VLIP has no real omega (the leg cannot pull)')
+    return thrust_n
 
 
 def _check_mass_height(mass: float, z0: float) -> tuple[float, float]:
-    mass = _finite('mass', mass)
-    z0 = _finite('z0', z0)
+    mass = finite_float('mass', mass)
+    z0 = finite_float('z0', z0)
     if mass <= 0.0:
         raise ValueError(f'mass must be > 0 kg, got {mass}')
     if z0 <= 0.0:
@@ -54,7 +56,7 @@ def _check_mass_height(mass: float, z0: float) -> tuple[float, float]:
 
 
 def _check_omega(omega_value: float) -> float:
-    omega_value = _finite('omega', omega_value)
+    omega_value = finite_float('omega', omega_value)
     if omega_value <= 0.0:
         raise ValueError(f'omega must be > 0 rad/s, got {omega_value}')
     return omega_value
@@ -66,17 +68,14 @@ def buoyancy_stiffness(thrust: float, mass: float, g: float = GRAVITY) -> float:
     Raises ``ValueError`` when the thrust carries the whole weight (|u_t,c| >= m g): the pendulum
     then has no real natural frequency.
     """
-    thrust = _finite('thrust', thrust)
-    mass = _finite('mass', mass)
-    g = _finite('g', g)
+    thrust = finite_float('thrust', thrust)
+    mass = finite_float('mass', mass)
+    g = finite_float('g', g)
     if mass <= 0.0:
         raise ValueError(f'mass must be > 0 kg, got {mass}')
     if g <= 0.0:
         raise ValueError(f'g must be > 0 m/s^2, got {g}')
-    weight = mass * g
-    if abs(thrust) >= weight:
-        raise ValueError(f'combined thrust |u_t,c| = {abs(thrust):.4g} N must stay below the weight '
-                         f'm g = {weight:.4g} N: at or above it the VLIP has no real omega')
+    check_thrust_below_weight(abs(thrust), mass, g, 'combined thrust |u_t,c|')
     return g - abs(thrust) / mass
 
 
@@ -97,11 +96,8 @@ def leg_force(thrust: float, theta_t: float, mass: float, r: float, z0: float,
     only push, so |u_t,c| cos theta_T >= m g is an input error.
     """
     mass, z0 = _check_mass_height(mass, z0)
-    thrust, theta_t, r = _finite('thrust', thrust), _finite('theta_T', theta_t), _finite('r', r)
-    vertical = abs(thrust) * math.cos(theta_t)
-    if vertical >= mass * g:
-        raise ValueError(f'vertical thrust {vertical:.4g} N must stay below the weight {mass * g:.4g} N '
-                         f'(the leg cannot pull)')
+    thrust, theta_t, r = finite_float('thrust', thrust), finite_float('theta_T', theta_t), finite_float('r', r)
+    vertical = check_thrust_below_weight(abs(thrust) * math.cos(theta_t), mass, g, 'vertical thrust')
     return (mass * g - vertical) * r / z0
 
 
@@ -109,24 +105,21 @@ def sagittal_acceleration_general(p_x: float, thrust: float, theta_t: float, mas
                                   g: float = GRAVITY) -> float:
     """p''_{B,x} of eq. (10), m/s^2, for a thruster tilted by ``theta_t`` (rad) from the vertical."""
     mass, z0 = _check_mass_height(mass, z0)
-    p_x, thrust, theta_t = _finite('p_x', p_x), _finite('thrust', thrust), _finite('theta_T', theta_t)
-    vertical = abs(thrust) * math.cos(theta_t)
-    if vertical >= mass * g:
-        raise ValueError(f'vertical thrust {vertical:.4g} N must stay below the weight {mass * g:.4g} N '
-                         f'(the leg cannot pull)')
+    p_x, thrust, theta_t = finite_float('p_x', p_x), finite_float('thrust', thrust), finite_float('theta_T', theta_t)
+    vertical = check_thrust_below_weight(abs(thrust) * math.cos(theta_t), mass, g, 'vertical thrust')
     return (p_x / z0 * (mass * g - vertical) + abs(thrust) * math.sin(theta_t)) / mass  # eq. (10)
 
 
 def sagittal_acceleration(p_x: float, thrust: float, mass: float, z0: float, g: float = GRAVITY) -> float:
     """p''_{B,x} of eq. (11) (theta_T = 0), m/s^2."""
     mass, z0 = _check_mass_height(mass, z0)
-    return buoyancy_stiffness(thrust, mass, g) * _finite('p_x', p_x) / z0   # eq. (11)
+    return buoyancy_stiffness(thrust, mass, g) * finite_float('p_x', p_x) / z0   # eq. (11)
 
 
 def frontal_acceleration(p_y: float, thrust: float, mass: float, z0: float, g: float = GRAVITY) -> float:
     """p''_{B,y} of eq. (12) (theta_T = 0), m/s^2."""
     mass, z0 = _check_mass_height(mass, z0)
-    return buoyancy_stiffness(thrust, mass, g) * _finite('p_y', p_y) / z0   # eq. (12)
+    return buoyancy_stiffness(thrust, mass, g) * finite_float('p_y', p_y) / z0   # eq. (12)
 
 
 def orbital_energy(p, p_dot, omega_value: float):
@@ -135,7 +128,7 @@ def orbital_energy(p, p_dot, omega_value: float):
     omega^2 = (g - |u_t,c| / m) / z0. Works element-wise on arrays.
     """
     omega_value = _check_omega(omega_value)
-    p, p_dot = as_finite('p', p), as_finite('p_dot', p_dot)
+    p, p_dot = finite_array('p', p), finite_array('p_dot', p_dot)
     return 0.5 * p_dot ** 2 - 0.5 * omega_value ** 2 * p ** 2                 # eq. (13)
 
 
@@ -157,7 +150,7 @@ def capture_point(p_dot, omega_value: float):
     the stable eigenvector (14), so it comes to rest over the foot (E = 0). Element-wise.
     """
     omega_value = _check_omega(omega_value)
-    return as_finite('p_dot', p_dot) / omega_value                           # eqs. (15)-(16)
+    return finite_array('p_dot', p_dot) / omega_value                           # eqs. (15)-(16)
 
 
 def velocity_capture_point(p_dot, x_ref_dot, omega_value: float, gain):
@@ -166,13 +159,13 @@ def velocity_capture_point(p_dot, x_ref_dot, omega_value: float, gain):
     ``p_dot`` and ``x_ref_dot`` m/s, ``gain`` K (K_x, K_y) > 0; element-wise over the axes.
     """
     omega_value = _check_omega(omega_value)
-    gain = as_finite('K', gain)
+    gain = finite_array('K', gain)
     if (gain <= 0.0).any():
         raise ValueError(f'capture point gains K must be > 0, got {gain.tolist()}')
-    return gain * (as_finite('p_dot', p_dot) - as_finite('x_ref_dot', x_ref_dot)) / omega_value  # eq. (17)
+    return gain * (finite_array('p_dot', p_dot) - finite_array('x_ref_dot', x_ref_dot)) / omega_value  # eq. (17)
 
 
 def capture_point_rate(p, omega_value: float, gain):
     """xi' = K omega p of eq. (18), m/s (constant x'_ref; p relative to the foot)."""
     omega_value = _check_omega(omega_value)
-    return as_finite('K', gain) * omega_value * as_finite('p', p)         # eq. (18)
+    return finite_array('K', gain) * omega_value * finite_array('p', p)         # eq. (18)

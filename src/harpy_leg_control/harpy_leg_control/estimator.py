@@ -44,10 +44,11 @@ from typing import Sequence
 
 import numpy as np
 
+from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
-from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.spatial import body_z_axes, rotation_matrix
 
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, whole_body_com
 
@@ -116,15 +117,6 @@ class EstimatorOutput:
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b for 3-vectors (np.cross costs ~10x more on single vectors)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _finite(values: np.ndarray, shape: tuple[int, ...], what: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if array.shape != shape:
-        raise ValueError(f'{what}: expected shape {shape}, got {array.shape}')
-    if not np.isfinite(array).all():
-        raise ValueError(f'{what}: contains NaN or inf: {array.tolist()}')
-    return array
 
 
 def relative_rotation_vector(q_from: Sequence[float], q_to: Sequence[float]) -> list[float]:
@@ -273,14 +265,14 @@ class StateEstimator:
         """
         if stance_foot is not None and stance_foot not in FOOT_FRAMES:
             raise ValueError(f'stance_foot must be one of {FOOT_FRAMES} or None, got {stance_foot!r}')
-        quaternion = _finite(imu.orientation, (4,), 'imu.orientation')
+        quaternion = finite_array('imu.orientation', imu.orientation, (4,))
         norm = float(np.linalg.norm(quaternion))
         if norm < 0.5:
             raise ValueError(f'imu.orientation: not a unit quaternion (norm {norm})')
-        omega = _finite(imu.angular_velocity, (3,), 'imu.angular_velocity')
-        specific_force = _finite(imu.linear_acceleration, (3,), 'imu.linear_acceleration')
-        q = _finite(joints.position, (6,), 'joints.position')
-        q_dot = _finite(joints.velocity, (6,), 'joints.velocity')
+        omega = finite_array('imu.angular_velocity', imu.angular_velocity, (3,))
+        specific_force = finite_array('imu.linear_acceleration', imu.linear_acceleration, (3,))
+        q = finite_array('joints.position', joints.position, (6,))
+        q_dot = finite_array('joints.velocity', joints.velocity, (6,))
         stamp = int(imu.stamp_ns)
         if self._last_output is not None and self._last_stamp is not None and stamp <= self._last_stamp:
             return self._last_output
@@ -325,8 +317,8 @@ class StateEstimator:
         config = self.config
         state = self._state
         if self._initial is not None:
-            state[_P] = _finite(self._initial.position, (3,), 'initial.position')
-            state[_V] = _finite(self._initial.linear_velocity, (3,), 'initial.linear_velocity')
+            state[_P] = finite_array('initial.position', self._initial.position, (3,))
+            state[_V] = finite_array('initial.linear_velocity', self._initial.linear_velocity, (3,))
         else:
             contact_height = float(np.mean([relative[leg, 2] for leg in contacts]))
             state[_P] = (0.0, 0.0, self.model.foot_radius - contact_height)
@@ -462,7 +454,7 @@ def estimation_errors_from_arrays(stamps_ns: np.ndarray, estimated_position: np.
     velocity_error = est_v - true_v
     window_start = np.searchsorted(times, times - int(window_s * 1e9), side='left')
     drift = np.linalg.norm(error - error[window_start], axis=1)
-    cos_tilt = np.clip(np.einsum('ij,ij->i', _body_z(est_q), _body_z(true_q)), -1.0, 1.0)
+    cos_tilt = np.clip(np.einsum('ij,ij->i', body_z_axes(est_q), body_z_axes(true_q)), -1.0, 1.0)
     return {
         'velocity_rms_m_s': float(np.sqrt(np.mean(np.sum(velocity_error ** 2, axis=1)))),
         'position_drift_m_per_10s': float(drift.max()),
@@ -472,12 +464,6 @@ def estimation_errors_from_arrays(stamps_ns: np.ndarray, estimated_position: np.
         'duration_s': float((times[-1] - times[0]) * 1e-9),
         'samples': float(count),
     }
-
-
-def _body_z(quaternions_xyzw: np.ndarray) -> np.ndarray:
-    """Body z axes (n, 3) in the parent frame of unit quaternions (n, 4): third column of R."""
-    x, y, z, w = (quaternions_xyzw / np.linalg.norm(quaternions_xyzw, axis=1, keepdims=True)).T
-    return np.column_stack([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
 
 
 def estimation_violations(errors: dict[str, float],

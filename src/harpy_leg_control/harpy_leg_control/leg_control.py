@@ -50,12 +50,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harpy_msgs_py.finite import all_finite
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointStateSample, StanceFoot,
                                    ThrusterCommand)
-from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.spatial import cos_tilt, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
@@ -112,7 +113,12 @@ class LegControlConfig:
     places the swing foot itself (see the module docstring)."""
     fall_tilt_rad: float = math.radians(60.0)
     """Torso tilt beyond which the robot has fallen: from then on zero thrust and joint damping only
-    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`."""
+    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`.
+
+    Not the run's fall verdict (:func:`harpy_bringup.metrics.has_fallen`, 45 deg): this latch acts on
+    the robot and cannot be undone without a reset, so it sits beyond the verdict on purpose. It
+    never cuts the thrust of a robot a run still counts as standing, and between the two the
+    controller keeps trying to recover."""
 
 
 @dataclass
@@ -165,20 +171,6 @@ def attitude_errors(rotation: np.ndarray) -> tuple[float, float]:
     """Torso roll and pitch away from upright, rad, independent of yaw (from R_B^T e_z)."""
     up_x, up_y, up_z = rotation[2, 0], rotation[2, 1], rotation[2, 2]
     return math.atan2(up_y, up_z), math.atan2(-up_x, up_z)
-
-
-def yaw_angle(rotation: np.ndarray) -> float:
-    """Heading of the base x axis in the world's x-y plane, rad."""
-    return math.atan2(rotation[1, 0], rotation[0, 0])
-
-
-def _finite(*arrays: np.ndarray) -> bool:
-    """Every value of every array is finite (NaN and inf propagate into the sum of |values|)."""
-    try:
-        values = np.concatenate([np.asarray(array, dtype=float).ravel() for array in arrays])
-    except (TypeError, ValueError):
-        return False
-    return math.isfinite(float(np.abs(values).sum()))
 
 
 def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
@@ -270,13 +262,11 @@ class LegController:
     def set_thrust(self, thrust_n: float) -> None:
         """Change u_t (N); must be finite, >= 0 and below the robot's weight m g (the VLIP then has
         no real omega) and within what the two thrusters can give."""
-        thrust_n = float(thrust_n)
+        thrust_n = vlip.check_thrust_below_weight(thrust_n, self._mass)
         weight = self._mass * GRAVITY
-        limit = min(weight, 2.0 * self.model.max_thrust_per_thruster)
-        if not math.isfinite(thrust_n) or thrust_n < 0.0 or thrust_n >= weight \
-                or thrust_n > 2.0 * self.model.max_thrust_per_thruster:
-            raise ValueError(f'combined thrust must be in [0, {limit:.3f}) N (weight {weight:.3f} N, '
-                             f'two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
+        if thrust_n < 0.0 or thrust_n > 2.0 * self.model.max_thrust_per_thruster:
+            raise ValueError(f'combined thrust must be in [0, {2.0 * self.model.max_thrust_per_thruster}] N '
+                             f'(two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
         self._thrust_n = thrust_n
         self._bias_offset = (self._bias_arm * thrust_n / (weight - thrust_n)
                              if self.config.thrust_bias_feedforward else 0.0)
@@ -286,13 +276,12 @@ class LegController:
     def update(self, joints: JointStateSample, base: BaseState, com: BaseState,
                footstep: Footstep | None) -> LegCommand:
         """One control tick; see the module docstring. Stamps the joint command with ``joints.stamp_ns``."""
-        if not (_finite(joints.position, joints.velocity, joints.effort, base.position,
+        if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
                         base.orientation, base.linear_velocity, base.angular_velocity,
                         com.position, com.linear_velocity)
                 and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
             return self._fallback(joints)
-        cos_tilt = 1.0 - 2.0 * (base.orientation[0] ** 2 + base.orientation[1] ** 2)   # R[2, 2]
-        if cos_tilt < math.cos(self.config.fall_tilt_rad):
+        if cos_tilt(base.orientation) < math.cos(self.config.fall_tilt_rad):
             self.fallen = True
         if self.fallen:
             self._last_thrust = np.zeros((2, 3))
@@ -301,7 +290,7 @@ class LegController:
             command = self._control(joints, base, com, self._fresh_footstep(footstep, com))
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
-        if not _finite(command.joint_command.effort, command.thrusters.forces):
+        if not all_finite(command.joint_command.effort, command.thrusters.forces):
             return self._fallback(joints)
         self._last_thrust = command.thrusters.forces
         return command
@@ -365,8 +354,8 @@ class LegController:
         # foot that has just landed: until the planner answers the new stance, the swing keeps its
         # lift-off target.
         if (footstep is not None and footstep.stamp_ns > gait.step_start_ns
-                and phase < config.swing_freeze_phase and _finite(footstep.position)):
-            heading = yaw_angle(rotation)
+                and phase < config.swing_freeze_phase and all_finite(footstep.position)):
+            heading = yaw_angle(base.orientation)
             bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
             self._target = np.array([footstep.position[0] + bias * math.cos(heading),
                                      footstep.position[1] + bias * math.sin(heading),
@@ -374,7 +363,7 @@ class LegController:
 
         # Thrusters: u_t vertical in the world, roll and yaw by differential thrust.
         roll, pitch = attitude_errors(rotation)
-        yaw_error = math.remainder(yaw_angle(rotation) - config.yaw_ref_rad, math.tau)
+        yaw_error = math.remainder(yaw_angle(base.orientation) - config.yaw_ref_rad, math.tau)
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
         yaw_moment = -config.thruster_yaw_kp * yaw_error - config.thruster_yaw_kd * omega_base[2]
         thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
@@ -484,7 +473,7 @@ class LegController:
         """Joint damping (or zero torque if velocities are bad), last good thrust (zero once fallen)."""
         self.fallbacks += 1
         velocity = np.asarray(joints.velocity, dtype=float)
-        if velocity.shape == (NUM_JOINTS,) and _finite(velocity):
+        if velocity.shape == (NUM_JOINTS,) and all_finite(velocity):
             torques = np.clip(-self.config.damping_kd * velocity, -self._torque_limits, self._torque_limits)
         else:
             torques = np.zeros(NUM_JOINTS)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -27,6 +29,38 @@ def rot_y(angle: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def tilt_angle(quaternion_xyzw: np.ndarray) -> float:
-    """Angle between the body z axis and the world vertical, rad."""
-    return float(np.arccos(np.clip(rotation_matrix(quaternion_xyzw)[2, 2], -1.0, 1.0)))
+def body_z_axes(quaternions_xyzw: np.ndarray) -> np.ndarray:
+    """Body z axis in the parent frame (third column of R), (..., 3), of quaternions (..., 4) (x, y, z, w),
+    normalised first."""
+    q = np.asarray(quaternions_xyzw, dtype=float)
+    x, y, z, w = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+    return np.stack([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)], axis=-1)
+
+
+def cos_tilt(quaternion_xyzw) -> float:
+    """Cosine of the angle between the body z axis and the world vertical, R[2, 2] of a unit quaternion
+    (x, y, z, w); Python floats, for per-tick use."""
+    x, y = float(quaternion_xyzw[0]), float(quaternion_xyzw[1])
+    return 1.0 - 2.0 * (x * x + y * y)
+
+
+def tilt_angle(quaternion_xyzw: np.ndarray):
+    """Angle between the body z axis and the world vertical, rad, of unit quaternions (..., 4)
+    (x, y, z, w): a float for one quaternion, an array (N,) for (N, 4)."""
+    q = np.asarray(quaternion_xyzw, dtype=float)
+    x, y = q[..., 0], q[..., 1]
+    angle = np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))   # R[2, 2]
+    return float(angle) if angle.ndim == 0 else angle
+
+
+def yaw_angle(quaternion_xyzw) -> float:
+    """Heading of the body x axis in the world x-y plane (rotation about world z), rad, of a unit
+    quaternion (x, y, z, w): atan2(R[1, 0], R[0, 0])."""
+    x, y, z, w = (float(value) for value in quaternion_xyzw)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def yaw_angles(quaternions_xyzw: np.ndarray) -> np.ndarray:
+    """:func:`yaw_angle` of (N, 4) quaternions, (N,) rad."""
+    x, y, z, w = np.asarray(quaternions_xyzw, dtype=float).T
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

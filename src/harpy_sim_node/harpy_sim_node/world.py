@@ -39,6 +39,7 @@ def _import_pybullet():
 
 pybullet = _import_pybullet()
 
+from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import JOINT_NAMES, LEGS, NUM_JOINTS
 from harpy_msgs_py.samples import BaseState, ContactWrench, ImuSample, JointStateSample
@@ -126,11 +127,6 @@ class SimConfig:
     seed: int = 0
     pushes: tuple[Push, ...] = ()
     gravity: float = GRAVITY
-
-
-def _check_finite(name: str, values: np.ndarray) -> None:
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f'{name} must be finite, got {values.tolist()}')
 
 
 def _seconds_to_ns(seconds: float) -> int:
@@ -279,7 +275,7 @@ class HarpyWorld:
         q = np.asarray(joint_positions, dtype=float)
         if q.shape != (NUM_JOINTS,):
             raise ValueError(f'joint_positions must have shape ({NUM_JOINTS},), got {q.shape}')
-        _check_finite('joint_positions', q)
+        finite_array('joint_positions', q)
         pb, cid, robot = self._pb, self.client_id, self.robot_id
         for index, angle in zip(self._joint_indices, q.tolist()):
             pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
@@ -317,8 +313,8 @@ class HarpyWorld:
             raise ValueError(f'joint_torques must have shape ({NUM_JOINTS},), got {torques.shape}')
         if thrust.shape != (2, 3):
             raise ValueError(f'thruster_forces must have shape (2, 3), got {thrust.shape}')
-        _check_finite('joint_torques', torques)
-        _check_finite('thruster_forces', thrust)
+        finite_array('joint_torques', torques)
+        finite_array('thruster_forces', thrust)
         torques = np.minimum(np.maximum(torques, self._neg_torque_limits), self._torque_limits)
         thrust_rows = thrust.tolist()
         for row_index, row in enumerate(thrust_rows):
@@ -357,7 +353,7 @@ class HarpyWorld:
         force = np.asarray(force_world, dtype=float)
         if force.shape != (3,):
             raise ValueError(f'push force must have shape (3,), got {force.shape}')
-        _check_finite('push force', force)
+        finite_array('push force', force)
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f'push duration must be a positive number of seconds, got {duration_s}')
         self._pushes.append((self.time_ns, _seconds_to_ns(duration_s), tuple(force.tolist())))
