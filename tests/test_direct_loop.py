@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
-from harpy_leg_control.estimator import ESTIMATION_LIMITS, estimation_errors_from_arrays
+from harpy_bringup.metrics import ESTIMATION_LIMITS, estimation_errors_from_arrays
 from harpy_sim_node.world import Push, SensorNoise
 
 TILT_LIMIT_DEG = 15.0

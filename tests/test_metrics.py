@@ -5,7 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from harpy_bringup.metrics import summarize
+from harpy_msgs_py.samples import BaseState
+
+from harpy_bringup.metrics import (ESTIMATION_LIMITS, estimation_errors, estimation_errors_from_arrays,
+                                   estimation_violations, summarize)
+
+
+_IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _quaternion_about_x(angle):
@@ -34,3 +40,38 @@ def test_a_fall_is_detected_at_its_time():
     assert not summary.survived
     assert summary.fell_at_s == pytest.approx(1.5, abs=0.01)
     assert 'FELL' in summary.table()
+
+
+def test_estimation_errors_from_known_offsets():
+    # Estimates = truth + a linear position drift of 1 cm/s and a constant 0.05 m/s velocity bias and
+    # a 1 deg tilt: over 20 s the worst 10 s window drifts 0.10 m.
+    truths, estimates = [], []
+    tilted = _quaternion_about_x(np.radians(1.0))
+    for k in range(2001):
+        t = k * 0.01
+        position = np.array([0.1 * t, 0.0, 0.5])
+        truths.append(BaseState(int(k * 1e7), position, _IDENTITY, np.array([0.1, 0, 0]), np.zeros(3)))
+        estimates.append(BaseState(int(k * 1e7), position + [0.01 * t, 0, 0], tilted,
+                                   np.array([0.15, 0, 0]), np.zeros(3)))
+    errors = estimation_errors(estimates, truths)
+    assert errors['velocity_rms_m_s'] == pytest.approx(0.05)
+    assert errors['position_drift_m_per_10s'] == pytest.approx(0.10, abs=1e-9)
+    assert errors['position_error_max_m'] == pytest.approx(0.20, abs=1e-9)
+    assert errors['tilt_error_max_deg'] == pytest.approx(1.0, abs=1e-6)
+    assert errors['duration_s'] == pytest.approx(20.0)
+    violations = estimation_violations(errors)
+    assert len(violations) == 1 and violations[0].startswith('position_drift_m_per_10s')
+    assert set(ESTIMATION_LIMITS) <= set(errors)
+    with pytest.raises(ValueError):
+        estimation_errors(estimates[:3], truths[:2])
+    # The array form (as a direct loop records it) gives the same numbers.
+    def stack(states, field):
+        return np.array([getattr(state, field) for state in states])
+    from_arrays = estimation_errors_from_arrays(
+        stack(truths, 'stamp_ns'), stack(estimates, 'position'), stack(estimates, 'linear_velocity'),
+        stack(estimates, 'orientation'), stack(truths, 'position'), stack(truths, 'linear_velocity'),
+        stack(truths, 'orientation'))
+    assert from_arrays == errors
+    with pytest.raises(ValueError, match='shape'):
+        estimation_errors_from_arrays(stack(truths, 'stamp_ns'), stack(estimates, 'position')[:, :2],
+                                      *([stack(estimates, 'position')] * 5))

@@ -48,7 +48,7 @@ from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
-from harpy_msgs_py.spatial import body_z_axes, rotation_matrix
+from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, whole_body_com
 
@@ -396,78 +396,3 @@ class StateEstimator:
         return EstimatorOutput(base, com, feet, (0 in contacts, 1 in contacts),
                                self._covariance[:6, :6].copy(), self.gyro_bias.bias.copy())
 
-
-# ---------------------------------------------------------------- checking against ground truth
-
-ESTIMATION_LIMITS: dict[str, float] = {
-    'velocity_rms_m_s': 0.1,
-    'position_drift_m_per_10s': 0.05,
-    'tilt_error_max_deg': 2.0,
-}
-"""Acceptance limits of issue 4 (estimator against ground truth)."""
-
-
-def estimation_errors(estimates: Sequence[BaseState], truths: Sequence[BaseState],
-                      window_s: float = 10.0) -> dict[str, float]:
-    """Errors of a run of estimates (odom) against ground truth (world), paired by index; see
-    :func:`estimation_errors_from_arrays` for the keys."""
-    if len(estimates) != len(truths) or not estimates:
-        raise ValueError(f'need equally many estimates and truths (> 0), got {len(estimates)} '
-                         f'and {len(truths)}')
-
-    def stack(states: Sequence[BaseState], field: str) -> np.ndarray:
-        return np.array([getattr(state, field) for state in states])
-    return estimation_errors_from_arrays(
-        np.array([state.stamp_ns for state in truths], dtype=np.int64),
-        stack(estimates, 'position'), stack(estimates, 'linear_velocity'), stack(estimates, 'orientation'),
-        stack(truths, 'position'), stack(truths, 'linear_velocity'), stack(truths, 'orientation'),
-        window_s)
-
-
-def estimation_errors_from_arrays(stamps_ns: np.ndarray, estimated_position: np.ndarray,
-                                  estimated_velocity: np.ndarray, estimated_orientation: np.ndarray,
-                                  true_position: np.ndarray, true_velocity: np.ndarray,
-                                  true_orientation: np.ndarray, window_s: float = 10.0
-                                  ) -> dict[str, float]:
-    """Errors of estimated base states (odom) against ground truth (world); arrays (n,), (n, 3) and
-    (n, 4) quaternions xyzw, row i of each taken at ``stamps_ns[i]`` (increasing).
-
-    - ``velocity_rms_m_s``: RMS over samples of |v_est - v_true| (3-D), m/s.
-    - ``position_drift_m_per_10s``: the largest change of the position error e = p_est - p_true over
-      any ``window_s`` interval (from the start for t < window_s): max_t |e(t) - e(max(t0, t - window))|,
-      m; a constant offset between odom and world does not count.
-    - ``position_error_max_m``: max |e(t) - e(t0)| over the run, m.
-    - ``height_error_max_m``: max |z_est - z_true|, m.
-    - ``tilt_error_max_deg``: max angle between the estimated and the true body z axes, deg.
-    - ``duration_s``, ``samples``.
-    """
-    times = np.asarray(stamps_ns, dtype=np.int64)
-    count = len(times)
-    arrays = [np.asarray(values, dtype=float) for values in (
-        estimated_position, estimated_velocity, estimated_orientation,
-        true_position, true_velocity, true_orientation)]
-    for array, width in zip(arrays, (3, 3, 4, 3, 3, 4)):
-        if count == 0 or array.shape != (count, width):
-            raise ValueError(f'expected arrays of shape ({count}, {width}) with n > 0, got {array.shape}')
-    est_p, est_v, est_q, true_p, true_v, true_q = arrays
-    error = est_p - true_p
-    velocity_error = est_v - true_v
-    window_start = np.searchsorted(times, times - int(window_s * 1e9), side='left')
-    drift = np.linalg.norm(error - error[window_start], axis=1)
-    cos_tilt = np.clip(np.einsum('ij,ij->i', body_z_axes(est_q), body_z_axes(true_q)), -1.0, 1.0)
-    return {
-        'velocity_rms_m_s': float(np.sqrt(np.mean(np.sum(velocity_error ** 2, axis=1)))),
-        'position_drift_m_per_10s': float(drift.max()),
-        'position_error_max_m': float(np.linalg.norm(error - error[0], axis=1).max()),
-        'height_error_max_m': float(np.abs(error[:, 2]).max()),
-        'tilt_error_max_deg': float(np.degrees(np.arccos(cos_tilt)).max()),
-        'duration_s': float((times[-1] - times[0]) * 1e-9),
-        'samples': float(count),
-    }
-
-
-def estimation_violations(errors: dict[str, float],
-                          limits: dict[str, float] = ESTIMATION_LIMITS) -> list[str]:
-    """Human-readable list of the limits ``errors`` exceeds (empty when all pass)."""
-    return [f'{key} = {errors[key]:.4g} exceeds {limit:.4g}'
-            for key, limit in limits.items() if not errors[key] < limit]
