@@ -1,6 +1,7 @@
 """Run summaries from ground-truth time series (numpy only): the numbers `harpy run` prints and the
-acceptance tests check, and the state estimator's errors against ground truth with their acceptance limits
-(evaluation lives here, next to the run verdict; the estimator itself stays in harpy_leg_control).
+acceptance tests check, and the state estimator's errors against ground truth with their acceptance
+limits (evaluation lives here, next to the run verdict; the estimator itself stays in
+harpy_leg_control).
 
 The run's fall verdict is :func:`has_fallen`, the one definition used by :func:`summarize` (so by the
 graph's monitor and every study) and by the direct loop to stop a run: a run survives while the
