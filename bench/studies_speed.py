@@ -23,7 +23,7 @@ from pathlib import Path
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.pool import lease_domain
 from harpy_bringup.studies import RunOptions, sweep_thrust
-from harpy_sim_node.world import Push
+from harpy_sim_node.pushes import Push
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'studies_speed.json'
 THRUSTS = [0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5]

@@ -17,7 +17,8 @@ import pytest
 
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_bringup.metrics import ESTIMATION_LIMITS, estimation_errors_from_arrays
-from harpy_sim_node.world import Push, SensorNoise
+from harpy_sim_node.pushes import Push
+from harpy_sim_node.world import SensorNoise
 
 TILT_LIMIT_DEG = 15.0
 HEIGHT_LIMIT_M = 0.05

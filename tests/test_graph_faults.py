@@ -15,7 +15,7 @@ from harpy_bringup import bag_tools
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
 from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
-from harpy_sim_node.world import Push
+from harpy_sim_node.pushes import Push
 
 MAX_TILT_DEG = 15.0
 MAX_HEIGHT_ERROR_M = 0.05

@@ -125,7 +125,7 @@ def test_a_local_two_worker_cluster_gives_the_serial_results(local_cluster):
 
 def test_a_study_on_the_local_cluster_gives_the_serial_numbers(local_cluster, tmp_path):
     from harpy_bringup.studies import RunOptions, sweep_thrust
-    from harpy_sim_node.world import Push
+    from harpy_sim_node.pushes import Push
     push = Push(1.0, (10.0, 0.0, 0.0), 0.1)
     serial = sweep_thrust(tmp_path / 'serial', [0.0, 10.0], 2.0, push, options=RunOptions(backend='direct', workers=1))
     clustered = sweep_thrust(tmp_path / 'cluster', [0.0, 10.0], 2.0, push,

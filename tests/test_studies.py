@@ -12,7 +12,7 @@ import pytest
 
 from harpy_bringup import studies
 from harpy_msgs_py.model import GRAVITY
-from harpy_sim_node.world import Push
+from harpy_sim_node.pushes import Push
 
 
 def exact_vlip_run(omega, step_period=0.25, steps=12, half_width=0.1, dt=0.002):

@@ -11,7 +11,8 @@ import pytest
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.spatial import rotation_matrix, rot_x, tilt_angle
-from harpy_sim_node.world import HarpyWorld, Push, SensorNoise, SimConfig
+from harpy_sim_node.pushes import Push
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
 NO_THRUST = np.zeros((2, 3))
 
@@ -449,16 +450,3 @@ def test_two_worlds_with_the_same_commands_are_bit_identical(model):
         world.close()
         trajectories.append(np.array(states))
     np.testing.assert_array_equal(trajectories[0], trajectories[1])
-
-
-def test_push_text_round_trip_and_errors():
-    from harpy_sim_node.world import Push, parse_push, parse_pushes
-    assert parse_push('2:10,-5') == Push(2.0, (10.0, -5.0, 0.0), Push.DEFAULT_DURATION_S)
-    assert parse_push('0.5:1,2,3:0.25') == Push(0.5, (1.0, 2.0, 3.0), 0.25)
-    push = Push(1.5, (4.0, 0.0, 0.0), 0.2)
-    assert parse_push(push.as_text()) == push
-    assert parse_pushes('') == () and len(parse_pushes('1:1,1; 2:2,2')) == 2
-    for bad, problem in [('2', 'T:FX,FY'), ('2:1', 'FX,FY'), ('x:1,2', 'numbers'),
-                         ('1:1,2:0', 'DUR > 0'), ('1:inf,2', 'finite')]:
-        with pytest.raises(ValueError, match=problem):
-            parse_push(bad)

@@ -84,7 +84,7 @@ def _kill(text: str) -> tuple[str, float]:
 
 
 def _push(text: str):
-    from harpy_sim_node.world import parse_push
+    from harpy_sim_node.pushes import parse_push
     try:
         return parse_push(text)
     except ValueError as error:

@@ -56,7 +56,8 @@ from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, c
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
 from harpy_leg_control.leg_control import LegControlConfig, LegController
 from harpy_sim_node.command_gate import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING, CommandGate
-from harpy_sim_node.world import HarpyWorld, Push, SensorNoise, SimConfig
+from harpy_sim_node.pushes import Push
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
 STAGES = ('physics', 'estimator', 'planner', 'leg_controller')
 

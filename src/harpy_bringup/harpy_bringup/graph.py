@@ -53,7 +53,7 @@ from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
-from harpy_sim_node.world import Push
+from harpy_sim_node.pushes import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
 TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fraction', 'overruns', 'rtf',

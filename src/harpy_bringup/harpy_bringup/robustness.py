@@ -37,7 +37,8 @@ import numpy as np
 from harpy_bringup.direct_loop import DirectLoopConfig, DirectLoopResult, run_direct_loop
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import FOOT_FRAMES
-from harpy_sim_node.world import Push, SensorNoise
+from harpy_sim_node.pushes import Push
+from harpy_sim_node.world import SensorNoise
 
 LOOP_NOTE = ('direct loop: the cores composed without ROS in the lockstep order (the lockstep graph '
              'reproduces its trajectory); deterministic, fixed seed')

@@ -31,7 +31,7 @@ from harpy_cp_planner import vlip
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import odometry_from_msg, stance_foot_from_msg
 from harpy_msgs_py.model import GRAVITY, load_model
-from harpy_sim_node.world import Push
+from harpy_sim_node.pushes import Push
 
 SWITCH_GUARD_S = 0.03
 """Samples this close after a stance switch are left out of the omega fit (impact transient)."""

@@ -66,7 +66,8 @@ from harpy_msgs_py.samples import JointCommand
 from harpy_msgs_py.tick_timing import TickTiming
 from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
                                          AppliedCommand, CommandGate)
-from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig, parse_pushes
+from harpy_sim_node.pushes import parse_pushes
+from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
 START_CHECK_PERIOD_S = 0.01
 MAX_CATCH_UP_TICKS = 5
