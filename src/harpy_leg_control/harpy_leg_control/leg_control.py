@@ -319,49 +319,75 @@ class LegController:
 
     def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
                  footstep: Footstep | None) -> LegCommand:
-        model, config, gait = self.model, self.config, self.gait
+        """One tick's command from checked inputs: gait advance, swing target, thrusters, stance and
+        swing torques, clamp."""
+        model, gait = self.model, self.gait
         stamp = joints.stamp_ns
         rotation = rotation_matrix(base.orientation)
-        omega_base = base.angular_velocity
-        q, qd = joints.position, joints.velocity
-        kinematics = [foot_position_and_jacobian(model, leg, q[3 * leg:3 * leg + 3]) for leg in range(2)]
+        kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
+                      for leg in range(2)]
         feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
         feet_odom = [base.position + foot for foot in feet_rel]
+        new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
+        phase = gait.phase(stamp)
+        self._update_target(footstep, base.orientation, phase)
+        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base)
 
-        new_step = False
+        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
+        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
+        r = rotation.tolist()
+        torques = [0.0] * NUM_JOINTS
+        self._stance_torques(torques, r, base, com, joints.velocity, kinematics[gait.stance_leg],
+                             feet_rel[gait.stance_leg], vertical_thrust, roll, pitch)
+        self._swing_torques(torques, r, base, joints, kinematics[gait.swing_leg], phase)
+        return LegCommand(joint_command=JointCommand(stamp, self._clamped(torques)),
+                          thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
+                          thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
+                          swing_target=self._target.copy())
+
+    def _advance_gait(self, stamp: int, effort: np.ndarray, rotation: np.ndarray, kinematics: list,
+                      feet_odom: list[np.ndarray]) -> bool:
+        """Start the gait on the first tick, else advance it (touchdown from foot height and load);
+        True when a new step began."""
+        gait = self.gait
         if not gait.started:
             first = first_step_duration(vlip.omega(self._thrust_n, self._mass, self.height), gait.period_s) \
-                if config.short_first_step else None
+                if self.config.short_first_step else None
             gait.start(stamp, feet_odom[gait.stance_leg], first)
             self._gait_start_ns = stamp
             self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
-        else:
-            swing = gait.swing_leg
-            touchdown = False
-            if gait.phase(stamp) >= gait.config.early_touchdown_phase:
-                height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
-                load = self._vertical_load(kinematics[swing][1], joints.effort[3 * swing:3 * swing + 3],
-                                           rotation)
-                touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
-                                               gait.config)
-            if gait.update(stamp, touchdown, feet_odom[swing]):
-                new_step = True
-                self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
-        stance, swing = gait.stance_leg, gait.swing_leg
-        phase = gait.phase(stamp)
+            return False
+        swing = gait.swing_leg
+        touchdown = False
+        if gait.phase(stamp) >= gait.config.early_touchdown_phase:
+            height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
+            load = self._vertical_load(kinematics[swing][1], effort[3 * swing:3 * swing + 3], rotation)
+            touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
+                                           gait.config)
+        if gait.update(stamp, touchdown, feet_odom[swing]):
+            self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
+            return True
+        return False
 
-        # A footstep planned before this step began (stamped at or before its start) belongs to the
-        # foot that has just landed: until the planner answers the new stance, the swing keeps its
-        # lift-off target.
+    def _update_target(self, footstep: Footstep | None, orientation: np.ndarray, phase: float) -> None:
+        """Follow the footstep (plus the thrust-bias shift along the heading) until the swing freezes.
+
+        A footstep planned before this step began (stamped at or before its start) belongs to the
+        foot that has just landed: until the planner answers the new stance, the swing keeps its
+        lift-off target."""
+        gait, config = self.gait, self.config
         if (footstep is not None and footstep.stamp_ns > gait.step_start_ns
                 and phase < config.swing_freeze_phase and all_finite(footstep.position)):
-            heading = yaw_angle(base.orientation)
+            heading = yaw_angle(orientation)
             bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
             self._target = np.array([footstep.position[0] + bias * math.cos(heading),
                                      footstep.position[1] + bias * math.sin(heading),
                                      self._ground_z - config.touchdown_depth_m])
 
-        # Thrusters: u_t vertical in the world, roll and yaw by differential thrust.
+    def _thrust_command(self, rotation: np.ndarray, base: BaseState) -> tuple[np.ndarray, float, float, float]:
+        """Thruster forces (2, 3) (u_t vertical in the world, roll and yaw by differential thrust),
+        their vertical sum (N), and the torso roll and pitch errors (rad)."""
+        config, omega_base = self.config, base.angular_velocity
         roll, pitch = attitude_errors(rotation)
         yaw_error = math.remainder(yaw_angle(base.orientation) - config.yaw_ref_rad, math.tau)
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
@@ -369,24 +395,24 @@ class LegController:
         thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
         if clamped:
             self.thrust_clamps += 1
-        vertical_thrust = float(rotation[2] @ (thrust[0] + thrust[1]))
+        return thrust, float(rotation[2] @ (thrust[0] + thrust[1])), roll, pitch
 
-        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
-        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
-        r = rotation.tolist()
-        w = omega_base.tolist()
+    def _stance_torques(self, torques: list[float], r: list[list[float]], base: BaseState, com: BaseState,
+                        qd: np.ndarray, stance_kinematics: tuple, foot_rel_world: np.ndarray,
+                        vertical_thrust: float, roll: float, pitch: float) -> None:
+        """Stance leg torques into ``torques``: the VLIP leg force towards the CoM holding height z0
+        (tau = -J^T f), plus torso roll and pitch by the stance hip."""
+        config, stance = self.config, self.gait.stance_leg
+        w = base.angular_velocity.tolist()
         base_p = base.position.tolist()
-        torques = [0.0] * NUM_JOINTS
-
-        # Stance leg: VLIP leg force towards the CoM holding height z0, plus torso roll and pitch.
-        foot_b, jac = (value.tolist() for value in kinematics[stance])
+        foot_b, jac = (value.tolist() for value in stance_kinematics)
         qd_stance = qd[3 * stance:3 * stance + 3].tolist()
         # Foot velocity relative to the base, base_link: J q_dot + omega x r.
         v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
                  for i, c in enumerate(_cross3(w, foot_b))]
         foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
-        foot_rel = feet_rel[stance].tolist()                       # base -> stance foot, world axes
-        height = model.foot_radius - foot_rel[2]
+        foot_rel = foot_rel_world.tolist()                         # base -> stance foot, world axes
+        height = self.model.foot_radius - foot_rel[2]
         vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
                     + config.height_kd * foot_vel_z)
         vertical = max(vertical, 0.0)
@@ -402,26 +428,32 @@ class LegController:
         torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
                                     + config.stance_pitch_kd * w[1])
 
-        # Swing leg: reference in odom -> base frame, IK + joint PD.
-        ref_pos, ref_vel = swing_reference(phase, gait.step_duration_s, self._lift_off, self._target,
+    def _swing_torques(self, torques: list[float], r: list[list[float]], base: BaseState,
+                       joints: JointStateSample, swing_kinematics: tuple, phase: float) -> None:
+        """Swing leg torques into ``torques``: the swing reference (odom) in the base frame, IK and
+        joint PD with the reference's joint velocities as feed-forward."""
+        config, swing = self.config, self.gait.swing_leg
+        w, base_p = base.angular_velocity.tolist(), base.position.tolist()
+        ref_pos, ref_vel = swing_reference(phase, self.gait.step_duration_s, self._lift_off, self._target,
                                            config.swing_apex_m)
         ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
         foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
         vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
                                          _cross3(w, foot_des))]
-        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0]).tolist()
-        qd_des = _solve3(kinematics[swing][1], vel_des)
+        q_des = self._reachable_ik(swing, foot_des, swing_kinematics[0]).tolist()
+        qd_des = _solve3(swing_kinematics[1], vel_des)
         qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
+        q, qd = joints.position, joints.velocity
         q_swing, qd_swing = q[3 * swing:3 * swing + 3].tolist(), qd[3 * swing:3 * swing + 3].tolist()
         kp, kd = self._swing_kp, self._swing_kd
         for i in range(3):
             torques[3 * swing + i] = kp[i] * (q_des[i] - q_swing[i]) + kd[i] * (qd_des[i] - qd_swing[i])
-        torques = np.array(torques)
-        np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
-        return LegCommand(joint_command=JointCommand(stamp, torques),
-                          thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
-                          thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
-                          swing_target=self._target.copy())
+
+    def _clamped(self, torques: list[float]) -> np.ndarray:
+        """Joint torques (6,) clamped to the model's limits, N m."""
+        clamped = np.array(torques)
+        np.clip(clamped, -self._torque_limits, self._torque_limits, out=clamped)
+        return clamped
 
     # ------------------------------------------------------------------ helpers
 
