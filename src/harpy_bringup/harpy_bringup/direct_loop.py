@@ -41,21 +41,23 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import BaseState
+from harpy_msgs_py.samples import BaseState, JointStateSample, StanceFoot
 from harpy_msgs_py.spatial import tilt_angle
 
 from harpy_bringup.metrics import RunSummary, has_fallen, summarize
-from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
+from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlanResult, PlannerConfig, cmd_vel_to_odom,
                                                default_stance)
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
-from harpy_leg_control.leg_control import LegControlConfig, LegController
-from harpy_sim_node.command_gate import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING, CommandGate
+from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
+from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING, AppliedCommand,
+                                         CommandGate)
 from harpy_sim_node.pushes import Push
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
@@ -225,102 +227,154 @@ def run_direct_loop(config: DirectLoopConfig, model: HarpyModel | None = None) -
         world.close()
 
 
-def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> DirectLoopResult:
-    estimator = StateEstimator(model, config.estimator)
-    planner_config = PlannerConfig.from_model(model, use_qp=config.use_qp, **dict(config.planner_overrides))
-    planner = FootstepPlanner(model, planner_config)
-    controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
-    cmd_vel = np.array(config.cmd_vel, dtype=float)
-    wire = _Wire(config.via_messages)
-    plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)
-    gate = CommandGate(round(config.command_timeout_s * 1e9), config.safe_damping, lockstep=True,
-                       latency_ns=round(config.command_latency_s * 1e9),
-                       drop_fraction=config.command_drop_fraction, seed=config.seed)
-    watchdog_ticks = 0
-    plan = footstep = None
-    outage_ns = (None if config.planner_outage_s is None
-                 else tuple(round(value * 1e9) for value in config.planner_outage_s))
+@dataclass
+class _Tick:
+    """What one tick measured and commanded: the values the time series record."""
 
-    ticks = int(round(config.duration_s * config.control_rate_hz))
-    series = {name: np.zeros((ticks,) + shape) for name, shape in (
-        ('t', ()), ('base_position', (3,)), ('base_orientation', (4,)), ('base_velocity', (3,)),
-        ('base_angular_velocity', (3,)), ('com_position', (3,)), ('com_velocity', (3,)),
-        ('estimate_position', (3,)), ('estimate_velocity', (3,)), ('estimate_orientation', (4,)),
-        ('estimate_com_position', (3,)), ('estimate_com_velocity', (3,)),
-        ('estimate_gyro_bias', (3,)), ('footstep', (3,)),
-        ('capture_point', (3,)), ('control_effort', (2,)), ('omega', ()), ('joint_torque', (6,)),
-        ('applied_joint_torque', (6,)), ('thrust', (2, 3)), ('thrust_setpoint', ()), ('stance', ()),
-        ('stance_position', (3,)), ('stance_start_s', ()), ('tilt_deg', ()))}
-    stage_time = dict.fromkeys(STAGES, 0.0)
-    clock = time.perf_counter
-    stance = None                         # /gait/stance_foot as of tick k-1
-    thrust_setpoint = wire.thrust_setpoint(controller.thrust_n)  # /thrusters/combined_setpoint, k-1
-    survived = True
-    planner_clips = 0
-    wall_start = clock()
-    count = 0
-    for k in range(ticks):
+    truth: BaseState
+    true_com: np.ndarray
+    true_com_velocity: np.ndarray
+    base: BaseState                   # base and CoM as the leg controller got them (odom)
+    com: BaseState
+    gyro_bias: np.ndarray
+    plan: PlanResult                  # the latest plan
+    command: LegCommand
+    stance: StanceFoot                # as /gait/stance_foot gives it
+    applied_torques: np.ndarray
+    tilt_rad: float
+
+
+_SERIES: tuple[tuple[str, tuple[int, ...], Callable[[_Tick], object]], ...] = (
+    ('t', (), lambda tick: tick.truth.stamp_ns * 1e-9),
+    ('base_position', (3,), lambda tick: tick.truth.position),
+    ('base_orientation', (4,), lambda tick: tick.truth.orientation),
+    ('base_velocity', (3,), lambda tick: tick.truth.linear_velocity),
+    ('base_angular_velocity', (3,), lambda tick: tick.truth.angular_velocity),
+    ('com_position', (3,), lambda tick: tick.true_com),
+    ('com_velocity', (3,), lambda tick: tick.true_com_velocity),
+    ('estimate_position', (3,), lambda tick: tick.base.position),
+    ('estimate_velocity', (3,), lambda tick: tick.base.linear_velocity),
+    ('estimate_orientation', (4,), lambda tick: tick.base.orientation),
+    ('estimate_com_position', (3,), lambda tick: tick.com.position),
+    ('estimate_com_velocity', (3,), lambda tick: tick.com.linear_velocity),
+    ('estimate_gyro_bias', (3,), lambda tick: tick.gyro_bias),
+    ('footstep', (3,), lambda tick: tick.plan.footstep.position),
+    ('capture_point', (3,), lambda tick: tick.plan.capture_point),
+    ('control_effort', (2,), lambda tick: tick.plan.control_effort),
+    ('omega', (), lambda tick: tick.plan.omega),
+    ('joint_torque', (6,), lambda tick: tick.command.joint_command.effort),
+    ('applied_joint_torque', (6,), lambda tick: tick.applied_torques),
+    ('thrust', (2, 3), lambda tick: tick.command.thrusters.forces),
+    ('thrust_setpoint', (), lambda tick: tick.command.thrust_setpoint_n),
+    ('stance', (), lambda tick: FOOT_FRAMES.index(tick.command.stance.foot)),
+    ('stance_position', (3,), lambda tick: tick.stance.position),
+    ('stance_start_s', (), lambda tick: tick.stance.step_start_ns * 1e-9),
+    ('tilt_deg', (), lambda tick: math.degrees(tick.tilt_rad)),
+)
+"""The per-tick time series of :class:`DirectLoopResult`: name, shape of one row, value of a tick."""
+
+
+class _Loop:
+    """The composed cores and what passes between them from one tick to the next."""
+
+    def __init__(self, config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> None:
+        self.config, self.world = config, world
+        self.estimator = StateEstimator(model, config.estimator)
+        self.planner_config = PlannerConfig.from_model(model, use_qp=config.use_qp,
+                                                       **dict(config.planner_overrides))
+        self.planner = FootstepPlanner(model, self.planner_config)
+        self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
+        self.cmd_vel = np.array(config.cmd_vel, dtype=float)
+        self.wire = _Wire(config.via_messages)
+        self.plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)
+        self.gate = CommandGate(round(config.command_timeout_s * 1e9), config.safe_damping, lockstep=True,
+                                latency_ns=round(config.command_latency_s * 1e9),
+                                drop_fraction=config.command_drop_fraction, seed=config.seed)
+        self.outage_ns = (None if config.planner_outage_s is None
+                          else tuple(round(value * 1e9) for value in config.planner_outage_s))
+        self.plan = self.footstep = None
+        self.stance = None                                       # /gait/stance_foot as of tick k-1
+        self.thrust_setpoint = self.wire.thrust_setpoint(self.controller.thrust_n)   # setpoint of k-1
+        self.watchdog_ticks = 0
+        self.planner_clips = 0
+        self.stage_time = dict.fromkeys(STAGES, 0.0)
+
+    def tick(self) -> _Tick:
+        """One lockstep tick (see the module docstring)."""
+        config, world, wire, stance = self.config, self.world, self.wire, self.stance
+        clock = time.perf_counter
         t0 = clock()
         joints = wire.joints(world.joint_states())
         imu = wire.imu(world.imu())
         truth = world.ground_truth()
         t1 = clock()
+        gyro_bias = np.zeros(3)
         if config.use_ground_truth:
             base, com = truth, _com_state(world, truth)
         else:
-            estimate = estimator.update(imu, joints, None if stance is None else stance.foot)
-            base, com = estimate.base, estimate.com
-            series['estimate_gyro_bias'][k] = estimate.gyro_bias
+            estimate = self.estimator.update(imu, joints, None if stance is None else stance.foot)
+            base, com, gyro_bias = estimate.base, estimate.com, estimate.gyro_bias
         base, com = wire.odometry(base, BASE_FRAME), wire.odometry(com, COM_FRAME)
         t2 = clock()
-        planner_alive = outage_ns is None or not outage_ns[0] <= com.stamp_ns < outage_ns[1]
-        if planner_alive and plan_gate.take(com.stamp_ns):
-            plan_stance = (stance if stance is not None
-                           else default_stance(com, planner_config.stance_half_width))
-            plan = planner.plan(com, plan_stance, cmd_vel_to_odom(cmd_vel, com.orientation),
-                                thrust_setpoint, stepping=stance is not None)
-            footstep = wire.footstep(plan.footstep)
+        self._plan(com)
         t3 = clock()
-        command = controller.update(joints, base, com, footstep)
+        command = self.controller.update(joints, base, com, self.footstep)
         t4 = clock()
+        applied = self._apply(joints, command)
+        t5 = clock()
+        self.stage_time['physics'] += (t1 - t0) + (t5 - t4)
+        self.stage_time['estimator'] += t2 - t1
+        self.stage_time['planner'] += t3 - t2
+        self.stage_time['leg_controller'] += t4 - t3
+        self.stance = wire.stance(command.stance)
+        self.thrust_setpoint = wire.thrust_setpoint(command.thrust_setpoint_n)
+        self.planner_clips += int(self.plan.clipped)
+        true_com, true_com_velocity = world.whole_body_com() if not config.use_ground_truth \
+            else (com.position, com.linear_velocity)
+        return _Tick(truth, true_com, true_com_velocity, base, com, gyro_bias, self.plan, command,
+                     self.stance, applied.torques, tilt_angle(truth.orientation))
+
+    def _plan(self, com: BaseState) -> None:
+        """Plan on the ticks the rate gate passes, unless in an injected planner outage."""
+        stance, outage_ns = self.stance, self.outage_ns
+        planner_alive = outage_ns is None or not outage_ns[0] <= com.stamp_ns < outage_ns[1]
+        if planner_alive and self.plan_gate.take(com.stamp_ns):
+            plan_stance = (stance if stance is not None
+                           else default_stance(com, self.planner_config.stance_half_width))
+            self.plan = self.planner.plan(com, plan_stance, cmd_vel_to_odom(self.cmd_vel, com.orientation),
+                                          self.thrust_setpoint, stepping=stance is not None)
+            self.footstep = self.wire.footstep(self.plan.footstep)
+
+    def _apply(self, joints: JointStateSample, command: LegCommand) -> AppliedCommand:
+        """Pass the commands through the sim's command gate and step the world with what it lets
+        through; return the gate's applied command."""
+        gate = self.gate
         gate.new_tick(joints.stamp_ns)
         gate.offer_joint(command.joint_command)
         gate.offer_thrust(command.thrusters.forces)
         applied = gate.lockstep_command(joints.velocity)
-        watchdog_ticks += int(applied.joint_watchdog or applied.thrust_watchdog)
-        world.step(applied.torques, applied.thrust)
-        t5 = clock()
-        stage_time['physics'] += (t1 - t0) + (t5 - t4)
-        stage_time['estimator'] += t2 - t1
-        stage_time['planner'] += t3 - t2
-        stage_time['leg_controller'] += t4 - t3
-        stance = wire.stance(command.stance)
-        thrust_setpoint = wire.thrust_setpoint(command.thrust_setpoint_n)
-        planner_clips += int(plan.clipped)
+        self.watchdog_ticks += int(applied.joint_watchdog or applied.thrust_watchdog)
+        self.world.step(applied.torques, applied.thrust)
+        return applied
 
-        tilt = tilt_angle(truth.orientation)
-        true_com, true_com_velocity = world.whole_body_com() if not config.use_ground_truth \
-            else (com.position, com.linear_velocity)
-        row = (('t', truth.stamp_ns * 1e-9), ('base_position', truth.position),
-               ('base_orientation', truth.orientation), ('base_velocity', truth.linear_velocity),
-               ('base_angular_velocity', truth.angular_velocity), ('com_position', true_com),
-               ('com_velocity', true_com_velocity), ('estimate_position', base.position),
-               ('estimate_velocity', base.linear_velocity), ('estimate_orientation', base.orientation),
-               ('estimate_com_position', com.position), ('estimate_com_velocity', com.linear_velocity),
-               ('footstep', plan.footstep.position), ('capture_point', plan.capture_point),
-               ('control_effort', plan.control_effort), ('omega', plan.omega),
-               ('joint_torque', command.joint_command.effort), ('applied_joint_torque', applied.torques),
-               ('thrust', command.thrusters.forces),
-               ('thrust_setpoint', command.thrust_setpoint_n),
-               ('stance', FOOT_FRAMES.index(command.stance.foot)), ('stance_position', stance.position),
-               ('stance_start_s', stance.step_start_ns * 1e-9), ('tilt_deg', math.degrees(tilt)))
-        for name, value in row:
-            series[name][k] = value
+
+def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> DirectLoopResult:
+    loop = _Loop(config, model, world)
+    controller = loop.controller
+    ticks = int(round(config.duration_s * config.control_rate_hz))
+    series = {name: np.zeros((ticks,) + shape) for name, shape, _ in _SERIES}
+    survived = True
+    count = 0
+    wall_start = time.perf_counter()
+    for k in range(ticks):
+        tick = loop.tick()
+        for name, _, value in _SERIES:
+            series[name][k] = value(tick)
         count = k + 1
-        if has_fallen(math.degrees(tilt), truth.position[2], controller.height):
+        if has_fallen(math.degrees(tick.tilt_rad), tick.truth.position[2], controller.height):
             survived = False
             break
-    wall = clock() - wall_start
+    wall = time.perf_counter() - wall_start
 
     series = {name: values[:count] for name, values in series.items()}
     switches = series['t'][np.flatnonzero(np.diff(series['stance'])) + 1]
@@ -332,7 +386,7 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         mean_velocity=np.array(run.mean_velocity), step_frequency_hz=run.step_frequency_hz,
         steps=controller.gait.steps,
         missed_touchdowns=controller.gait.missed_touchdowns, leg_fallbacks=controller.fallbacks,
-        planner_fallback_ticks=controller.planner_fallback_ticks, planner_clips=planner_clips,
-        wall_time_s=wall, stage_time_s=stage_time,
-        dropped_commands={kind: gate.dropped[kind] for kind in CommandGate.KINDS},
-        watchdog_ticks=watchdog_ticks, run_summary=run)
+        planner_fallback_ticks=controller.planner_fallback_ticks, planner_clips=loop.planner_clips,
+        wall_time_s=wall, stage_time_s=loop.stage_time,
+        dropped_commands={kind: loop.gate.dropped[kind] for kind in CommandGate.KINDS},
+        watchdog_ticks=loop.watchdog_ticks, run_summary=run)

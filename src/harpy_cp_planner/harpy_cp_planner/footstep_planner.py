@@ -255,6 +255,45 @@ class FootstepPlanner:
         lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
         return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
 
+    def _advance_reference(self, com_xy: np.ndarray, cmd: np.ndarray, stamp_ns: int) -> np.ndarray:
+        """The reference position x_ref (odom, m): integrates ``cmd`` (m/s) over sim time, restarting
+        at the CoM on the first plan or when time went back."""
+        if self._reference is None or stamp_ns < self._last_stamp_ns:
+            self._reference = com_xy.copy()
+        else:
+            self._reference += cmd * ((stamp_ns - self._last_stamp_ns) * 1e-9)
+        self._last_stamp_ns = stamp_ns
+        return self._reference
+
+    def _control_effort(self, state: np.ndarray) -> tuple[np.ndarray, str, int, float, bool]:
+        """QP correction u_0 (2,) m/s for ``state``, with the solver's status, iterations, solve
+        time (s) and whether its fallback was used; zero with ``use_qp`` off."""
+        if not self.config.use_qp:
+            return np.zeros(NUM_INPUTS), 'disabled', 0, 0.0, False
+        result = self._qp.solve(state)
+        return (result.u[0].copy(), result.status, result.iterations, result.solve_time_s,
+                result.fallback_used)
+
+    def _limited(self, foothold: np.ndarray, stance_xy: np.ndarray, com_xy: np.ndarray,
+                 heading: np.ndarray, swing: str) -> tuple[np.ndarray, list[str]]:
+        """The foothold (odom x, y) kept off the stance foot's side (``min_foot_separation`` in the
+        heading frame) and within ``reach_limit`` of the swing hip, and the reasons it was moved."""
+        config = self.config
+        side = side_sign(swing)
+        reasons = []
+        local = heading.T @ (foothold - stance_xy)
+        if side * local[1] < config.min_foot_separation:
+            local[1] = side * config.min_foot_separation
+            foothold = stance_xy + heading @ local
+            reasons.append('crossing')
+        hip = com_xy + heading @ self._hip_offsets[swing]
+        offset = foothold - hip
+        distance = float(np.hypot(offset[0], offset[1]))
+        if distance > config.reach_limit:
+            foothold = hip + offset * (config.reach_limit / distance)
+            reasons.append('reach')
+        return foothold, reasons
+
     def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float,
              stepping: bool = True) -> PlanResult:
         """Next foothold of the swing foot (see module docstring).
@@ -280,13 +319,7 @@ class FootstepPlanner:
             self._qp_thrust = float(thrust_n)
 
         com_xy, com_velocity = position[:2], velocity[:2]
-        if self._reference is None or com.stamp_ns < self._last_stamp_ns:
-            self._reference = com_xy.copy()
-        else:
-            self._reference += cmd * ((com.stamp_ns - self._last_stamp_ns) * 1e-9)
-        self._last_stamp_ns = com.stamp_ns
-        reference = self._reference
-
+        reference = self._advance_reference(com_xy, cmd, com.stamp_ns)
         period = config.step_period
         elapsed = min(max((com.stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
         touchdown_in = period - elapsed if (config.predict_touchdown and stepping) else 0.0
@@ -303,34 +336,14 @@ class FootstepPlanner:
         state = np.concatenate([com_xy - reference, xi_0])
         if config.track_gait_orbit and stepping:
             state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
-        if config.use_qp:
-            result = self._qp.solve(state)
-            u_0 = result.u[0].copy()
-            status, iterations = result.status, result.iterations
-            solve_time, fallback = result.solve_time_s, result.fallback_used
-        else:
-            u_0 = np.zeros(NUM_INPUTS)
-            status, iterations, solve_time, fallback = 'disabled', 0, 0.0, False
+        u_0, status, iterations, solve_time, fallback = self._control_effort(state)
         xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
         capture_xy = com_xy + xi
 
         side = side_sign(swing)
         lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
-        foothold = capture_xy + heading @ np.array([0.0, side * lateral])
-
-        reasons = []
-        local = heading.T @ (foothold - stance_xy)
-        if side * local[1] < config.min_foot_separation:
-            local[1] = side * config.min_foot_separation
-            foothold = stance_xy + heading @ local
-            reasons.append('crossing')
-        hip = com_xy + heading @ self._hip_offsets[swing]
-        offset = foothold - hip
-        distance = float(np.hypot(offset[0], offset[1]))
-        if distance > config.reach_limit:
-            foothold = hip + offset * (config.reach_limit / distance)
-            reasons.append('reach')
-
+        foothold, reasons = self._limited(capture_xy + heading @ np.array([0.0, side * lateral]),
+                                          stance_xy, com_xy, heading, swing)
         footstep = Footstep(stamp_ns=com.stamp_ns, position=np.array([foothold[0], foothold[1], 0.0]))
         return PlanResult(footstep=footstep,
                           capture_point=np.array([capture_xy[0], capture_xy[1], 0.0]),

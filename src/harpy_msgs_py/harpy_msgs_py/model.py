@@ -184,9 +184,8 @@ def _mirror(left: np.ndarray) -> np.ndarray:
     return _read_only(np.vstack([left, right]))
 
 
-def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
-    """Load and validate the robot model; raises :class:`ModelConfigError` naming key and file."""
-    model_path = Path(path) if path is not None else default_model_path()
+def _read_yaml(model_path: Path) -> _Reader:
+    """A reader of the model file's top-level mapping; ModelConfigError if unreadable or no mapping."""
     source = str(model_path)
     try:
         text = model_path.read_text()
@@ -198,16 +197,22 @@ def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
         raise ModelConfigError(f'{source}: not valid YAML: {error}') from error
     if not isinstance(data, dict):
         raise ModelConfigError(f'{source}: expected a mapping at the top level')
-    reader = _Reader(data, source)
+    return _Reader(data, source)
 
+
+def _link_masses(reader: _Reader) -> LinkMasses:
+    """Link masses, kg: the Drake model's masses scaled to the paper's total mass."""
     total = reader.number('mass.total_kg', positive=True)
     link_names = ('torso', 'thruster', 'hip', 'femur', 'tibia', 'tarsus', 'foot')
     drake = {name: reader.number(f'mass.drake_link_masses_kg.{name}', positive=True)
              for name in link_names}
     drake_total = drake['torso'] + 2.0 * sum(drake[name] for name in link_names[1:])
     scale = total / drake_total
-    masses = LinkMasses(**{name: drake[name] * scale for name in link_names})
+    return LinkMasses(**{name: drake[name] * scale for name in link_names})
 
+
+def _joint_limits(reader: _Reader) -> list[JointLimits]:
+    """Limits of the six joints in JOINT_NAMES order; unknown joint names are an error."""
     joint_limits = []
     for name in JOINT_NAMES:
         prefix = f'joints.{name}'
@@ -222,7 +227,12 @@ def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
     unknown = set(reader.get('joints')) - set(JOINT_NAMES)
     if unknown:
         raise reader.fail('joints', f'unknown joint names {sorted(unknown)}; expected {list(JOINT_NAMES)}')
+    return joint_limits
 
+
+def _standing_pose(reader: _Reader, joint_limits: list[JointLimits]) -> np.ndarray:
+    """Standing joint positions (6,), rad: the left leg's from the file, the right leg mirrored
+    (hip frontal angle negated); each within its joint's limits."""
     standing_leg = [reader.number('standing.hip_frontal_rad'),
                     reader.number('standing.hip_sagittal_rad'),
                     reader.number('standing.knee_rad')]
@@ -231,7 +241,17 @@ def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
         if not limit.lower_rad <= value <= limit.upper_rad:
             raise reader.fail('standing', f'{JOINT_NAMES[index]} = {value} rad is outside its limits '
                                           f'[{limit.lower_rad}, {limit.upper_rad}]')
+    return standing
 
+
+def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
+    """Load and validate the robot model; raises :class:`ModelConfigError` naming key and file."""
+    model_path = Path(path) if path is not None else default_model_path()
+    source = str(model_path)
+    reader = _read_yaml(model_path)
+    masses = _link_masses(reader)
+    joint_limits = _joint_limits(reader)
+    standing = _standing_pose(reader, joint_limits)
     nominal_height = reader.number('gait.nominal_height_m', positive=True)
     return HarpyModel(
         source=source,

@@ -93,12 +93,30 @@ class HarpyWorld:
     """PyBullet world with Harpy standing on a flat ground plane (see the module docstring)."""
 
     def __init__(self, model: HarpyModel, config: SimConfig = SimConfig()) -> None:
+        self.model = model
+        self.config = config
+        self._set_rates(config)
+        self._gravity_world = np.array([0.0, 0.0, -config.gravity])
+        self._torque_limits = model.torque_limits
+        self._neg_torque_limits = -self._torque_limits
+        self._max_thrust = model.max_thrust_per_thruster
+        self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
+        self._set_noise(config.noise)
+        self._pb = pybullet
+        self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
+        self._closed = False
+        self._build_ground()
+        self._load_robot()
+        self._configure_joints()
+        self.reset()
+
+    def _set_rates(self, config: SimConfig) -> None:
+        """Control and physics periods (ns): the physics rate must be an integer multiple of the
+        control rate."""
         ratio = config.physics_rate_hz / config.control_rate_hz
         if config.control_rate_hz <= 0 or ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f'physics_rate_hz ({config.physics_rate_hz}) must be a positive integer '
                              f'multiple of control_rate_hz ({config.control_rate_hz})')
-        self.model = model
-        self.config = config
         self.substeps = int(round(ratio))
         self.control_period_ns = _seconds_to_ns(1.0 / config.control_rate_hz)
         self.physics_period_ns = self.control_period_ns // self.substeps
@@ -106,12 +124,8 @@ class HarpyWorld:
             raise ValueError(f'control period {self.control_period_ns} ns is not an integer number of '
                              f'{self.substeps} physics steps')
         self._dt_control = self.control_period_ns / NS_PER_S
-        self._gravity_world = np.array([0.0, 0.0, -config.gravity])
-        self._torque_limits = model.torque_limits
-        self._neg_torque_limits = -self._torque_limits
-        self._max_thrust = model.max_thrust_per_thruster
-        self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
-        noise = config.noise
+
+    def _set_noise(self, noise: SensorNoise) -> None:
         self._gyro_bias = np.array(noise.gyro_bias, dtype=float)
         self._accel_bias = np.array(noise.accel_bias, dtype=float)
         if self._gyro_bias.shape != (3,) or self._accel_bias.shape != (3,):
@@ -121,21 +135,22 @@ class HarpyWorld:
         self._gyro_noise = np.zeros(3)
         self._accel_noise = np.zeros(3)
 
-        self._pb = pybullet
-        self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
-        self._closed = False
+    def _build_ground(self) -> None:
+        """Gravity, time step and the flat ground plane at z = 0."""
         cid = self.client_id
-        pybullet.setGravity(0.0, 0.0, -config.gravity, physicsClientId=cid)
+        pybullet.setGravity(0.0, 0.0, -self.config.gravity, physicsClientId=cid)
         pybullet.setTimeStep(self.physics_period_ns / NS_PER_S, physicsClientId=cid)
         pybullet.setPhysicsEngineParameter(numSubSteps=0, physicsClientId=cid)
-
         plane_shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=cid)
         self.ground_id = pybullet.createMultiBody(0.0, plane_shape, physicsClientId=cid)
-        pybullet.changeDynamics(self.ground_id, -1, lateralFriction=model.ground_friction,
+        pybullet.changeDynamics(self.ground_id, -1, lateralFriction=self.model.ground_friction,
                                 physicsClientId=cid)
 
+    def _load_robot(self) -> None:
+        """Load the URDF; look up joint and link indices and the link masses."""
+        cid = self.client_id
         with tempfile.NamedTemporaryFile('w', suffix='.urdf', prefix='harpy_', delete=False) as file:
-            file.write(harpy_urdf(model))
+            file.write(harpy_urdf(self.model))
             urdf_path = file.name
         try:
             self.robot_id = pybullet.loadURDF(urdf_path, basePosition=(0, 0, 1),
@@ -161,11 +176,15 @@ class HarpyWorld:
         weights = self._link_masses / self._link_masses.sum()
         self._mass_weights = (float(weights[0]), weights[1:])
 
+    def _configure_joints(self) -> None:
+        """No damping, foot friction, default motors off, and the knee-tarsus gear of the parallel
+        linkage."""
+        cid = self.client_id
         for link in range(-1, self.num_links):
             pybullet.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0,
                                     jointDamping=0.0, physicsClientId=cid)
         for link in self._foot_links:
-            pybullet.changeDynamics(self.robot_id, link, lateralFriction=model.foot_friction,
+            pybullet.changeDynamics(self.robot_id, link, lateralFriction=self.model.foot_friction,
                                     physicsClientId=cid)
         # Default velocity motors act on every joint, passive ones included: switch them all off.
         movable = [i for i in range(self.num_links)
@@ -181,7 +200,6 @@ class HarpyWorld:
                                              physicsClientId=cid)
             pybullet.changeConstraint(gear, gearRatio=1.0, maxForce=_GEAR_MAX_FORCE, erp=0.2,
                                       physicsClientId=cid)
-        self.reset()
 
     # ------------------------------------------------------------------------------------------
     # life cycle
