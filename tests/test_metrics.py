@@ -8,7 +8,7 @@ import pytest
 from harpy_msgs_py.samples import BaseState
 
 from harpy_bringup.metrics import (ESTIMATION_LIMITS, estimation_errors, estimation_errors_from_arrays,
-                                   estimation_violations, summarize)
+                                   estimation_violations, has_fallen, summarize)
 
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -75,3 +75,18 @@ def test_estimation_errors_from_known_offsets():
     with pytest.raises(ValueError, match='shape'):
         estimation_errors_from_arrays(stack(truths, 'stamp_ns'), stack(estimates, 'position')[:, :2],
                                       *([stack(estimates, 'position')] * 5))
+
+
+def test_fall_verdict_is_the_tilt_or_the_height_threshold():
+    # 45 deg of tilt, 60 % of z0 = 0.5 m, i.e. 0.30 m: just inside survives, just outside falls.
+    z0 = 0.5
+    assert not has_fallen(44.9, 0.31, z0)
+    assert has_fallen(45.1, 0.31, z0) and has_fallen(10.0, 0.29, z0)
+    np.testing.assert_array_equal(has_fallen(np.array([0.0, 50.0, 0.0]), np.array([0.5, 0.5, 0.2]), z0),
+                                  [False, True, True])
+    # summarize reports the first sample past either threshold.
+    times = np.linspace(0.0, 2.0, 201)
+    heights = np.where(times < 1.5, 0.5, 0.29)
+    positions = np.column_stack([np.zeros_like(times), np.zeros_like(times), heights])
+    summary = summarize(times, positions, np.tile(_IDENTITY, (len(times), 1)), z0, np.array([]))
+    assert not summary.survived and summary.fell_at_s == pytest.approx(1.5)

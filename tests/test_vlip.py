@@ -147,3 +147,13 @@ def test_no_nan_leaves():
                  lambda: vlip.velocity_capture_point([0.1, np.nan], [0.0, 0.0], omega, [1.0, 1.0])):
         with pytest.raises(ValueError):
             call()
+
+
+def test_thrust_below_weight_rule():
+    # m g = 4.5 kg * 9.81 m/s^2 = 44.145 N: anything up to just below it passes, it and above do not.
+    weight = MASS * GRAVITY
+    assert vlip.check_thrust_below_weight(0.999 * weight, MASS) == 0.999 * weight
+    for bad, message in ((weight, 'below the weight'), (2 * weight, 'below the weight'),
+                         (float('nan'), 'finite'), (float('inf'), 'finite')):
+        with pytest.raises(ValueError, match=message):
+            vlip.check_thrust_below_weight(bad, MASS)
