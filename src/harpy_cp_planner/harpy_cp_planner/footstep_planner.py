@@ -56,9 +56,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES, LEGS
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
+from harpy_msgs_py.spatial import yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import (DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, NUM_INPUTS, CondensedQP,
@@ -78,12 +80,6 @@ def default_reach_limit(model: HarpyModel, z0: float, margin: float = REACH_MARG
     return math.sqrt(leg * leg - drop * drop)
 
 
-def yaw_of(orientation: np.ndarray) -> float:
-    """Heading (rotation about the world z axis), rad, of a quaternion (x, y, z, w)."""
-    x, y, z, w = orientation
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def heading_matrix(yaw: float) -> np.ndarray:
     """2 x 2 rotation from the heading frame to odom."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -92,7 +88,7 @@ def heading_matrix(yaw: float) -> np.ndarray:
 
 def cmd_vel_to_odom(linear_xy: np.ndarray, orientation: np.ndarray) -> np.ndarray:
     """Commanded (vx, vy) in the robot's heading frame (as /cmd_vel gives it) -> odom, m/s."""
-    return heading_matrix(yaw_of(orientation)) @ np.asarray(linear_xy, dtype=float)
+    return heading_matrix(yaw_angle(orientation)) @ np.asarray(linear_xy, dtype=float)
 
 
 def swing_foot_of(stance_foot: str) -> str:
@@ -110,7 +106,7 @@ def side_sign(foot: str) -> float:
 def default_stance(com: BaseState, half_width: float) -> StanceFoot:
     """Stance assumed before the gait reports one: left foot at the CoM ground position offset by the
     half width to the left (heading frame), step starting at the estimate's stamp."""
-    offset = heading_matrix(yaw_of(com.orientation)) @ np.array([0.0, half_width])
+    offset = heading_matrix(yaw_angle(com.orientation)) @ np.array([0.0, half_width])
     position = np.array([com.position[0] + offset[0], com.position[1] + offset[1], 0.0])
     return StanceFoot(step_start_ns=com.stamp_ns, foot=FOOT_FRAMES[0], position=position)
 
@@ -259,69 +255,31 @@ class FootstepPlanner:
         lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
         return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
 
-    def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float,
-             stepping: bool = True) -> PlanResult:
-        """Next foothold of the swing foot (see module docstring).
-
-        ``com``: whole-body CoM in odom (orientation = base orientation, stamp = tick time);
-        ``cmd_vel`` (2,) m/s in odom; ``thrust_n`` combined vertical thrust, N; ``stepping`` False
-        while no gait runs yet (e.g. an assumed :func:`default_stance`): no touchdown to predict and
-        no gait orbit to subtract then. Raises ``ValueError`` on non-finite inputs, an unknown stance foot or
-        thrust >= m g; never returns NaN.
-        """
-        config = self.config
-        position = vlip.as_finite('com.position', com.position)
-        velocity = vlip.as_finite('com.linear_velocity', com.linear_velocity)
-        orientation = vlip.as_finite('com.orientation', com.orientation)
-        cmd = vlip.as_finite('cmd_vel', cmd_vel).reshape(-1)
-        stance_xy = vlip.as_finite('stance.position', stance.position)[:2]
-        if cmd.size != NUM_INPUTS:
-            raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
-        swing = swing_foot_of(stance.foot)
-        omega = vlip.omega(thrust_n, config.mass, config.z0)
-        if abs(float(thrust_n) - self._qp_thrust) > config.thrust_tolerance_n:
-            self._qp.set_omega(omega)
-            self._qp_thrust = float(thrust_n)
-
-        com_xy, com_velocity = position[:2], velocity[:2]
-        if self._reference is None or com.stamp_ns < self._last_stamp_ns:
+    def _advance_reference(self, com_xy: np.ndarray, cmd: np.ndarray, stamp_ns: int) -> np.ndarray:
+        """The reference position x_ref (odom, m): integrates ``cmd`` (m/s) over sim time, restarting
+        at the CoM on the first plan or when time went back."""
+        if self._reference is None or stamp_ns < self._last_stamp_ns:
             self._reference = com_xy.copy()
         else:
-            self._reference += cmd * ((com.stamp_ns - self._last_stamp_ns) * 1e-9)
-        self._last_stamp_ns = com.stamp_ns
-        reference = self._reference
+            self._reference += cmd * ((stamp_ns - self._last_stamp_ns) * 1e-9)
+        self._last_stamp_ns = stamp_ns
+        return self._reference
 
-        period = config.step_period
-        elapsed = min(max((com.stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
-        touchdown_in = period - elapsed if (config.predict_touchdown and stepping) else 0.0
-        if touchdown_in > 0.0:      # LIP flow about the stance foot up to touchdown, eqs. (11)-(12)
-            relative = com_xy - stance_xy
-            growth, rate = math.cosh(omega * touchdown_in), math.sinh(omega * touchdown_in)
-            com_xy = stance_xy + relative * growth + com_velocity * (rate / omega)
-            com_velocity = relative * (omega * rate) + com_velocity * growth
-            reference = reference + cmd * touchdown_in
-            elapsed = period
+    def _control_effort(self, state: np.ndarray) -> tuple[np.ndarray, str, int, float, bool]:
+        """QP correction u_0 (2,) m/s for ``state``, with the solver's status, iterations, solve
+        time (s) and whether its fallback was used; zero with ``use_qp`` off."""
+        if not self.config.use_qp:
+            return np.zeros(NUM_INPUTS), 'disabled', 0, 0.0, False
+        result = self._qp.solve(state)
+        return (result.u[0].copy(), result.status, result.iterations, result.solve_time_s,
+                result.fallback_used)
 
-        heading = heading_matrix(yaw_of(orientation))
-        xi_0 = vlip.velocity_capture_point(com_velocity, cmd, omega, self._gain)      # eq. (17)
-        state = np.concatenate([com_xy - reference, xi_0])
-        if config.track_gait_orbit and stepping:
-            state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
-        if config.use_qp:
-            result = self._qp.solve(state)
-            u_0 = result.u[0].copy()
-            status, iterations = result.status, result.iterations
-            solve_time, fallback = result.solve_time_s, result.fallback_used
-        else:
-            u_0 = np.zeros(NUM_INPUTS)
-            status, iterations, solve_time, fallback = 'disabled', 0, 0.0, False
-        xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
-        capture_xy = com_xy + xi
-
+    def _limited(self, foothold: np.ndarray, stance_xy: np.ndarray, com_xy: np.ndarray,
+                 heading: np.ndarray, swing: str) -> tuple[np.ndarray, list[str]]:
+        """The foothold (odom x, y) kept off the stance foot's side (``min_foot_separation`` in the
+        heading frame) and within ``reach_limit`` of the swing hip, and the reasons it was moved."""
+        config = self.config
         side = side_sign(swing)
-        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
-        foothold = capture_xy + heading @ np.array([0.0, side * lateral])
-
         reasons = []
         local = heading.T @ (foothold - stance_xy)
         if side * local[1] < config.min_foot_separation:
@@ -334,7 +292,58 @@ class FootstepPlanner:
         if distance > config.reach_limit:
             foothold = hip + offset * (config.reach_limit / distance)
             reasons.append('reach')
+        return foothold, reasons
 
+    def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float,
+             stepping: bool = True) -> PlanResult:
+        """Next foothold of the swing foot (see module docstring).
+
+        ``com``: whole-body CoM in odom (orientation = base orientation, stamp = tick time);
+        ``cmd_vel`` (2,) m/s in odom; ``thrust_n`` combined vertical thrust, N; ``stepping`` False
+        while no gait runs yet (e.g. an assumed :func:`default_stance`): no touchdown to predict and
+        no gait orbit to subtract then. Raises ``ValueError`` on non-finite inputs, an unknown stance foot or
+        thrust >= m g; never returns NaN.
+        """
+        config = self.config
+        position = finite_array('com.position', com.position)
+        velocity = finite_array('com.linear_velocity', com.linear_velocity)
+        orientation = finite_array('com.orientation', com.orientation)
+        cmd = finite_array('cmd_vel', cmd_vel).reshape(-1)
+        stance_xy = finite_array('stance.position', stance.position)[:2]
+        if cmd.size != NUM_INPUTS:
+            raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
+        swing = swing_foot_of(stance.foot)
+        omega = vlip.omega(thrust_n, config.mass, config.z0)
+        if abs(float(thrust_n) - self._qp_thrust) > config.thrust_tolerance_n:
+            self._qp.set_omega(omega)
+            self._qp_thrust = float(thrust_n)
+
+        com_xy, com_velocity = position[:2], velocity[:2]
+        reference = self._advance_reference(com_xy, cmd, com.stamp_ns)
+        period = config.step_period
+        elapsed = min(max((com.stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
+        touchdown_in = period - elapsed if (config.predict_touchdown and stepping) else 0.0
+        if touchdown_in > 0.0:      # LIP flow about the stance foot up to touchdown, eqs. (11)-(12)
+            relative = com_xy - stance_xy
+            growth, rate = math.cosh(omega * touchdown_in), math.sinh(omega * touchdown_in)
+            com_xy = stance_xy + relative * growth + com_velocity * (rate / omega)
+            com_velocity = relative * (omega * rate) + com_velocity * growth
+            reference = reference + cmd * touchdown_in
+            elapsed = period
+
+        heading = heading_matrix(yaw_angle(orientation))
+        xi_0 = vlip.velocity_capture_point(com_velocity, cmd, omega, self._gain)      # eq. (17)
+        state = np.concatenate([com_xy - reference, xi_0])
+        if config.track_gait_orbit and stepping:
+            state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
+        u_0, status, iterations, solve_time, fallback = self._control_effort(state)
+        xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
+        capture_xy = com_xy + xi
+
+        side = side_sign(swing)
+        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
+        foothold, reasons = self._limited(capture_xy + heading @ np.array([0.0, side * lateral]),
+                                          stance_xy, com_xy, heading, swing)
         footstep = Footstep(stamp_ns=com.stamp_ns, position=np.array([foothold[0], foothold[1], 0.0]))
         return PlanResult(footstep=footstep,
                           capture_point=np.array([capture_xy[0], capture_xy[1], 0.0]),

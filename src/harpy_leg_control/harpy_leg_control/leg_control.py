@@ -50,12 +50,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harpy_msgs_py.finite import all_finite
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointStateSample, StanceFoot,
                                    ThrusterCommand)
-from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.spatial import cos_tilt, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
@@ -112,7 +113,12 @@ class LegControlConfig:
     places the swing foot itself (see the module docstring)."""
     fall_tilt_rad: float = math.radians(60.0)
     """Torso tilt beyond which the robot has fallen: from then on zero thrust and joint damping only
-    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`."""
+    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`.
+
+    Not the run's fall verdict (:func:`harpy_bringup.metrics.has_fallen`, 45 deg): this latch acts on
+    the robot and cannot be undone without a reset, so it sits beyond the verdict on purpose. It
+    never cuts the thrust of a robot a run still counts as standing, and between the two the
+    controller keeps trying to recover."""
 
 
 @dataclass
@@ -165,20 +171,6 @@ def attitude_errors(rotation: np.ndarray) -> tuple[float, float]:
     """Torso roll and pitch away from upright, rad, independent of yaw (from R_B^T e_z)."""
     up_x, up_y, up_z = rotation[2, 0], rotation[2, 1], rotation[2, 2]
     return math.atan2(up_y, up_z), math.atan2(-up_x, up_z)
-
-
-def yaw_angle(rotation: np.ndarray) -> float:
-    """Heading of the base x axis in the world's x-y plane, rad."""
-    return math.atan2(rotation[1, 0], rotation[0, 0])
-
-
-def _finite(*arrays: np.ndarray) -> bool:
-    """Every value of every array is finite (NaN and inf propagate into the sum of |values|)."""
-    try:
-        values = np.concatenate([np.asarray(array, dtype=float).ravel() for array in arrays])
-    except (TypeError, ValueError):
-        return False
-    return math.isfinite(float(np.abs(values).sum()))
 
 
 def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
@@ -270,13 +262,11 @@ class LegController:
     def set_thrust(self, thrust_n: float) -> None:
         """Change u_t (N); must be finite, >= 0 and below the robot's weight m g (the VLIP then has
         no real omega) and within what the two thrusters can give."""
-        thrust_n = float(thrust_n)
+        thrust_n = vlip.check_thrust_below_weight(thrust_n, self._mass)
         weight = self._mass * GRAVITY
-        limit = min(weight, 2.0 * self.model.max_thrust_per_thruster)
-        if not math.isfinite(thrust_n) or thrust_n < 0.0 or thrust_n >= weight \
-                or thrust_n > 2.0 * self.model.max_thrust_per_thruster:
-            raise ValueError(f'combined thrust must be in [0, {limit:.3f}) N (weight {weight:.3f} N, '
-                             f'two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
+        if thrust_n < 0.0 or thrust_n > 2.0 * self.model.max_thrust_per_thruster:
+            raise ValueError(f'combined thrust must be in [0, {2.0 * self.model.max_thrust_per_thruster}] N '
+                             f'(two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
         self._thrust_n = thrust_n
         self._bias_offset = (self._bias_arm * thrust_n / (weight - thrust_n)
                              if self.config.thrust_bias_feedforward else 0.0)
@@ -286,13 +276,12 @@ class LegController:
     def update(self, joints: JointStateSample, base: BaseState, com: BaseState,
                footstep: Footstep | None) -> LegCommand:
         """One control tick; see the module docstring. Stamps the joint command with ``joints.stamp_ns``."""
-        if not (_finite(joints.position, joints.velocity, joints.effort, base.position,
+        if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
                         base.orientation, base.linear_velocity, base.angular_velocity,
                         com.position, com.linear_velocity)
                 and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
             return self._fallback(joints)
-        cos_tilt = 1.0 - 2.0 * (base.orientation[0] ** 2 + base.orientation[1] ** 2)   # R[2, 2]
-        if cos_tilt < math.cos(self.config.fall_tilt_rad):
+        if cos_tilt(base.orientation) < math.cos(self.config.fall_tilt_rad):
             self.fallen = True
         if self.fallen:
             self._last_thrust = np.zeros((2, 3))
@@ -301,7 +290,7 @@ class LegController:
             command = self._control(joints, base, com, self._fresh_footstep(footstep, com))
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
-        if not _finite(command.joint_command.effort, command.thrusters.forces):
+        if not all_finite(command.joint_command.effort, command.thrusters.forces):
             return self._fallback(joints)
         self._last_thrust = command.thrusters.forces
         return command
@@ -330,74 +319,100 @@ class LegController:
 
     def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
                  footstep: Footstep | None) -> LegCommand:
-        model, config, gait = self.model, self.config, self.gait
+        """One tick's command from checked inputs: gait advance, swing target, thrusters, stance and
+        swing torques, clamp."""
+        model, gait = self.model, self.gait
         stamp = joints.stamp_ns
         rotation = rotation_matrix(base.orientation)
-        omega_base = base.angular_velocity
-        q, qd = joints.position, joints.velocity
-        kinematics = [foot_position_and_jacobian(model, leg, q[3 * leg:3 * leg + 3]) for leg in range(2)]
+        kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
+                      for leg in range(2)]
         feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
         feet_odom = [base.position + foot for foot in feet_rel]
+        new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
+        phase = gait.phase(stamp)
+        self._update_target(footstep, base.orientation, phase)
+        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base)
 
-        new_step = False
+        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
+        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
+        r = rotation.tolist()
+        torques = [0.0] * NUM_JOINTS
+        self._stance_torques(torques, r, base, com, joints.velocity, kinematics[gait.stance_leg],
+                             feet_rel[gait.stance_leg], vertical_thrust, roll, pitch)
+        self._swing_torques(torques, r, base, joints, kinematics[gait.swing_leg], phase)
+        return LegCommand(joint_command=JointCommand(stamp, self._clamped(torques)),
+                          thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
+                          thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
+                          swing_target=self._target.copy())
+
+    def _advance_gait(self, stamp: int, effort: np.ndarray, rotation: np.ndarray, kinematics: list,
+                      feet_odom: list[np.ndarray]) -> bool:
+        """Start the gait on the first tick, else advance it (touchdown from foot height and load);
+        True when a new step began."""
+        gait = self.gait
         if not gait.started:
             first = first_step_duration(vlip.omega(self._thrust_n, self._mass, self.height), gait.period_s) \
-                if config.short_first_step else None
+                if self.config.short_first_step else None
             gait.start(stamp, feet_odom[gait.stance_leg], first)
             self._gait_start_ns = stamp
             self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
-        else:
-            swing = gait.swing_leg
-            touchdown = False
-            if gait.phase(stamp) >= gait.config.early_touchdown_phase:
-                height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
-                load = self._vertical_load(kinematics[swing][1], joints.effort[3 * swing:3 * swing + 3],
-                                           rotation)
-                touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
-                                               gait.config)
-            if gait.update(stamp, touchdown, feet_odom[swing]):
-                new_step = True
-                self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
-        stance, swing = gait.stance_leg, gait.swing_leg
-        phase = gait.phase(stamp)
+            return False
+        swing = gait.swing_leg
+        touchdown = False
+        if gait.phase(stamp) >= gait.config.early_touchdown_phase:
+            height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
+            load = self._vertical_load(kinematics[swing][1], effort[3 * swing:3 * swing + 3], rotation)
+            touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
+                                           gait.config)
+        if gait.update(stamp, touchdown, feet_odom[swing]):
+            self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
+            return True
+        return False
 
-        # A footstep planned before this step began (stamped at or before its start) belongs to the
-        # foot that has just landed: until the planner answers the new stance, the swing keeps its
-        # lift-off target.
+    def _update_target(self, footstep: Footstep | None, orientation: np.ndarray, phase: float) -> None:
+        """Follow the footstep (plus the thrust-bias shift along the heading) until the swing freezes.
+
+        A footstep planned before this step began (stamped at or before its start) belongs to the
+        foot that has just landed: until the planner answers the new stance, the swing keeps its
+        lift-off target."""
+        gait, config = self.gait, self.config
         if (footstep is not None and footstep.stamp_ns > gait.step_start_ns
-                and phase < config.swing_freeze_phase and _finite(footstep.position)):
-            heading = yaw_angle(rotation)
+                and phase < config.swing_freeze_phase and all_finite(footstep.position)):
+            heading = yaw_angle(orientation)
             bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
             self._target = np.array([footstep.position[0] + bias * math.cos(heading),
                                      footstep.position[1] + bias * math.sin(heading),
                                      self._ground_z - config.touchdown_depth_m])
 
-        # Thrusters: u_t vertical in the world, roll and yaw by differential thrust.
+    def _thrust_command(self, rotation: np.ndarray, base: BaseState) -> tuple[np.ndarray, float, float, float]:
+        """Thruster forces (2, 3) (u_t vertical in the world, roll and yaw by differential thrust),
+        their vertical sum (N), and the torso roll and pitch errors (rad)."""
+        config, omega_base = self.config, base.angular_velocity
         roll, pitch = attitude_errors(rotation)
-        yaw_error = math.remainder(yaw_angle(rotation) - config.yaw_ref_rad, math.tau)
+        yaw_error = math.remainder(yaw_angle(base.orientation) - config.yaw_ref_rad, math.tau)
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
         yaw_moment = -config.thruster_yaw_kp * yaw_error - config.thruster_yaw_kd * omega_base[2]
         thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
         if clamped:
             self.thrust_clamps += 1
-        vertical_thrust = float(rotation[2] @ (thrust[0] + thrust[1]))
+        return thrust, float(rotation[2] @ (thrust[0] + thrust[1])), roll, pitch
 
-        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
-        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
-        r = rotation.tolist()
-        w = omega_base.tolist()
+    def _stance_torques(self, torques: list[float], r: list[list[float]], base: BaseState, com: BaseState,
+                        qd: np.ndarray, stance_kinematics: tuple, foot_rel_world: np.ndarray,
+                        vertical_thrust: float, roll: float, pitch: float) -> None:
+        """Stance leg torques into ``torques``: the VLIP leg force towards the CoM holding height z0
+        (tau = -J^T f), plus torso roll and pitch by the stance hip."""
+        config, stance = self.config, self.gait.stance_leg
+        w = base.angular_velocity.tolist()
         base_p = base.position.tolist()
-        torques = [0.0] * NUM_JOINTS
-
-        # Stance leg: VLIP leg force towards the CoM holding height z0, plus torso roll and pitch.
-        foot_b, jac = (value.tolist() for value in kinematics[stance])
+        foot_b, jac = (value.tolist() for value in stance_kinematics)
         qd_stance = qd[3 * stance:3 * stance + 3].tolist()
         # Foot velocity relative to the base, base_link: J q_dot + omega x r.
         v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
                  for i, c in enumerate(_cross3(w, foot_b))]
         foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
-        foot_rel = feet_rel[stance].tolist()                       # base -> stance foot, world axes
-        height = model.foot_radius - foot_rel[2]
+        foot_rel = foot_rel_world.tolist()                         # base -> stance foot, world axes
+        height = self.model.foot_radius - foot_rel[2]
         vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
                     + config.height_kd * foot_vel_z)
         vertical = max(vertical, 0.0)
@@ -413,26 +428,32 @@ class LegController:
         torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
                                     + config.stance_pitch_kd * w[1])
 
-        # Swing leg: reference in odom -> base frame, IK + joint PD.
-        ref_pos, ref_vel = swing_reference(phase, gait.step_duration_s, self._lift_off, self._target,
+    def _swing_torques(self, torques: list[float], r: list[list[float]], base: BaseState,
+                       joints: JointStateSample, swing_kinematics: tuple, phase: float) -> None:
+        """Swing leg torques into ``torques``: the swing reference (odom) in the base frame, IK and
+        joint PD with the reference's joint velocities as feed-forward."""
+        config, swing = self.config, self.gait.swing_leg
+        w, base_p = base.angular_velocity.tolist(), base.position.tolist()
+        ref_pos, ref_vel = swing_reference(phase, self.gait.step_duration_s, self._lift_off, self._target,
                                            config.swing_apex_m)
         ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
         foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
         vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
                                          _cross3(w, foot_des))]
-        q_des = self._reachable_ik(swing, foot_des, kinematics[swing][0]).tolist()
-        qd_des = _solve3(kinematics[swing][1], vel_des)
+        q_des = self._reachable_ik(swing, foot_des, swing_kinematics[0]).tolist()
+        qd_des = _solve3(swing_kinematics[1], vel_des)
         qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
+        q, qd = joints.position, joints.velocity
         q_swing, qd_swing = q[3 * swing:3 * swing + 3].tolist(), qd[3 * swing:3 * swing + 3].tolist()
         kp, kd = self._swing_kp, self._swing_kd
         for i in range(3):
             torques[3 * swing + i] = kp[i] * (q_des[i] - q_swing[i]) + kd[i] * (qd_des[i] - qd_swing[i])
-        torques = np.array(torques)
-        np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
-        return LegCommand(joint_command=JointCommand(stamp, torques),
-                          thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
-                          thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
-                          swing_target=self._target.copy())
+
+    def _clamped(self, torques: list[float]) -> np.ndarray:
+        """Joint torques (6,) clamped to the model's limits, N m."""
+        clamped = np.array(torques)
+        np.clip(clamped, -self._torque_limits, self._torque_limits, out=clamped)
+        return clamped
 
     # ------------------------------------------------------------------ helpers
 
@@ -484,7 +505,7 @@ class LegController:
         """Joint damping (or zero torque if velocities are bad), last good thrust (zero once fallen)."""
         self.fallbacks += 1
         velocity = np.asarray(joints.velocity, dtype=float)
-        if velocity.shape == (NUM_JOINTS,) and _finite(velocity):
+        if velocity.shape == (NUM_JOINTS,) and all_finite(velocity):
             torques = np.clip(-self.config.damping_kd * velocity, -self._torque_limits, self._torque_limits)
         else:
             torques = np.zeros(NUM_JOINTS)

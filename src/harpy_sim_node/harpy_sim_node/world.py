@@ -39,61 +39,18 @@ def _import_pybullet():
 
 pybullet = _import_pybullet()
 
+from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import JOINT_NAMES, LEGS, NUM_JOINTS
 from harpy_msgs_py.samples import BaseState, ContactWrench, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix
 from harpy_msgs_py.urdf import harpy_urdf
 
+from harpy_sim_node.pushes import Push
+
 NS_PER_S = 1_000_000_000
 _GEAR_MAX_FORCE = 1.0e4
 """N m; the gear constraint must never give way (joint torques are at most tens of N m)."""
-
-
-@dataclass(frozen=True)
-class Push:
-    """Scripted push on the torso centre: ``force_world`` N (world frame) from ``start_s`` for
-    ``duration_s`` seconds of sim time."""
-
-    start_s: float
-    force_world: tuple[float, float, float]
-    duration_s: float
-
-    DEFAULT_DURATION_S = 0.1
-
-    def as_text(self) -> str:
-        """'T:FX,FY[,FZ]:DUR', the form :func:`parse_pushes` reads."""
-        fx, fy, fz = self.force_world
-        force = f'{fx:g},{fy:g}' + (f',{fz:g}' if fz else '')
-        return f'{self.start_s:g}:{force}:{self.duration_s:g}'
-
-
-def parse_push(text: str) -> Push:
-    """Parse 'T:FX,FY[,FZ][:DUR]' (s, N, s; DUR defaults to 0.1 s) into a :class:`Push`.
-
-    Raises ValueError naming what is wrong (this is user input: CLI and sim node parameter).
-    """
-    parts = text.strip().split(':')
-    if len(parts) not in (2, 3):
-        raise ValueError(f'push must be T:FX,FY[:DUR], got {text!r}')
-    try:
-        start = float(parts[0])
-        force = [float(value) for value in parts[1].split(',')]
-        duration = float(parts[2]) if len(parts) == 3 else Push.DEFAULT_DURATION_S
-    except ValueError:
-        raise ValueError(f'push {text!r}: T, FX, FY and DUR must be numbers') from None
-    if len(force) not in (2, 3):
-        raise ValueError(f'push {text!r}: the force must be FX,FY or FX,FY,FZ')
-    if not all(math.isfinite(value) for value in [start, duration, *force]):
-        raise ValueError(f'push {text!r}: values must be finite')
-    if start < 0.0 or duration <= 0.0:
-        raise ValueError(f'push {text!r}: needs T >= 0 and DUR > 0')
-    return Push(start, (force[0], force[1], force[2] if len(force) == 3 else 0.0), duration)
-
-
-def parse_pushes(text: str) -> tuple[Push, ...]:
-    """Parse a ';'-separated list of pushes ('' = none)."""
-    return tuple(parse_push(item) for item in text.split(';') if item.strip())
 
 
 @dataclass(frozen=True)
@@ -128,11 +85,6 @@ class SimConfig:
     gravity: float = GRAVITY
 
 
-def _check_finite(name: str, values: np.ndarray) -> None:
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f'{name} must be finite, got {values.tolist()}')
-
-
 def _seconds_to_ns(seconds: float) -> int:
     return int(round(seconds * NS_PER_S))
 
@@ -141,12 +93,30 @@ class HarpyWorld:
     """PyBullet world with Harpy standing on a flat ground plane (see the module docstring)."""
 
     def __init__(self, model: HarpyModel, config: SimConfig = SimConfig()) -> None:
+        self.model = model
+        self.config = config
+        self._set_rates(config)
+        self._gravity_world = np.array([0.0, 0.0, -config.gravity])
+        self._torque_limits = model.torque_limits
+        self._neg_torque_limits = -self._torque_limits
+        self._max_thrust = model.max_thrust_per_thruster
+        self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
+        self._set_noise(config.noise)
+        self._pb = pybullet
+        self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
+        self._closed = False
+        self._build_ground()
+        self._load_robot()
+        self._configure_joints()
+        self.reset()
+
+    def _set_rates(self, config: SimConfig) -> None:
+        """Control and physics periods (ns): the physics rate must be an integer multiple of the
+        control rate."""
         ratio = config.physics_rate_hz / config.control_rate_hz
         if config.control_rate_hz <= 0 or ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f'physics_rate_hz ({config.physics_rate_hz}) must be a positive integer '
                              f'multiple of control_rate_hz ({config.control_rate_hz})')
-        self.model = model
-        self.config = config
         self.substeps = int(round(ratio))
         self.control_period_ns = _seconds_to_ns(1.0 / config.control_rate_hz)
         self.physics_period_ns = self.control_period_ns // self.substeps
@@ -154,12 +124,8 @@ class HarpyWorld:
             raise ValueError(f'control period {self.control_period_ns} ns is not an integer number of '
                              f'{self.substeps} physics steps')
         self._dt_control = self.control_period_ns / NS_PER_S
-        self._gravity_world = np.array([0.0, 0.0, -config.gravity])
-        self._torque_limits = model.torque_limits
-        self._neg_torque_limits = -self._torque_limits
-        self._max_thrust = model.max_thrust_per_thruster
-        self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
-        noise = config.noise
+
+    def _set_noise(self, noise: SensorNoise) -> None:
         self._gyro_bias = np.array(noise.gyro_bias, dtype=float)
         self._accel_bias = np.array(noise.accel_bias, dtype=float)
         if self._gyro_bias.shape != (3,) or self._accel_bias.shape != (3,):
@@ -169,21 +135,22 @@ class HarpyWorld:
         self._gyro_noise = np.zeros(3)
         self._accel_noise = np.zeros(3)
 
-        self._pb = pybullet
-        self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
-        self._closed = False
+    def _build_ground(self) -> None:
+        """Gravity, time step and the flat ground plane at z = 0."""
         cid = self.client_id
-        pybullet.setGravity(0.0, 0.0, -config.gravity, physicsClientId=cid)
+        pybullet.setGravity(0.0, 0.0, -self.config.gravity, physicsClientId=cid)
         pybullet.setTimeStep(self.physics_period_ns / NS_PER_S, physicsClientId=cid)
         pybullet.setPhysicsEngineParameter(numSubSteps=0, physicsClientId=cid)
-
         plane_shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=cid)
         self.ground_id = pybullet.createMultiBody(0.0, plane_shape, physicsClientId=cid)
-        pybullet.changeDynamics(self.ground_id, -1, lateralFriction=model.ground_friction,
+        pybullet.changeDynamics(self.ground_id, -1, lateralFriction=self.model.ground_friction,
                                 physicsClientId=cid)
 
+    def _load_robot(self) -> None:
+        """Load the URDF; look up joint and link indices and the link masses."""
+        cid = self.client_id
         with tempfile.NamedTemporaryFile('w', suffix='.urdf', prefix='harpy_', delete=False) as file:
-            file.write(harpy_urdf(model))
+            file.write(harpy_urdf(self.model))
             urdf_path = file.name
         try:
             self.robot_id = pybullet.loadURDF(urdf_path, basePosition=(0, 0, 1),
@@ -209,11 +176,15 @@ class HarpyWorld:
         weights = self._link_masses / self._link_masses.sum()
         self._mass_weights = (float(weights[0]), weights[1:])
 
+    def _configure_joints(self) -> None:
+        """No damping, foot friction, default motors off, and the knee-tarsus gear of the parallel
+        linkage."""
+        cid = self.client_id
         for link in range(-1, self.num_links):
             pybullet.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0,
                                     jointDamping=0.0, physicsClientId=cid)
         for link in self._foot_links:
-            pybullet.changeDynamics(self.robot_id, link, lateralFriction=model.foot_friction,
+            pybullet.changeDynamics(self.robot_id, link, lateralFriction=self.model.foot_friction,
                                     physicsClientId=cid)
         # Default velocity motors act on every joint, passive ones included: switch them all off.
         movable = [i for i in range(self.num_links)
@@ -229,7 +200,6 @@ class HarpyWorld:
                                              physicsClientId=cid)
             pybullet.changeConstraint(gear, gearRatio=1.0, maxForce=_GEAR_MAX_FORCE, erp=0.2,
                                       physicsClientId=cid)
-        self.reset()
 
     # ------------------------------------------------------------------------------------------
     # life cycle
@@ -279,7 +249,7 @@ class HarpyWorld:
         q = np.asarray(joint_positions, dtype=float)
         if q.shape != (NUM_JOINTS,):
             raise ValueError(f'joint_positions must have shape ({NUM_JOINTS},), got {q.shape}')
-        _check_finite('joint_positions', q)
+        finite_array('joint_positions', q)
         pb, cid, robot = self._pb, self.client_id, self.robot_id
         for index, angle in zip(self._joint_indices, q.tolist()):
             pb.resetJointState(robot, index, angle, 0.0, physicsClientId=cid)
@@ -317,8 +287,8 @@ class HarpyWorld:
             raise ValueError(f'joint_torques must have shape ({NUM_JOINTS},), got {torques.shape}')
         if thrust.shape != (2, 3):
             raise ValueError(f'thruster_forces must have shape (2, 3), got {thrust.shape}')
-        _check_finite('joint_torques', torques)
-        _check_finite('thruster_forces', thrust)
+        finite_array('joint_torques', torques)
+        finite_array('thruster_forces', thrust)
         torques = np.minimum(np.maximum(torques, self._neg_torque_limits), self._torque_limits)
         thrust_rows = thrust.tolist()
         for row_index, row in enumerate(thrust_rows):
@@ -357,7 +327,7 @@ class HarpyWorld:
         force = np.asarray(force_world, dtype=float)
         if force.shape != (3,):
             raise ValueError(f'push force must have shape (3,), got {force.shape}')
-        _check_finite('push force', force)
+        finite_array('push force', force)
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f'push duration must be a positive number of seconds, got {duration_s}')
         self._pushes.append((self.time_ns, _seconds_to_ns(duration_s), tuple(force.tolist())))
