@@ -24,8 +24,8 @@ harpy_leg_controller:
     yaw_ref_rad: 0.0                      # heading reference, rad (odom)
     damping_kd: 0.05                      # joint damping of the fallback command, N m s/rad (stable up to ~95 ms latency)
     footstep_timeout_s: 0.1               # footstep older than this (sim s): own capture-point foot placement
-    swing_kp: [150.0, 150.0, 150.0]       # swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad
-    swing_kd: [4.0, 4.0, 4.0]             # swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad
+    swing_frequency_rad_s: 60.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))
+    swing_damping_ratio: 1.0              # swing joint error dynamics: damping ratio
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
     short_first_step: true                # start on the stepping orbit with a shortened first step (read only)
     first_stance: left_foot               # stance foot of the first step (read only)

@@ -26,6 +26,7 @@ DRIFT_LIMIT_M = 0.10
 VELOCITY_TOLERANCE = 0.05
 PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 10.0, 0.1, 3.0
 PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
+LATENCY_S = 0.002                        # one control tick
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
             for thrust in (0.0, 15.0) for qp in (True, False)}
@@ -43,6 +44,7 @@ def runs():
     # give the results a serial run would.
     configs = {('in_place',) + key: config for key, config in IN_PLACE.items()}
     configs[('noisy',)] = DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1)
+    configs[('latency',)] = DirectLoopConfig(duration_s=10.0, command_latency_s=LATENCY_S)
     for name, cmd_vel in WALKS.items():
         configs[('walk', name)] = DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel)
     for name, force in PUSHES.items():
@@ -117,6 +119,17 @@ def test_push_of_one_newton_second_is_recovered(runs, name, start):
 
 def test_stepping_in_place_with_sensor_noise(runs):
     result = runs[('noisy',)]
+    check_stepping(result)
+    assert result.drift_m < DRIFT_LIMIT_M
+
+
+def test_stepping_in_place_with_one_tick_of_command_latency(runs):
+    # Every torque applied 2 ms (one tick) after it was computed, on top of the zero-order hold's
+    # half tick. The swing leg's error dynamics are damped at 2 zeta omega_n = 120 1/s on every mode
+    # (torques scaled by the leg's mass matrix), so delayed damping stays far inside the loop's
+    # bound 2 zeta omega_n tau < pi/2 (0.3 at tau = 2.5 ms; the former joint PD, k_d / I = 700 1/s
+    # on the shank mode, broke it and fell within a second).
+    result = runs[('latency',)]
     check_stepping(result)
     assert result.drift_m < DRIFT_LIMIT_M
 

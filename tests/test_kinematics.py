@@ -142,3 +142,39 @@ def test_forward_kinematics_matches_pybullet_link_positions(model):
             expected_com = np.asarray(masses) @ centres / sum(masses)
             np.testing.assert_allclose(position + rotation @ whole_body_com(model, q)[0], expected_com,
                                        atol=1e-3)
+
+
+def test_leg_mass_matrix_equals_pybullets_with_the_base_fixed(model):
+    # Independent reference: PyBullet's mass matrix of the simulated robot (floating base, all
+    # joints, the tarsus geared to -knee), whose joint block is the fixed-base mass matrix; at the
+    # standing pose and at random poses within +-0.4 rad of it, both legs.
+    import pybullet
+    from harpy_leg_control.kinematics import LegInertia
+    from harpy_msgs_py.names import JOINT_NAMES
+    from harpy_sim_node.world import HarpyWorld, SimConfig
+    world = HarpyWorld(model, SimConfig(gui=False))
+    cid, robot = world.client_id, world.robot_id
+    movable = [index for index in range(pybullet.getNumJoints(robot, physicsClientId=cid))
+               if pybullet.getJointInfo(robot, index, physicsClientId=cid)[2] != pybullet.JOINT_FIXED]
+    names = [pybullet.getJointInfo(robot, index, physicsClientId=cid)[1].decode() for index in movable]
+    rng = np.random.default_rng(3)
+    inertias = [LegInertia(model, leg) for leg in range(2)]
+    for trial in range(4):
+        q = np.array(model.standing_joint_positions) + (rng.uniform(-0.4, 0.4, 6) if trial else 0.0)
+        positions = [0.0] * len(movable)
+        for column, name in enumerate(JOINT_NAMES):
+            positions[names.index(name)] = q[column]
+            if name.endswith('knee'):
+                positions[names.index(name.replace('knee', 'tarsus'))] = -q[column]
+        mass = np.array(pybullet.calculateMassMatrix(robot, positions, physicsClientId=cid))
+        base = mass.shape[0] - len(movable)
+        reduce = np.zeros((mass.shape[0], base + 6))
+        reduce[:base, :base] = np.eye(base)
+        for column, name in enumerate(JOINT_NAMES):
+            reduce[base + names.index(name), base + column] = 1.0
+            if name.endswith('knee'):
+                reduce[base + names.index(name.replace('knee', 'tarsus')), base + column] = -1.0
+        joints = (reduce.T @ mass @ reduce)[base:, base:]
+        for leg in range(2):
+            np.testing.assert_allclose(inertias[leg].mass_matrix(q[3 * leg + 1], q[3 * leg + 2]),
+                                       joints[3 * leg:3 * leg + 3, 3 * leg:3 * leg + 3], atol=1e-9)

@@ -225,13 +225,17 @@ def test_thrust_changes_at_run_time_and_bad_values_are_refused(rig, model):
     assert accepted.successful
     assert rig.node.controller.thrust_n == 12.0
     rig.spin_until(lambda: vector_from_msg(rig.received['setpoint'][-1])[2] == 12.0, 'the new setpoint')
-    assert rig.node.set_parameters([Parameter('swing_kp', value=[100.0, 120.0, 140.0])])[0].successful
-    assert rig.node.controller.config.swing_kp == (100.0, 120.0, 140.0)
+    assert rig.node.set_parameters([Parameter('swing_frequency_rad_s', value=45.0)])[0].successful
+    assert rig.node.controller.config.swing_frequency_rad_s == 45.0
+    refused = rig.node.set_parameters([Parameter('swing_damping_ratio', value=0.0)])[0]
+    assert not refused.successful and 'swing_damping_ratio' in refused.reason
+    assert rig.node.controller.config.swing_damping_ratio == 1.0
 
 
 def test_bad_start_up_parameter_stops_the_node(ros_context):
-    with pytest.raises(ParameterConfigError, match='swing_kd'):
-        LegControllerNode(context=ros_context, parameter_overrides=[Parameter('swing_kd', value=[1.0, 2.0])])
+    with pytest.raises(ParameterConfigError, match='swing_frequency_rad_s'):
+        LegControllerNode(context=ros_context, parameter_overrides=[Parameter('swing_frequency_rad_s',
+                                                                              value=[1.0, 2.0])])
     with pytest.raises(ParameterConfigError, match='thrust_n'):
         LegControllerNode(context=ros_context, parameter_overrides=[Parameter('thrust_n', value=100.0)])
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harpy_msgs_py import spatial
-from harpy_msgs_py.model import HarpyModel
+from harpy_msgs_py.model import HarpyModel, box_inertia, cylinder_inertia, sphere_inertia
 
 
 class WorkspaceError(ValueError):
@@ -178,3 +178,66 @@ def whole_body_com(model: HarpyModel, q: np.ndarray) -> tuple[np.ndarray, np.nda
         jacobian[2, column:column + 3] = (cg * hy - sg * hz, cg * dhz_h, cg * dhz_k)
     total = model.total_mass
     return np.array(weighted) / total, jacobian / total
+
+
+
+class LegInertia:
+    """Joint-space mass matrix of one leg with the base held fixed (the swing leg's, to first order:
+    the stance leg and the heavy torso barely move while it swings), from the links the simulation
+    builds (:mod:`harpy_msgs_py.urdf`): hip, femur, tibia (turning with phi_k), and the tarsus and
+    foot, which the parallel linkage keeps at the femur's orientation (eq. 2).
+
+    M = sum over the links of m J_v^T J_v + J_w^T R I R^T J_w (J_v, J_w: the link CoM's linear and
+    the link's angular velocity Jacobians; I its principal inertia, R its orientation). A serial
+    chain's M does not depend on its first joint (gamma_h), so it is written out in the hip frontal
+    frame, on scalars: with c a link CoM relative to the hip frontal joint, d relative to the hip
+    sagittal joint and e = dc/dphi_k (all in the x-z plane but c_y):
+    M00 = m (c_y^2 + c_z^2) + I_xx, M01 = -m c_y d_x, M02 = m c_y e_z, M11 = m (d_x^2 + d_z^2) + I_yy,
+    M12 = m (d_z e_x - d_x e_z) - I_yy (tibia only), M22 = m |e|^2 + I_yy (tibia only); the hip link
+    only in M00."""
+
+    def __init__(self, model: HarpyModel, leg: int) -> None:
+        m, r = model.masses, model.limb_radius
+        self._l2 = [float(value) for value in model.hip_sagittal_offset[leg]]
+        self._l3, self._l4a, self._l4b = model.femur_length, model.tibia_length, model.tarsus_length
+        hip_inertia = box_inertia(m.hip, model.hip_box)
+        hip_com = [0.5 * value for value in self._l2]
+        self._hip_m00 = m.hip * (hip_com[1] ** 2 + hip_com[2] ** 2) + float(hip_inertia[0])
+        transverse, _, axial = cylinder_inertia(m.tibia, r, model.tibia_length)
+        # (mass, principal inertia about x, y, z in the link frame) of the links below the hip.
+        self._femur = (m.femur, *(float(v) for v in cylinder_inertia(m.femur, r, model.femur_length)))
+        self._tibia = (m.tibia, float(axial), float(transverse), float(transverse))  # along x at phi_k = 0
+        self._tarsus = (m.tarsus, *(float(v) for v in cylinder_inertia(m.tarsus, r, model.tarsus_length)))
+        self._foot = (m.foot, *(float(v) for v in sphere_inertia(m.foot, model.foot_radius)))
+
+    def mass_matrix(self, phi_h: float, phi_k: float) -> np.ndarray:
+        """M (3, 3), kg m^2, in the joint order (gamma_h, phi_h, phi_k)."""
+        l2x, c_y, l2z = self._l2
+        l3, l4a, l4b = self._l3, self._l4a, self._l4b
+        ch, sh, ck, sk = math.cos(phi_h), math.sin(phi_h), math.cos(phi_k), math.sin(phi_k)
+        # Link CoMs and dCoM/dphi_k relative to the hip sagittal joint, femur frame (x, z), then
+        # rotated by R_y(phi_h); the tibia's own angle is phi_h - phi_k.
+        lower_x, lower_e = -l4a * ck, (l4a * sk, -l4a * ck)
+        links = (
+            (self._femur, (0.0, -0.5 * l3), (0.0, 0.0), phi_h, False),
+            (self._tibia, (-0.5 * l4a * ck, -l3 - 0.5 * l4a * sk), (0.5 * l4a * sk, -0.5 * l4a * ck),
+             phi_h - phi_k, True),
+            (self._tarsus, (lower_x, -l3 - l4a * sk - 0.5 * l4b), lower_e, phi_h, False),
+            (self._foot, (lower_x, -l3 - l4a * sk - l4b), lower_e, phi_h, False),
+        )
+        m00, m01, m02, m11, m12, m22 = self._hip_m00, 0.0, 0.0, 0.0, 0.0, 0.0
+        for (mass, i_xx, i_yy, i_zz), (fx, fz), (ex_f, ez_f), angle, turns_with_knee in links:
+            d_x, d_z = ch * fx + sh * fz, -sh * fx + ch * fz            # R_y(phi_h) applied
+            e_x, e_z = ch * ex_f + sh * ez_f, -sh * ex_f + ch * ez_f
+            c_z = l2z + d_z
+            ca, sa = math.cos(angle), math.sin(angle)
+            m00 += mass * (c_y * c_y + c_z * c_z) + ca * ca * i_xx + sa * sa * i_zz   # (R I R^T)_xx
+            m01 -= mass * c_y * d_x
+            m02 += mass * c_y * e_z
+            m11 += mass * (d_x * d_x + d_z * d_z) + i_yy
+            m12 += mass * (d_z * e_x - d_x * e_z)
+            m22 += mass * (e_x * e_x + e_z * e_z)
+            if turns_with_knee:                                         # angular rate -phi_k about y
+                m12 -= i_yy
+                m22 += i_yy
+        return np.array([[m00, m01, m02], [m01, m11, m12], [m02, m12, m22]])

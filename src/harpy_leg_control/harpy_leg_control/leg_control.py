@@ -7,8 +7,11 @@ gait state and the combined thrust setpoint:
 - gait (:mod:`harpy_leg_control.gait`): stepping clock and touchdown detection from kinematics and
   joint effort;
 - swing leg: a smooth foot trajectory from its lift-off point to the planner's foothold with an
-  apex height (:func:`swing_reference`), frozen late in the swing; tracked with closed-form IK plus
-  joint PD (with the joint velocities of the reference through the foot Jacobian);
+  apex height (:func:`swing_reference`), frozen late in the swing; tracked with closed-form IK and
+  joint torques M(q) (omega_n^2 e + 2 zeta omega_n e_dot) (e: joint error, the reference's joint
+  velocities through the foot Jacobian; M(q): the leg's mass matrix,
+  :class:`harpy_leg_control.kinematics.LegInertia`), i.e. the same error dynamics, of natural
+  frequency omega_n and damping ratio zeta, on each of the leg's modes (see "Swing under latency");
 - stance leg: a ground reaction force along the line from the foot to the whole-body CoM (the VLIP's
   leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
@@ -41,6 +44,14 @@ PyBullet's), so the default k_d = 0.05 N m s/rad stays stable up to about 95 ms 
 the 50 ms for which a driver holds the last command before its watchdog's own, local damping takes
 over, plus the pipeline. The earlier 1.0 was stable only up to about 5 ms, which is what made a
 fallen robot gain energy in real time (0.1, stable to 48 ms, still shook on a starved machine).
+
+Swing under latency: by the same bound a joint PD with one damping gain k_d on every joint is as
+fast on the leg's light mode (the shank, about 6e-3 kg m^2 with the base fixed) as it is slow on
+the heavy one (the whole leg about the hip, about 8e-2 kg m^2): the former PD, k_p = 150 N m/rad and
+k_d = 4 N m s/rad, damped the light mode at k_d / I = 700 1/s and fell with one tick (2 ms) of added
+command latency. Scaling the gains by M(q) gives every mode the damping 2 zeta omega_n (120 1/s at
+the default 60 rad/s), far inside the bound at a few ms (measured in the direct loop: every
+acceptance run of tests/test_direct_loop.py still meets its limits with 2 ms of added latency).
 """
 
 from __future__ import annotations
@@ -61,7 +72,7 @@ from harpy_msgs_py.spatial import cos_tilt, rotation_matrix, yaw_angle
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
-from harpy_leg_control.kinematics import (WorkspaceError, foot_position_and_jacobian,
+from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
 
@@ -91,8 +102,11 @@ class LegControlConfig:
     touchdown_depth_m: float = 0.01
     """The swing trajectory ends this far below the stance foot's height, so the foot meets the
     ground even when the body sits slightly high."""
-    swing_kp: tuple[float, float, float] = (150.0, 150.0, 150.0)
-    swing_kd: tuple[float, float, float] = (4.0, 4.0, 4.0)
+    swing_frequency_rad_s: float = 60.0
+    """Natural frequency omega_n of the swing leg's joint error dynamics, rad/s (see the module
+    docstring: the joint torques are M(q) (omega_n^2 e + 2 zeta omega_n e_dot))."""
+    swing_damping_ratio: float = 1.0
+    """Damping ratio zeta of the swing leg's joint error dynamics."""
     height_kp: float = 800.0
     height_kd: float = 60.0
     stance_roll_kp: float = 30.0
@@ -207,6 +221,7 @@ class LegController:
         self.gait = GaitClock(gait_config)
         self.allocator = ThrustAllocator(model)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
+        self._leg_inertia = (LegInertia(model, 0), LegInertia(model, 1))
         self._mass = model.total_mass
         self._min_leg_height = 0.25 * model.nominal_height
         standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
@@ -236,7 +251,12 @@ class LegController:
 
     def configure(self, config: LegControlConfig) -> None:
         """Use new gains and settings from the next tick on; the gait state is kept (the gait
-        settings themselves are fixed at construction). Raises ValueError for a bad thrust."""
+        settings themselves are fixed at construction). Raises ValueError for a bad thrust or swing
+        dynamics (frequency and damping ratio must be finite and > 0)."""
+        if not (math.isfinite(config.swing_frequency_rad_s) and config.swing_frequency_rad_s > 0.0):
+            raise ValueError(f'swing_frequency_rad_s must be finite and > 0, got {config.swing_frequency_rad_s}')
+        if not (math.isfinite(config.swing_damping_ratio) and config.swing_damping_ratio > 0.0):
+            raise ValueError(f'swing_damping_ratio must be finite and > 0, got {config.swing_damping_ratio}')
         previous, self.config = self.config, config
         try:
             self.set_thrust(config.thrust_n)
@@ -245,8 +265,9 @@ class LegController:
             raise
         self.height = self.model.nominal_height if config.height_m is None else float(config.height_m)
         self._footstep_timeout_ns = round(config.footstep_timeout_s * 1e9)
-        self._swing_kp = np.asarray(config.swing_kp, dtype=float)
-        self._swing_kd = np.asarray(config.swing_kd, dtype=float)
+        omega = config.swing_frequency_rad_s
+        self._swing_stiffness = omega * omega                              # 1/s^2
+        self._swing_damping = 2.0 * config.swing_damping_ratio * omega     # 1/s
 
     @property
     def thrust_bias_offset_m(self) -> float:
@@ -445,9 +466,13 @@ class LegController:
         qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
         q, qd = joints.position, joints.velocity
         q_swing, qd_swing = q[3 * swing:3 * swing + 3].tolist(), qd[3 * swing:3 * swing + 3].tolist()
-        kp, kd = self._swing_kp, self._swing_kd
+        stiffness, damping = self._swing_stiffness, self._swing_damping
+        acceleration = [stiffness * (q_des[i] - q_swing[i]) + damping * (qd_des[i] - qd_swing[i])
+                        for i in range(3)]
+        mass = self._leg_inertia[swing].mass_matrix(q_swing[1], q_swing[2]).tolist()
         for i in range(3):
-            torques[3 * swing + i] = kp[i] * (q_des[i] - q_swing[i]) + kd[i] * (qd_des[i] - qd_swing[i])
+            torques[3 * swing + i] = (mass[i][0] * acceleration[0] + mass[i][1] * acceleration[1]
+                                      + mass[i][2] * acceleration[2])
 
     def _clamped(self, torques: list[float]) -> np.ndarray:
         """Joint torques (6,) clamped to the model's limits, N m."""

@@ -88,12 +88,10 @@ _GAINS: dict[str, str] = {
     'thruster_yaw_kd': 'differential-thrust yaw damping, N m s/rad',
     'yaw_ref_rad': 'heading reference, rad (odom)',
     'damping_kd': 'joint damping of the fallback command, N m s/rad',
+    'swing_frequency_rad_s': 'natural frequency of the swing joint error dynamics, rad/s',
+    'swing_damping_ratio': 'damping ratio of the swing joint error dynamics',
     'footstep_timeout_s': 'a footstep older than this (sim s, against the CoM stamp) is stale: the '
                           'controller places the swing foot itself',
-}
-_VECTOR_GAINS: dict[str, str] = {
-    'swing_kp': 'swing joint PD stiffness (hip frontal, hip sagittal, knee), N m/rad',
-    'swing_kd': 'swing joint PD damping (hip frontal, hip sagittal, knee), N m s/rad',
 }
 _SIGNED = ('pitch_ref_rad', 'yaw_ref_rad')
 
@@ -104,9 +102,6 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     *(ParamSpec(name, float(getattr(_DEFAULTS, name)), description,
                 minimum=-3.2 if name in _SIGNED else 0.0, maximum=1e5)
       for name, description in _GAINS.items()),
-    *(ParamSpec(name, [float(value) for value in getattr(_DEFAULTS, name)], description,
-                minimum=0.0, maximum=1e5, length=3)
-      for name, description in _VECTOR_GAINS.items()),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
     ParamSpec('short_first_step', True, 'start on the stepping orbit with a shortened first step',
@@ -160,8 +155,6 @@ def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> L
             continue
         if isinstance(value, bool):
             changes[name] = value
-        elif name in _VECTOR_GAINS:
-            changes[name] = tuple(float(item) for item in value)
         else:
             changes[name] = float(value)
     return replace(base, **changes)
