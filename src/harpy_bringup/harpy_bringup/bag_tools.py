@@ -47,6 +47,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
 
 from harpy_bringup.bag_writer import METADATA_FILE, BagError
+from harpy_msgs_py import topic_names
 from harpy_msgs_py.names import JOINT_NAMES
 
 __all__ = [
@@ -662,7 +663,7 @@ def control_effort_bounds(bag: Bag | None = None,
             for status in message.status:
                 values = {kv.key: kv.value for kv in status.values}
                 if bounds := _bounds_in_mapping(values):
-                    return bounds, f'/diagnostics ({status.name})'
+                    return bounds, f'{DIAGNOSTICS} ({status.name})'
     if planner_config is None:
         from harpy_msgs_py.model import config_dir
         planner_config = config_dir() / 'cp_planner_node.yaml'
@@ -681,22 +682,20 @@ def control_effort_bounds(bag: Bag | None = None,
 
 # ------------------------------------------------------------------ plots
 
-GROUND_TRUTH = '/sim/ground_truth/odom'
-ESTIMATE = '/state_estimate/odom'
-COM = '/state_estimate/com'
-CONTROL_EFFORT = '/planner/control_effort'
-JOINT_COMMANDS = '/joint_commands'
-CAPTURE_POINT = '/planner/capture_point'
-FOOTSTEP = '/planner/footstep'
-DIAGNOSTICS = '/diagnostics'
-PLOTTED_TYPES = {
-    ESTIMATE: 'nav_msgs/msg/Odometry', GROUND_TRUTH: 'nav_msgs/msg/Odometry', COM: 'nav_msgs/msg/Odometry',
-    CONTROL_EFFORT: 'geometry_msgs/msg/Vector3Stamped', JOINT_COMMANDS: 'sensor_msgs/msg/JointState',
-    CAPTURE_POINT: 'geometry_msgs/msg/PointStamped', FOOTSTEP: 'geometry_msgs/msg/PoseStamped',
-    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-}
-"""The topics ``harpy bag plot`` reads and the type it reads each as (the topic contract's; a test
-checks them against :mod:`harpy_msgs_py.contract`). Topics of other names or types are listed by
+GROUND_TRUTH = topic_names.GROUND_TRUTH.name
+ESTIMATE = topic_names.STATE_ESTIMATE.name
+COM = topic_names.COM_ESTIMATE.name
+CONTROL_EFFORT = topic_names.CONTROL_EFFORT.name
+JOINT_COMMANDS = topic_names.JOINT_COMMANDS.name
+CAPTURE_POINT = topic_names.CAPTURE_POINT.name
+FOOTSTEP = topic_names.FOOTSTEP.name
+DIAGNOSTICS = topic_names.DIAGNOSTICS.name
+PLOTTED_TYPES = {topic.name: topic.type_name for topic in (
+    topic_names.STATE_ESTIMATE, topic_names.GROUND_TRUTH, topic_names.COM_ESTIMATE,
+    topic_names.CONTROL_EFFORT, topic_names.JOINT_COMMANDS, topic_names.CAPTURE_POINT,
+    topic_names.FOOTSTEP, topic_names.DIAGNOSTICS)}
+"""The topics ``harpy bag plot`` reads and the type it reads each as (the topic contract's, from
+:mod:`harpy_msgs_py.topic_names`). Topics of other names or types are listed by
 ``harpy bag info`` and left out of the plots."""
 _PLOTTED = (ESTIMATE, GROUND_TRUTH, COM, CONTROL_EFFORT, JOINT_COMMANDS, CAPTURE_POINT, FOOTSTEP)
 _WALL_CLOCK_NS = 10 ** 17

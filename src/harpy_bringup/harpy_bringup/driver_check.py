@@ -37,6 +37,7 @@ import yaml
 from harpy_msgs_py.model import GRAVITY, HarpyModel, config_dir
 from harpy_msgs_py.names import BASE_FRAME, JOINT_NAMES, SIM_NODE
 from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.topic_names import IMU, JOINT_STATES
 
 PASS, WARN, FAIL = 'pass', 'warn', 'fail'
 
@@ -543,7 +544,7 @@ def check_rate(recording: DriverRecording, expect: Expectations) -> Check:
     time than their stamps advance, or cycles are missing (the driver falls behind real time or skips cycles, or
     the checking machine dropped them: run it again on an idle machine to tell)."""
     values, problems, warnings = {}, [], []
-    for topic, records in (('/joint_states', recording.joints), ('/imu/data', recording.imu)):
+    for topic, records in ((JOINT_STATES.name, recording.joints), (IMU.name, recording.imu)):
         stamps, arrivals = np.unique(_stamps(records)), _arrivals(records)
         if len(stamps) < 3:
             problems.append(f'{topic}: {len(records)} messages')
@@ -572,7 +573,7 @@ def check_rate(recording: DriverRecording, expect: Expectations) -> Check:
 def check_jitter(recording: DriverRecording, expect: Expectations) -> Check:
     period = expect.period_ns
     values, problems, warnings = {}, [], []
-    for topic, records in (('/joint_states', recording.joints), ('/imu/data', recording.imu)):
+    for topic, records in ((JOINT_STATES.name, recording.joints), (IMU.name, recording.imu)):
         steps = np.diff(_stamps(records)).astype(float)
         # Judged on the forward-going stamps: a step back, and the jump forward right after it, are
         # the stamps check's.
@@ -605,7 +606,7 @@ def check_jitter(recording: DriverRecording, expect: Expectations) -> Check:
 
 def check_stamps(recording: DriverRecording, expect: Expectations) -> Check:
     problems, values = [], {}
-    for topic, records in (('/joint_states', recording.joints), ('/imu/data', recording.imu)):
+    for topic, records in ((JOINT_STATES.name, recording.joints), (IMU.name, recording.imu)):
         steps = np.diff(_stamps(records))
         back, repeated = int((steps < 0).sum()), int((steps == 0).sum())
         values[topic] = {'back': back, 'repeated': repeated}

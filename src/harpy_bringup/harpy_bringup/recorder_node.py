@@ -39,7 +39,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 
 from harpy_bringup.bag_writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DURATION_INFINITE, BagError,
                                       BagWriter, qos_profile_dict)
-from harpy_msgs_py.contract import ALL_TOPICS, TOPICS_BY_NAME
+from harpy_msgs_py.contract import ALL_TOPICS, CLOCK, TOPICS_BY_NAME, type_name_of
 from harpy_msgs_py.names import RECORDER_NODE
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, ParameterConfigError, declare_parameters
@@ -98,7 +98,7 @@ def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
         avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
-CLOCK_TOPIC = '/clock'
+CLOCK_TOPIC = CLOCK.name
 
 
 def clock_message_ns(data: bytes) -> int:
@@ -107,11 +107,6 @@ def clock_message_ns(data: bytes) -> int:
     little_endian = data[1] & 1
     sec, nanosec = struct.unpack_from('<iI' if little_endian else '>iI', data, 4)
     return sec * 1_000_000_000 + nanosec
-
-
-def type_name_of(msg_type: type) -> str:
-    """``pkg/msg/Type`` of a generated message class."""
-    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
 
 
 def message_class(type_name: str) -> type:

@@ -1,4 +1,5 @@
-"""The topic contract: every topic's name, message type and QoS, in one place.
+"""The topic contract: every topic's message class and QoS, in one place, on the names and type
+names of :mod:`harpy_msgs_py.topic_names` (the rclpy-free half).
 
 QoS choices:
 - ``SENSOR_QOS`` (reliable, keep last 10, volatile): what the stack *publishes* on joint states,
@@ -58,6 +59,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
+from harpy_msgs_py import topic_names
+
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -110,29 +113,42 @@ class Topic:
         return node.create_subscription(self.msg_type, self.name, callback, qos or self.qos, raw=raw)
 
 
-CLOCK = Topic('/clock', Clock, CLOCK_QOS)
-JOINT_STATES = Topic('/joint_states', JointState, SENSOR_QOS)
-IMU = Topic('/imu/data', Imu, SENSOR_QOS)
-JOINT_COMMANDS = Topic('/joint_commands', JointState, COMMAND_QOS)
-THRUSTER_COMMAND = Topic('/thrusters/command', Float64MultiArray, COMMAND_QOS)
-CMD_VEL = Topic('/cmd_vel', Twist, COMMAND_QOS)
-STATE_ESTIMATE = Topic('/state_estimate/odom', Odometry, SENSOR_QOS)
-COM_ESTIMATE = Topic('/state_estimate/com', Odometry, SENSOR_QOS)
+def type_name_of(msg_type: type) -> str:
+    """``pkg/msg/Type`` of a generated message class."""
+    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
+def _topic(spec: topic_names.TopicName, msg_type: type, qos: QoSProfile) -> Topic:
+    """The contract topic of ``spec`` (name, type name: :mod:`harpy_msgs_py.topic_names`) with its
+    message class and QoS; a class that is not the named type fails at import."""
+    if type_name_of(msg_type) != spec.type_name:
+        raise TypeError(f'{spec.name}: {type_name_of(msg_type)} is not {spec.type_name}')
+    return Topic(spec.name, msg_type, qos, spec.hardware)
+
+
+CLOCK = _topic(topic_names.CLOCK, Clock, CLOCK_QOS)
+JOINT_STATES = _topic(topic_names.JOINT_STATES, JointState, SENSOR_QOS)
+IMU = _topic(topic_names.IMU, Imu, SENSOR_QOS)
+JOINT_COMMANDS = _topic(topic_names.JOINT_COMMANDS, JointState, COMMAND_QOS)
+THRUSTER_COMMAND = _topic(topic_names.THRUSTER_COMMAND, Float64MultiArray, COMMAND_QOS)
+CMD_VEL = _topic(topic_names.CMD_VEL, Twist, COMMAND_QOS)
+STATE_ESTIMATE = _topic(topic_names.STATE_ESTIMATE, Odometry, SENSOR_QOS)
+COM_ESTIMATE = _topic(topic_names.COM_ESTIMATE, Odometry, SENSOR_QOS)
 """Whole-body centre of mass in odom (child_frame_id ``com``): the capture point uses it, not the torso."""
-CAPTURE_POINT = Topic('/planner/capture_point', PointStamped, SENSOR_QOS)
-FOOTSTEP = Topic('/planner/footstep', PoseStamped, LATCHED_QOS)
-CONTROL_EFFORT = Topic('/planner/control_effort', Vector3Stamped, SENSOR_QOS)
-STANCE_FOOT = Topic('/gait/stance_foot', Odometry, LATCHED_QOS)
-THRUST_SETPOINT = Topic('/thrusters/combined_setpoint', Vector3Stamped, LATCHED_QOS)
+CAPTURE_POINT = _topic(topic_names.CAPTURE_POINT, PointStamped, SENSOR_QOS)
+FOOTSTEP = _topic(topic_names.FOOTSTEP, PoseStamped, LATCHED_QOS)
+CONTROL_EFFORT = _topic(topic_names.CONTROL_EFFORT, Vector3Stamped, SENSOR_QOS)
+STANCE_FOOT = _topic(topic_names.STANCE_FOOT, Odometry, LATCHED_QOS)
+THRUST_SETPOINT = _topic(topic_names.THRUST_SETPOINT, Vector3Stamped, LATCHED_QOS)
 """Combined thrust u_t the leg controller is applying (z: newtons, world vertical); planner input."""
-DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray, DIAGNOSTICS_QOS)
-GROUND_TRUTH = Topic('/sim/ground_truth/odom', Odometry, SENSOR_QOS, hardware=False)
-CONTACT_LEFT = Topic('/sim/contacts/left', WrenchStamped, SENSOR_QOS, hardware=False)
-CONTACT_RIGHT = Topic('/sim/contacts/right', WrenchStamped, SENSOR_QOS, hardware=False)
-PUSH = Topic('/sim/push', WrenchStamped, COMMAND_QOS, hardware=False)
-ROBOT_DESCRIPTION = Topic('/robot_description', String, LATCHED_QOS)
+DIAGNOSTICS = _topic(topic_names.DIAGNOSTICS, DiagnosticArray, DIAGNOSTICS_QOS)
+GROUND_TRUTH = _topic(topic_names.GROUND_TRUTH, Odometry, SENSOR_QOS)
+CONTACT_LEFT = _topic(topic_names.CONTACT_LEFT, WrenchStamped, SENSOR_QOS)
+CONTACT_RIGHT = _topic(topic_names.CONTACT_RIGHT, WrenchStamped, SENSOR_QOS)
+PUSH = _topic(topic_names.PUSH, WrenchStamped, COMMAND_QOS)
+ROBOT_DESCRIPTION = _topic(topic_names.ROBOT_DESCRIPTION, String, LATCHED_QOS)
 """URDF of the robot (:mod:`harpy_msgs_py.urdf`), published once by the marker node."""
-MARKERS = Topic('/visualization/markers', MarkerArray, VISUALIZATION_QOS)
+MARKERS = _topic(topic_names.MARKERS, MarkerArray, VISUALIZATION_QOS)
 """3-D scene: estimated robot in ``odom``, ground truth in ``world`` (:mod:`harpy_bringup.scene`)."""
 
 ALL_TOPICS: tuple[Topic, ...] = (
@@ -142,7 +158,7 @@ ALL_TOPICS: tuple[Topic, ...] = (
 )
 TOPICS_BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL_TOPICS}
 
-EFFORT_ARRAY_TOPIC = '/effort_controller/commands'
+EFFORT_ARRAY_TOPIC = topic_names.EFFORT_ARRAY_TOPIC
 """Default topic of the ros2_control form of the joint command: std_msgs/Float64MultiArray of the six
 efforts (N m) in JOINT_NAMES order, as effort_controllers/JointGroupEffortController named
 ``effort_controller`` subscribes it (see config/ros2_control_controllers.yaml), with ``COMMAND_QOS``
