@@ -45,7 +45,7 @@ def test_bad_start_up_values_stop_the_node_with_the_reason(ros_context, override
 
 def test_bad_changes_are_refused_and_the_old_value_kept(ros_context):
     node = _node(ros_context)
-    values = declare_parameters(node, SPECS, on_change=lambda v: 'gain and weight clash'
+    values = declare_parameters(node, SPECS, check=lambda v: 'gain and weight clash'
                                 if v['gain'] > 5.0 and v['weights'][0] > 1.0 else None)
     result = node.set_parameters([Parameter('weights', value=[1.0, math.nan])])[0]
     assert not result.successful and 'finite' in result.reason
@@ -59,4 +59,30 @@ def test_bad_changes_are_refused_and_the_old_value_kept(ros_context):
     assert node.set_parameters([Parameter('weights', value=[1.0, 1.0])])[0].successful
     assert node.set_parameters([Parameter('gain', value=6.0)])[0].successful
     assert values['gain'] == 6.0
+    node.destroy_node()
+
+
+def test_changes_are_checked_in_on_set_and_applied_in_post_set(ros_context):
+    """The check sees each proposal before rclpy stores it (the returned values still hold the old
+    one); ``apply`` runs only for accepted changes, after rclpy stored them."""
+    node = _node(ros_context)
+    seen: list[tuple[str, float, float]] = []
+    applied: list[dict] = []
+
+    def check(proposed):
+        seen.append(('check', proposed['gain'], values['gain'] if values else math.nan))
+        return 'too high' if proposed['gain'] > 8.0 else None
+
+    def apply(current):
+        applied.append(dict(current))
+        assert node.get_parameter('gain').value == current['gain']
+
+    values: dict = {}
+    values = declare_parameters(node, SPECS, check=check, apply=apply)
+    assert applied == []
+    assert node.set_parameters([Parameter('gain', value=9.0)])[0].reason == 'too high'
+    assert applied == [] and values['gain'] == 2.0
+    assert node.set_parameters([Parameter('gain', value=4.0)])[0].successful
+    assert seen[-1] == ('check', 4.0, 2.0)
+    assert [a['gain'] for a in applied] == [4.0] and values['gain'] == 4.0
     node.destroy_node()

@@ -73,12 +73,16 @@ class ParamSpec:
 
 
 def declare_parameters(node: Node, specs: Sequence[ParamSpec],
-                       on_change: Callable[[dict[str, Any]], str | None] | None = None
-                       ) -> dict[str, Any]:
-    """Declare ``specs`` on ``node``; return their validated values by name.
+                       check: Callable[[dict[str, Any]], str | None] | None = None,
+                       apply: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Declare ``specs`` on ``node``; return their validated values by name (kept current).
 
-    ``on_change`` (optional) receives the full set of values a change would produce and may refuse
-    it with a reason (cross-parameter checks); it is called only after every spec check passed.
+    A change is validated in rclpy's on-set callback, without side effects: every spec check,
+    then ``check`` (optional), which receives the full set of values the change would produce and
+    may refuse it with a reason (cross-parameter checks). Accepted changes are applied in the
+    post-set callback: the returned dict is updated, then ``apply`` (optional) receives the new
+    full set to reconfigure the node. At declaration ``check`` runs once; ``apply`` does not (the
+    node builds itself from the returned values).
     """
     by_name = {spec.name: spec for spec in specs}
     values: dict[str, Any] = {}
@@ -92,8 +96,8 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec],
         if reason:
             raise ParameterConfigError(f'{node.get_name()}: {reason}')
         values[spec.name] = value
-    if on_change is not None:
-        reason = on_change(dict(values))
+    if check is not None:
+        reason = check(dict(values))
         if reason:
             raise ParameterConfigError(f'{node.get_name()}: {reason}')
 
@@ -107,12 +111,20 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec],
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
             proposed[parameter.name] = parameter.value
-        if on_change is not None:
-            reason = on_change(proposed)
+        if check is not None:
+            reason = check(proposed)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
-        values.update(proposed)
         return SetParametersResult(successful=True)
 
+    def update(parameters: list[Parameter]) -> None:
+        changed = {p.name: p.value for p in parameters if p.name in by_name}
+        if not changed:
+            return
+        values.update(changed)
+        if apply is not None:
+            apply(dict(values))
+
     node.add_on_set_parameters_callback(validate)
+    node.add_post_set_parameters_callback(update)
     return values
