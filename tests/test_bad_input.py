@@ -28,6 +28,7 @@ from harpy_bringup import bag_tools
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import ns_to_stamp
+from harpy_msgs_py.diagnostic_keys import REJECTED, REJECTED_TOTAL, counters
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, JOINT_NAMES, LEG_CONTROLLER_NODE,
                                  ODOM_FRAME, PLANNER_NODE, SIM_NODE)
 
@@ -160,10 +161,6 @@ class Hostile(Node):
         self._round += 1
 
 
-def _rejections(values: dict, prefix: str) -> int:
-    return sum(int(value) for key, value in values.items() if key.startswith(prefix))
-
-
 def _publish_hostile(domain_id: int) -> None:
     """Run the hostile node until SIGINT (its own process: no GIL shared with the graph)."""
     context = Context()
@@ -200,15 +197,15 @@ def test_the_graph_runs_to_its_end_through_the_whole_table(hostile_run):
     assert result.summary.duration_s == pytest.approx(4.0, abs=0.01)
 
 
-@pytest.mark.parametrize('status, prefix', [
-    (f'{ESTIMATOR_NODE}: estimate', 'rejected_total'),
-    (f'{LEG_CONTROLLER_NODE}: control', 'rejected_total'),
-    (f'{PLANNER_NODE}: capture point QP', 'rejected['),
-    (f'{SIM_NODE}: commands', 'rejected.'),
+@pytest.mark.parametrize('status', [
+    f'{ESTIMATOR_NODE}: estimate', f'{LEG_CONTROLLER_NODE}: control', f'{PLANNER_NODE}: capture point QP',
+    f'{SIM_NODE}: commands',
 ])
-def test_every_node_counts_and_reports_its_rejections(hostile_run, status, prefix):
+def test_every_node_counts_and_reports_its_rejections(hostile_run, status):
     result, _, _ = hostile_run
-    assert _rejections(result.diagnostics[status], prefix) > 20
+    values = result.diagnostics[status]
+    assert int(values[REJECTED_TOTAL]) > 20
+    assert sum(counters(values, REJECTED).values()) == int(values[REJECTED_TOTAL])
 
 
 def test_commands_stay_finite_and_within_the_limits(hostile_run, model):

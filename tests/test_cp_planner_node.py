@@ -195,7 +195,8 @@ def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
                                             np.zeros(3), np.zeros(3)), ODOM_FRAME, 'base_link')
     harness.com_pub.publish(wrong_frame)
     assert harness.spin_until(lambda: sum(harness.planner.rejected.values()) == 2)
-    assert harness.planner.rejected == {'com:not_finite': 1, 'com:wrong_frame': 1}
+    assert harness.planner.rejected == {f'{contract.COM_ESTIMATE.name}/not_finite': 1,
+                                       f'{contract.COM_ESTIMATE.name}/wrong_frame': 1}
     # A malformed estimate is not answered: its stamp cannot be trusted either (a lockstep leg
     # controller goes on without the footstep after its footstep_wait_s).
     stamps = [stamp_to_ns(m.header.stamp) for m in harness.footsteps]
@@ -209,7 +210,7 @@ def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
         for array in harness.diagnostics:
             for status in array.status:
                 values = {kv.key: kv.value for kv in status.values}
-                if values.get('rejected[com:not_finite]') == '1' and status.name.startswith(PLANNER_NODE):
+                if values.get(f'rejected {contract.COM_ESTIMATE.name}/not_finite') == '1' and status.name.startswith(PLANNER_NODE):
                     return True
         return False
 
@@ -223,7 +224,7 @@ def test_thrust_from_topic(make_harness, model):
     harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, thrust])))
     assert harness.spin_until(lambda: harness.planner.topic_thrust == thrust)
     harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, 60.0])))   # above m g
-    assert harness.spin_until(lambda: harness.planner.rejected.get('thrust:out_of_range') == 1)
+    assert harness.spin_until(lambda: harness.planner.rejected.get(f'{contract.THRUST_SETPOINT.name}/out_of_range') == 1)
     harness.send_com(7_000_000, [0.0, 0.0, 0.5], [0.3, 0.0, 0.0])
     footstep = harness.footstep_for(7_000_000)
     omega = math.sqrt((GRAVITY - thrust / model.total_mass) / model.nominal_height)

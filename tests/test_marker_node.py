@@ -115,7 +115,7 @@ def test_a_malformed_estimate_is_counted_and_dropped(rig):
     pubs[contract.JOINT_STATES.name].publish(joint_state_to_msg(JointStateSample(
         STAMP_NS, JOINTS, np.zeros(6), np.zeros(6))))
     assert spin_until(executor, lambda: node.rejected)
-    assert list(node.rejected) == [f'{contract.STATE_ESTIMATE.name}: malformed']
+    assert list(node.rejected) == [f'{contract.STATE_ESTIMATE.name}/malformed']
     assert not received
     # It keeps working: the next valid estimate (a new rate period) is drawn.
     state = BaseState(STAMP_NS, POSITION, ORIENTATION, np.zeros(3), np.zeros(3))

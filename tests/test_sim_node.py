@@ -204,7 +204,7 @@ def test_lockstep_waits_for_both_commands_and_ignores_stale_stamps(graph, model)
     peer.spin_until(lambda: sim.gate.ignored['stale_stamp'] >= 2)
     assert sim.gate.ignored['future_stamp'] == 1
     peer.spin_until(lambda: peer.diagnostics
-                    and peer.latest_diagnostics().get('ignored.stale_stamp') == '2')
+                    and peer.latest_diagnostics().get('ignored stale_stamp') == '2')
 
 
 def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
@@ -240,8 +240,11 @@ def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
     for msg in bad_joints:
         peer.joints.publish(msg)
     peer.spin_until(lambda: sum(sim.rejected.values()) == 7)
-    assert dict(sim.rejected) == {'wrong_layout': 1, 'not_finite': 2, 'wrong_length': 2,
-                                  'unknown_joint': 1, 'missing_joint': 1}
+    thrust_topic, joint_topic = contract.THRUSTER_COMMAND.name, contract.JOINT_COMMANDS.name
+    assert dict(sim.rejected) == {f'{thrust_topic}/wrong_layout': 1, f'{thrust_topic}/not_finite': 1,
+                                  f'{thrust_topic}/wrong_length': 1, f'{joint_topic}/not_finite': 1,
+                                  f'{joint_topic}/wrong_length': 1, f'{joint_topic}/unknown_joint': 1,
+                                  f'{joint_topic}/missing_joint': 1}
     # A good thruster command alone still does not complete the pair: the bad joint commands were
     # not taken as the command for t_0.
     peer.thrust.publish(good_thrust)
@@ -252,9 +255,10 @@ def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
     peer.spin_until(lambda: len(peer.states) == 2)
     np.testing.assert_array_equal(peer.states[1].effort, good_effort)
     peer.spin_until(lambda: peer.diagnostics
-                    and peer.latest_diagnostics().get('rejected.not_finite') == '2')
+                    and peer.latest_diagnostics().get('rejected_total') == '7')
     report = peer.latest_diagnostics()
-    assert report['rejected.wrong_layout'] == '1' and report['rejected.unknown_joint'] == '1'
+    assert report[f'rejected {thrust_topic}/wrong_layout'] == '1'
+    assert report[f'rejected {joint_topic}/unknown_joint'] == '1'
     assert report['_level'] == DiagnosticStatus.WARN
 
 
@@ -401,7 +405,7 @@ def test_push_topic_applies_force_for_push_duration(graph, model):
     # A push in another frame is rejected, not applied.
     push.header.frame_id = 'base_link'
     pusher.publish(push)
-    peer.spin_until(lambda: sim.rejected['wrong_frame'] == 1)
+    peer.spin_until(lambda: sim.rejected[f'{contract.PUSH.name}/wrong_frame'] == 1)
     assert len(sim.world.pushes) == 1
 
 
@@ -650,7 +654,8 @@ def test_lockstep_takes_the_ros2_control_effort_array(graph, model):
         array_pub.publish(msg)
     peer.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
     peer.spin_until(lambda: sum(sim.rejected.values()) == 3)
-    assert dict(sim.rejected) == {'not_finite': 1, 'wrong_length': 1, 'wrong_layout': 1}
+    assert dict(sim.rejected) == {f'{contract.EFFORT_ARRAY_TOPIC}/{reason}': 1
+                                  for reason in ('not_finite', 'wrong_length', 'wrong_layout')}
     peer.spin_for(0.2)
     assert len(peer.states) == 1
     bare = Float64MultiArray(data=effort.tolist())     # no layout, as ros2_control users send it
@@ -704,6 +709,6 @@ def test_injected_drops_are_counted_on_diagnostics_and_never_stall_lockstep(grap
     values = peer.latest_diagnostics()
     bound = 4.0 * math.sqrt(ticks * fraction * (1.0 - fraction))
     for kind in ('joint_command', 'thruster_command'):
-        assert int(values[f'dropped.{kind}']) == sim.gate.dropped[kind]
+        assert int(values[f'dropped {kind}']) == sim.gate.dropped[kind]
         assert abs(sim.gate.dropped[kind] - ticks * fraction) <= bound
     assert sim.lockstep_timeouts == 0 and sim.finished

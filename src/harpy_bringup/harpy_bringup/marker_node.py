@@ -39,6 +39,7 @@ from harpy_bringup.scene import THRUST_SCALE_M_PER_N, MarkerSpec, Scene, scene_m
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array, ns_to_stamp)
+from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.names import FOOT_FRAMES, MARKER_NODE, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -197,7 +198,7 @@ class MarkerNode(Node):
 
     def _reject(self, topic: str, error: Exception) -> None:
         reason = getattr(error, 'reason', 'invalid')
-        self.rejected[f'{topic}: {reason}'] += 1
+        self.rejected[rejection_key(topic, reason)] += 1
         now = time.monotonic()
         if now - self._last_log > _LOG_PERIOD_S:
             self._last_log = now
@@ -208,7 +209,7 @@ class MarkerNode(Node):
         message = (f'{sum(self.rejected.values())} input messages rejected' if self.rejected
                    else 'publishing markers')
         values = {'marker_arrays': self.published, 'rate_hz': self._params['rate_hz']}
-        values.update({f'rejected {key}': count for key, count in self.rejected.items()})
+        values.update(rejection_values(self.rejected))
         status = diagnostic_status('markers', MARKER_NODE, level, message, values)
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
 

@@ -43,6 +43,7 @@ from rclpy.node import Node
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array, stance_foot_from_msg, vector_from_msg)
+from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
@@ -137,8 +138,9 @@ class CpPlannerNode(Node):
     def __init__(self, model: HarpyModel | None = None, **node_kwargs) -> None:
         super().__init__(PLANNER_NODE, **node_kwargs)
         self._model = model if model is not None else load_model()
-        self._config: PlannerConfig | None = None
-        self._params = declare_parameters(self, parameter_specs(self._model), self._check_parameters)
+        self._params = declare_parameters(self, parameter_specs(self._model), check=self._check_parameters,
+                                          apply=self._apply_parameters)
+        self._config = config_from_parameters(self._params, self._model)
         self._planner = FootstepPlanner(self._model, self._config)
         self._rate = RateGate(self._params['rate_hz'])
 
@@ -174,14 +176,17 @@ class CpPlannerNode(Node):
     # ------------------------------------------------------------ set-up helpers
 
     def _check_parameters(self, values: dict[str, Any]) -> str | None:
-        """Cross-parameter check (called on start and on every change); keeps the accepted config."""
+        """Cross-parameter check (on start and on every change), without side effects."""
         try:
             config = config_from_parameters(values, self._model)
             vlip.omega(values['thrust_n'], config.mass, config.z0)
         except ValueError as error:
             return str(error)
-        self._config = config
         return None
+
+    def _apply_parameters(self, values: dict[str, Any]) -> None:
+        """Keep the accepted config; the planner takes it on its next plan."""
+        self._config = config_from_parameters(values, self._model)
 
     # ------------------------------------------------------------ inputs
 
@@ -207,11 +212,11 @@ class CpPlannerNode(Node):
 
     @property
     def rejected(self) -> dict[str, int]:
-        """Rejected inputs so far, by ``source:reason``."""
+        """Rejected inputs so far, by ``<source>/<reason>`` (source: the topic, or ``plan``)."""
         return dict(self._rejected)
 
     def _reject(self, source: str, reason: str, detail: str) -> None:
-        key = f'{source}:{reason}'
+        key = rejection_key(source, reason)
         if self._rejected[key] == 0:
             self.get_logger().warning(f'rejected {source} input ({detail}); further ones are counted')
         self._rejected[key] += 1
@@ -221,7 +226,7 @@ class CpPlannerNode(Node):
         try:
             command = finite_array((msg.linear.x, msg.linear.y), 2, 'cmd_vel.linear')
         except MessageValidationError as error:
-            self._reject('cmd_vel', error.reason, str(error))
+            self._reject(contract.CMD_VEL.name, error.reason, str(error))
             return
         limit = np.asarray(self._params['max_cmd_vel'], dtype=float)
         self._cmd_heading = np.clip(command, -limit, limit)
@@ -234,7 +239,7 @@ class CpPlannerNode(Node):
         try:
             self._stance = stance_foot_from_msg(msg)
         except MessageValidationError as error:
-            self._reject('stance_foot', error.reason, str(error))
+            self._reject(contract.STANCE_FOOT.name, error.reason, str(error))
 
     def _on_thrust(self, msg: Vector3Stamped) -> None:
         try:
@@ -245,7 +250,7 @@ class CpPlannerNode(Node):
                                     f'{self._config.mass * GRAVITY:.4g}) N')
             self._thrust_topic = thrust
         except MessageValidationError as error:
-            self._reject('thrust', error.reason, str(error))
+            self._reject(contract.THRUST_SETPOINT.name, error.reason, str(error))
 
     def _thrust(self) -> float:
         if self._params['thrust_source'] == 'topic' and self._thrust_topic is not None:
@@ -258,7 +263,7 @@ class CpPlannerNode(Node):
         try:
             stamp_ns = wire.stamp_ns_of(data)
         except MessageValidationError as error:
-            self._reject('com', error.reason, str(error))
+            self._reject(contract.COM_ESTIMATE.name, error.reason, str(error))
             return
         if not self._rate.due(stamp_ns):
             if stamp_ns == self._answered_stamp_ns:
@@ -276,7 +281,7 @@ class CpPlannerNode(Node):
         except MessageValidationError as error:
             # Not answered (its stamp cannot be trusted either) and not taken by the rate gate: a
             # malformed message must not use up a planning period.
-            self._reject('com', error.reason, str(error))
+            self._reject(contract.COM_ESTIMATE.name, error.reason, str(error))
             return
         self._rate.take(stamp_ns)
         if self._planner.config is not self._config:
@@ -340,9 +345,9 @@ class CpPlannerNode(Node):
             'fallbacks': self._fallbacks,
             'cmd_vel_clamped': self._clamped_cmd_vel,
         }
-        values.update({f'status[{status}]': count for status, count in sorted(self._statuses.items())})
-        values.update({f'clipped[{reason}]': count for reason, count in sorted(self._clips.items())})
-        values.update({f'rejected[{key}]': count for key, count in sorted(self._rejected.items())})
+        values.update(counter_values('status', self._statuses))
+        values.update(counter_values('clipped', self._clips))
+        values.update(rejection_values(self._rejected))
         level = 'warn' if problems else 'ok'
         if problems:
             message = f'{problems} rejected inputs or QP fallbacks since the last report'

@@ -45,6 +45,7 @@ from harpy_bringup.driver_check import reference_timing
 from harpy_driver_template.fake_bus import BusFrame, FakeBus, FakeBusConfig
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import MessageValidationError, diagnostic_array, diagnostic_status
+from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
@@ -138,16 +139,17 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------------------ commands
 
-    def _reject(self, error: MessageValidationError) -> None:
-        if self._rejected[error.reason] == 0:
-            self.get_logger().warning(f'rejected command ({error.reason}): {error}')
-        self._rejected[error.reason] += 1
+    def _reject(self, topic: str, error: MessageValidationError) -> None:
+        key = rejection_key(topic, error.reason)
+        if self._rejected[key] == 0:
+            self.get_logger().warning(f'rejected command on {topic} ({error.reason}): {error}')
+        self._rejected[key] += 1
 
     def _on_joint_command(self, data: bytes) -> None:
         try:
             command = wire.decode_joint_command(data)
         except MessageValidationError as error:
-            self._reject(error)
+            self._reject(contract.JOINT_COMMANDS.name, error)
             return
         self._gate.offer_joint(command)
 
@@ -155,7 +157,7 @@ class DriverNode(Node):
         try:
             effort = wire.decode_effort_array(data)
         except MessageValidationError as error:
-            self._reject(error)
+            self._reject(self.params['effort_command_topic'], error)
             return
         # The array carries no stamp: it answers the latest cycle.
         self._gate.offer_joint(JointCommand(self._gate.tick_ns, effort))
@@ -164,7 +166,7 @@ class DriverNode(Node):
         try:
             command = wire.decode_thruster_command(data)
         except MessageValidationError as error:
-            self._reject(error)
+            self._reject(contract.THRUSTER_COMMAND.name, error)
             return
         self._gate.offer_thrust(command.forces)
 
@@ -178,7 +180,7 @@ class DriverNode(Node):
             'dropped_bus_frames': self._bus.dropped_frames,
             'applied_thrust_n': float(np.linalg.norm(self._bus.thrust)),
         }
-        values.update({f'rejected.{reason}': count for reason, count in sorted(self._rejected.items())})
+        values.update(rejection_values(self._rejected))
         problems = []
         if any(self._safe):
             problems.append('command watchdog engaged (zero thrust, joint damping)')

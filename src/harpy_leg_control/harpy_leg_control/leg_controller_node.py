@@ -54,6 +54,7 @@ from harpy_msgs_py import contract
 from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    stance_foot_to_msg, vector_to_msg)
+from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
@@ -201,7 +202,8 @@ class LegControllerNode(Node):
         super().__init__(LEG_CONTROLLER_NODE, **node_kwargs)
         self._model = model if model is not None else load_model()
         self._controller: LegController | None = None
-        self._values = declare_parameters(self, parameter_specs(self._model), on_change=self._on_parameters)
+        self._values = declare_parameters(self, parameter_specs(self._model), check=self._check_parameters,
+                                          apply=self._apply_parameters)
         values = self._values
         gait = GaitConfig(step_period_s=self._model.step_period,
                           **{name: values[name] for name in _GAIT_PARAMETERS})
@@ -265,24 +267,29 @@ class LegControllerNode(Node):
 
     # ------------------------------------------------------------ parameters
 
-    def _on_parameters(self, values: dict[str, Any]) -> str | None:
+    def _check_parameters(self, values: dict[str, Any]) -> str | None:
+        """Cross-parameter check, without side effects: the reason a change is refused, or None."""
         weight = self._model.total_mass * GRAVITY
         if float(values['thrust_n']) >= weight:
             return f'thrust_n must stay below the weight m g = {weight:.3f} N, got {values["thrust_n"]}'
         try:
-            config = config_from(values, self._controller.config if self._controller else _DEFAULTS)
             if self._controller is not None:
-                changed = config.thrust_n != self._controller.thrust_n
-                self._controller.configure(config)
-                if changed:
-                    self._publish_setpoint()
+                LegController(self._model, config_from(values, self._controller.config))
             else:
                 gait = GaitConfig(step_period_s=self._model.step_period,
                                   **{name: values[name] for name in _GAIT_PARAMETERS})
-                LegController(self._model, replace(config, gait=gait))
+                LegController(self._model, replace(config_from(values), gait=gait))
         except ValueError as error:
             return str(error)
         return None
+
+    def _apply_parameters(self, values: dict[str, Any]) -> None:
+        """Reconfigure the controller with accepted values; publish a changed thrust setpoint."""
+        config = config_from(values, self._controller.config)
+        changed = config.thrust_n != self._controller.thrust_n
+        self._controller.configure(config)
+        if changed:
+            self._publish_setpoint()
 
     def _publish_setpoint(self) -> None:
         thrust = self.controller.thrust_n
@@ -353,7 +360,7 @@ class LegControllerNode(Node):
         self._on_match(match)
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
-        self._rejected[f'{topic}/{reason}'] += 1
+        self._rejected[rejection_key(topic, reason)] += 1
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
     def _make_callback(self, topic: str, name: str, decode):
@@ -407,7 +414,6 @@ class LegControllerNode(Node):
         values: dict[str, object] = {
             'commands': self._commands,
             'repeated_answers': self.repeated_answers,
-            'rejected_total': rejected_total,
             'fallbacks': controller.fallbacks,
             'fallen': controller.fallen,
             'planner_stale': controller.planner_stale,
@@ -425,9 +431,9 @@ class LegControllerNode(Node):
             'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'update_time_us': self._update_seconds * 1e6,
         }
-        values.update({f'pending {name}': count for name, count in self._sync.pending_counts().items()})
-        values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
-        values.update({f'sync {key}': count for key, count in sorted(self._sync.counters.items())})
+        values.update(counter_values('pending', self._sync.pending_counts()))
+        values.update(rejection_values(self._rejected))
+        values.update(counter_values('sync', self._sync.counters))
         problems = rejected_total + controller.fallbacks
         level = 'error' if controller.fallen or self._estimate_lost else 'warn' \
             if problems or controller.planner_stale else 'ok'

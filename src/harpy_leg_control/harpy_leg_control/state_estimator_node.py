@@ -33,6 +33,7 @@ from harpy_msgs_py import contract
 from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    stance_foot_from_msg)
+from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -94,7 +95,8 @@ class StateEstimatorNode(Node):
 
     def __init__(self, model: HarpyModel | None = None, **node_kwargs: Any) -> None:
         super().__init__(ESTIMATOR_NODE, **node_kwargs)
-        self._values = declare_parameters(self, PARAMETERS, on_change=self._on_parameters)
+        self._values = declare_parameters(self, PARAMETERS, check=self._check_parameters,
+                                          apply=self._apply_parameters)
         self._estimator = StateEstimator(model if model is not None else load_model(),
                                          _config_from(self._values))
         values = self._values
@@ -130,19 +132,23 @@ class StateEstimatorNode(Node):
 
     # ------------------------------------------------------------ parameters
 
-    def _on_parameters(self, values: dict[str, Any]) -> str | None:
+    @staticmethod
+    def _check_parameters(values: dict[str, Any]) -> str | None:
+        """Why the estimator would refuse these values, or None (no side effects)."""
         try:
-            config = _config_from(values)
+            _config_from(values)
         except ValueError as error:
             return str(error)
-        if hasattr(self, '_estimator'):
-            self._estimator.configure(config)
         return None
+
+    def _apply_parameters(self, values: dict[str, Any]) -> None:
+        """Reconfigure the estimator with accepted values."""
+        self._estimator.configure(_config_from(values))
 
     # ------------------------------------------------------------ inputs
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
-        self._rejected[f'{topic}/{reason}'] += 1
+        self._rejected[rejection_key(topic, reason)] += 1
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
     def _make_callback(self, topic: str, name: str, decode):
@@ -207,7 +213,6 @@ class StateEstimatorNode(Node):
             'estimates': self._estimates,
             'repeated_answers': self.repeated_answers,
             'time_resets': self._sync.restarts,
-            'rejected_total': rejected_total,
             'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'stance_foot': self._stance_foot or 'unknown (from kinematics)',
             'contact_left': output.contact[0] if output else 'none',
@@ -216,9 +221,9 @@ class StateEstimatorNode(Node):
             'gyro_bias_rad_s': (' '.join(f'{value:.6f}' for value in output.gyro_bias) if output
                                 else 'none'),
         }
-        values.update({f'pending {name}': count for name, count in self._sync.pending_counts().items()})
-        values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
-        values.update({f'sync {key}': count for key, count in sorted(self._sync.counters.items())})
+        values.update(counter_values('pending', self._sync.pending_counts()))
+        values.update(rejection_values(self._rejected))
+        values.update(counter_values('sync', self._sync.counters))
         level = 'warn' if rejected_total else 'ok'
         message = f'{rejected_total} inputs rejected' if rejected_total else 'ok'
         status = diagnostic_status(f'{ESTIMATOR_NODE}: estimate', 'harpy', level, message, values)

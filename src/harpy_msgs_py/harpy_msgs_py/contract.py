@@ -19,6 +19,12 @@ QoS choices:
   and the recorder; /robot_description is ``LATCHED_QOS``, so a viewer that starts later still
   gets it (as robot_state_publisher offers it).
 
+Diagnostics key-values follow one scheme in every node (:mod:`harpy_msgs_py.diagnostic_keys`):
+counters of a family are ``<family> <key>`` (``pending joints``, ``status solved``, ``dropped joint``);
+rejected input messages are ``rejected <source>/<reason>``, the source being the topic the message
+came on (or a node-internal stage such as ``plan``) and the reason the converters' code (e.g.
+``rejected /joint_states/not_finite``), with their sum in ``rejected_total``.
+
 Footstep encoding (/planner/footstep, geometry_msgs/PoseStamped): ``header.frame_id`` is ``odom``,
 ``pose.position`` the foothold (z = ground height), ``header.stamp`` the stamp of the state estimate
 it was planned from. Which foot and the touchdown time come from /gait/stance_foot

@@ -25,7 +25,7 @@ the tick it arrives in, as a thruster command does) and /thrusters/command as
 ``command_latency_s`` and ``command_drop_fraction`` inject a delay (on sim time) and seeded losses
 (seed ``seed``) into the command link, for robustness studies; in lockstep the sim then still waits
 for each tick's commands but steps with the latest delivered ones (see
-:mod:`harpy_sim_node.command_gate`); drops are counted on /diagnostics (``dropped.*``).
+:mod:`harpy_sim_node.command_gate`); drops are counted on /diagnostics (``dropped <kind>``).
 
 Loop timing as hardware would report it (:class:`harpy_msgs_py.tick_timing.TickTiming`): for every
 tick, the wall time from publishing its sensors to receiving the joint command that answers it
@@ -57,6 +57,7 @@ from std_srvs.srv import Trigger
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    wrench_force_from_msg)
+from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -292,16 +293,17 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------------ callbacks
 
-    def _reject(self, reason: str, detail: str) -> None:
-        if self.rejected[reason] == 0:
-            self.get_logger().warning(f'rejected input ({reason}): {detail}')
-        self.rejected[reason] += 1
+    def _reject(self, topic: str, reason: str, detail: str) -> None:
+        key = rejection_key(topic, reason)
+        if self.rejected[key] == 0:
+            self.get_logger().warning(f'rejected input on {topic} ({reason}): {detail}')
+        self.rejected[key] += 1
 
     def _on_joint_command(self, data: bytes) -> None:
         try:
             command = wire.decode_joint_command(data)
         except MessageValidationError as error:
-            self._reject(error.reason, str(error))
+            self._reject(contract.JOINT_COMMANDS.name, error.reason, str(error))
             return
         self.timing.command_received(command.stamp_ns // self._world.control_period_ns,
                                      time.monotonic_ns())
@@ -312,7 +314,7 @@ class SimNode(Node):
         try:
             effort = wire.decode_effort_array(data)
         except MessageValidationError as error:
-            self._reject(error.reason, str(error))
+            self._reject(self.params['effort_command_topic'], error.reason, str(error))
             return
         # No stamp in the array: like the thruster command, it answers the tick it arrives in.
         command = JointCommand(self.gate.tick_ns, effort)
@@ -324,20 +326,20 @@ class SimNode(Node):
         try:
             command = wire.decode_thruster_command(data)
         except MessageValidationError as error:
-            self._reject(error.reason, str(error))
+            self._reject(contract.THRUSTER_COMMAND.name, error.reason, str(error))
             return
         self.gate.offer_thrust(command.forces)
         self._try_lockstep_advance()
 
     def _on_push(self, msg) -> None:
         if msg.header.frame_id not in ('', WORLD_FRAME):
-            self._reject('wrong_frame', f'push force must be in {WORLD_FRAME!r}, '
+            self._reject(contract.PUSH.name, 'wrong_frame', f'push force must be in {WORLD_FRAME!r}, '
                                         f'got {msg.header.frame_id!r}')
             return
         try:
             force = wrench_force_from_msg(msg)
         except MessageValidationError as error:
-            self._reject(error.reason, str(error))
+            self._reject(contract.PUSH.name, error.reason, str(error))
             return
         self._world.push(force, self.params['push_duration'])
         self.get_logger().info(f'push {force.tolist()} N for {self.params["push_duration"]} s')
@@ -459,12 +461,9 @@ class SimNode(Node):
             'rtf': self.rtf,
             **self.timing.as_dict(),
         }
-        for reason, count in sorted(self.rejected.items()):
-            values[f'rejected.{reason}'] = count
-        for reason, count in sorted(self.gate.ignored.items()):
-            values[f'ignored.{reason}'] = count
-        for kind, count in sorted(self.gate.dropped.items()):
-            values[f'dropped.{kind}'] = count
+        values.update(rejection_values(self.rejected))
+        values.update(counter_values('ignored', self.gate.ignored))
+        values.update(counter_values('dropped', self.gate.dropped))
         if self._last_command is not None:
             values['applied_thrust_n'] = float(np.linalg.norm(self._world.applied_thrust))
         return values
