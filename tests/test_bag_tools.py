@@ -29,6 +29,7 @@ from harpy_bringup.bag_tools import (BagError, bag_info, control_effort_bounds, 
                                      quaternion_to_rpy, read_bag, recover_bag, vector_series)
 from harpy_bringup.bag_writer import BagWriter, qos_profile_dict
 from harpy_bringup.recorder_node import RecorderNode
+from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y
 from harpy_msgs_py import contract
 from harpy_msgs_py.names import JOINT_NAMES
 
@@ -95,7 +96,7 @@ def recorded(tmp_path_factory, domain_id) -> Path:
         executor.add_node(node)
         executor.add_node(source)
         topics = [contract.TOPICS_BY_NAME[name] for name in PUBLISHED]
-        pubs = {t.name: source.create_publisher(t.msg_type, t.name, t.qos) for t in topics}
+        pubs = {t.name: t.publisher(source) for t in topics}
         assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()))
         for i in range(N):
             pubs['/state_estimate/odom'].publish(odometry(i, 'odom', 0.0))
@@ -123,7 +124,7 @@ def recorded(tmp_path_factory, domain_id) -> Path:
                 diagnostics = DiagnosticArray()
                 stamp(diagnostics, i)
                 diagnostics.status = [DiagnosticStatus(name='harpy_cp_planner: qp', values=[
-                    KeyValue(key='u_max_x', value='3.0'), KeyValue(key='u_max_y', value='2.5')])]
+                    KeyValue(key=U_MAX_X, value='3.0'), KeyValue(key=U_MAX_Y, value='2.5')])]
                 pubs['/diagnostics'].publish(diagnostics)
             executor.spin_once(timeout_sec=0)
         assert spin_until(executor, lambda: all(node.counts()[name] == count
@@ -184,16 +185,11 @@ def test_rpy_of_axis_rotations_is_the_angle():
         np.testing.assert_allclose(quaternion_to_rpy(q)[0], expected, atol=1e-12)
 
 
-def test_control_effort_bounds_from_diagnostics_then_config(recorded, tmp_path):
-    config = tmp_path / 'cp_planner_node.yaml'
-    config.write_text('harpy_cp_planner:\n  ros__parameters:\n    u_max: [4.0, 2.0]\n')
-    missing = tmp_path / 'absent.yaml'
-    # the run's own values (published on /diagnostics) win over the parameter file
-    bounds, source = control_effort_bounds(read_bag(recorded), config)
+def test_control_effort_bounds_only_from_the_planners_diagnostics(recorded):
+    bounds, source = control_effort_bounds(read_bag(recorded))
     assert bounds == (3.0, 2.5) and source.startswith('/diagnostics')
     without = read_bag(recorded, topics=['/planner/control_effort'])
-    assert control_effort_bounds(without, config) == ((4.0, 2.0), str(config))
-    bounds, reason = control_effort_bounds(without, missing)
+    bounds, reason = control_effort_bounds(without)
     assert bounds is None and 'not drawn' in reason
 
 

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from harpy_bringup import studies
+from harpy_bringup import studies, study_fits
 from harpy_msgs_py.model import GRAVITY
 from harpy_sim_node.world import Push
 
@@ -42,26 +42,29 @@ def exact_vlip_run(omega, step_period=0.25, steps=12, half_width=0.1, dt=0.002):
 @pytest.mark.parametrize('omega', [4.43, 3.13])
 def test_fit_recovers_omega_of_an_exact_pendulum(omega):
     times, positions, velocities, switches, feet = exact_vlip_run(omega)
-    fit = studies.fit_omega(times, positions, velocities, switches, feet)
+    fit = study_fits.fit_omega(times, positions, velocities, switches, feet)
     # Frontal motion follows c'' = omega^2 (c - f) exactly; only the finite differences of the
     # velocity (2 ms) separate the fit from omega.
     assert fit.omega_frontal == pytest.approx(omega, rel=1e-3)
     assert fit.correlation_frontal > 0.99
     assert fit.mean_height_m == pytest.approx(0.45)
-    # No sagittal pendulum motion at all (constant velocity): nothing to fit, NaN rather than a number.
-    assert math.isnan(fit.omega_sagittal) or fit.omega_sagittal < 0.1
+    # No sagittal pendulum at all (constant velocity): its acceleration, the finite difference of a
+    # constant, is zero up to rounding (~1e-16 m/s^2 over offsets of ~0.01 m), so the fitted
+    # stiffness omega^2 is at most ~1e-13 rad^2/s^2, reported as NaN when it comes out <= 0. Either
+    # way it must be many orders below the frontal pendulum's omega^2 (10-20 rad^2/s^2).
+    assert np.nan_to_num(fit.omega_sagittal, nan=0.0) ** 2 < 1e-12
 
 
 def test_fit_refuses_empty_data():
     with pytest.raises(ValueError):
-        studies.fit_omega(np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(0), np.zeros((0, 3)))
+        study_fits.fit_omega(np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(0), np.zeros((0, 3)))
 
 
 def test_displacement_stats():
     times = np.linspace(0.0, 4.0, 401)
     offset = np.where(times < 1.0, 0.0, 0.1 * np.exp(-(times - 1.0)))
     positions = np.column_stack([offset, np.zeros_like(times), np.full_like(times, 0.5)])
-    stats = studies.displacement_stats(times, positions, push_start_s=1.0)
+    stats = study_fits.displacement_stats(times, positions, push_start_s=1.0)
     assert stats.peak_m == pytest.approx(0.1)
     assert stats.final_m == pytest.approx(np.mean(0.1 * np.exp(-(times[times >= 3.0] - 1.0))))
     assert 0.0 < stats.returned_fraction < 1.0

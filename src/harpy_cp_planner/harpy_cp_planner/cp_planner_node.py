@@ -43,7 +43,7 @@ from rclpy.node import Node
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array, stance_foot_from_msg, vector_from_msg)
-from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
+from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y, counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
@@ -339,6 +339,8 @@ class CpPlannerNode(Node):
             'thrust_n': self._thrust(),
             'thrust_source': self._params['thrust_source'],
             'use_qp': self._params['use_qp'],
+            U_MAX_X: float(self._planner.config.u_max[0]),
+            U_MAX_Y: float(self._planner.config.u_max[1]),
             'solves_in_window': int(times_ms.size),
             'solve_time_median_ms': float(np.median(times_ms)) if times_ms.size else float('nan'),
             'solve_time_max_ms': float(np.max(times_ms)) if times_ms.size else float('nan'),

@@ -4,7 +4,8 @@ Counters of one family are ``<family> <key>`` (a space between, e.g. ``pending j
 ``sync odom.missing``, ``status solved``). Rejected input messages are the family ``rejected`` keyed
 ``<source>/<reason>``: the topic the message came on (or a node-internal stage such as ``plan``)
 and the reason code the converters raise, e.g. ``rejected /joint_states/not_finite``; every node
-that rejects input also reports ``rejected_total``.
+that rejects input also reports ``rejected_total``. The planner reports the QP box bounds it plans
+with as ``u_max_x``/``u_max_y`` (m/s), which the bag plots read.
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ from typing import Any, Mapping
 
 REJECTED = 'rejected'
 REJECTED_TOTAL = 'rejected_total'
+U_MAX_X = 'u_max_x'
+U_MAX_Y = 'u_max_y'
+"""The planner's QP box bounds |u_x|, |u_y| in use, m/s."""
 
 
 def rejection_key(source: str, reason: str) -> str:
