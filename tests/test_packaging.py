@@ -1,5 +1,5 @@
 """The colcon workspace path: `colcon build` of src/ succeeds and the installed sim executable (where
-`ros2 run harpy_sim_node sim_node` looks) starts from the install tree and publishes /clock."""
+`ros2 run harpy_sim_node harpy-sim-node` looks) starts from the install tree and publishes /clock."""
 
 import os
 import signal
@@ -11,7 +11,6 @@ from pathlib import Path
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 
 from harpy_msgs_py import contract
 
@@ -40,6 +39,20 @@ def test_colcon_builds_every_package(install_tree):
             / 'sim_node.yaml').is_file()
 
 
+def test_each_node_is_listed_once(install_tree):
+    # What `ros2 pkg executables` lists: the files in lib/<package>. One executable per node (plus
+    # the harpy CLI and the graph script), the same names as the venv's console scripts.
+    expected = {
+        'harpy_sim_node': ['harpy-sim-node'],
+        'harpy_leg_control': ['harpy-leg-controller', 'harpy-state-estimator'],
+        'harpy_cp_planner': ['harpy-cp-planner'],
+        'harpy_bringup': ['harpy', 'harpy-markers', 'harpy-recorder', 'harpy_graph'],
+        'harpy_driver_template': ['harpy-driver-template'],
+    }
+    for package, names in expected.items():
+        assert sorted(path.name for path in (install_tree / package / 'lib' / package).iterdir()) == names
+
+
 def _install_environment(install_tree: Path) -> dict[str, str]:
     """What sourcing the workspace's setup script gives a `ros2 run`: the install tree's packages."""
     env = dict(os.environ)
@@ -56,7 +69,7 @@ def _installed_params(install_tree: Path, name: str) -> Path:
 
 
 def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context):
-    executable = install_tree / 'harpy_sim_node' / 'lib' / 'harpy_sim_node' / 'sim_node'
+    executable = install_tree / 'harpy_sim_node' / 'lib' / 'harpy_sim_node' / 'harpy-sim-node'
     assert executable.is_file() and os.access(executable, os.X_OK)
     env = _install_environment(install_tree)
     params = _installed_params(install_tree, 'sim_node.yaml')
@@ -65,7 +78,7 @@ def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     clocks = []
-    node.create_subscription(Clock, contract.CLOCK.name, clocks.append, contract.CLOCK.qos)
+    contract.CLOCK.subscribe(node, clocks.append)
     # Realtime, like lockstep, starts its clock once its peers are there (min_subscribers); alone,
     # with no controller, it needs min_subscribers 0 to start.
     process = subprocess.Popen(
@@ -100,10 +113,10 @@ def test_venv_console_script_reports_a_bad_parameter_in_one_line():
 
 
 @pytest.mark.parametrize('package, executable, params_file, node_name', [
-    ('harpy_leg_control', 'state_estimator_node', 'state_estimator_node.yaml', 'harpy_state_estimator'),
-    ('harpy_cp_planner', 'cp_planner_node', 'cp_planner_node.yaml', 'harpy_cp_planner'),
-    ('harpy_leg_control', 'leg_controller_node', 'leg_controller_node.yaml', 'harpy_leg_controller'),
-    ('harpy_bringup', 'recorder_node', 'recorder_node.yaml', 'harpy_recorder'),
+    ('harpy_leg_control', 'harpy-state-estimator', 'state_estimator_node.yaml', 'harpy_state_estimator'),
+    ('harpy_cp_planner', 'harpy-cp-planner', 'cp_planner_node.yaml', 'harpy_cp_planner'),
+    ('harpy_leg_control', 'harpy-leg-controller', 'leg_controller_node.yaml', 'harpy_leg_controller'),
+    ('harpy_bringup', 'harpy-recorder', 'recorder_node.yaml', 'harpy_recorder'),
 ])
 def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, ros_context, tmp_path,
                                                                  package, executable, params_file,
@@ -114,7 +127,7 @@ def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, r
     program = install_tree / package / 'lib' / package / executable
     assert program.is_file() and os.access(program, os.X_OK)
     arguments = [str(program), '--ros-args', '--params-file', str(_installed_params(install_tree, params_file))]
-    if executable == 'recorder_node':
+    if executable == 'harpy-recorder':
         arguments += ['-p', f'output:={tmp_path / "bag"}']
     probe = Node('packaging_probe', context=ros_context)
     process = subprocess.Popen(arguments, env=_install_environment(install_tree), cwd=tmp_path,

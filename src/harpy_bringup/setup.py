@@ -7,7 +7,7 @@ PACKAGE = 'harpy_bringup'
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=[PACKAGE],
+    packages=[PACKAGE, PACKAGE + '.bag'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         (os.path.join('share', PACKAGE), ['package.xml']),
@@ -19,9 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'harpy_graph = harpy_bringup.cli:graph_main',
-            'recorder_node = harpy_bringup.recorder_node:main',
             'harpy-recorder = harpy_bringup.recorder_node:main',
-            'marker_node = harpy_bringup.marker_node:main',
             'harpy-markers = harpy_bringup.marker_node:main',
             'harpy = harpy_bringup.cli:main',
         ],

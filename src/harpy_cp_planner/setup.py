@@ -18,7 +18,6 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'cp_planner_node = harpy_cp_planner.cp_planner_node:main',
             'harpy-cp-planner = harpy_cp_planner.cp_planner_node:main',
         ],
     },

@@ -18,7 +18,6 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'driver_node = harpy_driver_template.driver_node:main',
             'harpy-driver-template = harpy_driver_template.driver_node:main',
         ],
     },

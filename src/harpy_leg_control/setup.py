@@ -18,9 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'state_estimator_node = harpy_leg_control.state_estimator_node:main',
             'harpy-state-estimator = harpy_leg_control.state_estimator_node:main',
-            'leg_controller_node = harpy_leg_control.leg_controller_node:main',
             'harpy-leg-controller = harpy_leg_control.leg_controller_node:main',
         ],
     },

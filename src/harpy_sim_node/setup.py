@@ -18,7 +18,6 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim_node = harpy_sim_node.sim_node:main',
             'harpy-sim-node = harpy_sim_node.sim_node:main',
         ],
     },

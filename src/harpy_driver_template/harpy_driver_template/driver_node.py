@@ -194,7 +194,7 @@ class DriverNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point ``harpy-driver-template`` / ``ros2 run harpy_driver_template driver_node``."""
+    """Console entry point ``harpy-driver-template`` / ``ros2 run harpy_driver_template harpy-driver-template``."""
     return run_node(DriverNode, args)
 
 

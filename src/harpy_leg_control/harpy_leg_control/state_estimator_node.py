@@ -243,7 +243,7 @@ def _covariances(covariance: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarr
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry point ``harpy-state-estimator`` (``ros2 run harpy_leg_control
-    state_estimator_node``)."""
+    harpy-state-estimator``)."""
     return run_node(StateEstimatorNode, args)
 
 

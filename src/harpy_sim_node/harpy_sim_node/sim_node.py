@@ -500,7 +500,7 @@ def build_sim_node(context: rclpy.context.Context | None = None,
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point (``harpy-sim-node`` / ``ros2 run harpy_sim_node sim_node``)."""
+    """Console entry point (``harpy-sim-node`` / ``ros2 run harpy_sim_node harpy-sim-node``)."""
     return run_node(SimNode, args)
 
 
