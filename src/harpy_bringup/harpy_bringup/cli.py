@@ -135,7 +135,17 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every ``harpy`` command."""
     parser = _Parser(prog='harpy', description='Harpy walking stack: run, record, inspect.')
     commands = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    _add_run_parser(commands)
+    _add_bag_parser(commands)
+    _add_urdf_parser(commands)
+    _add_study_parsers(commands)
+    _add_check_driver(commands)
+    _add_robustness_parser(commands)
+    return parser
 
+
+def _add_run_parser(commands) -> None:
+    """``harpy run``."""
     run = commands.add_parser('run', help='run the node graph and print a summary',
                               description='Run sim, estimator, planner and leg controller together.')
     _add_run_options(run, 20.0)
@@ -164,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='fault drill: the node dies at sim time T (SIGKILL with --multiprocess); '
                           'repeatable')
 
+
+def _add_bag_parser(commands) -> None:
+    """``harpy bag info|plot|recover|render``."""
     bag = commands.add_parser('bag', help='inspect or plot a recorded bag')
     bag_commands = bag.add_subparsers(dest='bag_command', required=True, parser_class=_Parser)
     info = bag_commands.add_parser('info', help='topics, types, counts, rates, duration')
@@ -190,12 +203,18 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument('--fps', type=_positive_float, default=20.0, metavar='F',
                         help='frames per second of the animation (default 20)')
 
+
+def _add_urdf_parser(commands) -> None:
+    """``harpy urdf``."""
     urdf = commands.add_parser('urdf', help='write the robot description (URDF) of config/harpy.yaml',
                                description='The URDF the simulation loads and the marker node publishes '
                                            'on /robot_description.')
     urdf.add_argument('-o', '--output', type=Path, default=None, metavar='FILE',
                       help='file to write (default: standard output)')
 
+
+def _add_study_parsers(commands) -> None:
+    """``harpy compare-qp`` and ``harpy sweep-thrust``."""
     compare = commands.add_parser('compare-qp', help='the same push with and without the QP',
                                   description='Two recorded runs, QP on and off, with the same push.')
     _add_run_options(compare, 10.0)
@@ -212,9 +231,6 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f'the push of every run (default {DEFAULT_PUSH})')
     sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
     _add_study_options(sweep)
-    _add_check_driver(commands)
-    _add_robustness_parser(commands)
-    return parser
 
 
 def _check_duration(text: str) -> float:
