@@ -573,3 +573,26 @@ def test_synchronized_callback_reports_a_repeat_of_the_last_trigger_stamp_in_exa
     feed_a(7)                            # pending (exact) for want of 'b': not a repeat
     feed_a(7)
     assert repeats == ([5, 5] if mode == 'exact' else [])
+
+
+def test_synchronized_callback_hands_unmatched_samples_to_on_unmatched():
+    # The leg controller's joint states: a sample that completes no computation (here 'b' before
+    # its trigger) goes to on_unmatched; a matching one and a refused one do not.
+    from types import SimpleNamespace
+
+    from harpy_msgs_py.synchronizer import synchronized_callback
+    sync = StampSynchronizer(('a', 'b'), trigger='a', mode='exact')
+    matches, rejected, unmatched = [], [], []
+
+    def decode(message):
+        if message is None:
+            raise ValueError('bad message')
+        return SimpleNamespace(stamp_ns=message)
+    feed_a = synchronized_callback(sync, 'a', decode, matches.append, rejected.append)
+    feed_b = synchronized_callback(sync, 'b', decode, matches.append, rejected.append,
+                                   on_unmatched=unmatched.append)
+    feed_b(None)
+    feed_b(5)
+    assert [sample.stamp_ns for sample in unmatched] == [5] and len(rejected) == 1
+    feed_a(5)
+    assert [match.stamp_ns for match in matches] == [5] and len(unmatched) == 1

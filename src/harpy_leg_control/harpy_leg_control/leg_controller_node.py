@@ -43,7 +43,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import fields, replace
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -61,7 +61,7 @@ from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROL
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import BaseState
+from harpy_msgs_py.samples import BaseState, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 
 from harpy_leg_control.gait import GaitConfig
@@ -246,7 +246,9 @@ class LegControllerNode(Node):
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
-        contract.JOINT_STATES.subscribe(self, self._on_joint_state, qos=sensor_qos, raw=True)
+        contract.JOINT_STATES.subscribe(self, self._make_callback(contract.JOINT_STATES.name, 'joints',
+                                                                  wire.decode_joint_state, self._on_unmatched_joints),
+                                        qos=sensor_qos, raw=True)
         for topic, name, decode in (
                 (contract.STATE_ESTIMATE, 'odom', _decode_state),
                 (contract.COM_ESTIMATE, 'com', self._decode_com),
@@ -316,16 +318,9 @@ class LegControllerNode(Node):
             self.get_logger().info('footsteps arrive again: awaiting them on planning ticks')
         return footstep
 
-    def _on_joint_state(self, data: bytes) -> None:
-        try:
-            joints = wire.decode_joint_state(data)
-        except ValueError as error:
-            self._reject(contract.JOINT_STATES.name, getattr(error, 'reason', 'invalid'), str(error))
-            return
-        match = self._sync.offer('joints', joints.stamp_ns, joints)
-        if match is not None:
-            self._on_match(match)
-            return
+    def _on_unmatched_joints(self, joints: JointStateSample) -> None:
+        """A joint state that completed no tick: in lockstep a repeated tick is answered again; in
+        realtime a silent estimate makes the command safe."""
         last = self._sync.last_stamp_ns
         if self._lockstep and joints.stamp_ns == last:
             # The sim sent the last tick again: its command was lost (at start-up, before every
@@ -363,10 +358,12 @@ class LegControllerNode(Node):
         self._rejected[rejection_key(topic, reason)] += 1
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
-    def _make_callback(self, topic: str, name: str, decode):
+    def _make_callback(self, topic: str, name: str, decode: Callable[[bytes], Any],
+                       on_unmatched: Callable[[Any], None] | None = None) -> Callable[[bytes], None]:
         def reject(error: ValueError) -> None:
             self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
-        return synchronized_callback(self._sync, name, decode, self._on_match, reject)
+        return synchronized_callback(self._sync, name, decode, self._on_match, reject,
+                                     on_unmatched=on_unmatched)
 
     def _on_match(self, match: Match) -> None:
         if match.restarted:
@@ -450,7 +447,7 @@ class LegControllerNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point ``harpy-leg-controller`` / ``ros2 run harpy_leg_control leg_controller_node``."""
+    """Console entry point ``harpy-leg-controller`` / ``ros2 run harpy_leg_control harpy-leg-controller``."""
     return run_node(LegControllerNode, args)
 
 

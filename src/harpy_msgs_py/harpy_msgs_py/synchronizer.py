@@ -298,13 +298,15 @@ class StampSynchronizer:
 def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[Any], Any],
                           on_match: Callable[[Match], None],
                           reject: Callable[[ValueError], None],
-                          on_repeat: Callable[[], None] | None = None) -> Callable[[Any], None]:
+                          on_repeat: Callable[[], None] | None = None,
+                          on_unmatched: Callable[[Any], None] | None = None) -> Callable[[Any], None]:
     """A subscription callback for input ``name`` of ``sync``: ``decode`` the message into a sample
     with a ``stamp_ns``, offer it, and call ``on_match`` when that completes (or triggers) a
     computation. A message ``decode`` refuses (``ValueError``, e.g. convert's MessageValidationError)
     goes to ``reject`` and is not offered. ``on_repeat`` (exact mode) is called when a trigger sample
     repeats the stamp of the last match: the publisher sent that tick again because the answer did
-    not arrive (a lockstep sim does so at start-up), and the node sends its answer again."""
+    not arrive (a lockstep sim does so at start-up), and the node sends its answer again.
+    ``on_unmatched`` (optional) receives any other offered sample that completed no computation."""
     offer = sync.offer
     repeats = on_repeat is not None and sync.mode == 'exact' and name == sync.trigger
 
@@ -319,4 +321,6 @@ def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[
             on_match(match)
         elif repeats and sample.stamp_ns == sync.last_stamp_ns:
             on_repeat()
+        elif on_unmatched is not None:
+            on_unmatched(sample)
     return callback
