@@ -101,15 +101,23 @@ def test_walking_tracks_the_commanded_velocity(runs, name):
 
 @pytest.mark.parametrize('start', PUSH_STARTS_S)
 @pytest.mark.parametrize('name', sorted(PUSHES))
-def test_push_of_one_newton_second_is_recovered(runs, name, start):
+def test_push_of_one_newton_second_is_recovered(runs, model, name, start):
     result = runs[('push', name, start)]
-    assert PUSH_FORCE_N * PUSH_DURATION_S >= 1.0
     check_stepping(result)
-    # The push really moved the robot: the base velocity changed by about impulse / mass at the push.
-    during = (result.t >= start) & (result.t <= start + 0.3)
+    # The push really moved the robot: against the same run without it (the in-place run at 0 N with
+    # the QP, identical up to the push: deterministic), the whole-body CoM velocity at the end of
+    # the push changed by impulse / total mass (config/harpy.yaml) along the push. The feet stay on
+    # the ground meanwhile, and the ground's horizontal force also changes in those 0.1 s (the
+    # stance leg resists, a touchdown in the window adds its impact), which no series records: the
+    # check allows +/- 40 %, far from the 0 of a push not applied or the 2 of one applied twice.
+    unpushed = runs[('in_place', 0.0, True)]
     axis = int(np.argmax(np.abs(PUSHES[name])))
-    before = (result.t > start - 1.0) & (result.t < start)
-    assert np.abs(result.com_velocity[during, axis]).max() > np.abs(result.com_velocity[before, axis]).max()
+    before = result.t < start
+    np.testing.assert_array_equal(result.com_velocity[before], unpushed.com_velocity[:before.sum()])
+    end = int(np.searchsorted(result.t, start + PUSH_DURATION_S))
+    change = result.com_velocity[end, axis] - unpushed.com_velocity[end, axis]
+    expected = PUSH_FORCE_N * PUSH_DURATION_S / model.total_mass
+    assert 0.6 * expected < change < 1.4 * expected
     assert result.t[-1] >= start + PUSH_DURATION_S + RECOVERY_S - 0.01
     assert result.tilt_deg[-1] < TILT_LIMIT_DEG
 
