@@ -1,16 +1,55 @@
-"""Helpers shared by the tests that spin real rclpy executors."""
+"""Helpers shared by the tests that spin real rclpy executors.
+
+One way to wait, on the pattern of rclpy's ``spin_until_future_complete``: spin the executor one
+callback at a time until the condition holds or the timeout passes. :func:`spin_until` says which
+(for a test that asserts it, or that something does *not* happen); :func:`wait_for` fails the test
+with what it waited for; :func:`spin_for` spins a fixed time (to let messages that must not arrive
+have their chance).
+"""
 
 from __future__ import annotations
 
 import time
 from typing import Callable
 
+WAIT_TIMEOUT_S = 20.0
+"""How long a test waits for something that should happen, s: generous, since a slow or loaded
+machine only makes the wait longer; a passing test never waits this long."""
 
-def spin_until(executor, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+_SPIN_PERIOD_S = 0.01
+
+
+def spin_until(executor, predicate: Callable[[], bool], timeout: float = WAIT_TIMEOUT_S) -> bool:
     """Spin ``executor`` until ``predicate()`` holds (True) or ``timeout`` seconds pass (False)."""
     deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() >= deadline:
+            return False
+        executor.spin_once(timeout_sec=_SPIN_PERIOD_S)
+    return True
+
+
+def wait_for(executor, predicate: Callable[[], bool], what: str = 'the condition',
+             timeout: float = WAIT_TIMEOUT_S) -> None:
+    """Spin ``executor`` until ``predicate()`` holds; fail the test naming ``what`` after ``timeout`` s."""
+    assert spin_until(executor, predicate, timeout), f'timed out after {timeout:g} s waiting for {what}'
+
+
+def spin_for(executor, seconds: float) -> None:
+    """Spin ``executor`` for ``seconds`` of wall time."""
+    deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return predicate()
+        executor.spin_once(timeout_sec=_SPIN_PERIOD_S)
+
+
+def repeat_until(executor, action: Callable[[], None], predicate: Callable[[], bool],
+                 what: str = 'the condition', timeout: float = WAIT_TIMEOUT_S, spins: int = 5) -> None:
+    """Call ``action()`` and spin ``executor`` ``spins`` times, again and again, until ``predicate()``
+    holds (for best-effort traffic, where one message may be lost); fail naming ``what`` after
+    ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout:g} s waiting for {what}'
+        action()
+        for _ in range(spins):
+            executor.spin_once(timeout_sec=_SPIN_PERIOD_S)

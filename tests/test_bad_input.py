@@ -149,7 +149,7 @@ class Hostile(Node):
     def __init__(self, context):
         super().__init__('harpy_test_hostile', context=context)
         self.sent = 0
-        self._outputs = [(self.create_publisher(topic.msg_type, topic.name, topic.qos), cases)
+        self._outputs = [(topic.publisher(self), cases)
                          for topic, cases in TABLE]
         self._round = 0
         self.create_timer(0.02, self._publish)

@@ -24,9 +24,12 @@ from rclpy.parameter_client import AsyncParameterClient
 from harpy_cp_planner.cp_planner_node import CpPlannerNode, parameter_specs
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import (odometry_to_msg, stamp_to_ns, stance_foot_to_msg, vector_to_msg)
+from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.samples import BaseState, StanceFoot
+
+from ros_helpers import spin_until
 
 
 def plan_period_ns(model) -> int:
@@ -49,24 +52,16 @@ class Harness:
                              (contract.CAPTURE_POINT, self.capture_points),
                              (contract.CONTROL_EFFORT, self.efforts),
                              (contract.DIAGNOSTICS, self.diagnostics)):
-            self.peer.create_subscription(topic.msg_type, topic.name, store.append, topic.qos)
+            topic.subscribe(self.peer, store.append)
         self.com_pub = self._publisher(contract.COM_ESTIMATE)
         self.stance_pub = self._publisher(contract.STANCE_FOOT)
         self.thrust_pub = self._publisher(contract.THRUST_SETPOINT)
         publishers = (self.com_pub, self.stance_pub, self.thrust_pub)
-        assert self.spin_until(lambda: all(pub.get_subscription_count() >= 1 for pub in publishers)
+        assert spin_until(self.executor, lambda: all(pub.get_subscription_count() >= 1 for pub in publishers)
                                and self.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
 
     def _publisher(self, topic: contract.Topic):
-        return self.peer.create_publisher(topic.msg_type, topic.name, topic.qos)
-
-    def spin_until(self, predicate, timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-            if predicate():
-                return True
-        return False
+        return topic.publisher(self.peer)
 
     def send_com(self, stamp_ns: int, position, velocity):
         state = BaseState(stamp_ns, np.array(position, float), np.array([0.0, 0.0, 0.0, 1.0]),
@@ -74,7 +69,7 @@ class Harness:
         self.com_pub.publish(odometry_to_msg(state, ODOM_FRAME, COM_FRAME))
 
     def footstep_for(self, stamp_ns: int):
-        assert self.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == stamp_ns for m in self.footsteps))
+        assert spin_until(self.executor, lambda: any(stamp_to_ns(m.header.stamp) == stamp_ns for m in self.footsteps))
         return next(m for m in self.footsteps if stamp_to_ns(m.header.stamp) == stamp_ns)
 
     def close(self):
@@ -112,7 +107,7 @@ def test_footstep_for_com_estimate(make_harness, model):
     harness = make_harness(use_qp=False, predict_touchdown=True)
     w, period = 0.1, model.step_period
     harness.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'left_foot', np.array([0.0, w, 0.0]))))
-    assert harness.spin_until(lambda: harness.planner.stance is not None)
+    assert spin_until(harness.executor, lambda: harness.planner.stance is not None)
     stamp = 123_000_000
     harness.send_com(stamp, [0.1, 0.02, 0.5], [0.2, -0.1, 0.0])
     footstep = harness.footstep_for(stamp)
@@ -128,7 +123,7 @@ def test_footstep_for_com_estimate(make_harness, model):
     expected = np.array([capture_xy[0], capture_xy[1] - lateral, 0.0])      # right foot swings
     assert footstep.header.frame_id == ODOM_FRAME
     np.testing.assert_allclose(_position(footstep), expected, atol=1e-9)
-    assert harness.spin_until(lambda: harness.capture_points and harness.efforts)
+    assert spin_until(harness.executor, lambda: harness.capture_points and harness.efforts)
     capture = harness.capture_points[-1]
     assert stamp_to_ns(capture.header.stamp) == stamp
     np.testing.assert_allclose([capture.point.x, capture.point.y], capture_xy, atol=1e-9)
@@ -142,7 +137,7 @@ def test_qp_effort_published_and_used(make_harness, model):
     harness.footstep_for(1_000_000)
     harness.send_com(second, [0.05, 0.0, 0.5], [0.0, 0.0, 0.0])
     footstep = harness.footstep_for(second)
-    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == second for m in harness.efforts))
+    assert spin_until(harness.executor, lambda: any(stamp_to_ns(m.header.stamp) == second for m in harness.efforts))
     effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == second).vector
     assert effort.x < 0.0                                                # body ahead: steer back
     assert effort.y == pytest.approx(0.0, abs=1e-9)                      # no gait yet: no lateral orbit
@@ -154,11 +149,11 @@ def test_bad_parameters_refused_and_node_keeps_running(make_harness, model):
     harness = make_harness()
     later = 4_000_000 + plan_period_ns(model)                            # the next planning period
     client = AsyncParameterClient(harness.peer, PLANNER_NODE)
-    assert client.wait_for_services(timeout_sec=10.0) or harness.spin_until(client.services_are_ready)
+    assert client.wait_for_services(timeout_sec=10.0) or spin_until(harness.executor, client.services_are_ready)
 
     def set_parameter(name, value):
         future = client.set_parameters([Parameter(name, value=value)])
-        assert harness.spin_until(future.done)
+        assert spin_until(harness.executor, future.done)
         return future.result().results[0]
 
     for name, value, reason in (('thrust_n', 50.0, 'below the weight'),
@@ -176,7 +171,7 @@ def test_bad_parameters_refused_and_node_keeps_running(make_harness, model):
     assert set_parameter('use_qp', False).successful
     harness.send_com(later, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
     harness.footstep_for(later)
-    assert harness.spin_until(lambda: any(stamp_to_ns(m.header.stamp) == later for m in harness.efforts))
+    assert spin_until(harness.executor, lambda: any(stamp_to_ns(m.header.stamp) == later for m in harness.efforts))
     effort = next(m for m in harness.efforts if stamp_to_ns(m.header.stamp) == later).vector
     assert effort.x == 0.0 and effort.y == 0.0                           # the accepted change applies
 
@@ -194,7 +189,7 @@ def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
     wrong_frame = odometry_to_msg(BaseState(third, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
                                             np.zeros(3), np.zeros(3)), ODOM_FRAME, 'base_link')
     harness.com_pub.publish(wrong_frame)
-    assert harness.spin_until(lambda: sum(harness.planner.rejected.values()) == 2)
+    assert spin_until(harness.executor, lambda: sum(harness.planner.rejected.values()) == 2)
     assert harness.planner.rejected == {f'{contract.COM_ESTIMATE.name}/not_finite': 1,
                                        f'{contract.COM_ESTIMATE.name}/wrong_frame': 1}
     # A malformed estimate is not answered: its stamp cannot be trusted either (a lockstep leg
@@ -211,10 +206,13 @@ def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
             for status in array.status:
                 values = {kv.key: kv.value for kv in status.values}
                 if values.get(f'rejected {contract.COM_ESTIMATE.name}/not_finite') == '1' and status.name.startswith(PLANNER_NODE):
+                    # the QP box bounds it plans with, which the bag plots read
+                    bounds = harness.planner.planner_config.u_max
+                    assert (float(values[U_MAX_X]), float(values[U_MAX_Y])) == tuple(bounds)
                     return True
         return False
 
-    assert harness.spin_until(reported)
+    assert spin_until(harness.executor, reported)
 
 
 def test_thrust_from_topic(make_harness, model):
@@ -222,9 +220,9 @@ def test_thrust_from_topic(make_harness, model):
                            min_foot_separation=0.0)
     thrust = 22.0
     harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, thrust])))
-    assert harness.spin_until(lambda: harness.planner.topic_thrust == thrust)
+    assert spin_until(harness.executor, lambda: harness.planner.topic_thrust == thrust)
     harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, 60.0])))   # above m g
-    assert harness.spin_until(lambda: harness.planner.rejected.get(f'{contract.THRUST_SETPOINT.name}/out_of_range') == 1)
+    assert spin_until(harness.executor, lambda: harness.planner.rejected.get(f'{contract.THRUST_SETPOINT.name}/out_of_range') == 1)
     harness.send_com(7_000_000, [0.0, 0.0, 0.5], [0.3, 0.0, 0.0])
     footstep = harness.footstep_for(7_000_000)
     omega = math.sqrt((GRAVITY - thrust / model.total_mass) / model.nominal_height)
@@ -235,14 +233,14 @@ def test_cmd_vel_beyond_the_limits_is_clamped_per_axis_and_counted(make_harness)
     from geometry_msgs.msg import Twist
     harness = make_harness(max_cmd_vel=[0.3, 0.15])
     publisher = harness._publisher(contract.CMD_VEL)
-    assert harness.spin_until(lambda: publisher.get_subscription_count() >= 1)
+    assert spin_until(harness.executor, lambda: publisher.get_subscription_count() >= 1)
     command = Twist()
     command.linear.x, command.linear.y = 5.0, -1e9
     publisher.publish(command)
-    assert harness.spin_until(lambda: harness.planner.cmd_vel.tolist() == [0.3, -0.15])
+    assert spin_until(harness.executor, lambda: harness.planner.cmd_vel.tolist() == [0.3, -0.15])
     command.linear.x, command.linear.y = 0.1, 0.05          # within the limits: used as sent
     publisher.publish(command)
-    assert harness.spin_until(lambda: harness.planner.cmd_vel.tolist() == [0.1, 0.05])
+    assert spin_until(harness.executor, lambda: harness.planner.cmd_vel.tolist() == [0.1, 0.05])
 
 
 def test_console_script_reads_yaml_and_refuses_bad_start_up_values():
@@ -291,7 +289,7 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE, durability=topic.qos.durability)
         harness.peer.create_subscription(topic.msg_type, topic.name, deep[name].append, qos)
-    assert harness.spin_until(lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
+    assert spin_until(harness.executor, lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
         contract.FOOTSTEP, contract.CAPTURE_POINT, contract.CONTROL_EFFORT)))
 
     def stamps(name):
@@ -312,9 +310,9 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
     for period in range(5):
         for stamp in range(10 * period * ms, (10 * period + 10) * ms, 2 * ms):
             send(stamp)
-        assert harness.spin_until(lambda: 10 * period * ms in stamps('footstep'))
+        assert spin_until(harness.executor, lambda: 10 * period * ms in stamps('footstep'))
     send(50 * ms)
-    assert harness.spin_until(lambda: 50 * ms in stamps('footstep') and 50 * ms in stamps('capture')
+    assert spin_until(harness.executor, lambda: 50 * ms in stamps('footstep') and 50 * ms in stamps('capture')
                               and 50 * ms in stamps('effort'))
     planned = [k * 10 * ms for k in range(6)]
     for name in deep:
@@ -323,7 +321,7 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
     # A sim reset: stamps restart below the last planned one; the first passes, then the rule again.
     for stamp in (2 * ms, 4 * ms, 8 * ms, 10 * ms):
         send(stamp)
-    assert harness.spin_until(lambda: all(stamps(name)[-1:] == [10 * ms] for name in deep))
+    assert spin_until(harness.executor, lambda: all(stamps(name)[-1:] == [10 * ms] for name in deep))
     for name in deep:
         assert stamps(name)[len(planned):] == [2 * ms, 10 * ms], name
     assert _all_finite(harness)
@@ -339,13 +337,13 @@ def test_a_repeated_estimate_of_the_last_planned_tick_gets_the_same_footstep_aga
                      durability=contract.FOOTSTEP.qos.durability)
     harness.peer.create_subscription(contract.FOOTSTEP.msg_type, contract.FOOTSTEP.name,
                                      footsteps.append, qos)
-    assert harness.spin_until(lambda: harness.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
+    assert spin_until(harness.executor, lambda: harness.peer.count_publishers(contract.FOOTSTEP.name) >= 1)
     harness.send_com(0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
-    assert harness.spin_until(lambda: len(footsteps) == 1)
+    assert spin_until(harness.executor, lambda: len(footsteps) == 1)
     harness.send_com(0, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
-    assert harness.spin_until(lambda: len(footsteps) == 2)
+    assert spin_until(harness.executor, lambda: len(footsteps) == 2)
     assert footsteps[1] == footsteps[0]
-    assert harness.spin_until(lambda: harness.diagnostics and {
+    assert spin_until(harness.executor, lambda: harness.diagnostics and {
         kv.key: kv.value for kv in harness.diagnostics[-1].status[0].values}['repeated_answers'] == '1')
     values = {kv.key: kv.value for kv in harness.diagnostics[-1].status[0].values}
     assert values['plans'] == '1'

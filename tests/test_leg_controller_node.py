@@ -6,8 +6,8 @@ parameters refused with a reason. Waits are on conditions (matches, messages, re
 
 from __future__ import annotations
 
+import itertools
 import math
-import time
 
 import numpy as np
 import pytest
@@ -29,6 +29,7 @@ from harpy_leg_control.leg_control import LegControlConfig, LegController
 from harpy_leg_control.leg_controller_node import LegControllerNode
 
 from driver_qos import default_file_args, driver_qos
+from ros_helpers import repeat_until, spin_for, wait_for
 
 TICK_NS = 2_000_000
 LOCKSTEP = {'lockstep': True, 'sensor_qos': 'reliable'}
@@ -62,7 +63,7 @@ class Rig:
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
         def pub(topic):
-            return self.probe.create_publisher(topic.msg_type, topic.name, topic.qos)
+            return topic.publisher(self.probe)
         self.pubs = {'joints': pub(contract.JOINT_STATES), 'odom': pub(contract.STATE_ESTIMATE),
                      'com': pub(contract.COM_ESTIMATE), 'footstep': pub(contract.FOOTSTEP)}
         self.received = {name: [] for name in
@@ -71,8 +72,8 @@ class Rig:
                             (contract.THRUSTER_COMMAND, 'thrusters'),
                             (contract.STANCE_FOOT, 'stance'), (contract.THRUST_SETPOINT, 'setpoint'),
                             (contract.DIAGNOSTICS, 'diagnostics')):
-            self.probe.create_subscription(topic.msg_type, topic.name, self.received[name].append, topic.qos)
-        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+            topic.subscribe(self.probe, self.received[name].append)
+        wait_for(self.executor, lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
                         and self.node.count_subscribers(contract.JOINT_COMMANDS.name) > 0
                         and self.node.count_subscribers(contract.THRUSTER_COMMAND.name) > 0
                         and self.node.count_subscribers(contract.STANCE_FOOT.name) > 0, 'discovery')
@@ -85,17 +86,6 @@ class Rig:
         self.pubs[name].publish(msg)
         return msg
 
-    def spin_until(self, condition, what, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-
     def diagnostic_values(self):
         status = self.received['diagnostics'][-1].status[0]
         return {value.key: value.value for value in status.values}, status
@@ -103,7 +93,7 @@ class Rig:
     def wait_for_report(self, condition, what):
         """Spin until the latest /diagnostics values satisfy ``condition``; return them. (A report
         may predate the last inputs: a condition on counters should include the command count.)"""
-        self.spin_until(lambda: self.received['diagnostics']
+        wait_for(self.executor, lambda: self.received['diagnostics']
                         and condition(self.diagnostic_values()[0]), what)
         return self.diagnostic_values()[0]
 
@@ -139,10 +129,10 @@ def test_one_command_per_complete_stamp_equal_to_the_core(ros_context, model):
             for name in order:                                      # any order
                 rig.publish(name, samples[name])
             # The latched footstep keeps only the last value: wait for each tick's command.
-            rig.spin_until(lambda: len(rig.received['joint_commands']) == stamps.index(stamp) + 1,
+            wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == stamps.index(stamp) + 1,
                            'command')
-        rig.spin_until(lambda: len(rig.received['thrusters']) == 3, 'thruster commands')
-        rig.spin_for(0.2)
+        wait_for(rig.executor, lambda: len(rig.received['thrusters']) == 3, 'thruster commands')
+        spin_for(rig.executor, 0.2)
         assert rig.command_stamps() == stamps
     finally:
         rig.close()
@@ -164,10 +154,10 @@ def test_an_incomplete_tick_waits(rig, model):
     joints, base, com, footstep = inputs(model, TICK_NS)
     for name, sample in (('joints', joints), ('odom', base), ('com', com)):
         rig.publish(name, sample)
-    rig.spin_for(0.4)
+    spin_for(rig.executor, 0.4)
     assert rig.received['joint_commands'] == []
     rig.publish('footstep', footstep)
-    rig.spin_until(lambda: len(rig.received['joint_commands']) == 1, 'the completed tick')
+    wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 1, 'the completed tick')
 
 
 def test_a_repeated_joint_state_of_the_last_tick_gets_the_same_command_again(rig, model):
@@ -176,10 +166,10 @@ def test_a_repeated_joint_state_of_the_last_tick_gets_the_same_command_again(rig
     joints, base, com, footstep = inputs(model, TICK_NS)
     for name, sample in (('footstep', footstep), ('odom', base), ('com', com), ('joints', joints)):
         rig.publish(name, sample)
-    rig.spin_until(lambda: len(rig.received['joint_commands']) == 1
+    wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 1
                    and len(rig.received['thrusters']) == 1, 'the command')
     rig.publish('joints', joints)
-    rig.spin_until(lambda: len(rig.received['joint_commands']) == 2
+    wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 2
                    and len(rig.received['thrusters']) == 2, 'the command again')
     assert rig.received['joint_commands'][1] == rig.received['joint_commands'][0]
     assert rig.received['thrusters'][1] == rig.received['thrusters'][0]
@@ -201,7 +191,7 @@ def test_bad_messages_are_rejected_counted_and_never_produce_nan(rig, model):
 
     def counted():
         return rig.received['diagnostics'] and rig.diagnostic_values()[0].get('rejected_total') == '3'
-    rig.spin_until(counted, 'three rejections on /diagnostics')
+    wait_for(rig.executor, counted, 'three rejections on /diagnostics')
     values, status = rig.diagnostic_values()
     assert values['rejected /joint_states/not_finite'] == '1'
     assert values['rejected /state_estimate/odom/not_finite'] == '1'
@@ -210,12 +200,12 @@ def test_bad_messages_are_rejected_counted_and_never_produce_nan(rig, model):
     assert rig.received['joint_commands'] == []
     for name, sample in (('joints', joints), ('odom', base), ('com', com), ('footstep', footstep)):
         rig.publish(name, sample)
-    rig.spin_until(lambda: len(rig.received['joint_commands']) == 1, 'the command from valid inputs')
+    wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 1, 'the command from valid inputs')
     assert np.all(np.isfinite(joint_command_from_msg(rig.received['joint_commands'][0]).effort))
 
 
 def test_thrust_changes_at_run_time_and_bad_values_are_refused(rig, model):
-    rig.spin_until(lambda: rig.received['setpoint'], 'the start-up setpoint')
+    wait_for(rig.executor, lambda: rig.received['setpoint'], 'the start-up setpoint')
     weight = model.total_mass * GRAVITY
     refused = rig.node.set_parameters([Parameter('thrust_n', value=weight)])[0]
     assert not refused.successful and 'thrust_n' in refused.reason
@@ -224,7 +214,7 @@ def test_thrust_changes_at_run_time_and_bad_values_are_refused(rig, model):
     accepted = rig.node.set_parameters([Parameter('thrust_n', value=12.0)])[0]
     assert accepted.successful
     assert rig.node.controller.thrust_n == 12.0
-    rig.spin_until(lambda: vector_from_msg(rig.received['setpoint'][-1])[2] == 12.0, 'the new setpoint')
+    wait_for(rig.executor, lambda: vector_from_msg(rig.received['setpoint'][-1])[2] == 12.0, 'the new setpoint')
     assert rig.node.set_parameters([Parameter('swing_kp', value=[100.0, 120.0, 140.0])])[0].successful
     assert rig.node.controller.config.swing_kp == (100.0, 120.0, 140.0)
 
@@ -294,7 +284,7 @@ def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_con
         assert values['commands'] == '0'                     # they do not trigger
         for k in (2, 3):                                      # no footstep at all: feet hold their places
             rig.publish('com', inputs(model, k * TICK_NS)[2])
-        rig.spin_until(lambda: len(rig.received['joint_commands']) == 2, 'two commands')
+        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 2, 'two commands')
         assert rig.command_stamps() == [TICK_NS, TICK_NS]     # both with the newest joint state
         # Newer joint state and odometry: the next estimate is answered with them. (The older ones
         # sent again after them are refused as out of order: their counts say the newer ones are in.)
@@ -307,7 +297,7 @@ def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_con
         rig.wait_for_report(lambda v: v.get('sync joints.out_of_order') == '1'
                             and v.get('sync odom.out_of_order') == '1', 'the old inputs refused')
         rig.publish('com', inputs(model, 5 * TICK_NS)[2])
-        rig.spin_until(lambda: len(rig.received['joint_commands']) == 3, 'the third command')
+        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 3, 'the third command')
         assert rig.command_stamps() == [TICK_NS, TICK_NS, 4 * TICK_NS]
         values = rig.wait_for_report(lambda v: v['commands'] == '3', 'the report after the commands')
         assert values['sync joints.missing'] == '1' and values['sync odom.missing'] == '1'
@@ -331,7 +321,7 @@ def test_sim_time_going_back_restarts_the_gait(rig, model):
         before = len(rig.received['joint_commands'])
         for name in ('joints', 'odom', 'com', 'footstep'):
             rig.publish(name, samples[name])
-        rig.spin_until(lambda: len(rig.received['joint_commands']) > before, f'command for {stamp}')
+        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) > before, f'command for {stamp}')
         return stamp_to_ns(rig.received['joint_commands'][-1].header.stamp)
 
     for k in range(1, 200):
@@ -367,20 +357,19 @@ def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_con
         assert rig.node.get_parameter('lockstep').value is False
         assert rig.node.get_parameter('sensor_qos').value == 'best_effort'
         driver = rig.probe.create_publisher(JointState, contract.JOINT_STATES.name, driver_qos(reliability))
-        rig.spin_until(lambda: driver.get_subscription_count() == 1, 'the driver matched')
+        wait_for(rig.executor, lambda: driver.get_subscription_count() == 1, 'the driver matched')
         sent = []
-        deadline = time.monotonic() + 10.0
-        k = 0
-        while not rig.received['joint_commands']:         # best effort: repeat until answered
-            assert time.monotonic() < deadline, 'no command for the driver\'s joint states'
-            k += 1
-            joints, base, com, _ = inputs(model, k * TICK_NS)
+
+        def send_tick():
+            stamp = (len(sent) + 1) * TICK_NS
+            joints, base, com, _ = inputs(model, stamp)
             rig.publish('odom', base)
             rig.publish('com', com)
             driver.publish(joint_state_to_msg(joints))      # only the driver sends joint states
-            sent.append(k * TICK_NS)
-            for _ in range(5):
-                rig.executor.spin_once(timeout_sec=0.01)
+            sent.append(stamp)
+        # best effort: repeat until answered
+        repeat_until(rig.executor, send_tick, lambda: rig.received['joint_commands'],
+                     "a command for the driver's joint states")
         assert set(rig.command_stamps()) <= set(sent)
         assert np.all(np.isfinite(joint_command_from_msg(rig.received['joint_commands'][0]).effort))
     finally:
@@ -399,7 +388,7 @@ def test_reliable_sensor_qos_does_not_match_a_best_effort_driver(ros_context, mo
         driver = rig.probe.create_publisher(
             JointState, contract.JOINT_STATES.name, driver_qos('best_effort'),
             event_callbacks=PublisherEventCallbacks(incompatible_qos=refused.append))
-        rig.spin_until(lambda: refused and rig.node.count_publishers(contract.JOINT_STATES.name) == 2,
+        wait_for(rig.executor, lambda: refused and rig.node.count_publishers(contract.JOINT_STATES.name) == 2,
                        'the incompatible-QoS event')
         assert driver.get_subscription_count() == 0
         assert _joint_subscription(rig.node).get_publisher_count() == 1      # the probe's reliable one
@@ -408,17 +397,15 @@ def test_reliable_sensor_qos_does_not_match_a_best_effort_driver(ros_context, mo
         # joint state is in before an estimate).
         driver_stamp = TICK_NS
         driver.publish(joint_state_to_msg(inputs(model, driver_stamp)[0]))
-        deadline = time.monotonic() + 10.0
-        k = 1
-        while not rig.received['joint_commands']:
-            assert time.monotonic() < deadline, 'no command for the reliable joint states'
-            k += 1
-            joints, base, com, _ = inputs(model, k * TICK_NS)
+        ticks = itertools.count(2)
+
+        def send_tick():
+            joints, base, com, _ = inputs(model, next(ticks) * TICK_NS)
             rig.publish('odom', base)
             rig.publish('com', com)
             rig.publish('joints', joints)
-            for _ in range(5):
-                rig.executor.spin_once(timeout_sec=0.01)
+        repeat_until(rig.executor, send_tick, lambda: rig.received['joint_commands'],
+                     'a command for the reliable joint states')
         assert driver_stamp not in rig.command_stamps()
         assert driver.get_subscription_count() == 0
     finally:
@@ -444,7 +431,7 @@ def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, mod
             rig.publish(name, sample)
 
     def commanded(stamp):
-        rig.spin_until(lambda: rig.command_stamps()[-1:] == [stamp], f'the command for {stamp} ns')
+        wait_for(rig.executor, lambda: rig.command_stamps()[-1:] == [stamp], f'the command for {stamp} ns')
 
     def waiting(commands):
         """The tick's three inputs are held (pending) and no command came for it."""
@@ -532,7 +519,7 @@ def test_realtime_inputs_older_than_max_input_age_give_no_command(ros_context, m
         rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['pending odom'] == '1',
                             'the joint state and odometry received')
         rig.publish('com', inputs(model, 22 * ms)[2])         # joints 20 ms older: not older than the limit
-        rig.spin_until(lambda: rig.command_stamps() == [2 * ms], 'the command for the 22 ms estimate')
+        wait_for(rig.executor, lambda: rig.command_stamps() == [2 * ms], 'the command for the 22 ms estimate')
         rig.publish('com', inputs(model, 24 * ms)[2])         # joints 22 ms older: stale; odom 18 ms: fresh
         values = rig.wait_for_report(lambda v: v.get('sync joints.stale') == '1', 'the stale joint state')
         assert 'sync odom.stale' not in values
@@ -542,17 +529,15 @@ def test_realtime_inputs_older_than_max_input_age_give_no_command(ros_context, m
         assert values['commands'] == '1'
         assert rig.command_stamps() == [2 * ms]
         # A fresh joint state and odometry: CoM estimates are answered again.
-        deadline = time.monotonic() + 10.0
-        k = 14
-        while len(rig.command_stamps()) < 2:
-            assert time.monotonic() < deadline, 'no command after a fresh joint state and odometry'
-            k += 1
-            joints, base, com, _ = inputs(model, k * TICK_NS)
+        ticks = itertools.count(15)
+
+        def send_tick():
+            joints, base, com, _ = inputs(model, next(ticks) * TICK_NS)
             rig.publish('joints', joints)
             rig.publish('odom', base)
             rig.publish('com', com)
-            for _ in range(5):
-                rig.executor.spin_once(timeout_sec=0.01)
+        repeat_until(rig.executor, send_tick, lambda: len(rig.command_stamps()) >= 2,
+                     'a command after a fresh joint state and odometry')
         assert rig.command_stamps()[1] >= 30 * ms
     finally:
         rig.close()
@@ -569,12 +554,12 @@ def test_effort_array_output_carries_the_torques_in_contract_order(ros_context, 
     try:
         rig.probe.create_subscription(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC, arrays.append,
                                       contract.COMMAND_QOS)
-        rig.spin_until(lambda: rig.node.count_subscribers(contract.EFFORT_ARRAY_TOPIC) > 0, 'array subscription')
+        wait_for(rig.executor, lambda: rig.node.count_subscribers(contract.EFFORT_ARRAY_TOPIC) > 0, 'array subscription')
         samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, TICK_NS)))
         for name, sample in samples.items():
             rig.publish(name, sample)
-        rig.spin_until(lambda: arrays and rig.received['thrusters'], 'array and thrust')
-        rig.spin_for(0.2)
+        wait_for(rig.executor, lambda: arrays and rig.received['thrusters'], 'array and thrust')
+        spin_for(rig.executor, 0.2)
         publishers = rig.node.count_publishers(contract.JOINT_COMMANDS.name)
     finally:
         rig.close()

@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 import yaml
-from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -52,7 +51,7 @@ def rig(ros_context):
     node = MarkerNode(context=ros_context, cli_args=['--ros-args', '--params-file', params])
     source = Node('marker_test_source', context=ros_context)
     received: list[MarkerArray] = []
-    source.create_subscription(MarkerArray, contract.MARKERS.name, received.append, contract.MARKERS.qos)
+    contract.MARKERS.subscribe(source, received.append)
     pubs = {topic.name: topic.publisher(source) for topic in
             (contract.JOINT_STATES, contract.STATE_ESTIMATE, contract.STANCE_FOOT, contract.FOOTSTEP)}
     executor = SingleThreadedExecutor(context=ros_context)
@@ -109,7 +108,7 @@ def test_a_late_subscriber_gets_the_robot_description(rig, ros_context):
 
 def test_a_malformed_estimate_is_counted_and_dropped(rig):
     node, source, pubs, received, executor = rig
-    raw = source.create_publisher(Odometry, contract.STATE_ESTIMATE.name, contract.STATE_ESTIMATE.qos)
+    raw = contract.STATE_ESTIMATE.publisher(source)
     assert spin_until(executor, lambda: raw.get_subscription_count() >= 1)
     raw.publish(b'\x00\x01\x00\x00' + bytes(8) + b'\xff' * 3)   # a stamp, then garbage
     pubs[contract.JOINT_STATES.name].publish(joint_state_to_msg(JointStateSample(

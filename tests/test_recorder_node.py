@@ -83,7 +83,7 @@ def test_recorded_bag_passes_rosbags_with_counts_types_values_and_hashes(ros_con
     bag = tmp_path / 'run'
     source = Node('bag_test_source', context=ros_context)
     # a latched footstep published before the recorder exists must still be recorded (transient local)
-    footstep_pub = source.create_publisher(PoseStamped, contract.FOOTSTEP.name, contract.FOOTSTEP.qos)
+    footstep_pub = contract.FOOTSTEP.publisher(source)
     footstep = PoseStamped()
     footstep.header.frame_id = 'odom'
     footstep.pose.position.x = 0.125
@@ -92,7 +92,7 @@ def test_recorded_bag_passes_rosbags_with_counts_types_values_and_hashes(ros_con
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(source)
-    pubs = {topic.name: source.create_publisher(topic.msg_type, topic.name, topic.qos) for topic in
+    pubs = {topic.name: topic.publisher(source) for topic in
             (contract.JOINT_STATES, contract.STATE_ESTIMATE, contract.THRUSTER_COMMAND,
              contract.CONTROL_EFFORT)}
     assert spin_until(executor, lambda: all(node.matched_publishers()[name] == 1 for name in pubs)
@@ -164,7 +164,7 @@ def test_a_burst_the_recorder_never_spun_for_is_written_at_finalize(ros_context,
     source = Node('burst_source', context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    pub = source.create_publisher(Vector3Stamped, contract.CONTROL_EFFORT.name, contract.CONTROL_EFFORT.qos)
+    pub = contract.CONTROL_EFFORT.publisher(source)
     assert spin_until(executor, lambda: pub.get_subscription_count() >= 1)
     for i in range(800):
         msg = Vector3Stamped()
@@ -203,7 +203,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_prefix(ros_context, tmp_
         source = Node('kill_source', context=ros_context)
         executor = SingleThreadedExecutor(context=ros_context)
         executor.add_node(source)
-        pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
+        pub = contract.JOINT_STATES.publisher(source)
         assert spin_until(executor, lambda: pub.get_subscription_count() >= 1, timeout=20.0), \
             'recorder subprocess never subscribed'
         # Discovery is asymmetric: the publisher may see the recorder before the recorder sees the
@@ -257,7 +257,7 @@ def test_ctrl_c_finishes_the_bag_with_every_delivered_message(ros_context, tmp_p
         source = Node('sigint_source', context=ros_context)
         executor = SingleThreadedExecutor(context=ros_context)
         executor.add_node(source)
-        pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
+        pub = contract.JOINT_STATES.publisher(source)
         assert spin_until(executor, lambda: pub.get_subscription_count() >= 1, timeout=20.0)
         # as in the SIGKILL test: wait until the recorder has a message (warm-ups, effort -1)
         deadline = time.monotonic() + 20.0
@@ -298,8 +298,8 @@ def test_sim_time_stamps_are_the_latest_clock(ros_context, tmp_path):
     source = Node('clock_source', context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    clock_pub = source.create_publisher(Clock, contract.CLOCK.name, contract.CLOCK.qos)
-    state_pub = source.create_publisher(JointState, contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
+    clock_pub = contract.CLOCK.publisher(source)
+    state_pub = contract.JOINT_STATES.publisher(source)
     assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 1
                       and state_pub.get_subscription_count() >= 1)
     # a message before the first /clock is held and logged at that first clock

@@ -26,6 +26,8 @@ from harpy_msgs_py.names import JOINT_NAMES
 from harpy_msgs_py.samples import JointCommand, ThrusterCommand
 from harpy_sim_node.sim_node import build_sim_node
 
+from ros_helpers import spin_for, spin_until, wait_for
+
 PERIOD_NS = 2_000_000   # 500 Hz default control rate
 
 
@@ -36,10 +38,8 @@ class Peer:
         self.node = Node('sim_test_peer', context=context)
         self.executor = executor
         executor.add_node(self.node)
-        self.joints = self.node.create_publisher(JointState, contract.JOINT_COMMANDS.name,
-                                                 contract.JOINT_COMMANDS.qos)
-        self.thrust = self.node.create_publisher(Float64MultiArray, contract.THRUSTER_COMMAND.name,
-                                                 contract.THRUSTER_COMMAND.qos)
+        self.joints = contract.JOINT_COMMANDS.publisher(self.node)
+        self.thrust = contract.THRUSTER_COMMAND.publisher(self.node)
         self.states: list = []
         self.diagnostics: list = []
         self.on_state = None
@@ -52,23 +52,11 @@ class Peer:
             self.states.append(joint_state_from_msg(msg))
             if self.on_state is not None:
                 self.on_state(self.states[-1])
-        self.node.create_subscription(JointState, contract.JOINT_STATES.name, on_state,
-                                      contract.JOINT_STATES.qos)
+        contract.JOINT_STATES.subscribe(self.node, on_state)
 
     def send(self, stamp_ns, effort, thrust=np.zeros((2, 3))):
         self.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.asarray(thrust))))
         self.joints.publish(joint_command_to_msg(JointCommand(stamp_ns, np.asarray(effort))))
-
-    def spin_until(self, condition, timeout=20.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, 'timed out waiting'
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
 
     def latest_diagnostics(self) -> dict[str, str]:
         status = self.diagnostics[-1].status[0]
@@ -94,7 +82,7 @@ class _Graph:
         peer = Peer(context, executor)
         made.append((sim, peer))
         # Commands are reliable but volatile: wait until the sim's subscriptions match.
-        peer.spin_until(lambda: peer.joints.get_subscription_count() >= 1
+        wait_for(peer.executor, lambda: peer.joints.get_subscription_count() >= 1
                         and peer.thrust.get_subscription_count() >= 1)
         return sim, peer
 
@@ -142,9 +130,9 @@ def run_lockstep(make, model, commands):
             peer.send(sample.stamp_ns, pd_torques(sample, target), thrust)
     peer.on_state = answer
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == commands + 1)
+    wait_for(peer.executor, lambda: len(peer.states) == commands + 1)
     # No command for the last tick: the sim must not publish another one by itself.
-    peer.spin_for(0.3)
+    spin_for(peer.executor, 0.3)
     result = sim.world.time_ns, sim.lockstep_timeouts, list(peer.states)
     make.dispose()
     return result
@@ -183,34 +171,34 @@ def test_lockstep_under_the_events_executor(events_graph, model, graph):
 def test_lockstep_waits_for_both_commands_and_ignores_stale_stamps(graph, model):
     sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == 1)
+    wait_for(peer.executor, lambda: len(peer.states) == 1)
     effort = np.full(6, 0.25)
     # A joint command alone (no thruster command since the last advance) must not advance.
     peer.joints.publish(joint_command_to_msg(JointCommand(0, effort)))
-    peer.spin_for(0.2)
+    spin_for(peer.executor, 0.2)
     assert len(peer.states) == 1
     peer.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
-    peer.spin_until(lambda: len(peer.states) == 2)
+    wait_for(peer.executor, lambda: len(peer.states) == 2)
     np.testing.assert_allclose(peer.states[1].effort, effort)
     # Tick 1 is out; a command stamped t_0 (stale) and one stamped in the future are ignored.
     peer.send(0, effort)
     peer.send(5 * PERIOD_NS, effort)
-    peer.spin_for(0.2)
+    spin_for(peer.executor, 0.2)
     assert len(peer.states) == 2
     peer.send(PERIOD_NS, -effort)
     peer.send(PERIOD_NS, effort)           # duplicate for t_1: arrives after the advance -> stale
-    peer.spin_until(lambda: len(peer.states) == 3)
+    wait_for(peer.executor, lambda: len(peer.states) == 3)
     np.testing.assert_allclose(peer.states[2].effort, -effort)
-    peer.spin_until(lambda: sim.gate.ignored['stale_stamp'] >= 2)
+    wait_for(peer.executor, lambda: sim.gate.ignored['stale_stamp'] >= 2)
     assert sim.gate.ignored['future_stamp'] == 1
-    peer.spin_until(lambda: peer.diagnostics
+    wait_for(peer.executor, lambda: peer.diagnostics
                     and peer.latest_diagnostics().get('ignored stale_stamp') == '2')
 
 
 def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
     sim, peer = graph(mode='lockstep', lockstep_timeout=60.0)
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == 1)
+    wait_for(peer.executor, lambda: len(peer.states) == 1)
     good_thrust = thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3))))
     good_effort = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
 
@@ -239,7 +227,7 @@ def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
         peer.thrust.publish(msg)
     for msg in bad_joints:
         peer.joints.publish(msg)
-    peer.spin_until(lambda: sum(sim.rejected.values()) == 7)
+    wait_for(peer.executor, lambda: sum(sim.rejected.values()) == 7)
     thrust_topic, joint_topic = contract.THRUSTER_COMMAND.name, contract.JOINT_COMMANDS.name
     assert dict(sim.rejected) == {f'{thrust_topic}/wrong_layout': 1, f'{thrust_topic}/not_finite': 1,
                                   f'{thrust_topic}/wrong_length': 1, f'{joint_topic}/not_finite': 1,
@@ -248,13 +236,13 @@ def test_bad_commands_are_rejected_counted_and_never_applied(graph, model):
     # A good thruster command alone still does not complete the pair: the bad joint commands were
     # not taken as the command for t_0.
     peer.thrust.publish(good_thrust)
-    peer.spin_for(0.2)
+    spin_for(peer.executor, 0.2)
     assert len(peer.states) == 1
     # Now a valid command: exactly it is applied.
     peer.joints.publish(joint_command_to_msg(JointCommand(0, good_effort)))
-    peer.spin_until(lambda: len(peer.states) == 2)
+    wait_for(peer.executor, lambda: len(peer.states) == 2)
     np.testing.assert_array_equal(peer.states[1].effort, good_effort)
-    peer.spin_until(lambda: peer.diagnostics
+    wait_for(peer.executor, lambda: peer.diagnostics
                     and peer.latest_diagnostics().get('rejected_total') == '7')
     report = peer.latest_diagnostics()
     assert report[f'rejected {thrust_topic}/wrong_layout'] == '1'
@@ -275,7 +263,7 @@ def test_lockstep_timeout_applies_safe_command_and_watchdog_reports(graph, model
             peer.send(sample.stamp_ns, pd_torques(sample, target) + 1.0)
     peer.on_state = answer
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) >= 20)
+    wait_for(peer.executor, lambda: len(peer.states) >= 20)
     states = peer.states
     for previous, current in zip(states[11:19], states[12:20]):
         np.testing.assert_array_equal(current.effort, -damping * previous.velocity)
@@ -284,10 +272,10 @@ def test_lockstep_timeout_applies_safe_command_and_watchdog_reports(graph, model
     # safe_damping can be changed at runtime; the next safe commands use the new value.
     assert sim.set_parameters([Parameter('safe_damping', value=0.3)])[0].successful
     changed_at = len(peer.states)
-    peer.spin_until(lambda: len(peer.states) >= changed_at + 5)
+    wait_for(peer.executor, lambda: len(peer.states) >= changed_at + 5)
     for previous, current in zip(peer.states[changed_at + 1:-1], peer.states[changed_at + 2:]):
         np.testing.assert_array_equal(current.effort, -0.3 * previous.velocity)
-    peer.spin_until(lambda: peer.diagnostics
+    wait_for(peer.executor, lambda: peer.diagnostics
                     and peer.latest_diagnostics().get('watchdog_joint') == 'True')
     report = peer.latest_diagnostics()
     assert int(report['lockstep_timeouts']) >= 9
@@ -301,20 +289,20 @@ def test_realtime_watchdog_engages_when_commands_stop(graph, model):
     sim, peer = graph(mode='realtime', command_timeout=0.05, safe_damping=damping)
     effort = np.array([0.2, 0.3, -0.4, -0.2, 0.3, -0.4])
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) >= 1)
+    wait_for(peer.executor, lambda: len(peer.states) >= 1)
     deadline = time.monotonic() + 0.4
     while time.monotonic() < deadline:
         peer.send(0, effort, np.full((2, 3), 1.0))
-        peer.spin_for(0.01)
+        spin_for(peer.executor, 0.01)
     commanded_ticks = [s for s in peer.states if np.array_equal(s.effort, effort)]
     assert len(commanded_ticks) > 50
     stopped_at = len(peer.states)
-    peer.spin_until(lambda: len(peer.states) > stopped_at + 60)   # > 0.05 s sim time later
+    wait_for(peer.executor, lambda: len(peer.states) > stopped_at + 60)   # > 0.05 s sim time later
     tail = peer.states[-10:]
     for previous, current in zip(tail[:-1], tail[1:]):
         np.testing.assert_array_equal(current.effort, -damping * previous.velocity)
     assert sim.world.applied_thrust.tolist() == [[0.0] * 3] * 2
-    peer.spin_until(lambda: peer.diagnostics
+    wait_for(peer.executor, lambda: peer.diagnostics
                     and peer.latest_diagnostics().get('watchdog_joint') == 'True'
                     and int(peer.latest_diagnostics()['watchdog_engagements']) >= 1)
 
@@ -324,9 +312,9 @@ def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
     # one tick); on a loaded machine it may fall behind, but not below a fifth of that pace.
     sim, peer = graph(mode='realtime', realtime_factor=0.25)
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) >= 1)
+    wait_for(peer.executor, lambda: len(peer.states) >= 1)
     start = time.monotonic()
-    peer.spin_for(0.8)
+    spin_for(peer.executor, 0.8)
     elapsed = time.monotonic() - start
     sim_time = sim.world.time_ns / 1e9
     assert sim_time <= 0.25 * (elapsed + 0.05) + PERIOD_NS / 1e9
@@ -348,7 +336,7 @@ def test_reset_service_and_clock(graph, model, ros_context, clock_rate_hz, clock
     peer.node.create_subscription(Clock, contract.CLOCK.name,
                                   lambda msg: clocks.append(stamp_to_ns(msg.clock)),
                                   contract.CLOCK.qos)
-    peer.spin_until(lambda: peer.node.count_publishers(contract.CLOCK.name) >= 1)
+    wait_for(peer.executor, lambda: peer.node.count_publishers(contract.CLOCK.name) >= 1)
 
     def answer(sample):
         if len(peer.states) <= 20:
@@ -356,17 +344,17 @@ def test_reset_service_and_clock(graph, model, ros_context, clock_rate_hz, clock
     peer.on_state = answer
     peer.listen()
     expected = [ms * 1_000_000 for ms in clock_ms]
-    peer.spin_until(lambda: len(peer.states) == 21 and len(clocks) == len(expected))
+    wait_for(peer.executor, lambda: len(peer.states) == 21 and len(clocks) == len(expected))
     assert [state.stamp_ns for state in peer.states] == [k * PERIOD_NS for k in range(21)]
-    peer.spin_for(0.1)                        # no tick after 40 ms (unanswered): no further clock
+    spin_for(peer.executor, 0.1)                        # no tick after 40 ms (unanswered): no further clock
     assert clocks == expected
     client = peer.node.create_client(Trigger, f'/{sim.get_name()}/reset')
-    peer.spin_until(client.service_is_ready)
+    wait_for(peer.executor, client.service_is_ready)
     future = client.call_async(Trigger.Request())
-    peer.spin_until(future.done)
+    wait_for(peer.executor, future.done)
     assert future.result().success
     assert sim.world.time_ns == 0
-    peer.spin_until(lambda: len(peer.states) == 22 and len(clocks) == len(expected) + 1)
+    wait_for(peer.executor, lambda: len(peer.states) == 22 and len(clocks) == len(expected) + 1)
     assert peer.states[-1].stamp_ns == 0
     assert clocks[-1] == 0
     np.testing.assert_allclose(peer.states[-1].position, model.standing_joint_positions, atol=1e-12)
@@ -380,13 +368,13 @@ def test_push_topic_applies_force_for_push_duration(graph, model):
     from harpy_msgs_py.model import GRAVITY
     duration = 0.05
     sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, push_duration=duration)
-    pusher = peer.node.create_publisher(WrenchStamped, contract.PUSH.name, contract.PUSH.qos)
-    peer.spin_until(lambda: pusher.get_subscription_count() >= 1)
+    pusher = contract.PUSH.publisher(peer.node)
+    wait_for(peer.executor, lambda: pusher.get_subscription_count() >= 1)
     push = WrenchStamped()
     push.header.frame_id = 'world'
     push.wrench.force.z = 200.0
     pusher.publish(push)
-    peer.spin_until(lambda: len(sim.world.pushes) == 1)
+    wait_for(peer.executor, lambda: len(sim.world.pushes) == 1)
     assert sim.world.pushes[0].force_world == (0.0, 0.0, 200.0)
     assert sim.world.pushes[0].duration_s == duration
     target = model.standing_joint_positions
@@ -397,7 +385,7 @@ def test_push_topic_applies_force_for_push_duration(graph, model):
             peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.on_state = answer
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == ticks + 1)
+    wait_for(peer.executor, lambda: len(peer.states) == ticks + 1)
     t = ticks * PERIOD_NS / 1e9
     expected = (200.0 / model.total_mass - GRAVITY) * duration - GRAVITY * (t - duration)
     _, com_velocity = sim.world.whole_body_com()
@@ -405,7 +393,7 @@ def test_push_topic_applies_force_for_push_duration(graph, model):
     # A push in another frame is rejected, not applied.
     push.header.frame_id = 'base_link'
     pusher.publish(push)
-    peer.spin_until(lambda: sim.rejected[f'{contract.PUSH.name}/wrong_frame'] == 1)
+    wait_for(peer.executor, lambda: sim.rejected[f'{contract.PUSH.name}/wrong_frame'] == 1)
     assert len(sim.world.pushes) == 1
 
 
@@ -451,20 +439,13 @@ def test_tick_0_waits_until_sensors_and_commands_are_matched(ros_context, mode):
     for node in (sim, listener):
         executor.add_node(node)
     ticks = []
-    listener.create_subscription(JointState, contract.JOINT_STATES.name, ticks.append,
-                                 contract.JOINT_STATES.qos)
+    contract.JOINT_STATES.subscribe(listener, ticks.append)
     try:
-        deadline = time.monotonic() + 0.3
-        while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
+        spin_for(executor, 0.3)
         assert not ticks
-        listener.create_publisher(JointState, contract.JOINT_COMMANDS.name,
-                                  contract.JOINT_COMMANDS.qos)
-        listener.create_publisher(Float64MultiArray, contract.THRUSTER_COMMAND.name,
-                                  contract.THRUSTER_COMMAND.qos)
-        deadline = time.monotonic() + 10.0
-        while not ticks and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
+        contract.JOINT_COMMANDS.publisher(listener)
+        contract.THRUSTER_COMMAND.publisher(listener)
+        spin_until(executor, lambda: ticks)
         if mode == 'lockstep':
             assert [stamp_to_ns(msg.header.stamp) for msg in ticks] == [0]
         else:                                   # realtime keeps ticking with the safe command
@@ -482,7 +463,7 @@ def test_lockstep_sends_tick_0_again_until_a_command_answers_it(graph, model):
     # the answer to a repeat advances the world as the answer to the original would.
     sim, peer = graph(mode='lockstep', lockstep_timeout=0.2)
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) >= 3)
+    wait_for(peer.executor, lambda: len(peer.states) >= 3)
     assert [state.stamp_ns for state in peer.states] == [0, 0, 0]
     for repeat in peer.states[1:]:
         np.testing.assert_array_equal(repeat.position, peer.states[0].position)
@@ -491,11 +472,11 @@ def test_lockstep_sends_tick_0_again_until_a_command_answers_it(graph, model):
     target = model.standing_joint_positions
     peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.send(0, pd_torques(peer.states[0], target))
-    peer.spin_until(lambda: peer.states[-1].stamp_ns >= 5 * PERIOD_NS)
+    wait_for(peer.executor, lambda: peer.states[-1].stamp_ns >= 5 * PERIOD_NS)
     stamps = [state.stamp_ns for state in peer.states]
     repeats = stamps.count(0) - 1
     assert stamps[repeats:] == [k * PERIOD_NS for k in range(len(stamps) - repeats)]
-    peer.spin_until(lambda: peer.diagnostics
+    wait_for(peer.executor, lambda: peer.diagnostics
                     and int(peer.latest_diagnostics()['repeated_ticks']) == repeats)
     assert sim.repeated_ticks == repeats and sim.lockstep_timeouts == 0
 
@@ -510,8 +491,8 @@ def test_end_time_stops_the_lockstep_sim_and_scripted_pushes_come_from_the_param
     target = model.standing_joint_positions
     peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == 21)
-    peer.spin_for(0.3)
+    wait_for(peer.executor, lambda: len(peer.states) == 21)
+    spin_for(peer.executor, 0.3)
     assert len(peer.states) == 21
     assert sim.world.time_ns == 20 * PERIOD_NS
     assert sim.finished and sim.lockstep_timeouts == 0
@@ -552,14 +533,14 @@ def test_lockstep_tools_at_tool_rate_and_on_the_final_tick(graph, model, end_ms,
     readers = [_deep_subscription(peer, topic, store) for topic, store in (
         (contract.GROUND_TRUTH, truth), (contract.CONTACT_LEFT, left), (contract.CONTACT_RIGHT, right))]
     # Volatile topics: matched before tick 0 (the sim starts when the peer listens to /joint_states).
-    peer.spin_until(lambda: all(reader.get_publisher_count() >= 1 for reader in readers))
+    wait_for(peer.executor, lambda: all(reader.get_publisher_count() >= 1 for reader in readers))
     target = model.standing_joint_positions
     peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.listen()
     ticks = end_ms * ms // PERIOD_NS + 1                       # ticks 0 .. end published
-    peer.spin_until(lambda: len(peer.states) == ticks and peer.diagnostics)
+    wait_for(peer.executor, lambda: len(peer.states) == ticks and peer.diagnostics)
     expected = list(range(0, end_ms * ms + 1, 10 * ms)) + ([end_ms * ms] if final_extra else [])
-    peer.spin_until(lambda: len(truth) >= len(expected) and len(left) >= len(expected)
+    wait_for(peer.executor, lambda: len(truth) >= len(expected) and len(left) >= len(expected)
                     and len(right) >= len(expected))
     assert [stamp_to_ns(msg.header.stamp) for msg in truth] == expected
     assert all(isinstance(msg, Odometry) for msg in truth)
@@ -592,7 +573,7 @@ def _latency_p50_ms(make, model, delay_s):
         peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.on_state = answer
     peer.listen()
-    peer.spin_until(lambda: peer.diagnostics)
+    wait_for(peer.executor, lambda: peer.diagnostics)
     report = peer.latest_diagnostics()
     make.dispose()
     assert report['sim_time_s'] == '0.08' and report['lockstep_timeouts'] == '0'
@@ -617,7 +598,7 @@ def test_realtime_reports_the_loop_timing_on_the_steady_clock(graph, model):
     target = model.standing_joint_positions
     peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.listen()
-    peer.spin_until(lambda: peer.diagnostics and float(peer.latest_diagnostics()['sim_time_s']) >= 0.2
+    wait_for(peer.executor, lambda: peer.diagnostics and float(peer.latest_diagnostics()['sim_time_s']) >= 0.2
                     and int(peer.latest_diagnostics()['ticks']) > 0)
     report = peer.latest_diagnostics()
     assert set(TIMING_KEYS) <= set(report)
@@ -640,10 +621,10 @@ def test_lockstep_takes_the_ros2_control_effort_array(graph, model):
     peer = Peer(graph.context, graph.executor)
     graph.made.append((sim, peer))
     array_pub = peer.node.create_publisher(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC, contract.COMMAND_QOS)
-    peer.spin_until(lambda: array_pub.get_subscription_count() >= 1 and peer.thrust.get_subscription_count() >= 1)
+    wait_for(peer.executor, lambda: array_pub.get_subscription_count() >= 1 and peer.thrust.get_subscription_count() >= 1)
     assert peer.joints.get_subscription_count() == 0   # /joint_commands is not listened to
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == 1)
+    wait_for(peer.executor, lambda: len(peer.states) == 1)
     effort = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
     nan_array = effort_array_to_msg(effort)
     nan_array.data[3] = math.nan
@@ -653,14 +634,14 @@ def test_lockstep_takes_the_ros2_control_effort_array(graph, model):
     for msg in (nan_array, short_array, two_dims):
         array_pub.publish(msg)
     peer.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
-    peer.spin_until(lambda: sum(sim.rejected.values()) == 3)
+    wait_for(peer.executor, lambda: sum(sim.rejected.values()) == 3)
     assert dict(sim.rejected) == {f'{contract.EFFORT_ARRAY_TOPIC}/{reason}': 1
                                   for reason in ('not_finite', 'wrong_length', 'wrong_layout')}
-    peer.spin_for(0.2)
+    spin_for(peer.executor, 0.2)
     assert len(peer.states) == 1
     bare = Float64MultiArray(data=effort.tolist())     # no layout, as ros2_control users send it
     array_pub.publish(bare)
-    peer.spin_until(lambda: len(peer.states) == 2)
+    wait_for(peer.executor, lambda: len(peer.states) == 2)
     np.testing.assert_array_equal(peer.states[1].effort, effort)
     assert sim.lockstep_timeouts == 0
 
@@ -679,7 +660,7 @@ def test_injected_latency_applies_each_command_exactly_that_much_later(graph, mo
         return np.full(6, 0.001 * (tick + 1))
     peer.on_state = lambda sample: peer.send(sample.stamp_ns, effort(sample.stamp_ns // PERIOD_NS))
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == ticks + 1)
+    wait_for(peer.executor, lambda: len(peer.states) == ticks + 1)
     for index, state in enumerate(peer.states[1:], start=1):
         stepped = index - 1                       # the step this state's effort was applied in
         if stepped < delay_ticks:
@@ -703,8 +684,8 @@ def test_injected_drops_are_counted_on_diagnostics_and_never_stall_lockstep(grap
             peer.send(sample.stamp_ns, pd_torques(sample, target))
     peer.on_state = answer
     peer.listen()
-    peer.spin_until(lambda: len(peer.states) == ticks + 1)
-    peer.spin_until(lambda: peer.diagnostics
+    wait_for(peer.executor, lambda: len(peer.states) == ticks + 1)
+    wait_for(peer.executor, lambda: peer.diagnostics
                     and float(peer.latest_diagnostics()['sim_time_s']) == pytest.approx(end_ns * 1e-9))
     values = peer.latest_diagnostics()
     bound = 4.0 * math.sqrt(ticks * fraction * (1.0 - fraction))

@@ -5,7 +5,7 @@ condition (messages received, peers matched, reports), not a sleep."""
 
 from __future__ import annotations
 
-import time
+import itertools
 
 import numpy as np
 import pytest
@@ -26,6 +26,7 @@ from harpy_leg_control.kinematics import foot_position
 from harpy_leg_control.state_estimator_node import StateEstimatorNode
 
 from driver_qos import default_file_args, driver_qos
+from ros_helpers import repeat_until, spin_for, wait_for
 
 TICK_NS = 2_000_000
 LOCKSTEP = [Parameter('lockstep', value=True), Parameter('sensor_qos', value='reliable')]
@@ -48,8 +49,7 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
-        self.imu_pub = self.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name,
-                                                   contract.IMU.qos)
+        self.imu_pub = contract.IMU.publisher(self.probe)
         self.joint_pub = self.probe.create_publisher(contract.JOINT_STATES.msg_type,
                                                      contract.JOINT_STATES.name, contract.JOINT_STATES.qos)
         self.stance_pub = self.probe.create_publisher(contract.STANCE_FOOT.msg_type,
@@ -61,23 +61,12 @@ class Rig:
                                        self.com.append, contract.COM_ESTIMATE.qos)
         self.probe.create_subscription(contract.DIAGNOSTICS.msg_type, contract.DIAGNOSTICS.name,
                                        self.diagnostics.append, contract.DIAGNOSTICS.qos)
-        self.spin_until(lambda: (self.imu_pub.get_subscription_count() > 0
+        wait_for(self.executor, lambda: (self.imu_pub.get_subscription_count() > 0
                                  and self.joint_pub.get_subscription_count() > 0
                                  and self.stance_pub.get_subscription_count() > 0
                                  and self.node.count_subscribers(contract.STATE_ESTIMATE.name) > 0
                                  and self.node.count_subscribers(contract.COM_ESTIMATE.name) > 0),
                         'discovery')
-
-    def spin_until(self, condition, what, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
 
     def latest_diagnostic_values(self):
         status = self.diagnostics[-1].status[0]
@@ -85,7 +74,7 @@ class Rig:
 
     def wait_for_report(self, condition, what):
         """Spin until the latest /diagnostics values satisfy ``condition``; return them."""
-        self.spin_until(lambda: self.diagnostics and condition(self.latest_diagnostic_values()[0]), what)
+        wait_for(self.executor, lambda: self.diagnostics and condition(self.latest_diagnostic_values()[0]), what)
         return self.latest_diagnostic_values()[0]
 
     def close(self):
@@ -108,8 +97,8 @@ def test_one_odom_and_one_com_per_paired_stamp(rig, model):
         imu, joints = standing_samples(model, stamp)
         rig.imu_pub.publish(imu_to_msg(imu))
         rig.joint_pub.publish(joint_state_to_msg(joints))
-    rig.spin_until(lambda: len(rig.odom) >= 5 and len(rig.com) >= 5, 'five estimates')
-    rig.spin_for(0.3)     # nothing more may arrive
+    wait_for(rig.executor, lambda: len(rig.odom) >= 5 and len(rig.com) >= 5, 'five estimates')
+    spin_for(rig.executor, 0.3)     # nothing more may arrive
     assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == stamps
     assert [stamp_to_ns(msg.header.stamp) for msg in rig.com] == stamps
     assert {(msg.header.frame_id, msg.child_frame_id) for msg in rig.odom} == {(ODOM_FRAME, BASE_FRAME)}
@@ -138,13 +127,13 @@ def test_mismatched_stamps_wait_for_their_partner(rig, model):
     imu2, joints2 = standing_samples(model, 2 * TICK_NS)
     rig.imu_pub.publish(imu_to_msg(imu1))
     rig.joint_pub.publish(joint_state_to_msg(joints2))
-    rig.spin_for(0.5)
+    spin_for(rig.executor, 0.5)
     assert rig.odom == [] and rig.com == []
     rig.joint_pub.publish(joint_state_to_msg(joints1))
-    rig.spin_until(lambda: len(rig.odom) == 1, 'the tick-1 estimate')
+    wait_for(rig.executor, lambda: len(rig.odom) == 1, 'the tick-1 estimate')
     assert stamp_to_ns(rig.odom[0].header.stamp) == TICK_NS
     rig.imu_pub.publish(imu_to_msg(imu2))
-    rig.spin_until(lambda: len(rig.odom) == 2 and len(rig.com) == 2, 'the tick-2 estimate')
+    wait_for(rig.executor, lambda: len(rig.odom) == 2 and len(rig.com) == 2, 'the tick-2 estimate')
     assert stamp_to_ns(rig.odom[1].header.stamp) == 2 * TICK_NS
 
 
@@ -165,7 +154,7 @@ def test_bad_messages_are_rejected_and_counted_on_diagnostics(rig, model):
             return False
         values, _ = rig.latest_diagnostic_values()
         return values.get('rejected_total') == '3'
-    rig.spin_until(counted, 'three rejections on /diagnostics')
+    wait_for(rig.executor, counted, 'three rejections on /diagnostics')
     values, status = rig.latest_diagnostic_values()
     assert values['rejected /imu/data/not_finite'] == '1'
     assert values['rejected /joint_states/unknown_joint'] == '1'
@@ -176,19 +165,19 @@ def test_bad_messages_are_rejected_and_counted_on_diagnostics(rig, model):
     # The good partner samples of the same stamp still pair up and are used.
     rig.imu_pub.publish(imu_to_msg(imu))
     rig.joint_pub.publish(joint_state_to_msg(joints))
-    rig.spin_until(lambda: len(rig.odom) == 1, 'the estimate from the valid samples')
+    wait_for(rig.executor, lambda: len(rig.odom) == 1, 'the estimate from the valid samples')
     assert np.isfinite(odometry_from_msg(rig.odom[0]).position).all()
 
 
 def test_latest_stance_foot_is_used(rig, model):
     rig.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'right_foot', np.zeros(3))))
-    rig.spin_until(lambda: (rig.diagnostics
+    wait_for(rig.executor, lambda: (rig.diagnostics
                             and rig.latest_diagnostic_values()[0]['stance_foot'] == 'right_foot'),
                    'the stance foot on /diagnostics')
     rig.imu_pub.publish(imu_to_msg(standing_samples(model, TICK_NS)[0]))
     rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, TICK_NS)[1]))
-    rig.spin_until(lambda: len(rig.odom) == 1, 'one estimate')
-    rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['estimates'] == '1',
+    wait_for(rig.executor, lambda: len(rig.odom) == 1, 'one estimate')
+    wait_for(rig.executor, lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['estimates'] == '1',
                    'diagnostics after the estimate')
     values, _ = rig.latest_diagnostic_values()
     assert values['stance_foot'] == 'right_foot'
@@ -257,15 +246,14 @@ def test_diagnostics_run_on_the_steady_clock_stamped_with_sim_time(ros_context):
     rig = Rig(ros_context, parameter_overrides=[Parameter('use_sim_time', value=True),
                                                 Parameter('diagnostics_period_s', value=0.1)])
     try:
-        clock_pub = rig.probe.create_publisher(contract.CLOCK.msg_type, contract.CLOCK.name,
-                                               contract.CLOCK.qos)
-        rig.spin_until(lambda: clock_pub.get_subscription_count() > 0, 'the clock subscription')
+        clock_pub = contract.CLOCK.publisher(rig.probe)
+        wait_for(rig.executor, lambda: clock_pub.get_subscription_count() > 0, 'the clock subscription')
         sim_ns = 7_250_000_000
         clock_pub.publish(Clock(clock=Time(sec=sim_ns // 1_000_000_000, nanosec=sim_ns % 1_000_000_000)))
-        rig.spin_until(lambda: rig.node.get_clock().now().nanoseconds == sim_ns, 'the node on sim time')
+        wait_for(rig.executor, lambda: rig.node.get_clock().now().nanoseconds == sim_ns, 'the node on sim time')
         seen = len(rig.diagnostics)
         # No further /clock: sim time stands still, and reports keep coming.
-        rig.spin_until(lambda: len(rig.diagnostics) >= seen + 3, 'reports while sim time stands still')
+        wait_for(rig.executor, lambda: len(rig.diagnostics) >= seen + 3, 'reports while sim time stands still')
         stamps = [stamp_to_ns(msg.header.stamp) for msg in rig.diagnostics[seen:]]
         assert set(stamps) <= {0, sim_ns}                    # 0: reported before the first /clock
         assert stamps[-2:] == [sim_ns, sim_ns]
@@ -280,16 +268,16 @@ def test_repeated_tick_is_answered_again_and_time_going_back_restarts_the_estima
         rig.joint_pub.publish(joint_state_to_msg(joints))
     for stamp in (1 * TICK_NS, 2 * TICK_NS, 3 * TICK_NS):
         publish(stamp)
-    rig.spin_until(lambda: len(rig.odom) == 3, 'three estimates')
+    wait_for(rig.executor, lambda: len(rig.odom) == 3, 'three estimates')
     publish(3 * TICK_NS)                      # the same tick again (the sim's start-up repeat)
-    rig.spin_until(lambda: len(rig.odom) == 4 and len(rig.com) == 4, 'the repeated answer')
+    wait_for(rig.executor, lambda: len(rig.odom) == 4 and len(rig.com) == 4, 'the repeated answer')
     publish(1 * TICK_NS)                      # time went back (sim reset): a fresh estimate
-    rig.spin_until(lambda: len(rig.odom) == 5, 'the estimate after the reset')
-    rig.spin_for(0.3)
+    wait_for(rig.executor, lambda: len(rig.odom) == 5, 'the estimate after the reset')
+    spin_for(rig.executor, 0.3)
     assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [k * TICK_NS for k in (1, 2, 3, 3, 1)]
     # The repeat is the same answer, not a second estimate from the same samples.
     assert rig.odom[3] == rig.odom[2] and rig.com[3] == rig.com[2]
-    rig.spin_until(lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['time_resets'] == '1',
+    wait_for(rig.executor, lambda: rig.diagnostics and rig.latest_diagnostic_values()[0]['time_resets'] == '1',
                    'the reset on /diagnostics')
     np.testing.assert_array_equal(odometry_from_msg(rig.odom[4]).position,
                                   odometry_from_msg(rig.odom[0]).position)   # started afresh
@@ -356,26 +344,18 @@ def test_lockstep_with_the_sim_node_reproduces_the_direct_loop(ros_context, mode
         estimated.add(stamp_to_ns(msg.header.stamp))
         answer(stamp_to_ns(msg.header.stamp))
 
-    probe.create_subscription(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name, on_joints,
-                              contract.JOINT_STATES.qos)
-    probe.create_subscription(contract.STATE_ESTIMATE.msg_type, contract.STATE_ESTIMATE.name, on_odom,
-                              contract.STATE_ESTIMATE.qos)
+    contract.JOINT_STATES.subscribe(probe, on_joints)
+    contract.STATE_ESTIMATE.subscribe(probe, on_odom)
     executor = SingleThreadedExecutor(context=ros_context)
     for node in (estimator, probe):
         executor.add_node(node)
     try:
-        deadline = time.monotonic() + 10.0
-        while not (estimator.count_subscribers(contract.STATE_ESTIMATE.name) > 0
-                   and estimator.count_publishers(contract.IMU.name) > 0
-                   and joint_cmd_pub.get_subscription_count() > 0
-                   and thrust_pub.get_subscription_count() > 0):
-            assert time.monotonic() < deadline, 'discovery'
-            executor.spin_once(timeout_sec=0.05)
+        wait_for(executor, lambda: (estimator.count_subscribers(contract.STATE_ESTIMATE.name) > 0
+                                    and estimator.count_publishers(contract.IMU.name) > 0
+                                    and joint_cmd_pub.get_subscription_count() > 0
+                                    and thrust_pub.get_subscription_count() > 0), 'discovery')
         executor.add_node(sim)      # the sim's first tick waits for both /joint_states subscribers
-        deadline = time.monotonic() + 60.0
-        while len(estimates) < ticks:
-            assert time.monotonic() < deadline, f'only {len(estimates)} lockstep ticks'
-            executor.spin_once(timeout_sec=0.05)
+        wait_for(executor, lambda: len(estimates) >= ticks, f'{ticks} lockstep ticks', timeout=60.0)
         assert sim.lockstep_timeouts == 0
     finally:
         executor.shutdown()
@@ -411,21 +391,19 @@ def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_con
         imu_driver = rig.probe.create_publisher(contract.IMU.msg_type, contract.IMU.name, qos)
         joint_driver = rig.probe.create_publisher(contract.JOINT_STATES.msg_type, contract.JOINT_STATES.name,
                                                   qos)
-        rig.spin_until(lambda: imu_driver.get_subscription_count() == 1
+        wait_for(rig.executor, lambda: imu_driver.get_subscription_count() == 1
                        and joint_driver.get_subscription_count() == 1, 'the drivers matched')
         sent = []
-        deadline = time.monotonic() + 10.0
-        k = 0
-        while not rig.odom:                                  # best effort: repeat until estimated
-            assert time.monotonic() < deadline, 'no estimate from the drivers\' samples'
-            k += 1
-            imu, joints = standing_samples(model, k * TICK_NS)
+
+        def send_tick():
+            stamp = (len(sent) + 1) * TICK_NS
+            imu, joints = standing_samples(model, stamp)
             imu_driver.publish(imu_to_msg(imu))               # only the drivers send sensor data
             joint_driver.publish(joint_state_to_msg(joints))
-            sent.append(k * TICK_NS)
-            for _ in range(5):
-                rig.executor.spin_once(timeout_sec=0.01)
-        rig.spin_until(lambda: rig.com, 'the CoM estimate')
+            sent.append(stamp)
+        # best effort: repeat until estimated
+        repeat_until(rig.executor, send_tick, lambda: rig.odom, "an estimate from the drivers' samples")
+        wait_for(rig.executor, lambda: rig.com, 'the CoM estimate')
         assert {stamp_to_ns(msg.header.stamp) for msg in rig.odom + rig.com} <= set(sent)
         standing_height = model.foot_radius - foot_position(model, 0, model.standing_joint_positions[:3])[2]
         assert odometry_from_msg(rig.odom[0]).position[2] == pytest.approx(standing_height, abs=1e-9)
@@ -445,7 +423,7 @@ def test_reliable_sensor_qos_does_not_match_best_effort_drivers(ros_context, mod
             topic.msg_type, topic.name, driver_qos('best_effort'),
             event_callbacks=PublisherEventCallbacks(incompatible_qos=refused[topic.name].append))
             for topic in (contract.IMU, contract.JOINT_STATES)}
-        rig.spin_until(lambda: all(refused.values())
+        wait_for(rig.executor, lambda: all(refused.values())
                        and rig.node.count_publishers(contract.IMU.name) == 2
                        and rig.node.count_publishers(contract.JOINT_STATES.name) == 2,
                        'the incompatible-QoS events')
@@ -456,16 +434,13 @@ def test_reliable_sensor_qos_does_not_match_best_effort_drivers(ros_context, mod
         imu, joints = standing_samples(model, TICK_NS)
         drivers[contract.IMU.name].publish(imu_to_msg(imu))
         drivers[contract.JOINT_STATES.name].publish(joint_state_to_msg(joints))
-        deadline = time.monotonic() + 10.0
-        k = 1
-        while not rig.odom:
-            assert time.monotonic() < deadline, 'no estimate from the reliable publishers'
-            k += 1
-            imu, joints = standing_samples(model, k * TICK_NS)
+        ticks = itertools.count(2)
+
+        def send_tick():
+            imu, joints = standing_samples(model, next(ticks) * TICK_NS)
             rig.imu_pub.publish(imu_to_msg(imu))
             rig.joint_pub.publish(joint_state_to_msg(joints))
-            for _ in range(5):
-                rig.executor.spin_once(timeout_sec=0.01)
+        repeat_until(rig.executor, send_tick, lambda: rig.odom, 'an estimate from the reliable publishers')
         assert TICK_NS not in {stamp_to_ns(msg.header.stamp) for msg in rig.odom}
         assert all(driver.get_subscription_count() == 0 for driver in drivers.values())
     finally:
@@ -482,7 +457,7 @@ def test_realtime_imu_older_than_max_imu_age_gives_no_estimate(ros_context, mode
         rig.imu_pub.publish(imu_to_msg(standing_samples(model, 2 * ms)[0]))
         rig.wait_for_report(lambda v: v['pending imu'] == '1', 'the IMU sample received')
         rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, 22 * ms)[1]))   # 20 ms: not older
-        rig.spin_until(lambda: len(rig.odom) == 1, 'the estimate for 22 ms')
+        wait_for(rig.executor, lambda: len(rig.odom) == 1, 'the estimate for 22 ms')
         rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, 24 * ms)[1]))   # 22 ms: stale
         values = rig.wait_for_report(lambda v: v.get('sync imu.stale') == '1', 'the stale IMU counted')
         assert values['estimates'] == '1'
@@ -501,7 +476,7 @@ def test_realtime_estimates_every_joint_state_with_the_latest_imu_sample(ros_con
         stamps = [k * TICK_NS for k in (1, 2, 3)]
         for stamp in stamps:
             rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, stamp)[1]))
-        rig.spin_until(lambda: len(rig.odom) == 3 and len(rig.com) == 3, 'three estimates')
+        wait_for(rig.executor, lambda: len(rig.odom) == 3 and len(rig.com) == 3, 'three estimates')
         rig.wait_for_report(lambda v: v['estimates'] == '3', 'three estimates reported')
     finally:
         rig.close()
