@@ -53,3 +53,13 @@ def repeat_until(executor, action: Callable[[], None], predicate: Callable[[], b
         action()
         for _ in range(spins):
             executor.spin_once(timeout_sec=_SPIN_PERIOD_S)
+
+
+def poll_until(predicate: Callable[[], bool], what: str = 'the condition',
+               timeout: float = WAIT_TIMEOUT_S, period: float = 0.05) -> None:
+    """Check ``predicate()`` every ``period`` s (no executor: a subprocess, the ROS graph's node
+    list, a file) until it holds; fail naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout:g} s waiting for {what}'
+        time.sleep(period)

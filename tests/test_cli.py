@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from harpy_bringup import cli
+from ros_helpers import poll_until
 
 HARPY = str(Path(sys.executable).parent / 'harpy')
 
@@ -129,16 +130,15 @@ def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
 
 def test_ctrl_c_ends_the_run_cleanly_with_a_summary_and_a_complete_bag(tmp_path):
     import signal
-    import time
 
     from harpy_bringup import bag_tools
     bag_dir = tmp_path / 'interrupted'
     process = subprocess.Popen([HARPY, 'run', '--duration', '60', '--record', str(bag_dir)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60.0
-    while not (bag_dir / 'metadata.yaml').is_file() or bag_tools.bag_info(bag_dir).message_count < 2000:
-        assert process.poll() is None and time.monotonic() < deadline
-        time.sleep(0.2)
+    def recording() -> bool:
+        assert process.poll() is None, 'harpy run ended before it was interrupted'
+        return (bag_dir / 'metadata.yaml').is_file() and bag_tools.bag_info(bag_dir).message_count >= 2000
+    poll_until(recording, '2000 recorded messages', timeout=60.0, period=0.2)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=60)
     assert process.returncode == 0, err

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -17,6 +16,7 @@ from rclpy.node import Node
 
 from harpy_msgs_py.names import LEG_CONTROLLER_NODE
 from harpy_msgs_py.node_main import parse_cpus
+from ros_helpers import poll_until
 
 AVAILABLE = sorted(os.sched_getaffinity(0))
 FIRST = AVAILABLE[0]
@@ -88,10 +88,8 @@ def test_console_script_runs_pinned(ros_context, value):
     process = subprocess.Popen([str(SCRIPT), '--ros-args', '-p', f'cpu_affinity:={value}'],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 20.0
-        while LEG_CONTROLLER_NODE not in probe.get_node_names() and process.poll() is None:
-            assert time.monotonic() < deadline, f'{LEG_CONTROLLER_NODE} did not join the graph'
-            time.sleep(0.05)
+        poll_until(lambda: LEG_CONTROLLER_NODE in probe.get_node_names() or process.poll() is not None,
+                   f'{LEG_CONTROLLER_NODE} to join the graph')
         assert process.poll() is None
         allowed = _cpus_allowed(process.pid)
     finally:

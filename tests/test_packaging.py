@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -13,6 +12,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from harpy_msgs_py import contract
+from ros_helpers import poll_until, spin_until
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('harpy_msgs_py', 'harpy_sim_node', 'harpy_cp_planner', 'harpy_leg_control',
@@ -86,9 +86,7 @@ def test_installed_sim_node_starts_and_publishes_clock(install_tree, ros_context
          '-p', 'min_subscribers:=0'],
         env=env, cwd=install_tree, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 20.0
-        while not clocks and process.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, lambda: clocks or process.poll() is not None)
         assert clocks, 'the installed sim node published no /clock'
     finally:
         process.send_signal(signal.SIGINT)
@@ -133,10 +131,8 @@ def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, r
     process = subprocess.Popen(arguments, env=_install_environment(install_tree), cwd=tmp_path,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 20.0
-        while node_name not in probe.get_node_names() and process.poll() is None:
-            assert time.monotonic() < deadline, f'{node_name} did not join the graph'
-            time.sleep(0.05)
+        poll_until(lambda: node_name in probe.get_node_names() or process.poll() is not None,
+                   f'{node_name} to join the graph')
         assert process.poll() is None
     finally:
         process.send_signal(signal.SIGINT)
