@@ -43,7 +43,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import fields, replace
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -54,13 +54,14 @@ from harpy_msgs_py import contract
 from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    stance_foot_to_msg, vector_to_msg)
+from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import BaseState
+from harpy_msgs_py.samples import BaseState, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 
 from harpy_leg_control.gait import GaitConfig
@@ -194,7 +195,8 @@ class LegControllerNode(Node):
         super().__init__(LEG_CONTROLLER_NODE, **node_kwargs)
         self._model = model if model is not None else load_model()
         self._controller: LegController | None = None
-        self._values = declare_parameters(self, parameter_specs(self._model), on_change=self._on_parameters)
+        self._values = declare_parameters(self, parameter_specs(self._model), check=self._check_parameters,
+                                          apply=self._apply_parameters)
         values = self._values
         gait = GaitConfig(step_period_s=self._model.step_period,
                           **{name: values[name] for name in _GAIT_PARAMETERS})
@@ -237,7 +239,9 @@ class LegControllerNode(Node):
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
-        contract.JOINT_STATES.subscribe(self, self._on_joint_state, qos=sensor_qos, raw=True)
+        contract.JOINT_STATES.subscribe(self, self._make_callback(contract.JOINT_STATES.name, 'joints',
+                                                                  wire.decode_joint_state, self._on_unmatched_joints),
+                                        qos=sensor_qos, raw=True)
         for topic, name, decode in (
                 (contract.STATE_ESTIMATE, 'odom', _decode_state),
                 (contract.COM_ESTIMATE, 'com', self._decode_com),
@@ -258,24 +262,29 @@ class LegControllerNode(Node):
 
     # ------------------------------------------------------------ parameters
 
-    def _on_parameters(self, values: dict[str, Any]) -> str | None:
+    def _check_parameters(self, values: dict[str, Any]) -> str | None:
+        """Cross-parameter check, without side effects: the reason a change is refused, or None."""
         weight = self._model.total_mass * GRAVITY
         if float(values['thrust_n']) >= weight:
             return f'thrust_n must stay below the weight m g = {weight:.3f} N, got {values["thrust_n"]}'
         try:
-            config = config_from(values, self._controller.config if self._controller else _DEFAULTS)
             if self._controller is not None:
-                changed = config.thrust_n != self._controller.thrust_n
-                self._controller.configure(config)
-                if changed:
-                    self._publish_setpoint()
+                LegController(self._model, config_from(values, self._controller.config))
             else:
                 gait = GaitConfig(step_period_s=self._model.step_period,
                                   **{name: values[name] for name in _GAIT_PARAMETERS})
-                LegController(self._model, replace(config, gait=gait))
+                LegController(self._model, replace(config_from(values), gait=gait))
         except ValueError as error:
             return str(error)
         return None
+
+    def _apply_parameters(self, values: dict[str, Any]) -> None:
+        """Reconfigure the controller with accepted values; publish a changed thrust setpoint."""
+        config = config_from(values, self._controller.config)
+        changed = config.thrust_n != self._controller.thrust_n
+        self._controller.configure(config)
+        if changed:
+            self._publish_setpoint()
 
     def _publish_setpoint(self) -> None:
         thrust = self.controller.thrust_n
@@ -302,16 +311,9 @@ class LegControllerNode(Node):
             self.get_logger().info('footsteps arrive again: awaiting them on planning ticks')
         return footstep
 
-    def _on_joint_state(self, data: bytes) -> None:
-        try:
-            joints = wire.decode_joint_state(data)
-        except ValueError as error:
-            self._reject(contract.JOINT_STATES.name, getattr(error, 'reason', 'invalid'), str(error))
-            return
-        match = self._sync.offer('joints', joints.stamp_ns, joints)
-        if match is not None:
-            self._on_match(match)
-            return
+    def _on_unmatched_joints(self, joints: JointStateSample) -> None:
+        """A joint state that completed no tick: in lockstep a repeated tick is answered again; in
+        realtime a silent estimate makes the command safe."""
         last = self._sync.last_stamp_ns
         if self._lockstep and joints.stamp_ns == last:
             # The sim sent the last tick again: its command was lost (at start-up, before every
@@ -346,13 +348,15 @@ class LegControllerNode(Node):
         self._on_match(match)
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
-        self._rejected[f'{topic}/{reason}'] += 1
+        self._rejected[rejection_key(topic, reason)] += 1
         self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
 
-    def _make_callback(self, topic: str, name: str, decode):
+    def _make_callback(self, topic: str, name: str, decode: Callable[[bytes], Any],
+                       on_unmatched: Callable[[Any], None] | None = None) -> Callable[[bytes], None]:
         def reject(error: ValueError) -> None:
             self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
-        return synchronized_callback(self._sync, name, decode, self._on_match, reject)
+        return synchronized_callback(self._sync, name, decode, self._on_match, reject,
+                                     on_unmatched=on_unmatched)
 
     def _on_match(self, match: Match) -> None:
         if match.restarted:
@@ -400,7 +404,6 @@ class LegControllerNode(Node):
         values: dict[str, object] = {
             'commands': self._commands,
             'repeated_answers': self.repeated_answers,
-            'rejected_total': rejected_total,
             'fallbacks': controller.fallbacks,
             'fallen': controller.fallen,
             'planner_stale': controller.planner_stale,
@@ -418,9 +421,9 @@ class LegControllerNode(Node):
             'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'update_time_us': self._update_seconds * 1e6,
         }
-        values.update({f'pending {name}': count for name, count in self._sync.pending_counts().items()})
-        values.update({f'rejected {key}': count for key, count in sorted(self._rejected.items())})
-        values.update({f'sync {key}': count for key, count in sorted(self._sync.counters.items())})
+        values.update(counter_values('pending', self._sync.pending_counts()))
+        values.update(rejection_values(self._rejected))
+        values.update(counter_values('sync', self._sync.counters))
         problems = rejected_total + controller.fallbacks
         level = 'error' if controller.fallen or self._estimate_lost else 'warn' \
             if problems or controller.planner_stale else 'ok'
@@ -437,7 +440,7 @@ class LegControllerNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point ``harpy-leg-controller`` / ``ros2 run harpy_leg_control leg_controller_node``."""
+    """Console entry point ``harpy-leg-controller`` / ``ros2 run harpy_leg_control harpy-leg-controller``."""
     return run_node(LegControllerNode, args)
 
 
