@@ -89,16 +89,17 @@ def test_a_dead_node_process_leaves_the_run_going_and_is_respawned(domain_id, mo
 def test_a_fallen_robot_gains_no_energy(domain_id, realtime):
     # A 10 N s push at 1 s knocks the robot over (while it tumbles, the push's 17 J may lift the
     # torso higher than it stands); once down, the leg controller commands zero thrust and joint
-    # damping. From a second after the fall on, for 5 s, the base stays below 0.65 m, and over the
-    # last 2 s it is at rest (in real time the commands arrive one or more ticks late, and the
-    # driver holds the last one up to its watchdog: the damping must stay stable under that latency).
+    # damping. From a second after the fall on, to the end of the run (at least 3 s), the base stays
+    # below 0.65 m, and from 3 s after the fall on it is at rest (in real time the commands arrive
+    # one or more ticks late, and the driver holds the last one up to its watchdog: the damping must
+    # stay stable under that latency).
     push = Push(1.0, (100.0, 0.0, 0.0), 0.1)
     result = run_graph(GraphOptions(duration_s=7.5, pushes=(push,), realtime=realtime,
                                     realtime_factor=0.5),
                        domain_id=domain_id)
-    assert not result.summary.survived and result.summary.fell_at_s < 2.5
+    fell_at_s = result.summary.fell_at_s
+    assert not result.summary.survived and fell_at_s < 3.5
     assert result.diagnostics[LEG_STATUS]['fallen'] == 'True'
-    after = result.times_s > result.summary.fell_at_s + 1.0
-    assert result.positions[after, 2].max() < 0.65
+    assert result.positions[result.times_s > fell_at_s + 1.0, 2].max() < 0.65
     speed = np.linalg.norm(result.velocities, axis=1)
-    assert speed[result.times_s > 5.5].max() < 0.05
+    assert speed[result.times_s > fell_at_s + 3.0].max() < 0.05

@@ -16,8 +16,9 @@ from typing import Sequence
 from harpy_bringup.bag_writer import BagError
 from harpy_bringup.errors import GraphError, StudyError
 from harpy_bringup.pool import PoolError
+from harpy_cp_planner import vlip
 from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
-from harpy_msgs_py.model import GRAVITY, ModelConfigError, load_model
+from harpy_msgs_py.model import ModelConfigError, load_model
 from harpy_msgs_py.params import ParameterConfigError
 
 EXIT_USAGE = 2
@@ -278,13 +279,12 @@ def _add_robustness_parser(commands) -> None:
 
 
 def _check_thrust(thrust: float) -> None:
-    model = load_model()
-    weight = model.total_mass * GRAVITY
     if thrust < 0.0:
         raise CliError(f'thrust must be >= 0 N, got {thrust:g}')
-    if thrust >= weight:
-        raise CliError(f'thrust {thrust:g} N must stay below the weight m g = {weight:.1f} N '
-                       '(the VLIP has no real omega there)')
+    try:
+        vlip.check_thrust_below_weight(thrust, load_model().total_mass, what='thrust')
+    except ValueError as error:
+        raise CliError(str(error)) from None
 
 
 def _progress(now_s: float, duration_s: float) -> None:

@@ -44,7 +44,7 @@ from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array, stance_foot_from_msg, vector_from_msg)
 from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y, counter_values, rejection_key, rejection_values
-from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
+from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
@@ -244,10 +244,12 @@ class CpPlannerNode(Node):
     def _on_thrust(self, msg: Vector3Stamped) -> None:
         try:
             thrust = float(vector_from_msg(msg)[2])
-            if thrust < 0.0 or thrust >= self._config.mass * GRAVITY:
-                raise MessageValidationError(
-                    'out_of_range', f'combined thrust z = {thrust:.4g} N must be in [0, m g = '
-                                    f'{self._config.mass * GRAVITY:.4g}) N')
+            if thrust < 0.0:
+                raise MessageValidationError('out_of_range', f'combined thrust z = {thrust:.4g} N must be >= 0')
+            try:
+                vlip.check_thrust_below_weight(thrust, self._config.mass, what='combined thrust z')
+            except ValueError as error:
+                raise MessageValidationError('out_of_range', str(error)) from None
             self._thrust_topic = thrust
         except MessageValidationError as error:
             self._reject(contract.THRUST_SETPOINT.name, error.reason, str(error))

@@ -55,7 +55,7 @@ from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    stance_foot_to_msg, vector_to_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
-from harpy_msgs_py.model import GRAVITY, HarpyModel, load_model
+from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
 from harpy_msgs_py.node_main import run_node
@@ -64,6 +64,7 @@ from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 
+from harpy_cp_planner import vlip
 from harpy_leg_control.gait import GaitConfig
 from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
 
@@ -264,9 +265,10 @@ class LegControllerNode(Node):
 
     def _check_parameters(self, values: dict[str, Any]) -> str | None:
         """Cross-parameter check, without side effects: the reason a change is refused, or None."""
-        weight = self._model.total_mass * GRAVITY
-        if float(values['thrust_n']) >= weight:
-            return f'thrust_n must stay below the weight m g = {weight:.3f} N, got {values["thrust_n"]}'
+        try:
+            vlip.check_thrust_below_weight(float(values['thrust_n']), self._model.total_mass, what='thrust_n')
+        except ValueError as error:
+            return str(error)
         try:
             if self._controller is not None:
                 LegController(self._model, config_from(values, self._controller.config))

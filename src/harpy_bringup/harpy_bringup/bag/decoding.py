@@ -14,6 +14,7 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_
 from harpy_bringup.bag.reading import Bag, BagMessage, DAMAGED_ERRORS, DEFINITION_SEPARATOR
 from harpy_bringup.bag_writer import BagError
 from harpy_msgs_py.names import JOINT_NAMES
+from harpy_msgs_py.spatial import yaw_angles
 
 LOG = logging.getLogger(__name__)
 
@@ -107,8 +108,7 @@ def quaternion_to_rpy(quaternions_xyzw: np.ndarray) -> np.ndarray:
     x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.column_stack([roll, pitch, yaw])
+    return np.column_stack([roll, pitch, yaw_angles(q)])
 
 
 @dataclass(frozen=True)
