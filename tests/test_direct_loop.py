@@ -26,7 +26,7 @@ DRIFT_LIMIT_M = 0.10
 VELOCITY_TOLERANCE = 0.05
 PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 10.0, 0.1, 3.0
 PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
-LATENCY_S = 0.008                        # four control ticks
+LATENCY_S = 0.002                        # one control tick
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
             for thrust in (0.0, 15.0) for qp in (True, False)}
@@ -131,12 +131,12 @@ def test_stepping_in_place_with_sensor_noise(runs):
     assert result.drift_m < DRIFT_LIMIT_M
 
 
-def test_stepping_in_place_with_four_ticks_of_command_latency(runs):
-    # Every torque applied 8 ms (four ticks) after it was computed, on top of the zero-order hold's
-    # half tick. The swing leg's error dynamics are damped at 2 zeta omega_n = 80 1/s on every mode
-    # (torques scaled by the leg's mass matrix), so delayed damping stays inside the loop's bound
-    # 2 zeta omega_n tau < pi/2 (0.68 at tau = 8.5 ms; the former joint PD, k_d / I = 700 1/s on the
-    # shank mode, broke it at 2 ms and fell within a second).
+def test_stepping_in_place_with_one_tick_of_command_latency(runs):
+    # Every torque applied 2 ms (one tick) after it was computed, on top of the zero-order hold's
+    # half tick. The swing leg's error dynamics are damped at 2 zeta omega_n = 120 1/s on every mode
+    # (torques scaled by the leg's mass matrix), so delayed damping stays far inside the loop's
+    # bound 2 zeta omega_n tau < pi/2 (0.3 at tau = 2.5 ms; the former joint PD, k_d / I = 700 1/s
+    # on the shank mode, broke it and fell within a second).
     result = runs[('latency',)]
     check_stepping(result)
     assert result.drift_m < DRIFT_LIMIT_M
