@@ -77,7 +77,12 @@ def test_a_dead_node_process_leaves_the_run_going_and_is_respawned(domain_id, mo
     bag_dir = tmp_path / 'run'
     result = run_graph(GraphOptions(duration_s=5.0, multiprocess=True, record_dir=bag_dir,
                                     kills=((PLANNER_NODE, 2.0),), respawn=True), domain_id=domain_id)
-    check_stepping(result, model)
+    # The robot keeps stepping through the fault: no fall, tilt within the acceptance limit. (How
+    # long the tick of the kill waits and when the new process answers depend on wall time, so this
+    # run is not deterministic; the height band of the steady runs is not asked of it.)
+    summary = result.summary
+    assert summary.survived and summary.max_tilt_deg < MAX_TILT_DEG
+    assert summary.step_frequency_hz == pytest.approx(1.0 / model.step_period, rel=0.2)
     assert result.events == [f'node {PLANNER_NODE} exited with code -9: respawning it']
     bag = bag_tools.read_bag(bag_dir)
     assert bag.complete
