@@ -642,3 +642,43 @@ def test_effort_array_decoding_and_rejections_are_the_message_paths(msg, reason)
         with pytest.raises(MessageValidationError) as error:
             wire.decode_effort_array(data)
         assert (error.value.reason, str(error.value)) == (reason, str(from_msg_error.value))
+
+
+# ---------------------------------------------------------------- marker node output
+
+
+def _marker_cases() -> list[wire.MarkerFields]:
+    """Markers of every type the scene draws, with frame ids, namespaces and point counts that put
+    each field at a different alignment."""
+    rng = np.random.default_rng(11)
+    cases = []
+    for index, (marker_type, points) in enumerate(((1, 0), (5, 8), (7, 3), (0, 2), (2, 0), (3, 1))):
+        cases.append(wire.MarkerFields(
+            int(rng.integers(MAX_STAMP)), 'odom' if index % 2 else 'world', 'ns/' + 'x' * index, index,
+            marker_type, tuple(rng.normal(size=3)), tuple(rng.normal(size=4)), tuple(rng.uniform(size=3)),
+            tuple(float(v) for v in rng.uniform(size=4).astype(np.float32)),
+            tuple(tuple(point) for point in rng.normal(size=(points, 3)))))
+    return cases
+
+
+def test_marker_arrays_are_what_rclpy_reads_and_rosbags_writes():
+    # The reference is built field by field as rclpy messages, independently of the encoder.
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+    markers = _marker_cases()
+    for count in range(len(markers) + 1):
+        expected = MarkerArray()
+        for fields_ in markers[:count]:
+            marker = Marker(ns=fields_.namespace, id=fields_.marker_id, type=fields_.marker_type,
+                            action=Marker.ADD, points=[Point(x=x, y=y, z=z) for x, y, z in fields_.points])
+            marker.header.stamp = convert.ns_to_stamp(fields_.stamp_ns)
+            marker.header.frame_id = fields_.frame_id
+            marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = fields_.position
+            (marker.pose.orientation.x, marker.pose.orientation.y, marker.pose.orientation.z,
+             marker.pose.orientation.w) = fields_.orientation
+            marker.scale.x, marker.scale.y, marker.scale.z = fields_.scale
+            marker.color.r, marker.color.g, marker.color.b, marker.color.a = fields_.color
+            expected.markers.append(marker)
+        data = wire.encode_marker_array(markers[:count])
+        assert deserialize_message(data, MarkerArray) == expected
+        assert data == _rosbags_cdr(expected, 'visualization_msgs/msg/MarkerArray', True)

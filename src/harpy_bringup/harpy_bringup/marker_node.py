@@ -27,13 +27,13 @@ from collections import Counter, deque
 from typing import Any, Sequence
 
 import numpy as np
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import PointStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import Marker
 
 from harpy_bringup.scene import THRUST_SCALE_M_PER_N, MarkerSpec, Scene, scene_markers, skeleton
 from harpy_msgs_py import contract, wire
@@ -71,22 +71,11 @@ JOINT_HISTORY = 16
 _LOG_PERIOD_S = 5.0
 
 
-def marker_msg(spec: MarkerSpec, stamp_ns: int) -> Marker:
-    """One MarkerSpec as a visualization_msgs/Marker (action ADD, no lifetime)."""
-    marker = Marker()
-    marker.header.stamp = ns_to_stamp(stamp_ns)
-    marker.header.frame_id = spec.frame_id
-    marker.ns = spec.namespace
-    marker.id = spec.marker_id
-    marker.type = KINDS[spec.kind]
-    marker.action = Marker.ADD
-    marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = spec.position
-    (marker.pose.orientation.x, marker.pose.orientation.y, marker.pose.orientation.z,
-     marker.pose.orientation.w) = spec.orientation
-    marker.scale.x, marker.scale.y, marker.scale.z = spec.scale
-    marker.color.r, marker.color.g, marker.color.b, marker.color.a = spec.color
-    marker.points = [Point(x=x, y=y, z=z) for x, y, z in spec.points]
-    return marker
+def marker_fields(spec: MarkerSpec, stamp_ns: int) -> wire.MarkerFields:
+    """One MarkerSpec, stamped ``stamp_ns``, as the fields of a visualization_msgs/Marker (action
+    ADD, no lifetime)."""
+    return wire.MarkerFields(stamp_ns, spec.frame_id, spec.namespace, spec.marker_id, KINDS[spec.kind],
+                             spec.position, spec.orientation, spec.scale, spec.color, spec.points)
 
 
 class MarkerNode(Node):
@@ -146,13 +135,13 @@ class MarkerNode(Node):
                       foothold=self._decoded(contract.FOOTSTEP.name, _foothold),
                       capture_point=self._decoded(contract.CAPTURE_POINT.name, _capture_point),
                       thrust=self._decoded(contract.THRUSTER_COMMAND.name, _thrust))
-        markers = [marker_msg(spec, stamp_ns) for spec in
+        markers = [marker_fields(spec, stamp_ns) for spec in
                    scene_markers(scene, float(self.get_parameter('thrust_scale_m_per_n').value))]
         markers += self._truth_markers()
-        self._marker_pub.publish(MarkerArray(markers=markers))
+        self._marker_pub.publish(wire.encode_marker_array(markers))
         self.published += 1
 
-    def _truth_markers(self) -> list[Marker]:
+    def _truth_markers(self) -> list[wire.MarkerFields]:
         truth = self._decoded(contract.GROUND_TRUTH.name, lambda data: wire.decode_odometry(data)[0])
         if truth is None:
             return []
@@ -160,7 +149,7 @@ class MarkerNode(Node):
         if joints is None:
             return []
         body = skeleton(self._model, WORLD_FRAME, truth.position, truth.orientation, joints)
-        return [marker_msg(spec, truth.stamp_ns) for spec in scene_markers(Scene(estimate=None, truth=body))]
+        return [marker_fields(spec, truth.stamp_ns) for spec in scene_markers(Scene(estimate=None, truth=body))]
 
     def _joint_positions(self, stamp_ns: int) -> np.ndarray | None:
         """Joint angles of the joint state stamped ``stamp_ns``, else of the latest one (None: none

@@ -22,7 +22,7 @@ from __future__ import annotations
 import functools
 import struct
 from struct import Struct
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -426,3 +426,111 @@ def decode_footstep(data: Bytes) -> Footstep:
     frame_id = reader.string()
     values = reader.float64_block(_POSE_VALUES)
     return footstep_from_fields(stamp_ns, frame_id, values[0:3])
+
+
+# ---------------------------------------------------------------- visualization_msgs/MarkerArray
+
+
+class MarkerFields(NamedTuple):
+    """The fields of a visualization_msgs/Marker that the scene sets (action ADD, no lifetime, no
+    per-point colours, text, texture or mesh). ``stamp_ns`` is header.stamp; ``marker_type`` the
+    Marker type constant (ARROW 0, CUBE 1, SPHERE 2, CYLINDER 3, LINE_LIST 5, SPHERE_LIST 7); lengths
+    in m, colour r, g, b, a in 0-1."""
+
+    stamp_ns: int
+    frame_id: str
+    namespace: str
+    marker_id: int
+    marker_type: int
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    scale: tuple[float, float, float]
+    color: tuple[float, float, float, float]
+    points: tuple[tuple[float, float, float], ...]
+
+
+_MARKER_ADD = 0
+_MARKER_IDS = Struct('<3i')              # id, type, action
+_MARKER_POSE_SCALE = Struct('<10d')      # pose position + orientation, scale
+_MARKER_COLOR_LIFETIME = Struct('<4fiI?')  # color r g b a, lifetime sec + nanosec, frame_locked
+
+
+class _BodyWriter:
+    """Appends to a CDR_LE body, aligning every primitive to its size from the start of the body."""
+
+    __slots__ = ('parts', 'pos')
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [CDR_LE]
+        self.pos = 0
+
+    def align(self, size: int) -> None:
+        padding = -self.pos % size
+        if padding:
+            self.parts.append(b'\0' * padding)
+            self.pos += padding
+
+    def packed(self, layout: Struct, *values: float | int, alignment: int) -> None:
+        self.align(alignment)
+        self.parts.append(layout.pack(*values))
+        self.pos += layout.size
+
+    def uint32(self, value: int) -> None:
+        self.packed(_UINT32['<'], value, alignment=4)
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b'\0'
+        self.uint32(len(data))
+        self.parts.append(data)
+        self.pos += len(data)
+
+    def bytes(self) -> bytes:
+        return b''.join(self.parts)
+
+
+def _marker(writer: _BodyWriter, marker: MarkerFields) -> None:
+    sec, nanosec = divmod(int(marker.stamp_ns), _NS)
+    writer.packed(_STAMP['<'], sec, nanosec, alignment=4)
+    writer.string(marker.frame_id)
+    writer.string(marker.namespace)
+    writer.packed(_MARKER_IDS, marker.marker_id, marker.marker_type, _MARKER_ADD, alignment=4)
+    writer.packed(_MARKER_POSE_SCALE, *marker.position, *marker.orientation, *marker.scale, alignment=8)
+    writer.packed(_MARKER_COLOR_LIFETIME, *marker.color, 0, 0, False, alignment=4)
+    writer.uint32(len(marker.points))
+    if marker.points:
+        writer.packed(Struct(f'<{3 * len(marker.points)}d'),
+                      *(value for point in marker.points for value in point), alignment=8)
+    writer.parts.append(_MARKER_TAIL)
+    writer.pos += len(_MARKER_TAIL)
+
+
+def _marker_tail() -> bytes:
+    """The empty fields after ``points``: colors, texture_resource, texture (header, format, data),
+    uv_coordinates, text, mesh_resource, mesh_file (filename, data), mesh_use_embedded_materials.
+    They need 4-byte alignment at most and start 4-aligned, so their bytes never change."""
+    writer = _BodyWriter()
+    writer.uint32(0)
+    writer.string('')
+    writer.packed(_STAMP['<'], 0, 0, alignment=4)
+    for _ in range(2):
+        writer.string('')
+    for _ in range(2):
+        writer.uint32(0)
+    for _ in range(3):
+        writer.string('')
+    writer.uint32(0)
+    writer.parts.append(b'\0')
+    return writer.bytes()[len(CDR_LE):]
+
+
+_MARKER_TAIL = _marker_tail()
+
+
+def encode_marker_array(markers: Sequence[MarkerFields]) -> bytes:
+    """visualization_msgs/MarkerArray of ``markers``: the bytes rclpy's serializer writes for the
+    same message (padding zeroed)."""
+    writer = _BodyWriter()
+    writer.uint32(len(markers))
+    for marker in markers:
+        _marker(writer, marker)
+    return writer.bytes()
