@@ -1,7 +1,8 @@
 """The marker node over real DDS, and its topics in a recorded graph run read back by rosbags.
 
-A known state goes in (odometry, joint state, stance foot, footstep); the foot markers that come out
-must sit where the leg kinematics (eqs. 1-2) put the feet, and /robot_description must reach a
+A known state goes in (odometry, joint state, stance foot, footstep, then the thruster command that
+answers the estimate and releases the drawing); the foot markers that come out must sit where the
+leg kinematics (eqs. 1-2) put the feet, and /robot_description must reach a
 subscriber that joins late. In the recorded walking run the markers come at the configured rate:
 the rate gate passes the first estimate of every 1/rate_hz period, so a run of D seconds from t = 0
 gives floor(D rate_hz) + 1 marker arrays.
@@ -26,10 +27,10 @@ from harpy_bringup.marker_node import MarkerNode
 from harpy_leg_control.kinematics import foot_position
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import (footstep_to_msg, joint_state_to_msg, odometry_to_msg,
-                                   stance_foot_to_msg)
+                                   stance_foot_to_msg, thruster_command_to_msg)
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import ODOM_FRAME
-from harpy_msgs_py.samples import BaseState, Footstep, JointStateSample, StanceFoot
+from harpy_msgs_py.samples import BaseState, Footstep, JointStateSample, StanceFoot, ThrusterCommand
 from harpy_msgs_py.spatial import rotation_matrix
 from harpy_msgs_py.urdf import harpy_urdf
 from ros_helpers import spin_until
@@ -38,6 +39,7 @@ STAMP_NS = 1_234_000_000
 POSITION = np.array([0.2, 0.1, 0.52])
 ORIENTATION = np.array([0.02, -0.03, 0.1, 1.0]) / np.linalg.norm([0.02, -0.03, 0.1, 1.0])
 JOINTS = np.array([0.05, -0.6, 0.35, -0.04, -0.5, 0.3])
+THRUST = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 3.0]])
 
 
 def config_rate_hz() -> float:
@@ -53,7 +55,8 @@ def rig(ros_context):
     received: list[MarkerArray] = []
     contract.MARKERS.subscribe(source, received.append)
     pubs = {topic.name: topic.publisher(source) for topic in
-            (contract.JOINT_STATES, contract.STATE_ESTIMATE, contract.STANCE_FOOT, contract.FOOTSTEP)}
+            (contract.JOINT_STATES, contract.STATE_ESTIMATE, contract.STANCE_FOOT, contract.FOOTSTEP,
+             contract.THRUSTER_COMMAND)}
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(source)
@@ -74,6 +77,9 @@ def test_foot_markers_of_a_known_state_are_the_forward_kinematics(rig, model):
     assert spin_until(executor, lambda: len(node._joints) == 1 and len(node._latest) == 2)
     state = BaseState(STAMP_NS, POSITION, ORIENTATION, np.zeros(3), np.zeros(3))
     pubs[contract.STATE_ESTIMATE.name].publish(odometry_to_msg(state, ODOM_FRAME))
+    assert spin_until(executor, lambda: node._draw_request is not None)
+    assert not received                       # drawn once the leg controller has answered
+    pubs[contract.THRUSTER_COMMAND.name].publish(thruster_command_to_msg(ThrusterCommand(THRUST)))
     assert spin_until(executor, lambda: received)
     markers = {(m.ns, m.id): m for m in received[0].markers}
     rotation = rotation_matrix(ORIENTATION)
@@ -116,10 +122,14 @@ def test_a_malformed_estimate_is_counted_and_dropped(rig):
     assert spin_until(executor, lambda: node.rejected)
     assert list(node.rejected) == [f'{contract.STATE_ESTIMATE.name}/malformed']
     assert not received
-    # It keeps working: the next valid estimate (a new rate period) is drawn.
-    state = BaseState(STAMP_NS, POSITION, ORIENTATION, np.zeros(3), np.zeros(3))
-    pubs[contract.STATE_ESTIMATE.name].publish(odometry_to_msg(state, ODOM_FRAME))
+    # It keeps working: the next valid estimate (a new rate period) is drawn, here when the one
+    # after it comes without a thruster command in between.
+    for stamp_ns in (STAMP_NS, STAMP_NS + 2_000_000):
+        state = BaseState(stamp_ns, POSITION, ORIENTATION, np.zeros(3), np.zeros(3))
+        pubs[contract.STATE_ESTIMATE.name].publish(odometry_to_msg(state, ODOM_FRAME))
+        assert spin_until(executor, lambda: node._draw_request is not None or received)
     assert spin_until(executor, lambda: received)
+    assert received[0].markers[0].header.stamp.sec * 10 ** 9 + received[0].markers[0].header.stamp.nanosec == STAMP_NS
 
 
 def test_bad_rate_parameter_is_refused(ros_context):

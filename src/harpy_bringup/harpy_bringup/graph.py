@@ -47,8 +47,8 @@ from rclpy.task import Future
 
 from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
-from harpy_msgs_py import contract
-from harpy_msgs_py.convert import MessageValidationError, odometry_from_msg, stance_foot_from_msg
+from harpy_msgs_py import contract, wire
+from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
@@ -254,7 +254,7 @@ class GraphMonitor(Node):
         self.sim_diagnostics: dict[str, str] = {}
         self.diagnostics: dict[str, dict[str, str]] = {}
         """The latest /diagnostics status of every node, by status name: level, message and values."""
-        contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth)
+        contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth, raw=True)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
         contract.DIAGNOSTICS.subscribe(self, self._on_diagnostics)
 
@@ -275,9 +275,9 @@ class GraphMonitor(Node):
     def sim_time_s(self) -> float:
         return self.times_ns[-1] * 1e-9 if self.times_ns else 0.0
 
-    def _on_ground_truth(self, msg) -> None:
+    def _on_ground_truth(self, data: bytes) -> None:
         try:
-            state = odometry_from_msg(msg)
+            state = wire.decode_odometry(data)[0]
         except MessageValidationError:
             self.rejected += 1
             return

@@ -7,7 +7,10 @@ control path: nothing waits for it, and it subscribes only to what the control n
 
 The rate is decided on the stamps of /state_estimate/odom (:class:`harpy_msgs_py.rates.RateGate`:
 the first estimate of each period passes), so it holds in lockstep and real time alike, and a
-lockstep run gives the same markers every time. On each passing estimate the node draws
+lockstep run gives the same markers every time. A passing estimate is drawn once the leg controller
+has answered it (the next /thrusters/command, drawing queued as an executor task behind what waits,
+so in one process the sim's command callbacks never wait for the drawing), or when the next estimate
+comes without an answer. The node draws
 (:func:`harpy_bringup.scene.scene_markers`): in frame ``odom`` the estimated skeleton (base pose of
 the estimate, the joint state of the same stamp, else the latest), the stance foot from
 /gait/stance_foot, the planned foothold, the capture point, the whole-body CoM (from the kinematics,
@@ -38,13 +41,14 @@ from visualization_msgs.msg import Marker
 from harpy_bringup.scene import THRUST_SCALE_M_PER_N, MarkerSpec, Scene, scene_markers, skeleton
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   finite_array, ns_to_stamp)
+                                   finite_array)
 from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.names import FOOT_FRAMES, MARKER_NODE, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.samples import BaseState
 from harpy_msgs_py.urdf import harpy_urdf
 
 PARAMS = (
@@ -88,6 +92,7 @@ class MarkerNode(Node):
         self._gate = RateGate(self._params['rate_hz'])
         self._joints: deque[bytes] = deque(maxlen=JOINT_HISTORY)
         self._latest: dict[str, bytes] = {}
+        self._draw_request: BaseState | None = None     # the estimate to draw next
         self.published = 0
         self.rejected: Counter[str] = Counter()
         self._last_log = 0.0
@@ -99,7 +104,8 @@ class MarkerNode(Node):
 
         contract.JOINT_STATES.subscribe(self, self._on_joint_state, qos=VIEWER_INPUT_QOS, raw=True)
         contract.STATE_ESTIMATE.subscribe(self, self._on_estimate, qos=VIEWER_INPUT_QOS, raw=True)
-        latest = [(contract.THRUSTER_COMMAND, VIEWER_INPUT_QOS), (contract.CAPTURE_POINT, VIEWER_INPUT_QOS),
+        contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, qos=VIEWER_INPUT_QOS, raw=True)
+        latest = [(contract.CAPTURE_POINT, VIEWER_INPUT_QOS),
                   (contract.FOOTSTEP, None), (contract.STANCE_FOOT, None)]
         if self._params['show_ground_truth']:
             latest.append((contract.GROUND_TRUTH, VIEWER_INPUT_QOS))
@@ -120,13 +126,33 @@ class MarkerNode(Node):
         except MessageValidationError as error:
             self._reject(contract.STATE_ESTIMATE.name, error)
             return
+        if self._draw_request is not None:
+            self._draw()    # no thruster command answered the previous one: draw it now
         if not self._gate.take(stamp_ns):
             return
         try:
-            state = wire.decode_odometry(data)[0]
+            self._draw_request = wire.decode_odometry(data)[0]
         except MessageValidationError as error:
             self._reject(contract.STATE_ESTIMATE.name, error)
+
+    def _on_thruster_command(self, data: bytes) -> None:
+        self._latest[contract.THRUSTER_COMMAND.name] = data
+        if self._draw_request is None:
             return
+        executor = self.executor
+        if executor is None:
+            self._draw()
+        else:
+            # Queued behind what is waiting: in one process the sim's callbacks for the commands
+            # of this tick were queued before this one, so drawing never delays them.
+            executor.create_task(self._draw)
+
+    def _draw(self) -> None:
+        """Draw the estimate waiting in :attr:`_draw_request` (if still waiting)."""
+        state, self._draw_request = self._draw_request, None
+        if state is None:
+            return
+        stamp_ns = state.stamp_ns
         joints = self._joint_positions(stamp_ns)
         if joints is None:
             return
@@ -153,19 +179,23 @@ class MarkerNode(Node):
 
     def _joint_positions(self, stamp_ns: int) -> np.ndarray | None:
         """Joint angles of the joint state stamped ``stamp_ns``, else of the latest one (None: none
-        decodes)."""
-        latest = None
+        decodes). Only the stamps are read until the one to draw is found."""
+        chosen = None
         for data in reversed(self._joints):
             try:
-                sample = wire.decode_joint_state(data)
+                if wire.stamp_ns_of(data) == stamp_ns:
+                    chosen = data
+                    break
+            except MessageValidationError:
+                continue
+        candidates = [chosen] if chosen is not None else []
+        candidates += [data for data in reversed(self._joints) if data is not chosen]
+        for data in candidates:
+            try:
+                return wire.decode_joint_state(data).position
             except MessageValidationError as error:
                 self._reject(contract.JOINT_STATES.name, error)
-                continue
-            if sample.stamp_ns == stamp_ns:
-                return sample.position
-            if latest is None:
-                latest = sample.position
-        return latest
+        return None
 
     def _stance_foot(self) -> str | None:
         stance = self._decoded(contract.STANCE_FOOT.name, lambda data: wire.decode_odometry(data)[2])

@@ -5,7 +5,9 @@ Subscribes
   planner runs at ``rate_hz`` (default ``gait.footstep_rate_hz`` of config/harpy.yaml): the first
   estimate of each period (:class:`harpy_msgs_py.rates.RateGate`, decided on the stamps, so the
   lockstep leg controller knows which ticks bring a footstep) is planned at once and answered with a
-  footstep stamped with the estimate's stamp; the others are not decoded.
+  footstep stamped with the estimate's stamp; the others are not decoded. Planning runs as an
+  executor task queued behind the callbacks already waiting, so in one process the leg controller's
+  command, answering the same estimate, reaches the sim before the planner's work is done.
 - /cmd_vel (geometry_msgs/Twist): linear x, y in the robot's heading frame (base_link convention),
   rotated into odom with the estimate's yaw. Zero until the first message.
 - /gait/stance_foot (nav_msgs/Odometry, see harpy_msgs_py.contract): the stance foot. Until the first
@@ -49,7 +51,7 @@ from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import Footstep, StanceFoot
+from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, SolverSettings
@@ -143,6 +145,8 @@ class CpPlannerNode(Node):
         self._config = config_from_parameters(self._params, self._model)
         self._planner = FootstepPlanner(self._model, self._config)
         self._rate = RateGate(self._params['rate_hz'])
+        self._pending: tuple[int, BaseState] | None = None   # estimate waiting to be planned on
+        self._plan_queued = False
 
         self._cmd_heading = np.zeros(2)
         self._stance: StanceFoot | None = None
@@ -286,6 +290,23 @@ class CpPlannerNode(Node):
             self._reject(contract.COM_ESTIMATE.name, error.reason, str(error))
             return
         self._rate.take(stamp_ns)
+        self._pending = (stamp_ns, com)
+        executor = self.executor
+        if executor is None:
+            self._plan_pending()
+        elif not self._plan_queued:
+            # After the callbacks already queued: the estimate that brought this tick went to the
+            # leg controller too, and its command must reach the sim before the planner's ~0.3 ms
+            # of work (in one process the executor runs callbacks first in, first out).
+            self._plan_queued = True
+            executor.create_task(self._plan_pending)
+
+    def _plan_pending(self) -> None:
+        """Plan on the latest estimate that passed the rate gate (a newer one replaces a waiting one)."""
+        self._plan_queued = False
+        if self._pending is None:
+            return
+        (stamp_ns, com), self._pending = self._pending, None
         if self._planner.config is not self._config:
             self._planner.reconfigure(self._config)
         stance = self._stance if self._stance is not None else default_stance(

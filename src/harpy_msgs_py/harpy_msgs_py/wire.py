@@ -216,6 +216,19 @@ class _Writer:
         return b''.join(self.parts)
 
 
+def _canonical(data: Bytes, middle: bytes, values: Struct) -> tuple[int, tuple] | None:
+    """Fast path for the bytes this stack's own writers emit: CDR_LE, then after the stamp exactly
+    ``middle`` (frame id, the contract's joint names in contract order, counts, padding). Returns
+    (stamp ns, the ``values`` that follow) or None, and then the general reader decodes ``data``:
+    the result is the same either way, this only skips parsing the names."""
+    start = 12 + len(middle)
+    if (type(data) is not bytes or data[:2] != CDR_LE[:2] or len(data) < start + values.size
+            or not data.startswith(middle, 12)):
+        return None
+    sec, nanosec = _STAMP['<'].unpack_from(data, 4)
+    return sec * _NS + nanosec, values.unpack_from(data, start)
+
+
 def _header(stamp_ns: int) -> bytes:
     """Encapsulation header and header.stamp (or Clock.clock)."""
     sec, nanosec = divmod(int(stamp_ns), _NS)
@@ -276,6 +289,11 @@ def encode_joint_state(sample: JointStateSample, frame_id: str = BASE_FRAME) -> 
 def decode_joint_state(data: Bytes) -> JointStateSample:
     """sensor_msgs/JointState (names in any order) -> JointStateSample in JOINT_NAMES order, validated
     as convert.joint_state_from_msg (frame_id not checked)."""
+    canonical = _canonical(data, _joint_state_middle(BASE_FRAME), _JOINT_VALUES_LE)
+    if canonical is not None:
+        stamp_ns, values = canonical
+        if values[6] == NUM_JOINTS and values[13] == NUM_JOINTS:   # velocity and effort counts
+            return joint_state_from_fields(stamp_ns, JOINT_NAMES, values[0:6], values[7:13], values[14:20])
     reader = _Reader(data)
     stamp_ns = reader.stamp()
     reader.string()
@@ -293,6 +311,9 @@ def encode_joint_command(command: JointCommand) -> bytes:
 def decode_joint_command(data: Bytes) -> JointCommand:
     """sensor_msgs/JointState of names and efforts -> JointCommand in JOINT_NAMES order, validated as
     convert.joint_command_from_msg (position and velocity read past, not checked)."""
+    canonical = _canonical(data, _JOINT_COMMAND_MIDDLE, _SIX_LE)
+    if canonical is not None:
+        return joint_command_from_fields(canonical[0], JOINT_NAMES, canonical[1])
     reader = _Reader(data)
     stamp_ns = reader.stamp()
     reader.string()

@@ -247,13 +247,15 @@ class SimNode(Node):
     def _publish_tick(self) -> None:
         world = self._world
         stamp_ns = world.time_ns
-        if self._clock_gate.take(stamp_ns):
-            self._pub_clock.publish(wire.encode_clock(stamp_ns))
         # The IMU first: the estimator estimates on each joint state with the newest IMU sample.
+        # /clock after the sensors: in one process its four deliveries would run before the
+        # estimator's, on the command's path.
         self._pub_imu.publish(wire.encode_imu(world.imu()))
         self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
         self._tick_wall_ns = self._repeat_wall_ns = time.monotonic_ns()
         self.timing.sensors_published(stamp_ns // world.control_period_ns, self._tick_wall_ns)
+        if self._clock_gate.take(stamp_ns):
+            self._pub_clock.publish(wire.encode_clock(stamp_ns))
         self.gate.new_tick(stamp_ns)
         finished = self.finished
         if self._tool_gate.take(stamp_ns) or finished:
