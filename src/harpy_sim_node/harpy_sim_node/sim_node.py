@@ -71,6 +71,8 @@ from harpy_sim_node.pushes import parse_pushes
 from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
 
 START_CHECK_PERIOD_S = 0.01
+EARLY_STEP_PERIODS = 0.25
+"""Realtime: a timer firing steps a tick up to this many periods before its wall time."""
 MAX_CATCH_UP_TICKS = 5
 """Realtime: ticks a late timer callback may run to catch up with the wall clock; beyond that the
 sim falls behind (each tick more than a period late counts as an overrun) instead of spiralling."""
@@ -426,10 +428,13 @@ class SimNode(Node):
         self._sync_gate()
         period_ns = self._world.control_period_ns
         wall_period_ns = period_ns / self.params['realtime_factor']
-        # Ticks due by now, rounded to the nearest period: the timer fires about one period apart at
-        # its own phase, so a firing a little before a tick's wall time steps that tick (flooring
-        # would step none, then two back to back at the next firing, the second one late).
-        due = int((now_ns - self._origin_wall_ns) / wall_period_ns + 0.5) - self._world.time_ns // period_ns
+        # Ticks whose wall time is less than EARLY_STEP_PERIODS away: the timer fires about one
+        # period apart at its own phase, a little before the ticks' wall times (tick 0 set the origin
+        # when its firing was dispatched), and flooring would step none, then two back to back. Not
+        # rounded either: a firing dispatched more than half a period late would then also step the
+        # next tick at once, before any command could answer this one (a late tick).
+        due = (int((now_ns - self._origin_wall_ns) / wall_period_ns + EARLY_STEP_PERIODS)
+               - self._world.time_ns // period_ns)
         for _ in range(due - 1):
             self.timing.overrun()       # a tick stepped more than one period after its wall time
         if due > MAX_CATCH_UP_TICKS:
