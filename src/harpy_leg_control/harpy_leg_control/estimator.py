@@ -23,7 +23,9 @@ In the walking direct loop at 0.2 m/s this term is the difference between ~0.5 c
 position drift per 10 s (``EstimatorConfig.rolling_feet`` switches it off).
 
 The measurement matrix is constant for a given set of contact feet, so the three possible matrices are
-built once. Orientation is the IMU's own (hardware IMUs estimate orientation); the angular velocity is
+built once, as are the matching process noise rates. The update runs on every control tick: the
+3-vector work is plain float arithmetic and the tick's base_link -> odom rotations go through numpy
+in one stacked call (:func:`_rotate`), which gives the same bits as one product per vector. Orientation is the IMU's own (hardware IMUs estimate orientation); the angular velocity is
 the gyro's minus its bias, which :class:`GyroBiasEstimator` estimates from the IMU orientation.
 
 Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
@@ -50,7 +52,7 @@ from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix
 
-from harpy_leg_control.kinematics import foot_jacobian, foot_position, whole_body_com
+from harpy_leg_control.kinematics import foot_position_and_jacobian, whole_body_com
 
 _P, _V = slice(0, 3), slice(3, 6)
 _FEET = (slice(6, 9), slice(9, 12))
@@ -114,9 +116,16 @@ class EstimatorOutput:
     gyro_bias: np.ndarray
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for 3-vectors (np.cross costs ~10x more on single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _cross(a: Sequence[float], b: Sequence[float]) -> list[float]:
+    """a x b for 3-vectors of floats (np.cross costs ~10x more on single vectors)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _rotate(rotation: np.ndarray, vectors: Sequence[Sequence[float]]) -> list[list[float]]:
+    """``rotation @ v`` for each 3-vector v of ``vectors``, as lists of floats, in one numpy call.
+    The stacked product applies numpy's matrix-vector kernel to each vector, so every result has
+    the bits of the single product ``rotation @ v``."""
+    return np.matmul(rotation, np.array(vectors)[:, :, None])[:, :, 0].tolist()
 
 
 def relative_rotation_vector(q_from: Sequence[float], q_to: Sequence[float]) -> list[float]:
@@ -204,7 +213,7 @@ class StateEstimator:
 
     def __init__(self, model: HarpyModel, config: EstimatorConfig = EstimatorConfig()) -> None:
         self.model = model
-        self._gravity = np.array([0.0, 0.0, -GRAVITY])
+        self._gravity = (0.0, 0.0, -GRAVITY)
         self.gyro_bias = GyroBiasEstimator(config.gyro_bias_time_constant_s)
         """The gyro bias estimate (reset with :meth:`reset`)."""
         self.configure(config)
@@ -214,6 +223,7 @@ class StateEstimator:
         """Use new noise settings from the next update on, keeping the current estimate."""
         self.config = config
         self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
+        self._process_noise = {contacts: self._process_noise_rates(contacts) for contacts in _CONTACT_SETS}
         self.gyro_bias.time_constant_s = config.gyro_bias_time_constant_s
 
     def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -236,6 +246,20 @@ class StateEstimator:
             variances[row + 3] = config.foot_height_noise ** 2
             row += 4
         return matrix, variances
+
+    def _process_noise_rates(self, contacts: tuple[int, ...]) -> np.ndarray:
+        """Diagonal of the process noise per second (12,) for a set of contact feet (the variance
+        added per step is this times dt): base position, base velocity, then per foot the stance
+        or swing density squared."""
+        config = self.config
+        rates = np.empty(_STATE_SIZE)
+        rates[_P] = config.base_position_noise_density ** 2
+        rates[_V] = config.accel_noise_density ** 2
+        for leg in range(2):
+            density = (config.stance_foot_noise_density if leg in contacts
+                       else config.swing_foot_noise_density)
+            rates[_FEET[leg]] = density ** 2
+        return rates
 
     def reset(self, initial: BaseState | None = None) -> None:
         """Forget the state. The next update initialises from leg odometry (odom origin under the
@@ -266,7 +290,8 @@ class StateEstimator:
         if stance_foot is not None and stance_foot not in FOOT_FRAMES:
             raise ValueError(f'stance_foot must be one of {FOOT_FRAMES} or None, got {stance_foot!r}')
         quaternion = finite_array('imu.orientation', imu.orientation, (4,))
-        norm = float(np.linalg.norm(quaternion))
+        x, y, z, w = quaternion.tolist()
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
         if norm < 0.5:
             raise ValueError(f'imu.orientation: not a unit quaternion (norm {norm})')
         omega = finite_array('imu.angular_velocity', imu.angular_velocity, (3,))
@@ -282,37 +307,56 @@ class StateEstimator:
         bias = self.gyro_bias.update(stamp if imu_reading_stamp_ns is None else int(imu_reading_stamp_ns),
                                      quaternion, omega)
         omega = omega - bias
-        relative = np.empty((2, 3))
-        velocity_from_foot = np.empty((2, 3))
-        rolling = np.empty((2, 3))
-        for leg in range(2):
-            q_leg, q_dot_leg = q[3 * leg:3 * leg + 3], q_dot[3 * leg:3 * leg + 3]
-            r_leg = foot_position(self.model, leg, q_leg)
-            r_dot = foot_jacobian(self.model, leg, q_leg) @ q_dot_leg
-            rolling[leg] = self._rolling_velocity(rotation, omega, q_leg, q_dot_leg)
-            relative[leg] = rotation @ r_leg
-            velocity_from_foot[leg] = rolling[leg] - rotation @ (_cross(omega, r_leg) + r_dot)
+        relative, velocity_from_foot, rolling, acceleration = self._leg_odometry(
+            rotation, omega.tolist(), q, q_dot, specific_force.tolist())
         contacts = self._contacts(stance_foot, relative)
 
         if self._last_stamp is None:
             self._initialise(relative, velocity_from_foot, contacts)
         else:
             dt = (stamp - self._last_stamp) * 1e-9
-            self._predict(dt, rotation @ specific_force + self._gravity, rolling, contacts)
+            self._predict(dt, acceleration, rolling, contacts)
             self._correct(relative, velocity_from_foot, contacts)
         self._last_stamp = stamp
         self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
         return self._last_output
 
+    def _leg_odometry(self, rotation: np.ndarray, omega: list[float], q: np.ndarray, q_dot: np.ndarray,
+                      specific_force: list[float]) -> tuple[list[list[float]], list[list[float]],
+                                                            list[list[float]], list[float]]:
+        """Per leg (left, right), in odom: the relative foot position R r_i(q), the base velocity
+        v_roll,i - R (omega x r_i + J_i(q) q_dot_i) a contact foot implies, and the rolling velocity
+        v_roll,i of its centre (m, m/s); and the acceleration a = R f + g_vec, m/s^2. ``omega``
+        (rad/s) and ``specific_force`` (m/s^2) in base_link; ``q``, ``q_dot`` (6,) joints."""
+        legs = [foot_position_and_jacobian(self.model, leg, q[3 * leg:3 * leg + 3]) for leg in range(2)]
+        r = [position.tolist() for position, _ in legs]
+        r_dot = np.matmul(np.array([jacobian for _, jacobian in legs]),
+                          q_dot.reshape(2, 3, 1))[:, :, 0].tolist()          # J_i(q) q_dot_i
+        foot_rates = [[a + b for a, b in zip(_cross(omega, r[leg]), r_dot[leg])] for leg in range(2)]
+        body_vectors = [*r, *foot_rates, specific_force]
+        if self.config.rolling_feet:
+            body_vectors += [self._foot_angular_velocity(omega, q[3 * leg:3 * leg + 3].tolist(),
+                                                         q_dot[3 * leg:3 * leg + 3].tolist())
+                             for leg in range(2)]
+        rotated = _rotate(rotation, body_vectors)
+        relative, rotated_rates, force = rotated[0:2], rotated[2:4], rotated[4]
+        radius = self.model.foot_radius
+        # v_roll = omega_F x (r e_z) with omega_F in odom (zero when the feet do not roll).
+        rolling = ([[foot_omega[1] * radius, -foot_omega[0] * radius, 0.0] for foot_omega in rotated[5:7]]
+                   if self.config.rolling_feet else [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+        velocity_from_foot = [[a - b for a, b in zip(rolling[leg], rotated_rates[leg])] for leg in range(2)]
+        acceleration = [f + g for f, g in zip(force, self._gravity)]
+        return relative, velocity_from_foot, rolling, acceleration
+
     def _contacts(self, stance_foot: str | None, relative: np.ndarray) -> tuple[int, ...]:
         if stance_foot is not None:
             return _CONTACT_SETS[FOOT_FRAMES.index(stance_foot)]
-        heights = relative[:, 2]
-        lowest = float(heights.min())
+        heights = [relative[leg][2] for leg in range(2)]
+        lowest = min(heights)
         tolerance = self.config.contact_height_tolerance_m
         return tuple(leg for leg in range(2) if heights[leg] <= lowest + tolerance)
 
-    def _initialise(self, relative: np.ndarray, velocity_from_foot: np.ndarray,
+    def _initialise(self, relative: list[list[float]], velocity_from_foot: list[list[float]],
                     contacts: tuple[int, ...]) -> None:
         config = self.config
         state = self._state
@@ -320,7 +364,7 @@ class StateEstimator:
             state[_P] = finite_array('initial.position', self._initial.position, (3,))
             state[_V] = finite_array('initial.linear_velocity', self._initial.linear_velocity, (3,))
         else:
-            contact_height = float(np.mean([relative[leg, 2] for leg in contacts]))
+            contact_height = float(np.mean([relative[leg][2] for leg in contacts]))
             state[_P] = (0.0, 0.0, self.model.foot_radius - contact_height)
             state[_V] = np.mean([velocity_from_foot[leg] for leg in contacts], axis=0)
         for leg in range(2):
@@ -330,51 +374,40 @@ class StateEstimator:
                                     np.full(6, config.foot_position_noise ** 2)])
         self._covariance = np.diag(variances)
 
-    def _rolling_velocity(self, rotation: np.ndarray, omega: np.ndarray, q_leg: np.ndarray,
-                          q_dot_leg: np.ndarray) -> np.ndarray:
-        """Velocity (odom, m/s) of the centre of a foot sphere rolling without slipping on flat
-        ground: omega_F x (r e_z), where the foot turns with the tarsus, which the parallel linkage
-        keeps parallel to the femur: omega_F = R (omega + gamma_h_dot e_x + phi_h_dot R_x(gamma_h) e_y)."""
-        if not self.config.rolling_feet:
-            return np.zeros(3)
+    @staticmethod
+    def _foot_angular_velocity(omega: list[float], q_leg: list[float], q_dot_leg: list[float]) -> list[float]:
+        """Angular velocity (base_link, rad/s) of a foot sphere, which turns with the tarsus, which the
+        parallel linkage keeps parallel to the femur: omega + gamma_h_dot e_x + phi_h_dot R_x(gamma_h) e_y
+        (R times this is omega_F, and its centre rolls on flat ground at v_roll = omega_F x (r e_z))."""
         gamma_h = q_leg[0]
-        foot_omega_base = omega + np.array([q_dot_leg[0], q_dot_leg[1] * np.cos(gamma_h),
-                                            q_dot_leg[1] * np.sin(gamma_h)])
-        foot_omega = rotation @ foot_omega_base
-        radius = self.model.foot_radius
-        return np.array([foot_omega[1] * radius, -foot_omega[0] * radius, 0.0])
+        return [omega[0] + q_dot_leg[0], omega[1] + q_dot_leg[1] * math.cos(gamma_h),
+                omega[2] + q_dot_leg[1] * math.sin(gamma_h)]
 
-    def _predict(self, dt: float, acceleration: np.ndarray, rolling: np.ndarray,
+    def _predict(self, dt: float, acceleration: list[float], rolling: list[list[float]],
                  contacts: tuple[int, ...]) -> None:
-        config = self.config
         state, covariance = self._state, self._covariance
-        state[_P] += state[_V] * dt + 0.5 * acceleration * dt * dt
-        state[_V] += acceleration * dt
+        values = state.tolist()
+        for axis in range(3):
+            values[axis] += values[3 + axis] * dt + 0.5 * acceleration[axis] * dt * dt
+            values[3 + axis] += acceleration[axis] * dt
         for leg in contacts:
-            state[_FEET[leg]] += rolling[leg] * dt
-        # P <- F P F^T with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
+            for axis in range(3):
+                values[6 + 3 * leg + axis] += rolling[leg][axis] * dt
+        state[:] = values
+        # P <- F P F^T + Q dt with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
         covariance[_P, :] += dt * covariance[_V, :]
         covariance[:, _P] += dt * covariance[:, _V]
-        diagonal = np.einsum('ii->i', covariance)
-        diagonal[_P] += config.base_position_noise_density ** 2 * dt
-        diagonal[_V] += config.accel_noise_density ** 2 * dt
-        for leg in range(2):
-            density = (config.stance_foot_noise_density if leg in contacts
-                       else config.swing_foot_noise_density)
-            diagonal[_FEET[leg]] += density ** 2 * dt
+        covariance.flat[::_STATE_SIZE + 1] += self._process_noise[contacts] * dt
 
-    def _correct(self, relative: np.ndarray, velocity_from_foot: np.ndarray,
+    def _correct(self, relative: list[list[float]], velocity_from_foot: list[list[float]],
                  contacts: tuple[int, ...]) -> None:
         matrix, variances = self._measurements[contacts]
-        measured = np.empty(matrix.shape[0])
-        measured[:6] = relative.reshape(-1)
-        row = 6
+        measured = [*relative[0], *relative[1]]
         for leg in contacts:
-            measured[row:row + 3] = velocity_from_foot[leg]
-            measured[row + 3] = self.model.foot_radius
-            row += 4
+            measured += velocity_from_foot[leg]
+            measured.append(self.model.foot_radius)
         covariance = self._covariance
-        innovation = measured - matrix @ self._state
+        innovation = np.array(measured) - matrix @ self._state
         ph_t = covariance @ matrix.T
         innovation_covariance = matrix @ ph_t
         innovation_covariance.flat[::matrix.shape[0] + 1] += variances
@@ -388,11 +421,13 @@ class StateEstimator:
         position = self._state[_P].copy()
         velocity = self._state[_V].copy()
         com_base, com_jacobian = whole_body_com(self.model, q)
-        com_position = position + rotation @ com_base
-        com_velocity = velocity + rotation @ (_cross(omega, com_base) + com_jacobian @ q_dot)
+        com_base = com_base.tolist()
+        com_rate = [a + b for a, b in zip(_cross(omega.tolist(), com_base), (com_jacobian @ q_dot).tolist())]
+        com_offset, com_offset_rate = _rotate(rotation, (com_base, com_rate))
+        com_position = position + com_offset
+        com_velocity = velocity + com_offset_rate
         base = BaseState(stamp, position, quaternion.copy(), velocity, omega.copy())
         com = BaseState(stamp, com_position, quaternion.copy(), com_velocity, omega.copy())
-        feet = np.vstack([self._state[_FEET[0]], self._state[_FEET[1]]])
+        feet = self._state[6:].reshape(2, 3).copy()
         return EstimatorOutput(base, com, feet, (0 in contacts, 1 in contacts),
                                self._covariance[:6, :6].copy(), self.gyro_bias.bias.copy())
-

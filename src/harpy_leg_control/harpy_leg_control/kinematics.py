@@ -75,13 +75,13 @@ def foot_position_and_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> tu
     for the control loop: with v = l3^H + l4^K(phi_k) the leg vector in the femur frame and
     b = l2^P + R_y(phi_h) v, p_F = l1^B + R_x(gamma_h) b.
     """
-    gamma_h, phi_h, phi_k = float(q[0]), float(q[1]), float(q[2])
+    gamma_h, phi_h, phi_k = spatial.as_floats(q)
     cg, sg = math.cos(gamma_h), math.sin(gamma_h)
     ch, sh = math.cos(phi_h), math.sin(phi_h)
     ck, sk = math.cos(phi_k), math.sin(phi_k)
     l4a = model.tibia_length
-    l1 = model.hip_frontal_offset[leg]
-    l2 = model.hip_sagittal_offset[leg]
+    l1 = model.hip_frontal_offset[leg].tolist()
+    l2 = model.hip_sagittal_offset[leg].tolist()
     vx, vz = -l4a * ck, -(model.femur_length + model.tarsus_length + l4a * sk)
     wx, wz = ch * vx + sh * vz, -sh * vx + ch * vz                 # R_y(phi_h) v
     bx, by, bz = l2[0] + wx, l2[1], l2[2] + wz
@@ -103,10 +103,10 @@ def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndar
     phi_k in [-pi/2, pi/2] (the tibia points backwards, as in the standing pose). Raises
     :class:`WorkspaceError` when the target is out of reach or above the hip.
     """
-    fx, fy, fz = (float(value) for value in foot)
-    l1, offset = model.hip_frontal_offset[leg], model.hip_sagittal_offset[leg]
-    tx, ty, tz = fx - float(l1[0]), fy - float(l1[1]), fz - float(l1[2])
-    ox, oy, oz = float(offset[0]), float(offset[1]), float(offset[2])
+    fx, fy, fz = spatial.as_floats(foot)
+    l1x, l1y, l1z = model.hip_frontal_offset[leg].tolist()
+    tx, ty, tz = fx - l1x, fy - l1y, fz - l1z
+    ox, oy, oz = model.hip_sagittal_offset[leg].tolist()
     radial_sq = ty * ty + tz * tz - oy * oy
     if not radial_sq > 0.0:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is too close to the hip axis')
@@ -152,17 +152,19 @@ def whole_body_com(model: HarpyModel, q: np.ndarray) -> tuple[np.ndarray, np.nda
     # Constant parts of S (femur frame, x and z): sum_i m_i v_i without the phi_k terms.
     s_z0 = -(0.5 * m_femur + m_tibia + m_lower) * l3 - (0.5 * m_tarsus + m_foot) * l4b
     tibia_weight = 0.5 * m_tibia + m_lower           # weight of l4a (-cos, -sin)(phi_k) in S
-    mounts = model.thruster_mount
+    mounts = model.thruster_mount.tolist()
     weighted = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
-    jacobian = np.zeros((3, 6))
+    frontal_offsets, sagittal_offsets = model.hip_frontal_offset.tolist(), model.hip_sagittal_offset.tolist()
+    angles = spatial.as_floats(q)
+    jacobian = ([], [], [])                          # rows x, y, z; columns JOINT_NAMES order
     for leg in range(2):
-        gamma_h, phi_h, phi_k = float(q[3 * leg]), float(q[3 * leg + 1]), float(q[3 * leg + 2])
+        gamma_h, phi_h, phi_k = angles[3 * leg:3 * leg + 3]
         cg, sg = math.cos(gamma_h), math.sin(gamma_h)
         ch, sh = math.cos(phi_h), math.sin(phi_h)
         ck, sk = math.cos(phi_k), math.sin(phi_k)
         sx, sz = -tibia_weight * l4a * ck, s_z0 - tibia_weight * l4a * sk
         dsx, dsz = tibia_weight * l4a * sk, -tibia_weight * l4a * ck
-        l1, l2 = model.hip_frontal_offset[leg], model.hip_sagittal_offset[leg]
+        l1, l2 = frontal_offsets[leg], sagittal_offsets[leg]
         # Hip frame (after R_x) sum: c2 l2 + R_y(phi_h) S, and its phi_h and phi_k derivatives.
         hx = c2 * l2[0] + ch * sx + sh * sz
         hy = c2 * l2[1]
@@ -172,13 +174,12 @@ def whole_body_com(model: HarpyModel, q: np.ndarray) -> tuple[np.ndarray, np.nda
         weighted[0] += m_leg * l1[0] + hx
         weighted[1] += m_leg * l1[1] + cg * hy - sg * hz
         weighted[2] += m_leg * l1[2] + sg * hy + cg * hz
-        column = 3 * leg
-        jacobian[0, column:column + 3] = (0.0, dhx_h, dhx_k)
-        jacobian[1, column:column + 3] = (-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k)
-        jacobian[2, column:column + 3] = (cg * hy - sg * hz, cg * dhz_h, cg * dhz_k)
+        jacobian[0].extend((0.0, dhx_h, dhx_k))
+        jacobian[1].extend((-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k))
+        jacobian[2].extend((cg * hy - sg * hz, cg * dhz_h, cg * dhz_k))
     total = model.total_mass
-    return np.array(weighted) / total, jacobian / total
-
+    return (np.array([value / total for value in weighted]),
+            np.array([[value / total for value in row] for row in jacobian]))
 
 
 class LegInertia:

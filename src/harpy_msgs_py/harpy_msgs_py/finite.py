@@ -16,6 +16,11 @@ import math
 import numpy as np
 
 
+_SMALL_ARRAY = 64
+"""Up to this many entries a Python loop over the floats checks finiteness faster than numpy's
+ufunc and reduction (about 0.4 us instead of 1.8 us for the 3- to 6-vectors of a control tick)."""
+
+
 def finite_float(name: str, value: float) -> float:
     """``value`` as a float; ``ValueError`` naming ``name`` if it is NaN or inf."""
     value = float(value)
@@ -30,7 +35,8 @@ def finite_array(name: str, values, shape: tuple[int, ...] | None = None) -> np.
     array = np.asarray(values, dtype=float)
     if shape is not None and array.shape != shape:
         raise ValueError(f'{name}: expected shape {shape}, got {array.shape}')
-    if not np.isfinite(array).all():
+    if not (all(map(math.isfinite, array.ravel().tolist())) if array.size <= _SMALL_ARRAY
+            else np.isfinite(array).all()):
         raise ValueError(f'{name} must be finite, contains NaN or inf: {array.tolist()}')
     return array
 

@@ -1,4 +1,8 @@
-"""Small rotation helpers shared by the cores (numpy only). Quaternions are (x, y, z, w)."""
+"""Small rotation helpers shared by the cores (numpy only). Quaternions are (x, y, z, w).
+
+The single-quaternion helpers run many times per control tick, so they compute on Python floats
+(a numpy operation on a 4-vector costs about 1 us; the same arithmetic on floats is exact to the
+same bits and ten times cheaper) and build at most one array at the end."""
 
 from __future__ import annotations
 
@@ -7,9 +11,17 @@ import math
 import numpy as np
 
 
+def as_floats(values) -> list[float]:
+    """``values`` (a 1-D array or sequence of numbers) as a list of Python floats, for scalar
+    arithmetic in per-tick code."""
+    if isinstance(values, np.ndarray) and values.dtype == np.float64:
+        return values.tolist()
+    return [float(value) for value in values]
+
+
 def rotation_matrix(quaternion_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w): body -> parent frame."""
-    x, y, z, w = quaternion_xyzw
+    x, y, z, w = as_floats(quaternion_xyzw)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
@@ -48,15 +60,17 @@ def tilt_angle(quaternion_xyzw: np.ndarray):
     """Angle between the body z axis and the world vertical, rad, of unit quaternions (..., 4)
     (x, y, z, w): a float for one quaternion, an array (N,) for (N, 4)."""
     q = np.asarray(quaternion_xyzw, dtype=float)
+    if q.ndim == 1:
+        x, y = q[:2].tolist()
+        return math.acos(min(max(1.0 - 2.0 * (x * x + y * y), -1.0), 1.0))   # R[2, 2]
     x, y = q[..., 0], q[..., 1]
-    angle = np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))   # R[2, 2]
-    return float(angle) if angle.ndim == 0 else angle
+    return np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))
 
 
 def yaw_angle(quaternion_xyzw) -> float:
     """Heading of the body x axis in the world x-y plane (rotation about world z), rad, of a unit
     quaternion (x, y, z, w): atan2(R[1, 0], R[0, 0])."""
-    x, y, z, w = (float(value) for value in quaternion_xyzw)
+    x, y, z, w = as_floats(quaternion_xyzw)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
