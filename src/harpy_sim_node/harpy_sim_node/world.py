@@ -96,9 +96,8 @@ class HarpyWorld:
         self.model = model
         self.config = config
         self._set_rates(config)
-        self._gravity_world = np.array([0.0, 0.0, -config.gravity])
-        self._torque_limits = model.torque_limits
-        self._neg_torque_limits = -self._torque_limits
+        self._gravity_world = (0.0, 0.0, -config.gravity)
+        self._torque_limits = model.torque_limits.tolist()
         self._max_thrust = model.max_thrust_per_thruster
         self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
         self._set_noise(config.noise)
@@ -289,17 +288,17 @@ class HarpyWorld:
             raise ValueError(f'thruster_forces must have shape (2, 3), got {thrust.shape}')
         finite_array('joint_torques', torques)
         finite_array('thruster_forces', thrust)
-        torques = np.minimum(np.maximum(torques, self._neg_torque_limits), self._torque_limits)
+        torque_list = [min(max(torque, -limit), limit)
+                       for torque, limit in zip(torques.tolist(), self._torque_limits)]
         thrust_rows = thrust.tolist()
         for row_index, row in enumerate(thrust_rows):
             norm = math.sqrt(row[0] * row[0] + row[1] * row[1] + row[2] * row[2])
             if norm > self._max_thrust:
                 thrust_rows[row_index] = [value * self._max_thrust / norm for value in row]
-        self._applied_torques = torques
+        self._applied_torques = np.array(torque_list)
         self._applied_thrust_rows = thrust_rows
 
         pb, cid, robot = self._pb, self.client_id, self.robot_id
-        torque_list = torques.tolist()
         thrusting = [(row, mount) for row, mount in zip(thrust_rows, self._mounts) if any(row)]
         previous_velocity = self._linear_velocity
         start_ns = self.time_ns
@@ -349,16 +348,21 @@ class HarpyWorld:
     # sensors (read once per control period)
 
     def _read_state(self, previous_velocity: np.ndarray) -> None:
+        """Read the base and joint state after a step or pose change (``previous_velocity``: the base
+        velocity one control period earlier, world, m/s) and draw the sensor noise of this tick.
+        The 3-vector arithmetic runs on floats (a numpy call per 3-vector costs more than the sum)."""
         pb, cid, robot = self._pb, self.client_id, self.robot_id
         position, orientation = pb.getBasePositionAndOrientation(robot, physicsClientId=cid)
         linear, angular = pb.getBaseVelocity(robot, physicsClientId=cid)
         self._position = np.array(position)
         self._orientation = np.array(orientation)
         self._linear_velocity = np.array(linear)
-        self._angular_velocity_world = np.array(angular)
-        self._rotation = np.array(pb.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        self._angular_velocity_body = self._angular_velocity_world @ self._rotation
-        self._linear_acceleration = (self._linear_velocity - previous_velocity) / self._dt_control
+        rotation = pb.getMatrixFromQuaternion(orientation)              # R row by row
+        self._angular_velocity_body = np.array(_rotate_back(rotation, angular))
+        dt = self._dt_control
+        acceleration = [(now - before) / dt for now, before in zip(linear, previous_velocity.tolist())]
+        self._proper_acceleration = np.array(_rotate_back(
+            rotation, [a - g for a, g in zip(acceleration, self._gravity_world)]))
         states = pb.getJointStates(robot, self._joint_indices, physicsClientId=cid)
         self._joint_position = np.array([s[0] for s in states])
         self._joint_velocity = np.array([s[1] for s in states])
@@ -399,10 +403,9 @@ class HarpyWorld:
         """Torso IMU at the base_link origin: orientation (world), angular velocity in base_link,
         proper linear acceleration R^T (a - g) in base_link (+g along body z at rest), where a is
         the base velocity change over the last control period."""
-        proper = self._rotation.T @ (self._linear_acceleration - self._gravity_world)
         return ImuSample(stamp_ns=self.time_ns, orientation=self._orientation.copy(),
                          angular_velocity=self._angular_velocity_body + self._gyro_noise,
-                         linear_acceleration=proper + self._accel_noise)
+                         linear_acceleration=self._proper_acceleration + self._accel_noise)
 
     def ground_truth(self) -> BaseState:
         """True base_link pose and twist: position, orientation, linear velocity in world; angular
@@ -491,6 +494,13 @@ class HarpyWorld:
             return self._link_by_name[name]
         except KeyError:
             raise KeyError(f'no link {name!r}; links are {sorted(self._link_by_name)}') from None
+
+
+def _rotate_back(rotation_rows: tuple[float, ...], vector) -> list[float]:
+    """R^T v for R given row by row (9 floats, as ``getMatrixFromQuaternion`` returns it) and a
+    3-vector v: a world vector in base_link."""
+    r, (x, y, z) = rotation_rows, vector
+    return [x * r[0] + y * r[3] + z * r[6], x * r[1] + y * r[4] + z * r[7], x * r[2] + y * r[5] + z * r[8]]
 
 
 def _draw(rng: np.random.Generator, std: float, size: int) -> np.ndarray:
