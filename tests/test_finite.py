@@ -25,3 +25,17 @@ def test_all_finite_tests_without_raising():
     assert not all_finite([math.inf, -math.inf])   # inf - inf would be nan; |inf| + |inf| is inf
     assert not all_finite(['a'])
     assert not all_finite([[1.0], [1.0, 2.0]])     # ragged
+
+
+def test_finite_array_checks_every_entry_of_small_and_large_arrays():
+    # Small arrays are checked entry by entry in Python, large ones by numpy: both must catch a
+    # single NaN or inf anywhere (any shape) and accept the largest finite floats.
+    for size in (3, 6, 64, 65, 1000):
+        values = np.full((size, 2), np.finfo(float).max)
+        assert finite_array('v', values, (size, 2)) is not None
+        for bad in (math.nan, math.inf, -math.inf):
+            for index in (0, size // 2, size - 1):
+                corrupted = values.copy()
+                corrupted[index, 1] = bad
+                with pytest.raises(ValueError, match='v must be finite'):
+                    finite_array('v', corrupted)

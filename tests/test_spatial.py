@@ -43,6 +43,20 @@ def test_yaw_of_z_y_x_rotation_is_the_z_angle():
     np.testing.assert_allclose(yaw_angles(np.array(quaternions)), yaws, atol=1e-9)
 
 
+def test_rotation_matrix_is_rodrigues_of_the_axis_angle_for_arrays_lists_and_tuples():
+    # R = I + sin(a) K + (1 - cos(a)) K^2, K the cross-product matrix of the unit axis.
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        axis, angle = rng.normal(size=3), rng.uniform(-3.0, 3.0)
+        x, y, z = axis / np.linalg.norm(axis)
+        k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        expected = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * k @ k
+        q = _about(axis, angle)
+        for given in (q, q.tolist(), tuple(q.tolist())):
+            np.testing.assert_allclose(rotation_matrix(given), expected, atol=1e-12)
+        np.testing.assert_allclose(rotation_matrix(q.astype(np.float32)), expected, atol=1e-6)
+
+
 def test_body_z_axes_are_the_third_column_of_r_even_unnormalised():
     rng = np.random.default_rng(4)
     quaternions = rng.normal(size=(10, 4))

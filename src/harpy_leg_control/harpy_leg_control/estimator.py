@@ -23,10 +23,13 @@ In the walking direct loop at 0.2 m/s this term is the difference between ~0.5 c
 position drift per 10 s (``EstimatorConfig.rolling_feet`` switches it off).
 
 The measurement matrix is constant for a given set of contact feet, so the three possible matrices are
-built once, as are the matching process noise rates. The update runs on every control tick: the
-3-vector work is plain float arithmetic and the tick's base_link -> odom rotations go through numpy
-in one stacked call (:func:`_rotate`), which gives the same bits as one product per vector. Orientation is the IMU's own (hardware IMUs estimate orientation); the angular velocity is
-the gyro's minus its bias, which :class:`GyroBiasEstimator` estimates from the IMU orientation.
+built once, as are the matching process noise rates. Orientation is the IMU's own (hardware IMUs
+estimate orientation); the angular velocity is the gyro's minus its bias, which
+:class:`GyroBiasEstimator` estimates from the IMU orientation.
+
+The update runs on every control tick, so its 3-vector work is plain float arithmetic and the
+tick's base_link -> odom rotations go through numpy in one stacked call (:func:`_rotate`), which
+gives the same bits as one product per vector.
 
 Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
 within ``contact_height_tolerance_m`` of it (double support when standing).
@@ -348,7 +351,7 @@ class StateEstimator:
         acceleration = [f + g for f, g in zip(force, self._gravity)]
         return relative, velocity_from_foot, rolling, acceleration
 
-    def _contacts(self, stance_foot: str | None, relative: np.ndarray) -> tuple[int, ...]:
+    def _contacts(self, stance_foot: str | None, relative: list[list[float]]) -> tuple[int, ...]:
         if stance_foot is not None:
             return _CONTACT_SETS[FOOT_FRAMES.index(stance_foot)]
         heights = [relative[leg][2] for leg in range(2)]
@@ -392,7 +395,7 @@ class StateEstimator:
             values[3 + axis] += acceleration[axis] * dt
         for leg in contacts:
             for axis in range(3):
-                values[6 + 3 * leg + axis] += rolling[leg][axis] * dt
+                values[_FEET[leg].start + axis] += rolling[leg][axis] * dt
         state[:] = values
         # P <- F P F^T + Q dt with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
         covariance[_P, :] += dt * covariance[_V, :]
@@ -428,6 +431,6 @@ class StateEstimator:
         com_velocity = velocity + com_offset_rate
         base = BaseState(stamp, position, quaternion.copy(), velocity, omega.copy())
         com = BaseState(stamp, com_position, quaternion.copy(), com_velocity, omega.copy())
-        feet = self._state[6:].reshape(2, 3).copy()
+        feet = self._state[_FEET[0].start:].reshape(2, 3).copy()
         return EstimatorOutput(base, com, feet, (0 in contacts, 1 in contacts),
                                self._covariance[:6, :6].copy(), self.gyro_bias.bias.copy())
