@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from scipy.linalg import lapack
 
 from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
@@ -55,7 +56,7 @@ from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix
 
-from harpy_leg_control.kinematics import foot_position_and_jacobian, whole_body_com
+from harpy_leg_control.kinematics import WholeBodyCom, foot_position_and_jacobian
 
 _P, _V = slice(0, 3), slice(3, 6)
 _FEET = (slice(6, 9), slice(9, 12))
@@ -216,6 +217,7 @@ class StateEstimator:
 
     def __init__(self, model: HarpyModel, config: EstimatorConfig = EstimatorConfig()) -> None:
         self.model = model
+        self._whole_body_com = WholeBodyCom(model)
         self._gravity = (0.0, 0.0, -GRAVITY)
         self.gyro_bias = GyroBiasEstimator(config.gyro_bias_time_constant_s)
         """The gyro bias estimate (reset with :meth:`reset`)."""
@@ -414,7 +416,14 @@ class StateEstimator:
         ph_t = covariance @ matrix.T
         innovation_covariance = matrix @ ph_t
         innovation_covariance.flat[::matrix.shape[0] + 1] += variances
-        gain = np.linalg.solve(innovation_covariance, ph_t.T).T
+        # K = P H^T S^-1, from S K^T = H P: LAPACK's gesv, the routine numpy.linalg.solve calls,
+        # through scipy's direct wrapper (without numpy's per-call checks and error state: a
+        # quarter of the cost). K^T is laid out row-major as numpy's solve returns it, so that
+        # the products with K below run the same BLAS kernels.
+        _, _, gain_transposed, info = lapack.dgesv(innovation_covariance, ph_t.T)
+        if info != 0:
+            raise np.linalg.LinAlgError(f'singular innovation covariance (LAPACK dgesv info {info})')
+        gain = np.ascontiguousarray(gain_transposed).T
         self._state += gain @ innovation
         covariance -= gain @ ph_t.T
         self._covariance = 0.5 * (covariance + covariance.T)
@@ -423,7 +432,7 @@ class StateEstimator:
                 q: np.ndarray, q_dot: np.ndarray, contacts: tuple[int, ...]) -> EstimatorOutput:
         position = self._state[_P].copy()
         velocity = self._state[_V].copy()
-        com_base, com_jacobian = whole_body_com(self.model, q)
+        com_base, com_jacobian = self._whole_body_com(q)
         com_base = com_base.tolist()
         com_rate = [a + b for a, b in zip(_cross(omega.tolist(), com_base), (com_jacobian @ q_dot).tolist())]
         com_offset, com_offset_rate = _rotate(rotation, (com_base, com_rate))

@@ -134,52 +134,69 @@ def thruster_positions(model: HarpyModel) -> np.ndarray:
 
 def whole_body_com(model: HarpyModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Whole-body centre of mass (3,) in the base frame, m, and its Jacobian (3, 6) with respect to the
-    six joint values (JOINT_NAMES order). Torso CoM at the base origin, thrusters at their mounts,
-    each leg link's CoM at the midpoint of its segment (the hip link between P and H, femur H -> K,
-    tibia along l4a, tarsus along l4b, the foot at the tarsus end).
+    six joint values (JOINT_NAMES order); see :class:`WholeBodyCom`, which keeps the model's
+    constants for repeated calls."""
+    return WholeBodyCom(model)(q)
+
+
+class WholeBodyCom:
+    """Whole-body centre of mass in the base frame and its joint Jacobian. Torso CoM at the base
+    origin, thrusters at their mounts, each leg link's CoM at the midpoint of its segment (the hip
+    link between P and H, femur H -> K, tibia along l4a, tarsus along l4b, the foot at the tarsus end).
 
     Per leg, with v_i the link centres below H in the femur frame (eq. 2's l4^K split into tibia and
     tarsus) and S = sum_i m_i v_i(phi_k), the mass-weighted sum of the leg's link centres is
     m_leg l1 + R_x(gamma_h) (c2 l2 + R_y(phi_h) S), c2 = m_leg - m_hip / 2; differentiating this
-    gives the Jacobian columns. Written out in scalars (the estimator calls it every tick).
-    """
-    masses = model.masses
-    l3, l4a, l4b = model.femur_length, model.tibia_length, model.tarsus_length
-    m_femur, m_tibia, m_tarsus, m_foot = masses.femur, masses.tibia, masses.tarsus, masses.foot
-    m_lower = m_tarsus + m_foot
-    m_leg = masses.hip + m_femur + m_tibia + m_lower
-    c2 = m_leg - 0.5 * masses.hip
-    # Constant parts of S (femur frame, x and z): sum_i m_i v_i without the phi_k terms.
-    s_z0 = -(0.5 * m_femur + m_tibia + m_lower) * l3 - (0.5 * m_tarsus + m_foot) * l4b
-    tibia_weight = 0.5 * m_tibia + m_lower           # weight of l4a (-cos, -sin)(phi_k) in S
-    mounts = model.thruster_mount.tolist()
-    weighted = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
-    frontal_offsets, sagittal_offsets = model.hip_frontal_offset.tolist(), model.hip_sagittal_offset.tolist()
-    angles = spatial.as_floats(q)
-    jacobian = ([], [], [])                          # rows x, y, z; columns JOINT_NAMES order
-    for leg in range(2):
-        gamma_h, phi_h, phi_k = angles[3 * leg:3 * leg + 3]
-        cg, sg = math.cos(gamma_h), math.sin(gamma_h)
-        ch, sh = math.cos(phi_h), math.sin(phi_h)
-        ck, sk = math.cos(phi_k), math.sin(phi_k)
-        sx, sz = -tibia_weight * l4a * ck, s_z0 - tibia_weight * l4a * sk
-        dsx, dsz = tibia_weight * l4a * sk, -tibia_weight * l4a * ck
-        l1, l2 = frontal_offsets[leg], sagittal_offsets[leg]
-        # Hip frame (after R_x) sum: c2 l2 + R_y(phi_h) S, and its phi_h and phi_k derivatives.
-        hx = c2 * l2[0] + ch * sx + sh * sz
-        hy = c2 * l2[1]
-        hz = c2 * l2[2] - sh * sx + ch * sz
-        dhx_h, dhz_h = -sh * sx + ch * sz, -ch * sx - sh * sz
-        dhx_k, dhz_k = ch * dsx + sh * dsz, -sh * dsx + ch * dsz
-        weighted[0] += m_leg * l1[0] + hx
-        weighted[1] += m_leg * l1[1] + cg * hy - sg * hz
-        weighted[2] += m_leg * l1[2] + sg * hy + cg * hz
-        jacobian[0].extend((0.0, dhx_h, dhx_k))
-        jacobian[1].extend((-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k))
-        jacobian[2].extend((cg * hy - sg * hz, cg * dhz_h, cg * dhz_k))
-    total = model.total_mass
-    return (np.array([value / total for value in weighted]),
-            np.array([[value / total for value in row] for row in jacobian]))
+    gives the Jacobian columns. The constants of the model are computed once; each call is written
+    out in scalars (the estimator calls it every tick)."""
+
+    def __init__(self, model: HarpyModel) -> None:
+        masses = model.masses
+        l3, l4b = model.femur_length, model.tarsus_length
+        m_femur, m_tibia, m_tarsus, m_foot = masses.femur, masses.tibia, masses.tarsus, masses.foot
+        m_lower = m_tarsus + m_foot
+        self._m_leg = masses.hip + m_femur + m_tibia + m_lower
+        self._c2 = self._m_leg - 0.5 * masses.hip
+        # Constant parts of S (femur frame, x and z): sum_i m_i v_i without the phi_k terms.
+        self._s_z0 = -(0.5 * m_femur + m_tibia + m_lower) * l3 - (0.5 * m_tarsus + m_foot) * l4b
+        self._tibia_weight = 0.5 * m_tibia + m_lower     # weight of l4a (-cos, -sin)(phi_k) in S
+        self._l4a = model.tibia_length
+        mounts = model.thruster_mount.tolist()
+        self._thrusters = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
+        self._frontal_offsets = model.hip_frontal_offset.tolist()
+        self._sagittal_offsets = model.hip_sagittal_offset.tolist()
+        self._total_mass = model.total_mass
+
+    def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """CoM (3,) in the base frame, m, and d CoM / d q (3, 6), m/rad, at joint values ``q`` (6,)."""
+        m_leg, c2, s_z0 = self._m_leg, self._c2, self._s_z0
+        tibia_weight, l4a = self._tibia_weight, self._l4a
+        weighted = list(self._thrusters)
+        angles = spatial.as_floats(q)
+        jacobian = ([], [], [])                          # rows x, y, z; columns JOINT_NAMES order
+        for leg in range(2):
+            gamma_h, phi_h, phi_k = angles[3 * leg:3 * leg + 3]
+            cg, sg = math.cos(gamma_h), math.sin(gamma_h)
+            ch, sh = math.cos(phi_h), math.sin(phi_h)
+            ck, sk = math.cos(phi_k), math.sin(phi_k)
+            sx, sz = -tibia_weight * l4a * ck, s_z0 - tibia_weight * l4a * sk
+            dsx, dsz = tibia_weight * l4a * sk, -tibia_weight * l4a * ck
+            l1, l2 = self._frontal_offsets[leg], self._sagittal_offsets[leg]
+            # Hip frame (after R_x) sum: c2 l2 + R_y(phi_h) S, and its phi_h and phi_k derivatives.
+            hx = c2 * l2[0] + ch * sx + sh * sz
+            hy = c2 * l2[1]
+            hz = c2 * l2[2] - sh * sx + ch * sz
+            dhx_h, dhz_h = -sh * sx + ch * sz, -ch * sx - sh * sz
+            dhx_k, dhz_k = ch * dsx + sh * dsz, -sh * dsx + ch * dsz
+            weighted[0] += m_leg * l1[0] + hx
+            weighted[1] += m_leg * l1[1] + cg * hy - sg * hz
+            weighted[2] += m_leg * l1[2] + sg * hy + cg * hz
+            jacobian[0].extend((0.0, dhx_h, dhx_k))
+            jacobian[1].extend((-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k))
+            jacobian[2].extend((cg * hy - sg * hz, cg * dhz_h, cg * dhz_k))
+        total = self._total_mass
+        return (np.array([value / total for value in weighted]),
+                np.array([[value / total for value in row] for row in jacobian]))
 
 
 class LegInertia:
