@@ -1,17 +1,18 @@
 """Small rotation helpers shared by the cores (numpy only). Quaternions are (x, y, z, w).
 
 The single-quaternion helpers run many times per control tick, so they compute on Python floats
-(a numpy operation on a 4-vector costs about 1 us; the same arithmetic on floats is exact to the
-same bits and ten times cheaper) and build at most one array at the end."""
+(a numpy call on a 4-vector costs about 1 us, mostly overhead; the same IEEE operations on floats
+give the same bits) and build at most one array at the end."""
 
 from __future__ import annotations
 
 import math
+from typing import Iterable
 
 import numpy as np
 
 
-def as_floats(values) -> list[float]:
+def as_floats(values: Iterable[float]) -> list[float]:
     """``values`` (a 1-D array or sequence of numbers) as a list of Python floats, for scalar
     arithmetic in per-tick code."""
     if isinstance(values, np.ndarray) and values.dtype == np.float64:

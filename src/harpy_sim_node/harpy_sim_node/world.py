@@ -19,6 +19,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 
@@ -496,7 +497,7 @@ class HarpyWorld:
             raise KeyError(f'no link {name!r}; links are {sorted(self._link_by_name)}') from None
 
 
-def _rotate_back(rotation_rows: tuple[float, ...], vector) -> list[float]:
+def _rotate_back(rotation_rows: Sequence[float], vector: Sequence[float]) -> list[float]:
     """R^T v for R given row by row (9 floats, as ``getMatrixFromQuaternion`` returns it) and a
     3-vector v: a world vector in base_link."""
     r, (x, y, z) = rotation_rows, vector
