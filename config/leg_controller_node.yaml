@@ -13,9 +13,9 @@ harpy_leg_controller:
     height_kp: 800.0                      # stance height stiffness, N/m
     height_kd: 60.0                       # stance height damping, N s/m
     stance_roll_kp: 30.0                  # torso roll stiffness of the stance hip frontal joint, N m/rad
-    stance_roll_kd: 2.0                   # torso roll damping of the stance hip frontal joint, N m s/rad
+    stance_roll_kd: 1.0                   # torso roll damping of the stance hip frontal joint, N m s/rad
     stance_pitch_kp: 40.0                 # torso pitch stiffness of the stance hip sagittal joint, N m/rad
-    stance_pitch_kd: 3.0                  # torso pitch damping of the stance hip sagittal joint, N m s/rad
+    stance_pitch_kd: 1.5                  # torso pitch damping of the stance hip sagittal joint, N m s/rad
     pitch_ref_rad: 0.0                    # torso pitch reference, rad
     thruster_roll_kp: 20.0                # differential-thrust roll stiffness, N m/rad
     thruster_roll_kd: 1.5                 # differential-thrust roll damping, N m s/rad
@@ -24,7 +24,7 @@ harpy_leg_controller:
     yaw_ref_rad: 0.0                      # heading reference, rad (odom)
     damping_kd: 0.05                      # joint damping of the fallback command, N m s/rad (stable up to ~95 ms latency)
     footstep_timeout_s: 0.1               # footstep older than this (sim s): own capture-point foot placement
-    swing_frequency_rad_s: 60.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))
+    swing_frequency_rad_s: 50.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))
     swing_damping_ratio: 1.0              # swing joint error dynamics: damping ratio
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
     short_first_step: true                # start on the stepping orbit with a shortened first step (read only)

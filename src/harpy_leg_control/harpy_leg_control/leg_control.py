@@ -49,9 +49,15 @@ Swing under latency: by the same bound a joint PD with one damping gain k_d on e
 fast on the leg's light mode (the shank, about 6e-3 kg m^2 with the base fixed) as it is slow on
 the heavy one (the whole leg about the hip, about 8e-2 kg m^2): the former PD, k_p = 150 N m/rad and
 k_d = 4 N m s/rad, damped the light mode at k_d / I = 700 1/s and fell with one tick (2 ms) of added
-command latency. Scaling the gains by M(q) gives every mode the damping 2 zeta omega_n (120 1/s at
-the default 60 rad/s), far inside the bound at a few ms (measured in the direct loop: every
-acceptance run of tests/test_direct_loop.py still meets its limits with 2 ms of added latency).
+command latency. Scaling the gains by M(q) gives every mode the damping 2 zeta omega_n (100 1/s at
+the default 50 rad/s), far inside the bound at a few ms.
+
+Stance attitude under latency: the stance hip holds the torso's roll and pitch against its small
+inertia, so these PD loops have the highest crossover of the controller and lose phase first as the
+command ages. Measured in the direct loop (stepping in place 10 s at 0 and 15 N): with pitch and
+roll damping of 3 and 2 N m s/rad and omega_n = 60 rad/s the robot fell with 6 ms of command
+latency; with the defaults 1.5 and 1 N m s/rad and 50 rad/s it steps in place with 8 ms (every
+acceptance run of tests/test_direct_loop.py meets its limits with none) and falls with 10 ms.
 """
 
 from __future__ import annotations
@@ -102,7 +108,7 @@ class LegControlConfig:
     touchdown_depth_m: float = 0.01
     """The swing trajectory ends this far below the stance foot's height, so the foot meets the
     ground even when the body sits slightly high."""
-    swing_frequency_rad_s: float = 60.0
+    swing_frequency_rad_s: float = 50.0
     """Natural frequency omega_n of the swing leg's joint error dynamics, rad/s (see the module
     docstring: the joint torques are M(q) (omega_n^2 e + 2 zeta omega_n e_dot))."""
     swing_damping_ratio: float = 1.0
@@ -110,9 +116,9 @@ class LegControlConfig:
     height_kp: float = 800.0
     height_kd: float = 60.0
     stance_roll_kp: float = 30.0
-    stance_roll_kd: float = 2.0
+    stance_roll_kd: float = 1.0
     stance_pitch_kp: float = 40.0
-    stance_pitch_kd: float = 3.0
+    stance_pitch_kd: float = 1.5
     pitch_ref_rad: float = 0.0
     thruster_roll_kp: float = 20.0
     thruster_roll_kd: float = 1.5
