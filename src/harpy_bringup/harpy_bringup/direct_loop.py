@@ -8,7 +8,8 @@ It is the reference the ROS graph must reproduce, so each tick follows the locks
       estimate(k):     estimator(IMU, joints, stance foot of k-1)       (/state_estimate/odom, /com)
       plan(k):         planner(CoM estimate, stance of k-1, cmd_vel, thrust setpoint of k-1)
                        on the ticks its rate gate passes (footstep_rate_hz)  (/planner/footstep, ...)
-      control(k):      leg controller(joints, odom, com, latest footstep)   (/gait/stance_foot,
+      control(k):      leg controller(joints, odom, com, latest footstep    (/gait/stance_foot,
+                       [, latest horizontal thrust with thrust_in_qp])
                                                                          /thrusters/*, /joint_commands)
       command gate:    the sim's CommandGate pairs the commands of t_k      (as the sim node does)
       world.step(joint torques, thruster forces)
@@ -48,7 +49,7 @@ import numpy as np
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import BaseState, JointStateSample, StanceFoot
+from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample, StanceFoot
 from harpy_msgs_py.spatial import tilt_angle
 
 from harpy_bringup.metrics import RunSummary, has_fallen, summarize
@@ -72,6 +73,9 @@ class DirectLoopConfig:
     thrust_n: float = 0.0
     cmd_vel: tuple[float, float] = (0.0, 0.0)
     use_qp: bool = True
+    thrust_in_qp: bool = False
+    """The planner's QP also chooses the horizontal thrust (/planner/horizontal_thrust), applied by the
+    leg controller (beyond the paper)."""
     pushes: tuple[Push, ...] = ()
     noise: SensorNoise = field(default_factory=SensorNoise)
     seed: int = 0
@@ -121,6 +125,7 @@ class DirectLoopResult:
     footstep: np.ndarray             # (n, 3) planner foothold (odom)
     capture_point: np.ndarray        # (n, 3)
     control_effort: np.ndarray       # (n, 2) QP u_0, m/s
+    horizontal_thrust: np.ndarray    # (n, 2) QP f_0 (odom, N; zero with thrust_in_qp off)
     omega: np.ndarray                # (n,) rad/s
     joint_torque: np.ndarray         # (n, 6) N m, as commanded
     applied_joint_torque: np.ndarray  # (n, 6) N m, as the command gate let it through (before clamping)
@@ -204,6 +209,14 @@ class _Wire:
         c = self._convert if self.enabled else None
         return c.footstep_from_msg(c.footstep_to_msg(footstep)) if c else footstep
 
+    def horizontal_thrust(self, thrust: HorizontalThrust) -> HorizontalThrust:
+        c = self._convert if self.enabled else None
+        if not c:
+            return thrust
+        force = c.vector_from_msg(c.vector_to_msg(thrust.stamp_ns, ODOM_FRAME,
+                                                  np.array([thrust.force[0], thrust.force[1], 0.0])))
+        return HorizontalThrust(thrust.stamp_ns, force[:2])
+
     def stance(self, stance):
         c = self._convert if self.enabled else None
         return c.stance_foot_from_msg(c.stance_foot_to_msg(stance)) if c else stance
@@ -261,6 +274,7 @@ _SERIES: tuple[tuple[str, tuple[int, ...], Callable[[_Tick], object]], ...] = (
     ('footstep', (3,), lambda tick: tick.plan.footstep.position),
     ('capture_point', (3,), lambda tick: tick.plan.capture_point),
     ('control_effort', (2,), lambda tick: tick.plan.control_effort),
+    ('horizontal_thrust', (2,), lambda tick: tick.plan.horizontal_thrust),
     ('omega', (), lambda tick: tick.plan.omega),
     ('joint_torque', (6,), lambda tick: tick.command.joint_command.effort),
     ('applied_joint_torque', (6,), lambda tick: tick.applied_torques),
@@ -281,6 +295,7 @@ class _Loop:
         self.config, self.world = config, world
         self.estimator = StateEstimator(model, config.estimator)
         self.planner_config = PlannerConfig.from_model(model, use_qp=config.use_qp,
+                                                       thrust_in_qp=config.thrust_in_qp,
                                                        **dict(config.planner_overrides))
         self.planner = FootstepPlanner(model, self.planner_config)
         self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
@@ -293,6 +308,7 @@ class _Loop:
         self.outage_ns = (None if config.planner_outage_s is None
                           else tuple(round(value * 1e9) for value in config.planner_outage_s))
         self.plan = self.footstep = None
+        self.horizontal_thrust: HorizontalThrust | None = None      # /planner/horizontal_thrust
         self.stance = None                                       # /gait/stance_foot as of tick k-1
         self.thrust_setpoint = self.wire.thrust_setpoint(self.controller.thrust_n)   # setpoint of k-1
         self.watchdog_ticks = 0
@@ -318,7 +334,7 @@ class _Loop:
         t2 = clock()
         self._plan(com)
         t3 = clock()
-        command = self.controller.update(joints, base, com, self.footstep)
+        command = self.controller.update(joints, base, com, self.footstep, self.horizontal_thrust)
         t4 = clock()
         applied = self._apply(joints, command)
         t5 = clock()
@@ -344,6 +360,9 @@ class _Loop:
             self.plan = self.planner.plan(com, plan_stance, cmd_vel_to_odom(self.cmd_vel, com.orientation),
                                           self.thrust_setpoint, stepping=stance is not None)
             self.footstep = self.wire.footstep(self.plan.footstep)
+            if self.planner_config.thrust_in_qp:
+                self.horizontal_thrust = self.wire.horizontal_thrust(
+                    HorizontalThrust(self.plan.footstep.stamp_ns, self.plan.horizontal_thrust))
 
     def _apply(self, joints: JointStateSample, command: LegCommand) -> AppliedCommand:
         """Pass the commands through the sim's command gate and step the world with what it lets

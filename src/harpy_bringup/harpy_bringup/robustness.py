@@ -258,25 +258,28 @@ class PushCase:
     evaluations: tuple[tuple[float, bool], ...]
 
 
-def push_run(thrust_n: float, force_n: np.ndarray, start_s: float, settings: StudySettings
-             ) -> DirectLoopResult:
-    """One pushed run: ``force_n`` (world, N) for push_duration_s from ``start_s``, then recovery_s."""
+def push_run(thrust_n: float, force_n: np.ndarray, start_s: float, settings: StudySettings,
+             thrust_in_qp: bool = False) -> DirectLoopResult:
+    """One pushed run: ``force_n`` (world, N) for push_duration_s from ``start_s``, then recovery_s;
+    ``thrust_in_qp``: the planner's QP also chooses the horizontal thrust."""
     push = Push(start_s, tuple(float(f) for f in force_n), settings.push_duration_s)
     return run_direct_loop(DirectLoopConfig(
         duration_s=start_s + settings.push_duration_s + settings.recovery_s, thrust_n=thrust_n,
-        pushes=(push,), seed=settings.seed))
+        pushes=(push,), seed=settings.seed, thrust_in_qp=thrust_in_qp))
 
 
 def push_case(reference: GaitReference, axis: str, sign: int, phase: float,
-              settings: StudySettings) -> PushCase:
-    """Bisect the recovered impulse for one push direction and phase."""
+              settings: StudySettings, thrust_in_qp: bool = False) -> PushCase:
+    """Bisect the recovered impulse for one push direction and phase (``thrust_in_qp``: with the
+    horizontal thrust in the QP; the phases still come from the paper form's unpushed gait)."""
     start = reference.push_start(phase)
     direction = sign * AXES[axis]
     figures: dict[float, RunFigures] = {}
 
     def recovers(impulse_ns: float) -> bool:
         force = direction * impulse_ns / settings.push_duration_s
-        figures[impulse_ns] = RunFigures.of(push_run(reference.thrust_n, force, start, settings))
+        figures[impulse_ns] = RunFigures.of(push_run(reference.thrust_n, force, start, settings,
+                                                     thrust_in_qp))
         return figures[impulse_ns].survived
     found = bisect_limit(recovers, settings.impulse_start_ns, settings.impulse_max_ns,
                          settings.impulse_resolution_ns)

@@ -22,6 +22,22 @@ the cross term (its minimiser would be half the true one) and propagates the ref
 at the paper's x_d = 0 the two differ only by that factor. OSQP minimises 1/2 u' P_o u + q' u, so it
 gets P_o = 2 P and q = c. Constraints, eq. (25): box bounds u_min <= u_k <= u_max and an optional
 general A_in u <= b_in.
+
+Horizontal thrust as an input (beyond the paper, which names it as future work; off by default, then
+everything above holds unchanged). With a horizontal combined thrust force f on the CoM the VLIP
+reads c'' = omega^2 (c - p) + f / m, so the capture point obeys xi' = omega (xi - p) + f / (m omega).
+In the paper's coordinates (eq. 17, xi = K (p' - x'_ref) / omega, p' = omega xi / K + x'_ref) that
+is, per axis,
+    p' = (omega / K) xi + x'_ref,   xi' = K omega p + (K / (m omega)) f,
+i.e. B gains the columns [0, K / (m omega)]' for f_x and f_y, and the input of step k is
+u_k = [x'_ref,x, x'_ref,y, f_x, f_y] (m/s, m/s, N, N). The zero-order hold is the same
+expm([[A, B], [0, 0]] dt); per axis (omega, K = 1 shown; dt the QP step) it gives
+    A_d = [[cosh(omega dt), sinh(omega dt)], [sinh(omega dt), cosh(omega dt)]],
+    B_d f-column = [(cosh(omega dt) - 1), sinh(omega dt)]' / (m omega^2),
+and F = [I; A_d; ...; A_d^N] is unchanged while G gains the f columns (same block rule, eq. 23).
+R gains the thrust weights (per N^2). Each step's f lies in the regular octagon inscribed in the
+circle |f| <= f_max (the thrusters' budget left by the vertical thrust, set by the caller):
+|f_x|, |f_y|, |f_x + f_y| / sqrt(2), |f_x - f_y| / sqrt(2) <= f_max cos(pi / 8).
 """
 
 from __future__ import annotations
@@ -41,17 +57,26 @@ STATE_NAMES = ('p_x', 'p_y', 'xi_x', 'xi_y')
 DEFAULT_Q = (100.0, 100.0, 0.1, 0.1)   # paper, Section IV
 DEFAULT_R = (50.0, 55.0)               # paper, Section IV
 DEFAULT_GAIN = (1.0, 1.0)              # K_x, K_y, paper
+NUM_THRUST_INPUTS = 2                  # f_x, f_y of the thrust input option, N
+OCTAGON_APOTHEM = math.cos(math.pi / 8.0)   # octagon inscribed in the unit circle: distance to a side
 ACCEPTED_STATUSES = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
-def continuous_state_space(omega: float, gain=DEFAULT_GAIN) -> tuple[np.ndarray, np.ndarray]:
-    """A (4, 4) and B (4, 2) of eq. (19) for state [p_x, p_y, xi_x, xi_y] and input x'_ref."""
+def continuous_state_space(omega: float, gain=DEFAULT_GAIN,
+                           thrust_mass: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A (4, 4) and B (4, 2) of eq. (19) for state [p_x, p_y, xi_x, xi_y] and input x'_ref.
+
+    With ``thrust_mass`` (m, kg) B is (4, 4): the horizontal thrust inputs f_x, f_y (N) follow, with
+    xi' = K omega p + K f / (m omega) (module docstring)."""
     kx, ky = (float(value) for value in gain)
     a = np.zeros((NUM_STATES, NUM_STATES))
     a[0, 2], a[1, 3] = omega / kx, omega / ky      # eq. (19): p' = omega xi / K + x'_ref
     a[2, 0], a[3, 1] = kx * omega, ky * omega      # eq. (19): xi' = K omega p  (eq. 18)
-    b = np.zeros((NUM_STATES, NUM_INPUTS))
+    columns = NUM_INPUTS if thrust_mass is None else NUM_INPUTS + NUM_THRUST_INPUTS
+    b = np.zeros((NUM_STATES, columns))
     b[0, 0] = b[1, 1] = 1.0
+    if thrust_mass is not None:                    # xi' += K f / (m omega)
+        b[2, 2], b[3, 3] = kx / (thrust_mass * omega), ky / (thrust_mass * omega)
     return a, b
 
 
@@ -106,8 +131,9 @@ class SolverSettings:
 
 @dataclass(frozen=True)
 class QPResult:
-    """One solve: ``u`` (N, 2) m/s (row k = u_k), OSQP status text, iterations, wall time of the call,
-    and whether ``u`` is the fallback (last good solution shifted by one step, else zero)."""
+    """One solve: ``u`` (N, 2) m/s (row k = u_k; (N, 4) with thrust inputs, the last two f_k in N),
+    OSQP status text, iterations, wall time of the call, and whether ``u`` is the fallback (last
+    good solution shifted by one step, else zero)."""
 
     u: np.ndarray
     status: str
@@ -125,12 +151,18 @@ class CondensedQP:
     inequalities on the stacked u = [u_0x, u_0y, u_1x, ...]. The OSQP solver object is set up once;
     :meth:`set_omega` rebuilds the matrices and updates P's values in place (the sparsity pattern,
     x-inputs coupled only with x-inputs and y with y, does not depend on omega).
+
+    ``thrust_mass`` (m, kg; None: the paper's form) adds the horizontal thrust inputs f_x, f_y (N) to
+    every step (module docstring), weighted by ``thrust_r_diag`` (2,) per N^2 and bounded to the
+    octagon inside |f_k| <= ``thrust_max_n``; :meth:`set_thrust_limit` changes that bound.
     """
 
     def __init__(self, omega: float, horizon: int = 20, dt: float = 0.025,
                  q_diag=DEFAULT_Q, r_diag=DEFAULT_R, gain=DEFAULT_GAIN, x_d=None,
                  u_min=(-0.5, -0.5), u_max=(0.5, 0.5), a_in: np.ndarray | None = None,
-                 b_in: np.ndarray | None = None, settings: SolverSettings = SolverSettings()) -> None:
+                 b_in: np.ndarray | None = None, settings: SolverSettings = SolverSettings(),
+                 thrust_mass: float | None = None, thrust_r_diag=(0.01, 0.01),
+                 thrust_max_n: float = 0.0) -> None:
         self.horizon = int(horizon)
         self.dt = float(dt)
         if self.horizon < 1:
@@ -145,7 +177,14 @@ class CondensedQP:
         self.u_max = self._vector('u_max', u_max, NUM_INPUTS)
         if np.any(self.u_min > self.u_max):
             raise ValueError(f'u_min {self.u_min.tolist()} must not exceed u_max {self.u_max.tolist()}')
-        n_u = NUM_INPUTS * self.horizon
+        self.thrust_mass = None if thrust_mass is None else float(
+            self._vector('thrust_mass', thrust_mass, 1, minimum=0.0, strict=True)[0])
+        self.inputs_per_step = NUM_INPUTS if self.thrust_mass is None else NUM_INPUTS + NUM_THRUST_INPUTS
+        step_r = self.r_diag
+        if self.thrust_mass is not None:
+            step_r = np.concatenate([self.r_diag, self._vector('thrust_r_diag', thrust_r_diag,
+                                                               NUM_THRUST_INPUTS, minimum=0.0, strict=True)])
+        n_u = self.inputs_per_step * self.horizon
         if (a_in is None) != (b_in is None):
             raise ValueError('a_in and b_in must be given together')
         self.a_in = np.zeros((0, n_u)) if a_in is None else np.atleast_2d(np.asarray(a_in, dtype=float))
@@ -159,21 +198,31 @@ class CondensedQP:
 
         # Stacked weights: x_0 unweighted (see module docstring), then Q for x_1..x_N.
         self._q_bar = np.concatenate([np.zeros(NUM_STATES), np.tile(self.q_diag, self.horizon)])
-        self._r_bar = np.tile(self.r_diag, self.horizon)
+        self._step_r = step_r
+        self._r_bar = np.tile(step_r, self.horizon)
         self._x_d_stacked = np.tile(self.x_d, self.horizon + 1)
-        axis = np.arange(n_u) % NUM_INPUTS
+        axis = np.arange(n_u) % NUM_INPUTS           # [u_x, u_y(, f_x, f_y)]: x, y(, x, y)
         rows, cols = np.nonzero(np.triu(axis[:, None] == axis[None, :]))
         order = np.lexsort((rows, cols))                    # CSC order: by column, then row
         self._p_rows, self._p_cols = rows[order], cols[order]
-        self._box_lower = np.tile(self.u_min, self.horizon)
-        self._box_upper = np.tile(self.u_max, self.horizon)
+        thrust_zeros = np.zeros(self.inputs_per_step - NUM_INPUTS)       # set by _set_thrust_bounds
+        self._box_lower = np.tile(np.concatenate([self.u_min, thrust_zeros]), self.horizon)
+        self._box_upper = np.tile(np.concatenate([self.u_max, thrust_zeros]), self.horizon)
 
         self.omega = float('nan')
         self._build(omega)
-        constraints = sparse.vstack([sparse.identity(n_u, format='csc'),
-                                     sparse.csc_matrix(self.a_in)], format='csc')
-        self._lower = np.concatenate([self._box_lower, np.full(self.b_in.size, -np.inf)])
-        self._upper = np.concatenate([self._box_upper, self.b_in])
+        blocks = [sparse.identity(n_u, format='csc'), sparse.csc_matrix(self.a_in)]
+        self.thrust_max_n = 0.0
+        if self.thrust_mass is not None:
+            # Diagonal sides of the octagon: rows (f_x + f_y) / sqrt(2) and (f_x - f_y) / sqrt(2) per step.
+            diagonal = np.array([[0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 1.0, -1.0]]) / math.sqrt(2.0)
+            blocks.append(sparse.kron(sparse.identity(self.horizon), diagonal, format='csc'))
+        constraints = sparse.vstack(blocks, format='csc')
+        thrust_rows = NUM_THRUST_INPUTS * self.horizon if self.thrust_mass is not None else 0
+        self._lower = np.concatenate([self._box_lower, np.full(self.b_in.size, -np.inf), np.zeros(thrust_rows)])
+        self._upper = np.concatenate([self._box_upper, self.b_in, np.zeros(thrust_rows)])
+        if self.thrust_mass is not None:
+            self._set_thrust_bounds(self._vector('thrust_max_n', thrust_max_n, 1, minimum=0.0)[0])
         options = dict(verbose=False, polishing=False, warm_starting=True, eps_abs=settings.eps_abs,
                        eps_rel=settings.eps_rel, max_iter=int(settings.max_iter))
         if settings.time_limit_s > 0.0:     # OSQP refuses 0; its default (1e10 s) means no limit
@@ -201,7 +250,7 @@ class CondensedQP:
         if not (math.isfinite(omega) and omega > 0.0):
             raise ValueError(f'omega must be > 0 rad/s and finite, got {omega}')
         self.omega = omega
-        self.a_c, self.b_c = continuous_state_space(omega, self.gain)
+        self.a_c, self.b_c = continuous_state_space(omega, self.gain, self.thrust_mass)
         self.a_d, self.b_d = discretize_zoh(self.a_c, self.b_c, self.dt)
         self.f, self.g = prediction_matrices(self.a_d, self.b_d, self.horizon)
         weighted_g = self.g * self._q_bar[:, None]                       # Qbar G
@@ -210,8 +259,30 @@ class CondensedQP:
         self._cross_ref = weighted_g.T @ self._x_d_stacked               # G' Qbar X_d (2N,)
         self._p_factor = scipy.linalg.cho_factor(self.p)
 
+    def _set_thrust_bounds(self, thrust_max_n: float) -> None:
+        """Put the octagon of apothem thrust_max_n cos(pi/8) into the box and the diagonal rows."""
+        side = OCTAGON_APOTHEM * float(thrust_max_n)
+        self.thrust_max_n = float(thrust_max_n)
+        for column in (NUM_INPUTS, NUM_INPUTS + 1):
+            self._box_lower[column::self.inputs_per_step] = -side
+            self._box_upper[column::self.inputs_per_step] = side
+        n_u = self._box_upper.size
+        self._lower[:n_u], self._upper[:n_u] = self._box_lower, self._box_upper
+        diagonal_start = n_u + self.b_in.size
+        self._lower[diagonal_start:], self._upper[diagonal_start:] = -side, side
+
+    def set_thrust_limit(self, thrust_max_n: float) -> None:
+        """New bound |f_k| <= thrust_max_n (N, >= 0; the octagon inside that circle) on every step."""
+        if self.thrust_mass is None:
+            raise ValueError('this QP has no thrust inputs (thrust_mass is None)')
+        thrust_max_n = float(self._vector('thrust_max_n', thrust_max_n, 1, minimum=0.0)[0])
+        if thrust_max_n == self.thrust_max_n:
+            return
+        self._set_thrust_bounds(thrust_max_n)
+        self._solver.update(l=self._lower, u=self._upper)
+
     def _osqp_p(self) -> sparse.csc_matrix:
-        n_u = NUM_INPUTS * self.horizon
+        n_u = self.inputs_per_step * self.horizon
         values = 2.0 * self.p[self._p_rows, self._p_cols]
         return sparse.csc_matrix((values, (self._p_rows, self._p_cols)), shape=(n_u, n_u))
 
@@ -230,18 +301,19 @@ class CondensedQP:
         """J(u) from the explicit sum over the predicted states (for checks, not the control loop)."""
         states = (self.f @ x0 + self.g @ np.asarray(u).reshape(-1)).reshape(self.horizon + 1, NUM_STATES)
         error = states[1:] - self.x_d
-        inputs = np.asarray(u).reshape(self.horizon, NUM_INPUTS)
-        return float(np.sum(error ** 2 * self.q_diag) + np.sum(inputs ** 2 * self.r_diag))
+        inputs = np.asarray(u).reshape(self.horizon, self.inputs_per_step)
+        return float(np.sum(error ** 2 * self.q_diag) + np.sum(inputs ** 2 * self._step_r))
 
     def solve_unconstrained(self, x0: np.ndarray) -> np.ndarray:
-        """Closed-form minimiser u = -P^-1 c / 2 (N, 2), ignoring every constraint."""
+        """Closed-form minimiser u = -P^-1 c / 2 (N, inputs per step), ignoring every constraint."""
         u = -0.5 * scipy.linalg.cho_solve(self._p_factor, self.linear_term(np.asarray(x0, dtype=float)))
-        return u.reshape(self.horizon, NUM_INPUTS)
+        return u.reshape(self.horizon, self.inputs_per_step)
 
     def fallback(self) -> np.ndarray:
-        """The documented fallback (N, 2): last good solution shifted by one step, else zero."""
+        """The documented fallback (N, inputs per step): last good solution shifted by one step, else
+        zero."""
         if self._last_good is None:
-            return np.zeros((self.horizon, NUM_INPUTS))
+            return np.zeros((self.horizon, self.inputs_per_step))
         return shifted(self._last_good)
 
     def solve(self, x0: np.ndarray, b_in: np.ndarray | None = None) -> QPResult:
@@ -261,12 +333,12 @@ class CondensedQP:
             b_in = np.asarray(b_in, dtype=float).reshape(-1)
             if b_in.size != self.b_in.size or np.any(np.isnan(b_in)):
                 return QPResult(self.fallback(), 'invalid input', 0, time.perf_counter() - start, True)
-            self._upper[self._box_upper.size:] = b_in
+            self._upper[self._box_upper.size:self._box_upper.size + b_in.size] = b_in
             self._solver.update(q=self.linear_term(x0), u=self._upper)
         else:
             self._solver.update(q=self.linear_term(x0))
         if self._previous_failed:
-            n_u = NUM_INPUTS * self.horizon
+            n_u = self.inputs_per_step * self.horizon
             if self._last_good is None:
                 self._solver.warm_start(x=np.zeros(n_u), y=np.zeros(self._lower.size))
             else:
@@ -277,7 +349,7 @@ class CondensedQP:
         good = (result.info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
                 and bool(np.isfinite(solution).all()))
         if good:
-            u = np.clip(solution, self._box_lower, self._box_upper).reshape(self.horizon, NUM_INPUTS)
+            u = np.clip(solution, self._box_lower, self._box_upper).reshape(self.horizon, self.inputs_per_step)
             self._last_good = u
             self._last_good_dual = np.array(result.y, dtype=float)
             self._previous_failed = False

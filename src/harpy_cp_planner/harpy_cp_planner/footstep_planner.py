@@ -46,6 +46,14 @@ foothold:
    H -> foot distance is 90 % of the stretched leg (l3 + l4a + l4b) with H at z0 and the foot centre
    one foot radius above the ground.
 
+7. Thrust inside the QP (``thrust_in_qp``, beyond the paper; off by default): the QP also chooses the
+   horizontal combined thrust f (odom x, y, N; :mod:`harpy_cp_planner.condensed_qp`), weighted by
+   ``thrust_r_diag``. Each of the two thrusters carries half the vertical thrust u_t and half of f,
+   and keeps ``thrust_reserve_n`` of its magnitude limit T (config/harpy.yaml) free for the leg
+   controller's roll and yaw differential, so |f| <= 2 sqrt((T - reserve)^2 - (u_t / 2)^2)
+   (:func:`horizontal_thrust_budget`). The plan's ``horizontal_thrust`` is the first step's f; the
+   foothold is planned as without it (u_0 only).
+
 The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
 """
 
@@ -68,6 +76,21 @@ from harpy_cp_planner.condensed_qp import (DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, N
 
 REACH_MARGIN = 0.9
 """Fraction of the stretched leg length (l3 + l4a + l4b) allowed between H and the foot."""
+
+NO_HORIZONTAL_THRUST = np.zeros(NUM_INPUTS)
+NO_HORIZONTAL_THRUST.flags.writeable = False
+"""The plan's horizontal thrust with ``thrust_in_qp`` off (shared, read only: nothing allocated per plan)."""
+
+
+def horizontal_thrust_budget(vertical_thrust_n: float, max_per_thruster_n: float, reserve_n: float) -> float:
+    """Largest combined horizontal thrust |f|, N, that two thrusters sharing the vertical thrust
+    ``vertical_thrust_n`` and f equally can add while each stays ``reserve_n`` below its limit
+    ``max_per_thruster_n``: |(f / 2, u_t / 2)| <= T - reserve. 0 when the vertical share uses it all."""
+    available = max_per_thruster_n - reserve_n
+    half_vertical = 0.5 * abs(float(vertical_thrust_n))
+    if available <= half_vertical:
+        return 0.0
+    return 2.0 * math.sqrt(available * available - half_vertical * half_vertical)
 
 
 def default_reach_limit(model: HarpyModel, z0: float, margin: float = REACH_MARGIN) -> float:
@@ -152,6 +175,9 @@ class PlannerConfig:
     min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
     thrust_tolerance_n: float = 0.05              # rebuild QP matrices when thrust moves more than this
     solver: SolverSettings = field(default_factory=SolverSettings)
+    thrust_in_qp: bool = False                    # horizontal thrust as QP inputs (item 7; not the paper)
+    thrust_r_diag: tuple[float, ...] = (0.01, 0.01)   # R of f_x, f_y, per N^2
+    thrust_reserve_n: float = 5.0                 # per thruster, kept for roll/yaw differential thrust, N
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -160,9 +186,10 @@ class PlannerConfig:
         set_(self, 'gain', _tuple(self.gain, 2, 'gain'))
         set_(self, 'u_max', _tuple(self.u_max, 2, 'u_max'))
         set_(self, 'x_d', _tuple(self.x_d, 4, 'x_d'))
+        set_(self, 'thrust_r_diag', _tuple(self.thrust_r_diag, 2, 'thrust_r_diag'))
         if any(value < 0.0 for value in self.q_diag):
             raise ValueError(f'q_diag must be >= 0, got {list(self.q_diag)}')
-        for name in ('r_diag', 'gain', 'u_max'):
+        for name in ('r_diag', 'gain', 'u_max', 'thrust_r_diag'):
             if any(value <= 0.0 for value in getattr(self, name)):
                 raise ValueError(f'{name} must be > 0, got {list(getattr(self, name))}')
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
@@ -171,7 +198,7 @@ class PlannerConfig:
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be > 0 and finite, got {value}')
-        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n'):
+        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n'):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be >= 0 and finite, got {value}')
@@ -191,7 +218,8 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class PlanResult:
-    """One plan. Positions in odom, m; ``control_effort`` is u_0 (2,) m/s; ``state`` the QP's x_0."""
+    """One plan. Positions in odom, m; ``control_effort`` is u_0 (2,) m/s; ``state`` the QP's x_0;
+    ``horizontal_thrust`` the QP's first f (2,) odom, N (zero, read only, with ``thrust_in_qp`` off)."""
 
     footstep: Footstep
     capture_point: np.ndarray
@@ -206,6 +234,7 @@ class PlanResult:
     fallback_used: bool
     clipped: bool
     clip_reason: str                 # '' or 'crossing', 'reach', 'crossing+reach'
+    horizontal_thrust: np.ndarray = field(default_factory=lambda: NO_HORIZONTAL_THRUST)
 
 
 class FootstepPlanner:
@@ -235,10 +264,19 @@ class FootstepPlanner:
         self.config = config
         self._gain = np.array(config.gain)
         self._qp_thrust = 0.0
+        thrust_inputs = {}
+        if config.thrust_in_qp:
+            thrust_inputs = dict(thrust_mass=config.mass, thrust_r_diag=config.thrust_r_diag,
+                                 thrust_max_n=self.horizontal_thrust_budget(0.0))
         self._qp = CondensedQP(vlip.omega(0.0, config.mass, config.z0), config.horizon, config.dt,
                                config.q_diag, config.r_diag, config.gain, config.x_d,
                                u_min=-np.array(config.u_max), u_max=np.array(config.u_max),
-                               settings=config.solver)
+                               settings=config.solver, **thrust_inputs)
+
+    def horizontal_thrust_budget(self, vertical_thrust_n: float) -> float:
+        """Bound on the QP's |f|, N, at this combined vertical thrust (see item 7)."""
+        return horizontal_thrust_budget(vertical_thrust_n, self.model.max_thrust_per_thruster,
+                                        self.config.thrust_reserve_n)
 
     def reset(self) -> None:
         """Forget the reference; the next plan restarts it at the CoM."""
@@ -265,14 +303,18 @@ class FootstepPlanner:
         self._last_stamp_ns = stamp_ns
         return self._reference
 
-    def _control_effort(self, state: np.ndarray) -> tuple[np.ndarray, str, int, float, bool]:
-        """QP correction u_0 (2,) m/s for ``state``, with the solver's status, iterations, solve
-        time (s) and whether its fallback was used; zero with ``use_qp`` off."""
+    def _control_effort(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, int, float, bool]:
+        """QP correction u_0 (2,) m/s and horizontal thrust f_0 (2,) N for ``state``, with the
+        solver's status, iterations, solve time (s) and whether its fallback was used; zero with
+        ``use_qp`` off (f_0 also with ``thrust_in_qp`` off)."""
         if not self.config.use_qp:
-            return np.zeros(NUM_INPUTS), 'disabled', 0, 0.0, False
+            return np.zeros(NUM_INPUTS), NO_HORIZONTAL_THRUST, 'disabled', 0, 0.0, False
         result = self._qp.solve(state)
-        return (result.u[0].copy(), result.status, result.iterations, result.solve_time_s,
-                result.fallback_used)
+        if self.config.thrust_in_qp:
+            u_0, f_0 = result.u[0, :NUM_INPUTS].copy(), result.u[0, NUM_INPUTS:].copy()
+        else:
+            u_0, f_0 = result.u[0].copy(), NO_HORIZONTAL_THRUST
+        return u_0, f_0, result.status, result.iterations, result.solve_time_s, result.fallback_used
 
     def _limited(self, foothold: np.ndarray, stance_xy: np.ndarray, com_xy: np.ndarray,
                  heading: np.ndarray, swing: str) -> tuple[np.ndarray, list[str]]:
@@ -317,6 +359,8 @@ class FootstepPlanner:
         if abs(float(thrust_n) - self._qp_thrust) > config.thrust_tolerance_n:
             self._qp.set_omega(omega)
             self._qp_thrust = float(thrust_n)
+            if config.thrust_in_qp:
+                self._qp.set_thrust_limit(self.horizontal_thrust_budget(thrust_n))
 
         com_xy, com_velocity = position[:2], velocity[:2]
         reference = self._advance_reference(com_xy, cmd, com.stamp_ns)
@@ -336,7 +380,7 @@ class FootstepPlanner:
         state = np.concatenate([com_xy - reference, xi_0])
         if config.track_gait_orbit and stepping:
             state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
-        u_0, status, iterations, solve_time, fallback = self._control_effort(state)
+        u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
         xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
         capture_xy = com_xy + xi
 
@@ -350,4 +394,5 @@ class FootstepPlanner:
                           control_effort=u_0, omega=omega, swing_foot=swing, state=state,
                           touchdown_in_s=touchdown_in,
                           qp_status=status, qp_iterations=iterations, qp_solve_time_s=solve_time,
-                          fallback_used=fallback, clipped=bool(reasons), clip_reason='+'.join(reasons))
+                          fallback_used=fallback, clipped=bool(reasons), clip_reason='+'.join(reasons),
+                          horizontal_thrust=f_0)

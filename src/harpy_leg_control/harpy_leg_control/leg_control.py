@@ -17,6 +17,14 @@ gait state and the combined thrust setpoint:
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
 - thrusters (:mod:`harpy_leg_control.thrust_allocation`): combined thrust u_t vertical in the world
   and differential thrust for roll and yaw.
+- horizontal thrust (the planner's ``thrust_in_qp``, beyond the paper): the planner's first horizontal
+  thrust f (odom, N; :class:`harpy_msgs_py.samples.HorizontalThrust`) is added to the combined force
+  while it is fresh (no older than ``footstep_timeout_s``, finite; else none, and none while the
+  controller places the feet itself). Its moment about the whole-body CoM is held by the stance hip
+  as a feed-forward torque: the pitch moment (c_w - x_CoM) x f (c_w the mount centre, 0.16 m above
+  the torso centre, so fore-aft thrust pitches the torso) on the hip sagittal joint, and the roll
+  moment the differential thrust leaves, (x_B - x_CoM) x f (the thrusters cancel f's roll about the
+  torso centre x_B), on the hip frontal joint.
 - thrust pitch bias: the thrusters' mount centre c lies behind the whole-body CoM (c_x - x_CoM < 0 in
   the standing pose), so the vertical u_t pitches the robot nose down with (x_CoM - c_x) u_t about
   the CoM. On average only the legs' vertical ground force m g - u_t can cancel it, which needs the
@@ -65,8 +73,8 @@ from harpy_msgs_py.finite import all_finite
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import (BaseState, Footstep, JointCommand, JointStateSample, StanceFoot,
-                                   ThrusterCommand)
+from harpy_msgs_py.samples import (BaseState, Footstep, HorizontalThrust, JointCommand, JointStateSample,
+                                   StanceFoot, ThrusterCommand)
 from harpy_msgs_py.spatial import cos_tilt, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
@@ -295,8 +303,9 @@ class LegController:
     # ------------------------------------------------------------------ the tick
 
     def update(self, joints: JointStateSample, base: BaseState, com: BaseState,
-               footstep: Footstep | None) -> LegCommand:
-        """One control tick; see the module docstring. Stamps the joint command with ``joints.stamp_ns``."""
+               footstep: Footstep | None, horizontal_thrust: HorizontalThrust | None = None) -> LegCommand:
+        """One control tick; see the module docstring. Stamps the joint command with ``joints.stamp_ns``.
+        ``horizontal_thrust``: the planner's latest (None: none planned, the paper's form)."""
         if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
                         base.orientation, base.linear_velocity, base.angular_velocity,
                         com.position, com.linear_velocity)
@@ -308,7 +317,10 @@ class LegController:
             self._last_thrust = np.zeros((2, 3))
             return self._fallback(joints)
         try:
-            command = self._control(joints, base, com, self._fresh_footstep(footstep, com))
+            footstep = self._fresh_footstep(footstep, com)
+            horizontal = (self._fresh_horizontal_thrust(horizontal_thrust, com)
+                          if horizontal_thrust is not None else None)
+            command = self._control(joints, base, com, footstep, horizontal)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
         if not all_finite(command.joint_command.effort, command.thrusters.forces):
@@ -338,8 +350,18 @@ class LegController:
                                                         self._thrust_n).footstep
         return self._own_footstep
 
+    def _fresh_horizontal_thrust(self, thrust: HorizontalThrust, com: BaseState) -> tuple[float, float] | None:
+        """(f_x, f_y) odom, N, of the planner's horizontal thrust if it is fresh and finite and the
+        planner's footsteps are followed, else None."""
+        if self._planner_stale or com.stamp_ns - thrust.stamp_ns > self._footstep_timeout_ns:
+            return None
+        f_x, f_y = (float(value) for value in thrust.force)
+        if not (math.isfinite(f_x) and math.isfinite(f_y)) or not (f_x or f_y):
+            return None
+        return f_x, f_y
+
     def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
-                 footstep: Footstep | None) -> LegCommand:
+                 footstep: Footstep | None, horizontal: tuple[float, float] | None = None) -> LegCommand:
         """One tick's command from checked inputs: gait advance, swing target, thrusters, stance and
         swing torques, clamp."""
         model, gait = self.model, self.gait
@@ -352,7 +374,7 @@ class LegController:
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
         phase = gait.phase(stamp)
         self._update_target(footstep, base.orientation, phase)
-        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base)
+        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, horizontal)
 
         # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
         # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
@@ -360,6 +382,8 @@ class LegController:
         torques = [0.0] * NUM_JOINTS
         self._stance_torques(torques, r, base, com, joints.velocity, kinematics[gait.stance_leg],
                              feet_rel[gait.stance_leg], vertical_thrust, roll, pitch)
+        if horizontal is not None:
+            self._hold_thrust_moment(torques, r, base, com, horizontal)
         self._swing_torques(torques, r, base, joints, kinematics[gait.swing_leg], phase)
         return LegCommand(joint_command=JointCommand(stamp, self._clamped(torques)),
                           thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
@@ -405,15 +429,40 @@ class LegController:
                                      footstep.position[1] + bias * math.sin(heading),
                                      self._ground_z - config.touchdown_depth_m])
 
-    def _thrust_command(self, rotation: np.ndarray, base: BaseState) -> tuple[np.ndarray, float, float, float]:
-        """Thruster forces (2, 3) (u_t vertical in the world, roll and yaw by differential thrust),
-        their vertical sum (N), and the torso roll and pitch errors (rad)."""
+    def _hold_thrust_moment(self, torques: list[float], r: list[list[float]], base: BaseState,
+                            com: BaseState, horizontal: tuple[float, float]) -> None:
+        """Stance hip feed-forward against the moment of the horizontal thrust about the CoM (see the
+        module docstring): pitch (mount centre arm) on the sagittal joint, roll (torso centre arm,
+        the rest is the thrusters' differential) on the frontal joint. Torque +M on the hip turns
+        the torso by -M, as the stance PD's signs take it."""
+        f_x, f_y = horizontal
+        centre = self.allocator.mount_centre
+        base_p, com_p = base.position.tolist(), com.position.tolist()
+        to_base = [base_p[i] - com_p[i] for i in range(3)]                      # CoM -> torso centre
+        to_mount = [to_base[i] + r[i][0] * centre[0] + r[i][1] * centre[1] + r[i][2] * centre[2]
+                    for i in range(3)]                                          # CoM -> mount centre
+        force = [f_x, f_y, 0.0]
+        pitch_moment = _mtv(r, _cross3(to_mount, force))[1]
+        roll_moment = _mtv(r, _cross3(to_base, force))[0]
+        stance = self.gait.stance_leg
+        torques[3 * stance] += roll_moment
+        torques[3 * stance + 1] += pitch_moment
+
+    def _thrust_command(self, rotation: np.ndarray, base: BaseState,
+                        horizontal: tuple[float, float] | None = None) -> tuple[np.ndarray, float, float, float]:
+        """Thruster forces (2, 3) (u_t vertical in the world plus the planner's horizontal thrust, roll
+        and yaw by differential thrust), their vertical sum (N), and the torso roll and pitch errors
+        (rad)."""
         config, omega_base = self.config, base.angular_velocity
         roll, pitch = attitude_errors(rotation)
         yaw_error = math.remainder(yaw_angle(base.orientation) - config.yaw_ref_rad, math.tau)
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
         yaw_moment = -config.thruster_yaw_kp * yaw_error - config.thruster_yaw_kd * omega_base[2]
-        thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
+        if horizontal is None:
+            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
+        else:
+            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment,
+                                                      horizontal[0], horizontal[1])
         if clamped:
             self.thrust_clamps += 1
         return thrust, float(rotation[2] @ (thrust[0] + thrust[1])), roll, pitch

@@ -8,6 +8,11 @@ the base origin is c x F + 2 a x d. Because a is along y, a x d = |a| (d_z, 0, -
 roll moment and d_x the yaw moment; the pitch moment c x F is fixed by F (using the thrusters for
 pitch would need a net fore-aft force, see design.md). d_y is an internal force and stays zero.
 
+Horizontal thrust (the planner's ``thrust_in_qp``): the combined force may also have world-horizontal
+parts f_x, f_y; F is then R_B^T [f_x, f_y, u_t] and the same split applies (the roll and yaw
+moments of F's y part are cancelled by d as for a tilted torso; its pitch moment is left to the leg
+controller's stance hip).
+
 Clamping: each thruster's force is limited in norm to the model's ``max_thrust_per_thruster``. The
 differential part is reduced first (by one common factor, so the roll/yaw moment keeps its
 direction), then, if F/2 alone exceeds the limit, F itself is scaled.
@@ -35,22 +40,35 @@ class ThrustAllocator:
         self._half_span = float(half_span[1])
         self.max_per_thruster = float(model.max_thrust_per_thruster)
 
+    @property
+    def mount_centre(self) -> tuple[float, float, float]:
+        """c, the mean of the two mounts, base_link, m."""
+        return tuple(float(value) for value in self._centre)
+
     def allocate(self, rotation: np.ndarray, thrust_n: float, roll_moment: float,
-                 yaw_moment: float) -> tuple[np.ndarray, bool]:
+                 yaw_moment: float, horizontal_x: float = 0.0,
+                 horizontal_y: float = 0.0) -> tuple[np.ndarray, bool]:
         """Thruster forces (2, 3) in base_link (rows left, right), N, and whether clamping acted.
 
         ``rotation`` is R_B (base_link -> world); the combined force is R_B^T [0, 0, thrust_n]
-        (vertical in the world). ``roll_moment`` and ``yaw_moment`` (N m, about base x and z, about
-        the base origin) are the desired total thruster moments on those axes.
+        (vertical in the world), plus R_B^T [horizontal_x, horizontal_y, 0] (world, N) when given.
+        ``roll_moment`` and ``yaw_moment`` (N m, about base x and z, about the base origin) are the
+        desired total thruster moments on those axes.
         """
         up_x, up_y, up_z = (float(value) for value in rotation[2])   # R_B^T e_z: world vertical in base_link
         cx, _, cz = self._centre
+        if horizontal_x or horizontal_y:        # rows 0, 1 of R_B: world x, y in base_link
+            total_x = thrust_n * up_x + horizontal_x * float(rotation[0, 0]) + horizontal_y * float(rotation[1, 0])
+            total_y = thrust_n * up_y + horizontal_x * float(rotation[0, 1]) + horizontal_y * float(rotation[1, 1])
+            total_z = thrust_n * up_z + horizontal_x * float(rotation[0, 2]) + horizontal_y * float(rotation[1, 2])
+            half = (0.5 * total_x, 0.5 * total_y, 0.5 * total_z)
+        else:
+            total_y = thrust_n * up_y
+            half = (0.5 * thrust_n * up_x, 0.5 * total_y, 0.5 * thrust_n * up_z)
         # c x F on the roll and yaw axes (c has no y part): (c x F)_x = -c_z F_y, (c x F)_z = c_x F_y.
-        total_y = thrust_n * up_y
         scale = 1.0 / (2.0 * self._half_span)
         diff_x = -(yaw_moment - cx * total_y) * scale
         diff_z = (roll_moment + cz * total_y) * scale
-        half = (0.5 * thrust_n * up_x, 0.5 * total_y, 0.5 * thrust_n * up_z)
         limit = self.max_per_thruster
         clamped = False
         half_norm = math.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])

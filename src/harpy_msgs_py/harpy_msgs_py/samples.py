@@ -83,6 +83,15 @@ class Footstep:
 
 
 @dataclass
+class HorizontalThrust:
+    """The planner's horizontal combined thrust f (the QP's first step, ``thrust_in_qp``): ``force``
+    (2,) odom x, y, N; ``stamp_ns`` that of the state estimate it was planned from."""
+
+    stamp_ns: int
+    force: np.ndarray
+
+
+@dataclass
 class StanceFoot:
     """Gait state: which foot is in stance, where it is (odom, m), and when the step began."""
 
