@@ -16,6 +16,9 @@ harpy_cp_planner:
                                        # set by its thrust_n), or 'parameter': thrust_n below
     thrust_n: 0.0                      # combined vertical thrust, N (< m g): with 'parameter', and before the first setpoint
     use_qp: true                       # false: plain velocity capture point (paper's comparison)
+    thrust_in_qp: false                # true: the QP also chooses the horizontal thrust (beyond the paper)
+    thrust_r_diag: [0.01, 0.01]        # R for [f_x, f_y] with thrust_in_qp, per N^2
+    thrust_reserve_n: 5.0              # N per thruster kept for roll/yaw differential thrust (thrust_in_qp)
     track_gait_orbit: true             # QP ignores the in-place gait's own lateral sway
     predict_touchdown: false           # true: plan from the LIP-predicted CoM state at step_start + T
     min_foot_separation: 0.05          # m

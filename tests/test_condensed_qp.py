@@ -205,3 +205,109 @@ def test_solver_prints_nothing(capfd):
 def test_bad_construction_is_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         CondensedQP(OMEGA, **kwargs)
+
+
+# ---------------------------------------------------------------- horizontal thrust as an input
+
+
+def test_thrust_zoh_matches_the_closed_form_of_the_vlip_with_thrust():
+    # Per axis A = [[0, w/K], [K w, 0]] and the thrust column b_f = [0, K / (m w)]' (xi' = K w p +
+    # K f / (m w)); int_0^dt e^(A s) ds b_f by hand = [(cosh - 1) / (m w^2), K sinh / (m w^2)].
+    dt = 0.03
+    a, b = continuous_state_space(OMEGA, GAIN, thrust_mass=MASS)
+    assert b.shape == (4, 4)
+    a_d, b_d = discretize_zoh(a, b, dt)
+    a_paper, b_paper = discretize_zoh(*continuous_state_space(OMEGA, GAIN), dt)
+    np.testing.assert_array_equal(a_d, a_paper)
+    np.testing.assert_allclose(b_d[:, :2], b_paper, rtol=1e-12, atol=1e-15)
+    ch, sh = math.cosh(OMEGA * dt), math.sinh(OMEGA * dt)
+    for axis, k in enumerate(GAIN):
+        column = b_d[:, 2 + axis]
+        np.testing.assert_allclose(column[[axis, axis + 2]],
+                                   [(ch - 1.0) / (MASS * OMEGA ** 2), k * sh / (MASS * OMEGA ** 2)], rtol=1e-10)
+        np.testing.assert_allclose(np.delete(column, [axis, axis + 2]), 0.0, atol=1e-15)
+
+
+def test_thrust_prediction_matches_integrated_com_dynamics_and_the_dcm_equation():
+    # Independent physics: the CoM over a fixed foot at the origin with a piecewise-constant
+    # horizontal thrust, c'' = w^2 c + f / m, integrated finely; K = 1 and x'_ref = 0, so the QP
+    # state is p = c, xi = c' / w (eq. 17). The prediction F x0 + G u (u = 0, f_k given) must
+    # reproduce it, and the absolute capture point c + c' / w must follow xi' = w (xi - p) + f / (m w)
+    # in closed form over each step: xi_{k+1} = e^(w dt) xi_k + (e^(w dt) - 1) f_k / (m w^2).
+    horizon, dt = 8, 0.025
+    qp = CondensedQP(OMEGA, horizon=horizon, dt=dt, thrust_mass=MASS, thrust_max_n=100.0)
+    rng = np.random.default_rng(11)
+    forces = rng.uniform(-30.0, 30.0, size=(horizon, 2))
+    c0, v0 = np.array([0.02, -0.01]), np.array([0.3, -0.2])
+    state = np.concatenate([c0, v0])
+    com = [c0]
+    velocity = [v0]
+    for k in range(horizon):
+        ode = solve_ivp(lambda _t, y, f=forces[k]: np.concatenate([y[2:], OMEGA ** 2 * y[:2] + f / MASS]),
+                        (0.0, dt), state, rtol=1e-12, atol=1e-14)
+        state = ode.y[:, -1]
+        com.append(state[:2])
+        velocity.append(state[2:])
+    com, velocity = np.array(com), np.array(velocity)
+    inputs = np.column_stack([np.zeros((horizon, 2)), forces]).reshape(-1)
+    x0 = np.concatenate([c0, v0 / OMEGA])
+    predicted = (qp.f @ x0 + qp.g @ inputs).reshape(horizon + 1, 4)
+    np.testing.assert_allclose(predicted[:, :2], com, atol=1e-10)
+    np.testing.assert_allclose(predicted[:, 2:], velocity / OMEGA, atol=1e-10)
+    dcm = com + velocity / OMEGA
+    growth = math.exp(OMEGA * dt)
+    np.testing.assert_allclose(dcm[1:], growth * dcm[:-1] + (growth - 1.0) * forces / (MASS * OMEGA ** 2),
+                               atol=1e-10)
+
+
+def test_thrust_qp_equals_its_closed_form_with_inactive_bounds():
+    qp = CondensedQP(OMEGA, u_min=(-50.0, -50.0), u_max=(50.0, 50.0), thrust_mass=MASS,
+                     thrust_r_diag=(0.02, 0.03), thrust_max_n=1e4)
+    assert qp.inputs_per_step == 4 and qp.p.shape == (80, 80)
+    x0 = np.array([0.05, -0.02, 0.1, 0.04])
+    result = qp.solve(x0)
+    assert result.status == 'solved' and result.u.shape == (20, 4)
+    # OSQP's tolerances are relative (1e-7): f is in N, tens of them
+    np.testing.assert_allclose(result.u, qp.solve_unconstrained(x0), rtol=1e-5, atol=1e-6)
+    # J(u) - J(0) = u' P u + c' u with the thrust weights in R
+    u = result.u.reshape(-1)
+    assert qp.cost(result.u, x0) - qp.cost(np.zeros_like(result.u), x0) == pytest.approx(
+        u @ qp.p @ u + qp.linear_term(x0) @ u, rel=1e-9)
+
+
+def test_thrust_bound_is_the_octagon_inside_the_circle():
+    # A large capture point error drives f onto its bound: every step's f lies inside |f| <= f_max,
+    # on the octagon of apothem f_max cos(pi / 8), and the bound follows set_thrust_limit.
+    qp = CondensedQP(OMEGA, thrust_mass=MASS, thrust_r_diag=(1e-4, 1e-4), thrust_max_n=40.0)
+    x0 = np.array([0.0, 0.0, 0.6, 0.35])
+    for limit in (40.0, 12.0, 0.0):
+        qp.set_thrust_limit(limit)
+        result = qp.solve(x0)
+        assert not result.fallback_used
+        f = result.u[:, 2:]
+        apothem = math.cos(math.pi / 8.0) * limit
+        tolerance = 1e-4 * max(limit, 1.0)
+        assert np.all(np.hypot(f[:, 0], f[:, 1]) <= limit + tolerance)
+        for direction in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 1.0]) / math.sqrt(2.0),
+                          np.array([1.0, -1.0]) / math.sqrt(2.0)):
+            assert np.all(np.abs(f @ direction) <= apothem + tolerance)
+        if limit > 0.0:
+            # the error pushes xi_x and xi_y up: f opposes it and saturates the octagon on step 0
+            assert f[0, 0] < 0.0 and f[0, 1] < 0.0
+            assert float(np.hypot(*f[0])) > apothem - tolerance
+
+
+def test_thrust_with_zero_budget_leaves_the_papers_solution():
+    paper = CondensedQP(OMEGA)
+    with_thrust = CondensedQP(OMEGA, thrust_mass=MASS, thrust_max_n=0.0)
+    for x0 in ([0.05, -0.02, 0.01, 0.0], [-0.3, 0.2, -0.1, 0.05]):
+        expected, got = paper.solve(np.array(x0)), with_thrust.solve(np.array(x0))
+        np.testing.assert_allclose(got.u[:, :2], expected.u, atol=1e-6)
+        np.testing.assert_allclose(got.u[:, 2:], 0.0, atol=1e-9)
+    with pytest.raises(ValueError, match='no thrust inputs'):
+        paper.set_thrust_limit(10.0)
+    for bad in (-1.0, float('nan')):
+        with pytest.raises(ValueError, match='thrust_max_n'):
+            with_thrust.set_thrust_limit(bad)
+    with pytest.raises(ValueError, match='thrust_r_diag'):
+        CondensedQP(OMEGA, thrust_mass=MASS, thrust_r_diag=(0.0, 1.0))

@@ -155,6 +155,8 @@ def _add_run_parser(commands) -> None:
     run.add_argument('--vx', type=_float, default=0.0, metavar='V', help='forward velocity command, m/s')
     run.add_argument('--vy', type=_float, default=0.0, metavar='V', help='sideways velocity command, m/s')
     run.add_argument('--no-qp', action='store_true', help='plain capture point (the QP input u is zero)')
+    run.add_argument('--thrust-qp', action='store_true',
+                     help='the QP also chooses the horizontal thrust (planner thrust_in_qp; beyond the paper)')
     run.add_argument('--push', type=_push, action='append', default=[], metavar='T:FX,FY[:DUR]',
                      help='push the torso with FX, FY newtons at sim time T for DUR s (default 0.1); repeatable')
     run.add_argument('--effort-array', action='store_true',
@@ -217,7 +219,8 @@ def _add_urdf_parser(commands) -> None:
 def _add_study_parsers(commands) -> None:
     """``harpy compare-qp`` and ``harpy sweep-thrust``."""
     compare = commands.add_parser('compare-qp', help='the same push with and without the QP',
-                                  description='Two recorded runs, QP on and off, with the same push.')
+                                  description='Three recorded runs with the same push: QP on, QP off, '
+                                              'and the QP with the horizontal thrust as an input.')
     _add_run_options(compare, 10.0)
     compare.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                          help=f'the push of both runs (default {DEFAULT_PUSH})')
@@ -313,7 +316,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.record is not None:
         _check_bag_folder(args.record)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
-                           use_qp=not args.no_qp, pushes=tuple(args.push), realtime=args.realtime,
+                           use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp, pushes=tuple(args.push),
+                           realtime=args.realtime,
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
                            multiprocess=args.multiprocess,

@@ -79,6 +79,8 @@ class GraphOptions:
     thrust_n: float | None = None          # combined thrust u_t; None = the leg controller's file
     cmd_vel: tuple[float, float] = (0.0, 0.0)
     use_qp: bool = True
+    thrust_in_qp: bool = False
+    """The planner's QP also chooses the horizontal thrust (its ``thrust_in_qp``; beyond the paper)."""
     pushes: tuple[Push, ...] = ()
     realtime: bool = False
     realtime_factor: float = 1.0
@@ -187,6 +189,8 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     sync = {'use_sim_time': True, 'lockstep': not options.realtime,
             'sensor_qos': 'best_effort' if options.realtime else 'reliable'}
     planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True}
+    if options.thrust_in_qp:
+        planner['thrust_in_qp'] = True
     leg: dict[str, object] = dict(sync)
     if options.thrust_n is not None:
         # Planner and leg controller get the same u_t as parameters, so both use it from tick 0

@@ -20,6 +20,10 @@ deterministic and quick to get. Survival, drift and tilt come from :func:`harpy_
 - **Sensor noise**: :data:`MEMS_NOISE`, a consumer MEMS IMU and 14-bit joint encoders (the numbers
   and where they come from are in its docstring), ``hold_s`` at each thrust.
 
+- **Push limits with thrust in the QP** (``thrust_qp_pushes``, beyond the paper): the same push cases
+  and bisection with the planner's ``thrust_in_qp`` (the QP also chooses the horizontal thrust), at
+  the phases of the paper form's unpushed gait; ``push_limit_ns_thrust_qp`` in the JSON.
+
 A case of the latency, loss or noise sets counts as survived when it survives at every thrust.
 """
 
@@ -110,6 +114,8 @@ class StudySettings:
     """Seed of the command drops (and of everything else but the noise runs)."""
     noise_seeds: tuple[int, ...] = (1, 2, 3)
     """One noise run per seed and thrust: the noise figures vary with the draw."""
+    thrust_qp_pushes: bool = True
+    """Also bisect every push case with the horizontal thrust in the QP (``thrust_in_qp``)."""
 
     def __post_init__(self) -> None:
         if not self.thrusts_n or not self.phases:
@@ -256,6 +262,7 @@ class PushCase:
     """Figures of the run at the limit (of the unpushed run when no push was recovered)."""
     failed_run: RunFigures | None
     evaluations: tuple[tuple[float, bool], ...]
+    thrust_in_qp: bool = False
 
 
 def push_run(thrust_n: float, force_n: np.ndarray, start_s: float, settings: StudySettings,
@@ -287,7 +294,8 @@ def push_case(reference: GaitReference, axis: str, sign: int, phase: float,
     return PushCase(reference.thrust_n, axis, f'{"+" if sign > 0 else "-"}{"xy"[axis == "lateral"]}',
                     phase, start, stance, fraction, found.passed, found.failed,
                     figures.get(found.passed, reference.unpushed),
-                    figures[found.failed] if found.failed is not None else None, found.evaluations)
+                    figures[found.failed] if found.failed is not None else None, found.evaluations,
+                    thrust_in_qp)
 
 
 @dataclass(frozen=True)
@@ -348,9 +356,11 @@ class RobustnessResult:
     wall_time_s: float
     workers: int
 
-    def push_limit(self, axis: str, thrust_n: float) -> PushCase:
-        """The worst case (smallest limit) over phases and directions."""
-        cases = [case for case in self.push_cases if case.axis == axis and case.thrust_n == thrust_n]
+    def push_limit(self, axis: str, thrust_n: float, thrust_in_qp: bool = False) -> PushCase:
+        """The worst case (smallest limit) over phases and directions (``thrust_in_qp``: of the runs
+        with the horizontal thrust in the QP)."""
+        cases = [case for case in self.push_cases if case.axis == axis and case.thrust_n == thrust_n
+                 and case.thrust_in_qp == thrust_in_qp]
         return min(cases, key=lambda case: (case.limit_ns, case.phase, case.direction))
 
     def _holds(self, kind: str) -> dict[float, list[HoldCase]]:
@@ -392,14 +402,20 @@ class RobustnessResult:
                                                     'value': worst.run.drift_m}
         return rows
 
+    def push_limits(self, thrust_in_qp: bool) -> dict[str, float]:
+        """Worst push limit per ``<axis>_<thrust>`` key, N s (empty when those cases were not run)."""
+        if thrust_in_qp and not self.settings.thrust_qp_pushes:
+            return {}
+        return {f'{axis}_{thrust:g}': self.push_limit(axis, thrust, thrust_in_qp).limit_ns
+                for thrust in self.settings.thrusts_n for axis in AXES}
+
     def as_json(self) -> dict[str, object]:
         """The study as JSON-ready data (see the module docstring for the keys' meaning)."""
-        limits, worst = {}, {}
+        limits, worst = self.push_limits(False), {}
         for thrust in self.settings.thrusts_n:
             for axis in AXES:
                 case = self.push_limit(axis, thrust)
                 key = f'{axis}_{thrust:g}'
-                limits[key] = case.limit_ns
                 worst[key] = {'direction': case.direction, 'phase': case.phase,
                               'push_start_s': case.push_start_s, 'stance_foot': case.stance_foot,
                               'step_fraction': case.step_fraction, 'failed_ns': case.failed_ns}
@@ -408,6 +424,7 @@ class RobustnessResult:
             'loop': LOOP_NOTE,
             'settings': asdict(self.settings),
             'push_limit_ns': limits,
+            'push_limit_ns_thrust_qp': self.push_limits(True),
             'push_worst_phase': worst,
             'latency_survived': self.survived('latency'),
             'drop_survived': self.survived('drop'),
@@ -432,10 +449,10 @@ class RobustnessResult:
                  f'{s.recovery_s:g} s), stepping in place',
                  f'{"u_t N":>6} {"dir":>4} {"phase":>6} {"stance":>11} {"step":>5} {"limit N s":>10}'
                  f' {"fails at":>9} {"tilt deg":>9} {"drift m":>8} {"runs":>5}']
-        for case in sorted(self.push_cases, key=lambda c: (c.thrust_n, c.axis != 'sagittal',
+        for case in sorted(self.push_cases, key=lambda c: (c.thrust_in_qp, c.thrust_n, c.axis != 'sagittal',
                                                            c.direction, c.phase)):
             failed = f'{case.failed_ns:.2f}' if case.failed_ns is not None else f'>{s.impulse_max_ns:g}'
-            lines.append(f'{case.thrust_n:>6g} {case.direction:>4} {case.phase:>6.2f} '
+            lines.append(f'{case.thrust_n:>6g}{"Q" if case.thrust_in_qp else " "}{case.direction:>4} {case.phase:>6.2f} '
                          f'{case.stance_foot:>11} {case.step_fraction:>4.0%} {case.limit_ns:>10.2f}'
                          f' {failed:>9} {case.limit_run.max_tilt_deg:>9.2f} {case.limit_run.drift_m:>8.3f}'
                          f' {len(case.evaluations):>5}')
@@ -446,6 +463,9 @@ class RobustnessResult:
         worst = [self.push_limit(axis, t) for t in s.thrusts_n for axis in AXES]
         lines.append(f'{"at":<10}' + ''.join(f'{case.direction + " @ " + format(case.phase, ".2f"):>16}'
                                              for case in worst))
+        if s.thrust_qp_pushes:
+            lines.append(f'{"thrust QP":<10}' + ''.join(
+                f'{self.push_limit(axis, t, True).limit_ns:>16.2f}' for t in s.thrusts_n for axis in AXES))
         lines += ['', f'Faults and noise: {s.hold_s:g} s stepping in place each',
                   f'{"case":<22} {"u_t N":>6} {"seed":>4} {"survived":>9} {"fell at s":>10} {"tilt deg":>9}'
                   f' {"drift m":>8} {"height err m":>13} {"dropped":>8} {"watchdog":>9}']
@@ -510,7 +530,8 @@ def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
         raise ValueError(f'workers must be >= 1, got {workers}')
     start = time.monotonic()
     holds = _hold_tasks(settings)
-    total = len(settings.thrusts_n) * (1 + len(_push_tasks(settings))) + len(holds)
+    thrust_modes = (False, True) if settings.thrust_qp_pushes else (False,)
+    total = len(settings.thrusts_n) * (1 + len(thrust_modes) * len(_push_tasks(settings))) + len(holds)
     done = 0
     references: dict[float, GaitReference] = {}
     push_cases: list[PushCase] = []
@@ -527,12 +548,12 @@ def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
         if isinstance(result, GaitReference):
             references[result.thrust_n] = result
             report(f'gait at {result.thrust_n:g} N: stride {result.stride_s:.3f} s')
-            return [(push_case, result, axis, sign, phase, settings)
-                    for axis, sign, phase in _push_tasks(settings)]
+            return [(push_case, result, axis, sign, phase, settings, thrust_in_qp)
+                    for thrust_in_qp in thrust_modes for axis, sign, phase in _push_tasks(settings)]
         if isinstance(result, PushCase):
             push_cases.append(result)
-            report(f'push {result.direction} at {result.thrust_n:g} N, phase {result.phase:.2f}: '
-                   f'{result.limit_ns:.2f} N s')
+            report(f'push {result.direction} at {result.thrust_n:g} N, phase {result.phase:.2f}'
+                   f'{" (thrust in QP)" if result.thrust_in_qp else ""}: {result.limit_ns:.2f} N s')
         else:
             hold_cases.append(result)
             report(f'{result.kind} {result.value:g} at {result.thrust_n:g} N (seed {result.seed}): '
@@ -556,6 +577,6 @@ def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
                 pending |= {pool.submit(*task) for task in collect(finished.result())}
     order = {key: index for index, key in enumerate(holds)}
     hold_cases.sort(key=lambda case: order[(case.kind, case.value, case.thrust_n, case.seed)])
-    push_cases.sort(key=lambda case: (case.thrust_n, case.axis, case.direction, case.phase))
+    push_cases.sort(key=lambda case: (case.thrust_in_qp, case.thrust_n, case.axis, case.direction, case.phase))
     return RobustnessResult(settings, references, push_cases, hold_cases, time.monotonic() - start,
                             workers)

@@ -1,7 +1,8 @@
 """The paper's two comparisons, run on the graph, recorded, and analysed from the bags.
 
 - :func:`compare_qp`: the same push with the QP on and off (paper: without the QP the robot is
-  stable but drifts; with it, it returns to the reference).
+  stable but drifts; with it, it returns to the reference), and with the QP that also chooses the
+  horizontal thrust (``thrust_in_qp``, beyond the paper).
 - :func:`sweep_thrust`: one run per combined thrust u_t. omega is measured from the recorded CoM
   motion (a least-squares fit of the horizontal VLIP, eqs. 11-12: c'' = omega^2 (c - f) with f the
   stance foot) and set against the formula omega = sqrt((g - u_t/m)/z0); the capture-point
@@ -108,12 +109,14 @@ def _study_dict(study: str, push: Push, outcomes: tuple[CaseOutcome, ...], plot,
     return {'study': study, 'push': push_params(push), 'runs': runs, 'plot': str(plot) if plot else None}
 
 
-def _direct_config(duration_s: float, thrust_n: float | None, use_qp: bool, push: Push):
+def _direct_config(duration_s: float, thrust_n: float | None, use_qp: bool, push: Push,
+                   thrust_in_qp: bool = False):
     """The direct loop's run; thrust None keeps its default (as the graph keeps the leg
     controller's parameter file)."""
     from harpy_bringup.direct_loop import DirectLoopConfig
     thrust = {} if thrust_n is None else {'thrust_n': thrust_n}
-    return DirectLoopConfig(duration_s=duration_s, use_qp=use_qp, pushes=(push,), **thrust)
+    return DirectLoopConfig(duration_s=duration_s, use_qp=use_qp, pushes=(push,), thrust_in_qp=thrust_in_qp,
+                            **thrust)
 
 
 # ---------------------------------------------------------------- QP on / off
@@ -131,17 +134,19 @@ class CompareRun:
 
 
 def compare_case(params: Mapping[str, Any], domain_id: int | None) -> CompareRun:
-    """One run of :func:`compare_qp` (a pool case): QP on or off, the study's push."""
+    """One run of :func:`compare_qp` (a pool case): QP on or off (or with thrust), the study's push."""
     push = push_from_params(params['push'])
+    thrust_in_qp = bool(params.get('thrust_in_qp', False))
     if params['backend'] == 'direct':
         from harpy_bringup.direct_loop import run_direct_loop
-        run = run_direct_loop(_direct_config(params['duration_s'], None, params['use_qp'], push))
+        run = run_direct_loop(_direct_config(params['duration_s'], None, params['use_qp'], push, thrust_in_qp))
         times, positions, survived = run.t, run.base_position, run.survived
     else:
         from harpy_bringup.graph import GraphOptions, run_graph
         bag_dir = Path(params['bag_dir'])
         graph = params['graph']
-        result = run_graph(GraphOptions(duration_s=params['duration_s'], use_qp=params['use_qp'], pushes=(push,),
+        result = run_graph(GraphOptions(duration_s=params['duration_s'], use_qp=params['use_qp'],
+                                        thrust_in_qp=thrust_in_qp, pushes=(push,),
                                         realtime=graph['realtime'], record_dir=bag_dir,
                                         multiprocess=graph['multiprocess'], executor=graph['executor']),
                            domain_id=domain_id)
@@ -153,8 +158,8 @@ def compare_case(params: Mapping[str, Any], domain_id: int | None) -> CompareRun
 
 @dataclass(frozen=True)
 class CompareResult:
-    """QP on and off after the same push: per run (label, survived, displacement), the plot, and
-    each case's outcome (where it ran, or why it failed)."""
+    """QP on, off and with thrust after the same push: per run (label, survived, displacement), the
+    plot, and each case's outcome (where it ran, or why it failed)."""
 
     push: Push
     rows: tuple[tuple[str, bool, DisplacementStats], ...]
@@ -169,9 +174,9 @@ class CompareResult:
         push = self.push
         lines = [f'push {push.force_world[0]:g}, {push.force_world[1]:g} N at t = {push.start_s:g} s '
                  f'for {push.duration_s:g} s ({np.linalg.norm(push.force_world) * push.duration_s:.2f} N s)',
-                 f'{"run":<8}{"survived":>9}{"peak m":>9}{"final m":>9}{"returned":>10}']
+                 f'{"run":<12}{"survived":>9}{"peak m":>9}{"final m":>9}{"returned":>10}']
         for label, survived, stats in self.rows:
-            lines.append(f'{label:<8}{str(survived):>9}{stats.peak_m:>9.3f}{stats.final_m:>9.3f}'
+            lines.append(f'{label:<12}{str(survived):>9}{stats.peak_m:>9.3f}{stats.final_m:>9.3f}'
                          f'{stats.returned_fraction:>9.0%}')
         lines.append('displacement: horizontal distance of the base from its start (the reference);'
                      ' final = mean over the last second')
@@ -183,22 +188,24 @@ class CompareResult:
                            lambda value: dict(survived=value.survived, **asdict(value.stats)))
 
 
-COMPARE_LABELS = (('qp_on', True), ('qp_off', False))
+COMPARE_LABELS = (('qp_on', True, False), ('qp_off', False, False), ('qp_thrust', True, True))
+"""label, use_qp, thrust_in_qp of each compare-qp run."""
 
 
 def compare_qp(out_dir: Path, duration_s: float, push: Push, realtime: bool = False,
                multiprocess: bool = False, executor: str = 'events',
                options: RunOptions | None = None) -> CompareResult:
-    """Run QP on and QP off with the same push (two pool cases); write bags (graph backend) and a
-    plot. ``options`` (backend, workers, cluster, progress) overrides realtime/multiprocess/executor."""
+    """Run QP on, QP off and the QP with thrust with the same push (three pool cases); write bags
+    (graph backend) and a plot. ``options`` (backend, workers, cluster, progress) overrides realtime/multiprocess/executor."""
     options = options or RunOptions(realtime=realtime, multiprocess=multiprocess, executor=executor)
     out_dir.mkdir(parents=True, exist_ok=True)
     cases = [Case(label, 'harpy_bringup.studies:compare_case',
-                  {'label': label, 'use_qp': use_qp, 'duration_s': float(duration_s), 'push': push_params(push),
+                  {'label': label, 'use_qp': use_qp, 'thrust_in_qp': thrust_in_qp,
+                   'duration_s': float(duration_s), 'push': push_params(push),
                    'backend': options.backend, 'graph': options.graph_params(),
                    'bag_dir': str((out_dir / label).resolve())},
                   needs_graph=options.backend == 'graph')
-             for label, use_qp in COMPARE_LABELS]
+             for label, use_qp, thrust_in_qp in COMPARE_LABELS]
     outcomes = tuple(_run_study(cases, options))
     runs = [outcome.value for outcome in outcomes if outcome.ok]
     plot = (plot_compare({run.label: (run.times_s, run.positions) for run in runs}, push,

@@ -16,8 +16,10 @@ Subscribes
   the thrust is the parameter ``thrust_n``.
 
 Publishes /planner/footstep, /planner/capture_point (xi of eq. 17 added to the CoM ground position),
-/planner/control_effort (x, y = the QP's u_0, m/s) and, every ``diagnostics_period_s`` of steady
-time, /diagnostics (solve times, QP status counts, fallbacks, clips, rejected inputs).
+/planner/control_effort (x, y = the QP's u_0, m/s), with ``thrust_in_qp`` /planner/horizontal_thrust
+(x, y = the QP's first horizontal thrust f, N, odom; beyond the paper, off by default: then nothing
+is published on it) and, every ``diagnostics_period_s`` of steady time, /diagnostics (solve times,
+QP status counts, fallbacks, clips, rejected inputs).
 
 Rejections: a CoM estimate with NaN/inf, a bad quaternion or wrong frames, or one the planner refuses
 (e.g. thrust >= m g), is counted by reason and not planned; if a good footstep exists it is re-sent
@@ -85,6 +87,13 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('thrust_n', 0.0, 'combined vertical thrust |u_t,c|, N; must stay below m g',
                   minimum=0.0, maximum=1000.0),
         ParamSpec('use_qp', True, 'false: u = 0, the plain velocity capture point (paper: without QP)'),
+        ParamSpec('thrust_in_qp', nominal.thrust_in_qp, 'the QP also chooses the horizontal thrust f '
+                  '(x, y, N), published on /planner/horizontal_thrust (beyond the paper; false: its form)'),
+        ParamSpec('thrust_r_diag', list(nominal.thrust_r_diag), 'R of the horizontal thrust [f_x, f_y] '
+                  'with thrust_in_qp, per N^2, > 0', length=2,
+                  check=lambda value: None if min(value) > 0.0 else f'thrust_r_diag must be > 0, got {list(value)}'),
+        ParamSpec('thrust_reserve_n', nominal.thrust_reserve_n, 'with thrust_in_qp: magnitude each thruster '
+                  'keeps free for roll/yaw differential thrust, N', minimum=0.0, maximum=100.0),
         ParamSpec('predict_touchdown', False, 'plan from the CoM state the LIP predicts at touchdown '
                   '(false: from the current state, the plain instantaneous capture point)'),
         ParamSpec('track_gait_orbit', True, 'QP regulates the deviation from the periodic in-place gait '
@@ -129,7 +138,9 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         x_d=tuple(values['x_d']), use_qp=values['use_qp'], track_gait_orbit=values['track_gait_orbit'],
         predict_touchdown=values['predict_touchdown'],
         min_foot_separation=values['min_foot_separation'],
-        thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver)
+        thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver,
+        thrust_in_qp=values['thrust_in_qp'], thrust_r_diag=tuple(values['thrust_r_diag']),
+        thrust_reserve_n=values['thrust_reserve_n'])
 
 
 class CpPlannerNode(Node):
@@ -164,6 +175,7 @@ class CpPlannerNode(Node):
         self._footstep_pub = contract.FOOTSTEP.publisher(self)
         self._capture_pub = contract.CAPTURE_POINT.publisher(self)
         self._effort_pub = contract.CONTROL_EFFORT.publisher(self)
+        self._horizontal_thrust_pub = contract.HORIZONTAL_THRUST.publisher(self)
         self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
         contract.COM_ESTIMATE.subscribe(self, self._on_com, raw=True)
         contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
@@ -297,11 +309,15 @@ class CpPlannerNode(Node):
             self._reject('plan', 'invalid_input', str(error))
             self._hold(stamp_ns)
             return
-        outputs = (result.footstep.position, result.capture_point, result.control_effort)
+        outputs = (result.footstep.position, result.capture_point, result.control_effort,
+                   result.horizontal_thrust)
         if not all(np.all(np.isfinite(values)) for values in outputs):
             self._reject('plan', 'not_finite', 'planner output is not finite')
             self._hold(stamp_ns)
             return
+        if self._planner.config.thrust_in_qp:    # before the footstep: it is applied with it
+            force = (result.horizontal_thrust[0], result.horizontal_thrust[1], 0.0)
+            self._horizontal_thrust_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, force))
         self._send_footstep(result.footstep)
         self._capture_pub.publish(wire.encode_point_stamped(stamp_ns, ODOM_FRAME, result.capture_point))
         effort = (result.control_effort[0], result.control_effort[1], 0.0)
@@ -341,6 +357,7 @@ class CpPlannerNode(Node):
             'thrust_n': self._thrust(),
             'thrust_source': self._params['thrust_source'],
             'use_qp': self._params['use_qp'],
+            'thrust_in_qp': self._params['thrust_in_qp'],
             U_MAX_X: float(self._planner.config.u_max[0]),
             U_MAX_Y: float(self._planner.config.u_max[1]),
             'solves_in_window': int(times_ms.size),

@@ -6,6 +6,14 @@ Subscribes /joint_states, /state_estimate/odom, /state_estimate/com and /planner
 u_t in N as the z of a Vector3Stamped in the world frame; published at start-up and whenever the
 ``thrust_n`` parameter changes). Never uses /sim/... topics.
 
+/planner/horizontal_thrust (geometry_msgs/Vector3Stamped, odom, x, y in N; the planner's
+``thrust_in_qp``, beyond the paper) is not paired: its latest valid message goes to the core, which
+applies it while it is fresh (``footstep_timeout_s``). The planner publishes it just before the
+footstep of the same tick; across two topics DDS does not promise that order, so in lockstep a tick
+may still apply the previous plan's thrust (one planning period, 4 ms, older). A message with
+NaN/inf, a frame other than odom, a non-zero z or |f| beyond the two thrusters' limits is rejected,
+counted and logged, and the previous one stays.
+
 Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggered by the CoM
 estimate (the estimator's last output of a tick). ``lockstep: false`` (the default: hardware, real
 time): every CoM estimate is answered at once with the latest joint state, odometry and footstep; a
@@ -46,6 +54,7 @@ from dataclasses import fields, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -53,7 +62,7 @@ from std_msgs.msg import Float64MultiArray
 from harpy_msgs_py import contract
 from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   stance_foot_to_msg, vector_to_msg)
+                                   stamp_to_ns, stance_foot_to_msg, vector_from_msg, vector_to_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
@@ -61,7 +70,7 @@ from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROL
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
-from harpy_msgs_py.samples import BaseState, JointStateSample
+from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 
 from harpy_cp_planner import vlip
@@ -248,6 +257,8 @@ class LegControllerNode(Node):
                 (contract.COM_ESTIMATE, 'com', self._decode_com),
                 (contract.FOOTSTEP, 'footstep', self._decode_footstep)):
             topic.subscribe(self, self._make_callback(topic.name, name, decode), raw=True)
+        self._horizontal_thrust: HorizontalThrust | None = None
+        contract.HORIZONTAL_THRUST.subscribe(self, self._on_horizontal_thrust)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics, clock=steady)
         if lockstep:
@@ -313,6 +324,23 @@ class LegControllerNode(Node):
             self.get_logger().info('footsteps arrive again: awaiting them on planning ticks')
         return footstep
 
+    def _on_horizontal_thrust(self, msg: Vector3Stamped) -> None:
+        """Keep a valid planned horizontal thrust (see the module docstring); reject a bad one."""
+        topic = contract.HORIZONTAL_THRUST.name
+        try:
+            force = vector_from_msg(msg)
+            if msg.header.frame_id != ODOM_FRAME:
+                raise MessageValidationError('wrong_frame', f'frame must be {ODOM_FRAME!r}, got '
+                                                            f'{msg.header.frame_id!r}')
+            limit = 2.0 * self._model.max_thrust_per_thruster
+            if force[2] != 0.0 or not float(np.hypot(force[0], force[1])) <= limit:
+                raise MessageValidationError('out_of_range', f'horizontal thrust {force.tolist()} N: z must '
+                                                             f'be 0 and |(x, y)| <= {limit:g} N')
+        except MessageValidationError as error:
+            self._reject(topic, error.reason, str(error))
+            return
+        self._horizontal_thrust = HorizontalThrust(stamp_to_ns(msg.header.stamp), force[:2])
+
     def _on_unmatched_joints(self, joints: JointStateSample) -> None:
         """A joint state that completed no tick: in lockstep a repeated tick is answered again; in
         realtime a silent estimate makes the command safe."""
@@ -374,7 +402,7 @@ class LegControllerNode(Node):
         controller = self.controller
         had_stance = controller.gait.started
         start = time.perf_counter()
-        command: LegCommand = controller.update(*match.samples.values())
+        command: LegCommand = controller.update(*match.samples.values(), self._horizontal_thrust)
         self._update_seconds = time.perf_counter() - start
         if controller.planner_stale != self._was_planner_stale:
             self._was_planner_stale = controller.planner_stale

@@ -144,6 +144,9 @@ COM_ESTIMATE = _topic(topic_names.COM_ESTIMATE, Odometry, SENSOR_QOS)
 CAPTURE_POINT = _topic(topic_names.CAPTURE_POINT, PointStamped, SENSOR_QOS)
 FOOTSTEP = _topic(topic_names.FOOTSTEP, PoseStamped, LATCHED_QOS)
 CONTROL_EFFORT = _topic(topic_names.CONTROL_EFFORT, Vector3Stamped, SENSOR_QOS)
+HORIZONTAL_THRUST = _topic(topic_names.HORIZONTAL_THRUST, Vector3Stamped, COMMAND_QOS)
+"""The planner's horizontal combined thrust f (x, y: newtons, odom; z = 0), the QP's first step with
+``thrust_in_qp`` (published only then), stamped with its CoM estimate; the leg controller applies it."""
 STANCE_FOOT = _topic(topic_names.STANCE_FOOT, Odometry, LATCHED_QOS)
 THRUST_SETPOINT = _topic(topic_names.THRUST_SETPOINT, Vector3Stamped, LATCHED_QOS)
 """Combined thrust u_t the leg controller is applying (z: newtons, world vertical); planner input."""
@@ -159,7 +162,7 @@ MARKERS = _topic(topic_names.MARKERS, MarkerArray, VISUALIZATION_QOS)
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK, JOINT_STATES, IMU, JOINT_COMMANDS, THRUSTER_COMMAND, CMD_VEL, STATE_ESTIMATE, COM_ESTIMATE,
-    CAPTURE_POINT, FOOTSTEP, CONTROL_EFFORT, STANCE_FOOT, THRUST_SETPOINT, DIAGNOSTICS,
+    CAPTURE_POINT, FOOTSTEP, CONTROL_EFFORT, HORIZONTAL_THRUST, STANCE_FOOT, THRUST_SETPOINT, DIAGNOSTICS,
     GROUND_TRUTH, CONTACT_LEFT, CONTACT_RIGHT, PUSH, ROBOT_DESCRIPTION, MARKERS,
 )
 TOPICS_BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL_TOPICS}
