@@ -373,3 +373,41 @@ def test_no_orbit_before_the_gait_runs(model):
     stepping = planner.plan(com, stance, np.zeros(2), 0.0)
     expected = config.stance_half_width * math.tanh(0.5 * stepping.omega * config.step_period)
     np.testing.assert_allclose(stepping.state, [0.0, 0.0, 0.0, -expected], atol=1e-12)
+
+
+def test_horizontal_thrust_budget_from_the_thruster_limit():
+    from harpy_cp_planner.footstep_planner import horizontal_thrust_budget
+    # Each thruster: |(f / 2, u_t / 2)| <= T - reserve. 25 N thrusters, 5 N reserve, no vertical
+    # thrust: 40 N combined; at 15 N vertical 2 sqrt(20^2 - 7.5^2) = 37.08 N; at 40 N none is left.
+    assert horizontal_thrust_budget(0.0, 25.0, 5.0) == pytest.approx(40.0)
+    assert horizontal_thrust_budget(15.0, 25.0, 5.0) == pytest.approx(2.0 * math.sqrt(400.0 - 56.25))
+    assert horizontal_thrust_budget(40.0, 25.0, 5.0) == 0.0
+    assert horizontal_thrust_budget(45.0, 25.0, 5.0) == 0.0
+
+
+def test_thrust_in_qp_opposes_a_push_within_the_budget(model):
+    # A forward-left velocity error (a push): the QP's horizontal thrust points against it, stays
+    # inside the thrusters' budget at each thrust, and the foothold is the one of the paper's form
+    # up to the (slightly different) u_0. Off: exactly zero, and the shared read-only array.
+    stance = StanceFoot(0, 'right_foot', np.array([0.0, -0.1, 0.0]))
+    com = com_state(5_000_000, [0.0, 0.0, 0.5], [0.6, 0.3, 0.0])
+    off = FootstepPlanner(model, PlannerConfig.from_model(model))
+    result_off = off.plan(com, stance, np.zeros(2), 0.0, stepping=False)
+    np.testing.assert_array_equal(result_off.horizontal_thrust, 0.0)
+    assert not result_off.horizontal_thrust.flags.writeable
+    for thrust in (0.0, 15.0):
+        planner = FootstepPlanner(model, PlannerConfig.from_model(model, thrust_in_qp=True))
+        result = planner.plan(com, stance, np.zeros(2), thrust, stepping=False)
+        f = result.horizontal_thrust
+        budget = 2.0 * math.sqrt((model.max_thrust_per_thruster - 5.0) ** 2 - (thrust / 2.0) ** 2)
+        assert planner.qp.thrust_max_n == pytest.approx(budget)
+        assert float(np.hypot(*f)) <= budget * (1.0 + 1e-6)
+        assert f[0] < -1.0 and f[1] < -1.0
+        assert np.all(np.abs(result.footstep.position - result_off.footstep.position) < 0.05)
+
+
+def test_thrust_in_qp_config_validation(model):
+    with pytest.raises(ValueError, match='thrust_r_diag'):
+        PlannerConfig.from_model(model, thrust_in_qp=True, thrust_r_diag=(0.0, 0.01))
+    with pytest.raises(ValueError, match='thrust_reserve_n'):
+        PlannerConfig.from_model(model, thrust_reserve_n=-1.0)

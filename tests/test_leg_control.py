@@ -325,3 +325,39 @@ def test_fallback_damping_stays_stable_under_twenty_milliseconds_of_command_late
         assert default_kd < 0.5 * critical_kd
         assert _fallen_joint_speed(world, default_kd, delay_ticks) < 0.05
         assert _fallen_joint_speed(world, 2.0 * critical_kd, delay_ticks) > 1.0
+
+
+def test_horizontal_thrust_is_applied_and_its_moment_held_by_the_stance_hip(model):
+    # Upright standing, left stance: the thrusters' world sum becomes (f_x, f_y, u_t), and the stance
+    # hip adds the moment of f about the whole-body CoM (statics, numpy cross products of the model's
+    # geometry): pitch of f at the mount centre on the sagittal joint, roll of f at the torso centre
+    # (the rest of its roll the differential thrust cancels) on the frontal joint. Nothing else changes.
+    from harpy_msgs_py.samples import HorizontalThrust
+    thrust, force = 15.0, np.array([-12.0, 6.0])
+    joints, base, com, height = standing_inputs(model)
+    config = LegControlConfig(thrust_n=thrust, height_m=height)
+    plain = LegController(model, config).update(joints, base, com, None)
+    pushed = LegController(model, config).update(joints, base, com, None, HorizontalThrust(0, force))
+    np.testing.assert_allclose(pushed.thrusters.forces.sum(axis=0), [force[0], force[1], thrust], atol=1e-9)
+    f = np.array([force[0], force[1], 0.0])
+    mount_centre = base.position + np.mean(model.thruster_mount, axis=0)
+    pitch = np.cross(mount_centre - com.position, f)[1]
+    roll = np.cross(base.position - com.position, f)[0]
+    assert pitch < 0.0          # backward thrust above the CoM pitches the nose up
+    difference = pushed.joint_command.effort - plain.joint_command.effort
+    np.testing.assert_allclose(difference, [roll, pitch, 0.0, 0.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_stale_or_non_finite_horizontal_thrust_is_not_applied(model):
+    from harpy_msgs_py.samples import HorizontalThrust
+    joints, base, com, height = standing_inputs(model, stamp=PERIOD_NS)
+    config = LegControlConfig(thrust_n=10.0, height_m=height)
+    plain = LegController(model, config).update(joints, base, com, None)
+    stale_ns = PERIOD_NS - round(config.footstep_timeout_s * 1e9) - 1
+    for thrust in (HorizontalThrust(stale_ns, np.array([-10.0, 0.0])),
+                   HorizontalThrust(PERIOD_NS, np.array([math.nan, 1.0])),
+                   HorizontalThrust(PERIOD_NS, np.array([math.inf, 0.0]))):
+        command = LegController(model, config).update(joints, base, com, None, thrust)
+        np.testing.assert_array_equal(command.thrusters.forces, plain.thrusters.forces)
+        np.testing.assert_array_equal(command.joint_command.effort, plain.joint_command.effort)
+        assert not command.fallback

@@ -72,3 +72,35 @@ def test_combined_thrust_beyond_both_thrusters_is_scaled(model):
     forces, clamped = allocator.allocate(np.eye(3), 3.0 * limit, 1.0, 1.0)
     assert clamped
     np.testing.assert_allclose(forces, [[0.0, 0.0, limit], [0.0, 0.0, limit]], atol=1e-9)
+
+
+def test_horizontal_thrust_adds_to_the_combined_force_with_the_same_moments(model):
+    # The planner's horizontal thrust f (world x, y): the sum of the forces in the world is
+    # (f_x, f_y, u_t), roll and yaw moments about the base origin are still the commanded ones.
+    allocator = ThrustAllocator(model)
+    rng = np.random.default_rng(4)
+    for rotation in random_rotations(50, 0.3, 5):
+        thrust = rng.uniform(0.0, 20.0)
+        f_x, f_y = rng.uniform(-10.0, 10.0, 2)
+        roll, yaw = rng.uniform(-0.5, 0.5, 2)
+        forces, clamped = allocator.allocate(rotation, thrust, roll, yaw, f_x, f_y)
+        assert not clamped
+        np.testing.assert_allclose(rotation @ forces.sum(axis=0), [f_x, f_y, thrust], atol=1e-9)
+        moment = moments(model, forces)
+        assert moment[0] == pytest.approx(roll, abs=1e-9)
+        assert moment[2] == pytest.approx(yaw, abs=1e-9)
+        assert np.all(np.linalg.norm(forces, axis=1) <= allocator.max_per_thruster + 1e-9)
+
+
+def test_horizontal_thrust_within_the_budget_keeps_each_thruster_in_its_limit(model):
+    # Upright, with the horizontal thrust at the planner's budget for 15 N (reserve 0), each thruster
+    # carries (f / 2, u_t / 2), exactly its limit: no clamping and no thruster beyond it.
+    from harpy_cp_planner.footstep_planner import horizontal_thrust_budget
+    allocator = ThrustAllocator(model)
+    limit = allocator.max_per_thruster
+    budget = horizontal_thrust_budget(15.0, limit, 0.0)
+    assert budget == pytest.approx(2.0 * np.sqrt(limit ** 2 - 7.5 ** 2))
+    forces, clamped = allocator.allocate(np.eye(3), 15.0, 0.0, 0.0, -budget, 0.0)
+    np.testing.assert_allclose(np.linalg.norm(forces, axis=1), limit, rtol=1e-12)
+    np.testing.assert_allclose(forces[:, 0], -0.5 * budget)
+    assert not clamped
