@@ -219,3 +219,34 @@ def test_injected_drops_match_the_seeded_fraction():
     own = np.all(result.applied_joint_torque == result.joint_torque, axis=1)
     assert own.sum() == ticks - result.dropped_commands['joint_command']
     assert result.watchdog_ticks == 0
+
+
+THRUST_QP_PUSHES = {'sagittal': (60.0, 0.0, 0.0), 'lateral': (0.0, 40.0, 0.0)}
+"""6 N s forward and 4 N s sideways for 0.1 s at t = 2.5 s, u_t = 0: above every push limit of the
+paper's form at 0 N (3.4 N s sagittal, 1.75 N s lateral, worst phases; harpy robustness) and below
+those measured with the thrust in the QP (README, "Thrust inside the QP")."""
+
+
+def _thrust_qp_push_run(force, thrust_in_qp):
+    push = Push(2.5, force, 0.1)
+    return run_direct_loop(DirectLoopConfig(duration_s=5.6, pushes=(push,), thrust_in_qp=thrust_in_qp))
+
+
+@pytest.mark.parametrize('name', sorted(THRUST_QP_PUSHES))
+def test_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(model, name):
+    from harpy_cp_planner.footstep_planner import horizontal_thrust_budget
+    force = THRUST_QP_PUSHES[name]
+    paper, with_thrust = (_thrust_qp_push_run(force, flag) for flag in (False, True))
+    assert not paper.survived
+    assert with_thrust.survived and with_thrust.max_tilt_deg < TILT_LIMIT_DEG
+    assert with_thrust.leg_fallbacks == 0
+    # The planned thrust opposes the push and stays within the thrusters' budget (25 N each, 5 N
+    # kept for roll/yaw); no thruster ever exceeds its limit.
+    planned = with_thrust.horizontal_thrust
+    budget = horizontal_thrust_budget(0.0, model.max_thrust_per_thruster, 5.0)
+    assert np.all(np.hypot(planned[:, 0], planned[:, 1]) <= budget * (1.0 + 1e-6))
+    axis = 0 if name == 'sagittal' else 1
+    after_push = (with_thrust.t >= 2.5) & (with_thrust.t < 2.7)
+    assert planned[after_push, axis].min() < -0.5 * budget
+    assert np.all(np.linalg.norm(with_thrust.thrust, axis=2) <= model.max_thrust_per_thruster + 1e-9)
+    np.testing.assert_array_equal(paper.horizontal_thrust, 0.0)

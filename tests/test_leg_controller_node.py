@@ -577,3 +577,37 @@ def test_effort_array_output_carries_the_torques_in_contract_order(ros_context, 
                                       np.array(arrays[0].data))
     else:
         assert publishers == 0 and rig.received['joint_commands'] == []
+
+
+def test_planned_horizontal_thrust_is_validated_and_applied(rig, model):
+    # /planner/horizontal_thrust: NaN, inf, a wrong frame, a non-zero z and more than two thrusters
+    # can give are rejected and counted (never a NaN command); a valid one reaches the core, whose
+    # thrusters then add up to (f_x, f_y, u_t) (upright: base_link axes are the world's).
+    from harpy_msgs_py.convert import vector_to_msg
+    from harpy_msgs_py.samples import HorizontalThrust
+    publisher = contract.HORIZONTAL_THRUST.publisher(rig.probe)
+    wait_for(rig.executor, lambda: publisher.get_subscription_count() > 0, 'thrust subscription')
+    limit = 2.0 * model.max_thrust_per_thruster
+    bad = [vector_to_msg(TICK_NS, ODOM_FRAME, np.array([math.nan, 0.0, 0.0])),
+           vector_to_msg(TICK_NS, ODOM_FRAME, np.array([0.0, math.inf, 0.0])),
+           vector_to_msg(TICK_NS, BASE_FRAME, np.array([-5.0, 0.0, 0.0])),
+           vector_to_msg(TICK_NS, ODOM_FRAME, np.array([-5.0, 0.0, 1.0])),
+           vector_to_msg(TICK_NS, ODOM_FRAME, np.array([-limit, -1.0, 0.0]))]
+    for msg in bad:
+        publisher.publish(msg)
+    values = rig.wait_for_report(lambda values: values.get('rejected_total') == '5', 'five rejections')
+    assert values['rejected /planner/horizontal_thrust/not_finite'] == '2'
+    assert values['rejected /planner/horizontal_thrust/wrong_frame'] == '1'
+    assert values['rejected /planner/horizontal_thrust/out_of_range'] == '2'
+    force = np.array([-8.0, 3.0])
+    publisher.publish(vector_to_msg(TICK_NS, ODOM_FRAME, np.array([force[0], force[1], 0.0])))
+    wait_for(rig.executor, lambda: rig.node.horizontal_thrust is not None, 'the valid thrust')
+    samples = inputs(model, TICK_NS)
+    for name, sample in zip(('joints', 'odom', 'com', 'footstep'), samples):
+        rig.publish(name, sample)
+    wait_for(rig.executor, lambda: len(rig.received['thrusters']) == 1, 'the thruster command')
+    forces = thruster_command_from_msg(rig.received['thrusters'][0]).forces
+    assert np.all(np.isfinite(forces))
+    np.testing.assert_allclose(forces.sum(axis=0), [force[0], force[1], 0.0], atol=1e-9)
+    expected = LegController(model, LegControlConfig()).update(*samples, HorizontalThrust(TICK_NS, force))
+    np.testing.assert_allclose(forces, expected.thrusters.forces, atol=1e-9)

@@ -267,6 +267,11 @@ class LegControllerNode(Node):
         self._publish_setpoint()
 
     @property
+    def horizontal_thrust(self) -> HorizontalThrust | None:
+        """Latest valid planned horizontal thrust (None before the first)."""
+        return self._horizontal_thrust
+
+    @property
     def controller(self) -> LegController:
         """The pure core this node runs."""
         assert self._controller is not None
