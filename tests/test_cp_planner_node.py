@@ -29,7 +29,7 @@ from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.samples import BaseState, StanceFoot
 
-from ros_helpers import spin_until
+from ros_helpers import spin_for, spin_until
 
 
 def plan_period_ns(model) -> int:
@@ -347,3 +347,29 @@ def test_a_repeated_estimate_of_the_last_planned_tick_gets_the_same_footstep_aga
         kv.key: kv.value for kv in harness.diagnostics[-1].status[0].values}['repeated_answers'] == '1')
     values = {kv.key: kv.value for kv in harness.diagnostics[-1].status[0].values}
     assert values['plans'] == '1'
+
+
+@pytest.mark.parametrize('thrust_in_qp', [False, True])
+def test_horizontal_thrust_published_only_with_thrust_in_qp(make_harness, model, thrust_in_qp):
+    # A CoM moving fast forward (a push): with thrust_in_qp the QP's first horizontal thrust is
+    # published with the estimate's stamp, in odom, z = 0, backwards and within the thrusters'
+    # budget (25 N each less the 5 N reserve, no vertical thrust); off, nothing is published.
+    harness = make_harness(thrust_in_qp=thrust_in_qp)
+    received = []
+    contract.HORIZONTAL_THRUST.subscribe(harness.peer, received.append)
+    assert spin_until(harness.executor,
+                      lambda: harness.peer.count_publishers(contract.HORIZONTAL_THRUST.name) >= 1)
+    assert harness.planner.planner_config.thrust_in_qp == thrust_in_qp
+    stamp = 10_000_000
+    harness.send_com(stamp, [0.0, 0.0, 0.5], [0.6, 0.0, 0.0])
+    harness.footstep_for(stamp)
+    if not thrust_in_qp:
+        spin_for(harness.executor, 0.3)
+        assert received == []
+        return
+    assert spin_until(harness.executor, lambda: received)
+    msg = received[-1]
+    assert stamp_to_ns(msg.header.stamp) == stamp and msg.header.frame_id == ODOM_FRAME
+    budget = 2.0 * (model.max_thrust_per_thruster - 5.0)
+    assert msg.vector.z == 0.0 and msg.vector.x < -1.0
+    assert math.hypot(msg.vector.x, msg.vector.y) <= budget * (1.0 + 1e-6)
