@@ -91,7 +91,7 @@ def test_reduced_study_brackets_each_limit_with_real_runs(reduced):
         assert case.failed_ns - case.limit_ns <= REDUCED.impulse_resolution_ns
         # Deterministic: the failed push, run again on its own, fails again.
         force = (1 if case.direction[0] == '+' else -1) * AXES[case.axis] * case.failed_ns / 0.1
-        rerun = push_run(case.thrust_n, force, case.push_start_s, REDUCED)
+        rerun = push_run(case.thrust_n, force, case.push_start_s, REDUCED, case.thrust_in_qp)
         assert not rerun.run_summary.survived
     assert any(case.failed_ns is not None for case in reduced.push_cases), 'nothing was bracketed'
 
@@ -100,6 +100,10 @@ def test_reduced_study_json_has_the_issues_keys(reduced):
     data = reduced.as_json()
     assert set(data['push_limit_ns']) == {'sagittal_0', 'lateral_0'}
     assert set(data['push_worst_phase']) == {'sagittal_0', 'lateral_0'}
+    # The thrust-in-the-QP push limits: the same keys, from the same bisection (start, maximum).
+    assert set(data['push_limit_ns_thrust_qp']) == set(data['push_limit_ns'])
+    assert all(0.0 <= value <= REDUCED.impulse_max_ns for value in data['push_limit_ns_thrust_qp'].values())
+    assert sum(case['thrust_in_qp'] for case in data['push_cases']) == 2
     assert set(data['latency_survived']) == {'0', '10'}
     assert set(data['drop_survived']) == {'10'}
     assert isinstance(data['noise_survived'], bool)
@@ -112,6 +116,10 @@ def test_reduced_study_json_has_the_issues_keys(reduced):
     dropped = next(case for case in reduced.hold_cases if case.kind == 'drop')
     assert all(count > 0 for count in dropped.dropped_commands.values())
     assert 'push' in reduced.table() and 'latency 10 ms' in reduced.table()
+    assert 'thrust QP' in reduced.table()
+    without = replace(reduced, settings=replace(REDUCED, thrust_qp_pushes=False),
+                      push_cases=[case for case in reduced.push_cases if not case.thrust_in_qp])
+    assert without.as_json()['push_limit_ns_thrust_qp'] == {}
 
 
 def test_figures_do_not_depend_on_the_worker_count():

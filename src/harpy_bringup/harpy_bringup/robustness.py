@@ -449,6 +449,8 @@ class RobustnessResult:
                  f'{s.recovery_s:g} s), stepping in place',
                  f'{"u_t N":>6} {"dir":>4} {"phase":>6} {"stance":>11} {"step":>5} {"limit N s":>10}'
                  f' {"fails at":>9} {"tilt deg":>9} {"drift m":>8} {"runs":>5}']
+        if s.thrust_qp_pushes:
+            lines.insert(-1, 'Q after u_t: the same push with the horizontal thrust in the QP (thrust_in_qp)')
         for case in sorted(self.push_cases, key=lambda c: (c.thrust_in_qp, c.thrust_n, c.axis != 'sagittal',
                                                            c.direction, c.phase)):
             failed = f'{case.failed_ns:.2f}' if case.failed_ns is not None else f'>{s.impulse_max_ns:g}'
