@@ -181,3 +181,9 @@ def test_a_study_writes_json_with_where_each_case_ran(tmp_path):
     assert all(run['ran_on'].startswith('direct loop (no ROS)') and run['error'] is None
                for run in document['runs'])
     assert 'thrust_10N: direct loop (no ROS)' in done.stdout
+
+
+def test_run_thrust_qp_sets_the_planners_thrust_in_qp():
+    args = cli.build_parser().parse_args(['run', '--thrust-qp'])
+    assert args.thrust_qp is True
+    assert cli.build_parser().parse_args(['run']).thrust_qp is False

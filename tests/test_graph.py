@@ -20,6 +20,7 @@ from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
 from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
+from harpy_sim_node.pushes import Push
 
 DURATION_S = 20.0
 MAX_TILT_DEG = 15.0
@@ -217,3 +218,13 @@ def test_ros2_control_effort_array_commands_step_in_place_as_before(recorded_run
     samples = len(result.times_s)
     np.testing.assert_array_equal(result.times_s, reference.times_s[:samples])
     assert np.abs(result.positions - reference.positions[:samples]).max() < 1e-9
+
+
+def test_graph_with_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(domain_id):
+    # The planned horizontal thrust travels planner -> /planner/horizontal_thrust -> leg controller:
+    # the 6 N s forward push of tests/test_direct_loop.py, which the paper's form does not survive
+    # (there, in the direct loop the lockstep graph reproduces), is survived upright.
+    result = run_graph(GraphOptions(duration_s=5.6, thrust_in_qp=True, pushes=(Push(2.5, (60.0, 0.0, 0.0), 0.1),)),
+                       domain_id=domain_id)
+    assert result.summary.survived
+    assert result.summary.max_tilt_deg < MAX_TILT_DEG

@@ -78,8 +78,12 @@ def test_compare_qp_returns_the_pushed_body_with_the_qp_only(tmp_path):
     # With the QP the body ends near the reference; without it, it stays displaced.
     assert on.final_m < 0.5 * off.final_m
     assert on.final_m < 0.03
+    # The QP with the horizontal thrust as an input opposes the push with the thrusters at once
+    # (budget 40 N, 4 x the push's 10 N): a smaller excursion than foot placement alone, and back.
+    with_thrust = result.stats('qp_thrust')
+    assert with_thrust.peak_m < on.peak_m and with_thrust.final_m < 0.03
     assert result.plot.is_file() and (tmp_path / 'qp_on' / 'metadata.yaml').is_file()
-    assert 'qp_off' in result.table()
+    assert 'qp_off' in result.table() and 'qp_thrust' in result.table()
 
 
 def test_sweep_thrust_omega_falls_as_the_formula_says(tmp_path, model):
