@@ -15,6 +15,7 @@ harpy_recorder:
       - /planner/capture_point
       - /planner/footstep
       - /planner/control_effort
+      - /planner/horizontal_thrust
       - /gait/stance_foot
       - /thrusters/combined_setpoint
       - /diagnostics

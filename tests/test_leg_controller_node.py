@@ -313,7 +313,7 @@ def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_con
 def test_subscribes_only_to_hardware_topics(rig):
     names = {subscription.topic_name for subscription in rig.node.subscriptions}
     assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,
-                     contract.FOOTSTEP.name}
+                     contract.FOOTSTEP.name, contract.HORIZONTAL_THRUST.name}
     assert all(contract.TOPICS_BY_NAME[name].hardware for name in names)
 
 
