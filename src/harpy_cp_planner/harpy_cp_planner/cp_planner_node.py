@@ -309,8 +309,9 @@ class CpPlannerNode(Node):
             self._reject('plan', 'invalid_input', str(error))
             self._hold(stamp_ns)
             return
-        outputs = (result.footstep.position, result.capture_point, result.control_effort,
-                   result.horizontal_thrust)
+        outputs = (result.footstep.position, result.capture_point, result.control_effort)
+        if self._planner.config.thrust_in_qp:
+            outputs += (result.horizontal_thrust,)
         if not all(np.all(np.isfinite(values)) for values in outputs):
             self._reject('plan', 'not_finite', 'planner output is not finite')
             self._hold(stamp_ns)
