@@ -270,8 +270,9 @@ def _add_robustness_parser(commands) -> None:
         'robustness', help='push limits, command latency and drops, sensor noise (direct loop)',
         description='Robustness figures of the controller in the direct loop (the cores without ROS: '
                     'deterministic, fixed seeds): push limits by bisection at several gait phases, '
-                    'injected command latency and drops, MEMS-level sensor noise. The full study '
-                    'simulates about 23 minutes (11 minutes of one core here); --quick about 6 (3).')
+                    'injected command latency and drops, MEMS-level sensor noise, and the pushes '
+                    'again with the thrust in the QP. The full study takes about 14 minutes of '
+                    'one core here (7 with --workers 2); --quick about a quarter of that.')
     robustness.add_argument('--json', type=Path, default=None, metavar='FILE',
                             help='also write the figures as JSON')
     robustness.add_argument('--workers', type=_workers, default=1, metavar='N',
