@@ -168,6 +168,7 @@ def _publish_hostile(domain_id: int) -> None:
     hostile = Hostile(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(hostile)
+    print('ready', flush=True)
     try:
         while context.ok():
             executor.spin_once(timeout_sec=0.05)
@@ -176,12 +177,19 @@ def _publish_hostile(domain_id: int) -> None:
     print(hostile.sent, flush=True)
 
 
+HOSTILE_RUN_S = 6.0
+"""Sim seconds of the graph run under the hostile publisher."""
+
+
 @pytest.fixture(scope='module')
 def hostile_run(tmp_path_factory, domain_id):
     bag_dir = tmp_path_factory.mktemp('bad_input') / 'run'
     hostile = subprocess.Popen([sys.executable, __file__, str(domain_id)], stdout=subprocess.PIPE, text=True)
     try:
-        result = run_graph(GraphOptions(duration_s=4.0, record_dir=bag_dir), domain_id=domain_id)
+        # Its publishers exist before the graph starts: a fast graph (a 6 s run takes about 4 s of
+        # wall time) must still see the whole table for two or more diagnostics periods.
+        assert hostile.stdout.readline().strip() == 'ready'
+        result = run_graph(GraphOptions(duration_s=HOSTILE_RUN_S, record_dir=bag_dir), domain_id=domain_id)
     finally:
         hostile.send_signal(signal.SIGINT)
         output, _ = hostile.communicate(timeout=30)
@@ -194,7 +202,7 @@ def test_the_graph_runs_to_its_end_through_the_whole_table(hostile_run):
     # footstep wait to expire, the run is no longer the deterministic one; see README limitations.)
     result, _, sent = hostile_run
     assert sent > 5 * sum(len(cases) for _, cases in TABLE)   # every case, several times
-    assert result.summary.duration_s == pytest.approx(4.0, abs=0.01)
+    assert result.summary.duration_s == pytest.approx(HOSTILE_RUN_S, abs=0.01)
 
 
 @pytest.mark.parametrize('status', [
@@ -213,7 +221,7 @@ def test_commands_stay_finite_and_within_the_limits(hostile_run, model):
     bag = bag_tools.read_bag(bag_dir)
     own = [message for _, message in bag_tools.decode_messages(bag, contract.JOINT_COMMANDS.name)
            if (message.header.stamp.nanosec % 1_000_000) == 0]
-    assert len(own) > 0.9 * 4.0 * 500
+    assert len(own) > 0.9 * HOSTILE_RUN_S * 500
     efforts = np.array([message.effort for message in own])
     assert np.isfinite(efforts).all()
     assert (np.abs(efforts) <= np.asarray(model.torque_limits) + 1e-9).all()

@@ -135,6 +135,7 @@ def test_figures_do_not_depend_on_the_worker_count():
 @pytest.mark.parametrize('arguments, problem', [
     (['robustness', '--workers', '0'], 'must be >= 1'),
     (['robustness', '--json', '/no/such/folder/figures.json'], 'not a folder'),
+    (['robustness', '--workers', '2', '--cluster', 'tcp://127.0.0.1:9'], 'with --cluster'),
 ])
 def test_robustness_command_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     try:
@@ -151,3 +152,28 @@ def test_robustness_command_has_help(capsys):
         cli.main(['robustness', '--help'])
     assert exit_info.value.code == 0
     assert '--quick' in capsys.readouterr().out
+
+
+def test_a_local_two_worker_cluster_gives_the_serial_figures():
+    # The bisections submit each next run as the previous one comes back, here to a Dask cluster of
+    # two worker processes started by the test: the figures are those of a serial run.
+    from distributed import LocalCluster
+    settings = replace(REDUCED, impulse_max_ns=2.0, recovery_s=0.3, hold_s=0.3, latencies_ms=(0.0,),
+                       drop_percent=(5.0,))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      host='127.0.0.1') as cluster:
+        clustered = run_study(settings, cluster=cluster.scheduler_address)
+    serial = run_study(settings)
+    first, second = serial.as_json(), clustered.as_json()
+    assert second['workers'] == 2
+    for data in (first, second):
+        del data['wall_time_s'], data['workers']
+    assert first == second
+
+
+def test_an_unreachable_cluster_is_one_line_and_exit_2(monkeypatch, capsys):
+    from harpy_bringup import pool
+    monkeypatch.setattr(pool, 'CLUSTER_CONNECT_TIMEOUT_S', 2.0)
+    assert cli.main(['robustness', '--quick', '--cluster', 'tcp://127.0.0.1:9']) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert 'cannot reach the Dask scheduler' in error[-1], error

@@ -275,8 +275,12 @@ def _add_robustness_parser(commands) -> None:
                     'one core here (7 with --workers 2); --quick about a quarter of that.')
     robustness.add_argument('--json', type=Path, default=None, metavar='FILE',
                             help='also write the figures as JSON')
-    robustness.add_argument('--workers', type=_workers, default=1, metavar='N',
-                            help='run the cases in N processes (default 1; the figures do not depend on it)')
+    robustness.add_argument('--workers', type=_workers, default=None, metavar='N',
+                            help='run the cases in N processes (default: the number of cores this '
+                                 'process may use; the figures do not depend on it)')
+    robustness.add_argument('--cluster', default=None, metavar='ADDRESS',
+                            help='run the cases on the Dask cluster whose scheduler is at ADDRESS '
+                                 '(e.g. tcp://10.0.0.5:8786) instead of local processes')
     robustness.add_argument('--quick', action='store_true',
                             help='two gait phases, forward sagittal pushes only, 0.5 N s resolution, '
                                  '10 s holds')
@@ -488,10 +492,12 @@ def _robustness(args: argparse.Namespace) -> int:
         print(f'  [{done}/{total}] {what}', file=sys.stderr, flush=True)
     if args.json is not None and not args.json.parent.is_dir():
         raise CliError(f'{args.json.parent} is not a folder; --json needs an existing folder')
+    if args.cluster is not None and args.workers is not None:
+        raise CliError('--workers sets local processes; with --cluster the cluster has its own workers')
     settings = robustness.QUICK if args.quick else robustness.StudySettings()
     print(f'robustness study ({"quick" if args.quick else "full"}), {robustness.LOOP_NOTE}',
           file=sys.stderr, flush=True)
-    result = robustness.run_study(settings, workers=args.workers, progress=progress)
+    result = robustness.run_study(settings, workers=args.workers, progress=progress, cluster=args.cluster)
     print(result.table())
     if args.json is not None:
         args.json.write_text(json.dumps(result.as_json(), indent=2))

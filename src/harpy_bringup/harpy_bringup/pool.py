@@ -183,17 +183,22 @@ def _on_processes(cases: Sequence[Case], workers: int) -> Iterator[CaseOutcome]:
             yield _result(future, futures[future])
 
 
-def _on_cluster(cases: Sequence[Case], address: str) -> Iterator[CaseOutcome]:
+def connect_cluster(address: str):
+    """A Dask ``distributed.Client`` of the scheduler at ``address``; PoolError when Dask is missing
+    or the scheduler cannot be reached within CLUSTER_CONNECT_TIMEOUT_S."""
     try:
         from distributed import Client
-        from distributed import as_completed as cluster_completed
     except ImportError as error:
         raise PoolError(f'--cluster needs Dask distributed (pinned in requirements.txt): {error}') from error
     try:
-        client = Client(address, timeout=f'{CLUSTER_CONNECT_TIMEOUT_S}s')
+        return Client(address, timeout=f'{CLUSTER_CONNECT_TIMEOUT_S}s')
     except (OSError, TimeoutError, ValueError) as error:
         raise PoolError(f'cannot reach the Dask scheduler at {address}: {error}') from error
-    with client:
+
+
+def _on_cluster(cases: Sequence[Case], address: str) -> Iterator[CaseOutcome]:
+    from distributed import as_completed as cluster_completed
+    with connect_cluster(address) as client:
         futures = {client.submit(run_case, case, pure=False, key=f'harpy-{case.label}-{os.getpid()}-{index}'): case
                    for index, case in enumerate(cases)}
         for future in cluster_completed(futures):

@@ -39,6 +39,7 @@ from typing import Callable
 import numpy as np
 
 from harpy_bringup.direct_loop import DirectLoopConfig, DirectLoopResult, run_direct_loop
+from harpy_bringup.pool import connect_cluster, default_workers
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_sim_node.pushes import Push
@@ -524,12 +525,15 @@ Progress = Callable[[int, int, str], None]
 """progress(done, total, what just finished)"""
 
 
-def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
-              progress: Progress | None = None) -> RobustnessResult:
-    """Run every case; ``workers`` > 1 runs cases in that many processes (the figures do not
-    depend on it)."""
-    if workers < 1:
-        raise ValueError(f'workers must be >= 1, got {workers}')
+def run_study(settings: StudySettings = StudySettings(), workers: int | None = 1,
+              progress: Progress | None = None, cluster: str | None = None) -> RobustnessResult:
+    """Run every case; ``workers`` > 1 runs cases in that many processes (None: one per core), or
+    ``cluster`` on the Dask cluster whose scheduler is at that address (the figures depend on
+    neither). A push case's bisection submits its next run when the previous one is back."""
+    if cluster is None:
+        workers = default_workers() if workers is None else workers
+        if workers < 1:
+            raise ValueError(f'workers must be >= 1, got {workers}')
     start = time.monotonic()
     holds = _hold_tasks(settings)
     thrust_modes = (False, True) if settings.thrust_qp_pushes else (False,)
@@ -565,7 +569,15 @@ def run_study(settings: StudySettings = StudySettings(), workers: int = 1,
 
     tasks = [(gait_reference, thrust, settings) for thrust in settings.thrusts_n]
     tasks += [(hold_case, kind, value, thrust, seed, settings) for kind, value, thrust, seed in holds]
-    if workers == 1:
+    if cluster is not None:
+        from distributed import as_completed as cluster_completed
+        with connect_cluster(cluster) as client:
+            workers = len(client.scheduler_info()['workers'])
+            pending = cluster_completed([client.submit(*task, pure=False) for task in tasks])
+            for finished in pending:
+                for task in collect(finished.result()):
+                    pending.add(client.submit(*task, pure=False))
+    elif workers == 1:
         while tasks:
             function, *arguments = tasks.pop(0)
             tasks += collect(function(*arguments))
