@@ -224,7 +224,7 @@ def test_injected_drops_match_the_seeded_fraction():
 THRUST_QP_PUSHES = {'sagittal': (60.0, 0.0, 0.0), 'lateral': (0.0, 40.0, 0.0)}
 """6 N s forward and 4 N s sideways for 0.1 s at t = 2.5 s, u_t = 0: above the paper form's
 worst-phase push limits at 0 N (3.4 N s sagittal, 1.75 N s lateral; harpy robustness) and below the
-worst-phase limits measured with the thrust in the QP (9.0 and 5.5 N s, README "Thrust inside the
+worst-phase limits measured with the thrust in the QP (9.75 and 7.88 N s, README "Thrust inside the
 QP"). The test checks that the paper's form falls at this phase."""
 
 
