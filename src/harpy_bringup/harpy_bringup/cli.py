@@ -117,17 +117,22 @@ def _workers(text: str) -> int:
     return value
 
 
-def _add_study_options(parser: argparse.ArgumentParser) -> None:
-    """Options every study takes: backend, worker pool or cluster, JSON output."""
-    parser.add_argument('--backend', choices=('graph', 'direct'), default='graph',
-                        help='graph: each run is the ROS graph, recorded to a bag (default); direct: the '
-                             'direct loop (the same cores without ROS, no bag)')
+def _add_pool_options(parser: argparse.ArgumentParser) -> None:
+    """Where a study's cases run: --workers local processes or a Dask --cluster."""
     parser.add_argument('--workers', type=_workers, default=None, metavar='N',
                         help='runs at once, one process each (default: the number of cores this '
                              'process may use); 1 runs them one after another')
     parser.add_argument('--cluster', default=None, metavar='ADDRESS',
                         help='run the cases on the Dask cluster whose scheduler is at ADDRESS '
                              '(e.g. tcp://10.0.0.5:8786) instead of local processes')
+
+
+def _add_study_options(parser: argparse.ArgumentParser) -> None:
+    """Options every study takes: backend, worker pool or cluster, JSON output."""
+    parser.add_argument('--backend', choices=('graph', 'direct'), default='graph',
+                        help='graph: each run is the ROS graph, recorded to a bag (default); direct: the '
+                             'direct loop (the same cores without ROS, no bag)')
+    _add_pool_options(parser)
     parser.add_argument('--json', type=Path, default=None, metavar='FILE',
                         help='also write the results (every run, where it ran, errors) as JSON')
 
@@ -275,12 +280,7 @@ def _add_robustness_parser(commands) -> None:
                     'one core here (7 with --workers 2); --quick about a quarter of that.')
     robustness.add_argument('--json', type=Path, default=None, metavar='FILE',
                             help='also write the figures as JSON')
-    robustness.add_argument('--workers', type=_workers, default=None, metavar='N',
-                            help='run the cases in N processes (default: the number of cores this '
-                                 'process may use; the figures do not depend on it)')
-    robustness.add_argument('--cluster', default=None, metavar='ADDRESS',
-                            help='run the cases on the Dask cluster whose scheduler is at ADDRESS '
-                                 '(e.g. tcp://10.0.0.5:8786) instead of local processes')
+    _add_pool_options(robustness)
     robustness.add_argument('--quick', action='store_true',
                             help='two gait phases, forward sagittal pushes only, 0.5 N s resolution, '
                                  '10 s holds')

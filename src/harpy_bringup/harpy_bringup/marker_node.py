@@ -180,17 +180,15 @@ class MarkerNode(Node):
     def _joint_positions(self, stamp_ns: int) -> np.ndarray | None:
         """Joint angles of the joint state stamped ``stamp_ns``, else of the latest one (None: none
         decodes). Only the stamps are read until the one to draw is found."""
-        chosen = None
-        for data in reversed(self._joints):
+        newest_first = list(reversed(self._joints))
+        for index, data in enumerate(newest_first):
             try:
                 if wire.stamp_ns_of(data) == stamp_ns:
-                    chosen = data
+                    newest_first.insert(0, newest_first.pop(index))
                     break
             except MessageValidationError:
                 continue
-        candidates = [chosen] if chosen is not None else []
-        candidates += [data for data in reversed(self._joints) if data is not chosen]
-        for data in candidates:
+        for data in newest_first:
             try:
                 return wire.decode_joint_state(data).position
             except MessageValidationError as error:

@@ -156,7 +156,7 @@ class CpPlannerNode(Node):
         self._config = config_from_parameters(self._params, self._model)
         self._planner = FootstepPlanner(self._model, self._config)
         self._rate = RateGate(self._params['rate_hz'])
-        self._pending: tuple[int, BaseState] | None = None   # estimate waiting to be planned on
+        self._pending: BaseState | None = None      # CoM estimate waiting to be planned on
         self._plan_queued = False
 
         self._cmd_heading = np.zeros(2)
@@ -302,7 +302,7 @@ class CpPlannerNode(Node):
             self._reject(contract.COM_ESTIMATE.name, error.reason, str(error))
             return
         self._rate.take(stamp_ns)
-        self._pending = (stamp_ns, com)
+        self._pending = com
         executor = self.executor
         if executor is None:
             self._plan_pending()
@@ -318,7 +318,8 @@ class CpPlannerNode(Node):
         self._plan_queued = False
         if self._pending is None:
             return
-        (stamp_ns, com), self._pending = self._pending, None
+        com, self._pending = self._pending, None
+        stamp_ns = com.stamp_ns
         if self._planner.config is not self._config:
             self._planner.reconfigure(self._config)
         stance = self._stance if self._stance is not None else default_stance(

@@ -54,7 +54,7 @@ from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
-from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.spatial import cross3, rotation_matrix
 
 from harpy_leg_control.kinematics import WholeBodyCom, foot_position_and_jacobian
 
@@ -118,11 +118,6 @@ class EstimatorOutput:
     contact: tuple[bool, bool]
     covariance: np.ndarray
     gyro_bias: np.ndarray
-
-
-def _cross(a: Sequence[float], b: Sequence[float]) -> list[float]:
-    """a x b for 3-vectors of floats (np.cross costs ~10x more on single vectors)."""
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def _rotate(rotation: np.ndarray, vectors: Sequence[Sequence[float]]) -> list[list[float]]:
@@ -337,7 +332,7 @@ class StateEstimator:
         r = [position.tolist() for position, _ in legs]
         r_dot = np.matmul(np.array([jacobian for _, jacobian in legs]),
                           q_dot.reshape(2, 3, 1))[:, :, 0].tolist()          # J_i(q) q_dot_i
-        foot_rates = [[a + b for a, b in zip(_cross(omega, r[leg]), r_dot[leg])] for leg in range(2)]
+        foot_rates = [[a + b for a, b in zip(cross3(omega, r[leg]), r_dot[leg])] for leg in range(2)]
         body_vectors = [*r, *foot_rates, specific_force]
         if self.config.rolling_feet:
             body_vectors += [self._foot_angular_velocity(omega, q[3 * leg:3 * leg + 3].tolist(),
@@ -434,7 +429,7 @@ class StateEstimator:
         velocity = self._state[_V].copy()
         com_base, com_jacobian = self._whole_body_com(q)
         com_base = com_base.tolist()
-        com_rate = [a + b for a, b in zip(_cross(omega.tolist(), com_base), (com_jacobian @ q_dot).tolist())]
+        com_rate = [a + b for a, b in zip(cross3(omega.tolist(), com_base), (com_jacobian @ q_dot).tolist())]
         com_offset, com_offset_rate = _rotate(rotation, (com_base, com_rate))
         com_position = position + com_offset
         com_velocity = velocity + com_offset_rate

@@ -81,7 +81,7 @@ from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import (BaseState, Footstep, HorizontalThrust, JointCommand, JointStateSample,
                                    StanceFoot, ThrusterCommand)
-from harpy_msgs_py.spatial import cos_tilt, rotation_matrix, yaw_angle
+from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
@@ -213,11 +213,6 @@ def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
     return np.array([x * cof0 - b * yi_fz + c * (y * h - e * z),
                      a * yi_fz + x * cof1 + c * dz_yg,
                      a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
-
-
-def _cross3(a: list[float], b: list[float]) -> list[float]:
-    """a x b for 3-vectors of floats."""
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
@@ -448,8 +443,8 @@ class LegController:
         to_mount = [to_base[i] + r[i][0] * centre[0] + r[i][1] * centre[1] + r[i][2] * centre[2]
                     for i in range(3)]                                          # CoM -> mount centre
         force = [f_x, f_y, 0.0]
-        pitch_moment = _mtv(r, _cross3(to_mount, force))[1]
-        roll_moment = _mtv(r, _cross3(to_base, force))[0]
+        pitch_moment = _mtv(r, cross3(to_mount, force))[1]
+        roll_moment = _mtv(r, cross3(to_base, force))[0]
         stance = self.gait.stance_leg
         torques[3 * stance] += roll_moment
         torques[3 * stance + 1] += pitch_moment
@@ -485,7 +480,7 @@ class LegController:
         qd_stance = qd[3 * stance:3 * stance + 3].tolist()
         # Foot velocity relative to the base, base_link: J q_dot + omega x r.
         v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
-                 for i, c in enumerate(_cross3(w, foot_b))]
+                 for i, c in enumerate(cross3(w, foot_b))]
         foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
         foot_rel = foot_rel_world.tolist()                         # base -> stance foot, world axes
         height = self.model.foot_radius - foot_rel[2]
@@ -515,7 +510,7 @@ class LegController:
         ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
         foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
         vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
-                                         _cross3(w, foot_des))]
+                                         cross3(w, foot_des))]
         q_des = self._reachable_ik(swing, foot_des, swing_kinematics[0]).tolist()
         qd_des = _solve3(swing_kinematics[1], vel_des)
         qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward

@@ -7,7 +7,7 @@ give the same bits) and build at most one array at the end."""
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -18,6 +18,11 @@ def as_floats(values: Iterable[float]) -> list[float]:
     if isinstance(values, np.ndarray) and values.dtype == np.float64:
         return values.tolist()
     return [float(value) for value in values]
+
+
+def cross3(a: Sequence[float], b: Sequence[float]) -> list[float]:
+    """a x b for 3-vectors of floats (np.cross costs ~10x more on single vectors)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def rotation_matrix(quaternion_xyzw: np.ndarray) -> np.ndarray:

@@ -185,7 +185,8 @@ def stamp_ns_of(data: Bytes) -> int:
 
 
 class _Writer:
-    """CDR_LE bytes of the constant parts of a message (frame ids, joint names, layout), built once."""
+    """CDR_LE body bytes from offset ``pos`` of the body: the constant parts of a message (frame ids,
+    joint names, layout), built once, and the marker arrays."""
 
     def __init__(self, pos: int) -> None:
         self.parts: list[bytes] = []
@@ -198,6 +199,10 @@ class _Writer:
 
     def align(self, size: int) -> _Writer:
         return self.raw(b'\0' * (-self.pos % size))
+
+    def packed(self, layout: Struct, *values: float | int, alignment: int) -> _Writer:
+        """``values`` packed by ``layout`` (little endian), after padding to ``alignment``."""
+        return self.align(alignment).raw(layout.pack(*values))
 
     def uint32(self, value: int) -> _Writer:
         return self.align(4).raw(_UINT32['<'].pack(value))
@@ -476,40 +481,7 @@ _MARKER_POSE_SCALE = Struct('<10d')      # pose position + orientation, scale
 _MARKER_COLOR_LIFETIME = Struct('<4fiI?')  # color r g b a, lifetime sec + nanosec, frame_locked
 
 
-class _BodyWriter:
-    """Appends to a CDR_LE body, aligning every primitive to its size from the start of the body."""
-
-    __slots__ = ('parts', 'pos')
-
-    def __init__(self) -> None:
-        self.parts: list[bytes] = [CDR_LE]
-        self.pos = 0
-
-    def align(self, size: int) -> None:
-        padding = -self.pos % size
-        if padding:
-            self.parts.append(b'\0' * padding)
-            self.pos += padding
-
-    def packed(self, layout: Struct, *values: float | int, alignment: int) -> None:
-        self.align(alignment)
-        self.parts.append(layout.pack(*values))
-        self.pos += layout.size
-
-    def uint32(self, value: int) -> None:
-        self.packed(_UINT32['<'], value, alignment=4)
-
-    def string(self, text: str) -> None:
-        data = text.encode() + b'\0'
-        self.uint32(len(data))
-        self.parts.append(data)
-        self.pos += len(data)
-
-    def bytes(self) -> bytes:
-        return b''.join(self.parts)
-
-
-def _marker(writer: _BodyWriter, marker: MarkerFields) -> None:
+def _marker(writer: _Writer, marker: MarkerFields) -> None:
     sec, nanosec = divmod(int(marker.stamp_ns), _NS)
     writer.packed(_STAMP['<'], sec, nanosec, alignment=4)
     writer.string(marker.frame_id)
@@ -521,15 +493,14 @@ def _marker(writer: _BodyWriter, marker: MarkerFields) -> None:
     if marker.points:
         writer.packed(Struct(f'<{3 * len(marker.points)}d'),
                       *(value for point in marker.points for value in point), alignment=8)
-    writer.parts.append(_MARKER_TAIL)
-    writer.pos += len(_MARKER_TAIL)
+    writer.raw(_MARKER_TAIL)
 
 
 def _marker_tail() -> bytes:
     """The empty fields after ``points``: colors, texture_resource, texture (header, format, data),
     uv_coordinates, text, mesh_resource, mesh_file (filename, data), mesh_use_embedded_materials.
     They need 4-byte alignment at most and start 4-aligned, so their bytes never change."""
-    writer = _BodyWriter()
+    writer = _Writer(0)
     writer.uint32(0)
     writer.string('')
     writer.packed(_STAMP['<'], 0, 0, alignment=4)
@@ -540,8 +511,7 @@ def _marker_tail() -> bytes:
     for _ in range(3):
         writer.string('')
     writer.uint32(0)
-    writer.parts.append(b'\0')
-    return writer.bytes()[len(CDR_LE):]
+    return writer.raw(b'\0').bytes()
 
 
 _MARKER_TAIL = _marker_tail()
@@ -550,8 +520,7 @@ _MARKER_TAIL = _marker_tail()
 def encode_marker_array(markers: Sequence[MarkerFields]) -> bytes:
     """visualization_msgs/MarkerArray of ``markers``: the bytes rclpy's serializer writes for the
     same message (padding zeroed)."""
-    writer = _BodyWriter()
-    writer.uint32(len(markers))
+    writer = _Writer(0).uint32(len(markers))
     for marker in markers:
         _marker(writer, marker)
-    return writer.bytes()
+    return CDR_LE + writer.bytes()
