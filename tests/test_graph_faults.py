@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
 from harpy_bringup import bag_tools
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
+from harpy_msgs_py.model import config_dir
 from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
 from harpy_sim_node.pushes import Push
 
@@ -41,7 +43,13 @@ def test_lockstep_graph_keeps_stepping_for_ten_seconds_after_its_planner_died(do
     assert len(result.events) == 1 and PLANNER_NODE in result.events[0]
     leg = result.diagnostics[LEG_STATUS]
     assert leg['planner_stale'] == 'True' and leg['planner_present'] == 'False'
-    assert int(leg['planner_fallback_ticks']) > 10.0 * 500
+    # The own placement runs from the kill plus footstep_timeout_s (0.1 s) to the end, 10.9 s of
+    # ticks; the last report counted them up to one diagnostics period (steady time) before the end,
+    # which is rtf times that in sim seconds of this run.
+    parameters = yaml.safe_load((config_dir() / 'leg_controller_node.yaml').read_text())
+    period_s = parameters[LEG_CONTROLLER_NODE]['ros__parameters']['diagnostics_period_s']
+    report_age_s = float(result.timing['rtf']) * period_s
+    assert int(leg['planner_fallback_ticks']) > 0.95 * (12.0 - 1.1 - report_age_s) * 500
 
 
 def test_a_respawned_planner_takes_over_again(domain_id, model):
