@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -39,6 +40,7 @@ HARPY = Path(sys.executable).parent / 'harpy'
 CONTROL_RATE_HZ = 500.0
 PUSH = '10:10,0:0.1'
 """1 N s along x at t = 10 s (10 N for 0.1 s)."""
+HOST_LOOP_ITERATIONS = 300_000
 TARGETS = {
     'rtf_graph_lockstep': 2.0, 'lockstep_vs_direct': 0.6, 'rtf_multiprocess_lockstep': 1.0,
     'recording_cost': 0.10, 'late_tick_fraction': 0.005, 'command_latency_p99_ms': 2.0,
@@ -88,6 +90,22 @@ def harpy_run(arguments: list[str], scratch: Path, name: str) -> dict:
     return result
 
 
+def host_loop_ms() -> float:
+    """Wall time of a fixed pure-Python loop (the best of three), ms: a measure of how fast this host
+    runs single-threaded Python at the moment. On a shared virtual machine it varies within minutes
+    (on the 2-core bench machine, 2026-12-18, with nothing else running: up to 2.1 x between the
+    fastest and the slowest of ten runs of a ten times longer loop), and every figure of the table
+    scales with it; each graph row records it just before it starts."""
+    best = math.inf
+    for _ in range(3):
+        start = time.perf_counter()
+        total = 0
+        for value in range(HOST_LOOP_ITERATIONS):
+            total += value * value
+        best = min(best, time.perf_counter() - start)
+    return best * 1e3
+
+
 def realtime_row(result: dict) -> dict:
     return {key: result.get(key) for key in ('survived', 'late_tick_fraction', 'command_latency_p50_ms',
                                              'command_latency_p99_ms', 'overruns', 'rtf')}
@@ -100,17 +118,24 @@ def measure(quick: bool) -> dict:
     direct = direct_loop(lockstep_s)
     report['rtf_direct'] = direct['rtf']
     report['direct_us_per_tick'] = direct['us_per_tick']
+    host_ms: dict[str, float] = {}
+
+    def run(arguments: list[str], name: str) -> dict:
+        host_ms[name] = host_loop_ms()
+        return harpy_run(arguments, scratch, name)
+
     with tempfile.TemporaryDirectory() as folder:
         scratch = Path(folder)
         duration = ['--duration', f'{lockstep_s:g}']
-        lockstep = harpy_run(duration, scratch, 'lockstep')
+        lockstep = run(duration, 'lockstep')
         bag = scratch / 'bag'
-        recording = harpy_run(duration + ['--record', str(bag)], scratch, 'recording')
+        recording = run(duration + ['--record', str(bag)], 'recording')
         recorded_joint_states = bag_info(bag).topic('/joint_states').count
-        multiprocess = harpy_run(duration + ['--multiprocess'], scratch, 'multiprocess')
+        multiprocess = run(duration + ['--multiprocess'], 'multiprocess')
         realtime = ['--duration', f'{realtime_s:g}', '--realtime', '--push', PUSH]
-        realtime_inprocess = harpy_run(realtime, scratch, 'realtime_inprocess')
-        realtime_multiprocess = harpy_run(realtime + ['--multiprocess'], scratch, 'realtime_multiprocess')
+        realtime_inprocess = run(realtime, 'realtime_inprocess')
+        realtime_multiprocess = run(realtime + ['--multiprocess'], 'realtime_multiprocess')
+    host_ms['end'] = host_loop_ms()
     ticks = int(round(lockstep_s * CONTROL_RATE_HZ)) + 1
     report.update({
         'rtf_graph_lockstep': lockstep['rtf'],
@@ -126,6 +151,7 @@ def measure(quick: bool) -> dict:
         'realtime_multiprocess_us_per_tick': realtime_multiprocess['cpu_us_per_tick'],
         'lockstep_survived': all(run['survived'] for run in (lockstep, recording, multiprocess)),
         'durations_s': {'lockstep': lockstep_s, 'realtime': realtime_s},
+        'host_loop_ms': host_ms,
     })
     return report
 
@@ -180,6 +206,9 @@ def table(report: dict) -> str:
                        ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
         lines.append(f'CPU per tick, us: {label} ' + ', '.join(
             f'{name} {us:.0f}' for name, us in report[key].items()))
+    lines.append(f'host speed: a fixed {HOST_LOOP_ITERATIONS:,}-step Python loop took, ms, before ' + ', '.join(
+        f'{name} {ms:.1f}' for name, ms in report['host_loop_ms'].items())
+        + ' (the same loop on the same host varies up to 2 x; lower is faster)')
     return '\n'.join(lines)
 
 
