@@ -26,6 +26,7 @@ harpy_leg_controller:
     footstep_timeout_s: 0.1               # footstep older than this (sim s): own capture-point foot placement
     swing_frequency_rad_s: 50.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))
     swing_damping_ratio: 1.0              # swing joint error dynamics: damping ratio
+    command_latency_s: 0.0                # known command latency of the bus, s: swing Smith predictor (0: none)
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
     short_first_step: true                # start on the stepping orbit with a shortened first step (read only)
     first_stance: left_foot               # stance foot of the first step (read only)

@@ -320,8 +320,9 @@ def hold_config(kind: str, value: float, thrust_n: float, seed: int, settings: S
                 ) -> DirectLoopConfig:
     """The direct loop configuration of one hold case."""
     config = DirectLoopConfig(duration_s=settings.hold_s, thrust_n=thrust_n, seed=seed)
-    if kind == 'latency':
-        return replace(config, command_latency_s=value * 1e-3)
+    if kind == 'latency':        # the leg controller is told the latency, as a hardware user sets it
+        return replace(config, command_latency_s=value * 1e-3,
+                       leg_control=replace(config.leg_control, command_latency_s=value * 1e-3))
     if kind == 'drop':
         return replace(config, command_drop_fraction=value / 100.0)
     if kind == 'noise':

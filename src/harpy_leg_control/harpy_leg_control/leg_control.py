@@ -66,6 +66,11 @@ command ages. Measured in the direct loop (stepping in place 10 s at 0 and 15 N)
 roll damping of 3 and 2 N m s/rad and omega_n = 60 rad/s the robot fell with 6 ms of command
 latency; with the defaults 1.5 and 1 N m s/rad and 50 rad/s it steps in place with 8 ms (every
 acceptance run of tests/test_direct_loop.py meets its limits with none) and falls with 10 ms.
+What falls at 10 ms is the swing loop, not the stance loops: with omega_n = 30 rad/s the robot
+steps in place with 10 ms at the default stance gains. With ``command_latency_s`` set to the bus's
+latency the swing PD acts on the swing leg's state predicted over that latency from the
+accelerations in flight (:mod:`harpy_leg_control.latency`, a Smith predictor), which keeps
+omega_n = 50 rad/s and takes 10 ms.
 """
 
 from __future__ import annotations
@@ -88,12 +93,17 @@ from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
+from harpy_leg_control.latency import InFlightCommands
 from harpy_leg_control.thrust_allocation import ThrustAllocator
 
 
 BIAS_RAMP_STEPS = 4
 """The thrust-bias foothold shift grows over the first steps (0 on the first, full from this one on):
 starting from rest the CoM stands over the feet, and a full shift at once throws it backwards."""
+
+MAX_COMMAND_LATENCY_S = 0.05
+"""Largest command latency the predictor accepts, s (the driver's own watchdog holds a command no
+longer than this)."""
 
 
 @dataclass(frozen=True)
@@ -133,6 +143,11 @@ class LegControlConfig:
     thruster_yaw_kp: float = 5.0
     thruster_yaw_kd: float = 1.0
     yaw_ref_rad: float = 0.0
+    command_latency_s: float = 0.0
+    """Known command latency of the bus, s (measured on the hardware; 0: none, the paper's
+    controller). The swing leg's PD then acts on its state predicted this far ahead from the
+    commands in flight, and aims at the reference of that time (Smith predictor,
+    :mod:`harpy_leg_control.latency`)."""
     damping_kd: float = 0.05
     """Joint damping of the fallback command, N m s/rad (kept low enough to stay stable under command
     latency: see the module docstring)."""
@@ -266,6 +281,9 @@ class LegController:
             raise ValueError(f'swing_frequency_rad_s must be finite and > 0, got {config.swing_frequency_rad_s}')
         if not (math.isfinite(config.swing_damping_ratio) and config.swing_damping_ratio > 0.0):
             raise ValueError(f'swing_damping_ratio must be finite and > 0, got {config.swing_damping_ratio}')
+        if not (math.isfinite(config.command_latency_s) and 0.0 <= config.command_latency_s <= MAX_COMMAND_LATENCY_S):
+            raise ValueError(f'command_latency_s must be in [0, {MAX_COMMAND_LATENCY_S}] s, '
+                             f'got {config.command_latency_s}')
         previous, self.config = self.config, config
         try:
             self.set_thrust(config.thrust_n)
@@ -277,6 +295,7 @@ class LegController:
         omega = config.swing_frequency_rad_s
         self._swing_stiffness = omega * omega                              # 1/s^2
         self._swing_damping = 2.0 * config.swing_damping_ratio * omega     # 1/s
+        self._in_flight = InFlightCommands(config.command_latency_s) if config.command_latency_s > 0.0 else None
 
     @property
     def thrust_bias_offset_m(self) -> float:
@@ -505,6 +524,9 @@ class LegController:
         joint PD with the reference's joint velocities as feed-forward."""
         config, swing = self.config, self.gait.swing_leg
         w, base_p = base.angular_velocity.tolist(), base.position.tolist()
+        in_flight = self._in_flight
+        if in_flight is not None:                 # the command acts one latency later: aim there
+            phase += config.command_latency_s / self.gait.step_duration_s
         ref_pos, ref_vel = swing_reference(phase, self.gait.step_duration_s, self._lift_off, self._target,
                                            config.swing_apex_m)
         ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
@@ -515,10 +537,15 @@ class LegController:
         qd_des = _solve3(swing_kinematics[1], vel_des)
         qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
         q, qd = joints.position, joints.velocity
-        q_swing, qd_swing = q[3 * swing:3 * swing + 3].tolist(), qd[3 * swing:3 * swing + 3].tolist()
+        q_swing, qd_swing = q[3 * swing:3 * swing + 3], qd[3 * swing:3 * swing + 3]
+        if in_flight is not None:                 # Smith predictor (harpy_leg_control.latency)
+            q_swing, qd_swing = in_flight.predict(q_swing, qd_swing, joints.stamp_ns)
+        q_swing, qd_swing = q_swing.tolist(), qd_swing.tolist()
         stiffness, damping = self._swing_stiffness, self._swing_damping
         acceleration = [stiffness * (q_des[i] - q_swing[i]) + damping * (qd_des[i] - qd_swing[i])
                         for i in range(3)]
+        if in_flight is not None:
+            in_flight.record(joints.stamp_ns, acceleration)
         mass = self._leg_inertia[swing].mass_matrix(q_swing[1], q_swing[2]).tolist()
         for i in range(3):
             torques[3 * swing + i] = (mass[i][0] * acceleration[0] + mass[i][1] * acceleration[1]
@@ -534,6 +561,8 @@ class LegController:
 
     def _begin_swing(self, swing_foot_odom: np.ndarray, stance_foot_odom: np.ndarray) -> None:
         self._lift_off = np.array(swing_foot_odom, dtype=float)
+        if self._in_flight is not None:
+            self._in_flight.clear()
         self._ground_z = float(stance_foot_odom[2])
         self._target = np.array([swing_foot_odom[0], swing_foot_odom[1],
                                  self._ground_z - self.config.touchdown_depth_m])

@@ -75,7 +75,7 @@ from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_ca
 
 from harpy_cp_planner import vlip
 from harpy_leg_control.gait import GaitConfig
-from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
+from harpy_leg_control.leg_control import MAX_COMMAND_LATENCY_S, LegCommand, LegControlConfig, LegController
 
 JOINT_COMMAND_OUTPUTS = ('joint_state', 'effort_array', 'both')
 _DEFAULTS = LegControlConfig()
@@ -113,6 +113,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     *(ParamSpec(name, float(getattr(_DEFAULTS, name)), description,
                 minimum=-3.2 if name in _SIGNED else 0.0, maximum=1e5)
       for name, description in _GAINS.items()),
+    ParamSpec('command_latency_s', float(_DEFAULTS.command_latency_s),
+              'known command latency of the bus, s: the swing leg is controlled on its state predicted '
+              'this far ahead (Smith predictor; 0: none)', minimum=0.0, maximum=MAX_COMMAND_LATENCY_S),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
     ParamSpec('short_first_step', True, 'start on the stepping orbit with a shortened first step',
