@@ -17,6 +17,7 @@ import pytest
 
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_bringup.metrics import ESTIMATION_LIMITS, estimation_errors_from_arrays
+from harpy_leg_control.leg_control import LegControlConfig
 from harpy_sim_node.pushes import Push
 from harpy_sim_node.world import SensorNoise
 
@@ -251,3 +252,17 @@ def test_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(model, name):
     assert planned[after_push, axis].min() < -0.5 * budget
     assert np.all(np.linalg.norm(with_thrust.thrust, axis=2) <= model.max_thrust_per_thruster + 1e-9)
     np.testing.assert_array_equal(paper.horizontal_thrust, 0.0)
+
+
+def test_ten_milliseconds_of_command_latency_are_taken_with_the_swing_predictor():
+    # 10 ms injected (5 ticks, plus the hold's half tick): the swing loop's delay margin is gone
+    # (crossover 108 rad/s: 68 deg of lag against 77 deg of margin, harpy_leg_control.latency) and the
+    # robot falls within about a second; told the latency, the leg controller predicts the swing leg
+    # over it from the accelerations in flight and keeps stepping.
+    latency = 0.010
+    told = run_direct_loop(DirectLoopConfig(duration_s=8.0, command_latency_s=latency,
+                                            leg_control=LegControlConfig(command_latency_s=latency)))
+    check_stepping(told)
+    assert told.drift_m < DRIFT_LIMIT_M
+    untold = run_direct_loop(DirectLoopConfig(duration_s=3.0, command_latency_s=latency))
+    assert not untold.survived
