@@ -1,6 +1,6 @@
 # Parameters of the harpy_cp_planner node (capture point + condensed QP footstep planner).
 # Run: harpy-cp-planner --ros-args --params-file config/cp_planner_node.yaml
-# Robot-derived values (z0, mass_kg, stance_half_width, step_period, reach_limit, and rate_hz =
+# Robot-derived values (z0, mass_kg, stance_half_width, step_period, reach_limit, friction_reach, and rate_hz =
 # gait.footstep_rate_hz, which the leg controller shares) default to
 # config/harpy.yaml and are not repeated here; set them here only to override the model.
 harpy_cp_planner:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from harpy_cp_planner import vlip
-from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
+from harpy_cp_planner.footstep_planner import (FRICTION_MARGIN, FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
                                                default_reach_limit, default_stance)
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.samples import BaseState, StanceFoot
@@ -111,9 +111,10 @@ def test_qp_returns_body_to_reference_and_plain_capture_point_drifts(model):
 
 
 def _lateral_run(model, use_qp: bool, track_gait_orbit: bool, steps: int = 40):
-    """In-place gait started with 30 % too much lateral speed; footholds planned at each touchdown."""
+    """In-place gait started with 30 % too much lateral speed; footholds planned at each touchdown
+    (the point-mass LIP has no friction limit)."""
     config = PlannerConfig.from_model(model, use_qp=use_qp, track_gait_orbit=track_gait_orbit,
-                                      u_max=(0.5, 0.5))
+                                      u_max=(0.5, 0.5), friction_reach=math.inf)
     planner = FootstepPlanner(model, config)
     w, period = config.stance_half_width, config.step_period
     omega = vlip.omega(0.0, config.mass, config.z0)
@@ -266,7 +267,7 @@ def test_reference_moves_with_commanded_velocity(model):
 
 
 def test_reach_clip(model):
-    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=False)
+    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=False, friction_reach=math.inf)
     planner = FootstepPlanner(model, config)
     com = com_state(0, [0.0, 0.0, 0.5], [2.0, 0.0, 0.0])
     result = planner.plan(com, StanceFoot(0, 'right_foot', np.array([0.0, -0.1, 0.0])), np.zeros(2), 0.0)
@@ -275,6 +276,26 @@ def test_reach_clip(model):
     assert np.linalg.norm(result.footstep.position[:2] - hip) == pytest.approx(config.reach_limit, rel=1e-12)
     # the capture point itself is reported unclipped
     assert result.capture_point[0] == pytest.approx(2.0 / result.omega)
+
+
+def test_friction_clip_keeps_the_leg_force_inside_the_friction_cone(model):
+    # The VLIP leg force runs from the foot to the CoM: horizontal / vertical = d / z0 at a foothold d
+    # from the CoM (horizontally). The default limit uses FRICTION_MARGIN of the contact's friction
+    # coefficient, the product of the foot's and the ground's in PyBullet (config/harpy.yaml).
+    config = PlannerConfig.from_model(model, use_qp=False, predict_touchdown=False)
+    mu = model.foot_friction * model.ground_friction
+    assert config.friction_reach / config.z0 == pytest.approx(FRICTION_MARGIN * mu, rel=1e-12)
+    planner = FootstepPlanner(model, config)
+    com_xy = np.array([0.3, 0.2])
+    com = com_state(0, [com_xy[0], com_xy[1], 0.5], [0.0, 1.5, 0.0])   # capture point 0.34 m to the left
+    result = planner.plan(com, StanceFoot(0, 'right_foot', np.array([0.3, 0.1, 0.0])), np.zeros(2), 0.0)
+    assert result.clipped and result.clip_reason == 'friction'
+    offset = result.footstep.position[:2] - com_xy
+    assert np.linalg.norm(offset) == pytest.approx(config.friction_reach, rel=1e-12)
+    unclipped = result.capture_point[:2] - com_xy       # same direction (the lateral offset is along y)
+    assert offset[0] == pytest.approx(0.0, abs=1e-12) and offset[1] > 0.0 and unclipped[1] > offset[1]
+    with pytest.raises(ValueError, match='friction_reach'):
+        PlannerConfig.from_model(model, friction_reach=0.0)
 
 
 def test_crossing_clip(model):

@@ -105,6 +105,9 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('step_period', nominal.step_period, 'gait step period T, s', minimum=0.01, maximum=5.0),
         ParamSpec('reach_limit', nominal.reach_limit, 'max horizontal hip (H) -> foot distance, m',
                   minimum=0.01, maximum=1.0),
+        ParamSpec('friction_reach', nominal.friction_reach, 'max horizontal foothold -> CoM distance, m '
+                  '(the leg force along that line stays inside the friction cone; default from the model '
+                  'friction and z0)', minimum=0.01, maximum=1.0),
         ParamSpec('min_foot_separation', nominal.min_foot_separation,
                   'min lateral distance of the swing foot from the stance foot, m', minimum=0.0, maximum=0.5),
         ParamSpec('thrust_tolerance_n', nominal.thrust_tolerance_n,
@@ -139,7 +142,7 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         horizon=values['horizon'], dt=values['dt'], u_max=tuple(values['u_max']),
         x_d=tuple(values['x_d']), use_qp=values['use_qp'], track_gait_orbit=values['track_gait_orbit'],
         predict_touchdown=values['predict_touchdown'],
-        min_foot_separation=values['min_foot_separation'],
+        min_foot_separation=values['min_foot_separation'], friction_reach=values['friction_reach'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver,
         thrust_in_qp=values['thrust_in_qp'], thrust_r_diag=tuple(values['thrust_r_diag']),
         thrust_reserve_n=values['thrust_reserve_n'])

@@ -44,7 +44,12 @@ foothold:
    CoM ground position plus the yaw-rotated base-frame offset l1 + l2 (the whole-body CoM stays
    within a few cm of the torso centre). The default reach is the horizontal distance at which the
    H -> foot distance is 90 % of the stretched leg (l3 + l4a + l4b) with H at z0 and the foot centre
-   one foot radius above the ground.
+   one foot radius above the ground. First of all the foothold lies within ``friction_reach`` of the
+   CoM (horizontally; clip reason 'friction'): the stance leg's force runs along the foot -> CoM
+   line, so its horizontal / vertical ratio is d / z0, and beyond the friction coefficient mu the
+   foot slides (mu = 0.5 here: after a lateral push the second step landed 0.24 m from the CoM, the
+   foot slid 0.27 m outwards in 0.12 s, the leg odometry lost the CoM velocity and the robot fell).
+   The default is FRICTION_MARGIN mu z0 (0.2 m), never reached when stepping in place or walking.
 
 7. Thrust inside the QP (``thrust_in_qp``, beyond the paper; off by default): the QP also chooses the
    horizontal combined thrust f (odom x, y, N; :mod:`harpy_cp_planner.condensed_qp`), weighted by
@@ -173,6 +178,7 @@ class PlannerConfig:
     track_gait_orbit: bool = True                 # QP regulates the deviation from the in-place orbit
     predict_touchdown: bool = False               # plan from the CoM state predicted at touchdown
     min_foot_separation: float = 0.05             # m; two foot radii plus 1 cm
+    friction_reach: float = math.inf              # max horizontal foothold -> CoM distance, m (item 6)
     thrust_tolerance_n: float = 0.05              # rebuild QP matrices when thrust moves more than this
     solver: SolverSettings = field(default_factory=SolverSettings)
     thrust_in_qp: bool = False                    # horizontal thrust as QP inputs (item 7; not the paper)
@@ -194,9 +200,9 @@ class PlannerConfig:
                 raise ValueError(f'{name} must be > 0, got {list(getattr(self, name))}')
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
             raise ValueError(f'horizon must be an integer >= 1, got {self.horizon}')
-        for name in ('mass', 'z0', 'step_period', 'reach_limit', 'dt'):
+        for name in ('mass', 'z0', 'step_period', 'reach_limit', 'dt', 'friction_reach'):
             value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0.0):
+            if not (value > 0.0 and (math.isfinite(value) or name == 'friction_reach')):
                 raise ValueError(f'{name} must be > 0 and finite, got {value}')
         for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n'):
             value = float(getattr(self, name))
@@ -213,7 +219,20 @@ class PlannerConfig:
         values.update(overrides)
         if 'reach_limit' not in values:
             values['reach_limit'] = default_reach_limit(model, z0)
+        if 'friction_reach' not in values:
+            values['friction_reach'] = default_friction_reach(model, z0)
         return cls(**values)
+
+
+FRICTION_MARGIN = 0.8
+"""Fraction of the foot-ground friction coefficient the stance leg's force may use (item 6)."""
+
+
+def default_friction_reach(model: HarpyModel, z0: float) -> float:
+    """Horizontal foothold -> CoM distance, m, at which the VLIP leg force (along the foot -> CoM
+    line, horizontal / vertical = d / z0) uses FRICTION_MARGIN of the friction coefficient
+    (PyBullet's contact friction is the product of the foot's and the ground's)."""
+    return FRICTION_MARGIN * model.foot_friction * model.ground_friction * z0
 
 
 @dataclass(frozen=True)
@@ -323,6 +342,11 @@ class FootstepPlanner:
         config = self.config
         side = side_sign(swing)
         reasons = []
+        from_com = foothold - com_xy
+        com_distance = float(np.hypot(from_com[0], from_com[1]))
+        if com_distance > config.friction_reach:
+            foothold = com_xy + from_com * (config.friction_reach / com_distance)
+            reasons.append('friction')
         local = heading.T @ (foothold - stance_xy)
         if side * local[1] < config.min_foot_separation:
             local[1] = side * config.min_foot_separation
