@@ -256,7 +256,7 @@ def test_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(model, name):
 
 def test_ten_milliseconds_of_command_latency_are_taken_with_the_swing_predictor():
     # 10 ms injected (5 ticks, plus the hold's half tick): the swing loop's delay margin is gone
-    # (crossover 108 rad/s: 68 deg of lag against 77 deg of margin, harpy_leg_control.latency) and the
+    # (crossover 103 rad/s: 65 deg of lag against 76 deg of margin, harpy_leg_control.latency) and the
     # robot falls within about a second; told the latency, the leg controller predicts the swing leg
     # over it from the accelerations in flight and keeps stepping.
     latency = 0.010

@@ -11,9 +11,11 @@ base's motion and the other leg are left out; they act on a 0.1 s swing through 
 
 Why the swing loop (the delay margin): the error dynamics e_ddot = -omega_n^2 e - 2 zeta omega_n e_dot
 have the open loop L(s) = (omega_n^2 + 2 zeta omega_n s) e^(-s tau) / s^2. With omega_n = 50 rad/s
-and zeta = 1 it crosses over at omega_c = 108 rad/s with a phase margin of 77 deg without delay;
-the delay costs omega_c tau, 62 deg at the 10 ms the sim injects (11 ms as applied, the sim holds
-each command for one 2 ms tick: 68 deg), which leaves almost none. Predicting the position alone
+and zeta = 1 it crosses over at omega_c = 103 rad/s with a phase margin of 76 deg without delay;
+the delay costs omega_c tau, 59 deg at the 10 ms the sim injects (65 deg at the 11 ms it acts as,
+holding each command for one 2 ms tick), which leaves 11 deg: the robot falls within a second.
+(omega_n = 30 rad/s crosses over at 62 rad/s and keeps 37 deg; it steps with 10 ms, but tracks the
+swing more loosely.) Predicting the position alone
 (q + q_dot tau) does not help: it adds omega_n^2 tau of damping and moves omega_c up. The prediction
 from the in-flight accelerations removes the delay from the loop instead.
 """
