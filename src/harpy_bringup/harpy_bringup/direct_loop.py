@@ -72,6 +72,9 @@ class DirectLoopConfig:
     duration_s: float
     thrust_n: float = 0.0
     cmd_vel: tuple[float, float] = (0.0, 0.0)
+    yaw_rate_rad_s: float = 0.0
+    """Yaw-rate command, rad/s (/cmd_vel angular.z): the leg controller's ``yaw_rate_rad_s``, clamped
+    to ``max_yaw_rate`` as the leg controller node does (beyond the paper)."""
     use_qp: bool = True
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (/planner/horizontal_thrust), applied by the
@@ -298,7 +301,8 @@ class _Loop:
                                                        thrust_in_qp=config.thrust_in_qp,
                                                        **dict(config.planner_overrides))
         self.planner = FootstepPlanner(model, self.planner_config)
-        self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
+        self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n,
+                                                       yaw_rate_rad_s=config.yaw_rate_rad_s))
         self.cmd_vel = np.array(config.cmd_vel, dtype=float)
         self.wire = _Wire(config.via_messages)
         self.plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)

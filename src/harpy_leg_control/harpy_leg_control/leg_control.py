@@ -16,7 +16,8 @@ gait state and the combined thrust setpoint:
   leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
 - thrusters (:mod:`harpy_leg_control.thrust_allocation`): combined thrust u_t vertical in the world
-  and differential thrust for roll and yaw.
+  and differential thrust for roll and yaw; the yaw PD follows the heading reference of a yaw-rate
+  command (``yaw_rate_rad_s``, :mod:`harpy_leg_control.heading`, beyond the paper).
 - horizontal thrust (the planner's ``thrust_in_qp``, beyond the paper): the planner's first horizontal
   thrust f (odom, N; :class:`harpy_msgs_py.samples.HorizontalThrust`) is added to the combined force
   while it is fresh (no older than ``footstep_timeout_s``, finite; else none, and none while the
@@ -85,6 +86,7 @@ from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
+from harpy_leg_control.heading import HeadingReference, yaw_moment
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
@@ -133,6 +135,11 @@ class LegControlConfig:
     thruster_yaw_kp: float = 5.0
     thruster_yaw_kd: float = 1.0
     yaw_ref_rad: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    """Commanded yaw rate, rad/s (odom z; /cmd_vel angular.z): the heading reference advances at it
+    (:mod:`harpy_leg_control.heading`; changeable at run time)."""
+    yaw_error_limit_rad: float = 0.3
+    """While turning, the heading reference stays within this of the heading, rad (no wind-up)."""
     damping_kd: float = 0.05
     """Joint damping of the fallback command, N m s/rad (kept low enough to stay stable under command
     latency: see the module docstring)."""
@@ -237,6 +244,7 @@ class LegController:
         mount_centre_x = 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0])
         self._bias_arm = float(standing_com[0] - mount_centre_x)
         self._thrust_n = 0.0
+        self._heading_reference = HeadingReference()
         self.configure(config)
         self._lift_off = np.zeros(3)
         self._target = np.zeros(3)
@@ -266,6 +274,10 @@ class LegController:
             raise ValueError(f'swing_frequency_rad_s must be finite and > 0, got {config.swing_frequency_rad_s}')
         if not (math.isfinite(config.swing_damping_ratio) and config.swing_damping_ratio > 0.0):
             raise ValueError(f'swing_damping_ratio must be finite and > 0, got {config.swing_damping_ratio}')
+        if not math.isfinite(config.yaw_rate_rad_s):
+            raise ValueError(f'yaw_rate_rad_s must be finite, got {config.yaw_rate_rad_s}')
+        if not (math.isfinite(config.yaw_error_limit_rad) and config.yaw_error_limit_rad > 0.0):
+            raise ValueError(f'yaw_error_limit_rad must be finite and > 0, got {config.yaw_error_limit_rad}')
         previous, self.config = self.config, config
         try:
             self.set_thrust(config.thrust_n)
@@ -375,7 +387,7 @@ class LegController:
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
         phase = gait.phase(stamp)
         self._update_target(footstep, base.orientation, phase)
-        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, horizontal)
+        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, stamp, horizontal)
 
         # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
         # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
@@ -449,20 +461,23 @@ class LegController:
         torques[3 * stance] += roll_moment
         torques[3 * stance + 1] += pitch_moment
 
-    def _thrust_command(self, rotation: np.ndarray, base: BaseState,
+    def _thrust_command(self, rotation: np.ndarray, base: BaseState, stamp_ns: int,
                         horizontal: tuple[float, float] | None = None) -> tuple[np.ndarray, float, float, float]:
         """Thruster forces (2, 3) (u_t vertical in the world plus the planner's horizontal thrust, roll
         and yaw by differential thrust), their vertical sum (N), and the torso roll and pitch errors
         (rad)."""
         config, omega_base = self.config, base.angular_velocity
         roll, pitch = attitude_errors(rotation)
-        yaw_error = math.remainder(yaw_angle(base.orientation) - config.yaw_ref_rad, math.tau)
+        heading = yaw_angle(base.orientation)
+        reference = self._heading_reference.update(stamp_ns, config.yaw_ref_rad, heading, config.yaw_rate_rad_s,
+                                                  config.yaw_error_limit_rad)
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
-        yaw_moment = -config.thruster_yaw_kp * yaw_error - config.thruster_yaw_kd * omega_base[2]
+        turn_moment = yaw_moment(heading, reference, float(omega_base[2]), config.yaw_rate_rad_s,
+                                 config.thruster_yaw_kp, config.thruster_yaw_kd)
         if horizontal is None:
-            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
+            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, turn_moment)
         else:
-            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment,
+            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, turn_moment,
                                                       horizontal[0], horizontal[1])
         if clamped:
             self.thrust_clamps += 1
