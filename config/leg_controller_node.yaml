@@ -19,9 +19,11 @@ harpy_leg_controller:
     pitch_ref_rad: 0.0                    # torso pitch reference, rad
     thruster_roll_kp: 20.0                # differential-thrust roll stiffness, N m/rad
     thruster_roll_kd: 1.5                 # differential-thrust roll damping, N m s/rad
-    thruster_yaw_kp: 5.0                  # differential-thrust yaw stiffness, N m/rad
-    thruster_yaw_kd: 1.0                  # differential-thrust yaw damping, N m s/rad
+    thruster_yaw_kp: 5.0                  # differential-thrust yaw stiffness on the heading error, N m/rad (reference advances at cmd_vel angular.z)
+    thruster_yaw_kd: 1.0                  # differential-thrust damping of the yaw-rate error to cmd_vel angular.z, N m s/rad
     yaw_ref_rad: 0.0                      # heading reference, rad (odom)
+    max_yaw_rate_rad_s: 1.0               # |cmd_vel angular.z| limit, rad/s; beyond it clamped, logged, counted
+    yaw_error_limit_rad: 0.3              # while turning the heading reference stays within this of the heading, rad (> 0)
     damping_kd: 0.05                      # joint damping of the fallback command, N m s/rad (stable up to ~95 ms latency)
     footstep_timeout_s: 0.1               # footstep older than this (sim s): own capture-point foot placement
     swing_frequency_rad_s: 50.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))

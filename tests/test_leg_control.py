@@ -361,3 +361,25 @@ def test_stale_or_non_finite_horizontal_thrust_is_not_applied(model):
         np.testing.assert_array_equal(command.thrusters.forces, plain.thrusters.forces)
         np.testing.assert_array_equal(command.joint_command.effort, plain.joint_command.effort)
         assert not command.fallback
+
+
+def test_a_yaw_rate_command_makes_the_thrusters_yaw_moment_of_the_pd(model):
+    # Upright at rest and on the reference, a yaw-rate command of omega leaves only the rate error:
+    # M_z = k_d omega (harpy_leg_control.heading), made by the fore-aft difference M_z / a_y of the
+    # mounts (a_y = 0.20 m). After one 2 ms tick the reference leads by omega dt: M_z gains k_p omega dt.
+    from dataclasses import replace
+    half_span = 0.5 * (model.thruster_mount[0][1] - model.thruster_mount[1][1])
+    config = LegControlConfig(yaw_rate_rad_s=0.5)
+    controller = LegController(model, config)
+    for stamp, lead in ((0, 0.0), (2_000_000, 0.5 * 2e-3)):
+        joints, base, com, _ = standing_inputs(model, stamp)
+        forces = controller.update(joints, base, com, None).thrusters.forces
+        expected = config.thruster_yaw_kd * 0.5 + config.thruster_yaw_kp * lead
+        assert (forces[1, 0] - forces[0, 0]) * half_span == pytest.approx(expected, rel=1e-9)
+    # Beyond max_yaw_rate_rad_s the command is limited; a non-finite one is refused.
+    controller.configure(replace(config, yaw_rate_rad_s=3.0))
+    assert controller.yaw_rate_rad_s == config.max_yaw_rate_rad_s
+    for bad in ({'yaw_rate_rad_s': math.nan}, {'max_yaw_rate_rad_s': -1.0}, {'yaw_error_limit_rad': 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            controller.configure(replace(config, **bad))
+    assert controller.yaw_rate_rad_s == config.max_yaw_rate_rad_s

@@ -104,3 +104,26 @@ def test_horizontal_thrust_within_the_budget_keeps_each_thruster_in_its_limit(mo
     np.testing.assert_allclose(np.linalg.norm(forces, axis=1), limit, rtol=1e-12)
     np.testing.assert_allclose(forces[:, 0], -0.5 * budget)
     assert not clamped
+
+
+def test_yaw_moment_is_the_half_span_times_the_fore_aft_thrust_difference(model):
+    # Turning (harpy_leg_control.heading): upright, with no roll moment, a yaw moment M is made only
+    # by a fore-aft difference. From the mounts of config/harpy.yaml, +/- a (0, a_y, 0) about their
+    # centre, the differential part d = (f_L - f_R) / 2 gives 2 (a x d)_z = -2 a_y d_x, so
+    # M = a_y (f_R,x - f_L,x): a right thruster pushing forward and a left one backward turn the
+    # robot to the left (+z). The common thrust stays vertical and equal on both sides.
+    allocator = ThrustAllocator(model)
+    mounts = np.asarray(model.thruster_mount, dtype=float)
+    half_span = 0.5 * (mounts[0, 1] - mounts[1, 1])
+    assert half_span == pytest.approx(0.20)              # the Drake model's +/-0.20 m mounts
+    for thrust, yaw in ((0.0, 0.5), (15.0, -1.2), (30.0, 2.0)):
+        forces, clamped = allocator.allocate(np.eye(3), thrust, 0.0, yaw)
+        assert not clamped
+        left, right = forces
+        assert right[0] - left[0] == pytest.approx(yaw / half_span, abs=1e-12)
+        assert right[0] == pytest.approx(-left[0], abs=1e-12)       # no net fore-aft force
+        np.testing.assert_allclose([left[1], left[2], right[1], right[2]],
+                                   [0.0, thrust / 2, 0.0, thrust / 2], atol=1e-12)
+        np.testing.assert_allclose(moments(model, forces), [0.0, np.cross(mounts.mean(axis=0),
+                                                                          forces.sum(axis=0))[1], yaw],
+                                   atol=1e-12)

@@ -159,6 +159,9 @@ def _add_run_parser(commands) -> None:
                      help='combined thrust u_t in newtons (default: config/leg_controller_node.yaml)')
     run.add_argument('--vx', type=_float, default=0.0, metavar='V', help='forward velocity command, m/s')
     run.add_argument('--vy', type=_float, default=0.0, metavar='V', help='sideways velocity command, m/s')
+    run.add_argument('--wz', type=_float, default=0.0, metavar='RAD_S',
+                     help='yaw-rate command (/cmd_vel angular.z), rad/s, turning with the thrusters '
+                          '(beyond the paper; limited by the leg controller\'s max_yaw_rate_rad_s)')
     run.add_argument('--no-qp', action='store_true', help='plain capture point (the QP input u is zero)')
     run.add_argument('--thrust-qp', action='store_true',
                      help='the QP also chooses the horizontal thrust (planner thrust_in_qp; beyond the paper)')
@@ -316,12 +319,13 @@ def _check_bag_folder(path: Path) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from harpy_bringup.graph import GraphOptions, run_graph
+    from harpy_bringup.metrics import yaw_turned_rad
     if args.thrust is not None:
         _check_thrust(args.thrust)
     if args.record is not None:
         _check_bag_folder(args.record)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
-                           use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp, pushes=tuple(args.push),
+                           yaw_rate_rad_s=args.wz, use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp, pushes=tuple(args.push),
                            realtime=args.realtime,
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
@@ -337,6 +341,8 @@ def _run(args: argparse.Namespace) -> int:
     if result.sim_died:
         print('the sim died: summary of the run so far')
     print(result.summary.table())
+    yaw_turned = yaw_turned_rad(result.orientations)
+    print(f'{"yaw turned":<18}{yaw_turned:+.3f} rad (commanded {args.wz:+.3f} rad/s)')
     print(f'{"wall time":<18}{result.wall_time_s:.1f} s '
           f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time, with start-up)')
     print(_timing_lines(result.timing, args.realtime))
@@ -348,7 +354,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps({**result.summary.as_dict(), **result.timing,
                                          'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu,
-                                         'node_events': result.events, 'sim_died': result.sim_died},
+                                         'node_events': result.events, 'sim_died': result.sim_died,
+                                         'yaw_turned_rad': yaw_turned},
                                         indent=2))
     return 0
 

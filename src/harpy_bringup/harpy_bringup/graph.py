@@ -78,6 +78,8 @@ class GraphOptions:
     duration_s: float = 20.0
     thrust_n: float | None = None          # combined thrust u_t; None = the leg controller's file
     cmd_vel: tuple[float, float] = (0.0, 0.0)
+    yaw_rate_rad_s: float = 0.0
+    """/cmd_vel angular.z, rad/s: the leg controller's yaw-rate command (beyond the paper)."""
     use_qp: bool = True
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (its ``thrust_in_qp``; beyond the paper)."""
@@ -228,7 +230,8 @@ class GraphMonitor(Node):
     """Tool node of the graph script: publishes the velocity command and records ground truth (a
     tool may read /sim/...; the control nodes never do)."""
 
-    def __init__(self, cmd_vel: tuple[float, float], duration_s: float, **node_kwargs) -> None:
+    def __init__(self, cmd_vel: tuple[float, float], duration_s: float, yaw_rate_rad_s: float = 0.0,
+                 **node_kwargs) -> None:
         super().__init__(MONITOR_NODE, **node_kwargs)
         self.times_ns: list[int] = []
         self.positions: list[np.ndarray] = []
@@ -248,6 +251,7 @@ class GraphMonitor(Node):
         self.create_timer(CHECK_PERIOD_S, self._on_check_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._cmd_vel = Twist()
         self._cmd_vel.linear.x, self._cmd_vel.linear.y = float(cmd_vel[0]), float(cmd_vel[1])
+        self._cmd_vel.angular.z = float(yaw_rate_rad_s)
         self.cmd_vel_publisher = contract.CMD_VEL.publisher(self)
         # The command is re-sent on the wall clock: a planner that matched late still gets it, and
         # an unchanged command changes nothing in the planner (lockstep stays deterministic).
@@ -271,6 +275,11 @@ class GraphMonitor(Node):
         self.check_due = Future()
         if self.finished.done():
             self.check_due.set_result(True)
+
+    def command_receivers_matched(self) -> bool:
+        """True once the planner and the leg controller both subscribe to /cmd_vel (and are matched)."""
+        nodes = {info.node_name for info in self.get_subscriptions_info_by_topic(contract.CMD_VEL.name)}
+        return {PLANNER_NODE, LEG_CONTROLLER_NODE} <= nodes and self.cmd_vel_publisher.get_subscription_count() >= 2
 
     def publish_cmd_vel(self) -> None:
         self.cmd_vel_publisher.publish(self._cmd_vel)
@@ -464,7 +473,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     members: _Members | None = None
     start = time.monotonic()
     try:
-        monitor = GraphMonitor(options.cmd_vel, options.duration_s, context=context)
+        monitor = GraphMonitor(options.cmd_vel, options.duration_s, options.yaw_rate_rad_s, context=context)
         executor.add_node(monitor)
         overrides = _overrides(options)
         _check_kills(options, {entry.node_name for entry in overrides})
@@ -472,9 +481,10 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         for entry in (list(CONTROL_NODES) + ([MARKERS] if options.markers else [])
                       + ([RECORDER] if options.record_dir is not None else [])):
             members.start(entry)
-        # Deliver the velocity command before the first tick: the planner must be matched.
-        _wait_for(executor, lambda: monitor.cmd_vel_publisher.get_subscription_count() > 0, 60.0,
-                  'the planner to subscribe to /cmd_vel')
+        # Deliver the velocity command before the first tick: the planner (linear) and the leg
+        # controller (angular.z) must be matched.
+        _wait_for(executor, lambda: monitor.command_receivers_matched(), 60.0,
+                  'the planner and the leg controller to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
         members.start(SIM)
         cpu_start = _cpu_seconds(members.processes)

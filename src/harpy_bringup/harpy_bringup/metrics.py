@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from harpy_msgs_py.samples import BaseState
-from harpy_msgs_py.spatial import body_z_axes, tilt_angle
+from harpy_msgs_py.spatial import body_z_axes, tilt_angle, yaw_angles
 
 FALL_TILT_DEG = 45.0
 FALL_HEIGHT_FRACTION = 0.6
@@ -63,6 +63,15 @@ class RunSummary:
             f'{"mean velocity":<18}vx {self.mean_velocity[0]:+.3f}  vy {self.mean_velocity[1]:+.3f} m/s',
             f'{"step frequency":<18}{self.step_frequency_hz:.2f} Hz',
         ])
+
+
+def yaw_turned_rad(orientations: np.ndarray) -> float:
+    """Heading change from the first to the last of (N, 4) quaternions (x, y, z, w), rad, counting
+    whole turns (unwrapped; the samples must be closer than half a turn apart). 0 for no samples."""
+    if len(orientations) == 0:
+        return 0.0
+    yaw = np.unwrap(yaw_angles(np.asarray(orientations, dtype=float)))
+    return float(yaw[-1] - yaw[0])
 
 
 def summarize(times_s: np.ndarray, positions: np.ndarray, orientations: np.ndarray,

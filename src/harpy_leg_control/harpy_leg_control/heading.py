@@ -47,6 +47,11 @@ class HeadingReference:
         return fixed_reference_rad + self.offset_rad
 
 
+def clamp_yaw_rate(yaw_rate_rad_s: float, max_yaw_rate_rad_s: float) -> float:
+    """The yaw-rate command limited to +/- ``max_yaw_rate_rad_s`` (rad/s, >= 0)."""
+    return min(max(yaw_rate_rad_s, -max_yaw_rate_rad_s), max_yaw_rate_rad_s)
+
+
 def yaw_moment(heading_rad: float, reference_rad: float, yaw_rate_rad_s: float, commanded_rate_rad_s: float,
                kp: float, kd: float) -> float:
     """Thruster yaw moment about base z, N m, of the PD above (heading and reference odom, rad; rates

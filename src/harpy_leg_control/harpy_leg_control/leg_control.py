@@ -86,7 +86,7 @@ from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
-from harpy_leg_control.heading import HeadingReference, yaw_moment
+from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
 from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
@@ -136,8 +136,10 @@ class LegControlConfig:
     thruster_yaw_kd: float = 1.0
     yaw_ref_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
-    """Commanded yaw rate, rad/s (odom z; /cmd_vel angular.z): the heading reference advances at it
-    (:mod:`harpy_leg_control.heading`; changeable at run time)."""
+    """Commanded yaw rate, rad/s (odom z; /cmd_vel angular.z): the heading reference advances at it,
+    limited to +/- ``max_yaw_rate_rad_s`` (:mod:`harpy_leg_control.heading`; changeable at run time)."""
+    max_yaw_rate_rad_s: float = 1.0
+    """Limit of the yaw-rate command, rad/s."""
     yaw_error_limit_rad: float = 0.3
     """While turning, the heading reference stays within this of the heading, rad (no wind-up)."""
     damping_kd: float = 0.05
@@ -276,6 +278,8 @@ class LegController:
             raise ValueError(f'swing_damping_ratio must be finite and > 0, got {config.swing_damping_ratio}')
         if not math.isfinite(config.yaw_rate_rad_s):
             raise ValueError(f'yaw_rate_rad_s must be finite, got {config.yaw_rate_rad_s}')
+        if not (math.isfinite(config.max_yaw_rate_rad_s) and config.max_yaw_rate_rad_s >= 0.0):
+            raise ValueError(f'max_yaw_rate_rad_s must be finite and >= 0, got {config.max_yaw_rate_rad_s}')
         if not (math.isfinite(config.yaw_error_limit_rad) and config.yaw_error_limit_rad > 0.0):
             raise ValueError(f'yaw_error_limit_rad must be finite and > 0, got {config.yaw_error_limit_rad}')
         previous, self.config = self.config, config
@@ -285,6 +289,8 @@ class LegController:
             self.config = previous
             raise
         self.height = self.model.nominal_height if config.height_m is None else float(config.height_m)
+        self.yaw_rate_rad_s = clamp_yaw_rate(config.yaw_rate_rad_s, config.max_yaw_rate_rad_s)
+        """The yaw-rate command in use, rad/s (after the limit)."""
         self._footstep_timeout_ns = round(config.footstep_timeout_s * 1e9)
         omega = config.swing_frequency_rad_s
         self._swing_stiffness = omega * omega                              # 1/s^2
@@ -469,10 +475,11 @@ class LegController:
         config, omega_base = self.config, base.angular_velocity
         roll, pitch = attitude_errors(rotation)
         heading = yaw_angle(base.orientation)
-        reference = self._heading_reference.update(stamp_ns, config.yaw_ref_rad, heading, config.yaw_rate_rad_s,
-                                                  config.yaw_error_limit_rad)
+        yaw_rate = self.yaw_rate_rad_s
+        reference = self._heading_reference.update(stamp_ns, config.yaw_ref_rad, heading, yaw_rate,
+                                                   config.yaw_error_limit_rad)
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
-        turn_moment = yaw_moment(heading, reference, float(omega_base[2]), config.yaw_rate_rad_s,
+        turn_moment = yaw_moment(heading, reference, float(omega_base[2]), yaw_rate,
                                  config.thruster_yaw_kp, config.thruster_yaw_kd)
         if horizontal is None:
             thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, turn_moment)

@@ -6,6 +6,11 @@ Subscribes /joint_states, /state_estimate/odom, /state_estimate/com and /planner
 u_t in N as the z of a Vector3Stamped in the world frame; published at start-up and whenever the
 ``thrust_n`` parameter changes). Never uses /sim/... topics.
 
+/cmd_vel (geometry_msgs/Twist): only angular.z is used here, the yaw-rate command (rad/s; linear x, y
+are the planner's). It sets the core's ``yaw_rate_rad_s`` (:mod:`harpy_leg_control.heading`, beyond
+the paper) from the next tick on; beyond ``max_yaw_rate_rad_s`` it is clamped, logged with the reason
+and counted (``cmd_vel_clamped``); a non-finite one is rejected and the previous command stays.
+
 /planner/horizontal_thrust (geometry_msgs/Vector3Stamped, odom, x, y in N; the planner's
 ``thrust_in_qp``, beyond the paper) is not paired: its latest valid message goes to the core, which
 applies it while it is fresh (``footstep_timeout_s``). The planner publishes it just before the
@@ -48,13 +53,14 @@ thruster commands stay on /thrusters/command).
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from dataclasses import fields, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import Twist, Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -75,6 +81,7 @@ from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_ca
 
 from harpy_cp_planner import vlip
 from harpy_leg_control.gait import GaitConfig
+from harpy_leg_control.heading import clamp_yaw_rate
 from harpy_leg_control.leg_control import LegCommand, LegControlConfig, LegController
 
 JOINT_COMMAND_OUTPUTS = ('joint_state', 'effort_array', 'both')
@@ -95,9 +102,15 @@ _GAINS: dict[str, str] = {
     'pitch_ref_rad': 'torso pitch reference, rad',
     'thruster_roll_kp': 'differential-thrust roll stiffness, N m/rad',
     'thruster_roll_kd': 'differential-thrust roll damping, N m s/rad',
-    'thruster_yaw_kp': 'differential-thrust yaw stiffness, N m/rad',
-    'thruster_yaw_kd': 'differential-thrust yaw damping, N m s/rad',
+    'thruster_yaw_kp': 'differential-thrust yaw stiffness on the heading error (the reference advances '
+                       'at the /cmd_vel angular.z yaw-rate command), N m/rad',
+    'thruster_yaw_kd': 'differential-thrust damping of the yaw-rate error to the /cmd_vel angular.z '
+                       'command, N m s/rad',
     'yaw_ref_rad': 'heading reference, rad (odom)',
+    'max_yaw_rate_rad_s': '|cmd_vel angular.z| limit, rad/s: a larger yaw-rate command is clamped, '
+                          'logged and counted',
+    'yaw_error_limit_rad': 'while turning, the heading reference stays within this of the heading, rad '
+                           '(no wind-up when the thrusters saturate; must be > 0)',
     'damping_kd': 'joint damping of the fallback command, N m s/rad',
     'swing_frequency_rad_s': 'natural frequency of the swing joint error dynamics, rad/s',
     'swing_damping_ratio': 'damping ratio of the swing joint error dynamics',
@@ -259,6 +272,8 @@ class LegControllerNode(Node):
             topic.subscribe(self, self._make_callback(topic.name, name, decode), raw=True)
         self._horizontal_thrust: HorizontalThrust | None = None
         contract.HORIZONTAL_THRUST.subscribe(self, self._on_horizontal_thrust)
+        self._clamped_yaw_rate = 0
+        contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(float(values['diagnostics_period_s']), self._publish_diagnostics, clock=steady)
         if lockstep:
@@ -345,6 +360,21 @@ class LegControllerNode(Node):
             self._reject(topic, error.reason, str(error))
             return
         self._horizontal_thrust = HorizontalThrust(stamp_to_ns(msg.header.stamp), force[:2])
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        """Take angular.z as the yaw-rate command (see the module docstring)."""
+        requested = float(msg.angular.z)
+        if not math.isfinite(requested):
+            self._reject(contract.CMD_VEL.name, 'not_finite', f'angular.z must be finite, got {requested}')
+            return
+        controller = self.controller
+        limit = controller.config.max_yaw_rate_rad_s
+        if clamp_yaw_rate(requested, limit) != requested:
+            self._clamped_yaw_rate += 1
+            self.get_logger().warning(f'cmd_vel angular.z {requested} rad/s beyond max_yaw_rate_rad_s {limit}: '
+                                      f'clamped to {clamp_yaw_rate(requested, limit)}', throttle_duration_sec=1.0)
+        if requested != controller.config.yaw_rate_rad_s:
+            controller.configure(replace(controller.config, yaw_rate_rad_s=requested))
 
     def _on_unmatched_joints(self, joints: JointStateSample) -> None:
         """A joint state that completed no tick: in lockstep a repeated tick is answered again; in
@@ -453,6 +483,8 @@ class LegControllerNode(Node):
             'missed_touchdowns': controller.gait.missed_touchdowns,
             'stance_foot': controller.gait.stance_foot().foot if controller.gait.started else 'none',
             'thrust_n': controller.thrust_n,
+            'yaw_rate_rad_s': controller.yaw_rate_rad_s,
+            'cmd_vel_clamped': self._clamped_yaw_rate,
             'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'update_time_us': self._update_seconds * 1e6,
         }
