@@ -34,6 +34,8 @@ def test_every_command_has_help(command, capsys):
     (['run', '--push', 'soon:1,2'], 'numbers'),
     (['run', '--thrust', '45'], 'below the weight'),
     (['run', '--thrust', '-3'], '>= 0'),
+    (['run', '--wz', 'nan'], 'finite'),
+    (['run', '--wz', 'left'], 'not a number'),
     (['sweep-thrust', '0', '60'], 'below the weight'),
     (['sweep-thrust'], 'required'),
     (['frobnicate'], 'invalid choice'),
@@ -187,3 +189,18 @@ def test_run_thrust_qp_sets_the_planners_thrust_in_qp():
     args = cli.build_parser().parse_args(['run', '--thrust-qp'])
     assert args.thrust_qp is True
     assert cli.build_parser().parse_args(['run']).thrust_qp is False
+
+
+def test_run_wz_is_the_yaw_rate_command_and_turns_the_graph(tmp_path):
+    assert cli.build_parser().parse_args(['run']).wz == 0.0
+    assert cli.build_parser().parse_args(['run', '--wz', '-0.5']).wz == -0.5
+    # Through the console script: 2 s at 0.5 rad/s turn the robot by 1 rad, within the issue's
+    # +/- 20 % (tests/test_turning.py), and the summary says so.
+    summary_file = tmp_path / 'summary.json'
+    run = subprocess.run([HARPY, 'run', '--duration', '2', '--wz', '0.5', '--no-markers', '--json',
+                          str(summary_file)], capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stderr
+    assert 'yaw turned' in run.stdout and 'commanded +0.500 rad/s' in run.stdout
+    summary = json.loads(summary_file.read_text())
+    assert summary['survived']
+    assert summary['yaw_turned_rad'] == pytest.approx(1.0, rel=0.2)

@@ -313,7 +313,7 @@ def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_con
 def test_subscribes_only_to_hardware_topics(rig):
     names = {subscription.topic_name for subscription in rig.node.subscriptions}
     assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,
-                     contract.FOOTSTEP.name, contract.HORIZONTAL_THRUST.name}
+                     contract.FOOTSTEP.name, contract.HORIZONTAL_THRUST.name, contract.CMD_VEL.name}
     assert all(contract.TOPICS_BY_NAME[name].hardware for name in names)
 
 
@@ -611,3 +611,39 @@ def test_planned_horizontal_thrust_is_validated_and_applied(rig, model):
     np.testing.assert_allclose(forces.sum(axis=0), [force[0], force[1], 0.0], atol=1e-9)
     expected = LegController(model, LegControlConfig()).update(*samples, HorizontalThrust(TICK_NS, force))
     np.testing.assert_allclose(forces, expected.thrusters.forces, atol=1e-9)
+
+
+def test_cmd_vel_angular_z_is_the_yaw_rate_command_limited_and_validated(rig, model):
+    # /cmd_vel angular.z sets the core's yaw-rate command; beyond max_yaw_rate_rad_s it is clamped and
+    # counted, a non-finite one is rejected and the previous command stays (never a NaN thrust).
+    from geometry_msgs.msg import Twist
+    publisher = contract.CMD_VEL.publisher(rig.probe)
+    wait_for(rig.executor, lambda: publisher.get_subscription_count() > 0, 'cmd_vel subscription')
+    limit = rig.node.controller.config.max_yaw_rate_rad_s
+    command = Twist()
+    command.angular.z = 0.5
+    publisher.publish(command)
+    wait_for(rig.executor, lambda: rig.node.controller.yaw_rate_rad_s == 0.5, 'the yaw-rate command')
+    command.angular.z = 3.0 * limit
+    publisher.publish(command)
+    wait_for(rig.executor, lambda: rig.node.controller.yaw_rate_rad_s == limit, 'the clamped command')
+    command.angular.z = math.nan
+    publisher.publish(command)
+    values = rig.wait_for_report(lambda values: values.get('rejected_total') == '1', 'the rejection')
+    assert values['rejected /cmd_vel/not_finite'] == '1'
+    assert values['cmd_vel_clamped'] == '1'
+    assert rig.node.controller.yaw_rate_rad_s == limit
+    # The next tick's thrusters carry the yaw moment of the PD for the clamped command at rest:
+    # k_d * limit on the first tick (nothing integrated yet), a fore-aft difference of that / a_y.
+    for name, sample in zip(('joints', 'odom', 'com', 'footstep'), inputs(model, TICK_NS)):
+        rig.publish(name, sample)
+    wait_for(rig.executor, lambda: len(rig.received['thrusters']) == 1, 'the thruster command')
+    forces = thruster_command_from_msg(rig.received['thrusters'][0]).forces
+    half_span = 0.5 * (model.thruster_mount[0][1] - model.thruster_mount[1][1])
+    expected = rig.node.controller.config.thruster_yaw_kd * limit
+    assert (forces[1, 0] - forces[0, 0]) * half_span == pytest.approx(expected, rel=1e-9)
+    # A limit below the command takes effect as a parameter, refused when negative.
+    assert rig.node.set_parameters([Parameter('max_yaw_rate_rad_s', value=0.2)])[0].successful
+    assert rig.node.controller.yaw_rate_rad_s == 0.2
+    refused = rig.node.set_parameters([Parameter('yaw_error_limit_rad', value=0.0)])[0]
+    assert not refused.successful and 'yaw_error_limit_rad' in refused.reason

@@ -325,7 +325,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.record is not None:
         _check_bag_folder(args.record)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
-                           yaw_rate_rad_s=args.wz, use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp, pushes=tuple(args.push),
+                           yaw_rate_rad_s=args.wz, use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp,
+                           pushes=tuple(args.push),
                            realtime=args.realtime,
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,

@@ -73,8 +73,8 @@ class DirectLoopConfig:
     thrust_n: float = 0.0
     cmd_vel: tuple[float, float] = (0.0, 0.0)
     yaw_rate_rad_s: float = 0.0
-    """Yaw-rate command, rad/s (/cmd_vel angular.z): the leg controller's ``yaw_rate_rad_s``, clamped
-    to ``max_yaw_rate`` as the leg controller node does (beyond the paper)."""
+    """Yaw-rate command, rad/s (/cmd_vel angular.z): the leg controller's ``yaw_rate_rad_s``, which
+    its core limits to ``max_yaw_rate_rad_s`` as in the graph (beyond the paper)."""
     use_qp: bool = True
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (/planner/horizontal_thrust), applied by the

@@ -3,18 +3,18 @@
 
 Harpy has no hip yaw joint and its point feet give no yaw moment, so the only yaw actuator is the
 thrusters' differential fore-aft force (:mod:`harpy_leg_control.thrust_allocation`: the mounts sit
-+/- a = 0.20 m to the sides of the torso, so a fore-aft difference f_R,x - f_L,x gives the yaw moment
-a (f_R,x - f_L,x) about base z). The yaw PD of the leg controller
++/- a to the sides of the torso, a = 0.20 m in config/harpy.yaml, so a fore-aft difference
+f_R,x - f_L,x gives the yaw moment a (f_R,x - f_L,x) about base z). The yaw PD of the leg controller
 
     M_z = -k_p remainder(psi - psi_ref, 2 pi) - k_d (omega_z - omega_cmd)
 
 holds the heading psi (the yaw of the estimated base orientation, odom; the IMU's own orientation)
-at psi_ref with k_p, and damps the yaw rate omega_z (base z, gyro minus bias) towards the commanded
-rate omega_cmd with k_d. The reference advances at the command, psi_ref(t_k) = psi_ref(t_{k-1}) +
-omega_cmd (t_k - t_{k-1}), so at a steady turn the heading error and the rate error are both zero.
-While the command is non-zero the reference is kept within an error limit of the heading: a
-robot held back (thrusters saturated, a foot caught) does not wind the reference up and then spin
-to catch up. With a zero command the reference stands still and nothing is limited, so the
+at psi_ref with k_p, and damps the yaw rate omega_z (about base z, gyro minus bias; the world z rate
+for small tilt) towards the commanded rate omega_cmd with k_d. The reference advances at the
+command, psi_ref(t_k) = psi_ref(t_{k-1}) + omega_cmd (t_k - t_{k-1}), so at a steady turn the
+heading error and the rate error are both zero. While the command is non-zero the reference is kept
+within an error limit of the heading: a robot held back (thrusters saturated, a foot caught) does
+not wind the reference up and then spin to catch up. With a zero command the reference stands still and nothing is limited, so the
 paper's behaviour (a fixed heading, yaw_ref_rad) is exactly that of a controller without turning.
 """
 

@@ -86,8 +86,8 @@ from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
-from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
 from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
+from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
 from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
