@@ -14,8 +14,9 @@ for small tilt) towards the commanded rate omega_cmd with k_d. The reference adv
 command, psi_ref(t_k) = psi_ref(t_{k-1}) + omega_cmd (t_k - t_{k-1}), so at a steady turn the
 heading error and the rate error are both zero. While the command is non-zero the reference is kept
 within an error limit of the heading: a robot held back (thrusters saturated, a foot caught) does
-not wind the reference up and then spin to catch up. With a zero command the reference stands still and nothing is limited, so the
-paper's behaviour (a fixed heading, yaw_ref_rad) is exactly that of a controller without turning.
+not wind the reference up and then spin to catch up. With a zero command the reference stands still
+and nothing is limited, so the paper's behaviour (a fixed heading, yaw_ref_rad) is exactly that of
+a controller without turning.
 """
 
 from __future__ import annotations
