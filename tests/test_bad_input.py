@@ -124,9 +124,12 @@ def _pushes():
 
 
 def _twists():
-    twist = Twist()
+    twist, turn = Twist(), Twist()
     twist.linear.x = NAN
-    return [twist]       # a finite but too fast command is clamped, not rejected: test_cp_planner_node
+    turn.angular.z = NAN  # the leg controller's yaw-rate command
+    # A finite but too fast command is clamped, not rejected: test_cp_planner_node,
+    # test_leg_controller_node.
+    return [twist, turn]
 
 
 TABLE = [
