@@ -9,7 +9,8 @@ import pytest
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import (FootstepPlanner, PlannerConfig, cmd_vel_to_odom,
-                                               default_reach_limit, default_stance)
+                                               default_reach_limit, default_stance, ramp_velocity,
+                                               walking_step_offset)
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.samples import BaseState, StanceFoot
 
@@ -252,7 +253,7 @@ def test_qp_effort_steers_back_and_uses_eq_17(model):
 
 
 def test_reference_moves_with_commanded_velocity(model):
-    config = PlannerConfig.from_model(model, predict_touchdown=False)
+    config = PlannerConfig.from_model(model, predict_touchdown=False, max_cmd_acceleration=math.inf)
     planner = FootstepPlanner(model, config)
     stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
     cmd = np.array([0.2, -0.1])
@@ -411,3 +412,84 @@ def test_thrust_in_qp_config_validation(model):
         PlannerConfig.from_model(model, thrust_in_qp=True, thrust_r_diag=(0.0, 0.01))
     with pytest.raises(ValueError, match='thrust_reserve_n'):
         PlannerConfig.from_model(model, thrust_reserve_n=-1.0)
+
+
+def test_ramp_velocity_limits_the_change_per_time():
+    # From rest towards (0.3, 0.4) (length 0.5) at 1 m/s^2: 0.1 s moves 0.1 m/s along the change.
+    np.testing.assert_allclose(ramp_velocity(np.zeros(2), np.array([0.3, 0.4]), 1.0, 0.1), [0.06, 0.08],
+                               atol=1e-15)
+    # Within reach: the target itself; no limit (inf): the target at once; time going back: no change.
+    np.testing.assert_array_equal(ramp_velocity(np.array([0.25, 0.0]), np.array([0.3, 0.0]), 1.0, 0.1),
+                                  [0.3, 0.0])
+    np.testing.assert_array_equal(ramp_velocity(np.zeros(2), np.array([5.0, -5.0]), math.inf, 0.002),
+                                  [5.0, -5.0])
+    np.testing.assert_array_equal(ramp_velocity(np.array([0.1, 0.0]), np.zeros(2), 1.0, -1.0), [0.1, 0.0])
+
+
+def test_reference_integrates_the_ramped_command(model):
+    # A step command of length |c| ramped at a: the reference moves c (t - t_r / 2) after t_r = |c| / a
+    # (trapezoid), and the ramped command reaches c. Each tick adds its own ramped command times the
+    # tick (rectangle rule), which during the ramp adds a dt^2 n / 2 = c dt / 2 (n = t_r / dt ticks).
+    acceleration = 0.5
+    config = PlannerConfig.from_model(model, predict_touchdown=False, max_cmd_acceleration=acceleration)
+    planner = FootstepPlanner(model, config)
+    stance = StanceFoot(0, 'left_foot', np.array([0.0, 0.1, 0.0]))
+    cmd = np.array([0.3, -0.4])
+    for tick in range(0, 501):
+        planner.plan(com_state(tick * 2_000_000, [1.0, 2.0, 0.5], [0.0, 0.0, 0.0]), stance, cmd, 0.0)
+    ramp_time = float(np.linalg.norm(cmd)) / acceleration
+    dt = 0.002
+    np.testing.assert_allclose(planner.reference,
+                               np.array([1.0, 2.0]) + cmd * (1.0 - 0.5 * ramp_time) + 0.5 * cmd * dt, atol=1e-9)
+    np.testing.assert_allclose(planner.ramped_cmd_vel, cmd, atol=1e-15)
+    with pytest.raises(ValueError, match='max_cmd_acceleration'):
+        PlannerConfig.from_model(model, max_cmd_acceleration=0.0)
+
+
+def periodic_walking_touchdown(step_length: float, omega: float, period: float) -> tuple[float, float]:
+    """CoM position (relative to the stance foot) and velocity at the start of a step of the periodic
+    LIP gait with steps of ``step_length``: x(0) = -L/2 and the flow over T must give x(T) = L/2,
+    x'(T) = x'(0); solved as a linear system in x'(0) (independent of the closed form in the code)."""
+    x0 = -0.5 * step_length
+    ch, sh = math.cosh(omega * period), math.sinh(omega * period)
+    # x(T) = x0 ch + v0 sh / omega = L / 2  ->  v0 = (L/2 - x0 ch) omega / sh
+    v0 = (0.5 * step_length - x0 * ch) * omega / sh
+    x_end, v_end = lip_step(x0, v0, 0.0, omega, period)
+    assert x_end == pytest.approx(0.5 * step_length) and v_end == pytest.approx(v0)
+    return x_end, v_end
+
+
+@pytest.mark.parametrize('speed', [0.2, 0.5])
+def test_walking_step_offset_lands_the_periodic_gait(model, speed):
+    # At the end of a step of the periodic LIP gait at mean speed v (steps v T), the CoM is v T / 2
+    # past the stance foot at the orbit's velocity; the next foot must land v T / 2 ahead of the CoM.
+    # The planner's rule, capture point (eq. 17) plus the walking offset, must put it there.
+    config = PlannerConfig.from_model(model, use_qp=False, stance_half_width=0.0, min_foot_separation=0.0,
+                                      predict_touchdown=False, max_cmd_acceleration=math.inf)
+    planner = FootstepPlanner(model, config)
+    omega, period = vlip.omega(0.0, config.mass, config.z0), config.step_period
+    x_end, v_end = periodic_walking_touchdown(speed * period, omega, period)
+    com = com_state(0, [x_end, 0.0, 0.5], [v_end, 0.0, 0.0])
+    result = planner.plan(com, StanceFoot(0, 'left_foot', np.zeros(3)), np.array([speed, 0.0]), 0.0)
+    assert result.footstep.position[0] == pytest.approx(x_end + 0.5 * speed * period, abs=1e-12)
+    offset = walking_step_offset(np.array([speed, 0.0]), omega, period, np.array(config.gain))
+    assert offset[0] == pytest.approx(x_end + 0.5 * speed * period - x_end - (v_end - speed) / omega)
+
+
+def test_qp_is_idle_on_the_walking_orbit(model):
+    # Along the periodic walking gait at 0.4 m/s (CoM from the LIP flow of the orbit's start state)
+    # the QP state, after the in-place and walking orbits are subtracted, stays zero: no correction.
+    speed = 0.4
+    config = PlannerConfig.from_model(model, stance_half_width=0.0, min_foot_separation=0.0,
+                                      predict_touchdown=False, max_cmd_acceleration=math.inf)
+    planner = FootstepPlanner(model, config)
+    omega, period = vlip.omega(0.0, config.mass, config.z0), config.step_period
+    x_end, v0 = periodic_walking_touchdown(speed * period, omega, period)
+    stance = StanceFoot(0, 'left_foot', np.zeros(3))
+    middle = round(0.5 * period * 1e9)
+    for stamp in range(middle, round(period * 1e9), 2_000_000):      # from mid-step: r = CoM there
+        x, v = lip_step(-x_end, v0, 0.0, omega, stamp * 1e-9)
+        result = planner.plan(com_state(stamp, [x, 0.0, 0.5], [v, 0.0, 0.0]), stance,
+                              np.array([speed, 0.0]), 0.0)
+        np.testing.assert_allclose(result.state, 0.0, atol=1e-9)
+        np.testing.assert_allclose(result.control_effort, 0.0, atol=1e-6)

@@ -72,6 +72,9 @@ class DirectLoopConfig:
     duration_s: float
     thrust_n: float = 0.0
     cmd_vel: tuple[float, float] = (0.0, 0.0)
+    cmd_vel_changes: tuple[tuple[float, float, float], ...] = ()
+    """Speed changes while walking: (sim time s, vx, vy) steps of the command, in time order; from
+    each time on its (vx, vy) replaces :attr:`cmd_vel` (as a new /cmd_vel message would)."""
     use_qp: bool = True
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (/planner/horizontal_thrust), applied by the
@@ -300,6 +303,13 @@ class _Loop:
         self.planner = FootstepPlanner(model, self.planner_config)
         self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
         self.cmd_vel = np.array(config.cmd_vel, dtype=float)
+        starts = [change[0] for change in config.cmd_vel_changes]
+        if not all(math.isfinite(value) for change in config.cmd_vel_changes for value in change) \
+                or starts != sorted(starts):
+            raise ValueError(f'cmd_vel_changes must be finite (time s, vx, vy) in time order, got '
+                             f'{list(config.cmd_vel_changes)}')
+        self.cmd_vel_changes = [(round(start * 1e9), np.array([vx, vy], dtype=float))
+                                for start, vx, vy in config.cmd_vel_changes]
         self.wire = _Wire(config.via_messages)
         self.plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)
         self.gate = CommandGate(round(config.command_timeout_s * 1e9), config.safe_damping, lockstep=True,
@@ -350,6 +360,13 @@ class _Loop:
         return _Tick(truth, true_com, true_com_velocity, base, com, gyro_bias, self.plan, command,
                      self.stance, applied.torques, tilt_angle(truth.orientation))
 
+    def _command_at(self, stamp_ns: int) -> np.ndarray:
+        """The /cmd_vel in force at ``stamp_ns`` (heading frame, m/s): the last change due by then."""
+        changes = self.cmd_vel_changes
+        while changes and changes[0][0] <= stamp_ns:
+            self.cmd_vel = changes.pop(0)[1]
+        return self.cmd_vel
+
     def _plan(self, com: BaseState) -> None:
         """Plan on the ticks the rate gate passes, unless in an injected planner outage."""
         stance, outage_ns = self.stance, self.outage_ns
@@ -357,7 +374,7 @@ class _Loop:
         if planner_alive and self.plan_gate.take(com.stamp_ns):
             plan_stance = (stance if stance is not None
                            else default_stance(com, self.planner_config.stance_half_width))
-            self.plan = self.planner.plan(com, plan_stance, cmd_vel_to_odom(self.cmd_vel, com.orientation),
+            self.plan = self.planner.plan(com, plan_stance, cmd_vel_to_odom(self._command_at(com.stamp_ns), com.orientation),
                                           self.thrust_setpoint, stepping=stance is not None)
             self.footstep = self.wire.footstep(self.plan.footstep)
             if self.planner_config.thrust_in_qp:

@@ -103,6 +103,32 @@ def default_reach_limit(model: HarpyModel, z0: float, margin: float = REACH_MARG
     return math.sqrt(leg * leg - drop * drop)
 
 
+def ramp_velocity(current: np.ndarray, target: np.ndarray, max_acceleration: float,
+                  elapsed_s: float) -> np.ndarray:
+    """``current`` (2,) m/s moved towards ``target`` by at most ``max_acceleration`` (m/s^2, on the
+    vector's length) times ``elapsed_s`` (s); ``target`` itself once within reach. ``math.inf``
+    gives ``target`` at once; a negative elapsed time is treated as none."""
+    current, target = np.asarray(current, dtype=float), np.asarray(target, dtype=float)
+    change = target - current
+    distance = float(np.hypot(change[0], change[1]))
+    if math.isinf(max_acceleration):
+        return target.copy()
+    budget = max_acceleration * max(elapsed_s, 0.0)
+    if distance <= budget:
+        return target.copy()
+    return current + change * (budget / distance)
+
+
+def walking_step_offset(velocity: np.ndarray, omega_value: float, period_s: float,
+                        gain: np.ndarray) -> np.ndarray:
+    """Foothold shift (2,) m, odom, that makes the velocity capture point (eq. 17) land the feet of
+    a periodic LIP gait at the mean velocity ``velocity`` (2,) m/s, per axis (see item 5b of the
+    module docstring): v (T/2 - K (T/2 coth(omega T/2) - 1/omega))."""
+    half = 0.5 * period_s
+    coth = 1.0 / math.tanh(omega_value * half)
+    return np.asarray(velocity, dtype=float) * (half - np.asarray(gain) * (half * coth - 1.0 / omega_value))
+
+
 def heading_matrix(yaw: float) -> np.ndarray:
     """2 x 2 rotation from the heading frame to odom."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -178,6 +204,8 @@ class PlannerConfig:
     thrust_in_qp: bool = False                    # horizontal thrust as QP inputs (item 7; not the paper)
     thrust_r_diag: tuple[float, ...] = (0.01, 0.01)   # R of f_x, f_y, per N^2
     thrust_reserve_n: float = 5.0                 # per thruster, kept for roll/yaw differential thrust, N
+    max_cmd_acceleration: float = 1.0             # m/s^2 on the commanded velocity (item 3b); inf: none
+    walking_orbit: bool = True                    # foothold shift and QP orbit of a gait at cmd_vel (5b)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -198,6 +226,8 @@ class PlannerConfig:
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be > 0 and finite, got {value}')
+        if not float(self.max_cmd_acceleration) > 0.0:
+            raise ValueError(f'max_cmd_acceleration must be > 0 (inf: no ramp), got {self.max_cmd_acceleration}')
         for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n'):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
@@ -247,6 +277,7 @@ class FootstepPlanner:
                              for leg, foot in zip(range(len(LEGS)), FOOT_FRAMES)}
         self._reference: np.ndarray | None = None
         self._last_stamp_ns = 0
+        self._ramped_cmd = np.zeros(NUM_INPUTS)
         self.reconfigure(config)
 
     @property
@@ -278,9 +309,16 @@ class FootstepPlanner:
         return horizontal_thrust_budget(vertical_thrust_n, self.model.max_thrust_per_thruster,
                                         self.config.thrust_reserve_n)
 
+    @property
+    def ramped_cmd_vel(self) -> np.ndarray:
+        """The commanded velocity after the acceleration limit (2,) odom, m/s, as last planned."""
+        return self._ramped_cmd.copy()
+
     def reset(self) -> None:
-        """Forget the reference; the next plan restarts it at the CoM."""
+        """Forget the reference and the ramped command; the next plan restarts them at the CoM and
+        at rest."""
         self._reference = None
+        self._ramped_cmd = np.zeros(NUM_INPUTS)
 
     def _nominal_orbit(self, elapsed: float, stance_foot: str, omega: float,
                        heading: np.ndarray) -> np.ndarray:
@@ -292,6 +330,26 @@ class FootstepPlanner:
         lateral_p = width * (1.0 - math.cosh(to_mid_step) / half_cosh)
         lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
         return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
+
+    def _walking_orbit(self, elapsed: float, omega: float, velocity: np.ndarray) -> np.ndarray:
+        """[p - r; xi] (4,) odom of the periodic walking gait at mean ``velocity`` (2,) m/s,
+        ``elapsed`` s into a step, beyond the in-place orbit (item 5b)."""
+        config = self.config
+        half = 0.5 * config.step_period
+        tau = elapsed - half
+        amplitude = velocity * (half / math.sinh(omega * half))
+        position = amplitude * math.sinh(omega * tau) - velocity * tau
+        capture = self._gain * (amplitude * math.cosh(omega * tau) - velocity / omega)
+        return np.concatenate([position, capture])
+
+    def _ramp_command(self, cmd: np.ndarray, stamp_ns: int) -> np.ndarray:
+        """The command after the acceleration limit ``max_cmd_acceleration`` over the sim time since
+        the last plan (from rest on the first plan or when time went back)."""
+        if self._reference is None or stamp_ns < self._last_stamp_ns:
+            self._ramped_cmd = np.zeros(NUM_INPUTS)
+        elapsed = 0.0 if self._reference is None else (stamp_ns - self._last_stamp_ns) * 1e-9
+        self._ramped_cmd = ramp_velocity(self._ramped_cmd, cmd, self.config.max_cmd_acceleration, elapsed)
+        return self._ramped_cmd
 
     def _advance_reference(self, com_xy: np.ndarray, cmd: np.ndarray, stamp_ns: int) -> np.ndarray:
         """The reference position x_ref (odom, m): integrates ``cmd`` (m/s) over sim time, restarting
@@ -363,6 +421,7 @@ class FootstepPlanner:
                 self._qp.set_thrust_limit(self.horizontal_thrust_budget(thrust_n))
 
         com_xy, com_velocity = position[:2], velocity[:2]
+        cmd = self._ramp_command(cmd, com.stamp_ns)
         reference = self._advance_reference(com_xy, cmd, com.stamp_ns)
         period = config.step_period
         elapsed = min(max((com.stamp_ns - stance.step_start_ns) * 1e-9, 0.0), period)
@@ -380,14 +439,18 @@ class FootstepPlanner:
         state = np.concatenate([com_xy - reference, xi_0])
         if config.track_gait_orbit and stepping:
             state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
+            if config.walking_orbit:
+                state -= self._walking_orbit(elapsed, omega, cmd)
         u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
         xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
         capture_xy = com_xy + xi
 
         side = side_sign(swing)
         lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
-        foothold, reasons = self._limited(capture_xy + heading @ np.array([0.0, side * lateral]),
-                                          stance_xy, com_xy, heading, swing)
+        nominal = capture_xy + heading @ np.array([0.0, side * lateral])
+        if config.walking_orbit:
+            nominal = nominal + walking_step_offset(cmd, omega, period, self._gain)
+        foothold, reasons = self._limited(nominal, stance_xy, com_xy, heading, swing)
         footstep = Footstep(stamp_ns=com.stamp_ns, position=np.array([foothold[0], foothold[1], 0.0]))
         return PlanResult(footstep=footstep,
                           capture_point=np.array([capture_xy[0], capture_xy[1], 0.0]),
