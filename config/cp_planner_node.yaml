@@ -27,5 +27,8 @@ harpy_cp_planner:
     eps_rel: 1.0e-7
     max_iter: 4000
     time_limit_s: 0.0                  # 0 = none (deterministic lockstep)
-    max_cmd_vel: [0.3, 0.15]           # |cmd_vel| limit per axis (x, y), m/s; beyond it clamped (0.4 and 0.2 fall)
+    max_cmd_vel: [0.7, 0.25]           # |cmd_vel| limit per axis (x, y), m/s; beyond it clamped (direct loop:
+                                       # 0.7 forward walks; 0.3 sideways tilts 16 deg)
+    max_cmd_acceleration: 1.0          # m/s^2: the planner ramps the commanded velocity at this rate
+    walking_orbit: true                # footholds of the periodic LIP gait at the commanded velocity
     diagnostics_period_s: 1.0          # steady time, s

@@ -119,9 +119,14 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('rate_hz', model.footstep_rate_hz, 'planning rate, Hz: the first CoM estimate of '
                   'each 1/rate_hz period of its stamps is planned (default: gait.footstep_rate_hz)',
                   minimum=0.1, maximum=10000.0, read_only=True),
-        ParamSpec('max_cmd_vel', [0.3, 0.15], '|cmd_vel| limit per axis (x, y), m/s: a larger command is '
-                  'clamped (measured in the direct loop: 0.3 forward and 0.15 sideways walk, 0.4 and '
-                  '0.2 fall)', length=2, minimum=0.0, maximum=10.0),
+        ParamSpec('max_cmd_vel', [0.7, 0.25], '|cmd_vel| limit per axis (x, y), m/s: a larger command is '
+                  'clamped (measured in the direct loop, 10 s from rest: 0.7 forward and 0.35 sideways '
+                  'walk, 0.3 sideways tilts 16 deg)', length=2, minimum=0.0, maximum=10.0),
+        ParamSpec('max_cmd_acceleration', nominal.max_cmd_acceleration, 'acceleration limit on the '
+                  'commanded velocity the planner follows, m/s^2 (a step on /cmd_vel becomes a ramp)',
+                  minimum=0.01, maximum=100.0),
+        ParamSpec('walking_orbit', nominal.walking_orbit, 'footholds and QP orbit of the periodic gait at '
+                  'the commanded velocity (false: the plain capture point of eq. 17 at speed)'),
         ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
                   minimum=0.05, maximum=60.0, read_only=True),
     ]
@@ -142,7 +147,8 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         min_foot_separation=values['min_foot_separation'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver,
         thrust_in_qp=values['thrust_in_qp'], thrust_r_diag=tuple(values['thrust_r_diag']),
-        thrust_reserve_n=values['thrust_reserve_n'])
+        thrust_reserve_n=values['thrust_reserve_n'],
+        max_cmd_acceleration=values['max_cmd_acceleration'], walking_orbit=values['walking_orbit'])
 
 
 class CpPlannerNode(Node):
