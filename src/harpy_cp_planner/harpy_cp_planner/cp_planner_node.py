@@ -120,8 +120,8 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
                   'each 1/rate_hz period of its stamps is planned (default: gait.footstep_rate_hz)',
                   minimum=0.1, maximum=10000.0, read_only=True),
         ParamSpec('max_cmd_vel', [0.7, 0.25], '|cmd_vel| limit per axis (x, y), m/s: a larger command is '
-                  'clamped (measured in the direct loop, 10 s from rest: 0.7 forward and 0.35 sideways '
-                  'walk, 0.3 sideways tilts 16 deg)', length=2, minimum=0.0, maximum=10.0),
+                  'clamped (measured in the direct loop, 10 s from rest: 0.7 forward and 0.25 sideways '
+                  'walk; 0.3 sideways tilts 16 deg)', length=2, minimum=0.0, maximum=10.0),
         ParamSpec('max_cmd_acceleration', nominal.max_cmd_acceleration, 'acceleration limit on the '
                   'commanded velocity the planner follows, m/s^2 (a step on /cmd_vel becomes a ramp)',
                   minimum=0.01, maximum=100.0),

@@ -29,6 +29,11 @@ foothold:
    the gait's own side-to-side sway as an error and, on the LIP, widens the in-place gait until its
    input bound (+/- 0.27 m steps instead of +/- 0.10 m at u_max = 0.5 m/s); with it the QP is idle on
    the orbit and only corrects deviations from it.
+3b. Acceleration limit (beyond the paper): the command the planner follows moves towards cmd_vel by
+   at most ``max_cmd_acceleration`` (m/s^2) times the sim time since the last plan, from rest on the
+   first plan (:func:`ramp_velocity`); the reference, the orbit and the foothold all use the ramped
+   command, so a step on /cmd_vel never asks for a step the gait cannot take (from rest at 0.5 m/s
+   the unramped planner fell in 0.5 s in the direct loop).
 4. The QP's first input u_0 is an extra velocity reference: the capture point used for the foot is
    xi = K (p' - (cmd_vel + u_0)) / omega (eq. 17), placed relative to the CoM ground projection:
    capture_point = [p_x + xi_x, p_y + xi_y, 0] in odom (at the predicted touchdown, item 2).
@@ -38,6 +43,16 @@ foothold:
    the centre line at speed w omega tanh(omega T / 2) at every touchdown, whose capture point is
    w tanh(omega T / 2); the foot must land at w, so the swing foot gets an extra
    w (1 - tanh(omega T / 2)) towards its own side (in the heading frame, from the base yaw).
+5b. Walking at speed (``walking_orbit``, beyond the paper; on by default): a periodic LIP gait at
+   mean velocity v (per axis, superposed on item 5 by linearity) lands each foot v T / 2 ahead of
+   the CoM, and at touchdown the CoM moves at v_td = (v T / 2) omega coth(omega T / 2), so the
+   capture point of eq. 17 alone places the foot K (v_td - v) / omega ahead: short by
+   :func:`walking_step_offset`, v (T/2 - K (T/2 coth(omega T/2) - 1/omega)) (0.10 s times v at 0 N),
+   which is added. Without it the gait runs faster than commanded until the QP's bound stops it
+   (direct loop: 0.40 m/s at a 0.3 m/s command, i.e. cmd + u_max). With ``track_gait_orbit`` the
+   QP state also has that orbit subtracted, tau = t - T/2 into the step: p - r = A sinh(omega tau)
+   - v tau and xi = K (A omega cosh(omega tau) - v) / omega with A = (v T / 2) / sinh(omega T / 2),
+   so the QP is idle on the walking gait too.
 6. Limits (``clipped`` and ``clip_reason`` report them): the swing foot keeps at least
    ``min_foot_separation`` on its own side of the stance foot (no leg crossing), and lies within
    ``reach_limit`` horizontally of the swing leg's hip sagittal joint H. H is taken at the (predicted)
