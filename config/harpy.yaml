@@ -47,6 +47,8 @@ friction:
 
 thrusters:
   max_force_per_thruster_n: 25.0 # not published; a parameter
+  frame: world                   # world: force in any direction, combined thrust kept vertical (the
+                                 # paper's theta_T = 0); body: fixed to the torso, along its z axis only
 
 gait:
   step_period_s: 0.25            # paper / Drake model

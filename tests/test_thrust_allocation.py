@@ -104,3 +104,40 @@ def test_horizontal_thrust_within_the_budget_keeps_each_thruster_in_its_limit(mo
     np.testing.assert_allclose(np.linalg.norm(forces, axis=1), limit, rtol=1e-12)
     np.testing.assert_allclose(forces[:, 0], -0.5 * budget)
     assert not clamped
+
+
+def test_body_fixed_thrusters_push_along_the_torso_z_axis(model):
+    # Thrusters fixed to the torso: each force is along base z, so the combined force in the world is
+    # u_t R_B e_z, the torso's z axis (third column of the rotation): it tilts with the torso and its
+    # vertical part is u_t cos(tilt) = u_t R_B[2, 2]. The roll moment about base x, sum y_i f_i, is
+    # the command; no yaw moment can be made (forces along z at x = c_x give none).
+    from harpy_msgs_py.model import with_thrust_frame
+    allocator = ThrustAllocator(with_thrust_frame(model, 'body'))
+    assert allocator.body_fixed
+    rng = np.random.default_rng(2)
+    for rotation in random_rotations(50, 0.4, 3):
+        thrust = rng.uniform(5.0, 30.0)
+        roll, yaw = rng.uniform(-0.5, 0.5, 2)
+        forces, clamped = allocator.allocate(rotation, thrust, roll, yaw, horizontal_x=3.0, horizontal_y=-2.0)
+        assert not clamped
+        np.testing.assert_array_equal(forces[:, :2], 0.0)
+        world_total = rotation @ forces.sum(axis=0)
+        np.testing.assert_allclose(world_total, thrust * rotation[:, 2], atol=1e-9)
+        assert world_total[2] == pytest.approx(thrust * np.cos(np.arccos(rotation[2, 2])), abs=1e-9)
+        moment = moments(model, forces)
+        assert moment[0] == pytest.approx(roll, abs=1e-9)
+        assert moment[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_body_fixed_thrusters_only_push_and_stay_within_their_limit(model):
+    # Magnitudes stay in [0, T]: at 2 N combined a 1 N m roll command (needs 2.5 N of differential
+    # at |a| = 0.2 m) is cut to the 1 N one thruster can drop; above 2 T the sum is cut to 2 T.
+    from harpy_msgs_py.model import with_thrust_frame
+    allocator = ThrustAllocator(with_thrust_frame(model, 'body'))
+    limit = model.max_thrust_per_thruster
+    forces, clamped = allocator.allocate(np.eye(3), 2.0, 1.0, 0.0)
+    assert clamped
+    np.testing.assert_allclose(forces[:, 2], [2.0, 0.0], atol=1e-12)
+    forces, clamped = allocator.allocate(np.eye(3), 2.0 * limit + 10.0, 0.5, 0.0)
+    assert clamped
+    np.testing.assert_allclose(forces[:, 2], [limit, limit], atol=1e-12)

@@ -450,3 +450,32 @@ def test_two_worlds_with_the_same_commands_are_bit_identical(model):
         world.close()
         trajectories.append(np.array(states))
     np.testing.assert_array_equal(trajectories[0], trajectories[1])
+
+
+def test_body_fixed_thrusters_push_along_the_torso_z_axis(model):
+    # thrusters.frame 'body': only the base z part of each command acts (fixed mounts), so in zero
+    # gravity the whole-body CoM accelerates at (f_L,z + f_R,z) / m along the torso's z axis, the
+    # third column of the base rotation (from scipy, not the sim); the sideways parts of the command
+    # and a pulling (negative z) command do nothing.
+    from scipy.spatial.transform import Rotation
+
+    from harpy_msgs_py.model import with_thrust_frame
+    world = HarpyWorld(with_thrust_frame(model, 'body'), SimConfig(gravity=0.0))
+    try:
+        rotation = Rotation.from_euler('xy', [20.0, -15.0], degrees=True)
+        world.place_base(np.array([0.0, 0.0, 2.0]), rotation.as_quat())
+        thrust = np.array([[3.0, -2.0, 10.0], [-4.0, 1.0, 10.0]])
+        target = world.joint_states().position
+        _, v0 = world.whole_body_com()
+        steps = 10          # 20 ms: the mounts' pitch moment turns the torso by < 0.01 rad
+        for _ in range(steps):
+            world.step(hold_pose(world, target), thrust)
+        np.testing.assert_array_equal(world.applied_thrust, [[0.0, 0.0, 10.0], [0.0, 0.0, 10.0]])
+        _, v1 = world.whole_body_com()
+        acceleration = (v1 - v0) * world.config.control_rate_hz / steps
+        expected = 20.0 / model.total_mass * rotation.as_matrix()[:, 2]
+        np.testing.assert_allclose(acceleration, expected, atol=0.02 * np.linalg.norm(expected))
+        world.step(hold_pose(world, target), np.array([[0.0, 0.0, -5.0], [1.0, 0.0, -1.0]]))
+        np.testing.assert_array_equal(world.applied_thrust, 0.0)
+    finally:
+        world.close()

@@ -46,7 +46,7 @@ from typing import Callable
 
 import numpy as np
 
-from harpy_msgs_py.model import HarpyModel, load_model
+from harpy_msgs_py.model import HarpyModel, load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample, StanceFoot
@@ -76,6 +76,9 @@ class DirectLoopConfig:
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (/planner/horizontal_thrust), applied by the
     leg controller (beyond the paper)."""
+    thrust_frame: str | None = None
+    """'world' or 'body' (thrusters fixed to the torso, for the sim, the planner and the leg
+    controller alike); None keeps the model's ``thrusters.frame``."""
     pushes: tuple[Push, ...] = ()
     noise: SensorNoise = field(default_factory=SensorNoise)
     seed: int = 0
@@ -230,7 +233,7 @@ class _Wire:
 
 def run_direct_loop(config: DirectLoopConfig, model: HarpyModel | None = None) -> DirectLoopResult:
     """Run the composed cores for ``config.duration_s`` of sim time (or until a fall)."""
-    model = model or load_model()
+    model = with_thrust_frame(model or load_model(), config.thrust_frame)
     world = HarpyWorld(model, SimConfig(physics_rate_hz=config.physics_rate_hz,
                                         control_rate_hz=config.control_rate_hz, gui=False,
                                         noise=config.noise, seed=config.seed, pushes=config.pushes))

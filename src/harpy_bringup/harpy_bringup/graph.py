@@ -81,6 +81,9 @@ class GraphOptions:
     use_qp: bool = True
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (its ``thrust_in_qp``; beyond the paper)."""
+    thrust_frame: str | None = None
+    """'world' or 'body' (thrusters fixed to the torso): the ``thrust_frame`` of the sim, planner and
+    leg controller; None keeps the robot model's ``thrusters.frame``."""
     pushes: tuple[Push, ...] = ()
     realtime: bool = False
     realtime_factor: float = 1.0
@@ -198,6 +201,9 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
         leg['thrust_n'] = float(options.thrust_n)
         planner['thrust_n'] = float(options.thrust_n)
         planner['thrust_source'] = 'parameter'
+    if options.thrust_frame:
+        for overrides in (sim, planner, leg):
+            overrides['thrust_frame'] = options.thrust_frame
     if options.effort_array_commands:
         sim['joint_command_input'] = 'effort_array'
         leg['joint_command_output'] = 'effort_array'

@@ -51,7 +51,7 @@ from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y, counter_values, reje
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_frame
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
 
@@ -142,7 +142,7 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         min_foot_separation=values['min_foot_separation'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver,
         thrust_in_qp=values['thrust_in_qp'], thrust_r_diag=tuple(values['thrust_r_diag']),
-        thrust_reserve_n=values['thrust_reserve_n'])
+        thrust_reserve_n=values['thrust_reserve_n'], thrust_frame=model.thrust_frame)
 
 
 class CpPlannerNode(Node):
@@ -150,7 +150,7 @@ class CpPlannerNode(Node):
 
     def __init__(self, model: HarpyModel | None = None, **node_kwargs) -> None:
         super().__init__(PLANNER_NODE, **node_kwargs)
-        self._model = model if model is not None else load_model()
+        self._model = declare_thrust_frame(self, model if model is not None else load_model())
         self._params = declare_parameters(self, parameter_specs(self._model), check=self._check_parameters,
                                           apply=self._apply_parameters)
         self._config = config_from_parameters(self._params, self._model)

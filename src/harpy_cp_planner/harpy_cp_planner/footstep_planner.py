@@ -54,6 +54,14 @@ foothold:
    (:func:`horizontal_thrust_budget`). The plan's ``horizontal_thrust`` is the first step's f; the
    foothold is planned as without it (u_0 only).
 
+8. Thrusters fixed to the torso (``thrust_frame`` 'body', the model's ``thrusters.frame``; beyond
+   the paper): the combined thrust acts along the estimated torso z axis, so theta_T of eq. (10) is
+   the estimated torso tilt. omega then comes from its vertical part u_t cos theta_T and the capture
+   point gains the shift u_t sin theta_T / (m omega^2) along the tilt
+   (:func:`harpy_cp_planner.vlip.body_thrust_capture_terms`); the QP's state is that of the same
+   omega. The touchdown prediction (item 2) flows the plain VLIP without the shift. Horizontal
+   thrust cannot be made then: ``thrust_in_qp`` with 'body' is refused.
+
 The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
 """
 
@@ -65,10 +73,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from harpy_msgs_py.finite import finite_array
-from harpy_msgs_py.model import HarpyModel
+from harpy_msgs_py.model import THRUST_FRAMES, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES, LEGS
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
-from harpy_msgs_py.spatial import yaw_angle
+from harpy_msgs_py.spatial import rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import (DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, NUM_INPUTS, CondensedQP,
@@ -178,6 +186,7 @@ class PlannerConfig:
     thrust_in_qp: bool = False                    # horizontal thrust as QP inputs (item 7; not the paper)
     thrust_r_diag: tuple[float, ...] = (0.01, 0.01)   # R of f_x, f_y, per N^2
     thrust_reserve_n: float = 5.0                 # per thruster, kept for roll/yaw differential thrust, N
+    thrust_frame: str = THRUST_FRAMES[0]          # 'world' or 'body' (item 8; the model's thrusters.frame)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -192,6 +201,11 @@ class PlannerConfig:
         for name in ('r_diag', 'gain', 'u_max', 'thrust_r_diag'):
             if any(value <= 0.0 for value in getattr(self, name)):
                 raise ValueError(f'{name} must be > 0, got {list(getattr(self, name))}')
+        if self.thrust_frame not in THRUST_FRAMES:
+            raise ValueError(f'thrust_frame must be one of {list(THRUST_FRAMES)}, got {self.thrust_frame!r}')
+        if self.thrust_in_qp and self.thrust_frame == 'body':
+            raise ValueError('thrust_in_qp needs thrusters that can push sideways: with thrust_frame '
+                             "'body' (fixed to the torso) there is no horizontal thrust to plan")
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
             raise ValueError(f'horizon must be an integer >= 1, got {self.horizon}')
         for name in ('mass', 'z0', 'step_period', 'reach_limit', 'dt'):
@@ -209,7 +223,7 @@ class PlannerConfig:
         z0 = float(overrides.pop('z0', model.nominal_height))
         values = dict(mass=model.total_mass, z0=z0,
                       stance_half_width=float(model.hip_frontal_offset[0][1]),
-                      step_period=model.step_period)
+                      step_period=model.step_period, thrust_frame=model.thrust_frame)
         values.update(overrides)
         if 'reach_limit' not in values:
             values['reach_limit'] = default_reach_limit(model, z0)
@@ -355,10 +369,16 @@ class FootstepPlanner:
         if cmd.size != NUM_INPUTS:
             raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
         swing = swing_foot_of(stance.foot)
-        omega = vlip.omega(thrust_n, config.mass, config.z0)
-        if abs(float(thrust_n) - self._qp_thrust) > config.thrust_tolerance_n:
+        if config.thrust_frame == 'body':    # item 8: theta_T = the estimated torso tilt
+            torso_up = rotation_matrix(orientation)[:, 2]
+            omega, tilt_shift = vlip.body_thrust_capture_terms(thrust_n, torso_up, config.mass, config.z0)
+            qp_thrust = float(thrust_n) * float(torso_up[2])
+        else:
+            omega, tilt_shift = vlip.omega(thrust_n, config.mass, config.z0), None
+            qp_thrust = float(thrust_n)
+        if abs(qp_thrust - self._qp_thrust) > config.thrust_tolerance_n:
             self._qp.set_omega(omega)
-            self._qp_thrust = float(thrust_n)
+            self._qp_thrust = qp_thrust
             if config.thrust_in_qp:
                 self._qp.set_thrust_limit(self.horizontal_thrust_budget(thrust_n))
 
@@ -382,7 +402,7 @@ class FootstepPlanner:
             state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
         u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
         xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
-        capture_xy = com_xy + xi
+        capture_xy = com_xy + xi if tilt_shift is None else com_xy + xi + tilt_shift
 
         side = side_sign(swing)
         lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))

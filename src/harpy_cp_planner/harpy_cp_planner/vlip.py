@@ -169,3 +169,24 @@ def capture_point_rate(p, omega_value: float, gain):
     """xi' = K omega p of eq. (18), m/s (constant x'_ref; p relative to the foot)."""
     omega_value = _check_omega(omega_value)
     return finite_array('K', gain) * omega_value * finite_array('p', p)         # eq. (18)
+
+
+def body_thrust_capture_terms(thrust: float, torso_up, mass: float, z0: float,
+                              g: float = GRAVITY) -> tuple[float, np.ndarray]:
+    """omega (rad/s) and capture-point shift (2,) (m, world x, y) for thrust fixed to the torso.
+
+    ``torso_up`` is the torso's z axis in the world, R_B e_z (unit, 3,); the combined thrust
+    |u_t,c| = ``thrust`` (N) acts along it, so theta_T is the torso tilt. Eq. (10) in both
+    horizontal axes reads p'' = omega_T^2 p + a with omega_T^2 = (g - |u_t,c| cos theta_T / m) / z0
+    (cos theta_T = up_z) and a = |u_t,c| up_xy / m (|u_t,c| sin theta_T along the tilt). In
+    q = p + a / omega_T^2 this is the VLIP q'' = omega_T^2 q, whose capture point (15)-(16) puts
+    the foot at CoM + p' / omega_T + a / omega_T^2: the shift returned is a / omega_T^2, along the
+    tilt (a torso leaning forward pushes the CoM forward, so the foot must land further ahead).
+    """
+    mass, z0 = _check_mass_height(mass, z0)
+    up = finite_array('torso_up', torso_up).reshape(-1)
+    if up.size != 3:
+        raise ValueError(f'torso_up needs 3 values, got {up.size}')
+    thrust = abs(finite_float('thrust', thrust))
+    omega_value = omega(thrust * float(up[2]), mass, z0, g)
+    return omega_value, up[:2] * (thrust / (mass * omega_value * omega_value))

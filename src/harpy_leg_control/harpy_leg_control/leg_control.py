@@ -25,6 +25,11 @@ gait state and the combined thrust setpoint:
   the torso centre, so fore-aft thrust pitches the torso) on the hip sagittal joint, and the roll
   moment the differential thrust leaves, (x_B - x_CoM) x f (the thrusters cancel f's roll about the
   torso centre x_B), on the hip frontal joint.
+- thrusters fixed to the torso (the model's ``thrust_frame`` 'body', beyond the paper): the
+  allocation commands magnitudes along the torso z axis (u_t then follows the torso tilt, its vertical
+  part u_t cos theta_T is what the stance force subtracts, as it is measured from the commanded
+  forces), roll by differential thrust, no yaw moment and no horizontal thrust (a planner's is
+  ignored).
 - thrust pitch bias: the thrusters' mount centre c lies behind the whole-body CoM (c_x - x_CoM < 0 in
   the standing pose), so the vertical u_t pitches the robot nose down with (x_CoM - c_x) u_t about
   the CoM. On average only the legs' vertical ground force m g - u_t can cancel it, which needs the
@@ -320,7 +325,7 @@ class LegController:
         try:
             footstep = self._fresh_footstep(footstep, com)
             horizontal = (self._fresh_horizontal_thrust(horizontal_thrust, com)
-                          if horizontal_thrust is not None else None)
+                          if horizontal_thrust is not None and not self.allocator.body_fixed else None)
             command = self._control(joints, base, com, footstep, horizontal)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)

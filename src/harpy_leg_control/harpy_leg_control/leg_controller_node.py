@@ -68,7 +68,7 @@ from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_frame
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
@@ -203,7 +203,7 @@ class LegControllerNode(Node):
 
     def __init__(self, model: HarpyModel | None = None, **node_kwargs: Any) -> None:
         super().__init__(LEG_CONTROLLER_NODE, **node_kwargs)
-        self._model = model if model is not None else load_model()
+        self._model = declare_thrust_frame(self, model if model is not None else load_model())
         self._controller: LegController | None = None
         self._values = declare_parameters(self, parameter_specs(self._model), check=self._check_parameters,
                                           apply=self._apply_parameters)

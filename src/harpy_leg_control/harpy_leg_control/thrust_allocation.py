@@ -13,6 +13,13 @@ parts f_x, f_y; F is then R_B^T [f_x, f_y, u_t] and the same split applies (the 
 moments of F's y part are cancelled by d as for a tilted torso; its pitch moment is left to the leg
 controller's stance hip).
 
+Thrusters fixed to the torso (the model's ``thrust_frame`` 'body', beyond the paper): each thruster
+pushes along the torso's z axis only, so the allocation commands magnitudes, f_L = F/2 + d and
+f_R = F/2 - d along base z with F = u_t. The combined thrust then follows the torso tilt (theta_T of
+eq. (10) is the tilt, its world-vertical part u_t cos theta_T); d = M_x / (2 |a|) gives the roll
+moment; yaw and horizontal thrust cannot be made and are dropped. Each magnitude stays in
+[0, limit] (they only push): the differential is reduced first, then F.
+
 Clamping: each thruster's force is limited in norm to the model's ``max_thrust_per_thruster``. The
 differential part is reduced first (by one common factor, so the roll/yaw moment keeps its
 direction), then, if F/2 alone exceeds the limit, F itself is scaled.
@@ -39,6 +46,8 @@ class ThrustAllocator:
                              f'{mounts.tolist()}')
         self._half_span = float(half_span[1])
         self.max_per_thruster = float(model.max_thrust_per_thruster)
+        self.body_fixed = model.thrust_frame == 'body'
+        """Thrusters fixed to the torso: magnitudes along base z only (see the module docstring)."""
 
     @property
     def mount_centre(self) -> tuple[float, float, float]:
@@ -53,8 +62,12 @@ class ThrustAllocator:
         ``rotation`` is R_B (base_link -> world); the combined force is R_B^T [0, 0, thrust_n]
         (vertical in the world), plus R_B^T [horizontal_x, horizontal_y, 0] (world, N) when given.
         ``roll_moment`` and ``yaw_moment`` (N m, about base x and z, about the base origin) are the
-        desired total thruster moments on those axes.
+        desired total thruster moments on those axes. With :attr:`body_fixed` the forces are along
+        base z (see the module docstring): ``rotation``, the yaw moment and the horizontal thrust
+        are then not used.
         """
+        if self.body_fixed:
+            return self._allocate_body_fixed(thrust_n, roll_moment)
         up_x, up_y, up_z = (float(value) for value in rotation[2])   # R_B^T e_z: world vertical in base_link
         cx, _, cz = self._centre
         if horizontal_x or horizontal_y:        # rows 0, 1 of R_B: world x, y in base_link
@@ -85,6 +98,19 @@ class ThrustAllocator:
         forces = np.array([[half[0] + diff_x, half[1], half[2] + diff_z],
                            [half[0] - diff_x, half[1], half[2] - diff_z]])
         return forces, clamped
+
+    def _allocate_body_fixed(self, thrust_n: float, roll_moment: float) -> tuple[np.ndarray, bool]:
+        """Forces (2, 3) along base z, f_L,R = u_t / 2 +/- M_x / (2 |a|), each within [0, limit]."""
+        limit = self.max_per_thruster
+        half = 0.5 * max(float(thrust_n), 0.0)
+        clamped = False
+        if half > limit:
+            half, clamped = limit, True
+        diff = roll_moment / (2.0 * self._half_span)
+        room = min(half, limit - half)
+        if abs(diff) > room:
+            diff, clamped = math.copysign(room, diff), True
+        return np.array([[0.0, 0.0, half + diff], [0.0, 0.0, half - diff]]), clamped
 
 
 def _max_step(base: tuple[float, float, float], dx: float, dz: float, limit: float) -> float:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,12 @@ GRAVITY = 9.81
 """Gravitational acceleration, m/s^2 (the paper's g)."""
 
 CONFIG_DIR_ENV = 'HARPY_CONFIG_DIR'
+
+THRUST_FRAMES = ('world', 'body')
+"""How the thrusters are mounted (``thrusters.frame`` in harpy.yaml): 'world', each force in any
+direction (the combined thrust is kept vertical in the world, theta_T = 0, the paper's eqs. 11-12);
+'body', fixed to the torso, each force along the torso's z axis only, pushing (theta_T = the torso
+tilt, eq. 10)."""
 
 
 class ModelConfigError(ValueError):
@@ -101,6 +107,7 @@ class HarpyModel:
     foot_friction: float
     ground_friction: float
     max_thrust_per_thruster: float    # N
+    thrust_frame: str                 # one of THRUST_FRAMES
     step_period: float                # s
     nominal_height: float             # z0, m
     footstep_rate_hz: float           # rate of footstep planning, Hz
@@ -244,6 +251,27 @@ def _standing_pose(reader: _Reader, joint_limits: list[JointLimits]) -> np.ndarr
     return standing
 
 
+def _thrust_frame(reader: _Reader) -> str:
+    """``thrusters.frame``, one of THRUST_FRAMES; 'world' when the file has no such key."""
+    try:
+        frame = reader.get('thrusters.frame')
+    except ModelConfigError:
+        return THRUST_FRAMES[0]
+    if frame not in THRUST_FRAMES:
+        raise reader.fail('thrusters.frame', f'must be one of {list(THRUST_FRAMES)}, got {frame!r}')
+    return frame
+
+
+def with_thrust_frame(model: HarpyModel, frame: str | None) -> HarpyModel:
+    """``model`` with its thrusters mounted per ``frame`` (one of THRUST_FRAMES; None or '' keeps the
+    model's); ValueError for any other name."""
+    if not frame:
+        return model
+    if frame not in THRUST_FRAMES:
+        raise ValueError(f'thrust frame must be one of {list(THRUST_FRAMES)}, got {frame!r}')
+    return replace(model, thrust_frame=frame)
+
+
 def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
     """Load and validate the robot model; raises :class:`ModelConfigError` naming key and file."""
     model_path = Path(path) if path is not None else default_model_path()
@@ -272,6 +300,7 @@ def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
         foot_friction=reader.number('friction.foot', positive=True),
         ground_friction=reader.number('friction.ground', positive=True),
         max_thrust_per_thruster=reader.number('thrusters.max_force_per_thruster_n', non_negative=True),
+        thrust_frame=_thrust_frame(reader),
         step_period=reader.number('gait.step_period_s', positive=True),
         nominal_height=nominal_height,
         footstep_rate_hz=reader.number('gait.footstep_rate_hz', positive=True),

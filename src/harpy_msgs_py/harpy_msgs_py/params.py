@@ -18,6 +18,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from harpy_msgs_py.model import THRUST_FRAMES, HarpyModel, with_thrust_frame
+
 
 class ParameterConfigError(ValueError):
     """A parameter's start-up value is invalid."""
@@ -128,3 +130,15 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec],
     node.add_on_set_parameters_callback(validate)
     node.add_post_set_parameters_callback(update)
     return values
+
+
+THRUST_FRAME_PARAMETER = ParamSpec(
+    'thrust_frame', '', "how the thrusters are mounted: '' = the robot model's thrusters.frame; 'world': "
+    "force in any direction, combined thrust vertical in the world (the paper); 'body': fixed to the "
+    'torso, along its z axis only (theta_T = the torso tilt)', choices=('',) + THRUST_FRAMES, read_only=True)
+"""The one ``thrust_frame`` parameter of the sim, planner and leg controller nodes."""
+
+
+def declare_thrust_frame(node: Node, model: HarpyModel) -> HarpyModel:
+    """Declare :data:`THRUST_FRAME_PARAMETER` on ``node``; ``model`` with that thrust frame."""
+    return with_thrust_frame(model, declare_parameters(node, (THRUST_FRAME_PARAMETER,))['thrust_frame'])

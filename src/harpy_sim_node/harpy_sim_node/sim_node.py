@@ -58,10 +58,10 @@ from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    wrench_force_from_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
-from harpy_msgs_py.model import load_model
+from harpy_msgs_py.model import load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.params import THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import JointCommand
 from harpy_msgs_py.tick_timing import TickTiming
@@ -154,6 +154,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=100.0, read_only=True),
     ParamSpec('robot_model', '', "robot model YAML; '' = the installed config/harpy.yaml",
               read_only=True),
+    THRUST_FRAME_PARAMETER,
     ParamSpec('joint_command_input', 'joint_state', "joint_state: /joint_commands (sensor_msgs/JointState, "
               "stamped); effort_array: six efforts in contract order (std_msgs/Float64MultiArray, the "
               "ros2_control form) on effort_command_topic, each answering the tick it arrives in",
@@ -172,7 +173,7 @@ class SimNode(Node):
         self._world: HarpyWorld | None = None
         self.params = declare_parameters(self, PARAMETERS, _rates_problem)
         p = self.params
-        model = load_model(p['robot_model'] or None)
+        model = with_thrust_frame(load_model(p['robot_model'] or None), p['thrust_frame'])
         noise = SensorNoise(gyro_std=p['gyro_std'], gyro_bias=tuple(p['gyro_bias']),
                             accel_std=p['accel_std'], accel_bias=tuple(p['accel_bias']),
                             encoder_std=p['encoder_std'],

@@ -101,6 +101,7 @@ class HarpyWorld:
         self._torque_limits = model.torque_limits.tolist()
         self._max_thrust = model.max_thrust_per_thruster
         self._mounts = [tuple(mount) for mount in model.thruster_mount.tolist()]
+        self._body_fixed_thrust = model.thrust_frame == 'body'
         self._set_noise(config.noise)
         self._pb = pybullet
         self.client_id = pybullet.connect(pybullet.GUI if config.gui else pybullet.DIRECT)
@@ -278,8 +279,9 @@ class HarpyWorld:
 
         ``joint_torques`` (6,) N m in JOINT_NAMES order, clamped to the model's torque limits;
         ``thruster_forces`` (2, 3) N in base_link (rows left, right), applied at the thruster mounts,
-        each clamped to ``max_thrust_per_thruster`` in norm. Both are re-applied on every physics
-        substep. Non-finite or wrongly shaped input raises ValueError and is never applied.
+        each clamped to ``max_thrust_per_thruster`` in norm. With the model's ``thrust_frame`` 'body'
+        (thrusters fixed to the torso) only each row's base_link z part acts, and only pushing:
+        [0, 0, min(max(f_z, 0), limit)]. Both are re-applied on every physics substep. Non-finite or wrongly shaped input raises ValueError and is never applied.
         """
         torques = np.asarray(joint_torques, dtype=float)
         thrust = np.asarray(thruster_forces, dtype=float)
@@ -292,6 +294,8 @@ class HarpyWorld:
         torque_list = [min(max(torque, -limit), limit)
                        for torque, limit in zip(torques.tolist(), self._torque_limits)]
         thrust_rows = thrust.tolist()
+        if self._body_fixed_thrust:
+            thrust_rows = [[0.0, 0.0, max(row[2], 0.0)] for row in thrust_rows]
         for row_index, row in enumerate(thrust_rows):
             norm = math.sqrt(row[0] * row[0] + row[1] * row[1] + row[2] * row[2])
             if norm > self._max_thrust:
