@@ -47,6 +47,8 @@ friction:
 
 thrusters:
   max_force_per_thruster_n: 25.0 # not published; a parameter
+  slew_rate_n_per_s: 30.0        # the controllers raise or lower the combined thrust at most this fast
+                                 # (from 0 at the start): 30 N at once unloaded the stance leg too fast
   frame: world                   # world: force in any direction, combined thrust kept vertical (the
                                  # paper's theta_T = 0); body: fixed to the torso, along its z axis only
 

@@ -27,6 +27,7 @@ harpy_leg_controller:
     swing_frequency_rad_s: 50.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))
     swing_damping_ratio: 1.0              # swing joint error dynamics: damping ratio
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
+    thrust_bias_measured_arm: true        # ... with the CoM's lead over the mounts measured over the last step
     short_first_step: true                # start on the stepping orbit with a shortened first step (read only)
     first_stance: left_foot               # stance foot of the first step (read only)
     early_touchdown_phase: 0.75           # a touchdown detected after this phase of the step ends it (read only)

@@ -18,7 +18,7 @@ from harpy_bringup.errors import GraphError, StudyError
 from harpy_bringup.pool import PoolError
 from harpy_cp_planner import vlip
 from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
-from harpy_msgs_py.model import ModelConfigError, load_model
+from harpy_msgs_py.model import THRUST_FRAMES, ModelConfigError, load_model
 from harpy_msgs_py.params import ParameterConfigError
 
 EXIT_USAGE = 2
@@ -160,6 +160,9 @@ def _add_run_parser(commands) -> None:
     run.add_argument('--vx', type=_float, default=0.0, metavar='V', help='forward velocity command, m/s')
     run.add_argument('--vy', type=_float, default=0.0, metavar='V', help='sideways velocity command, m/s')
     run.add_argument('--no-qp', action='store_true', help='plain capture point (the QP input u is zero)')
+    run.add_argument('--thrust-frame', choices=THRUST_FRAMES, default=None,
+                     help='world: combined thrust vertical (the paper); body: thrusters fixed to the torso '
+                          '(default: the robot model\'s thrusters.frame)')
     run.add_argument('--thrust-qp', action='store_true',
                      help='the QP also chooses the horizontal thrust (planner thrust_in_qp; beyond the paper)')
     run.add_argument('--push', type=_push, action='append', default=[], metavar='T:FX,FY[:DUR]',
@@ -239,6 +242,9 @@ def _add_study_parsers(commands) -> None:
     sweep.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                        help=f'the push of every run (default {DEFAULT_PUSH})')
     sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
+    sweep.add_argument('--thrust-frame', choices=THRUST_FRAMES, default=THRUST_FRAMES[0],
+                       help='body: also run every thrust with the thrusters fixed to the torso (theta_T = '
+                            'torso tilt), beside the world-vertical rows')
     _add_study_options(sweep)
 
 
@@ -318,10 +324,14 @@ def _run(args: argparse.Namespace) -> int:
     from harpy_bringup.graph import GraphOptions, run_graph
     if args.thrust is not None:
         _check_thrust(args.thrust)
+    if args.thrust_qp and args.thrust_frame == 'body':
+        raise CliError('--thrust-qp plans horizontal thrust, which thrusters fixed to the torso '
+                       '(--thrust-frame body) cannot make')
     if args.record is not None:
         _check_bag_folder(args.record)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
-                           use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp, pushes=tuple(args.push),
+                           use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp, thrust_frame=args.thrust_frame,
+                           pushes=tuple(args.push),
                            realtime=args.realtime,
                            realtime_factor=args.rtf,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
@@ -467,8 +477,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if len(set(args.thrusts)) != len(args.thrusts):
         raise CliError(f'each thrust once, please: got {" ".join(f"{t:g}" for t in args.thrusts)}')
     push = args.push if args.push is not None else _push(DEFAULT_PUSH)
+    frames = tuple(dict.fromkeys((THRUST_FRAMES[0], args.thrust_frame)))
     result = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration, push=push,
-                                  options=_study_options(args))
+                                  options=_study_options(args), thrust_frames=frames)
     return _finish_study(result, args.json)
 
 

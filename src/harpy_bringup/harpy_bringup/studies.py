@@ -17,7 +17,8 @@ and analyses its per-tick series. Every row says which it used and where it ran 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -29,7 +30,8 @@ from harpy_bringup.pool import Case, CaseOutcome, ProgressCallback, run_cases
 from harpy_bringup.study_bags import analyse_thrust_run, ground_truth_positions
 from harpy_bringup.study_fits import DisplacementStats, ThrustStats, displacement_stats, thrust_stats
 from harpy_bringup.study_plots import plot_compare, plot_sweep
-from harpy_msgs_py.model import load_model
+from harpy_msgs_py.model import THRUST_FRAMES, load_model
+from harpy_msgs_py.spatial import tilt_angle
 from harpy_sim_node.pushes import Push
 
 
@@ -110,13 +112,13 @@ def _study_dict(study: str, push: Push, outcomes: tuple[CaseOutcome, ...], plot,
 
 
 def _direct_config(duration_s: float, thrust_n: float | None, use_qp: bool, push: Push,
-                   thrust_in_qp: bool = False):
+                   thrust_in_qp: bool = False, thrust_frame: str | None = None):
     """The direct loop's run; thrust None keeps its default (as the graph keeps the leg
-    controller's parameter file)."""
+    controller's parameter file), thrust frame None the model's."""
     from harpy_bringup.direct_loop import DirectLoopConfig
     thrust = {} if thrust_n is None else {'thrust_n': thrust_n}
     return DirectLoopConfig(duration_s=duration_s, use_qp=use_qp, pushes=(push,), thrust_in_qp=thrust_in_qp,
-                            **thrust)
+                            thrust_frame=thrust_frame, **thrust)
 
 
 # ---------------------------------------------------------------- QP on / off
@@ -217,27 +219,35 @@ def compare_qp(out_dir: Path, duration_s: float, push: Push, realtime: bool = Fa
 
 
 def thrust_case(params: Mapping[str, Any], domain_id: int | None) -> ThrustStats:
-    """One run of :func:`sweep_thrust` (a pool case) at combined thrust ``params['thrust_n']``."""
+    """One run of :func:`sweep_thrust` (a pool case) at combined thrust ``params['thrust_n']``, with
+    the thrusters mounted per ``params['thrust_frame']`` (default 'world')."""
     push = push_from_params(params['push'])
     thrust = float(params['thrust_n'])
+    frame = str(params.get('thrust_frame', THRUST_FRAMES[0]))
     if params['backend'] == 'direct':
         from harpy_bringup.direct_loop import run_direct_loop
         model = load_model()
-        run = run_direct_loop(_direct_config(params['duration_s'], thrust, True, push), model)
+        run = run_direct_loop(_direct_config(params['duration_s'], thrust, True, push, thrust_frame=frame), model)
         switches = run.t[np.flatnonzero(np.diff(run.stance)) + 1]
         fell_at = summarize(run.t, run.base_position, run.base_orientation, model.nominal_height,
                             switches).fell_at_s
         xi = np.linalg.norm(run.capture_point[:, :2] - run.estimate_com_position[:, :2], axis=1)
-        return thrust_stats(thrust, fell_at, push, run.t, run.estimate_com_position, run.estimate_com_velocity,
-                            run.stance_start_s, run.stance_position, run.t, xi)
-    from harpy_bringup.graph import GraphOptions, run_graph
-    bag_dir = Path(params['bag_dir'])
-    graph = params['graph']
-    result = run_graph(GraphOptions(duration_s=params['duration_s'], thrust_n=thrust, pushes=(push,),
-                                    realtime=graph['realtime'], record_dir=bag_dir,
-                                    multiprocess=graph['multiprocess'], executor=graph['executor']),
-                       domain_id=domain_id)
-    return analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s, push)
+        stats = thrust_stats(thrust, fell_at, push, run.t, run.estimate_com_position, run.estimate_com_velocity,
+                             run.stance_start_s, run.stance_position, run.t, xi)
+        times, orientations = run.t, run.base_orientation
+    else:
+        from harpy_bringup.graph import GraphOptions, run_graph
+        bag_dir = Path(params['bag_dir'])
+        graph = params['graph']
+        result = run_graph(GraphOptions(duration_s=params['duration_s'], thrust_n=thrust, thrust_frame=frame,
+                                        pushes=(push,), realtime=graph['realtime'], record_dir=bag_dir,
+                                        multiprocess=graph['multiprocess'], executor=graph['executor']),
+                           domain_id=domain_id)
+        stats = analyse_thrust_run(bag_dir, thrust, result.summary.fell_at_s, push)
+        times, orientations = result.times_s, result.orientations
+    before_push = (times > 1.0) & (times < push.start_s)
+    tilt = float(np.degrees(tilt_angle(orientations[before_push])).mean()) if before_push.any() else math.nan
+    return replace(stats, thrust_frame=frame, torso_tilt_mean_deg=tilt)
 
 
 @dataclass(frozen=True)
@@ -252,19 +262,21 @@ class SweepResult:
 
     def table(self) -> str:
         """The numbers behind the plot."""
-        lines = [f'{"u_t N":>6}{"omega z0":>10}{"omega h":>9}{"meas. y":>9}{"(r)":>6}{"meas. x":>9}{"(r)":>6}'
-                 f'{"|xi| mean":>11}{"|xi| push":>11}{"predicted":>11}{"survived":>10}',
-                 f'{"":>6}{"formula":>10}{"formula":>9}{"frontal":>9}{"":>6}{"sagittal":>9}{"":>6}'
-                 f'{"(stepping)":>11}{"(peak)":>11}{"dv/omega":>11}']
+        lines = [f'{"frame":<6}{"u_t N":>6}{"omega z0":>10}{"omega h":>9}{"meas. y":>9}{"(r)":>6}{"meas. x":>9}{"(r)":>6}'
+                 f'{"|xi| mean":>11}{"|xi| push":>11}{"predicted":>11}{"tilt":>7}{"survived":>10}',
+                 f'{"":<6}{"":>6}{"formula":>10}{"formula":>9}{"frontal":>9}{"":>6}{"sagittal":>9}{"":>6}'
+                 f'{"(stepping)":>11}{"(peak)":>11}{"dv/omega":>11}{"deg":>7}']
         for row in self.rows:
-            lines.append(f'{row.thrust_n:>6.1f}{row.omega_formula:>10.3f}{row.omega_formula_height:>9.3f}'
+            lines.append(f'{row.thrust_frame:<6}{row.thrust_n:>6.1f}{row.omega_formula:>10.3f}{row.omega_formula_height:>9.3f}'
                          f'{row.fit.omega_frontal:>9.3f}{row.fit.correlation_frontal:>6.2f}'
                          f'{row.fit.omega_sagittal:>9.3f}{row.fit.correlation_sagittal:>6.2f}'
                          f'{row.capture_point_mean_m:>11.4f}{row.capture_point_push_peak_m:>11.4f}'
-                         f'{row.capture_point_push_prediction_m:>11.4f}'
+                         f'{row.capture_point_push_prediction_m:>11.4f}{row.torso_tilt_mean_deg:>7.2f}'
                          f'{str(row.survived):>10}')
         lines.append('omega in rad/s (formula with z0, and with the measured CoM height h above the foot);'
                      ' r: correlation of the fit')
+        lines.append('frame: world = combined thrust kept vertical (theta_T = 0), body = thrusters fixed to the '
+                     'torso (theta_T = torso tilt); tilt: mean torso tilt while stepping before the push')
         lines.append(f'|xi| in m: mean while stepping before the push; peak in the second after the push '
                      f'{self.push.as_text()} (T:FX,FY,FZ:DUR); predicted: eq. 17 with dv = impulse / m')
         return '\n'.join(lines + _outcome_lines(self.outcomes, self.plot))
@@ -276,20 +288,25 @@ class SweepResult:
 
 def sweep_thrust(out_dir: Path, thrusts: list[float], duration_s: float, push: Push,
                  realtime: bool = False, multiprocess: bool = False, executor: str = 'events',
-                 options: RunOptions | None = None) -> SweepResult:
-    """One run per thrust (one pool case each), each with the same push; write bags (graph
-    backend) and a plot. ``options`` (backend, workers, cluster, progress) overrides
-    realtime/multiprocess/executor."""
+                 options: RunOptions | None = None,
+                 thrust_frames: tuple[str, ...] = (THRUST_FRAMES[0],)) -> SweepResult:
+    """One run per thrust and thrust frame (one pool case each; ``thrust_frames`` from
+    THRUST_FRAMES, 'world' rows first), each with the same push; write bags (graph backend) and a
+    plot. ``options`` (backend, workers, cluster, progress) overrides realtime/multiprocess/executor."""
+    unknown = [frame for frame in thrust_frames if frame not in THRUST_FRAMES]
+    if unknown or not thrust_frames:
+        raise StudyError(f'thrust frames must be some of {list(THRUST_FRAMES)}, got {list(thrust_frames)}')
     options = options or RunOptions(realtime=realtime, multiprocess=multiprocess, executor=executor)
     out_dir.mkdir(parents=True, exist_ok=True)
     cases = []
-    for thrust in thrusts:
-        label = f'thrust_{thrust:g}N'
-        cases.append(Case(label, 'harpy_bringup.studies:thrust_case',
-                          {'thrust_n': float(thrust), 'duration_s': float(duration_s), 'push': push_params(push),
-                           'backend': options.backend, 'graph': options.graph_params(),
-                           'bag_dir': str((out_dir / label).resolve())},
-                          needs_graph=options.backend == 'graph'))
+    for frame in thrust_frames:
+        for thrust in thrusts:
+            label = f'thrust_{thrust:g}N' + ('' if frame == THRUST_FRAMES[0] else f'_{frame}')
+            cases.append(Case(label, 'harpy_bringup.studies:thrust_case',
+                              {'thrust_n': float(thrust), 'thrust_frame': frame, 'duration_s': float(duration_s),
+                               'push': push_params(push), 'backend': options.backend,
+                               'graph': options.graph_params(), 'bag_dir': str((out_dir / label).resolve())},
+                              needs_graph=options.backend == 'graph'))
     outcomes = tuple(_run_study(cases, options))
     stats = [outcome.value for outcome in outcomes if outcome.ok]
     plot = plot_sweep(stats, out_dir / 'sweep_thrust.png') if stats else None

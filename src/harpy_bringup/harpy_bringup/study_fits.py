@@ -59,6 +59,8 @@ class ThrustStats:
     capture_point_push_peak_m: float  # largest |xi| in the second after the push
     capture_point_push_prediction_m: float  # K dv / omega (eq. 17) with dv = push impulse / m
     survived: bool
+    thrust_frame: str = 'world'   # 'world' (combined thrust vertical) or 'body' (fixed to the torso)
+    torso_tilt_mean_deg: float = math.nan  # mean torso tilt while stepping, before the push (theta_T with 'body')
 
 
 def fit_omega(times_s: np.ndarray, com_positions: np.ndarray, com_velocities: np.ndarray,

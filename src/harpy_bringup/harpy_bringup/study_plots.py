@@ -45,15 +45,22 @@ def plot_sweep(stats: list[ThrustStats], path: Path) -> Path:
     dense = np.linspace(0.0, max(thrusts.max(), 1.0), 100)
     top.plot(dense, [vlip.omega(t, model.total_mass, model.nominal_height) for t in dense],
              label=f'formula, z0 = {model.nominal_height:.2f} m')
-    top.plot(thrusts, [row.fit.omega_frontal for row in stats], 'o', label='measured, frontal (y)')
-    top.plot(thrusts, [row.fit.omega_sagittal for row in stats], 'x', label='measured, sagittal (x)')
+    frames = list(dict.fromkeys(row.thrust_frame for row in stats))
+    for frame in frames:
+        rows = [row for row in stats if row.thrust_frame == frame]
+        at = [row.thrust_n for row in rows]
+        suffix = '' if frames == ['world'] else f', {frame} frame'
+        top.plot(at, [row.fit.omega_frontal for row in rows], 'o', label=f'measured, frontal (y){suffix}')
+        top.plot(at, [row.fit.omega_sagittal for row in rows], 'x', label=f'measured, sagittal (x){suffix}')
+        bottom.plot(at, [row.capture_point_mean_m for row in rows], 'o-', label=f'mean |xi| while stepping{suffix}')
+        bottom.plot(at, [row.capture_point_push_peak_m for row in rows], 's-',
+                    label=f'peak |xi| after the push{suffix}')
     top.set_ylabel('omega [rad/s]')
     top.legend()
     top.grid(True)
-    bottom.plot(thrusts, [row.capture_point_mean_m for row in stats], 'o-', label='mean |xi| while stepping')
-    bottom.plot(thrusts, [row.capture_point_push_peak_m for row in stats], 's-', label='peak |xi| after the push')
-    bottom.plot(thrusts, [row.capture_point_push_prediction_m for row in stats], 'k:',
-                label='dv / omega (eq. 17)')
+    world_rows = [row for row in stats if row.thrust_frame == frames[0]]
+    bottom.plot([row.thrust_n for row in world_rows], [row.capture_point_push_prediction_m for row in world_rows],
+                'k:', label='dv / omega (eq. 17)')
     bottom.set_xlabel('combined thrust u_t [N]')
     bottom.set_ylabel('capture point [m]')
     bottom.legend()

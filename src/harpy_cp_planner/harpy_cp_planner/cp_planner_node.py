@@ -142,7 +142,8 @@ def config_from_parameters(values: dict[str, Any], model: HarpyModel) -> Planner
         min_foot_separation=values['min_foot_separation'],
         thrust_tolerance_n=values['thrust_tolerance_n'], solver=solver,
         thrust_in_qp=values['thrust_in_qp'], thrust_r_diag=tuple(values['thrust_r_diag']),
-        thrust_reserve_n=values['thrust_reserve_n'], thrust_frame=model.thrust_frame)
+        thrust_reserve_n=values['thrust_reserve_n'], thrust_frame=model.thrust_frame,
+        thrust_slew_n_per_s=model.thrust_slew_n_per_s)
 
 
 class CpPlannerNode(Node):

@@ -62,6 +62,12 @@ foothold:
    omega. The touchdown prediction (item 2) flows the plain VLIP without the shift. Horizontal
    thrust cannot be made then: ``thrust_in_qp`` with 'body' is refused.
 
+9. Thrust slew (``thrust_slew_n_per_s``, the model's ``thrusters.slew_rate_n_per_s``): the leg
+   controller raises the applied thrust from zero towards its setpoint at a limited rate; the
+   planner takes the given thrust as that setpoint and plans with the same slewed value
+   (:func:`harpy_cp_planner.vlip.slewed_thrust`, from zero at its first plan), so omega matches the
+   thrust that acts.
+
 The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
 """
 
@@ -187,6 +193,7 @@ class PlannerConfig:
     thrust_r_diag: tuple[float, ...] = (0.01, 0.01)   # R of f_x, f_y, per N^2
     thrust_reserve_n: float = 5.0                 # per thruster, kept for roll/yaw differential thrust, N
     thrust_frame: str = THRUST_FRAMES[0]          # 'world' or 'body' (item 8; the model's thrusters.frame)
+    thrust_slew_n_per_s: float = 0.0              # the leg controller's thrust slew (item 9; the model's)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -212,7 +219,8 @@ class PlannerConfig:
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be > 0 and finite, got {value}')
-        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n'):
+        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n',
+                     'thrust_slew_n_per_s'):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be >= 0 and finite, got {value}')
@@ -223,7 +231,8 @@ class PlannerConfig:
         z0 = float(overrides.pop('z0', model.nominal_height))
         values = dict(mass=model.total_mass, z0=z0,
                       stance_half_width=float(model.hip_frontal_offset[0][1]),
-                      step_period=model.step_period, thrust_frame=model.thrust_frame)
+                      step_period=model.step_period, thrust_frame=model.thrust_frame,
+                      thrust_slew_n_per_s=model.thrust_slew_n_per_s)
         values.update(overrides)
         if 'reach_limit' not in values:
             values['reach_limit'] = default_reach_limit(model, z0)
@@ -261,6 +270,8 @@ class FootstepPlanner:
                              for leg, foot in zip(range(len(LEGS)), FOOT_FRAMES)}
         self._reference: np.ndarray | None = None
         self._last_stamp_ns = 0
+        self._slewed_thrust_n = 0.0
+        self._slew_stamp_ns: int | None = None
         self.reconfigure(config)
 
     @property
@@ -295,6 +306,15 @@ class FootstepPlanner:
     def reset(self) -> None:
         """Forget the reference; the next plan restarts it at the CoM."""
         self._reference = None
+
+    def _slew(self, setpoint_n: float, stamp_ns: int) -> float:
+        """The thrust the leg controller applies at ``stamp_ns`` for this setpoint (item 9), N;
+        ValueError for a non-finite setpoint or one at or above the weight."""
+        vlip.check_thrust_below_weight(abs(setpoint_n), self.config.mass)
+        self._slewed_thrust_n = vlip.slewed_thrust(self._slewed_thrust_n, setpoint_n, self.config.thrust_slew_n_per_s,
+                                                   self._slew_stamp_ns, stamp_ns)
+        self._slew_stamp_ns = stamp_ns
+        return self._slewed_thrust_n
 
     def _nominal_orbit(self, elapsed: float, stance_foot: str, omega: float,
                        heading: np.ndarray) -> np.ndarray:
@@ -369,6 +389,7 @@ class FootstepPlanner:
         if cmd.size != NUM_INPUTS:
             raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
         swing = swing_foot_of(stance.foot)
+        thrust_n = self._slew(float(thrust_n), com.stamp_ns)
         if config.thrust_frame == 'body':    # item 8: theta_T = the estimated torso tilt
             torso_up = rotation_matrix(orientation)[:, 2]
             omega, tilt_shift = vlip.body_thrust_capture_terms(thrust_n, torso_up, config.mass, config.z0)

@@ -190,3 +190,17 @@ def body_thrust_capture_terms(thrust: float, torso_up, mass: float, z0: float,
     thrust = abs(finite_float('thrust', thrust))
     omega_value = omega(thrust * float(up[2]), mass, z0, g)
     return omega_value, up[:2] * (thrust / (mass * omega_value * omega_value))
+
+
+def slewed_thrust(current_n: float, setpoint_n: float, rate_n_per_s: float, last_stamp_ns: int | None,
+                  stamp_ns: int) -> float:
+    """The combined thrust (N) one tick on: ``current_n`` moved towards ``setpoint_n`` by at most
+    ``rate_n_per_s`` times the time since ``last_stamp_ns`` (ns; None: the first tick, no move).
+    A rate of 0 means no limit (the setpoint at once). The leg controller applies this thrust and
+    the planner predicts it with the same function, so both use the same u_t tick by tick."""
+    if rate_n_per_s <= 0.0:
+        return float(setpoint_n)
+    if last_stamp_ns is None:
+        return float(current_n)
+    step = rate_n_per_s * max(int(stamp_ns) - int(last_stamp_ns), 0) * 1e-9
+    return float(current_n) + max(-step, min(step, float(setpoint_n) - float(current_n)))

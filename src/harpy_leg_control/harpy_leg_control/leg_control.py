@@ -25,6 +25,13 @@ gait state and the combined thrust setpoint:
   the torso centre, so fore-aft thrust pitches the torso) on the hip sagittal joint, and the roll
   moment the differential thrust leaves, (x_B - x_CoM) x f (the thrusters cancel f's roll about the
   torso centre x_B), on the hip frontal joint.
+- thrust slew (the model's ``thrusters.slew_rate_n_per_s``): the combined thrust the thrusters apply
+  follows the setpoint u_t at a limited rate, from zero on the first tick; the planner, which gets
+  the setpoint u_t, slews it the same way from its first plan (:func:`harpy_cp_planner.vlip.slewed_thrust`).
+  Switched on at full value from standing, 30 N (68 % of the weight) unloaded the stance leg at once:
+  the torso tipped 6 deg, the base rose 5 cm and the robot ran 0.12 m forward in its first second
+  (measured in the direct loop, 10 s in place); rising at 30 N/s over the first second, 2.3 deg,
+  1.4 cm and 0.03 m.
 - thrusters fixed to the torso (the model's ``thrust_frame`` 'body', beyond the paper): the
   allocation commands magnitudes along the torso z axis (u_t then follows the torso tilt, its vertical
   part u_t cos theta_T is what the stance force subtracts, as it is measured from the commanded
@@ -34,8 +41,15 @@ gait state and the combined thrust setpoint:
   the standing pose), so the vertical u_t pitches the robot nose down with (x_CoM - c_x) u_t about
   the CoM. On average only the legs' vertical ground force m g - u_t can cancel it, which needs the
   feet (x_CoM - c_x) u_t / (m g - u_t) ahead of the CoM; the planner's foothold is shifted forward
-  (heading frame) by that constant (``thrust_bias_feedforward``). It uses the thrust setpoint and
-  the nominal geometry only, never the instantaneous thruster forces.
+  (heading frame) by that amount (``thrust_bias_feedforward``). It uses the thrust setpoint and
+  the geometry only, never the instantaneous thruster forces. The arm x_CoM - c_x is the standing
+  pose's on the first step; with ``thrust_bias_measured_arm`` (default) it is then the mean, over the
+  previous step, of the estimated whole-body CoM's lead over the mount centre (heading frame). At
+  high thrust the standing value is far off: stepping with the feet ahead of the CoM carries the legs'
+  mass forward, so the arm grows with the shift itself (measured at 30 N: 0.058 m against 0.039 m
+  standing), and the ratio u_t / (m g - u_t) (2.1 at 30 N, 0.5 at 15 N) multiplies the error. With
+  the standing arm the foothold fell 4 cm short at 30 N, the QP's input sat at its bound and the robot
+  drifted 0.2 m forward.
 
 Torques are clamped to the model's limits. Nothing non-finite ever leaves: bad inputs or a
 non-finite result give a joint-damping fallback command (counted in :attr:`LegController.fallbacks`).
@@ -115,6 +129,9 @@ class LegControlConfig:
     """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
     thrust_bias_feedforward: bool = True
     """Shift footholds to cancel the thrust's pitch moment about the CoM (see the module docstring)."""
+    thrust_bias_measured_arm: bool = True
+    """The shift's arm is the CoM's lead over the mount centre measured over the last step (else the
+    standing pose's); see the module docstring."""
     swing_apex_m: float = 0.05
     swing_freeze_phase: float = 0.9
     """After this swing phase the foothold no longer follows the planner."""
@@ -241,7 +258,10 @@ class LegController:
         standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
         mount_centre_x = 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0])
         self._bias_arm = float(standing_com[0] - mount_centre_x)
+        self._arm_sum, self._arm_samples = 0.0, 0
         self._thrust_n = 0.0
+        self._applied_thrust_n = 0.0
+        self._applied_stamp_ns: int | None = None
         self.configure(config)
         self._lift_off = np.zeros(3)
         self._target = np.zeros(3)
@@ -251,7 +271,7 @@ class LegController:
         self.planner_fallback_ticks = 0
         """Ticks on which the swing foot followed the controller's own capture-point placement."""
         self._own_planner = FootstepPlanner(model, PlannerConfig.from_model(
-            model, z0=self.height, use_qp=False))
+            model, z0=self.height, use_qp=False, thrust_slew_n_per_s=0.0))   # given the applied thrust
         self._own_plan_gate = RateGate(model.footstep_rate_hz)
         self._own_footstep: Footstep | None = None
         self._gait_start_ns: int | None = None
@@ -303,8 +323,8 @@ class LegController:
             raise ValueError(f'combined thrust must be in [0, {2.0 * self.model.max_thrust_per_thruster}] N '
                              f'(two thrusters of {self.model.max_thrust_per_thruster} N), got {thrust_n}')
         self._thrust_n = thrust_n
-        self._bias_offset = (self._bias_arm * thrust_n / (weight - thrust_n)
-                             if self.config.thrust_bias_feedforward else 0.0)
+        self._bias_ratio = thrust_n / (weight - thrust_n) if self.config.thrust_bias_feedforward else 0.0
+        self._bias_offset = self._bias_arm * self._bias_ratio
 
     # ------------------------------------------------------------------ the tick
 
@@ -353,7 +373,7 @@ class LegController:
         self.planner_fallback_ticks += 1
         if self._own_plan_gate.take(com.stamp_ns) or self._own_footstep is None:
             self._own_footstep = self._own_planner.plan(com, self.gait.stance_foot(), np.zeros(2),
-                                                        self._thrust_n).footstep
+                                                        self._applied_thrust_n).footstep
         return self._own_footstep
 
     def _fresh_horizontal_thrust(self, thrust: HorizontalThrust, com: BaseState) -> tuple[float, float] | None:
@@ -372,12 +392,15 @@ class LegController:
         swing torques, clamp."""
         model, gait = self.model, self.gait
         stamp = joints.stamp_ns
+        self._slew_thrust(stamp)
         rotation = rotation_matrix(base.orientation)
         kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
                       for leg in range(2)]
         feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
         feet_odom = [base.position + foot for foot in feet_rel]
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
+        if self.config.thrust_bias_measured_arm:
+            self._measure_bias_arm(rotation, base, com, new_step)
         phase = gait.phase(stamp)
         self._update_target(footstep, base.orientation, phase)
         thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, horizontal)
@@ -402,7 +425,7 @@ class LegController:
         True when a new step began."""
         gait = self.gait
         if not gait.started:
-            first = first_step_duration(vlip.omega(self._thrust_n, self._mass, self.height), gait.period_s) \
+            first = first_step_duration(vlip.omega(self._applied_thrust_n, self._mass, self.height), gait.period_s) \
                 if self.config.short_first_step else None
             gait.start(stamp, feet_odom[gait.stance_leg], first)
             self._gait_start_ns = stamp
@@ -413,12 +436,37 @@ class LegController:
         if gait.phase(stamp) >= gait.config.early_touchdown_phase:
             height = float(feet_odom[swing][2] - feet_odom[gait.stance_leg][2])
             load = self._vertical_load(kinematics[swing][1], effort[3 * swing:3 * swing + 3], rotation)
-            touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._thrust_n,
+            touchdown = touchdown_detected(height, load, self._mass * GRAVITY - self._applied_thrust_n,
                                            gait.config)
         if gait.update(stamp, touchdown, feet_odom[swing]):
             self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
             return True
         return False
+
+    def _slew_thrust(self, stamp: int) -> None:
+        """Move the applied combined thrust towards the setpoint by at most the slew rate times the
+        time since the last tick (see the module docstring)."""
+        self._applied_thrust_n = vlip.slewed_thrust(self._applied_thrust_n, self._thrust_n,
+                                                    self.model.thrust_slew_n_per_s, self._applied_stamp_ns, stamp)
+        self._applied_stamp_ns = stamp
+
+    @property
+    def applied_thrust_n(self) -> float:
+        """Combined thrust the thrusters are commanded now, N (the setpoint after the slew limit)."""
+        return self._applied_thrust_n
+
+    def _measure_bias_arm(self, rotation: np.ndarray, base: BaseState, com: BaseState, new_step: bool) -> None:
+        """Accumulate the CoM's lead over the mount centre (heading frame, m); on a new step the
+        previous step's mean becomes the thrust-bias arm (see the module docstring)."""
+        if new_step and self._arm_samples:
+            self._bias_arm = self._arm_sum / self._arm_samples
+            self._bias_offset = self._bias_arm * self._bias_ratio
+            self._arm_sum, self._arm_samples = 0.0, 0
+        heading = yaw_angle(base.orientation)
+        mount = base.position + rotation @ np.asarray(self.allocator.mount_centre)
+        lead = com.position - mount
+        self._arm_sum += float(lead[0] * math.cos(heading) + lead[1] * math.sin(heading))
+        self._arm_samples += 1
 
     def _update_target(self, footstep: Footstep | None, orientation: np.ndarray, phase: float) -> None:
         """Follow the footstep (plus the thrust-bias shift along the heading) until the swing freezes.
@@ -465,9 +513,9 @@ class LegController:
         roll_moment = -config.thruster_roll_kp * roll - config.thruster_roll_kd * omega_base[0]
         yaw_moment = -config.thruster_yaw_kp * yaw_error - config.thruster_yaw_kd * omega_base[2]
         if horizontal is None:
-            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment)
+            thrust, clamped = self.allocator.allocate(rotation, self._applied_thrust_n, roll_moment, yaw_moment)
         else:
-            thrust, clamped = self.allocator.allocate(rotation, self._thrust_n, roll_moment, yaw_moment,
+            thrust, clamped = self.allocator.allocate(rotation, self._applied_thrust_n, roll_moment, yaw_moment,
                                                       horizontal[0], horizontal[1])
         if clamped:
             self.thrust_clamps += 1

@@ -115,6 +115,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
       for name, description in _GAINS.items()),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
+    ParamSpec('thrust_bias_measured_arm', _DEFAULTS.thrust_bias_measured_arm,
+              "the foothold shift's arm is the CoM's lead over the thruster mounts measured over the last "
+              'step (false: the standing pose\'s)'),
     ParamSpec('short_first_step', True, 'start on the stepping orbit with a shortened first step',
               read_only=True),
     ParamSpec('first_stance', _GAIT_DEFAULTS.first_stance, 'stance foot of the first step',

@@ -108,6 +108,7 @@ class HarpyModel:
     ground_friction: float
     max_thrust_per_thruster: float    # N
     thrust_frame: str                 # one of THRUST_FRAMES
+    thrust_slew_n_per_s: float        # largest rate of change of the commanded combined thrust, N/s (0: none)
     step_period: float                # s
     nominal_height: float             # z0, m
     footstep_rate_hz: float           # rate of footstep planning, Hz
@@ -262,6 +263,15 @@ def _thrust_frame(reader: _Reader) -> str:
     return frame
 
 
+def _optional_number(reader: _Reader, key: str, default: float) -> float:
+    """A non-negative number at ``key``, ``default`` when the file has no such key."""
+    try:
+        reader.get(key)
+    except ModelConfigError:
+        return default
+    return reader.number(key, non_negative=True)
+
+
 def with_thrust_frame(model: HarpyModel, frame: str | None) -> HarpyModel:
     """``model`` with its thrusters mounted per ``frame`` (one of THRUST_FRAMES; None or '' keeps the
     model's); ValueError for any other name."""
@@ -301,6 +311,7 @@ def load_model(path: str | os.PathLike | None = None) -> HarpyModel:
         ground_friction=reader.number('friction.ground', positive=True),
         max_thrust_per_thruster=reader.number('thrusters.max_force_per_thruster_n', non_negative=True),
         thrust_frame=_thrust_frame(reader),
+        thrust_slew_n_per_s=_optional_number(reader, 'thrusters.slew_rate_n_per_s', 0.0),
         step_period=reader.number('gait.step_period_s', positive=True),
         nominal_height=nominal_height,
         footstep_rate_hz=reader.number('gait.footstep_rate_hz', positive=True),
