@@ -54,6 +54,9 @@ def test_every_command_has_help(command, capsys):
     (['sweep-thrust', '0', '10', '0'], 'each thrust once'),
     (['sweep-thrust', '0', '--backend', 'direct', '--realtime'], 'direct loop runs neither'),
     (['compare-qp', '--backend', 'direct', '--multiprocess'], 'direct loop runs neither'),
+    (['run', '--thrust-frame', 'tilted'], 'invalid choice'),
+    (['run', '--thrust-qp', '--thrust-frame', 'body'], 'cannot make'),
+    (['sweep-thrust', '0', '--thrust-frame', 'sideways'], 'invalid choice'),
     (['compare-qp', '--workers', '2', '--cluster', 'tcp://127.0.0.1:9'], 'with --cluster'),
 ])
 def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
@@ -187,3 +190,25 @@ def test_run_thrust_qp_sets_the_planners_thrust_in_qp():
     args = cli.build_parser().parse_args(['run', '--thrust-qp'])
     assert args.thrust_qp is True
     assert cli.build_parser().parse_args(['run']).thrust_qp is False
+
+
+def test_thrust_frame_flags_reach_the_run_and_the_sweep():
+    parser = cli.build_parser()
+    assert parser.parse_args(['run']).thrust_frame is None          # the model's thrusters.frame
+    assert parser.parse_args(['run', '--thrust-frame', 'body']).thrust_frame == 'body'
+    assert parser.parse_args(['sweep-thrust', '0']).thrust_frame == 'world'
+
+
+def test_sweep_thrust_body_frame_rows_stand_beside_the_world_rows(tmp_path):
+    # Through the console script: --thrust-frame body runs every thrust twice, world rows first,
+    # and the table and JSON say which frame each row is.
+    report = tmp_path / 'sweep.json'
+    done = subprocess.run([HARPY, 'sweep-thrust', '15', '--duration', '1.5', '--backend', 'direct',
+                           '--thrust-frame', 'body', '--workers', '2', '--out', str(tmp_path / 'out'),
+                           '--json', str(report)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    runs = json.loads(report.read_text())['runs']
+    assert [(run['label'], run['thrust_frame']) for run in runs] == [('thrust_15N', 'world'),
+                                                                   ('thrust_15N_body', 'body')]
+    rows = [line.split()[0] for line in done.stdout.splitlines() if line.startswith(('world ', 'body '))]
+    assert rows == ['world', 'body']

@@ -223,10 +223,14 @@ def test_thrust_from_topic(make_harness, model):
     assert spin_until(harness.executor, lambda: harness.planner.topic_thrust == thrust)
     harness.thrust_pub.publish(vector_to_msg(0, 'odom', np.array([0.0, 0.0, 60.0])))   # above m g
     assert spin_until(harness.executor, lambda: harness.planner.rejected.get(f'{contract.THRUST_SETPOINT.name}/out_of_range') == 1)
-    harness.send_com(7_000_000, [0.0, 0.0, 0.5], [0.3, 0.0, 0.0])
-    footstep = harness.footstep_for(7_000_000)
-    omega = math.sqrt((GRAVITY - thrust / model.total_mass) / model.nominal_height)
-    assert footstep.pose.position.x == pytest.approx(0.3 / omega, abs=1e-9)
+    # The planner slews the thrust as the leg controller applies it (the model's slew rate, from 0 at
+    # its first plan): the first plan is at 0 N, one planned 1 s later at the full 22 N.
+    assert model.thrust_slew_n_per_s * 1.0 >= thrust
+    for stamp, planned in ((7_000_000, 0.0), (1_007_000_000, thrust)):
+        harness.send_com(stamp, [0.0, 0.0, 0.5], [0.3, 0.0, 0.0])
+        footstep = harness.footstep_for(stamp)
+        omega = math.sqrt((GRAVITY - planned / model.total_mass) / model.nominal_height)
+        assert footstep.pose.position.x == pytest.approx(0.3 / omega, abs=1e-9)
 
 
 def test_cmd_vel_beyond_the_limits_is_clamped_per_axis_and_counted(make_harness):

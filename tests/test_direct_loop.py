@@ -31,6 +31,8 @@ LATENCY_S = 0.002                        # one control tick
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
             for thrust in (0.0, 15.0) for qp in (True, False)}
 IN_PLACE[(25.0, True)] = DirectLoopConfig(duration_s=20.0, thrust_n=25.0)   # beyond the issue: 57 % of m g
+IN_PLACE[(30.0, True)] = DirectLoopConfig(duration_s=20.0, thrust_n=30.0)   # issue 12 item 5: 68 % of m g
+HIGH_THRUST_BAND_M = 0.10                # issue 12's in-place thresholds at 30 N: height band < 10 cm
 WALKS = {'forward': (0.2, 0.0), 'sideways': (0.0, 0.1)}
 PUSHES = {'lateral': (0.0, PUSH_FORCE_N, 0.0), 'sagittal': (PUSH_FORCE_N, 0.0, 0.0)}
 # Modest MEMS-grade noise (assumed, not from a datasheet): gyro 0.005 rad/s, accelerometer 0.05 m/s^2,
@@ -45,6 +47,7 @@ def runs():
     configs = {('in_place',) + key: config for key, config in IN_PLACE.items()}
     configs[('noisy',)] = DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1)
     configs[('latency',)] = DirectLoopConfig(duration_s=10.0, command_latency_s=LATENCY_S)
+    configs[('body', 15.0)] = DirectLoopConfig(duration_s=10.0, thrust_n=15.0, thrust_frame='body')
     for name, cmd_vel in WALKS.items():
         configs[('walk', name)] = DirectLoopConfig(duration_s=10.0, cmd_vel=cmd_vel)
     for name, force in PUSHES.items():
@@ -251,3 +254,32 @@ def test_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(model, name):
     assert planned[after_push, axis].min() < -0.5 * budget
     assert np.all(np.linalg.norm(with_thrust.thrust, axis=2) <= model.max_thrust_per_thruster + 1e-9)
     np.testing.assert_array_equal(paper.horizontal_thrust, 0.0)
+
+
+def test_thirty_newtons_of_thrust_steps_in_place(runs, model):
+    # Issue 12 item 5: 30 N combined (68 % of m g, the feet carry about 14 N) in place for 20 s with
+    # tilt < 15 deg, a height band < 10 cm and drift < 0.10 m (test_stepping_in_place checks the
+    # rest). The applied thrust rises from 0 at the model's slew rate and then holds the setpoint.
+    result = runs[('in_place', 30.0, True)]
+    band = result.run_summary.height_max_m - result.run_summary.height_min_m
+    assert result.survived and result.t[-1] == pytest.approx(20.0, abs=0.01)
+    assert result.max_tilt_deg < TILT_LIMIT_DEG
+    assert band < HIGH_THRUST_BAND_M
+    assert result.drift_m < DRIFT_LIMIT_M
+    total = np.linalg.norm(result.thrust.sum(axis=1), axis=1)
+    ramp_s = 30.0 / model.thrust_slew_n_per_s
+    rising = result.t < ramp_s - 0.01
+    assert np.all(total[rising] <= model.thrust_slew_n_per_s * result.t[rising] + 0.5)
+    settled = result.t > ramp_s + 0.01
+    np.testing.assert_allclose(np.median(total[settled]), 30.0, rtol=0.01)
+
+
+def test_thrusters_fixed_to_the_torso_step_in_place(runs, model):
+    # thrust_frame 'body' at 15 N: every commanded force is along base z (magnitudes only) and
+    # pushes, and the robot steps in place within the in-place thresholds over 10 s.
+    result = runs[('body', 15.0)]
+    check_stepping(result)
+    assert result.drift_m < DRIFT_LIMIT_M
+    np.testing.assert_array_equal(result.thrust[:, :, :2], 0.0)
+    assert np.all(result.thrust[:, :, 2] >= 0.0)
+    assert np.all(result.thrust[:, :, 2] <= model.max_thrust_per_thruster)

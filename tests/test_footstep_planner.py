@@ -411,3 +411,25 @@ def test_thrust_in_qp_config_validation(model):
         PlannerConfig.from_model(model, thrust_in_qp=True, thrust_r_diag=(0.0, 0.01))
     with pytest.raises(ValueError, match='thrust_reserve_n'):
         PlannerConfig.from_model(model, thrust_reserve_n=-1.0)
+
+
+def test_body_fixed_thrust_shifts_the_capture_point_along_the_tilt(model):
+    # thrust_frame 'body': theta_T is the estimated torso tilt. For a torso pitched forward by theta
+    # the capture point moves ahead by u sin(theta) / (m omega_T^2) with omega_T^2 = (g - u cos theta
+    # / m) / z0 (eq. 10, the VLIP about the shifted equilibrium), against the world-frame planner's.
+    theta, thrust = math.radians(6.0), 25.0
+    pitched = np.array([0.0, math.sin(0.5 * theta), 0.0, math.cos(0.5 * theta)])   # about +y: z leans to +x
+    com = com_state(2_000_000, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0], pitched)
+    stance = StanceFoot(0, 'right_foot', np.array([0.0, -0.1, 0.0]))
+    results = {}
+    for frame in ('world', 'body'):
+        config = PlannerConfig.from_model(model, use_qp=False, thrust_frame=frame)
+        results[frame] = FootstepPlanner(model, config).plan(com, stance, np.zeros(2), thrust)
+    omega_t = math.sqrt((GRAVITY - thrust * math.cos(theta) / model.total_mass) / model.nominal_height)
+    assert results['body'].omega == pytest.approx(omega_t, rel=1e-12)
+    shift = thrust * math.sin(theta) / (model.total_mass * omega_t ** 2)
+    expected_x = 0.0 + 0.1 / omega_t + shift
+    assert results['body'].capture_point[0] == pytest.approx(expected_x, abs=1e-12)
+    assert results['world'].capture_point[0] == pytest.approx(0.1 / results['world'].omega, abs=1e-12)
+    with pytest.raises(ValueError, match='horizontal thrust'):
+        PlannerConfig.from_model(model, thrust_frame='body', thrust_in_qp=True)

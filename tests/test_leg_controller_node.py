@@ -252,7 +252,9 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context, model):
         from harpy_cp_planner.cp_planner_node import parameter_specs as planner_specs
         assert {spec.name: spec.default for spec in planner_specs(model)}['rate_hz'] == model.footstep_rate_hz
         from harpy_leg_control.gait import GaitConfig
-        assert node.controller.config == LegControlConfig(gait=GaitConfig(step_period_s=model.step_period))
+        # ... except the thrust slew, which the node takes from the robot model (as the planner does).
+        assert node.controller.config == LegControlConfig(gait=GaitConfig(step_period_s=model.step_period),
+                                                          thrust_slew_n_per_s=model.thrust_slew_n_per_s)
         node.destroy_node()
     finally:
         context.try_shutdown()

@@ -157,3 +157,45 @@ def test_thrust_below_weight_rule():
                          (float('nan'), 'finite'), (float('inf'), 'finite')):
         with pytest.raises(ValueError, match=message):
             vlip.check_thrust_below_weight(bad, MASS)
+
+
+def test_body_fixed_thrust_capture_point_brings_the_tilted_pendulum_to_rest():
+    # Thrust |u| along a torso tilted by theta (theta_T = theta): eq. (10) in x reads
+    # m p'' = (p / z0)(m g - |u| cos theta) + |u| sin theta. A foot placed at the returned capture
+    # point (CoM + p'/omega + shift) must bring the CoM to rest: integrate eq. (10) independently
+    # from p = -(p'_0 / omega + shift) and check p' -> 0 and p -> the equilibrium -shift.
+    thrust, theta, velocity = 25.0, math.radians(8.0), 0.3
+    up = np.array([math.sin(theta), 0.0, math.cos(theta)])
+    omega_value, shift = vlip.body_thrust_capture_terms(thrust, up, MASS, Z0)
+    assert omega_value == pytest.approx(vlip.omega(thrust * math.cos(theta), MASS, Z0), rel=1e-12)
+    assert shift[1] == 0.0 and shift[0] > 0.0          # a forward tilt: the foot lands further ahead
+
+    def eq10(_t, state):
+        return [state[1], vlip.sagittal_acceleration_general(state[0], thrust, theta, MASS, Z0)]
+
+    start = [-(velocity / omega_value + shift[0]), velocity]
+    solution = solve_ivp(eq10, (0.0, 3.0), start, rtol=1e-11, atol=1e-12)
+    assert solution.y[1, -1] == pytest.approx(0.0, abs=1e-3)
+    assert solution.y[0, -1] == pytest.approx(-shift[0], abs=1e-3)
+    # Without the shift (the world-vertical capture point) the same tilted pendulum runs away.
+    plain = solve_ivp(eq10, (0.0, 3.0), [-velocity / omega_value, velocity], rtol=1e-11, atol=1e-12)
+    assert abs(plain.y[1, -1]) > 1.0
+    # Upright, it is the paper's VLIP: same omega, no shift.
+    upright_omega, upright_shift = vlip.body_thrust_capture_terms(thrust, [0.0, 0.0, 1.0], MASS, Z0)
+    assert upright_omega == vlip.omega(thrust, MASS, Z0)
+    np.testing.assert_array_equal(upright_shift, 0.0)
+    with pytest.raises(ValueError, match='3 values'):
+        vlip.body_thrust_capture_terms(thrust, [0.0, 1.0], MASS, Z0)
+
+
+def test_slewed_thrust_ramps_at_the_rate_and_stops_at_the_setpoint():
+    # 30 N/s from 0 towards 20 N in 2 ms ticks: 0.06 N per tick, 20 N after 2/3 s, then held; down
+    # the same way; rate 0: the setpoint at once; the first tick (no previous stamp) does not move.
+    thrust, stamp = 0.0, None
+    for tick in range(500):
+        thrust = vlip.slewed_thrust(thrust, 20.0, 30.0, stamp, tick * 2_000_000)
+        stamp = tick * 2_000_000
+        expected = min(30.0 * tick * 0.002, 20.0)
+        assert thrust == pytest.approx(expected, abs=1e-9)
+    assert vlip.slewed_thrust(20.0, 0.0, 30.0, 0, 100_000_000) == pytest.approx(17.0)
+    assert vlip.slewed_thrust(3.0, 20.0, 0.0, None, 0) == 20.0

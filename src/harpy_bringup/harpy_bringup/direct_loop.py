@@ -86,7 +86,8 @@ class DirectLoopConfig:
     physics_rate_hz: float = 1000.0
     control_rate_hz: float = 500.0
     leg_control: LegControlConfig = field(default_factory=LegControlConfig)
-    """Its ``thrust_n`` is replaced by :attr:`thrust_n`."""
+    """Its ``thrust_n`` is replaced by :attr:`thrust_n`, its ``thrust_slew_n_per_s`` by the model's
+    ``thrusters.slew_rate_n_per_s`` (as the nodes do; the planner slews the same way)."""
     planner_overrides: tuple[tuple[str, object], ...] = ()
     """Extra PlannerConfig.from_model keywords (``use_qp`` comes from :attr:`use_qp`)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
@@ -297,11 +298,12 @@ class _Loop:
     def __init__(self, config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> None:
         self.config, self.world = config, world
         self.estimator = StateEstimator(model, config.estimator)
-        self.planner_config = PlannerConfig.from_model(model, use_qp=config.use_qp,
-                                                       thrust_in_qp=config.thrust_in_qp,
-                                                       **dict(config.planner_overrides))
+        self.planner_config = PlannerConfig.from_model(model, **{
+            'use_qp': config.use_qp, 'thrust_in_qp': config.thrust_in_qp,
+            'thrust_slew_n_per_s': model.thrust_slew_n_per_s, **dict(config.planner_overrides)})
         self.planner = FootstepPlanner(model, self.planner_config)
-        self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n))
+        self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n,
+                                                       thrust_slew_n_per_s=model.thrust_slew_n_per_s))
         self.cmd_vel = np.array(config.cmd_vel, dtype=float)
         self.wire = _Wire(config.via_messages)
         self.plan_gate = RateGate(config.footstep_rate_hz or model.footstep_rate_hz)

@@ -62,11 +62,11 @@ foothold:
    omega. The touchdown prediction (item 2) flows the plain VLIP without the shift. Horizontal
    thrust cannot be made then: ``thrust_in_qp`` with 'body' is refused.
 
-9. Thrust slew (``thrust_slew_n_per_s``, the model's ``thrusters.slew_rate_n_per_s``): the leg
-   controller raises the applied thrust from zero towards its setpoint at a limited rate; the
-   planner takes the given thrust as that setpoint and plans with the same slewed value
-   (:func:`harpy_cp_planner.vlip.slewed_thrust`, from zero at its first plan), so omega matches the
-   thrust that acts.
+9. Thrust slew (``thrust_slew_n_per_s``, off by default; the planner node and the direct loop set the
+   model's ``thrusters.slew_rate_n_per_s``): the leg controller raises the applied thrust from zero
+   towards its setpoint at a limited rate; the planner then takes the given thrust as that setpoint
+   and plans with the same slewed value (:func:`harpy_cp_planner.vlip.slewed_thrust`, from zero at its
+   first plan), so omega matches the thrust that acts.
 
 The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
 """
@@ -193,7 +193,7 @@ class PlannerConfig:
     thrust_r_diag: tuple[float, ...] = (0.01, 0.01)   # R of f_x, f_y, per N^2
     thrust_reserve_n: float = 5.0                 # per thruster, kept for roll/yaw differential thrust, N
     thrust_frame: str = THRUST_FRAMES[0]          # 'world' or 'body' (item 8; the model's thrusters.frame)
-    thrust_slew_n_per_s: float = 0.0              # the leg controller's thrust slew (item 9; the model's)
+    thrust_slew_n_per_s: float = 0.0              # the leg controller's thrust slew (item 9; 0: the thrust given)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -231,8 +231,7 @@ class PlannerConfig:
         z0 = float(overrides.pop('z0', model.nominal_height))
         values = dict(mass=model.total_mass, z0=z0,
                       stance_half_width=float(model.hip_frontal_offset[0][1]),
-                      step_period=model.step_period, thrust_frame=model.thrust_frame,
-                      thrust_slew_n_per_s=model.thrust_slew_n_per_s)
+                      step_period=model.step_period, thrust_frame=model.thrust_frame)
         values.update(overrides)
         if 'reach_limit' not in values:
             values['reach_limit'] = default_reach_limit(model, z0)

@@ -25,9 +25,10 @@ gait state and the combined thrust setpoint:
   the torso centre, so fore-aft thrust pitches the torso) on the hip sagittal joint, and the roll
   moment the differential thrust leaves, (x_B - x_CoM) x f (the thrusters cancel f's roll about the
   torso centre x_B), on the hip frontal joint.
-- thrust slew (the model's ``thrusters.slew_rate_n_per_s``): the combined thrust the thrusters apply
-  follows the setpoint u_t at a limited rate, from zero on the first tick; the planner, which gets
-  the setpoint u_t, slews it the same way from its first plan (:func:`harpy_cp_planner.vlip.slewed_thrust`).
+- thrust slew (``thrust_slew_n_per_s``, off in the core; the node and the direct loop set the model's
+  ``thrusters.slew_rate_n_per_s``): the combined thrust the thrusters apply follows the setpoint u_t
+  at a limited rate, from zero on the first tick; the planner, which gets the setpoint u_t, slews it
+  the same way from its first plan (:func:`harpy_cp_planner.vlip.slewed_thrust`).
   Switched on at full value from standing, 30 N (68 % of the weight) unloaded the stance leg at once:
   the torso tipped 6 deg, the base rose 5 cm and the robot ran 0.12 m forward in its first second
   (measured in the direct loop, 10 s in place); rising at 30 N/s over the first second, 2.3 deg,
@@ -129,6 +130,9 @@ class LegControlConfig:
     """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
     thrust_bias_feedforward: bool = True
     """Shift footholds to cancel the thrust's pitch moment about the CoM (see the module docstring)."""
+    thrust_slew_n_per_s: float = 0.0
+    """Largest rate of change of the applied combined thrust, N/s, from zero on the first tick (0: the
+    setpoint at once); see the module docstring."""
     thrust_bias_measured_arm: bool = True
     """The shift's arm is the CoM's lead over the mount centre measured over the last step (else the
     standing pose's); see the module docstring."""
@@ -271,7 +275,7 @@ class LegController:
         self.planner_fallback_ticks = 0
         """Ticks on which the swing foot followed the controller's own capture-point placement."""
         self._own_planner = FootstepPlanner(model, PlannerConfig.from_model(
-            model, z0=self.height, use_qp=False, thrust_slew_n_per_s=0.0))   # given the applied thrust
+            model, z0=self.height, use_qp=False))
         self._own_plan_gate = RateGate(model.footstep_rate_hz)
         self._own_footstep: Footstep | None = None
         self._gait_start_ns: int | None = None
@@ -291,6 +295,8 @@ class LegController:
             raise ValueError(f'swing_frequency_rad_s must be finite and > 0, got {config.swing_frequency_rad_s}')
         if not (math.isfinite(config.swing_damping_ratio) and config.swing_damping_ratio > 0.0):
             raise ValueError(f'swing_damping_ratio must be finite and > 0, got {config.swing_damping_ratio}')
+        if not (math.isfinite(config.thrust_slew_n_per_s) and config.thrust_slew_n_per_s >= 0.0):
+            raise ValueError(f'thrust_slew_n_per_s must be finite and >= 0, got {config.thrust_slew_n_per_s}')
         previous, self.config = self.config, config
         try:
             self.set_thrust(config.thrust_n)
@@ -447,7 +453,7 @@ class LegController:
         """Move the applied combined thrust towards the setpoint by at most the slew rate times the
         time since the last tick (see the module docstring)."""
         self._applied_thrust_n = vlip.slewed_thrust(self._applied_thrust_n, self._thrust_n,
-                                                    self.model.thrust_slew_n_per_s, self._applied_stamp_ns, stamp)
+                                                    self.config.thrust_slew_n_per_s, self._applied_stamp_ns, stamp)
         self._applied_stamp_ns = stamp
 
     @property

@@ -213,7 +213,8 @@ class LegControllerNode(Node):
         values = self._values
         gait = GaitConfig(step_period_s=self._model.step_period,
                           **{name: values[name] for name in _GAIT_PARAMETERS})
-        self._controller = LegController(self._model, replace(config_from(values), gait=gait))
+        self._controller = LegController(self._model, replace(config_from(values), gait=gait,
+                                                              thrust_slew_n_per_s=self._model.thrust_slew_n_per_s))
         lockstep = bool(values['lockstep'])
         self._footstep_gate = RateGate(values['footstep_rate_hz'])
         max_age = round(values['max_input_age_s'] * 1e9)
