@@ -56,8 +56,11 @@ foothold:
 
 8. Thrusters fixed to the torso (``thrust_frame`` 'body', the model's ``thrusters.frame``; beyond
    the paper): the combined thrust acts along the estimated torso z axis, so theta_T of eq. (10) is
-   the estimated torso tilt. omega then comes from its vertical part u_t cos theta_T and the capture
-   point gains the shift u_t sin theta_T / (m omega^2) along the tilt
+   the estimated torso tilt, low-passed with a time constant of one step period (the foothold
+   governs the next stance, over which the within-step torso wobble averages out: with the
+   instantaneous tilt, 1 deg moved the foot by 1.1 cm at 25 N and the pitch wobble, fed into foot
+   placement, made the robot fall in 2.3 s). omega then comes from its vertical part u_t cos theta_T
+   and the capture point gains the shift u_t sin theta_T / (m omega^2) along the tilt
    (:func:`harpy_cp_planner.vlip.body_thrust_capture_terms`); the QP's state is that of the same
    omega. The touchdown prediction (item 2) flows the plain VLIP without the shift. Horizontal
    thrust cannot be made then: ``thrust_in_qp`` with 'body' is refused.
@@ -271,6 +274,8 @@ class FootstepPlanner:
         self._last_stamp_ns = 0
         self._slewed_thrust_n = 0.0
         self._slew_stamp_ns: int | None = None
+        self._torso_up: np.ndarray | None = None
+        self._torso_up_stamp_ns = 0
         self.reconfigure(config)
 
     @property
@@ -305,6 +310,19 @@ class FootstepPlanner:
     def reset(self) -> None:
         """Forget the reference; the next plan restarts it at the CoM."""
         self._reference = None
+
+    def _filtered_torso_up(self, torso_up: np.ndarray, stamp_ns: int) -> np.ndarray:
+        """The torso z axis (world, unit) low-passed with a time constant of one step period (item 8);
+        restarts on the first plan or when time went back."""
+        if self._torso_up is None or stamp_ns < self._torso_up_stamp_ns:
+            self._torso_up = torso_up.copy()
+        else:
+            dt = (stamp_ns - self._torso_up_stamp_ns) * 1e-9
+            blend = dt / (self.config.step_period + dt)
+            mixed = self._torso_up + blend * (torso_up - self._torso_up)
+            self._torso_up = mixed / np.linalg.norm(mixed)
+        self._torso_up_stamp_ns = stamp_ns
+        return self._torso_up
 
     def _slew(self, setpoint_n: float, stamp_ns: int) -> float:
         """The thrust the leg controller applies at ``stamp_ns`` for this setpoint (item 9), N;
@@ -389,8 +407,8 @@ class FootstepPlanner:
             raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
         swing = swing_foot_of(stance.foot)
         thrust_n = self._slew(float(thrust_n), com.stamp_ns)
-        if config.thrust_frame == 'body':    # item 8: theta_T = the estimated torso tilt
-            torso_up = rotation_matrix(orientation)[:, 2]
+        if config.thrust_frame == 'body':    # item 8: theta_T = the estimated torso tilt, low-passed
+            torso_up = self._filtered_torso_up(rotation_matrix(orientation)[:, 2], com.stamp_ns)
             omega, tilt_shift = vlip.body_thrust_capture_terms(thrust_n, torso_up, config.mass, config.z0)
             qp_thrust = float(thrust_n) * float(torso_up[2])
         else:
