@@ -30,6 +30,7 @@ harpy_leg_controller:
     swing_damping_ratio: 1.0              # swing joint error dynamics: damping ratio
     command_latency_s: 0.0                # known command latency of the bus, s: swing Smith predictor (0: none)
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
+    thrust_bias_measured_arm: true        # ... with the CoM's lead over the mounts measured over the last step
     short_first_step: true                # start on the stepping orbit with a shortened first step (read only)
     first_stance: left_foot               # stance foot of the first step (read only)
     early_touchdown_phase: 0.75           # a touchdown detected after this phase of the step ends it (read only)

@@ -46,7 +46,7 @@ from typing import Callable
 
 import numpy as np
 
-from harpy_msgs_py.model import HarpyModel, load_model
+from harpy_msgs_py.model import HarpyModel, load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, FOOT_FRAMES, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample, StanceFoot
@@ -82,6 +82,9 @@ class DirectLoopConfig:
     thrust_in_qp: bool = False
     """The planner's QP also chooses the horizontal thrust (/planner/horizontal_thrust), applied by the
     leg controller (beyond the paper)."""
+    thrust_frame: str | None = None
+    """'world' or 'body' (thrusters fixed to the torso, for the sim, the planner and the leg
+    controller alike); None keeps the model's ``thrusters.frame``."""
     pushes: tuple[Push, ...] = ()
     noise: SensorNoise = field(default_factory=SensorNoise)
     seed: int = 0
@@ -89,7 +92,8 @@ class DirectLoopConfig:
     physics_rate_hz: float = 1000.0
     control_rate_hz: float = 500.0
     leg_control: LegControlConfig = field(default_factory=LegControlConfig)
-    """Its ``thrust_n`` is replaced by :attr:`thrust_n`."""
+    """Its ``thrust_n`` is replaced by :attr:`thrust_n`, its ``thrust_slew_n_per_s`` by the model's
+    ``thrusters.slew_rate_n_per_s`` (as the nodes do; the planner slews the same way)."""
     planner_overrides: tuple[tuple[str, object], ...] = ()
     """Extra PlannerConfig.from_model keywords (``use_qp`` comes from :attr:`use_qp`)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
@@ -236,7 +240,7 @@ class _Wire:
 
 def run_direct_loop(config: DirectLoopConfig, model: HarpyModel | None = None) -> DirectLoopResult:
     """Run the composed cores for ``config.duration_s`` of sim time (or until a fall)."""
-    model = model or load_model()
+    model = with_thrust_frame(model or load_model(), config.thrust_frame)
     world = HarpyWorld(model, SimConfig(physics_rate_hz=config.physics_rate_hz,
                                         control_rate_hz=config.control_rate_hz, gui=False,
                                         noise=config.noise, seed=config.seed, pushes=config.pushes))
@@ -300,12 +304,13 @@ class _Loop:
     def __init__(self, config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> None:
         self.config, self.world = config, world
         self.estimator = StateEstimator(model, config.estimator)
-        self.planner_config = PlannerConfig.from_model(model, use_qp=config.use_qp,
-                                                       thrust_in_qp=config.thrust_in_qp,
-                                                       **dict(config.planner_overrides))
+        self.planner_config = PlannerConfig.from_model(model, **{
+            'use_qp': config.use_qp, 'thrust_in_qp': config.thrust_in_qp,
+            'thrust_slew_n_per_s': model.thrust_slew_n_per_s, **dict(config.planner_overrides)})
         self.planner = FootstepPlanner(model, self.planner_config)
         self.controller = LegController(model, replace(config.leg_control, thrust_n=config.thrust_n,
-                                                       yaw_rate_rad_s=config.yaw_rate_rad_s))
+                                                       yaw_rate_rad_s=config.yaw_rate_rad_s,
+                                                       thrust_slew_n_per_s=model.thrust_slew_n_per_s))
         self.cmd_vel = np.array(config.cmd_vel, dtype=float)
         starts = [change[0] for change in config.cmd_vel_changes]
         if not all(math.isfinite(value) for change in config.cmd_vel_changes for value in change) \

@@ -74,6 +74,23 @@ foothold:
    (:func:`horizontal_thrust_budget`). The plan's ``horizontal_thrust`` is the first step's f; the
    foothold is planned as without it (u_0 only).
 
+8. Thrusters fixed to the torso (``thrust_frame`` 'body', the model's ``thrusters.frame``; beyond
+   the paper): the combined thrust acts along the estimated torso z axis, so theta_T of eq. (10) is
+   the estimated torso tilt, low-passed with a time constant of one step period (the foothold
+   governs the next stance, over which the within-step torso wobble averages out: with the
+   instantaneous tilt, 1 deg moved the foot by 1.1 cm at 25 N and the pitch wobble, fed into foot
+   placement, made the robot fall in 2.3 s). omega then comes from its vertical part u_t cos theta_T
+   and the capture point gains the shift u_t sin theta_T / (m omega^2) along the tilt
+   (:func:`harpy_cp_planner.vlip.body_thrust_capture_terms`); the QP's state is that of the same
+   omega. The touchdown prediction (item 2) flows the plain VLIP without the shift. Horizontal
+   thrust cannot be made then: ``thrust_in_qp`` with 'body' is refused.
+
+9. Thrust slew (``thrust_slew_n_per_s``, off by default; the planner node and the direct loop set the
+   model's ``thrusters.slew_rate_n_per_s``): the leg controller raises the applied thrust from zero
+   towards its setpoint at a limited rate; the planner then takes the given thrust as that setpoint
+   and plans with the same slewed value (:func:`harpy_cp_planner.vlip.slewed_thrust`, from zero at its
+   first plan), so omega matches the thrust that acts.
+
 The footstep's stamp is the estimate's stamp (lockstep pairing); z is the ground height, 0.
 """
 
@@ -85,10 +102,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from harpy_msgs_py.finite import finite_array
-from harpy_msgs_py.model import HarpyModel
+from harpy_msgs_py.model import THRUST_FRAMES, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES, LEGS
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
-from harpy_msgs_py.spatial import yaw_angle
+from harpy_msgs_py.spatial import rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import (DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, NUM_INPUTS, CondensedQP,
@@ -227,6 +244,8 @@ class PlannerConfig:
     thrust_reserve_n: float = 5.0                 # per thruster, kept for roll/yaw differential thrust, N
     max_cmd_acceleration: float = 1.0             # m/s^2 on the commanded velocity (item 3b); inf: none
     walking_orbit: bool = True                    # foothold shift and QP orbit of a gait at cmd_vel (5b)
+    thrust_frame: str = THRUST_FRAMES[0]          # 'world' or 'body' (item 8; the model's thrusters.frame)
+    thrust_slew_n_per_s: float = 0.0              # the leg controller's thrust slew (item 9; 0: the thrust given)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -241,6 +260,11 @@ class PlannerConfig:
         for name in ('r_diag', 'gain', 'u_max', 'thrust_r_diag'):
             if any(value <= 0.0 for value in getattr(self, name)):
                 raise ValueError(f'{name} must be > 0, got {list(getattr(self, name))}')
+        if self.thrust_frame not in THRUST_FRAMES:
+            raise ValueError(f'thrust_frame must be one of {list(THRUST_FRAMES)}, got {self.thrust_frame!r}')
+        if self.thrust_in_qp and self.thrust_frame == 'body':
+            raise ValueError('thrust_in_qp needs thrusters that can push sideways: with thrust_frame '
+                             "'body' (fixed to the torso) there is no horizontal thrust to plan")
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
             raise ValueError(f'horizon must be an integer >= 1, got {self.horizon}')
         for name in ('mass', 'z0', 'step_period', 'reach_limit', 'dt', 'friction_reach'):
@@ -249,7 +273,8 @@ class PlannerConfig:
                 raise ValueError(f'{name} must be > 0 and finite, got {value}')
         if not float(self.max_cmd_acceleration) > 0.0:
             raise ValueError(f'max_cmd_acceleration must be > 0 (inf: no ramp), got {self.max_cmd_acceleration}')
-        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n'):
+        for name in ('stance_half_width', 'min_foot_separation', 'thrust_tolerance_n', 'thrust_reserve_n',
+                     'thrust_slew_n_per_s'):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name} must be >= 0 and finite, got {value}')
@@ -260,7 +285,7 @@ class PlannerConfig:
         z0 = float(overrides.pop('z0', model.nominal_height))
         values = dict(mass=model.total_mass, z0=z0,
                       stance_half_width=float(model.hip_frontal_offset[0][1]),
-                      step_period=model.step_period)
+                      step_period=model.step_period, thrust_frame=model.thrust_frame)
         values.update(overrides)
         if 'reach_limit' not in values:
             values['reach_limit'] = default_reach_limit(model, z0)
@@ -312,6 +337,10 @@ class FootstepPlanner:
         self._reference: np.ndarray | None = None
         self._last_stamp_ns = 0
         self._ramped_cmd = np.zeros(NUM_INPUTS)
+        self._slewed_thrust_n = 0.0
+        self._slew_stamp_ns: int | None = None
+        self._torso_up: np.ndarray | None = None
+        self._torso_up_stamp_ns = 0
         self.reconfigure(config)
 
     @property
@@ -353,6 +382,28 @@ class FootstepPlanner:
         at rest."""
         self._reference = None
         self._ramped_cmd = np.zeros(NUM_INPUTS)
+
+    def _filtered_torso_up(self, torso_up: np.ndarray, stamp_ns: int) -> np.ndarray:
+        """The torso z axis (world, unit) low-passed with a time constant of one step period (item 8);
+        restarts on the first plan or when time went back."""
+        if self._torso_up is None or stamp_ns < self._torso_up_stamp_ns:
+            self._torso_up = torso_up.copy()
+        else:
+            dt = (stamp_ns - self._torso_up_stamp_ns) * 1e-9
+            blend = dt / (self.config.step_period + dt)
+            mixed = self._torso_up + blend * (torso_up - self._torso_up)
+            self._torso_up = mixed / np.linalg.norm(mixed)
+        self._torso_up_stamp_ns = stamp_ns
+        return self._torso_up
+
+    def _slew(self, setpoint_n: float, stamp_ns: int) -> float:
+        """The thrust the leg controller applies at ``stamp_ns`` for this setpoint (item 9), N;
+        ValueError for a non-finite setpoint or one at or above the weight."""
+        vlip.check_thrust_below_weight(abs(setpoint_n), self.config.mass)
+        self._slewed_thrust_n = vlip.slewed_thrust(self._slewed_thrust_n, setpoint_n, self.config.thrust_slew_n_per_s,
+                                                   self._slew_stamp_ns, stamp_ns)
+        self._slew_stamp_ns = stamp_ns
+        return self._slewed_thrust_n
 
     def _nominal_orbit(self, elapsed: float, stance_foot: str, omega: float,
                        heading: np.ndarray) -> np.ndarray:
@@ -452,10 +503,17 @@ class FootstepPlanner:
         if cmd.size != NUM_INPUTS:
             raise ValueError(f'cmd_vel needs 2 values (vx, vy), got {cmd.size}')
         swing = swing_foot_of(stance.foot)
-        omega = vlip.omega(thrust_n, config.mass, config.z0)
-        if abs(float(thrust_n) - self._qp_thrust) > config.thrust_tolerance_n:
+        thrust_n = self._slew(float(thrust_n), com.stamp_ns)
+        if config.thrust_frame == 'body':    # item 8: theta_T = the estimated torso tilt, low-passed
+            torso_up = self._filtered_torso_up(rotation_matrix(orientation)[:, 2], com.stamp_ns)
+            omega, tilt_shift = vlip.body_thrust_capture_terms(thrust_n, torso_up, config.mass, config.z0)
+            qp_thrust = float(thrust_n) * float(torso_up[2])
+        else:
+            omega, tilt_shift = vlip.omega(thrust_n, config.mass, config.z0), None
+            qp_thrust = float(thrust_n)
+        if abs(qp_thrust - self._qp_thrust) > config.thrust_tolerance_n:
             self._qp.set_omega(omega)
-            self._qp_thrust = float(thrust_n)
+            self._qp_thrust = qp_thrust
             if config.thrust_in_qp:
                 self._qp.set_thrust_limit(self.horizontal_thrust_budget(thrust_n))
 
@@ -482,7 +540,7 @@ class FootstepPlanner:
                 state -= self._walking_orbit(elapsed, omega, cmd)
         u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
         xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
-        capture_xy = com_xy + xi
+        capture_xy = com_xy + xi if tilt_shift is None else com_xy + xi + tilt_shift
 
         side = side_sign(swing)
         lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))

@@ -74,7 +74,7 @@ from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_frame
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
@@ -131,6 +131,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'this far ahead (Smith predictor; 0: none)', minimum=0.0, maximum=MAX_COMMAND_LATENCY_S),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
+    ParamSpec('thrust_bias_measured_arm', _DEFAULTS.thrust_bias_measured_arm,
+              "the foothold shift's arm is the CoM's lead over the thruster mounts measured over the last "
+              'step (false: the standing pose\'s)'),
     ParamSpec('short_first_step', True, 'start on the stepping orbit with a shortened first step',
               read_only=True),
     ParamSpec('first_stance', _GAIT_DEFAULTS.first_stance, 'stance foot of the first step',
@@ -219,14 +222,15 @@ class LegControllerNode(Node):
 
     def __init__(self, model: HarpyModel | None = None, **node_kwargs: Any) -> None:
         super().__init__(LEG_CONTROLLER_NODE, **node_kwargs)
-        self._model = model if model is not None else load_model()
+        self._model = declare_thrust_frame(self, model if model is not None else load_model())
         self._controller: LegController | None = None
         self._values = declare_parameters(self, parameter_specs(self._model), check=self._check_parameters,
                                           apply=self._apply_parameters)
         values = self._values
         gait = GaitConfig(step_period_s=self._model.step_period,
                           **{name: values[name] for name in _GAIT_PARAMETERS})
-        self._controller = LegController(self._model, replace(config_from(values), gait=gait))
+        self._controller = LegController(self._model, replace(config_from(values), gait=gait,
+                                                              thrust_slew_n_per_s=self._model.thrust_slew_n_per_s))
         lockstep = bool(values['lockstep'])
         self._footstep_gate = RateGate(values['footstep_rate_hz'])
         max_age = round(values['max_input_age_s'] * 1e9)
