@@ -91,10 +91,12 @@ def test_qp_effort_and_joint_torques_stay_within_bounds(runs, model):
         assert np.all(np.linalg.norm(result.thrust, axis=2) <= model.max_thrust_per_thruster + 1e-9)
     # The combined thrust is kept vertical in the world: sum of thruster forces rotated to the world.
     from harpy_msgs_py.spatial import rotation_matrix
+    # It rises from zero at the model's slew rate, so at t it is min(15 N, slew t).
     result = runs[('in_place', 15.0, True)]
-    for k in range(0, len(result.t), 500):
+    for k in range(0, len(result.t), 50):
         total = rotation_matrix(result.estimate_orientation[k]) @ result.thrust[k].sum(axis=0)
-        np.testing.assert_allclose(total, [0.0, 0.0, 15.0], atol=1e-6)
+        expected = min(15.0, model.thrust_slew_n_per_s * result.t[k])
+        np.testing.assert_allclose(total, [0.0, 0.0, expected], atol=1e-6)
 
 
 @pytest.mark.parametrize('name', sorted(WALKS))
@@ -225,9 +227,10 @@ def test_injected_drops_match_the_seeded_fraction():
     assert result.watchdog_ticks == 0
 
 
-THRUST_QP_PUSHES = {'sagittal': (60.0, 0.0, 0.0), 'lateral': (0.0, 40.0, 0.0)}
-"""6 N s forward and 4 N s sideways for 0.1 s at t = 2.5 s, u_t = 0: above the paper form's
-worst-phase push limits at 0 N (3.4 N s sagittal, 1.75 N s lateral; harpy robustness) and below the
+THRUST_QP_PUSHES = {'sagittal': (90.0, 0.0, 0.0), 'lateral': (0.0, 40.0, 0.0)}
+"""9 N s forward and 4 N s sideways for 0.1 s at t = 2.5 s, u_t = 0: above what the paper's form
+takes at this phase (forward it survives 6 N s here, with footholds kept within the friction reach,
+and falls from 7 N s; sideways its worst-phase limit is about 2 N s, harpy robustness) and below the
 worst-phase limits measured with the thrust in the QP (9.75 and 7.88 N s, README "Thrust inside the
 QP"). The test checks that the paper's form falls at this phase."""
 
