@@ -58,6 +58,7 @@ def test_every_command_has_help(command, capsys):
     (['compare-qp', '--backend', 'direct', '--multiprocess'], 'direct loop runs neither'),
     (['run', '--thrust-frame', 'tilted'], 'invalid choice'),
     (['run', '--thrust-qp', '--thrust-frame', 'body'], 'cannot make'),
+    (['run', '--wz', '0.5', '--thrust-frame', 'body'], 'cannot make'),
     (['sweep-thrust', '0', '--thrust-frame', 'sideways'], 'invalid choice'),
     (['compare-qp', '--workers', '2', '--cluster', 'tcp://127.0.0.1:9'], 'with --cluster'),
 ])

@@ -615,6 +615,26 @@ def test_planned_horizontal_thrust_is_validated_and_applied(rig, model):
     np.testing.assert_allclose(forces, expected.thrusters.forces, atol=1e-9)
 
 
+def test_cmd_vel_angular_z_is_rejected_with_thrusters_fixed_to_the_torso(ros_context):
+    # Body-fixed thrusters push along the torso's z axis only, which gives no yaw moment about the
+    # vertical (thrust_allocation): a turn cannot be made, so a non-zero yaw rate is rejected and
+    # counted rather than silently ignored; zero (the default) is accepted.
+    from geometry_msgs.msg import Twist
+    rig = Rig(ros_context, parameter_overrides=overrides(**LOCKSTEP, thrust_frame='body'))
+    try:
+        assert rig.node.controller.allocator.body_fixed
+        publisher = contract.CMD_VEL.publisher(rig.probe)
+        wait_for(rig.executor, lambda: publisher.get_subscription_count() > 0, 'cmd_vel subscription')
+        command = Twist()
+        command.angular.z = 0.5
+        publisher.publish(command)
+        values = rig.wait_for_report(lambda values: values.get('rejected_total') == '1', 'the rejection')
+        assert values['rejected /cmd_vel/no_yaw_authority'] == '1'
+        assert rig.node.controller.yaw_rate_rad_s == 0.0
+    finally:
+        rig.close()
+
+
 def test_cmd_vel_angular_z_is_the_yaw_rate_command_limited_and_validated(rig, model):
     # /cmd_vel angular.z sets the core's yaw-rate command; beyond max_yaw_rate_rad_s it is clamped and
     # counted, a non-finite one is rejected and the previous command stays (never a NaN thrust).

@@ -331,6 +331,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.thrust_qp and args.thrust_frame == 'body':
         raise CliError('--thrust-qp plans horizontal thrust, which thrusters fixed to the torso '
                        '(--thrust-frame body) cannot make')
+    if args.wz != 0.0 and args.thrust_frame == 'body':
+        raise CliError('--wz turns with a fore-aft thrust difference, which thrusters fixed to the torso '
+                       '(--thrust-frame body) cannot make')
     if args.record is not None:
         _check_bag_folder(args.record)
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),

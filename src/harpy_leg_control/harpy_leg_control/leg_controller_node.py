@@ -9,7 +9,8 @@ u_t in N as the z of a Vector3Stamped in the world frame; published at start-up 
 /cmd_vel (geometry_msgs/Twist): only angular.z is used here, the yaw-rate command (rad/s; linear x, y
 are the planner's). It sets the core's ``yaw_rate_rad_s`` (:mod:`harpy_leg_control.heading`, beyond
 the paper) from the next tick on; beyond ``max_yaw_rate_rad_s`` it is clamped, logged with the reason
-and counted (``cmd_vel_clamped``); a non-finite one is rejected and the previous command stays.
+and counted (``cmd_vel_clamped``); a non-finite one is rejected and the previous command stays, and
+so is a non-zero one when the thrusters are fixed to the torso (``thrust_frame`` body: no yaw moment).
 
 /planner/horizontal_thrust (geometry_msgs/Vector3Stamped, odom, x, y in N; the planner's
 ``thrust_in_qp``, beyond the paper) is not paired: its latest valid message goes to the core, which
@@ -375,6 +376,11 @@ class LegControllerNode(Node):
             self._reject(contract.CMD_VEL.name, 'not_finite', f'angular.z must be finite, got {requested}')
             return
         controller = self.controller
+        if controller.allocator.body_fixed and requested != 0.0:
+            self._reject(contract.CMD_VEL.name, 'no_yaw_authority',
+                         f'angular.z {requested} rad/s: thrusters fixed to the torso (thrust_frame body) '
+                         'make no yaw moment, so the heading is not commanded')
+            return
         limit = controller.config.max_yaw_rate_rad_s
         if clamp_yaw_rate(requested, limit) != requested:
             self._clamped_yaw_rate += 1
