@@ -208,6 +208,19 @@ def test_the_graph_runs_to_its_end_through_the_whole_table(hostile_run):
     assert result.summary.duration_s == pytest.approx(HOSTILE_RUN_S, abs=0.01)
 
 
+def test_bad_footsteps_do_not_displace_the_planners_footsteps(hostile_run):
+    # The hostile node publishes on /planner/footstep beside the planner. Every footstep the planner
+    # sends must still reach the leg controller: with a subscription depth of 1 a hostile sample
+    # arriving before the good one was taken replaced it, and each lockstep tick so robbed waited
+    # footstep_wait_s (0.5 s of wall time) and went on as if the planner had died (a 6 s run took
+    # 46 s instead of 11 s here). The planner answers in well under a millisecond, so no wait may
+    # expire.
+    result, _, _ = hostile_run
+    control = result.diagnostics[f'{LEG_CONTROLLER_NODE}: control']
+    assert int(control['footstep_waits_expired']) == 0
+    assert control['planner_present'] == 'True'
+
+
 @pytest.mark.parametrize('status', [
     f'{ESTIMATOR_NODE}: estimate', f'{LEG_CONTROLLER_NODE}: control', f'{PLANNER_NODE}: capture point QP',
     f'{SIM_NODE}: commands',

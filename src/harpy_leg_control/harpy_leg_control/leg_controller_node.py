@@ -249,6 +249,8 @@ class LegControllerNode(Node):
         next footstep arrives)."""
         self._max_estimate_age_ns = round(values['max_estimate_age_s'] * 1e9)
         self._footstep_wait_s = float(values['footstep_wait_s'])
+        self.footstep_waits_expired = 0
+        """Lockstep: ticks that went on without their footstep after ``footstep_wait_s``."""
         self._com_wall = time.monotonic()
         self._estimate_lost = False
         self.estimate_timeouts = 0
@@ -421,6 +423,7 @@ class LegControllerNode(Node):
         if match is None:           # something else is missing too: not the planner's fault
             self._planner_present = True
             return
+        self.footstep_waits_expired += 1
         self.get_logger().warning(f'no footstep for {self._footstep_wait_s:g} s: the planner counts as '
                                   'gone, the feet follow the controller\'s own capture point')
         self._on_match(match)
@@ -487,6 +490,7 @@ class LegControllerNode(Node):
             'planner_stale': controller.planner_stale,
             'planner_fallback_ticks': controller.planner_fallback_ticks,
             'planner_present': self._planner_present,
+            'footstep_waits_expired': self.footstep_waits_expired,
             'estimate_lost': self._estimate_lost,
             'estimate_timeouts': self.estimate_timeouts,
             'restarts': self._sync.restarts,

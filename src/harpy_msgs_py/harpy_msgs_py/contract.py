@@ -11,7 +11,11 @@ QoS choices:
   sim advances only when every tick's message arrives.
 - ``COMMAND_QOS`` (reliable, keep last 10, volatile): joint and thruster commands, user commands.
 - ``LATCHED_QOS`` (reliable, keep last 1, transient local): the current plan and gait state, so a
-  late-joining node gets the latest value at once.
+  late-joining node gets the latest value at once. Subscriptions to these topics keep the last 10
+  (``LATCHED_SUBSCRIPTION_QOS``): with a depth of 1 a sample of any other publisher on the topic
+  (a stray or bad message) that arrives before the executor takes the good one replaces it in the
+  subscription's queue, and in lockstep the leg controller then waited ``footstep_wait_s`` for a
+  footstep it had been sent. A late joiner still gets one sample: the publisher keeps only one.
 - ``CLOCK_QOS`` (reliable, keep last 1): /clock; rclpy's time source subscribes best effort, which
   matches a reliable publisher.
 - ``DIAGNOSTICS_QOS`` (reliable, keep last 10, volatile).
@@ -76,6 +80,9 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_SUBSCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                      reliability=ReliabilityPolicy.RELIABLE,
+                                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
@@ -107,6 +114,8 @@ class Topic:
     qos: QoSProfile
     hardware: bool = True
     """False for simulation-only topics (``/sim/...``) that control nodes must never use."""
+    subscription_qos: QoSProfile | None = None
+    """QoS of the contract's subscriptions when it differs from the publishers' ``qos``."""
 
     def publisher(self, node: Node) -> Publisher:
         """A publisher of this topic on ``node`` with the contract's type and QoS."""
@@ -114,9 +123,15 @@ class Topic:
 
     def subscribe(self, node: Node, callback: Callable, qos: QoSProfile | None = None,
                   raw: bool = False) -> Subscription:
-        """A subscription to this topic on ``node`` with the contract's type and QoS (or ``qos``);
-        with ``raw`` the callback receives the serialized CDR bytes (see :mod:`harpy_msgs_py.wire`)."""
-        return node.create_subscription(self.msg_type, self.name, callback, qos or self.qos, raw=raw)
+        """A subscription to this topic on ``node`` with the contract's type and subscription QoS
+        (or ``qos``); with ``raw`` the callback receives the serialized CDR bytes (see
+        :mod:`harpy_msgs_py.wire`)."""
+        return node.create_subscription(self.msg_type, self.name, callback, qos or self.subscriber_qos, raw=raw)
+
+    @property
+    def subscriber_qos(self) -> QoSProfile:
+        """QoS the contract's subscriptions use (compatible with ``qos``, perhaps deeper)."""
+        return self.subscription_qos or self.qos
 
 
 def type_name_of(msg_type: type) -> str:
@@ -129,7 +144,8 @@ def _topic(spec: topic_names.TopicName, msg_type: type, qos: QoSProfile) -> Topi
     message class and QoS; a class that is not the named type fails at import."""
     if type_name_of(msg_type) != spec.type_name:
         raise TypeError(f'{spec.name}: {type_name_of(msg_type)} is not {spec.type_name}')
-    return Topic(spec.name, msg_type, qos, spec.hardware)
+    subscription_qos = LATCHED_SUBSCRIPTION_QOS if qos is LATCHED_QOS else None
+    return Topic(spec.name, msg_type, qos, spec.hardware, subscription_qos)
 
 
 CLOCK = _topic(topic_names.CLOCK, Clock, CLOCK_QOS)
