@@ -43,6 +43,7 @@ from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array)
 from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
+from harpy_msgs_py.log_throttle import LogThrottle
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.names import FOOT_FRAMES, MARKER_NODE, ODOM_FRAME, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -73,6 +74,7 @@ VIEWER_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 JOINT_HISTORY = 16
 """Joint states kept to pair a stamp with (32 ms at 500 Hz: covers the ground truth's 100 Hz)."""
 _LOG_PERIOD_S = 5.0
+"""Steady seconds between two log lines of dropped input (the counts go to /diagnostics)."""
 
 
 def marker_fields(spec: MarkerSpec, stamp_ns: int) -> wire.MarkerFields:
@@ -95,7 +97,7 @@ class MarkerNode(Node):
         self._draw_request: BaseState | None = None     # the estimate to draw next
         self.published = 0
         self.rejected: Counter[str] = Counter()
-        self._last_log = 0.0
+        self._reject_log = LogThrottle(_LOG_PERIOD_S)
 
         self._description_pub = contract.ROBOT_DESCRIPTION.publisher(self)
         self._description_pub.publish(String(data=harpy_urdf(self._model)))
@@ -216,9 +218,7 @@ class MarkerNode(Node):
     def _reject(self, topic: str, error: Exception) -> None:
         reason = getattr(error, 'reason', 'invalid')
         self.rejected[rejection_key(topic, reason)] += 1
-        now = time.monotonic()
-        if now - self._last_log > _LOG_PERIOD_S:
-            self._last_log = now
+        if self._reject_log.ready(time.monotonic()):
             self.get_logger().warning(f'dropped a message on {topic}: {error}')
 
     def _publish_diagnostics(self) -> None:

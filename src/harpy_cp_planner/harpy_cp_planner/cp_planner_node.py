@@ -35,6 +35,7 @@ Parameters (config/cp_planner_node.yaml) are validated on start and on every cha
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from typing import Any, Sequence
 
@@ -48,6 +49,7 @@ from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array, stance_foot_from_msg, vector_from_msg)
 from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y, counter_values, rejection_key, rejection_values
+from harpy_msgs_py.log_throttle import REPEAT_LOG_PERIOD_S, LogThrottle
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
@@ -178,6 +180,7 @@ class CpPlannerNode(Node):
         self.repeated_answers = 0
         self._rejected: Counter[str] = Counter()
         self._clamped_cmd_vel = 0
+        self._clamp_log = LogThrottle(REPEAT_LOG_PERIOD_S)
         self._statuses: Counter[str] = Counter()
         self._clips: Counter[str] = Counter()
         self._plans = 0
@@ -258,8 +261,9 @@ class CpPlannerNode(Node):
         self._cmd_heading = np.clip(command, -limit, limit)
         if not np.array_equal(self._cmd_heading, command):
             self._clamped_cmd_vel += 1
-            self.get_logger().warning(f'cmd_vel {command.tolist()} m/s beyond max_cmd_vel {limit.tolist()}: '
-                                      f'clamped to {self._cmd_heading.tolist()}', throttle_duration_sec=1.0)
+            if self._clamp_log.ready(time.monotonic()):
+                self.get_logger().warning(f'cmd_vel {command.tolist()} m/s beyond max_cmd_vel {limit.tolist()}: '
+                                          f'clamped to {self._cmd_heading.tolist()}')
 
     def _on_stance(self, msg: Odometry) -> None:
         try:

@@ -71,6 +71,7 @@ from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    stamp_to_ns, stance_foot_to_msg, vector_from_msg, vector_to_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
+from harpy_msgs_py.log_throttle import REPEAT_LOG_PERIOD_S, LogThrottle
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
@@ -260,6 +261,8 @@ class LegControllerNode(Node):
         self._last_answer: list[tuple[Any, bytes]] = []   # publisher and bytes of the last command
         self.repeated_answers = 0
         self._rejected: Counter[str] = Counter()
+        self._reject_log = LogThrottle(REPEAT_LOG_PERIOD_S)
+        self._clamp_log = LogThrottle(REPEAT_LOG_PERIOD_S)
         self._update_seconds = 0.0
 
         output = values['joint_command_output']
@@ -386,8 +389,9 @@ class LegControllerNode(Node):
         limit = controller.config.max_yaw_rate_rad_s
         if clamp_yaw_rate(requested, limit) != requested:
             self._clamped_yaw_rate += 1
-            self.get_logger().warning(f'cmd_vel angular.z {requested} rad/s beyond max_yaw_rate_rad_s {limit}: '
-                                      f'clamped to {clamp_yaw_rate(requested, limit)}', throttle_duration_sec=1.0)
+            if self._clamp_log.ready(time.monotonic()):
+                self.get_logger().warning(f'cmd_vel angular.z {requested} rad/s beyond max_yaw_rate_rad_s {limit}: '
+                                          f'clamped to {clamp_yaw_rate(requested, limit)}')
         if requested != controller.config.yaw_rate_rad_s:
             controller.configure(replace(controller.config, yaw_rate_rad_s=requested))
 
@@ -430,7 +434,8 @@ class LegControllerNode(Node):
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
         self._rejected[rejection_key(topic, reason)] += 1
-        self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
+        if self._reject_log.ready(time.monotonic()):
+            self.get_logger().warning(f'rejected {topic}: {detail}')
 
     def _make_callback(self, topic: str, name: str, decode: Callable[[bytes], Any],
                        on_unmatched: Callable[[Any], None] | None = None) -> Callable[[bytes], None]:

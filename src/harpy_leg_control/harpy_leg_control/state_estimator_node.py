@@ -34,6 +34,7 @@ from harpy_msgs_py import wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    stance_foot_from_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
+from harpy_msgs_py.log_throttle import REPEAT_LOG_PERIOD_S, LogThrottle
 from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -106,6 +107,7 @@ class StateEstimatorNode(Node):
         self._stance_foot: str | None = None
         self._estimates = 0
         self._rejected: Counter[str] = Counter()
+        self._reject_log = LogThrottle(REPEAT_LOG_PERIOD_S)
         self._update_seconds = 0.0
         self._last_answer: tuple[bytes, bytes] | None = None     # odom and com of the last estimate
         self.repeated_answers = 0
@@ -149,7 +151,8 @@ class StateEstimatorNode(Node):
 
     def _reject(self, topic: str, reason: str, detail: str) -> None:
         self._rejected[rejection_key(topic, reason)] += 1
-        self.get_logger().warning(f'rejected {topic}: {detail}', throttle_duration_sec=1.0)
+        if self._reject_log.ready(time.monotonic()):
+            self.get_logger().warning(f'rejected {topic}: {detail}')
 
     def _make_callback(self, topic: str, name: str, decode):
         def reject(error: ValueError) -> None:

@@ -1,0 +1,37 @@
+"""Throttling of a repeated log line on the steady clock, decided before the line is built.
+
+rclpy's ``throttle_duration_sec`` finds its call site with ``inspect`` on every call, whether or not
+the line is then logged: about 0.4 ms a call on the 2-core bench machine (against 2 us for a call
+below the log level). A node rejecting a bad message on each of several topics at 50 Hz spent a
+large share of its time there, and the lockstep graph under the bad-input table ran at half speed.
+The nodes ask a :class:`LogThrottle` first and log without rclpy's throttle.
+"""
+
+from __future__ import annotations
+
+import math
+
+REPEAT_LOG_PERIOD_S = 1.0
+"""Steady seconds between two lines of a repeated rejection or clamp warning in the nodes."""
+
+
+class LogThrottle:
+    """At most one line per ``period_s`` seconds of the caller's clock (the first one passes)."""
+
+    def __init__(self, period_s: float) -> None:
+        if not period_s > 0.0 or not math.isfinite(period_s):
+            raise ValueError(f'a log throttle period must be finite and > 0 s, got {period_s}')
+        self.period_s = period_s
+        self._last_s = -math.inf
+        self.suppressed = 0
+        """Lines not logged since the last one that was."""
+
+    def ready(self, now_s: float) -> bool:
+        """True, and marked as logged, when ``period_s`` has passed since the last line at
+        ``now_s`` (s, a monotonic clock); else False and counted as suppressed."""
+        if now_s - self._last_s < self.period_s:
+            self.suppressed += 1
+            return False
+        self._last_s = now_s
+        self.suppressed = 0
+        return True
