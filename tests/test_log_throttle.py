@@ -15,16 +15,6 @@ def test_the_first_line_passes_and_then_one_per_period():
     assert [throttle.ready(t) for t in times] == [True, False, False, True, False, True, False, True]
 
 
-def test_suppressed_lines_are_counted_until_the_next_logged_one():
-    throttle = LogThrottle(1.0)
-    throttle.ready(10.0)
-    for t in (10.1, 10.2, 10.3):
-        throttle.ready(t)
-    assert throttle.suppressed == 3
-    assert throttle.ready(11.0)
-    assert throttle.suppressed == 0
-
-
 @pytest.mark.parametrize('period', [0.0, -1.0, math.nan, math.inf])
 def test_a_period_that_is_not_positive_and_finite_is_refused(period):
     with pytest.raises(ValueError, match='period'):

@@ -23,15 +23,11 @@ class LogThrottle:
             raise ValueError(f'a log throttle period must be finite and > 0 s, got {period_s}')
         self.period_s = period_s
         self._last_s = -math.inf
-        self.suppressed = 0
-        """Lines not logged since the last one that was."""
 
     def ready(self, now_s: float) -> bool:
         """True, and marked as logged, when ``period_s`` has passed since the last line at
-        ``now_s`` (s, a monotonic clock); else False and counted as suppressed."""
+        ``now_s`` (s, a monotonic clock); else False."""
         if now_s - self._last_s < self.period_s:
-            self.suppressed += 1
             return False
         self._last_s = now_s
-        self.suppressed = 0
         return True
