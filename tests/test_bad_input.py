@@ -212,9 +212,8 @@ def test_bad_footsteps_do_not_displace_the_planners_footsteps(hostile_run):
     # The hostile node publishes on /planner/footstep beside the planner. Every footstep the planner
     # sends must still reach the leg controller: with a subscription depth of 1 a hostile sample
     # arriving before the good one was taken replaced it, and each lockstep tick so robbed waited
-    # footstep_wait_s (0.5 s of wall time) and went on as if the planner had died (a 6 s run took
-    # 46 s instead of 11 s here). The planner answers in well under a millisecond, so no wait may
-    # expire.
+    # footstep_wait_s (0.5 s of wall time) and went on as if the planner had died (72 waits in this
+    # 6 s run). The planner answers in well under a millisecond, so no wait may expire.
     result, _, _ = hostile_run
     control = result.diagnostics[f'{LEG_CONTROLLER_NODE}: control']
     assert int(control['footstep_waits_expired']) == 0

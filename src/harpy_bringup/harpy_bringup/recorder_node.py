@@ -144,7 +144,7 @@ class RecorderNode(Node):
             if topic is None:
                 self._pending.append(name)
             else:
-                self._record(name, topic.msg_type, topic.subscriber_qos, [qos_to_dict(topic.qos)])
+                self._record(name, topic.msg_type, topic.subscription_qos, [qos_to_dict(topic.qos)])
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discovery_timer = (self.create_timer(_DISCOVERY_PERIOD_S, self._discover, clock=steady)
                                  if self._pending else None)

@@ -114,8 +114,6 @@ class Topic:
     qos: QoSProfile
     hardware: bool = True
     """False for simulation-only topics (``/sim/...``) that control nodes must never use."""
-    subscription_qos: QoSProfile | None = None
-    """QoS of the contract's subscriptions when it differs from the publishers' ``qos``."""
 
     def publisher(self, node: Node) -> Publisher:
         """A publisher of this topic on ``node`` with the contract's type and QoS."""
@@ -126,12 +124,12 @@ class Topic:
         """A subscription to this topic on ``node`` with the contract's type and subscription QoS
         (or ``qos``); with ``raw`` the callback receives the serialized CDR bytes (see
         :mod:`harpy_msgs_py.wire`)."""
-        return node.create_subscription(self.msg_type, self.name, callback, qos or self.subscriber_qos, raw=raw)
+        return node.create_subscription(self.msg_type, self.name, callback, qos or self.subscription_qos, raw=raw)
 
     @property
-    def subscriber_qos(self) -> QoSProfile:
-        """QoS the contract's subscriptions use (compatible with ``qos``, perhaps deeper)."""
-        return self.subscription_qos or self.qos
+    def subscription_qos(self) -> QoSProfile:
+        """QoS of the contract's subscriptions: ``qos``, deeper for latched topics (see above)."""
+        return LATCHED_SUBSCRIPTION_QOS if self.qos is LATCHED_QOS else self.qos
 
 
 def type_name_of(msg_type: type) -> str:
@@ -144,8 +142,7 @@ def _topic(spec: topic_names.TopicName, msg_type: type, qos: QoSProfile) -> Topi
     message class and QoS; a class that is not the named type fails at import."""
     if type_name_of(msg_type) != spec.type_name:
         raise TypeError(f'{spec.name}: {type_name_of(msg_type)} is not {spec.type_name}')
-    subscription_qos = LATCHED_SUBSCRIPTION_QOS if qos is LATCHED_QOS else None
-    return Topic(spec.name, msg_type, qos, spec.hardware, subscription_qos)
+    return Topic(spec.name, msg_type, qos, spec.hardware)
 
 
 CLOCK = _topic(topic_names.CLOCK, Clock, CLOCK_QOS)
