@@ -1,7 +1,7 @@
 """node_main's CPU affinity: the ``cpu_affinity`` text parsed by parse_cpus (pure), and a node's
 console script started with ``-p cpu_affinity:=...`` running with every thread pinned, or refusing a
 CPU it may not use with one 'error:' line and exit code 2 (as a user starts it, on the session's own
-ROS domain from conftest). Waits are on conditions (the node joining the graph)."""
+ROS domain from conftest). Waits are on conditions (the node saying it is pinned)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,11 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
-from rclpy.node import Node
 
-from harpy_msgs_py.names import LEG_CONTROLLER_NODE
 from harpy_msgs_py.node_main import parse_cpus
 from ros_helpers import poll_until
 
@@ -80,22 +79,27 @@ def _cpus_allowed(pid: int) -> dict[int, str]:
 
 
 @pytest.mark.parametrize('value', [str(FIRST), f"'{FIRST}'"], ids=['integer', 'string'])
-def test_console_script_runs_pinned(ros_context, value):
+def test_console_script_runs_pinned(domain_id, value):
     # `-p cpu_affinity:=0` is typed as an integer by ROS, `'0'` as a string (how the graph passes
-    # it): both pin every thread of the process, the DDS threads included, to that CPU.
+    # it): both pin every thread of the process, the DDS threads included, to that CPU. The node
+    # joins the graph while it is still being built and pins itself after, so the threads are
+    # read once it has said so.
     assert SCRIPT.is_file()
-    probe = Node('node_main_probe', context=ros_context)
     process = subprocess.Popen([str(SCRIPT), '--ros-args', '-p', f'cpu_affinity:={value}'],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
+    reader.start()
     try:
-        poll_until(lambda: LEG_CONTROLLER_NODE in probe.get_node_names() or process.poll() is not None,
-                   f'{LEG_CONTROLLER_NODE} to join the graph')
-        assert process.poll() is None
+        poll_until(lambda: any('pinned to CPUs' in line for line in lines) or process.poll() is not None,
+                   'the node to say it is pinned')
+        assert process.poll() is None, ''.join(lines)
         allowed = _cpus_allowed(process.pid)
     finally:
         process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=15)
-        probe.destroy_node()
+        process.wait(timeout=15)
+        reader.join(timeout=5)
+    output = ''.join(lines)
     assert process.returncode == 0, output
     assert len(allowed) > 1, allowed                   # the main thread and the DDS threads
     assert set(allowed.values()) == {str(FIRST)}, allowed
