@@ -74,7 +74,6 @@ def test_foot_markers_of_a_known_state_are_the_forward_kinematics(rig, model):
     pubs[contract.FOOTSTEP.name].publish(footstep_to_msg(Footstep(STAMP_NS, np.array([0.3, -0.1, 0.0]))))
     joints = JointStateSample(STAMP_NS, JOINTS, np.zeros(6), np.zeros(6))
     pubs[contract.JOINT_STATES.name].publish(joint_state_to_msg(joints))
-    assert spin_until(executor, lambda: len(node._joints) == 1 and len(node._latest) == 2)
     state = BaseState(STAMP_NS, POSITION, ORIENTATION, np.zeros(3), np.zeros(3))
     pubs[contract.STATE_ESTIMATE.name].publish(odometry_to_msg(state, ODOM_FRAME))
     assert spin_until(executor, lambda: node._draw_request is not None)
@@ -95,6 +94,19 @@ def test_foot_markers_of_a_known_state_are_the_forward_kinematics(rig, model):
     foothold = markers[('estimate/foothold', 0)].pose.position
     assert (foothold.x, foothold.y, foothold.z) == (0.3, -0.1, 0.0)
     assert not [key for key in markers if key[0].startswith('ground_truth/')]   # no truth published
+
+
+def test_only_the_estimate_and_the_thrust_wake_the_marker_node(rig):
+    # The executor serves two subscriptions of the marker node (the estimate to draw, the thruster
+    # command that releases the drawing); the other inputs wait on the never-spun inputs node
+    # until a drawing takes them.
+    node, *_ = rig
+    assert sorted(sub.topic_name for sub in node.subscriptions) == sorted(
+        [contract.STATE_ESTIMATE.name, contract.THRUSTER_COMMAND.name])
+    assert node._inputs_node.get_name() == 'harpy_markers_inputs'
+    assert {sub.topic_name for sub in node._inputs_node.subscriptions} == {
+        contract.JOINT_STATES.name, contract.CAPTURE_POINT.name, contract.FOOTSTEP.name,
+        contract.STANCE_FOOT.name, contract.GROUND_TRUTH.name}
 
 
 def test_a_late_subscriber_gets_the_robot_description(rig, ros_context):

@@ -122,11 +122,19 @@ def test_reduced_study_json_has_the_issues_keys(reduced):
     assert without.as_json()['push_limit_ns_thrust_qp'] == {}
 
 
-def test_figures_do_not_depend_on_the_worker_count():
-    settings = replace(REDUCED, impulse_max_ns=2.0, recovery_s=0.3, hold_s=0.3, latencies_ms=(0.0,),
-                       drop_percent=(5.0,))
-    serial, parallel = run_study(settings), run_study(settings, workers=2)
-    first, second = serial.as_json(), parallel.as_json()
+SMALL = replace(REDUCED, impulse_max_ns=2.0, recovery_s=0.3, hold_s=0.3, latencies_ms=(0.0,),
+                drop_percent=(5.0,))
+"""A smaller study still, to compare ways of running it."""
+
+
+@pytest.fixture(scope='module')
+def small_serial():
+    return run_study(SMALL)
+
+
+def test_figures_do_not_depend_on_the_worker_count(small_serial):
+    parallel = run_study(SMALL, workers=2)
+    first, second = small_serial.as_json(), parallel.as_json()
     for data in (first, second):
         del data['wall_time_s'], data['workers']
     assert first == second
@@ -154,17 +162,14 @@ def test_robustness_command_has_help(capsys):
     assert '--quick' in capsys.readouterr().out
 
 
-def test_a_local_two_worker_cluster_gives_the_serial_figures():
+def test_a_local_two_worker_cluster_gives_the_serial_figures(small_serial):
     # The bisections submit each next run as the previous one comes back, here to a Dask cluster of
     # two worker processes started by the test: the figures are those of a serial run.
     from distributed import LocalCluster
-    settings = replace(REDUCED, impulse_max_ns=2.0, recovery_s=0.3, hold_s=0.3, latencies_ms=(0.0,),
-                       drop_percent=(5.0,))
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       host='127.0.0.1') as cluster:
-        clustered = run_study(settings, cluster=cluster.scheduler_address)
-    serial = run_study(settings)
-    first, second = serial.as_json(), clustered.as_json()
+        clustered = run_study(SMALL, cluster=cluster.scheduler_address)
+    first, second = small_serial.as_json(), clustered.as_json()
     assert second['workers'] == 2
     for data in (first, second):
         del data['wall_time_s'], data['workers']

@@ -10,7 +10,11 @@ the first estimate of each period passes), so it holds in lockstep and real time
 lockstep run gives the same markers every time. A passing estimate is drawn once the leg controller
 has answered it (the next /thrusters/command, drawing queued as an executor task behind what waits,
 so in one process the sim's command callbacks never wait for the drawing), or when the next estimate
-comes without an answer. The node draws
+comes without an answer. Those two are the node's only subscriptions an executor serves; the other
+inputs are sampled: their subscriptions belong to a second node, ``harpy_markers_inputs``, that no
+executor spins (it gets the marker node's arguments, so topic remaps apply to both), and their
+messages are taken only when an estimate is drawn (a viewer drawn at 30 Hz need not wake for every
+joint state at 500 Hz). The node draws
 (:func:`harpy_bringup.scene.scene_markers`): in frame ``odom`` the estimated skeleton (base pose of
 the estimate, the joint state of the same stamp, else the latest), the stance foot from
 /gait/stance_foot, the planned foothold, the capture point, the whole-body CoM (from the kinematics,
@@ -73,6 +77,12 @@ VIEWER_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 """The per-tick inputs: best effort (matches every publisher, never slows one down)."""
 JOINT_HISTORY = 16
 """Joint states kept to pair a stamp with (32 ms at 500 Hz: covers the ground truth's 100 Hz)."""
+JOINT_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=JOINT_HISTORY,
+                             reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+"""/joint_states, sampled: the last JOINT_HISTORY samples wait to be taken."""
+INPUTS_NODE = f'{MARKER_NODE}_inputs'
+"""The node of the sampled subscriptions (never spun)."""
 _LOG_PERIOD_S = 5.0
 """Steady seconds between two log lines of dropped input (the counts go to /diagnostics)."""
 
@@ -104,23 +114,25 @@ class MarkerNode(Node):
         self._marker_pub = contract.MARKERS.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
 
-        contract.JOINT_STATES.subscribe(self, self._on_joint_state, qos=VIEWER_INPUT_QOS, raw=True)
         contract.STATE_ESTIMATE.subscribe(self, self._on_estimate, qos=VIEWER_INPUT_QOS, raw=True)
         contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, qos=VIEWER_INPUT_QOS, raw=True)
-        latest = [(contract.CAPTURE_POINT, VIEWER_INPUT_QOS),
-                  (contract.FOOTSTEP, None), (contract.STANCE_FOOT, None)]
+        self._inputs_node = Node(INPUTS_NODE, context=self.context, cli_args=node_kwargs.get('cli_args'),
+                                 start_parameter_services=False)
+        sampled = [(contract.JOINT_STATES, JOINT_INPUT_QOS), (contract.CAPTURE_POINT, VIEWER_INPUT_QOS),
+                   (contract.FOOTSTEP, None), (contract.STANCE_FOOT, None)]
         if self._params['show_ground_truth']:
-            latest.append((contract.GROUND_TRUTH, VIEWER_INPUT_QOS))
-        for topic, qos in latest:
-            topic.subscribe(self, lambda data, name=topic.name: self._latest.__setitem__(name, data),
-                            qos=qos, raw=True)
+            sampled.append((contract.GROUND_TRUTH, VIEWER_INPUT_QOS))
+        self._sampled = [(topic.name, topic.subscribe(self._inputs_node, _served_by_no_executor, qos=qos,
+                                                      raw=True))
+                         for topic, qos in sampled]
         self.create_timer(float(self._params['diagnostics_period_s']), self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    # ------------------------------------------------------------ drawing
+    def destroy_node(self) -> None:
+        self._inputs_node.destroy_node()
+        super().destroy_node()
 
-    def _on_joint_state(self, data: bytes) -> None:
-        self._joints.append(data)
+    # ------------------------------------------------------------ drawing
 
     def _on_estimate(self, data: bytes) -> None:
         try:
@@ -154,6 +166,7 @@ class MarkerNode(Node):
         state, self._draw_request = self._draw_request, None
         if state is None:
             return
+        self._take_inputs()
         stamp_ns = state.stamp_ns
         joints = self._joint_positions(stamp_ns)
         if joints is None:
@@ -168,6 +181,17 @@ class MarkerNode(Node):
         markers += self._truth_markers()
         self._marker_pub.publish(wire.encode_marker_array(markers))
         self.published += 1
+
+    def _take_inputs(self) -> None:
+        """Take every message the sampled subscriptions hold: joint states into the history, the
+        newest message of each other topic into :attr:`_latest`."""
+        for name, subscription in self._sampled:
+            with subscription.handle:   # as rclpy's executors and wait_for_message take a message
+                while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
+                    if name == contract.JOINT_STATES.name:
+                        self._joints.append(taken[0])
+                    else:
+                        self._latest[name] = taken[0]
 
     def _truth_markers(self) -> list[wire.MarkerFields]:
         truth = self._decoded(contract.GROUND_TRUTH.name, lambda data: wire.decode_odometry(data)[0])
@@ -229,6 +253,10 @@ class MarkerNode(Node):
         values.update(rejection_values(self.rejected))
         status = diagnostic_status('markers', MARKER_NODE, level, message, values)
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
+
+
+def _served_by_no_executor(_data: bytes) -> None:
+    """Callback of the sampled subscriptions: their node is never spun, so it never runs."""
 
 
 def _foothold(data: bytes) -> np.ndarray:
