@@ -288,26 +288,47 @@ def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_con
         values = rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['pending odom'] == '1',
                                      'the joint state and odometry received')
         assert values['commands'] == '0'                     # they do not trigger
-        for k in (2, 3):                                      # no footstep at all: feet hold their places
+        for count, k in enumerate((2, 3), start=1):           # no footstep at all: feet hold their places
             rig.publish('com', inputs(model, k * TICK_NS)[2])
-        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 2, 'two commands')
+            wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == count, f'command {count}')
         assert rig.command_stamps() == [TICK_NS, TICK_NS]     # both with the newest joint state
-        # Newer joint state and odometry: the next estimate is answered with them. (The older ones
-        # sent again after them are refused as out of order: their counts say the newer ones are in.)
+        # Newer joint state and odometry: the next estimate is answered with them. Older ones sent
+        # after that are refused as out of order, and the estimate after them still gets the newer.
         joints, base, _, _ = inputs(model, 4 * TICK_NS)
         rig.publish('joints', joints)
         rig.publish('odom', base)
+        rig.publish('com', inputs(model, 5 * TICK_NS)[2])
+        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 3, 'the third command')
         old_joints, old_base, _, _ = inputs(model, TICK_NS)
         rig.publish('joints', old_joints)
         rig.publish('odom', old_base)
         rig.wait_for_report(lambda v: v.get('sync joints.out_of_order') == '1'
                             and v.get('sync odom.out_of_order') == '1', 'the old inputs refused')
-        rig.publish('com', inputs(model, 5 * TICK_NS)[2])
-        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 3, 'the third command')
-        assert rig.command_stamps() == [TICK_NS, TICK_NS, 4 * TICK_NS]
-        values = rig.wait_for_report(lambda v: v['commands'] == '3', 'the report after the commands')
+        rig.publish('com', inputs(model, 6 * TICK_NS)[2])
+        wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 4, 'the fourth command')
+        assert rig.command_stamps() == [TICK_NS, TICK_NS, 4 * TICK_NS, 4 * TICK_NS]
+        values = rig.wait_for_report(lambda v: v['commands'] == '4', 'the report after the commands')
         assert values['sync joints.missing'] == '1' and values['sync odom.missing'] == '1'
         assert 'sync joints.stale' not in values and 'sync odom.stale' not in values
+    finally:
+        rig.close()
+
+
+def test_realtime_answers_the_newest_estimate_when_it_fell_behind(ros_context, model):
+    # Real time keeps only the newest sample of each per-tick input (keep last 1): three CoM
+    # estimates that arrive while the node is not running (as when it falls behind) are answered
+    # once, for the newest, instead of three commands for ever staler ticks.
+    rig = Rig(ros_context, parameter_overrides=overrides(lockstep=False))
+    try:
+        joints, base, _, _ = inputs(model, TICK_NS)
+        rig.publish('joints', joints)
+        rig.publish('odom', base)
+        for k in (2, 3, 4):
+            rig.publish('com', inputs(model, k * TICK_NS)[2])
+        wait_for(rig.executor, lambda: rig.received['joint_commands'], 'a command')
+        spin_for(rig.executor, 0.3)     # nothing more may arrive
+        assert len(rig.received['joint_commands']) == 1
+        assert rig.node._sync.last_stamp_ns == 4 * TICK_NS   # the newest estimate was the one answered
     finally:
         rig.close()
 

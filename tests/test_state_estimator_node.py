@@ -474,9 +474,9 @@ def test_realtime_estimates_every_joint_state_with_the_latest_imu_sample(ros_con
         rig.imu_pub.publish(imu_to_msg(standing_samples(model, TICK_NS)[0]))
         rig.wait_for_report(lambda v: v['pending imu'] == '1', 'the IMU sample received')
         stamps = [k * TICK_NS for k in (1, 2, 3)]
-        for stamp in stamps:
+        for count, stamp in enumerate(stamps, start=1):
             rig.joint_pub.publish(joint_state_to_msg(standing_samples(model, stamp)[1]))
-        wait_for(rig.executor, lambda: len(rig.odom) == 3 and len(rig.com) == 3, 'three estimates')
+            wait_for(rig.executor, lambda: len(rig.odom) == count and len(rig.com) == count, f'estimate {count}')
         rig.wait_for_report(lambda v: v['estimates'] == '3', 'three estimates reported')
     finally:
         rig.close()
@@ -488,3 +488,23 @@ def test_realtime_estimates_every_joint_state_with_the_latest_imu_sample(ros_con
         state = odometry_from_msg(msg)
         np.testing.assert_allclose(state.linear_velocity, 0.0, atol=1e-9)
         assert state.position[2] == pytest.approx(standing_height, abs=1e-9)
+
+
+def test_realtime_answers_the_newest_tick_when_it_fell_behind(ros_context, model):
+    # Real time keeps only the newest sensor sample per topic (keep last 1): five ticks that arrive
+    # while the node is not running (as when it falls behind) give one estimate, of the newest tick,
+    # instead of five estimates of ever staler ticks. Lockstep (the rig fixture) answers all five
+    # (test_one_odom_and_one_com_per_paired_stamp).
+    rig = Rig(ros_context)
+    try:
+        stamps = [k * TICK_NS for k in range(1, 6)]
+        for stamp in stamps:
+            imu, joints = standing_samples(model, stamp)
+            rig.imu_pub.publish(imu_to_msg(imu))
+            rig.joint_pub.publish(joint_state_to_msg(joints))
+        wait_for(rig.executor, lambda: rig.odom and rig.com, 'an estimate')
+        spin_for(rig.executor, 0.3)     # nothing more may arrive
+    finally:
+        rig.close()
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.odom] == [stamps[-1]]
+    assert [stamp_to_ns(msg.header.stamp) for msg in rig.com] == [stamps[-1]]

@@ -274,15 +274,17 @@ class LegControllerNode(Node):
         self._stance_pub = contract.STANCE_FOOT.publisher(self)
         self._setpoint_pub = contract.THRUST_SETPOINT.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
-        sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
+        joint_qos = contract.per_tick_qos(contract.sensor_subscription_qos(values['sensor_qos']), lockstep)
         contract.JOINT_STATES.subscribe(self, self._make_callback(contract.JOINT_STATES.name, 'joints',
                                                                   wire.decode_joint_state, self._on_unmatched_joints),
-                                        qos=sensor_qos, raw=True)
+                                        qos=joint_qos, raw=True)
         for topic, name, decode in (
                 (contract.STATE_ESTIMATE, 'odom', _decode_state),
-                (contract.COM_ESTIMATE, 'com', self._decode_com),
-                (contract.FOOTSTEP, 'footstep', self._decode_footstep)):
-            topic.subscribe(self, self._make_callback(topic.name, name, decode), raw=True)
+                (contract.COM_ESTIMATE, 'com', self._decode_com)):
+            topic.subscribe(self, self._make_callback(topic.name, name, decode),
+                            qos=contract.per_tick_qos(topic.subscription_qos, lockstep), raw=True)
+        contract.FOOTSTEP.subscribe(self, self._make_callback(contract.FOOTSTEP.name, 'footstep',
+                                                              self._decode_footstep), raw=True)
         self._horizontal_thrust: HorizontalThrust | None = None
         contract.HORIZONTAL_THRUST.subscribe(self, self._on_horizontal_thrust)
         self._clamped_yaw_rate = 0

@@ -118,7 +118,8 @@ class StateEstimatorNode(Node):
         # The stance foot first: rclpy's executors take ready subscriptions in creation order, so a
         # stance change waiting together with the next tick's sensors is applied before they are.
         contract.STANCE_FOOT.subscribe(self, self._on_stance_foot)
-        sensor_qos = contract.sensor_subscription_qos(values['sensor_qos'])
+        sensor_qos = contract.per_tick_qos(contract.sensor_subscription_qos(values['sensor_qos']),
+                                           bool(values['lockstep']))
         contract.IMU.subscribe(self, self._make_callback(contract.IMU.name, 'imu', wire.decode_imu),
                                qos=sensor_qos, raw=True)
         contract.JOINT_STATES.subscribe(

@@ -10,6 +10,12 @@ QoS choices:
   sensor-data profile) publish best effort; the lockstep graph asks for ``reliable``, because the
   sim advances only when every tick's message arrives.
 - ``COMMAND_QOS`` (reliable, keep last 10, volatile): joint and thruster commands, user commands.
+- In real time (not lockstep) the per-tick inputs of the control path are subscribed keep last 1
+  (:func:`per_tick_qos`): the sensors and estimates in the estimator and the leg controller, the
+  commands in the sim. A node that falls behind then answers the newest tick instead of working
+  through up to ten stale ones queued behind it (which had kept the command latency at 16-22 ms once
+  a slow host fell behind, and the robot fell); in lockstep every tick is answered, so the depth
+  stays 10 there.
 - ``LATCHED_QOS`` (reliable, keep last 1, transient local): the current plan and gait state, so a
   late-joining node gets the latest value at once. Subscriptions to these topics keep the last 10
   (``LATCHED_SUBSCRIPTION_QOS``): with a depth of 1 a sample of any other publisher on the topic
@@ -103,6 +109,20 @@ def sensor_subscription_qos(reliability: str) -> QoSProfile:
     ('best_effort' matches every publisher, 'reliable' only reliable ones)."""
     return QoSProfile(history=SENSOR_QOS.history, depth=SENSOR_QOS.depth,
                       reliability=SENSOR_RELIABILITY[reliability], durability=SENSOR_QOS.durability)
+
+
+def latest_only(qos: QoSProfile) -> QoSProfile:
+    """``qos`` keeping only the newest sample (keep last 1), for a real-time subscriber: DDS replaces
+    a sample the executor has not taken yet, and the executor's take for a replaced one returns
+    nothing, so no callback runs for it."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=qos.reliability,
+                      durability=qos.durability)
+
+
+def per_tick_qos(qos: QoSProfile, lockstep: bool) -> QoSProfile:
+    """QoS of a subscription to a per-tick input of the control path: ``qos`` in lockstep (every tick
+    is answered), :func:`latest_only` in real time."""
+    return qos if lockstep else latest_only(qos)
 
 
 @dataclass(frozen=True)

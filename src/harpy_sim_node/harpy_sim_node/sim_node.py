@@ -208,14 +208,16 @@ class SimNode(Node):
         self._pub_truth = contract.GROUND_TRUTH.publisher(self)
         self._pub_contacts = (contract.CONTACT_LEFT.publisher(self), contract.CONTACT_RIGHT.publisher(self))
         self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
+        command_qos = contract.per_tick_qos(contract.COMMAND_QOS, self.lockstep)   # real time: the newest
         if p['joint_command_input'] == 'effort_array':
             joint_subscription = self.create_subscription(
-                Float64MultiArray, p['effort_command_topic'], self._on_effort_array, contract.COMMAND_QOS,
-                raw=True)
+                Float64MultiArray, p['effort_command_topic'], self._on_effort_array, command_qos, raw=True)
         else:
-            joint_subscription = contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, raw=True)
+            joint_subscription = contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, qos=command_qos,
+                                                                   raw=True)
         self._command_subscriptions = [
-            joint_subscription, contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, raw=True)]
+            joint_subscription,
+            contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, qos=command_qos, raw=True)]
         contract.PUSH.subscribe(self, self._on_push)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
