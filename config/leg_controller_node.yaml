@@ -29,6 +29,9 @@ harpy_leg_controller:
     swing_frequency_rad_s: 50.0           # swing joint error dynamics: natural frequency, rad/s (torques M(q) (w^2 e + 2 z w e'))
     swing_damping_ratio: 1.0              # swing joint error dynamics: damping ratio
     command_latency_s: 0.0                # known command latency of the bus, s: swing Smith predictor (0: none)
+    step_timing_adaptation: true          # hasten a step while the capture point runs laterally outside the stance foot..foothold span
+    step_timing_margin_m: 0.1             # ... by more than this, m (the unpushed gaits reach at most 0.081 m)
+    min_step_duration_s: 0.15             # ... to the pace of a step of this duration, s (at most the step period)
     thrust_bias_feedforward: true         # shift footholds forward to cancel the thrust pitch moment about the CoM
     thrust_bias_measured_arm: true        # ... with the CoM's lead over the mounts measured over the last step
     short_first_step: true                # start on the stepping orbit with a shortened first step (read only)

@@ -4,7 +4,8 @@ Thresholds are the issue's: stepping in place 20 s at u_t = 0 and 15 N with tilt
 |base height - z0| < 5 cm and no fall, horizontal drift < 0.10 m with the QP (without it the drift is
 reported); walking 0.2 m/s forward and 0.1 m/s sideways for 10 s with the mean velocity within
 0.05 m/s; lateral and sagittal pushes of 1 N s (10 N for 0.1 s) recovered, upright 3 s later, at
-three points of a step (recovery depends on the gait phase at the push). Every
+three points of a step (recovery depends on the gait phase at the push); issue 9's worst lateral push
+at its 3 N s target, recovered with the step timing adaptation and not without. Every
 run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
 """
 
@@ -27,6 +28,7 @@ DRIFT_LIMIT_M = 0.10
 VELOCITY_TOLERANCE = 0.05
 PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 10.0, 0.1, 3.0
 PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
+WORST_LATERAL_PUSH_NS = 3.0              # issue 9's push target
 LATENCY_S = 0.002                        # one control tick
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
@@ -129,6 +131,42 @@ def test_push_of_one_newton_second_is_recovered(runs, model, name, start):
     assert 0.6 * expected < change < 1.4 * expected
     assert result.t[-1] >= start + PUSH_DURATION_S + RECOVERY_S - 0.01
     assert result.tilt_deg[-1] < TILT_LIMIT_DEG
+
+
+@pytest.fixture(scope='module')
+def worst_lateral_push(runs):
+    """The robustness study's worst lateral case at 0 N, at the issue's target of 3 N s: a +y push
+    (30 N for 0.1 s) as the left foot lands (the first left touchdown after 2 s of the unpushed
+    gait), towards the foot that has just become the stance foot; with and without the leg
+    controller's step timing adaptation."""
+    unpushed = runs[('in_place', 0.0, True)]
+    switches = np.flatnonzero(np.diff(unpushed.stance)) + 1
+    start = float(next(unpushed.t[i] for i in switches if unpushed.t[i] >= 2.0 and unpushed.stance[i] == 0))
+    push = Push(start, (0.0, WORST_LATERAL_PUSH_NS / PUSH_DURATION_S, 0.0), PUSH_DURATION_S)
+    configs = {adaptation: DirectLoopConfig(duration_s=start + PUSH_DURATION_S + RECOVERY_S, pushes=(push,),
+                                            leg_control=LegControlConfig(step_timing_adaptation=adaptation))
+               for adaptation in (True, False)}
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('spawn')) as pool:
+        return dict(zip(configs, pool.map(run_direct_loop, configs.values())))
+
+
+def test_the_worst_lateral_push_is_recovered_with_step_timing_adaptation(worst_lateral_push):
+    # The swing foot may not cross the stance foot the push drives the CoM towards. Without the
+    # adaptation the outward step comes a full step later and the robot falls sideways; with it the
+    # crossing-limited step ends sooner and the free foot steps out in time.
+    adapted, nominal = worst_lateral_push[True], worst_lateral_push[False]
+    assert not nominal.survived
+    assert adapted.survived and adapted.hastened_steps >= 1
+    assert adapted.tilt_deg[-1] < TILT_LIMIT_DEG
+    assert adapted.missed_touchdowns == 0 and adapted.leg_fallbacks == 0
+
+
+def test_unpushed_gaits_are_never_hastened(runs):
+    # The step timing adaptation's margin lies above what the unpushed gaits reach: they are the
+    # paper's gait, unchanged.
+    for key in (('in_place', 0.0, True), ('in_place', 15.0, True), ('in_place', 30.0, True),
+                ('walk', 'forward'), ('walk', 'sideways')):
+        assert runs[key].hastened_steps == 0, key
 
 
 def test_stepping_in_place_with_sensor_noise(runs):

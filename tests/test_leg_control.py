@@ -383,3 +383,53 @@ def test_a_yaw_rate_command_makes_the_thrusters_yaw_moment_of_the_pd(model):
         with pytest.raises(ValueError, match=next(iter(bad))):
             controller.configure(replace(config, **bad))
     assert controller.yaw_rate_rad_s == config.max_yaw_rate_rad_s
+
+
+def _left_stance_with_capture_point(model, controller, capture_point_y, fraction=0.2):
+    """Start the gait (left stance, standing pose), then one tick ``fraction`` into the step with the
+    CoM moving sideways so that its capture point c + c' / omega (eqs. (15)-(16)) lies at
+    ``capture_point_y`` (odom, m)."""
+    joints, base, com, height = standing_inputs(model)
+    controller.update(joints, base, com, None)
+    stamp = int(fraction * PERIOD_NS)
+    omega = math.sqrt(GRAVITY / height)
+    joints, base, com, _ = standing_inputs(model, stamp=stamp)
+    com.linear_velocity = np.array([0.0, omega * (capture_point_y - com.position[1]), 0.0])
+    return controller.update(joints, base, com, None)
+
+
+@pytest.mark.parametrize('beyond, hastened', [(0.02, True), (-0.02, False)])
+def test_a_capture_point_beyond_the_stance_foot_hastens_the_step(model, beyond, hastened):
+    # The left foot stands at y = +w; the swing (right) foot may not cross it, so a capture point more
+    # than the margin beyond it cannot be caught this step: the rest of the step runs at the pace of
+    # min_step_duration_s, from the phase it had (continuous).
+    config = LegControlConfig(height_m=standing_inputs(model)[3], short_first_step=False)
+    controller = LegController(model, config)
+    q = np.array(model.standing_joint_positions, dtype=float)
+    left_foot_y = foot_position(model, 0, q[:3])[1]
+    command = _left_stance_with_capture_point(model, controller,
+                                              left_foot_y + config.step_timing_margin_m + beyond)
+    assert controller.gait.stance_leg == 0 and not command.new_step
+    assert command.phase == pytest.approx(0.2)
+    expected = config.min_step_duration_s if hastened else model.step_period
+    assert controller.gait.step_duration_s == pytest.approx(expected)
+    assert controller.gait.hastened_steps == int(hastened)
+
+
+def test_a_capture_point_beyond_the_foothold_hastens_the_step_unless_switched_off(model):
+    # Before the planner answers, the swing (right) foot's foothold is its lift-off point at y = -w.
+    q = np.array(model.standing_joint_positions, dtype=float)
+    right_foot_y = foot_position(model, 1, q[3:])[1]
+    for adaptation in (True, False):
+        config = LegControlConfig(height_m=standing_inputs(model)[3], short_first_step=False,
+                                  step_timing_adaptation=adaptation)
+        controller = LegController(model, config)
+        _left_stance_with_capture_point(model, controller, right_foot_y - config.step_timing_margin_m - 0.02)
+        assert controller.gait.hastened_steps == int(adaptation)
+
+
+@pytest.mark.parametrize('changes', [dict(min_step_duration_s=0.0), dict(min_step_duration_s=0.3),
+                                     dict(step_timing_margin_m=-0.01), dict(step_timing_margin_m=math.inf)])
+def test_bad_step_timing_settings_are_refused(model, changes):
+    with pytest.raises(ValueError):
+        LegController(model, LegControlConfig(**changes))

@@ -154,6 +154,8 @@ class DirectLoopResult:
     step_frequency_hz: float
     steps: int
     missed_touchdowns: int
+    hastened_steps: int
+    """Steps the leg controller's step timing adaptation ended sooner."""
     leg_fallbacks: int
     planner_fallback_ticks: int
     """Ticks on which the leg controller placed the swing foot itself (stale footstep)."""
@@ -179,7 +181,8 @@ class DirectLoopResult:
             'height_error_max_m': self.height_error_max_m, 'drift_m': self.drift_m,
             'final_offset_m': self.final_offset_m, 'mean_velocity_m_s': self.mean_velocity.tolist(),
             'step_frequency_hz': self.step_frequency_hz, 'steps': self.steps,
-            'missed_touchdowns': self.missed_touchdowns, 'leg_fallbacks': self.leg_fallbacks,
+            'missed_touchdowns': self.missed_touchdowns, 'hastened_steps': self.hastened_steps,
+            'leg_fallbacks': self.leg_fallbacks,
             'planner_fallback_ticks': self.planner_fallback_ticks,
             'planner_clips': self.planner_clips, 'dropped_commands': dict(self.dropped_commands),
             'watchdog_ticks': self.watchdog_ticks,
@@ -430,7 +433,8 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         height_error_max_m=run.height_error_max_m, drift_m=run.drift_m, final_offset_m=run.final_offset_m,
         mean_velocity=np.array(run.mean_velocity), step_frequency_hz=run.step_frequency_hz,
         steps=controller.gait.steps,
-        missed_touchdowns=controller.gait.missed_touchdowns, leg_fallbacks=controller.fallbacks,
+        missed_touchdowns=controller.gait.missed_touchdowns, hastened_steps=controller.gait.hastened_steps,
+        leg_fallbacks=controller.fallbacks,
         planner_fallback_ticks=controller.planner_fallback_ticks, planner_clips=loop.planner_clips,
         wall_time_s=wall, stage_time_s=loop.stage_time,
         dropped_commands={kind: loop.gate.dropped[kind] for kind in CommandGate.KINDS},

@@ -9,6 +9,24 @@ Touchdown is detected the way hardware can: from kinematics (swing foot height a
 foot, with the torso orientation) and joint effort (the vertical ground force the swing leg's
 measured torques imply), never from a simulated contact sensor.
 
+Step timing adaptation (beyond the paper; :meth:`GaitClock.hasten`, the leg controller decides
+when with :func:`frontal_capture_point_excess`): the rest of a step may run at the pace of a shorter
+step. The phase stays continuous and from then on advances at 1 / ``duration_s`` instead of 1 / T,
+so the swing reference (a function of the phase) reaches its foothold sooner and touchdown is
+accepted, or forced, sooner.
+
+On the VLIP the capture point xi = c + c' / omega (c the CoM; eqs. (15)-(16) with eqs. (11)-(12))
+moves away from the stance foot f as xi' = omega (xi - f), so in the frontal plane
+xi_y(t) = f_y + (xi_y(0) - f_y) e^(omega t). The swing foot's foothold u may not cross the stance
+foot (the planner's ``min_foot_separation``) and lies within the planner's friction and reach
+limits. When xi lies laterally outside the span between f and u, the step cannot end well: beyond
+the stance foot no foothold of the swing foot catches it, beyond the foothold the foothold falls
+short, and in both cases the distance grows by the factor e^(omega t) as long as the step lasts.
+What helps then is to end the step sooner: after a crossing-limited touchdown the free foot, the one
+on the side the capture point runs to, can step out a step sooner; after a limited outward step the
+capture point has run out less far (the discrete-time counterpart is the step-timing adaptation of
+Khadiv et al., "Step timing adjustment: a step toward generating robust gaits", Humanoids 2016).
+
 The first step may be shorter (``start(..., first_step_s=...)``): starting from rest with the CoM
 midway between the feet is off the periodic orbit of stepping in place, where every step begins with
 the CoM crossing the centre line towards the new stance foot at the speed
@@ -73,6 +91,20 @@ def touchdown_detected(height_above_stance_m: float, vertical_force_n: float, su
             and vertical_force_n >= config.contact_load_fraction * supported_weight_n)
 
 
+def frontal_capture_point_excess(capture_point: tuple[float, float], stance: tuple[float, float],
+                                 foothold: tuple[float, float], yaw: float) -> float:
+    """How far the capture point lies laterally outside the span between the stance foot and the
+    swing foot's foothold, m (negative: inside, by the distance to the nearer of the two). All three
+    are horizontal (x, y) in odom, m; lateral is the heading frame's y axis for the heading ``yaw``
+    (rad). See the module docstring for why a positive excess calls for a shorter step."""
+    sin_yaw, cos_yaw = math.sin(yaw), math.cos(yaw)
+
+    def lateral(point: tuple[float, float]) -> float:
+        return cos_yaw * point[1] - sin_yaw * point[0]
+    xi, f, u = lateral(capture_point), lateral(stance), lateral(foothold)
+    return max(xi - max(f, u), min(f, u) - xi)
+
+
 class GaitClock:
     """Stance/swing assignment over time. Leg index 0 is the left leg, 1 the right."""
 
@@ -82,7 +114,12 @@ class GaitClock:
         self._duration_ns = self._period_ns
         self.stance_leg = FOOT_FRAMES.index(config.first_stance)
         self.step_start_ns: int | None = None
+        self._pace_start_ns = 0
+        self._pace_start_phase = 0.0
+        self._hastened = False
         self.steps = 0
+        self.hastened_steps = 0
+        """Steps whose pace :meth:`hasten` made faster."""
         self.missed_touchdowns = 0
         self.stance_position = np.zeros(3)
 
@@ -101,7 +138,8 @@ class GaitClock:
 
     @property
     def step_duration_s(self) -> float:
-        """Planned duration of the current step, s (T except possibly for the first step)."""
+        """Duration of a step at the current step's pace, s: the phase advances at 1 / this (T, the
+        shortened first step's, or a hastened step's)."""
         return self._duration_ns / NS_PER_S
 
     def start(self, stamp_ns: int, stance_position: np.ndarray, first_step_s: float | None = None) -> None:
@@ -111,14 +149,31 @@ class GaitClock:
             if not 0.0 < first_step_s <= self.period_s:
                 raise ValueError(f'first step must last (0, {self.period_s}] s, got {first_step_s}')
             self._duration_ns = int(round(first_step_s * NS_PER_S))
-        self.step_start_ns = int(stamp_ns)
+        self.step_start_ns = self._pace_start_ns = int(stamp_ns)
+        self._pace_start_phase = 0.0
         self.stance_position = np.array(stance_position, dtype=float)
 
     def phase(self, stamp_ns: int) -> float:
-        """Time since the step began over its planned duration (0 at lift-off, 1 at planned touchdown)."""
+        """Progress of the step (0 at lift-off, 1 at planned touchdown): time since the step began
+        over its duration, at the faster pace from a :meth:`hasten` on."""
         if self.step_start_ns is None:
             return 0.0
-        return (stamp_ns - self.step_start_ns) / self._duration_ns
+        return self._pace_start_phase + (stamp_ns - self._pace_start_ns) / self._duration_ns
+
+    def hasten(self, stamp_ns: int, duration_s: float) -> bool:
+        """Run the rest of the current step, from ``stamp_ns`` on, at the pace of a step lasting
+        ``duration_s`` (s): the phase stays continuous and then advances at 1 / ``duration_s``.
+        True if that made the step faster (a step already as fast or faster is left alone)."""
+        duration_ns = int(round(duration_s * NS_PER_S))
+        if self.step_start_ns is None or duration_ns >= self._duration_ns:
+            return False
+        self._pace_start_phase = self.phase(stamp_ns)
+        self._pace_start_ns = int(stamp_ns)
+        if not self._hastened:
+            self._hastened = True
+            self.hastened_steps += 1
+        self._duration_ns = duration_ns
+        return True
 
     def update(self, stamp_ns: int, touchdown: bool, swing_position: np.ndarray) -> bool:
         """Advance to ``stamp_ns``; swap stance and swing when the step ends. ``swing_position``
@@ -131,7 +186,9 @@ class GaitClock:
         if not touchdown:
             self.missed_touchdowns += 1
         self.stance_leg = self.swing_leg
-        self.step_start_ns = int(stamp_ns)
+        self.step_start_ns = self._pace_start_ns = int(stamp_ns)
+        self._pace_start_phase = 0.0
+        self._hastened = False
         self._duration_ns = self._period_ns
         self.stance_position = np.array(swing_position, dtype=float)
         self.steps += 1

@@ -12,6 +12,16 @@ gait state and the combined thrust setpoint:
   velocities through the foot Jacobian; M(q): the leg's mass matrix,
   :class:`harpy_leg_control.kinematics.LegInertia`), i.e. the same error dynamics, of natural
   frequency omega_n and damping ratio zeta, on each of the leg's modes (see "Swing under latency");
+- step timing adaptation (``step_timing_adaptation``, beyond the paper): while the capture point
+  xi = c + c' / omega of the whole-body CoM estimate (eqs. (15)-(16), omega from the applied thrust)
+  lies laterally more than ``step_timing_margin_m`` outside the span between the stance foot and the
+  swing foot's foothold (:func:`harpy_leg_control.gait.frontal_capture_point_excess`), the rest of
+  the step runs at the pace of a step of ``min_step_duration_s`` (:meth:`GaitClock.hasten`; why, in
+  :mod:`harpy_leg_control.gait`). The worst lateral push (towards the stance foot just after it
+  landed: the swing foot may not cross it) then gets its outward step a step sooner. The margin,
+  0.1 m, lies above what the unpushed gaits reach (0.081 m, sideways at the 0.25 m/s command
+  limit, where the trailing foot is crossing-limited; at most -0.02 m in place, turning and forward
+  walking up to 0.7 m/s), so they are unchanged bit for bit;
 - stance leg: a ground reaction force along the line from the foot to the whole-body CoM (the VLIP's
   leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
@@ -111,7 +121,8 @@ from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
-from harpy_leg_control.gait import GaitClock, GaitConfig, first_step_duration, touchdown_detected
+from harpy_leg_control.gait import (GaitClock, GaitConfig, first_step_duration, frontal_capture_point_excess,
+                                    touchdown_detected)
 from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
 from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
@@ -148,6 +159,14 @@ class LegControlConfig:
     thrust_bias_measured_arm: bool = True
     """The shift's arm is the CoM's lead over the mount centre measured over the last step (else the
     standing pose's); see the module docstring."""
+    step_timing_adaptation: bool = True
+    """End a step sooner while the capture point runs laterally outside the span between the stance
+    foot and the foothold (see the module docstring)."""
+    step_timing_margin_m: float = 0.1
+    """How far outside that span (m) the capture point must lie before the step is hastened."""
+    min_step_duration_s: float = 0.15
+    """A hastened step's remaining swing runs at the pace of a step of this duration, s (at most the
+    step period)."""
     swing_apex_m: float = 0.05
     swing_freeze_phase: float = 0.9
     """After this swing phase the foothold no longer follows the planner."""
@@ -329,6 +348,11 @@ class LegController:
             raise ValueError(f'max_yaw_rate_rad_s must be finite and >= 0, got {config.max_yaw_rate_rad_s}')
         if not (math.isfinite(config.yaw_error_limit_rad) and config.yaw_error_limit_rad > 0.0):
             raise ValueError(f'yaw_error_limit_rad must be finite and > 0, got {config.yaw_error_limit_rad}')
+        if not (math.isfinite(config.step_timing_margin_m) and config.step_timing_margin_m >= 0.0):
+            raise ValueError(f'step_timing_margin_m must be finite and >= 0, got {config.step_timing_margin_m}')
+        if not 0.0 < config.min_step_duration_s <= self.gait.period_s:
+            raise ValueError(f'min_step_duration_s must be in (0, {self.gait.period_s}] s (the step period), '
+                             f'got {config.min_step_duration_s}')
         if not (math.isfinite(config.thrust_slew_n_per_s) and config.thrust_slew_n_per_s >= 0.0):
             raise ValueError(f'thrust_slew_n_per_s must be finite and >= 0, got {config.thrust_slew_n_per_s}')
         previous, self.config = self.config, config
@@ -444,8 +468,10 @@ class LegController:
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
         if self.config.thrust_bias_measured_arm:
             self._measure_bias_arm(rotation, base, com, new_step)
+        self._update_target(footstep, base.orientation, gait.phase(stamp))
+        if self.config.step_timing_adaptation and not new_step:
+            self._adapt_step_timing(stamp, base, com, feet_odom[gait.stance_leg])
         phase = gait.phase(stamp)
-        self._update_target(footstep, base.orientation, phase)
         thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, stamp, horizontal)
 
         # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
@@ -485,6 +511,19 @@ class LegController:
             self._begin_swing(feet_odom[gait.swing_leg], feet_odom[gait.stance_leg])
             return True
         return False
+
+    def _adapt_step_timing(self, stamp: int, base: BaseState, com: BaseState, stance_foot: np.ndarray) -> None:
+        """Hasten the step while the capture point lies laterally more than the margin outside the
+        span between the stance foot and the swing target (see the module docstring)."""
+        config = self.config
+        omega = vlip.omega(self._applied_thrust_n, self._mass, self.height)
+        position, velocity = com.position.tolist(), com.linear_velocity.tolist()
+        capture_point = (position[0] + velocity[0] / omega, position[1] + velocity[1] / omega)  # eqs. (15)-(16)
+        target = self._target.tolist()
+        excess = frontal_capture_point_excess(capture_point, (float(stance_foot[0]), float(stance_foot[1])),
+                                              (target[0], target[1]), yaw_angle(base.orientation))
+        if excess > config.step_timing_margin_m:
+            self.gait.hasten(stamp, config.min_step_duration_s)
 
     def _slew_thrust(self, stamp: int) -> None:
         """Move the applied combined thrust towards the setpoint by at most the slew rate times the

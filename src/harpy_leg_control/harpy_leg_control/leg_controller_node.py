@@ -39,7 +39,8 @@ realtime a joint state that arrives while the last answered CoM estimate is more
 silent). Each is reported on /diagnostics and logged when it begins and ends.
 The hot-path topics travel as raw CDR (:mod:`harpy_msgs_py.wire`). Malformed messages are rejected,
 counted per topic and reason, and reported on /diagnostics, as are the synchroniser's drops and
-stale inputs, the core's fallbacks (damping commands), IK clips, thrust clamps and missed touchdowns.
+stale inputs, the core's fallbacks (damping commands), IK clips, thrust clamps, missed touchdowns and
+steps hastened by the step timing adaptation.
 
 Parameters (config/leg_controller_node.yaml): ``thrust_n``, the gains of
 :class:`~harpy_leg_control.leg_control.LegControlConfig` and ``thrust_bias_feedforward``
@@ -118,6 +119,11 @@ _GAINS: dict[str, str] = {
     'swing_damping_ratio': 'damping ratio of the swing joint error dynamics',
     'footstep_timeout_s': 'a footstep older than this (sim s, against the CoM stamp) is stale: the '
                           'controller places the swing foot itself',
+    'step_timing_margin_m': 'step timing adaptation: the capture point lies this far (m) laterally '
+                            'outside the span between the stance foot and the foothold before the '
+                            'step is hastened',
+    'min_step_duration_s': 'step timing adaptation: a hastened step runs at the pace of a step of '
+                           'this duration, s (at most the step period)',
 }
 _SIGNED = ('pitch_ref_rad', 'yaw_ref_rad')
 
@@ -131,6 +137,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('command_latency_s', float(_DEFAULTS.command_latency_s),
               'known command latency of the bus, s: the swing leg is controlled on its state predicted '
               'this far ahead (Smith predictor; 0: none)', minimum=0.0, maximum=MAX_COMMAND_LATENCY_S),
+    ParamSpec('step_timing_adaptation', _DEFAULTS.step_timing_adaptation,
+              'end a step sooner while the capture point lies laterally outside the span between the '
+              'stance foot and the foothold by more than step_timing_margin_m'),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
     ParamSpec('thrust_bias_measured_arm', _DEFAULTS.thrust_bias_measured_arm,
@@ -503,6 +512,7 @@ class LegControllerNode(Node):
             'thrust_clamps': controller.thrust_clamps,
             'steps': controller.gait.steps,
             'missed_touchdowns': controller.gait.missed_touchdowns,
+            'hastened_steps': controller.gait.hastened_steps,
             'stance_foot': controller.gait.stance_foot().foot if controller.gait.started else 'none',
             'thrust_n': controller.thrust_n,
             'yaw_rate_rad_s': controller.yaw_rate_rad_s,
