@@ -270,12 +270,15 @@ THRUST_QP_PUSHES = {'sagittal': (90.0, 0.0, 0.0), 'lateral': (0.0, 40.0, 0.0)}
 takes at this phase (forward it survives 6 N s here, with footholds kept within the friction reach,
 and falls from 7 N s; sideways its worst-phase limit is about 2 N s, harpy robustness) and below the
 worst-phase limits measured with the thrust in the QP (9.75 and 7.88 N s, README "Thrust inside the
-QP"). The test checks that the paper's form falls at this phase."""
+QP"). The test checks that the paper's form falls at this phase. Both runs go without the leg
+controller's step timing adaptation (beyond the paper too), with which the paper's form takes the
+sideways push: this test compares the QP's two forms alone."""
 
 
 def _thrust_qp_push_run(force, thrust_in_qp):
     push = Push(2.5, force, 0.1)
-    return run_direct_loop(DirectLoopConfig(duration_s=5.6, pushes=(push,), thrust_in_qp=thrust_in_qp))
+    return run_direct_loop(DirectLoopConfig(duration_s=5.6, pushes=(push,), thrust_in_qp=thrust_in_qp,
+                                            leg_control=LegControlConfig(step_timing_adaptation=False)))
 
 
 @pytest.mark.parametrize('name', sorted(THRUST_QP_PUSHES))

@@ -15,11 +15,12 @@ from harpy_bringup.robustness import (AXES, MEMS_NOISE, StudySettings, bisect_li
                                       run_study)
 
 REDUCED = StudySettings(thrusts_n=(0.0,), phases=(0.25,), sagittal_signs=(1,), settle_s=1.0,
-                        recovery_s=1.5, impulse_start_ns=2.0, impulse_max_ns=4.0,
+                        recovery_s=1.5, impulse_start_ns=2.0, impulse_max_ns=8.0,
                         impulse_resolution_ns=1.0, hold_s=0.5, latencies_ms=(0.0, 10.0),
                         drop_percent=(10.0,), noise_seeds=(1,))
-"""One thrust, one phase, forward pushes from 2 N s, 1 N s resolution up to 4 N s, 1.5 s to recover,
-0.5 s holds: a few seconds of simulation in all."""
+"""One thrust, one phase, forward and sideways pushes from 2 N s, 1 N s resolution up to 8 N s (the
+step timing adaptation takes every push up to 4 N s here), 1.5 s to recover, 0.5 s holds: a few
+seconds of simulation in all."""
 
 
 @pytest.mark.parametrize('threshold', [0.05, 0.7, 1.0, 3.3, 7.99, 100.0])
