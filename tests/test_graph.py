@@ -247,3 +247,18 @@ def test_lockstep_graph_with_thrust_reproduces_the_direct_loop(domain_id, thrust
     ticks = np.round(result.times_s[:samples] * 500.0).astype(int)
     np.testing.assert_array_equal(result.times_s[:samples], direct.t[ticks])
     assert np.abs(result.positions[:samples] - direct.base_position[ticks]).max() < 1e-9
+
+
+def test_lockstep_graph_reproduces_the_direct_loop_through_hastened_steps(domain_id):
+    # A 3 N s sideways push at 1.2 s drives the capture point past the stance foot: the leg
+    # controller's step timing adaptation hastens steps (in the node as in the direct loop), and the
+    # graph still computes the direct loop's ticks exactly.
+    duration_s = 2.0
+    pushes = (Push(1.2, (0.0, 30.0, 0.0), 0.1),)
+    result = run_graph(GraphOptions(duration_s=duration_s, pushes=pushes, markers=False), domain_id=domain_id)
+    direct = run_direct_loop(DirectLoopConfig(duration_s=duration_s + 0.1, pushes=pushes))
+    assert direct.hastened_steps >= 1
+    samples = int(np.searchsorted(result.times_s, duration_s - 0.01))
+    ticks = np.round(result.times_s[:samples] * 500.0).astype(int)
+    np.testing.assert_array_equal(result.times_s[:samples], direct.t[ticks])
+    assert np.abs(result.positions[:samples] - direct.base_position[ticks]).max() < 1e-9
