@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from harpy_msgs_py.model import GRAVITY
-from harpy_msgs_py.samples import BaseState, Footstep, JointStateSample
+from harpy_msgs_py.samples import BaseState, Footstep, HorizontalThrust, JointStateSample
 from harpy_leg_control.kinematics import foot_jacobian, foot_position, whole_body_com
 from harpy_leg_control.leg_control import (LegControlConfig, LegController, attitude_errors,
                                            minimum_jerk, swing_reference)
@@ -385,17 +385,18 @@ def test_a_yaw_rate_command_makes_the_thrusters_yaw_moment_of_the_pd(model):
     assert controller.yaw_rate_rad_s == config.max_yaw_rate_rad_s
 
 
-def _left_stance_with_capture_point(model, controller, capture_point_y, fraction=0.2):
+def _left_stance_with_capture_point(model, controller, capture_point_y, fraction=0.2, horizontal=None):
     """Start the gait (left stance, standing pose), then one tick ``fraction`` into the step with the
     CoM moving sideways so that its capture point c + c' / omega (eqs. (15)-(16)) lies at
-    ``capture_point_y`` (odom, m)."""
+    ``capture_point_y`` (odom, m); ``horizontal``: the planner's horizontal thrust (odom, N)."""
     joints, base, com, height = standing_inputs(model)
     controller.update(joints, base, com, None)
     stamp = int(fraction * PERIOD_NS)
     omega = math.sqrt(GRAVITY / height)
     joints, base, com, _ = standing_inputs(model, stamp=stamp)
     com.linear_velocity = np.array([0.0, omega * (capture_point_y - com.position[1]), 0.0])
-    return controller.update(joints, base, com, None)
+    thrust = None if horizontal is None else HorizontalThrust(stamp, np.asarray(horizontal, dtype=float))
+    return controller.update(joints, base, com, None, thrust)
 
 
 @pytest.mark.parametrize('beyond, hastened', [(0.02, True), (-0.02, False)])
@@ -426,6 +427,18 @@ def test_a_capture_point_beyond_the_foothold_hastens_the_step_unless_switched_of
         controller = LegController(model, config)
         _left_stance_with_capture_point(model, controller, right_foot_y - config.step_timing_margin_m - 0.02)
         assert controller.gait.hastened_steps == int(adaptation)
+
+
+def test_no_step_is_hastened_while_the_planners_horizontal_thrust_is_applied(model):
+    # With the thrust in the QP the thrusters hold the push back; hastening steps as well took less
+    # (README "Step timing adaptation"), so the adaptation stands aside.
+    config = LegControlConfig(height_m=standing_inputs(model)[3], short_first_step=False)
+    controller = LegController(model, config)
+    left_foot_y = foot_position(model, 0, np.array(model.standing_joint_positions[:3], dtype=float))[1]
+    _left_stance_with_capture_point(model, controller, left_foot_y + config.step_timing_margin_m + 0.02,
+                                    horizontal=(0.0, -10.0))
+    assert controller.gait.hastened_steps == 0
+    assert controller.gait.step_duration_s == pytest.approx(model.step_period)
 
 
 @pytest.mark.parametrize('changes', [dict(min_step_duration_s=0.0), dict(min_step_duration_s=0.3),

@@ -18,13 +18,12 @@ gait state and the combined thrust setpoint:
   swing foot's foothold (:func:`harpy_leg_control.gait.frontal_capture_point_excess`), the rest of
   the step runs at the pace of a step of ``min_step_duration_s`` (:meth:`GaitClock.hasten`; why, in
   :mod:`harpy_leg_control.gait`). The worst lateral push (towards the stance foot just after it
-  landed: the swing foot may not cross it) then gets its outward step a step sooner.
-  With the planner's horizontal thrust f the VLIP reads c'' = omega^2 (c - f_s) + f / m (f_s the
-  stance foot), whose capture point lies f / (m omega^2) further along f (as for thrust fixed to
-  the torso, :func:`harpy_cp_planner.vlip.body_thrust_capture_terms`): a thrust that already
-  holds the push back hastens nothing. The margin, 0.1 m, lies above what the unpushed gaits reach (0.081 m, sideways at the 0.25 m/s command
-  limit, where the trailing foot is crossing-limited; at most -0.02 m in place, turning and forward
-  walking up to 0.7 m/s), so they are unchanged bit for bit;
+  landed: the swing foot may not cross it) then gets its outward step a step sooner. It is off
+  while the planner's horizontal thrust is applied: together they took less than the thrust alone
+  (robustness study, worst phases: 7.4-10.1 N s instead of 12.3-16 N s). The margin, 0.1 m, lies
+  above what the unpushed gaits reach (0.081 m, sideways at the 0.25 m/s command limit, where the
+  trailing foot is crossing-limited; at most -0.02 m in place, turning and forward walking up to
+  0.7 m/s), so they are unchanged bit for bit;
 - stance leg: a ground reaction force along the line from the foot to the whole-body CoM (the VLIP's
   leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
@@ -164,7 +163,8 @@ class LegControlConfig:
     standing pose's); see the module docstring."""
     step_timing_adaptation: bool = True
     """End a step sooner while the capture point runs laterally outside the span between the stance
-    foot and the foothold (see the module docstring)."""
+    foot and the foothold (see the module docstring; not while the planner's horizontal thrust is
+    applied)."""
     step_timing_margin_m: float = 0.1
     """How far outside that span (m) the capture point must lie before the step is hastened."""
     min_step_duration_s: float = 0.15
@@ -472,8 +472,8 @@ class LegController:
         if self.config.thrust_bias_measured_arm:
             self._measure_bias_arm(rotation, base, com, new_step)
         self._update_target(footstep, base.orientation, gait.phase(stamp))
-        if self.config.step_timing_adaptation and not new_step:
-            self._adapt_step_timing(stamp, base, com, feet_odom[gait.stance_leg], horizontal)
+        if self.config.step_timing_adaptation and not new_step and horizontal is None:
+            self._adapt_step_timing(stamp, base, com, feet_odom[gait.stance_leg])
         phase = gait.phase(stamp)
         thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, stamp, horizontal)
 
@@ -515,19 +515,13 @@ class LegController:
             return True
         return False
 
-    def _adapt_step_timing(self, stamp: int, base: BaseState, com: BaseState, stance_foot: np.ndarray,
-                           horizontal: tuple[float, float] | None) -> None:
+    def _adapt_step_timing(self, stamp: int, base: BaseState, com: BaseState, stance_foot: np.ndarray) -> None:
         """Hasten the step while the capture point lies laterally more than the margin outside the
-        span between the stance foot and the swing target (see the module docstring); with the
-        planner's horizontal thrust f (odom, N) the capture point is that of c'' = omega^2 (c - f_s)
-        + f / m, shifted by f / (m omega^2)."""
+        span between the stance foot and the swing target (see the module docstring)."""
         config = self.config
         omega = vlip.omega(self._applied_thrust_n, self._mass, self.height)
         position, velocity = com.position.tolist(), com.linear_velocity.tolist()
         capture_point = (position[0] + velocity[0] / omega, position[1] + velocity[1] / omega)  # eqs. (15)-(16)
-        if horizontal is not None:
-            shift = 1.0 / (self._mass * omega * omega)
-            capture_point = (capture_point[0] + horizontal[0] * shift, capture_point[1] + horizontal[1] * shift)
         target = self._target.tolist()
         excess = frontal_capture_point_excess(capture_point, (float(stance_foot[0]), float(stance_foot[1])),
                                               (target[0], target[1]), yaw_angle(base.orientation))

@@ -139,7 +139,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'this far ahead (Smith predictor; 0: none)', minimum=0.0, maximum=MAX_COMMAND_LATENCY_S),
     ParamSpec('step_timing_adaptation', _DEFAULTS.step_timing_adaptation,
               'end a step sooner while the capture point lies laterally outside the span between the '
-              'stance foot and the foothold by more than step_timing_margin_m'),
+              'stance foot and the foothold by more than step_timing_margin_m (not while the '
+              "planner's horizontal thrust is applied)"),
     ParamSpec('thrust_bias_feedforward', True,
               'shift footholds forward to cancel the thrust pitch moment about the CoM'),
     ParamSpec('thrust_bias_measured_arm', _DEFAULTS.thrust_bias_measured_arm,
