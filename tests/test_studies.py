@@ -71,8 +71,8 @@ def test_displacement_stats():
 
 
 def test_compare_qp_returns_the_pushed_body_with_the_qp_only(tmp_path):
-    push = Push(2.0, (10.0, 0.0, 0.0), 0.1)     # 1 N s, the minimum push
-    result = studies.compare_qp(tmp_path, duration_s=7.0, push=push)
+    push = Push(1.5, (10.0, 0.0, 0.0), 0.1)     # 1 N s, the minimum push
+    result = studies.compare_qp(tmp_path, duration_s=5.0, push=push)
     on, off = result.stats('qp_on'), result.stats('qp_off')
     assert all(survived for _, survived, _ in result.rows)
     # With the QP the body ends near the reference; without it, it stays displaced.
