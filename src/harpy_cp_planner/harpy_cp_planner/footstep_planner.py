@@ -64,7 +64,8 @@ foothold:
    line, so its horizontal / vertical ratio is d / z0, and beyond the friction coefficient mu the
    foot slides (mu = 0.5 here: after a lateral push the second step landed 0.24 m from the CoM, the
    foot slid 0.27 m outwards in 0.12 s, the leg odometry lost the CoM velocity and the robot fell).
-   The default is FRICTION_MARGIN mu z0 (0.2 m), never reached when stepping in place or walking.
+   The default is FRICTION_MARGIN mu z0 (0.2 m): not reached stepping in place or walking forward
+   (at most 0.176 m, at 0.7 m/s); walking sideways at the 0.25 m/s limit reaches it.
 
 7. Thrust inside the QP (``thrust_in_qp``, beyond the paper; off by default): the QP also chooses the
    horizontal combined thrust f (odom x, y, N; :mod:`harpy_cp_planner.condensed_qp`), weighted by
