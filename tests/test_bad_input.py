@@ -195,7 +195,13 @@ def hostile_run(tmp_path_factory, domain_id):
         result = run_graph(GraphOptions(duration_s=HOSTILE_RUN_S, record_dir=bag_dir), domain_id=domain_id)
     finally:
         hostile.send_signal(signal.SIGINT)
-        output, _ = hostile.communicate(timeout=30)
+        try:
+            output, _ = hostile.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            # Never left behind: it would keep publishing its table on this session's domain.
+            hostile.kill()
+            hostile.communicate()
+            raise
     return result, bag_dir, int(output.split()[-1])
 
 
