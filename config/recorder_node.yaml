@@ -28,5 +28,6 @@ harpy_recorder:
     compression: zstd          # zstd | lz4 | none (MCAP chunk compression)
     chunk_size: 262144         # bytes, uncompressed, per chunk
     flush_period_s: 1.0        # wall-clock period of writing out the chunk in progress
-    queue_depth: 1000          # history depth of every recording subscription
+    queue_depth: 1000          # history depth of every recording subscription (holds one drain period)
+    drain_period_s: 0.01       # steady-clock period of taking the delivered messages and writing them
     use_sim_time: true         # stamp messages with /clock time

@@ -100,13 +100,14 @@ def test_a_dead_node_process_leaves_the_run_going_and_is_respawned(domain_id, mo
 
 @pytest.mark.parametrize('realtime', [False, True])
 def test_a_fallen_robot_gains_no_energy(domain_id, realtime):
-    # A 10 N s push at 1 s knocks the robot over (while it tumbles, the push's 17 J may lift the
-    # torso higher than it stands); once down, the leg controller commands zero thrust and joint
+    # A 15 N s push at 1 s (3.3 m/s to the 4.5 kg robot, three times the robustness study's
+    # sagittal push limit; a 10 N s push was once recovered in real time) knocks the robot over
+    # (while it tumbles, the push's 25 J may lift the torso higher than it stands); once down, the leg controller commands zero thrust and joint
     # damping. From a second after the fall on, to the end of the run (at least 3 s), the base stays
     # below 0.65 m, and from 3 s after the fall on it is at rest (in real time the commands arrive
     # one or more ticks late, and the driver holds the last one up to its watchdog: the damping must
     # stay stable under that latency).
-    push = Push(1.0, (100.0, 0.0, 0.0), 0.1)
+    push = Push(1.0, (150.0, 0.0, 0.0), 0.1)
     result = run_graph(GraphOptions(duration_s=7.5, pushes=(push,), realtime=realtime,
                                     realtime_factor=0.5),
                        domain_id=domain_id)

@@ -182,6 +182,39 @@ def test_a_burst_the_recorder_never_spun_for_is_written_at_finalize(ros_context,
     assert values == [float(i) for i in range(800)]
 
 
+def test_no_executor_serves_the_recordings_and_a_batch_is_logged_in_the_order_received(ros_context, tmp_path):
+    # The recording subscriptions wait on a never-spun node, and the drain timer takes them in
+    # batches, one topic after the other. Published in one burst (one batch): clock t_1, joint
+    # state 1, clock t_2, joint state 2, ... With sim time each joint state must be logged at the
+    # clock received just before it, t_k (taken topic by topic, every one would get the last clock).
+    from rosgraph_msgs.msg import Clock
+    bag = tmp_path / 'order'
+    node = recorder(ros_context, bag, topics=['/clock', '/joint_states'], use_sim_time=True,
+                    drain_period_s=0.5)
+    # (the one subscription an executor serves is rclpy's time source, for the node clock)
+    assert [sub.topic_name for sub in node.subscriptions] == ['/clock']
+    assert {sub.topic_name for sub in node._inputs_node.subscriptions} == {'/clock', '/joint_states'}
+    source = Node('order_source', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    clock_pub, state_pub = contract.CLOCK.publisher(source), contract.JOINT_STATES.publisher(source)
+    assert spin_until(executor, lambda: clock_pub.get_subscription_count() >= 2   # recorder, time source
+                      and state_pub.get_subscription_count() >= 1)
+    ticks = [1_000_000_000 + 2_000_000 * k for k in range(1, 21)]
+    for k, t_ns in enumerate(ticks, start=1):
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
+        clock_pub.publish(clock)
+        state_pub.publish(joint_state(k))
+    assert spin_until(executor, lambda: node.counts().get('/joint_states') == 20)
+    node.finalize()
+    executor.shutdown()
+    node.destroy_node()
+    source.destroy_node()
+    recorded = read_bag(bag)
+    assert [m.log_time_ns for m in recorded.messages['/joint_states']] == ticks
+
+
 def test_an_existing_output_is_a_clear_configuration_error(ros_context, tmp_path):
     (tmp_path / 'taken').mkdir()
     (tmp_path / 'taken' / 'metadata.yaml').write_text('x')

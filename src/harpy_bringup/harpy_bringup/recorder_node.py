@@ -5,21 +5,25 @@ arrive) using the publishers' QoS from :mod:`harpy_msgs_py.contract` with a deep
 lockstep runs drop nothing. A topic that is not in the contract is subscribed once it appears in the
 graph, with its discovered type and a QoS adapted to its publishers' offers (as rosbag2 does).
 
-Log and publish times are the recorder's now: with ``use_sim_time``, the latest /clock it has
-received (read straight from the raw /clock bytes when /clock is recorded, else the node clock;
-messages that arrive before the first /clock are logged at it); without, wall time.
+No executor serves the subscriptions: they belong to a second node, ``harpy_recorder_inputs``, that
+is never spun (it gets the recorder's arguments, so remaps apply to both), and a steady timer takes
+every delivered message each ``drain_period_s`` (the take rclpy's executors do, without their
+per-message dispatch), in the order they were received (the middleware's reception timestamps), and
+writes them. The subscriptions' ``queue_depth`` must hold what arrives in one period.
+
+Log and publish times are the recorder's: with ``use_sim_time``, the latest /clock received before
+the message (read straight from the raw /clock bytes when /clock is recorded, else the node clock
+when the message is taken; messages that arrive before the first /clock are logged at it); without,
+wall time of reception.
 
 The bag is finished on :meth:`RecorderNode.finalize` or node destruction, which first writes every
 message already delivered to the subscriptions; until then, every ``flush_period_s`` (wall time)
 the chunk in progress is written out, so a killed recorder loses at most that much.
 
-Cost (bench/bench_recorder.py, 2 cores): about 4 us per message in the bag writer; in the same
-EventsExecutor as the graph the whole path (DDS take, dispatch, write) adds about 15 us per
-recorded message to the executor thread (about 85 us with the SingleThreadedExecutor, whose
-per-callback overhead dominates). A recorder in its own process slowed a two-node ping-pong loop
-more than one in-process (inter-process transport plus a process competing for the two cores).
-In the lockstep graph (13 messages per 500 Hz tick) recording every topic added about 15 % wall
-time, the same as a recorder whose callback does nothing: the cost is DDS delivery and dispatch.
+Cost (bench/bench_recorder.py, 2 cores): about 4 us per message in the bag writer. Served by the
+graph's EventsExecutor, one callback per message, recording every topic of the lockstep graph
+(13 messages per 500 Hz tick) added about 15-28 % wall time, the same as a recorder whose callback
+did nothing: the cost was DDS delivery and dispatch. Taking in batches drops the dispatch.
 """
 
 from __future__ import annotations
@@ -68,11 +72,16 @@ PARAMS = (
     ParamSpec('flush_period_s', 1.0, 'Wall-clock period of writing out the chunk in progress, s '
               '(bounds what a crash loses); 0 = only when a chunk is full',
               minimum=0.0, maximum=3600.0, read_only=True),
-    ParamSpec('queue_depth', 1000, 'History depth of every recording subscription, messages',
+    ParamSpec('queue_depth', 1000, 'History depth of every recording subscription, messages '
+              '(must hold what one topic receives in drain_period_s)',
               minimum=1, maximum=100000, read_only=True),
+    ParamSpec('drain_period_s', 0.01, 'Steady-clock period of taking the delivered messages and '
+              'writing them, s', minimum=0.001, maximum=1.0, read_only=True),
 )
 
 _DISCOVERY_PERIOD_S = 0.2
+INPUTS_NODE = f'{RECORDER_NODE}_inputs'
+"""The node of the recording subscriptions (never spun)."""
 
 
 def _duration_dict(duration: Duration) -> dict[str, int]:
@@ -138,6 +147,8 @@ class RecorderNode(Node):
         self._clock_in_bag = CLOCK_TOPIC in self._params['topics']
         self._sim_now_ns = 0
         self._held: list[tuple[str, bytes]] = []  # arrived before sim time started
+        self._inputs_node = Node(INPUTS_NODE, context=self.context, cli_args=node_kwargs.get('cli_args'),
+                                 start_parameter_services=False)
         self.write_errors = 0  # messages that could not be written (e.g. disk full): logged, not raised
         for name in dict.fromkeys(self._params['topics']):
             topic = TOPICS_BY_NAME.get(name)
@@ -150,6 +161,7 @@ class RecorderNode(Node):
                                  if self._pending else None)
         period = self._params['flush_period_s']
         self._flush_timer = self.create_timer(period, self._flush, clock=steady) if period > 0 else None
+        self._drain_timer = self.create_timer(self._params['drain_period_s'], self.drain, clock=steady)
         self.get_logger().info(
             f'recording {len(self._subscriptions_by_topic)} topics to {self.bag_path}'
             + (f', waiting for {self._pending}' if self._pending else ''))
@@ -183,31 +195,26 @@ class RecorderNode(Node):
         request = QoSProfile(history=HistoryPolicy.KEEP_LAST,
                              depth=max(qos.depth, self._params['queue_depth']),
                              reliability=qos.reliability, durability=qos.durability)
-        if name == CLOCK_TOPIC:
-            callback = self._on_clock
-        else:
-            callback = (lambda data, topic=name: self._on_message(topic, data))
-        self._subscriptions_by_topic[name] = self.create_subscription(
-            msg_type, name, callback, request, raw=True)
+        self._subscriptions_by_topic[name] = self._inputs_node.create_subscription(
+            msg_type, name, _served_by_no_executor, request, raw=True)
 
-    def _now_ns(self) -> int | None:
-        """Log time for a message arriving now; None while sim time has not started."""
+    def _log_time_ns(self, received_ns: int) -> int | None:
+        """Log time of a message received at wall time ``received_ns`` (0: unknown, now); None
+        while sim time has not started."""
         if not self._sim_time:
-            return time.time_ns()
+            return received_ns or time.time_ns()
         now = self._sim_now_ns if self._clock_in_bag else self.get_clock().now().nanoseconds
         return now if now > 0 else None
 
-    def _on_clock(self, data: bytes) -> None:
+    def _on_clock(self, data: bytes, received_ns: int) -> None:
         try:
             self._sim_now_ns = clock_message_ns(data)
         except (struct.error, IndexError):
             self.get_logger().warning(f'ignoring a malformed /clock message ({len(data)} bytes)')
-        self._on_message(CLOCK_TOPIC, data)
+        self._on_message(CLOCK_TOPIC, data, received_ns)
 
-    def _on_message(self, topic: str, data: bytes) -> None:
-        if self._writer is None:
-            return
-        now = self._now_ns()
+    def _on_message(self, topic: str, data: bytes, received_ns: int) -> None:
+        now = self._log_time_ns(received_ns)
         if now is None:
             self._held.append((topic, data))
             return
@@ -232,19 +239,24 @@ class RecorderNode(Node):
                                         f'{self.bag_path}: {error}')
 
     def drain(self) -> int:
-        """Write every message already delivered to the subscriptions but not yet taken by an
-        executor; return how many. (Called by :meth:`finalize`.)"""
-        taken = 0
-        # the same take the executors do (Subscription.handle.take_message), without an executor
-        for subscription in self._subscriptions_by_topic.values():
-            while True:
-                with subscription.handle:
-                    taken_message = subscription.handle.take_message(subscription.msg_type, True)
-                if taken_message is None:
-                    break
-                subscription.callback(taken_message[0])
-                taken += 1
-        return taken
+        """Take every message delivered to the subscriptions and write it, in the order received;
+        return how many. (Run by the drain timer and by :meth:`finalize`.)"""
+        if self._writer is None:
+            return 0
+        arrived: list[tuple[int, int, str, bytes]] = []
+        for name, subscription in self._subscriptions_by_topic.items():
+            # the take rclpy's executors do (Subscription.handle.take_message), without an executor
+            with subscription.handle:
+                while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
+                    data, info = taken
+                    arrived.append((info.get('received_timestamp') or 0, len(arrived), name, data))
+        arrived.sort()
+        for received_ns, _, name, data in arrived:
+            if name == CLOCK_TOPIC:
+                self._on_clock(data, received_ns)
+            else:
+                self._on_message(name, data, received_ns)
+        return len(arrived)
 
     def _discover(self) -> None:
         """Subscribe pending (non-contract) topics once a publisher shows up."""
@@ -291,7 +303,7 @@ class RecorderNode(Node):
             return
         drained = self.drain()
         if self._held:
-            self._release_held(self._now_ns() or 0)
+            self._release_held(self._log_time_ns(0) or 0)
         writer, self._writer = self._writer, None
         try:
             writer.close()
@@ -299,8 +311,8 @@ class RecorderNode(Node):
             self._report(f'bag {writer.path} could not be finished ({error}); `harpy bag recover` '
                          'rebuilds what was written', error=True)
         for subscription in self._subscriptions_by_topic.values():
-            self.destroy_subscription(subscription)
-        for timer in (self._flush_timer, self._discovery_timer):
+            self._inputs_node.destroy_subscription(subscription)
+        for timer in (self._flush_timer, self._discovery_timer, self._drain_timer):
             if timer is not None:
                 self.destroy_timer(timer)
         message = (f'bag {writer.path}: {writer.message_count} messages on {len(writer.topics)} '
@@ -318,7 +330,12 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         self.finalize()
+        self._inputs_node.destroy_node()
         super().destroy_node()
+
+
+def _served_by_no_executor(_data: bytes) -> None:
+    """Callback of the recording subscriptions: their node is never spun, so it never runs."""
 
 
 def main(args: Sequence[str] | None = None) -> int:
