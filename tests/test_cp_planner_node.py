@@ -27,6 +27,7 @@ from harpy_msgs_py.convert import (odometry_to_msg, stamp_to_ns, stance_foot_to_
 from harpy_msgs_py.diagnostic_keys import U_MAX_X, U_MAX_Y
 from harpy_msgs_py.model import GRAVITY
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
+from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ
 from harpy_msgs_py.samples import BaseState, StanceFoot
 
 from ros_helpers import spin_for, spin_until
@@ -36,6 +37,12 @@ def plan_period_ns(model) -> int:
     """1 / rate_hz of the planner's default rate (gait.footstep_rate_hz), ns: estimates this far
     apart lie in different planning periods, so each is planned."""
     return round(1e9 / model.footstep_rate_hz)
+
+
+def tool_period_ns() -> int:
+    """1 / tool_rate_hz of the planner's default tool rate (100 Hz), ns: planned estimates this far
+    apart (also a whole number of planning periods) each get a capture point and an effort."""
+    return round(1e9 / DEFAULT_TOOL_RATE_HZ)
 
 
 class Harness:
@@ -132,7 +139,7 @@ def test_footstep_for_com_estimate(make_harness, model):
 
 def test_qp_effort_published_and_used(make_harness, model):
     harness = make_harness()
-    second = 1_000_000 + plan_period_ns(model)                           # the next planning period
+    second = 1_000_000 + tool_period_ns()                  # the next planning and tool period
     harness.send_com(1_000_000, [0.0, 0.0, 0.5], [0.0, 0.0, 0.0])       # sets the reference
     harness.footstep_for(1_000_000)
     harness.send_com(second, [0.05, 0.0, 0.5], [0.0, 0.0, 0.0])
@@ -147,7 +154,7 @@ def test_qp_effort_published_and_used(make_harness, model):
 
 def test_bad_parameters_refused_and_node_keeps_running(make_harness, model):
     harness = make_harness()
-    later = 4_000_000 + plan_period_ns(model)                            # the next planning period
+    later = 4_000_000 + tool_period_ns()                   # the next planning and tool period
     client = AsyncParameterClient(harness.peer, PLANNER_NODE)
     assert client.wait_for_services(timeout_sec=10.0) or spin_until(harness.executor, client.services_are_ready)
 
@@ -329,6 +336,35 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
     for name in deep:
         assert stamps(name)[len(planned):] == [2 * ms, 10 * ms], name
     assert _all_finite(harness)
+
+
+def test_capture_point_and_effort_go_out_at_the_tool_rate(make_harness, model):
+    # At the default rates (planning at gait.footstep_rate_hz, 250 Hz: every 4 ms; tools at 100 Hz)
+    # every estimate 4 ms apart is planned, and of the planned ones the first of each 10 ms period
+    # of their stamps also gets a capture point and an effort: over 0-36 ms those at 0, 12, 20
+    # and 32 ms.
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    assert plan_period_ns(model) == 4_000_000 and tool_period_ns() == 10_000_000
+    harness = make_harness()
+    ms = 1_000_000
+    deep = {name: [] for name in ('footstep', 'capture', 'effort')}
+    for topic, name in ((contract.FOOTSTEP, 'footstep'), (contract.CAPTURE_POINT, 'capture'),
+                        (contract.CONTROL_EFFORT, 'effort')):
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=topic.qos.durability)
+        harness.peer.create_subscription(topic.msg_type, topic.name, deep[name].append, qos)
+    assert spin_until(harness.executor, lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
+        contract.FOOTSTEP, contract.CAPTURE_POINT, contract.CONTROL_EFFORT)))
+    planned = [4 * ms * k for k in range(10)]
+    for stamp in planned:
+        harness.send_com(stamp, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+        harness.footstep_for(stamp)
+    assert spin_until(harness.executor, lambda: len(deep['footstep']) == len(planned)
+                      and len(deep['capture']) == len(deep['effort']) == 4)
+    spin_for(harness.executor, 0.2)
+    assert [stamp_to_ns(m.header.stamp) for m in deep['footstep']] == planned
+    for name in ('capture', 'effort'):
+        assert [stamp_to_ns(m.header.stamp) for m in deep[name]] == [0, 12 * ms, 20 * ms, 32 * ms], name
 
 
 def test_a_repeated_estimate_of_the_last_planned_tick_gets_the_same_footstep_again(make_harness):

@@ -17,8 +17,9 @@ Subscribes
   when ``thrust_source`` is ``topic`` (``thrust_n`` until the first message); with ``parameter``
   the thrust is the parameter ``thrust_n``.
 
-Publishes /planner/footstep, /planner/capture_point (xi of eq. 17 added to the CoM ground position),
-/planner/control_effort (x, y = the QP's u_0, m/s), with ``thrust_in_qp`` /planner/horizontal_thrust
+Publishes /planner/footstep for every plan; for tools only, at ``tool_rate_hz`` (default 100 Hz, of the
+planned estimates the first of each period of their stamps), /planner/capture_point (xi of eq. 17
+added to the CoM ground position) and /planner/control_effort (x, y = the QP's u_0, m/s); with ``thrust_in_qp`` /planner/horizontal_thrust
 (x, y = the QP's first horizontal thrust f, N, odom; beyond the paper, off by default: then nothing
 is published on it) and, every ``diagnostics_period_s`` of steady time, /diagnostics (solve times,
 QP status counts, fallbacks, clips, rejected inputs).
@@ -54,7 +55,7 @@ from harpy_msgs_py.model import HarpyModel, load_model
 from harpy_msgs_py.names import COM_FRAME, ODOM_FRAME, PLANNER_NODE
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_frame
-from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
 
 from harpy_cp_planner import vlip
@@ -124,6 +125,9 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('rate_hz', model.footstep_rate_hz, 'planning rate, Hz: the first CoM estimate of '
                   'each 1/rate_hz period of its stamps is planned (default: gait.footstep_rate_hz)',
                   minimum=0.1, maximum=10000.0, read_only=True),
+        ParamSpec('tool_rate_hz', DEFAULT_TOOL_RATE_HZ, 'rate of the tool-only outputs (capture point, '
+                  'control effort), Hz: of the planned estimates, the first of each 1/tool_rate_hz period '
+                  'of their stamps', minimum=0.1, maximum=10000.0, read_only=True),
         ParamSpec('max_cmd_vel', [0.7, 0.25], '|cmd_vel| limit per axis (x, y), m/s: a larger command is '
                   'clamped (measured in the direct loop, 10 s from rest: 0.7 forward and 0.25 sideways '
                   'walk; 0.3 sideways tilts 16 deg)', length=2, minimum=0.0, maximum=10.0),
@@ -168,6 +172,7 @@ class CpPlannerNode(Node):
         self._config = config_from_parameters(self._params, self._model)
         self._planner = FootstepPlanner(self._model, self._config)
         self._rate = RateGate(self._params['rate_hz'])
+        self._tool_gate = RateGate(self._params['tool_rate_hz'])
         self._pending: BaseState | None = None      # CoM estimate waiting to be planned on
         self._plan_queued = False
 
@@ -356,9 +361,10 @@ class CpPlannerNode(Node):
             force = (result.horizontal_thrust[0], result.horizontal_thrust[1], 0.0)
             self._horizontal_thrust_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, force))
         self._send_footstep(result.footstep)
-        self._capture_pub.publish(wire.encode_point_stamped(stamp_ns, ODOM_FRAME, result.capture_point))
-        effort = (result.control_effort[0], result.control_effort[1], 0.0)
-        self._effort_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, effort))
+        if self._tool_gate.take(stamp_ns):
+            self._capture_pub.publish(wire.encode_point_stamped(stamp_ns, ODOM_FRAME, result.capture_point))
+            effort = (result.control_effort[0], result.control_effort[1], 0.0)
+            self._effort_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, effort))
         self._plans += 1
         self._statuses[result.qp_status] += 1
         self._fallbacks += int(result.fallback_used)

@@ -45,13 +45,14 @@ footstep is for the other (swing) foot, planned to touch down at that start plus
 
 Lockstep cycle for sim tick k (all stamped t_k): sim -> /imu/data, /joint_states; estimator ->
 /state_estimate/odom, /state_estimate/com; planner, on the ticks its rate gate passes
-(``gait.footstep_rate_hz``, :mod:`harpy_msgs_py.rates`) -> /planner/footstep (+ capture point,
-effort); leg controller (waits for the joint states, odom and com of t_k, and on planning ticks for
+(``gait.footstep_rate_hz``, :mod:`harpy_msgs_py.rates`) -> /planner/footstep (+ capture point and
+effort, at the planner's ``tool_rate_hz``); leg controller (waits for the joint states, odom and com of t_k, and on planning ticks for
 the footstep of t_k; else it uses the latest footstep) -> /gait/stance_foot when it changes,
 /thrusters/command, /joint_commands (stamped t_k); sim steps once it has both commands.
 
 Rates: sensors, estimates and commands every control tick; footsteps at ``gait.footstep_rate_hz``;
-/clock at the sim's ``clock_rate_hz``; ground truth and contacts at its ``tool_rate_hz``;
+/clock at the sim's ``clock_rate_hz``; ground truth and contacts at its ``tool_rate_hz``, capture point
+and control effort at the planner's;
 /diagnostics about once a second of steady time; markers at the marker node's ``rate_hz`` (decided
 on the estimate stamps, default 30 Hz); /robot_description once (latched). The hot-path topics are
 published and subscribed as raw CDR bytes (:mod:`harpy_msgs_py.wire`); on the wire they are the

@@ -12,6 +12,10 @@ t = 0, 10, 20, ... ms.
 
 from __future__ import annotations
 
+DEFAULT_TOOL_RATE_HZ = 100.0
+"""Default rate of the tool-only outputs (ground truth, contacts, capture point, control effort), Hz:
+what viewers and plots need, a fifth of the control rate."""
+
 
 def period_ns(rate_hz: float) -> int:
     """Period of ``rate_hz`` (> 0) in integer nanoseconds."""

@@ -62,7 +62,7 @@ from harpy_msgs_py.model import load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters
-from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import JointCommand
 from harpy_msgs_py.tick_timing import TickTiming
 from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
@@ -124,7 +124,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('clock_rate_hz', 100.0, 'rate of /clock, Hz (sim time as node clocks see it; at the '
               'control rate or below)', minimum=0.1, maximum=10000.0, read_only=True),
-    ParamSpec('tool_rate_hz', 100.0, 'rate of the tool-only outputs (ground truth, contacts), Hz',
+    ParamSpec('tool_rate_hz', DEFAULT_TOOL_RATE_HZ, 'rate of the tool-only outputs (ground truth, contacts), Hz',
               minimum=0.1, maximum=10000.0, read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
               minimum=0.05, maximum=60.0, read_only=True),
