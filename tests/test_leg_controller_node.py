@@ -333,6 +333,23 @@ def test_realtime_answers_the_newest_estimate_when_it_fell_behind(ros_context, m
         rig.close()
 
 
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_estimates_are_subscribed_reliable_in_lockstep_and_best_effort_newest_only_in_real_time(
+        ros_context, lockstep):
+    # The estimator publishes reliable; in real time the leg controller reads only the newest
+    # estimate, so it asks for best effort (which matches that publisher, as the real-time test
+    # above shows by being answered) and a depth of 1; lockstep answers every tick: reliable, 10.
+    from rclpy.qos import ReliabilityPolicy
+    rig = Rig(ros_context, parameter_overrides=overrides(lockstep=lockstep))
+    try:
+        qos = {sub.topic_name: sub.qos_profile for sub in rig.node.subscriptions}
+        for topic in (contract.STATE_ESTIMATE, contract.COM_ESTIMATE):
+            expected = (ReliabilityPolicy.RELIABLE, 10) if lockstep else (ReliabilityPolicy.BEST_EFFORT, 1)
+            assert (qos[topic.name].reliability, qos[topic.name].depth) == expected, topic.name
+    finally:
+        rig.close()
+
+
 def test_subscribes_only_to_hardware_topics(rig):
     names = {subscription.topic_name for subscription in rig.node.subscriptions}
     assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,

@@ -307,6 +307,19 @@ def test_realtime_watchdog_engages_when_commands_stop(graph, model):
                     and int(peer.latest_diagnostics()['watchdog_engagements']) >= 1)
 
 
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_commands_are_subscribed_reliable_in_lockstep_and_best_effort_newest_only_in_real_time(graph, mode):
+    # The leg controller publishes its commands reliable; in real time the sim steps with the newest
+    # one, so it asks for best effort (matched: the watchdog test above is answered through it) and a
+    # depth of 1; lockstep applies every tick's command: reliable, depth 10.
+    from rclpy.qos import ReliabilityPolicy
+    sim, _ = graph(mode=mode)
+    qos = {sub.topic_name: sub.qos_profile for sub in sim.subscriptions}
+    expected = (ReliabilityPolicy.RELIABLE, 10) if mode == 'lockstep' else (ReliabilityPolicy.BEST_EFFORT, 1)
+    for topic in (contract.JOINT_COMMANDS, contract.THRUSTER_COMMAND):
+        assert (qos[topic.name].reliability, qos[topic.name].depth) == expected, topic.name
+
+
 def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
     # realtime_factor 0.25: sim time may never run ahead of 0.25 x the wall time since tick 0 (plus
     # one tick); on a loaded machine it may fall behind, but not below a fifth of that pace.

@@ -292,7 +292,7 @@ class LegControllerNode(Node):
                 (contract.STATE_ESTIMATE, 'odom', _decode_state),
                 (contract.COM_ESTIMATE, 'com', self._decode_com)):
             topic.subscribe(self, self._make_callback(topic.name, name, decode),
-                            qos=contract.per_tick_qos(topic.subscription_qos, lockstep), raw=True)
+                            qos=contract.stack_per_tick_qos(topic.subscription_qos, lockstep), raw=True)
         contract.FOOTSTEP.subscribe(self, self._make_callback(contract.FOOTSTEP.name, 'footstep',
                                                               self._decode_footstep), raw=True)
         self._horizontal_thrust: HorizontalThrust | None = None

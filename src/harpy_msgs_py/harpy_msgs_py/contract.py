@@ -15,7 +15,9 @@ QoS choices:
   commands in the sim. A node that falls behind then answers the newest tick instead of working
   through up to ten stale ones queued behind it (which had kept the command latency at 16-22 ms once
   a slow host fell behind, and the robot fell); in lockstep every tick is answered, so the depth
-  stays 10 there.
+  stays 10 there. The estimates and the commands, which the stack's own nodes publish, are then
+  also subscribed best effort (:func:`stack_per_tick_qos`); the sensors keep the ``sensor_qos``
+  the user chose.
 - ``LATCHED_QOS`` (reliable, keep last 1, transient local): the current plan and gait state, so a
   late-joining node gets the latest value at once. Subscriptions to these topics keep the last 10
   (``LATCHED_SUBSCRIPTION_QOS``): with a depth of 1 a sample of any other publisher on the topic
@@ -124,6 +126,19 @@ def per_tick_qos(qos: QoSProfile, lockstep: bool) -> QoSProfile:
     """QoS of a subscription to a per-tick input of the control path: ``qos`` in lockstep (every tick
     is answered), :func:`latest_only` in real time."""
     return qos if lockstep else latest_only(qos)
+
+
+def stack_per_tick_qos(qos: QoSProfile, lockstep: bool) -> QoSProfile:
+    """QoS of a subscription to a per-tick input that another node of this stack publishes (the
+    estimates in the leg controller, the commands in the sim): ``qos`` in lockstep; in real time
+    :func:`latest_only` and best effort. Only the newest sample is used, so a retransmission would
+    come too late to matter; a reliable reader costs its publisher acknowledgement bookkeeping (here,
+    publishing a raw Odometry to two readers in two other processes: p50 118-145 us to reliable
+    readers, 80-112 us to best-effort ones)."""
+    if lockstep:
+        return qos
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=qos.durability)
 
 
 @dataclass(frozen=True)

@@ -208,7 +208,7 @@ class SimNode(Node):
         self._pub_truth = contract.GROUND_TRUTH.publisher(self)
         self._pub_contacts = (contract.CONTACT_LEFT.publisher(self), contract.CONTACT_RIGHT.publisher(self))
         self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
-        command_qos = contract.per_tick_qos(contract.COMMAND_QOS, self.lockstep)   # real time: the newest
+        command_qos = contract.stack_per_tick_qos(contract.COMMAND_QOS, self.lockstep)   # real time: the newest
         if p['joint_command_input'] == 'effort_array':
             joint_subscription = self.create_subscription(
                 Float64MultiArray, p['effort_command_topic'], self._on_effort_array, command_qos, raw=True)
