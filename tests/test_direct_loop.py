@@ -18,6 +18,7 @@ import pytest
 
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_bringup.metrics import ESTIMATION_LIMITS, estimation_errors_from_arrays
+from harpy_leg_control.estimator import EstimatorConfig
 from harpy_leg_control.leg_control import LegControlConfig
 from harpy_sim_node.pushes import Push
 from harpy_sim_node.world import SensorNoise
@@ -29,6 +30,8 @@ VELOCITY_TOLERANCE = 0.05
 PUSH_FORCE_N, PUSH_DURATION_S, RECOVERY_S = 10.0, 0.1, 3.0
 PUSH_STARTS_S = (2.0, 2.06, 2.12)        # a step lasts about 0.22 s
 WORST_LATERAL_PUSH_NS = 3.0              # issue 9's push target
+SLIDING_PUSH_NS, SLIDING_PUSH_THRUST_N = 3.0, 15.0   # issue 9: forward, at a right touchdown
+SLIDING_PUSH_WINDOW_S = 0.7              # the push and three touchdowns after it (a step lasts ~0.22 s)
 LATENCY_S = 0.002                        # one control tick
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
@@ -161,12 +164,51 @@ def test_the_worst_lateral_push_is_recovered_with_step_timing_adaptation(worst_l
     assert adapted.missed_touchdowns == 0 and adapted.leg_fallbacks == 0
 
 
+@pytest.fixture(scope='module')
+def sliding_push(runs):
+    """Issue 9's forward push of 3 N s (30 N for 0.1 s) at 15 N as the right foot lands (the first
+    right touchdown after 2 s of the unpushed gait, phase 1/2 of the robustness study's stride),
+    after which a landing foot slides at the friction cone's edge; with and without the
+    estimator's slip gate, until three touchdowns after the push."""
+    unpushed = runs[('in_place', SLIDING_PUSH_THRUST_N, True)]
+    switches = np.flatnonzero(np.diff(unpushed.stance)) + 1
+    start = float(next(unpushed.t[i] for i in switches if unpushed.t[i] >= 2.0 and unpushed.stance[i] == 1))
+    push = Push(start, (SLIDING_PUSH_NS / PUSH_DURATION_S, 0.0, 0.0), PUSH_DURATION_S)
+    configs = {gate: DirectLoopConfig(duration_s=start + SLIDING_PUSH_WINDOW_S, thrust_n=SLIDING_PUSH_THRUST_N,
+                                      pushes=(push,), estimator=EstimatorConfig(slip_gate=gate))
+               for gate in (True, False)}
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('spawn')) as pool:
+        return dict(zip(configs, pool.map(run_direct_loop, configs.values())))
+
+
+def test_the_slip_gate_keeps_the_velocity_through_a_sliding_touchdown(sliding_push):
+    # Trusting every contact foot, the estimator reads the sliding landing foot as the body moving:
+    # issue 9 measured -2.4 m/s against a true +0.05 m/s. The gate passes a contact foot whose
+    # velocity innovation is below sqrt(16.27 S), S ~ foot_velocity_noise^2 = 0.01 (m/s)^2, i.e.
+    # about 0.4 m/s, and releases it above: the estimate stays within that of the truth (0.5 m/s
+    # allowed), where the trusting one is off by more than 1 m/s.
+    gated, trusting = sliding_push[True], sliding_push[False]
+    errors = {gate: np.abs(result.estimate_velocity[:, :2] - result.base_velocity[:, :2]).max()
+              for gate, result in sliding_push.items()}
+    assert errors[False] > 1.0
+    assert errors[True] < 0.5
+    assert gated.slipping_foot_updates > 0 and trusting.slipping_foot_updates == 0
+
+
 def test_unpushed_gaits_are_never_hastened(runs):
     # The step timing adaptation's margin lies above what the unpushed gaits reach: they are the
     # paper's gait, unchanged.
     for key in (('in_place', 0.0, True), ('in_place', 15.0, True), ('in_place', 30.0, True),
                 ('walk', 'forward'), ('walk', 'sideways')):
         assert runs[key].hastened_steps == 0, key
+
+
+def test_feet_that_hold_pass_the_no_slip_test(runs):
+    # Stepping in place the stance foot holds (its horizontal force stays well inside the friction
+    # cone), so the estimator's slip gate releases no foot at any thrust, with or without the QP or
+    # sensor noise: the filter is the one without the gate, bit for bit.
+    for key in [('in_place',) + key for key in IN_PLACE] + [('noisy',), ('body', 15.0)]:
+        assert runs[key].slipping_foot_updates == 0, key
 
 
 def test_stepping_in_place_with_sensor_noise(runs):

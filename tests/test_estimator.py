@@ -11,6 +11,8 @@ IMU and encoders; errors against ground truth must meet issue 4's limits (ESTIMA
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -301,6 +303,70 @@ def test_bad_stance_foot_and_bad_config_are_rejected(model):
         EstimatorConfig(accel_noise_density=float('nan'))
     with pytest.raises(ValueError, match='foot_velocity_noise'):
         EstimatorConfig(foot_velocity_noise=0.0)
+    for threshold in (0.0, -16.27, float('inf'), float('nan')):
+        with pytest.raises(ValueError, match='slip_gate_threshold'):
+            EstimatorConfig(slip_gate_threshold=threshold)
+
+
+SLIDE_VELOCITY = np.array([1.0, 0.0, 0.0])
+"""A stance foot sliding forward at 1 m/s: the landing foot of issue 9's fall slid about this fast
+(18 cm in a step), ten times the configured velocity noise (foot_velocity_noise, 0.1 m/s)."""
+SLIDE_TICKS = (100, 150)
+
+
+def sliding_stance_run(model, config):
+    """The base at rest over a left stance foot that slides at SLIDE_VELOCITY from tick 100 to 150
+    (0.1 s, 10 cm), then holds; the right foot is carried 3 cm above the ground. Joint angles and
+    rates are those of the sliding foot (inverse kinematics and the foot Jacobian); the IMU reads
+    the resting base (zero acceleration). Returns the estimator and its outputs per tick."""
+    base = np.array([0.0, 0.0, standing_height(model) - 0.01])
+    feet0 = standing_feet(model, base)
+    feet0[:, 2] = model.foot_radius
+    feet0[1, 2] += 0.03
+    estimator = StateEstimator(model, config)
+    outputs = []
+    for k in range(250):
+        slid_ticks = min(max(k - SLIDE_TICKS[0], 0), SLIDE_TICKS[1] - SLIDE_TICKS[0])
+        sliding = SLIDE_TICKS[0] <= k < SLIDE_TICKS[1]
+        feet = feet0.copy()
+        feet[0] += SLIDE_VELOCITY * slid_ticks * DT_NS * 1e-9
+        feet_velocity = np.array([SLIDE_VELOCITY if sliding else np.zeros(3), np.zeros(3)])
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                                 feet, feet_velocity)
+        outputs.append(estimator.update(imu, joints, 'left_foot'))
+    return estimator, outputs, base
+
+
+def test_a_sliding_stance_foot_is_released_and_the_velocity_rests_on_the_imu(model):
+    # The base does not move and the IMU reads no horizontal acceleration, so the IMU-integrated
+    # velocity is exactly 0 throughout. Leg odometry that takes the stance foot as fixed reads the
+    # slide as the base moving backwards at 1 m/s. The foot's velocity innovation is then 1 m/s
+    # against S ~ 0.1^2 (m/s)^2: d^2 ~ 100, far above the chi-square threshold of 16.27, on every
+    # tick of the slide.
+    gated, gated_outputs, base = sliding_stance_run(model, POINT_FEET)
+    trusting, trusting_outputs, _ = sliding_stance_run(model, replace(POINT_FEET, slip_gate=False))
+    start, end = SLIDE_TICKS
+    slide_m = np.linalg.norm(SLIDE_VELOCITY) * (end - start) * DT_NS * 1e-9
+    # Before the slide both are the same filter on the same data, bit for bit.
+    for first, second in zip(gated_outputs[:start], trusting_outputs[:start]):
+        np.testing.assert_array_equal(first.base.linear_velocity, second.base.linear_velocity)
+    # Trusting the foot, the estimate follows the slide: more than half of -1 m/s by its end, and
+    # the base position drifts back by most of the 10 cm slide.
+    assert trusting_outputs[end - 1].base.linear_velocity[0] < -0.5 * SLIDE_VELOCITY[0]
+    assert trusting_outputs[-1].base.position[0] < base[0] - 0.5 * slide_m
+    assert trusting.slipping_foot_updates == 0
+    # Gated, every tick of the slide releases the foot and the velocity stays with the IMU's 0:
+    # within a twentieth of the slide speed (half the velocity noise), the position within 5 mm.
+    assert gated.slipping_foot_updates == end - start
+    for output in gated_outputs[start:end]:
+        assert output.contact == (False, False)
+    velocities = np.array([output.base.linear_velocity for output in gated_outputs])
+    assert np.abs(velocities).max() < 0.05 * np.linalg.norm(SLIDE_VELOCITY)
+    assert np.abs(gated_outputs[-1].base.position - base).max() < 0.005
+    # Once the foot holds again it is taken as fixed where it came to rest (10 cm further on).
+    assert gated_outputs[-1].contact == (True, False)
+    np.testing.assert_allclose(gated_outputs[-1].feet[0, 0], base[0] + (gated_outputs[0].feet[0, 0] - base[0])
+                               + slide_m, atol=0.005)
 
 
 def test_noisy_sensors_at_rest_stay_near_zero_velocity(model):
@@ -527,3 +593,29 @@ def test_gyro_bias_estimate_while_stepping_in_the_simulation():
     settled = result.t >= 2.0
     error = np.abs(result.estimate_gyro_bias[settled] - MEMS_GYRO_BIAS)
     assert np.all(error < 0.1 * np.abs(MEMS_GYRO_BIAS)), error.max(axis=0)
+
+
+def test_a_wrong_velocity_locks_the_legs_out_only_until_its_uncertainty_has_grown(model):
+    # Reset with a velocity 1 m/s wrong over a resting stance foot: every contact update fails the
+    # slip test at first, so only the IMU's prediction acts and P_vv grows as P0 + q t (q =
+    # accel_noise_density^2). The test passes again once e^2 / (P0 + q t + R) < threshold, i.e.
+    # after t* = (e^2 / threshold - P0 - R) / q = (1 / 16.27 - 0.01 - 0.01) / 0.04 = 1.04 s; from then
+    # on the legs correct the velocity to the true 0.
+    config = EstimatorConfig()
+    error = 1.0
+    expected_s = ((error ** 2 / config.slip_gate_threshold - config.initial_velocity_std ** 2
+                   - config.foot_velocity_noise ** 2) / config.accel_noise_density ** 2)
+    base = np.array([0.0, 0.0, standing_height(model)])
+    feet = standing_feet(model, base)
+    estimator = StateEstimator(model, config)
+    estimator.reset(BaseState(0, base, IDENTITY, np.array([error, 0.0, 0.0]), np.zeros(3)))
+    released_until_s = 0.0
+    for k in range(int(1.5 * expected_s / (DT_NS * 1e-9))):
+        imu, joints = synthesise(model, k * DT_NS, base, np.zeros(3), np.zeros(3), IDENTITY, np.zeros(3),
+                                 feet, np.zeros((2, 3)))
+        released = estimator.slipping_foot_updates
+        out = estimator.update(imu, joints, 'left_foot')
+        if estimator.slipping_foot_updates > released:
+            released_until_s = k * DT_NS * 1e-9
+    assert released_until_s == pytest.approx(expected_s, rel=0.1)
+    np.testing.assert_allclose(out.base.linear_velocity, 0.0, atol=0.01)

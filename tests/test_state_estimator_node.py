@@ -22,7 +22,7 @@ from harpy_msgs_py.params import ParameterConfigError
 from harpy_msgs_py.samples import ImuSample, JointStateSample, StanceFoot
 
 from harpy_leg_control.estimator import StateEstimator
-from harpy_leg_control.kinematics import foot_position
+from harpy_leg_control.kinematics import foot_jacobian, foot_position
 from harpy_leg_control.state_estimator_node import StateEstimatorNode
 
 from driver_qos import default_file_args, driver_qos
@@ -192,6 +192,36 @@ def test_bad_parameter_is_refused_with_a_reason(rig):
     accepted = rig.node.set_parameters([Parameter('foot_velocity_noise', value=0.02)])[0]
     assert accepted.successful
     assert rig.node.estimator.config.foot_velocity_noise == 0.02
+
+
+def test_slip_gate_parameters_are_validated_and_released_feet_counted_on_diagnostics(rig, model):
+    for bad in (-1.0, 0.0):
+        result = rig.node.set_parameters([Parameter('slip_gate_threshold', value=bad)])[0]
+        assert not result.successful and 'slip_gate_threshold' in result.reason
+    assert rig.node.estimator.config.slip_gate_threshold == 16.27
+    # Standing on the left foot, at rest for five ticks, then three ticks whose left-leg joint rates
+    # say the foot moves 1 m/s forward under the resting base (the IMU reads rest): a velocity
+    # innovation of 1 m/s against S ~ 0.02 (m/s)^2 (initial velocity and measurement variances),
+    # d^2 ~ 50 > 16.27, so each of the three is released and counted; the resting ticks are not.
+    rig.stance_pub.publish(stance_foot_to_msg(StanceFoot(0, 'left_foot', np.zeros(3))))
+    wait_for(rig.executor, lambda: (rig.diagnostics
+                            and rig.latest_diagnostic_values()[0]['stance_foot'] == 'left_foot'),
+                   'the stance foot on /diagnostics')
+    q = np.array(model.standing_joint_positions)
+    sliding_rates = np.concatenate([np.linalg.solve(foot_jacobian(model, 0, q[:3]), [1.0, 0.0, 0.0]),
+                                    np.zeros(3)])
+    for tick in range(1, 9):
+        imu, joints = standing_samples(model, tick * TICK_NS)
+        if tick > 5:
+            joints = JointStateSample(joints.stamp_ns, joints.position, sliding_rates, joints.effort)
+        rig.imu_pub.publish(imu_to_msg(imu))
+        rig.joint_pub.publish(joint_state_to_msg(joints))
+        wait_for(rig.executor, lambda: len(rig.odom) == tick, f'the estimate of tick {tick}')
+    values = rig.wait_for_report(lambda values: values['estimates'] == '8', 'diagnostics after 8 estimates')
+    assert values['slipping_foot_updates'] == '3'
+    assert (values['contact_left'], values['contact_right']) == ('False', 'False')
+    assert rig.node.set_parameters([Parameter('slip_gate', value=False)])[0].successful
+    assert not rig.node.estimator.config.slip_gate
 
 
 def test_bad_start_up_parameter_stops_the_node(ros_context):

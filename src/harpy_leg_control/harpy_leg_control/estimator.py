@@ -22,9 +22,20 @@ so a contact foot rolls as the leg pitches or rolls: its centre moves at v_roll 
 In the walking direct loop at 0.2 m/s this term is the difference between ~0.5 cm and ~10 cm of
 position drift per 10 s (``EstimatorConfig.rolling_feet`` switches it off).
 
-The measurement matrix is constant for a given set of contact feet, so the three possible matrices are
-built once, as are the matching process noise rates. Orientation is the IMU's own (hardware IMUs
-estimate orientation); the angular velocity is the gyro's minus its bias, which
+Slip: the no-slip rows are tested before they are used. A contact foot's velocity innovation
+y = v_meas - v (its three rows) has covariance S = P_vv + R_v; a foot obeying the model gives a
+normalised innovation squared d^2 = y^T S^-1 y distributed as chi-square with 3 degrees of freedom.
+When d^2 exceeds ``EstimatorConfig.slip_gate_threshold`` the foot is sliding (or has not settled
+after touchdown): for that update it is released like a swing foot (its velocity and height rows
+dropped, its position process noise raised to the swing foot's, so its state follows the leg
+odometry), the velocity rests on the IMU's prediction, and the update is counted
+(``StateEstimator.slipping_foot_updates``). While no velocity row is used P_vv grows by
+accel_noise_density^2 per second, so the test widens again: a state velocity wrong by 1 m/s (a
+``reset`` with a wrong initial velocity) is corrected by the legs after about 1 s.
+
+The measurement matrix is constant for a given set of contact feet, so the four possible matrices
+(no foot, either, both) are built once, as are the matching process noise rates. Orientation is the
+IMU's own (hardware IMUs estimate orientation); the angular velocity is the gyro's minus its bias, which
 :class:`GyroBiasEstimator` estimates from the IMU orientation.
 
 The update runs on every control tick, so its 3-vector work is plain float arithmetic and the
@@ -61,7 +72,9 @@ from harpy_leg_control.kinematics import WholeBodyCom, foot_position_and_jacobia
 _P, _V = slice(0, 3), slice(3, 6)
 _FEET = (slice(6, 9), slice(9, 12))
 _STATE_SIZE = 12
-_CONTACT_SETS: tuple[tuple[int, ...], ...] = ((0,), (1,), (0, 1))
+_CONTACT_SETS: tuple[tuple[int, ...], ...] = ((), (0,), (1,), (0, 1))
+_SLIP_GATE_DOF = 3
+"""Rows of a contact foot's no-slip velocity test (chi-square degrees of freedom)."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +107,18 @@ class EstimatorConfig:
     False holds the foot centre fixed."""
     gyro_bias_time_constant_s: float = 2.0
     """Averaging time of the gyro bias estimate, s (:class:`GyroBiasEstimator`)."""
+    slip_gate: bool = True
+    """Slip-aware leg odometry: a contact foot whose no-slip velocity rows fail the test of
+    ``slip_gate_threshold`` is released like a swing foot for that update; False trusts every
+    contact foot."""
+    slip_gate_threshold: float = 16.27
+    """Normalised innovation squared d^2 = y^T S^-1 y (dimensionless) of a contact foot's three
+    velocity rows above which it is taken as sliding: 16.27 is the 99.9 % quantile of chi-square
+    with 3 degrees of freedom, i.e. a foot obeying the no-slip model with the noises above fails it
+    once in 1,000 updates. With S about foot_velocity_noise^2 (0.01 (m/s)^2) a foot is released
+    once it moves at about 0.4 m/s. The noises are generous for a foot that holds: stepping in place
+    (0-30 N) and turning reach d^2 <= 7, with MEMS sensor noise <= 10; a landing foot that still
+    moves reaches 33 walking at 0.2 m/s and 262 at 0.5 m/s."""
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -216,6 +241,8 @@ class StateEstimator:
         self._gravity = (0.0, 0.0, -GRAVITY)
         self.gyro_bias = GyroBiasEstimator(config.gyro_bias_time_constant_s)
         """The gyro bias estimate (reset with :meth:`reset`)."""
+        self.slipping_foot_updates = 0
+        """Contact-foot updates whose no-slip rows the slip gate dropped, since construction."""
         self.configure(config)
         self.reset()
 
@@ -316,7 +343,7 @@ class StateEstimator:
         else:
             dt = (stamp - self._last_stamp) * 1e-9
             self._predict(dt, acceleration, rolling, contacts)
-            self._correct(relative, velocity_from_foot, contacts)
+            contacts = self._correct(dt, relative, velocity_from_foot, contacts)
         self._last_stamp = stamp
         self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
         return self._last_output
@@ -350,7 +377,7 @@ class StateEstimator:
 
     def _contacts(self, stance_foot: str | None, relative: list[list[float]]) -> tuple[int, ...]:
         if stance_foot is not None:
-            return _CONTACT_SETS[FOOT_FRAMES.index(stance_foot)]
+            return (FOOT_FRAMES.index(stance_foot),)
         heights = [relative[leg][2] for leg in range(2)]
         lowest = min(heights)
         tolerance = self.config.contact_height_tolerance_m
@@ -399,18 +426,64 @@ class StateEstimator:
         covariance[:, _P] += dt * covariance[:, _V]
         covariance.flat[::_STATE_SIZE + 1] += self._process_noise[contacts] * dt
 
-    def _correct(self, relative: list[list[float]], velocity_from_foot: list[list[float]],
-                 contacts: tuple[int, ...]) -> None:
+    def _innovation(self, relative: list[list[float]], velocity_from_foot: list[list[float]],
+                    contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Innovation y, P H^T and S = H P H^T + R of the leg odometry for a set of contact feet."""
         matrix, variances = self._measurements[contacts]
         measured = [*relative[0], *relative[1]]
         for leg in contacts:
             measured += velocity_from_foot[leg]
             measured.append(self.model.foot_radius)
-        covariance = self._covariance
         innovation = np.array(measured) - matrix @ self._state
-        ph_t = covariance @ matrix.T
+        ph_t = self._covariance @ matrix.T
         innovation_covariance = matrix @ ph_t
         innovation_covariance.flat[::matrix.shape[0] + 1] += variances
+        return innovation, ph_t, innovation_covariance
+
+    def _slipping_feet(self, innovation: np.ndarray, innovation_covariance: np.ndarray,
+                       contacts: tuple[int, ...]) -> tuple[int, ...]:
+        """The contact feet whose velocity rows fail the chi-square test: d^2 = y^T S^-1 y over the
+        foot's three velocity rows above ``slip_gate_threshold`` (3x3 Cholesky in plain floats)."""
+        threshold = self.config.slip_gate_threshold
+        slipping = []
+        for index, leg in enumerate(contacts):
+            row = 6 + 4 * index
+            (s11, s12, s13), (_, s22, s23), (_, _, s33) = \
+                innovation_covariance[row:row + _SLIP_GATE_DOF, row:row + _SLIP_GATE_DOF].tolist()
+            y1, y2, y3 = innovation[row:row + _SLIP_GATE_DOF].tolist()
+            l11 = math.sqrt(s11)
+            l21, l31 = s12 / l11, s13 / l11
+            l22 = math.sqrt(s22 - l21 * l21)
+            l32 = (s23 - l31 * l21) / l22
+            l33 = math.sqrt(s33 - l31 * l31 - l32 * l32)
+            z1 = y1 / l11
+            z2 = (y2 - l21 * z1) / l22
+            z3 = (y3 - l31 * z1 - l32 * z2) / l33
+            if z1 * z1 + z2 * z2 + z3 * z3 > threshold:
+                slipping.append(leg)
+        return tuple(slipping)
+
+    def _correct(self, dt: float, relative: list[list[float]], velocity_from_foot: list[list[float]],
+                 contacts: tuple[int, ...]) -> tuple[int, ...]:
+        """Kalman update with the leg odometry; returns the contact feet it took as fixed (those the
+        slip gate did not release)."""
+        innovation, ph_t, innovation_covariance = self._innovation(relative, velocity_from_foot, contacts)
+        slipping = (self._slipping_feet(innovation, innovation_covariance, contacts)
+                    if self.config.slip_gate and contacts else ())
+        if slipping:
+            # Released like a swing foot for this update: the swing density instead of the stance
+            # density the prediction added, and no velocity or height rows.
+            config = self.config
+            extra = (config.swing_foot_noise_density ** 2 - config.stance_foot_noise_density ** 2) * dt
+            for leg in slipping:
+                for index in range(_FEET[leg].start, _FEET[leg].stop):
+                    self._covariance[index, index] += extra
+            self.slipping_foot_updates += len(slipping)
+            contacts = tuple(leg for leg in contacts if leg not in slipping)
+            innovation, ph_t, innovation_covariance = self._innovation(relative, velocity_from_foot,
+                                                                       contacts)
+        matrix = self._measurements[contacts][0]
+        covariance = self._covariance
         # K = P H^T S^-1, from S K^T = H P: LAPACK's gesv, the routine numpy.linalg.solve calls,
         # through scipy's direct wrapper (without numpy's per-call checks and error state: a
         # quarter of the cost). K^T is laid out row-major as numpy's solve returns it, so that
@@ -422,6 +495,7 @@ class StateEstimator:
         self._state += gain @ innovation
         covariance -= gain @ ph_t.T
         self._covariance = 0.5 * (covariance + covariance.T)
+        return contacts
 
     def _output(self, stamp: int, quaternion: np.ndarray, rotation: np.ndarray, omega: np.ndarray,
                 q: np.ndarray, q_dot: np.ndarray, contacts: tuple[int, ...]) -> EstimatorOutput:

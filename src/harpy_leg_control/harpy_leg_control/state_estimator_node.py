@@ -10,7 +10,8 @@ older than ``max_imu_age_s`` (stale: counted, no estimate). The latest stance fo
 A complete tick older than the last one means time restarted (sim reset): the estimator starts again
 from it. The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every
 driver). Malformed messages are rejected, counted per topic and reason, and reported on
-/diagnostics, as are the synchroniser's drops. Never uses /sim/... topics.
+/diagnostics, as are the synchroniser's drops and the contact-foot updates the slip gate released
+(``slipping_foot_updates``). Never uses /sim/... topics.
 
 Parameters (config/state_estimator_node.yaml): the settings of
 :class:`~harpy_leg_control.estimator.EstimatorConfig` (changeable at run time; a bad value is
@@ -58,6 +59,10 @@ _DESCRIPTIONS = {
     'initial_velocity_std': 'initial base velocity uncertainty (std), m/s',
     'rolling_feet': 'contact feet roll without slipping (false: foot centres held fixed)',
     'gyro_bias_time_constant_s': 'averaging time of the gyro bias estimate (from the IMU orientation), s',
+    'slip_gate': ('slip-aware leg odometry: a contact foot failing the no-slip test is released like a '
+                  'swing foot for that update (false: every contact foot is trusted)'),
+    'slip_gate_threshold': ('no-slip test: d^2 = y^T S^-1 y of a contact foot\'s three velocity rows above '
+                            'this is a slide (dimensionless; 16.27 = chi-square 3 dof, 99.9 %)'),
 }
 _DEFAULTS = EstimatorConfig()
 ESTIMATOR_PARAMETERS: tuple[str, ...] = tuple(field.name for field in fields(EstimatorConfig))
@@ -224,6 +229,7 @@ class StateEstimatorNode(Node):
             'update_time_us': self._update_seconds * 1e6,
             'gyro_bias_rad_s': (' '.join(f'{value:.6f}' for value in output.gyro_bias) if output
                                 else 'none'),
+            'slipping_foot_updates': self._estimator.slipping_foot_updates,
         }
         values.update(counter_values('pending', self._sync.pending_counts()))
         values.update(rejection_values(self._rejected))
