@@ -18,7 +18,7 @@ harpy_state_estimator:
     initial_velocity_std: 0.1          # m/s
     rolling_feet: true                 # contact foot spheres roll without slipping (false: centres fixed)
     gyro_bias_time_constant_s: 2.0     # s, averaging time of the gyro bias estimate (IMU orientation)
-    slip_gate: true                    # slip-aware leg odometry: a contact foot failing the no-slip test is released
+    slip_gate: false                   # true: a contact foot failing the no-slip test is released (README Reliability: why off)
     slip_gate_threshold: 16.27         # d^2 of a contact foot's 3 velocity rows: chi-square 3 dof, 99.9 % (unpushed in place <= 10)
     lockstep: false                    # true: pair IMU and joint state of one stamp (read only)
     sensor_qos: best_effort            # sensor reliability: best_effort matches every driver (read only)

@@ -52,6 +52,7 @@ def runs():
     # give the results a serial run would.
     configs = {('in_place',) + key: config for key, config in IN_PLACE.items()}
     configs[('noisy',)] = DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1)
+    configs[('slip_gate', 0.0)] = replace(IN_PLACE[(0.0, True)], estimator=EstimatorConfig(slip_gate=True))
     configs[('latency',)] = DirectLoopConfig(duration_s=10.0, command_latency_s=LATENCY_S)
     configs[('body', 15.0)] = DirectLoopConfig(duration_s=10.0, thrust_n=15.0, thrust_frame='body')
     for name, cmd_vel in WALKS.items():
@@ -204,11 +205,13 @@ def test_unpushed_gaits_are_never_hastened(runs):
 
 
 def test_feet_that_hold_pass_the_no_slip_test(runs):
-    # Stepping in place the stance foot holds (its horizontal force stays well inside the friction
-    # cone), so the estimator's slip gate releases no foot at any thrust, with or without the QP or
-    # sensor noise: the filter is the one without the gate, bit for bit.
-    for key in [('in_place',) + key for key in IN_PLACE] + [('noisy',), ('body', 15.0)]:
-        assert runs[key].slipping_foot_updates == 0, key
+    # Stepping in place the stance foot holds (it lands nearly at rest and its horizontal force
+    # stays inside the friction cone), so the estimator's slip gate releases no foot in 20 s and
+    # the run is the one without the gate, bit for bit.
+    gated, trusting = runs[('slip_gate', 0.0)], runs[('in_place', 0.0, True)]
+    assert gated.slipping_foot_updates == 0
+    np.testing.assert_array_equal(gated.estimate_velocity, trusting.estimate_velocity)
+    np.testing.assert_array_equal(gated.base_position, trusting.base_position)
 
 
 def test_stepping_in_place_with_sensor_noise(runs):

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+from harpy_bringup.metrics import ESTIMATION_LIMITS, estimation_errors_from_arrays
+from harpy_leg_control.estimator import EstimatorConfig
 
 TILT_LIMIT_DEG = 15.0
 HEIGHT_LIMIT_M = 0.05
@@ -24,7 +26,9 @@ LAST_S = 6.0
 SPEED_CHANGES = ((0.5, 0.3, 0.0), (3.0, 0.5, 0.0), (5.5, 0.0, 0.0))   # (time s, vx, vy): start, faster, stop
 RUNS = {'forward': DirectLoopConfig(duration_s=10.0, cmd_vel=(0.5, 0.0)),
         'sideways': DirectLoopConfig(duration_s=10.0, cmd_vel=(0.0, 0.25)),
-        'changes': DirectLoopConfig(duration_s=7.5, cmd_vel_changes=SPEED_CHANGES)}
+        'changes': DirectLoopConfig(duration_s=7.5, cmd_vel_changes=SPEED_CHANGES),
+        'forward, slip gate': DirectLoopConfig(duration_s=10.0, cmd_vel=(0.5, 0.0),
+                                               estimator=EstimatorConfig(slip_gate=True))}
 
 
 @pytest.fixture(scope='module')
@@ -56,6 +60,29 @@ def test_walking_at_speed_reaches_the_target(runs, name, axis):
     print(f'\n{name} {commanded} m/s: mean over the last {LAST_S} s {np.round(mean, 3)} m/s')
     assert mean[axis] >= TARGET_FRACTION * commanded
     assert abs(mean[1 - axis]) < VELOCITY_TOLERANCE
+
+
+def test_the_slip_gate_keeps_the_estimate_at_speed(runs):
+    # At 0.5 m/s the landing foot meets the ground still moving (about 1.6 m/s forward, the swing's
+    # tracking lag) and slides before it holds; trusting it, the estimate is 10 % slow (0.49 against
+    # 0.55 m/s). With the estimator's slip gate the foot is released while it moves: the estimate
+    # meets issue 4's velocity limit (RMS < 0.1 m/s), its mean over the last 6 s is within the
+    # walking tolerance (0.05 m/s) of the true mean, and so the robot walks within that of the
+    # command. Trusting the foot, the velocity limit is missed.
+    def estimate_errors(result):
+        errors = estimation_errors_from_arrays(
+            np.round(result.t * 1e9).astype(np.int64), result.estimate_position, result.estimate_velocity,
+            result.estimate_orientation, result.base_position, result.base_velocity, result.base_orientation)
+        last = result.t >= result.t[-1] - LAST_S
+        bias = result.estimate_velocity[last, 0].mean() - result.base_velocity[last, 0].mean()
+        return errors['velocity_rms_m_s'], abs(bias)
+    gated, trusting = runs['forward, slip gate'], runs['forward']
+    check_stepping(gated, RUNS['forward, slip gate'].duration_s)
+    rms, bias = estimate_errors(gated)
+    assert rms < ESTIMATION_LIMITS['velocity_rms_m_s'] and bias < VELOCITY_TOLERANCE
+    assert abs(mean_velocity(gated, 4.0, 10.0)[0] - 0.5) < VELOCITY_TOLERANCE
+    assert gated.slipping_foot_updates > 0
+    assert estimate_errors(trusting)[0] > ESTIMATION_LIMITS['velocity_rms_m_s']
 
 
 def test_speed_changes_on_cmd_vel_are_followed(runs):

@@ -343,8 +343,8 @@ def test_a_sliding_stance_foot_is_released_and_the_velocity_rests_on_the_imu(mod
     # slide as the base moving backwards at 1 m/s. The foot's velocity innovation is then 1 m/s
     # against S ~ 0.1^2 (m/s)^2: d^2 ~ 100, far above the chi-square threshold of 16.27, on every
     # tick of the slide.
-    gated, gated_outputs, base = sliding_stance_run(model, POINT_FEET)
-    trusting, trusting_outputs, _ = sliding_stance_run(model, replace(POINT_FEET, slip_gate=False))
+    gated, gated_outputs, base = sliding_stance_run(model, replace(POINT_FEET, slip_gate=True))
+    trusting, trusting_outputs, _ = sliding_stance_run(model, POINT_FEET)
     start, end = SLIDE_TICKS
     slide_m = np.linalg.norm(SLIDE_VELOCITY) * (end - start) * DT_NS * 1e-9
     # Before the slide both are the same filter on the same data, bit for bit.
@@ -601,7 +601,7 @@ def test_a_wrong_velocity_locks_the_legs_out_only_until_its_uncertainty_has_grow
     # accel_noise_density^2). The test passes again once e^2 / (P0 + q t + R) < threshold, i.e.
     # after t* = (e^2 / threshold - P0 - R) / q = (1 / 16.27 - 0.01 - 0.01) / 0.04 = 1.04 s; from then
     # on the legs correct the velocity to the true 0.
-    config = EstimatorConfig()
+    config = EstimatorConfig(slip_gate=True)
     error = 1.0
     expected_s = ((error ** 2 / config.slip_gate_threshold - config.initial_velocity_std ** 2
                    - config.foot_velocity_noise ** 2) / config.accel_noise_density ** 2)

@@ -199,6 +199,9 @@ def test_slip_gate_parameters_are_validated_and_released_feet_counted_on_diagnos
         result = rig.node.set_parameters([Parameter('slip_gate_threshold', value=bad)])[0]
         assert not result.successful and 'slip_gate_threshold' in result.reason
     assert rig.node.estimator.config.slip_gate_threshold == 16.27
+    assert not rig.node.estimator.config.slip_gate
+    assert rig.node.set_parameters([Parameter('slip_gate', value=True)])[0].successful
+    assert rig.node.estimator.config.slip_gate
     # Standing on the left foot, at rest for five ticks, then three ticks whose left-leg joint rates
     # say the foot moves 1 m/s forward under the resting base (the IMU reads rest): a velocity
     # innovation of 1 m/s against S ~ 0.02 (m/s)^2 (initial velocity and measurement variances),
@@ -220,8 +223,6 @@ def test_slip_gate_parameters_are_validated_and_released_feet_counted_on_diagnos
     values = rig.wait_for_report(lambda values: values['estimates'] == '8', 'diagnostics after 8 estimates')
     assert values['slipping_foot_updates'] == '3'
     assert (values['contact_left'], values['contact_right']) == ('False', 'False')
-    assert rig.node.set_parameters([Parameter('slip_gate', value=False)])[0].successful
-    assert not rig.node.estimator.config.slip_gate
 
 
 def test_bad_start_up_parameter_stops_the_node(ros_context):

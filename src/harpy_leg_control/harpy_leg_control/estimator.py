@@ -107,10 +107,14 @@ class EstimatorConfig:
     False holds the foot centre fixed."""
     gyro_bias_time_constant_s: float = 2.0
     """Averaging time of the gyro bias estimate, s (:class:`GyroBiasEstimator`)."""
-    slip_gate: bool = True
+    slip_gate: bool = False
     """Slip-aware leg odometry: a contact foot whose no-slip velocity rows fail the test of
-    ``slip_gate_threshold`` is released like a swing foot for that update; False trusts every
-    contact foot."""
+    ``slip_gate_threshold`` is released like a swing foot for that update; False (the default)
+    trusts every contact foot. Off by default because the controller does worse with the truer
+    estimate: with it the walking estimate no longer lags (velocity RMS 0.017 instead of 0.166 m/s
+    at 0.5 m/s), but the robustness study's sagittal push limit at 15 N falls from 5.62 to 2.75 N s
+    (forward at a touchdown, below issue 9's 3 N s), pushes that fall with ground truth in the loop
+    too (README "Reliability")."""
     slip_gate_threshold: float = 16.27
     """Normalised innovation squared d^2 = y^T S^-1 y (dimensionless) of a contact foot's three
     velocity rows above which it is taken as sliding: 16.27 is the 99.9 % quantile of chi-square
