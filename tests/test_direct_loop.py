@@ -5,8 +5,10 @@ Thresholds are the issue's: stepping in place 20 s at u_t = 0 and 15 N with tilt
 reported); walking 0.2 m/s forward and 0.1 m/s sideways for 10 s with the mean velocity within
 0.05 m/s; lateral and sagittal pushes of 1 N s (10 N for 0.1 s) recovered, upright 3 s later, at
 three points of a step (recovery depends on the gait phase at the push); issue 9's worst lateral push
-at its 3 N s target, recovered with the step timing adaptation and not without. Every
-run uses the state estimator (not ground truth) and is deterministic; each runs once per module.
+at its 3 N s target, recovered with the step timing adaptation and not without; the estimator's
+slip gate: stepping in place with it is the run without it, and it keeps the velocity through
+issue 9's sliding touchdown (3 N s forward at 15 N). Every run uses the state estimator (not
+ground truth) and is deterministic; each runs once per module.
 """
 
 import multiprocessing
