@@ -27,6 +27,7 @@ harpy_cp_planner:
     eps_rel: 1.0e-7
     max_iter: 4000
     time_limit_s: 0.0                  # 0 = none (deterministic lockstep)
+    lockstep: false                    # true: every CoM estimate reliably (lockstep sim); false: the newest, best effort (read only)
     tool_rate_hz: 100.0                # Hz, /planner/capture_point and /planner/control_effort (tools only)
     max_cmd_vel: [0.7, 0.25]           # |cmd_vel| limit per axis (x, y), m/s; beyond it clamped (direct loop:
                                        # 0.7 forward walks; 0.3 sideways tilts 16 deg)

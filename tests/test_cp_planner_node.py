@@ -185,7 +185,7 @@ def test_bad_parameters_refused_and_node_keeps_running(make_harness, model):
 
 def test_nan_estimate_rejected_counted_and_never_published(make_harness, model):
     # Estimates on planning ticks (one per planning period), as a lockstep leg controller awaits them.
-    harness = make_harness(diagnostics_period_s=0.1)
+    harness = make_harness(diagnostics_period_s=0.1, lockstep=True)
     first, second, third = (1_000_000 + k * plan_period_ns(model) for k in range(3))
     harness.send_com(first, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
     harness.footstep_for(first)
@@ -291,7 +291,7 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
     # the others are not even decoded (a NaN one among them is not rejected). Time going back (a sim
     # reset) passes at once.
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    harness = make_harness(rate_hz=100.0)
+    harness = make_harness(rate_hz=100.0, lockstep=True)   # every estimate delivered
     ms = 1_000_000
     deep = {name: [] for name in ('footstep', 'capture', 'effort')}
     for topic, name in ((contract.FOOTSTEP, 'footstep'), (contract.CAPTURE_POINT, 'capture'),
@@ -365,6 +365,21 @@ def test_capture_point_and_effort_go_out_at_the_tool_rate(make_harness, model):
     assert [stamp_to_ns(m.header.stamp) for m in deep['footstep']] == planned
     for name in ('capture', 'effort'):
         assert [stamp_to_ns(m.header.stamp) for m in deep[name]] == [0, 12 * ms, 20 * ms, 32 * ms], name
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_real_time_plans_the_newest_estimate_of_a_backlog(make_harness, model, lockstep):
+    # Three estimates, each in a planning period of its own, arrive while the planner is not
+    # running (as when it falls behind). Lockstep (reliable, keep last 10) plans all three; real
+    # time (best effort, keep last 1) keeps only the newest sample, so only it is planned.
+    harness = make_harness(lockstep=lockstep)
+    stamps = [1_000_000 + k * plan_period_ns(model) for k in range(3)]
+    for stamp in stamps:
+        harness.send_com(stamp, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
+    harness.footstep_for(stamps[-1])
+    spin_for(harness.executor, 0.2)
+    planned = [stamp_to_ns(m.header.stamp) for m in harness.footsteps]
+    assert planned == (stamps if lockstep else stamps[-1:])
 
 
 def test_a_repeated_estimate_of_the_last_planned_tick_gets_the_same_footstep_again(make_harness):

@@ -17,7 +17,7 @@ from harpy_msgs_py import contract
 from harpy_msgs_py.convert import (imu_to_msg, joint_state_to_msg, odometry_from_msg, stamp_to_ns,
                                    stance_foot_to_msg)
 from harpy_msgs_py.model import GRAVITY
-from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ODOM_FRAME
+from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, ODOM_FRAME
 from harpy_msgs_py.params import ParameterConfigError
 from harpy_msgs_py.samples import ImuSample, JointStateSample, StanceFoot
 
@@ -59,14 +59,20 @@ class Rig:
                                        self.odom.append, contract.STATE_ESTIMATE.qos)
         self.probe.create_subscription(contract.COM_ESTIMATE.msg_type, contract.COM_ESTIMATE.name,
                                        self.com.append, contract.COM_ESTIMATE.qos)
+        # Only the estimator's own reports: another node of the same context (another test's
+        # leftover) also publishes on /diagnostics.
         self.probe.create_subscription(contract.DIAGNOSTICS.msg_type, contract.DIAGNOSTICS.name,
-                                       self.diagnostics.append, contract.DIAGNOSTICS.qos)
+                                       self._on_diagnostics, contract.DIAGNOSTICS.qos)
         wait_for(self.executor, lambda: (self.imu_pub.get_subscription_count() > 0
                                  and self.joint_pub.get_subscription_count() > 0
                                  and self.stance_pub.get_subscription_count() > 0
                                  and self.node.count_subscribers(contract.STATE_ESTIMATE.name) > 0
                                  and self.node.count_subscribers(contract.COM_ESTIMATE.name) > 0),
                         'discovery')
+
+    def _on_diagnostics(self, msg) -> None:
+        if msg.status and msg.status[0].name.startswith(f'{ESTIMATOR_NODE}:'):
+            self.diagnostics.append(msg)
 
     def latest_diagnostic_values(self):
         status = self.diagnostics[-1].status[0]

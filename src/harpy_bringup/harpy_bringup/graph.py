@@ -193,7 +193,7 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     # realtime takes the latest inputs over best effort, as next to hardware drivers.
     sync = {'use_sim_time': True, 'lockstep': not options.realtime,
             'sensor_qos': 'best_effort' if options.realtime else 'reliable'}
-    planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True}
+    planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True, 'lockstep': not options.realtime}
     if options.thrust_in_qp:
         planner['thrust_in_qp'] = True
     leg: dict[str, object] = dict(sync)

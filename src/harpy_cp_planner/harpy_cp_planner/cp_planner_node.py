@@ -1,7 +1,8 @@
 """``harpy_cp_planner`` node: thin ROS shell around :class:`FootstepPlanner`.
 
 Subscribes
-- /state_estimate/com (nav_msgs/Odometry, frame ``odom``, child ``com``): whole-body CoM. The
+- /state_estimate/com (nav_msgs/Odometry, frame ``odom``, child ``com``): whole-body CoM; with
+  ``lockstep`` false (real time) the newest only, best effort (``contract.stack_per_tick_qos``). The
   planner runs at ``rate_hz`` (default ``gait.footstep_rate_hz`` of config/harpy.yaml): the first
   estimate of each period (:class:`harpy_msgs_py.rates.RateGate`, decided on the stamps, so the
   lockstep leg controller knows which ticks bring a footstep) is planned at once and answered with a
@@ -125,6 +126,8 @@ def parameter_specs(model: HarpyModel) -> list[ParamSpec]:
         ParamSpec('rate_hz', model.footstep_rate_hz, 'planning rate, Hz: the first CoM estimate of '
                   'each 1/rate_hz period of its stamps is planned (default: gait.footstep_rate_hz)',
                   minimum=0.1, maximum=10000.0, read_only=True),
+        ParamSpec('lockstep', False, 'lockstep graph: every CoM estimate delivered reliably (keep last 10); '
+                  'false (real time, as next to hardware): the newest only, best effort', read_only=True),
         ParamSpec('tool_rate_hz', DEFAULT_TOOL_RATE_HZ, 'rate of the tool-only outputs (capture point, '
                   'control effort), Hz: of the planned estimates, the first of each 1/tool_rate_hz period '
                   'of their stamps', minimum=0.1, maximum=10000.0, read_only=True),
@@ -199,7 +202,8 @@ class CpPlannerNode(Node):
         self._effort_pub = contract.CONTROL_EFFORT.publisher(self)
         self._horizontal_thrust_pub = contract.HORIZONTAL_THRUST.publisher(self)
         self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
-        contract.COM_ESTIMATE.subscribe(self, self._on_com, raw=True)
+        contract.COM_ESTIMATE.subscribe(self, self._on_com, raw=True, qos=contract.stack_per_tick_qos(
+            contract.COM_ESTIMATE.subscription_qos, self._params['lockstep']))
         contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
         contract.THRUST_SETPOINT.subscribe(self, self._on_thrust)
