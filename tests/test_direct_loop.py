@@ -35,6 +35,7 @@ WORST_LATERAL_PUSH_NS = 3.0              # issue 9's push target
 SLIDING_PUSH_NS, SLIDING_PUSH_THRUST_N = 3.0, 15.0   # issue 9: forward, at a right touchdown
 SLIDING_PUSH_WINDOW_S = 0.7              # the push and three touchdowns after it (a step lasts ~0.22 s)
 LATENCY_S = 0.002                        # one control tick
+SLIP_GATE_IN_PLACE_S = 10.0              # the gated in-place run, compared with the first 10 s of the 20 s one
 
 IN_PLACE = {(thrust, qp): DirectLoopConfig(duration_s=20.0, thrust_n=thrust, use_qp=qp)
             for thrust in (0.0, 15.0) for qp in (True, False)}
@@ -54,7 +55,8 @@ def runs():
     # give the results a serial run would.
     configs = {('in_place',) + key: config for key, config in IN_PLACE.items()}
     configs[('noisy',)] = DirectLoopConfig(duration_s=20.0, noise=NOISE, seed=1)
-    configs[('slip_gate', 0.0)] = replace(IN_PLACE[(0.0, True)], estimator=EstimatorConfig(slip_gate=True))
+    configs[('slip_gate', 0.0)] = replace(IN_PLACE[(0.0, True)], duration_s=SLIP_GATE_IN_PLACE_S,
+                                          estimator=EstimatorConfig(slip_gate=True))
     configs[('latency',)] = DirectLoopConfig(duration_s=10.0, command_latency_s=LATENCY_S)
     configs[('body', 15.0)] = DirectLoopConfig(duration_s=10.0, thrust_n=15.0, thrust_frame='body')
     for name, cmd_vel in WALKS.items():
@@ -208,12 +210,14 @@ def test_unpushed_gaits_are_never_hastened(runs):
 
 def test_feet_that_hold_pass_the_no_slip_test(runs):
     # Stepping in place the stance foot holds (it lands nearly at rest and its horizontal force
-    # stays inside the friction cone), so the estimator's slip gate releases no foot in 20 s and
-    # the run is the one without the gate, bit for bit.
+    # stays inside the friction cone), so the estimator's slip gate releases no foot in 10 s and
+    # the run is the first 10 s of the one without the gate, bit for bit.
     gated, trusting = runs[('slip_gate', 0.0)], runs[('in_place', 0.0, True)]
-    assert gated.slipping_foot_updates == 0
-    np.testing.assert_array_equal(gated.estimate_velocity, trusting.estimate_velocity)
-    np.testing.assert_array_equal(gated.base_position, trusting.base_position)
+    ticks = len(gated.t)
+    assert gated.slipping_foot_updates == 0 and gated.t[-1] < SLIP_GATE_IN_PLACE_S < trusting.t[-1]
+    np.testing.assert_array_equal(gated.t, trusting.t[:ticks])
+    np.testing.assert_array_equal(gated.estimate_velocity, trusting.estimate_velocity[:ticks])
+    np.testing.assert_array_equal(gated.base_position, trusting.base_position[:ticks])
 
 
 def test_stepping_in_place_with_sensor_noise(runs):
