@@ -99,6 +99,22 @@ def make_harness(ros_context):
         harness.close()
 
 
+def plan_outputs_kept(harness: Harness) -> dict[str, list]:
+    """Readers of the footstep, capture point and effort that keep every message (the footstep topic
+    itself keeps only the latest), matched before returning; keyed 'footstep', 'capture', 'effort'."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    kept: dict[str, list] = {}
+    for topic, name in ((contract.FOOTSTEP, 'footstep'), (contract.CAPTURE_POINT, 'capture'),
+                        (contract.CONTROL_EFFORT, 'effort')):
+        kept[name] = []
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=topic.qos.durability)
+        harness.peer.create_subscription(topic.msg_type, topic.name, kept[name].append, qos)
+    assert spin_until(harness.executor, lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
+        contract.FOOTSTEP, contract.CAPTURE_POINT, contract.CONTROL_EFFORT)))
+    return kept
+
+
 def _position(msg) -> np.ndarray:
     return np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
 
@@ -290,18 +306,9 @@ def test_plans_the_first_estimate_of_each_period_at_rate_hz(make_harness):
     # 0, 10, 20, 30 and 40 ms are planned (footstep, capture point and effort with their stamps);
     # the others are not even decoded (a NaN one among them is not rejected). Time going back (a sim
     # reset) passes at once.
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     harness = make_harness(rate_hz=100.0, lockstep=True)   # every estimate delivered
     ms = 1_000_000
-    deep = {name: [] for name in ('footstep', 'capture', 'effort')}
-    for topic, name in ((contract.FOOTSTEP, 'footstep'), (contract.CAPTURE_POINT, 'capture'),
-                        (contract.CONTROL_EFFORT, 'effort')):
-        # Readers that keep every message (the footstep topic itself keeps only the latest).
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=topic.qos.durability)
-        harness.peer.create_subscription(topic.msg_type, topic.name, deep[name].append, qos)
-    assert spin_until(harness.executor, lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
-        contract.FOOTSTEP, contract.CAPTURE_POINT, contract.CONTROL_EFFORT)))
+    deep = plan_outputs_kept(harness)
 
     def stamps(name):
         return [stamp_to_ns(msg.header.stamp) for msg in deep[name]]
@@ -343,18 +350,10 @@ def test_capture_point_and_effort_go_out_at_the_tool_rate(make_harness, model):
     # every estimate 4 ms apart is planned, and of the planned ones the first of each 10 ms period
     # of their stamps also gets a capture point and an effort: over 0-36 ms those at 0, 12, 20
     # and 32 ms.
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     assert plan_period_ns(model) == 4_000_000 and tool_period_ns() == 10_000_000
     harness = make_harness()
     ms = 1_000_000
-    deep = {name: [] for name in ('footstep', 'capture', 'effort')}
-    for topic, name in ((contract.FOOTSTEP, 'footstep'), (contract.CAPTURE_POINT, 'capture'),
-                        (contract.CONTROL_EFFORT, 'effort')):
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=topic.qos.durability)
-        harness.peer.create_subscription(topic.msg_type, topic.name, deep[name].append, qos)
-    assert spin_until(harness.executor, lambda: all(harness.peer.count_publishers(topic.name) >= 1 for topic in (
-        contract.FOOTSTEP, contract.CAPTURE_POINT, contract.CONTROL_EFFORT)))
+    deep = plan_outputs_kept(harness)
     planned = [4 * ms * k for k in range(10)]
     for stamp in planned:
         harness.send_com(stamp, [0.0, 0.0, 0.5], [0.1, 0.0, 0.0])
