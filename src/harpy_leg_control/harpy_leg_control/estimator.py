@@ -75,6 +75,10 @@ _STATE_SIZE = 12
 _CONTACT_SETS: tuple[tuple[int, ...], ...] = ((), (0,), (1,), (0, 1))
 _SLIP_GATE_DOF = 3
 """Rows of a contact foot's no-slip velocity test (chi-square degrees of freedom)."""
+_RELATIVE_ROWS = 6
+"""Measurement rows of the two relative foot positions, first in H."""
+_CONTACT_ROWS = _SLIP_GATE_DOF + 1
+"""Measurement rows per contact foot after them: its three velocity rows, then its height row."""
 
 
 @dataclass(frozen=True)
@@ -261,7 +265,7 @@ class StateEstimator:
         """H and the measurement variances for a set of contact feet (rows: both relative foot
         positions, then per contact foot its velocity row block and its height row)."""
         config = self.config
-        rows = 6 + 4 * len(contacts)
+        rows = _RELATIVE_ROWS + _CONTACT_ROWS * len(contacts)
         matrix = np.zeros((rows, _STATE_SIZE))
         variances = np.empty(rows)
         for leg in range(2):
@@ -269,13 +273,13 @@ class StateEstimator:
             matrix[block, _P] = -np.eye(3)
             matrix[block, _FEET[leg]] = np.eye(3)
             variances[block] = config.foot_position_noise ** 2
-        row = 6
+        row = _RELATIVE_ROWS
         for leg in contacts:
             matrix[row:row + 3, _V] = np.eye(3)
             variances[row:row + 3] = config.foot_velocity_noise ** 2
             matrix[row + 3, _FEET[leg].start + 2] = 1.0
             variances[row + 3] = config.foot_height_noise ** 2
-            row += 4
+            row += _CONTACT_ROWS
         return matrix, variances
 
     def _process_noise_rates(self, contacts: tuple[int, ...]) -> np.ndarray:
@@ -451,7 +455,7 @@ class StateEstimator:
         threshold = self.config.slip_gate_threshold
         slipping = []
         for index, leg in enumerate(contacts):
-            row = 6 + 4 * index
+            row = _RELATIVE_ROWS + _CONTACT_ROWS * index
             (s11, s12, s13), (_, s22, s23), (_, _, s33) = \
                 innovation_covariance[row:row + _SLIP_GATE_DOF, row:row + _SLIP_GATE_DOF].tolist()
             y1, y2, y3 = innovation[row:row + _SLIP_GATE_DOF].tolist()

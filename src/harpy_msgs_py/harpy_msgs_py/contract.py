@@ -114,11 +114,12 @@ def sensor_subscription_qos(reliability: str) -> QoSProfile:
                       reliability=SENSOR_RELIABILITY[reliability], durability=SENSOR_QOS.durability)
 
 
-def latest_only(qos: QoSProfile) -> QoSProfile:
+def latest_only(qos: QoSProfile, reliability: ReliabilityPolicy | None = None) -> QoSProfile:
     """``qos`` keeping only the newest sample (keep last 1), for a real-time subscriber: DDS replaces
     a sample the executor has not taken yet, and the executor's take for a replaced one returns
-    nothing, so no callback runs for it."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=qos.reliability,
+    nothing, so no callback runs for it. ``reliability`` replaces that of ``qos`` when given."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=qos.reliability if reliability is None else reliability,
                       durability=qos.durability)
 
 
@@ -135,10 +136,7 @@ def stack_per_tick_qos(qos: QoSProfile, lockstep: bool) -> QoSProfile:
     come too late to matter; a reliable reader costs its publisher acknowledgement bookkeeping (here,
     publishing a raw Odometry to two readers in two other processes: p50 118-145 us to reliable
     readers, 80-112 us to best-effort ones)."""
-    if lockstep:
-        return qos
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=qos.durability)
+    return qos if lockstep else latest_only(qos, ReliabilityPolicy.BEST_EFFORT)
 
 
 @dataclass(frozen=True)
