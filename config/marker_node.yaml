@@ -6,4 +6,5 @@ harpy_markers:
     rate_hz: 30.0                 # marker rate, Hz, decided on the /state_estimate/odom stamps (read only)
     thrust_scale_m_per_n: 0.01    # thrust arrow length per newton, m/N
     show_ground_truth: true       # also draw /sim/ground_truth/odom in frame world, when it is published
+    poll_period_s: 0.02           # steady-clock period of taking the delivered inputs and drawing, s (read only)
     diagnostics_period_s: 1.0     # steady-clock period of the /diagnostics report, s (read only)

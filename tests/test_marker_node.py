@@ -11,6 +11,7 @@ gives floor(D rate_hz) + 1 marker arrays.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -96,17 +97,50 @@ def test_foot_markers_of_a_known_state_are_the_forward_kinematics(rig, model):
     assert not [key for key in markers if key[0].startswith('ground_truth/')]   # no truth published
 
 
-def test_only_the_estimate_and_the_thrust_wake_the_marker_node(rig):
-    # The executor serves two subscriptions of the marker node (the estimate to draw, the thruster
-    # command that releases the drawing); the other inputs wait on the never-spun inputs node
-    # until a drawing takes them.
+def test_no_executor_serves_the_marker_inputs(rig):
+    # Every input waits on the never-spun inputs node until the poll timer takes it: the marker
+    # node has no subscription of its own for an executor to wake it per tick.
     node, *_ = rig
-    assert sorted(sub.topic_name for sub in node.subscriptions) == sorted(
-        [contract.STATE_ESTIMATE.name, contract.THRUSTER_COMMAND.name])
+    assert not list(node.subscriptions)
     assert node._inputs_node.get_name() == 'harpy_markers_inputs'
     assert {sub.topic_name for sub in node._inputs_node.subscriptions} == {
-        contract.JOINT_STATES.name, contract.CAPTURE_POINT.name, contract.FOOTSTEP.name,
-        contract.STANCE_FOOT.name, contract.GROUND_TRUTH.name}
+        contract.STATE_ESTIMATE.name, contract.THRUSTER_COMMAND.name, contract.JOINT_STATES.name,
+        contract.CAPTURE_POINT.name, contract.FOOTSTEP.name, contract.STANCE_FOOT.name,
+        contract.GROUND_TRUTH.name}
+
+
+def test_a_batch_is_drawn_as_received_each_estimate_with_the_thrust_that_answered_it(rig, model):
+    # Two rate periods of ticks (joint state, estimate, then the thruster command answering it)
+    # are delivered before one poll takes them all. Replayed in the order received, each drawing
+    # gets the thrust of its own tick: the arrow from a mount is thrust_scale R f (scene_markers).
+    # Taking the newest thrust for every drawing would give both the second tick's force.
+    node, _, pubs, received, executor = rig
+    period_ns = round(1e9 / config_rate_hz())
+    thrusts = [np.array([[1.0, 0.0, 4.0], [0.0, -1.0, 5.0]]), np.array([[0.0, 2.0, 7.0], [3.0, 0.0, 9.0]])]
+    for tick, thrust in enumerate(thrusts):
+        stamp_ns = STAMP_NS + tick * period_ns
+        pubs[contract.JOINT_STATES.name].publish(joint_state_to_msg(
+            JointStateSample(stamp_ns, JOINTS, np.zeros(6), np.zeros(6))))
+        pubs[contract.STATE_ESTIMATE.name].publish(odometry_to_msg(
+            BaseState(stamp_ns, POSITION, ORIENTATION, np.zeros(3), np.zeros(3)), ODOM_FRAME))
+        pubs[contract.THRUSTER_COMMAND.name].publish(thruster_command_to_msg(ThrusterCommand(thrust)))
+    deadline = time.monotonic() + 10.0
+    taken = 0
+    while taken < 3 * len(thrusts) and time.monotonic() < deadline:
+        time.sleep(0.05)
+        taken += node.poll()
+    assert taken == 3 * len(thrusts)
+    assert node.published == len(thrusts)
+    assert spin_until(executor, lambda: len(received) == len(thrusts))
+    scale = float(node.get_parameter('thrust_scale_m_per_n').value)
+    rotation = rotation_matrix(ORIENTATION)
+    for tick, (array, thrust) in enumerate(zip(received, thrusts)):
+        stamp = array.markers[0].header.stamp
+        assert stamp.sec * 10 ** 9 + stamp.nanosec == STAMP_NS + tick * period_ns
+        arrows = {m.id: m for m in array.markers if m.ns == 'estimate/thrust'}
+        for index in range(2):
+            start, end = ([p.x, p.y, p.z] for p in arrows[index].points)
+            np.testing.assert_allclose(np.subtract(end, start), scale * rotation @ thrust[index], atol=1e-12)
 
 
 def test_a_late_subscriber_gets_the_robot_description(rig, ros_context):

@@ -8,13 +8,14 @@ control path: nothing waits for it, and it subscribes only to what the control n
 The rate is decided on the stamps of /state_estimate/odom (:class:`harpy_msgs_py.rates.RateGate`:
 the first estimate of each period passes), so it holds in lockstep and real time alike, and a
 lockstep run gives the same markers every time. A passing estimate is drawn once the leg controller
-has answered it (the next /thrusters/command, drawing queued as an executor task behind what waits,
-so in one process the sim's command callbacks never wait for the drawing), or when the next estimate
-comes without an answer. Those two are the node's only subscriptions an executor serves; the other
-inputs are sampled: their subscriptions belong to a second node, ``harpy_markers_inputs``, that no
-executor spins (it gets the marker node's arguments, so topic remaps apply to both), and their
-messages are taken only when an estimate is drawn (a viewer drawn at 30 Hz need not wake for every
-joint state at 500 Hz). The node draws
+has answered it (the next /thrusters/command), or when the next estimate comes without an answer.
+No executor serves the inputs, so the node never wakes per tick (500 estimates and 500 thruster
+commands a second had cost its process about 370 us per tick): the subscriptions belong to a second
+node, ``harpy_markers_inputs``, that no executor spins (it gets the marker node's arguments, so
+topic remaps apply to both), and a steady timer takes every delivered message each
+``poll_period_s`` and replays them in the order the middleware received them (its reception
+timestamps), as if each had woken the node: the drawings, and the inputs each one is drawn with, are
+those of a node woken per message. The node draws
 (:func:`harpy_bringup.scene.scene_markers`): in frame ``odom`` the estimated skeleton (base pose of
 the estimate, the joint state of the same stamp, else the latest), the stance foot from
 /gait/stance_foot, the planned foothold, the capture point, the whole-body CoM (from the kinematics,
@@ -43,6 +44,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from harpy_bringup.scene import THRUST_SCALE_M_PER_N, MarkerSpec, Scene, scene_markers, skeleton
+from harpy_bringup.unspun_inputs import inputs_node, served_by_no_executor, take_delivered
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    finite_array)
@@ -63,6 +65,8 @@ PARAMS = (
               minimum=0.0, maximum=1.0),
     ParamSpec('show_ground_truth', True, 'Also draw /sim/ground_truth/odom (frame world) when published',
               read_only=True),
+    ParamSpec('poll_period_s', 0.02, 'Steady-clock period of taking the delivered inputs and drawing, s',
+              minimum=0.001, maximum=0.1, read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'Steady-clock period of the /diagnostics report, s',
               minimum=0.1, maximum=60.0, read_only=True),
 )
@@ -71,18 +75,21 @@ KINDS = {'cube': Marker.CUBE, 'sphere': Marker.SPHERE, 'cylinder': Marker.CYLIND
          'arrow': Marker.ARROW, 'line_list': Marker.LINE_LIST, 'sphere_list': Marker.SPHERE_LIST}
 """scene.MarkerSpec kinds -> visualization_msgs/Marker types."""
 
-VIEWER_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+INPUT_DEPTH = 256
+"""Samples each input subscription holds until a poll takes them: 0.1 s (the longest poll period)
+of a 500 Hz topic at 5 x real time."""
+VIEWER_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
                               reliability=ReliabilityPolicy.BEST_EFFORT,
                               durability=DurabilityPolicy.VOLATILE)
 """The per-tick inputs: best effort (matches every publisher, never slows one down)."""
+LATCHED_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""The latched inputs (footstep, stance foot): their latest sample also reaches a late marker node."""
 JOINT_HISTORY = 16
 """Joint states kept to pair a stamp with (32 ms at 500 Hz: covers the ground truth's 100 Hz)."""
-JOINT_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=JOINT_HISTORY,
-                             reliability=ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.VOLATILE)
-"""/joint_states, sampled: the last JOINT_HISTORY samples wait to be taken."""
 INPUTS_NODE = f'{MARKER_NODE}_inputs'
-"""The node of the sampled subscriptions (never spun)."""
+"""The node of the input subscriptions (never spun)."""
 _LOG_PERIOD_S = 5.0
 """Steady seconds between two log lines of dropped input (the counts go to /diagnostics)."""
 
@@ -104,7 +111,7 @@ class MarkerNode(Node):
         self._gate = RateGate(self._params['rate_hz'])
         self._joints: deque[bytes] = deque(maxlen=JOINT_HISTORY)
         self._latest: dict[str, bytes] = {}
-        self._draw_request: BaseState | None = None     # the estimate to draw next
+        self._draw_request: BaseState | None = None     # the estimate to draw once answered
         self.published = 0
         self.rejected: Counter[str] = Counter()
         self._reject_log = LogThrottle(_LOG_PERIOD_S)
@@ -114,25 +121,40 @@ class MarkerNode(Node):
         self._marker_pub = contract.MARKERS.publisher(self)
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
 
-        contract.STATE_ESTIMATE.subscribe(self, self._on_estimate, qos=VIEWER_INPUT_QOS, raw=True)
-        contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, qos=VIEWER_INPUT_QOS, raw=True)
-        self._inputs_node = Node(INPUTS_NODE, context=self.context, cli_args=node_kwargs.get('cli_args'),
-                                 start_parameter_services=False)
-        sampled = [(contract.JOINT_STATES, JOINT_INPUT_QOS), (contract.CAPTURE_POINT, VIEWER_INPUT_QOS),
-                   (contract.FOOTSTEP, None), (contract.STANCE_FOOT, None)]
+        self._inputs_node = inputs_node(self, INPUTS_NODE, node_kwargs.get('cli_args'))
+        inputs = [(contract.STATE_ESTIMATE, VIEWER_INPUT_QOS), (contract.THRUSTER_COMMAND, VIEWER_INPUT_QOS),
+                  (contract.JOINT_STATES, VIEWER_INPUT_QOS), (contract.CAPTURE_POINT, VIEWER_INPUT_QOS),
+                  (contract.FOOTSTEP, LATCHED_INPUT_QOS), (contract.STANCE_FOOT, LATCHED_INPUT_QOS)]
         if self._params['show_ground_truth']:
-            sampled.append((contract.GROUND_TRUTH, VIEWER_INPUT_QOS))
-        self._sampled = [(topic.name, topic.subscribe(self._inputs_node, _served_by_no_executor, qos=qos,
-                                                      raw=True))
-                         for topic, qos in sampled]
+            inputs.append((contract.GROUND_TRUTH, VIEWER_INPUT_QOS))
+        self._inputs = [(topic.name, topic.subscribe(self._inputs_node, served_by_no_executor, qos=qos,
+                                                     raw=True))
+                        for topic, qos in inputs]
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(float(self._params['poll_period_s']), self.poll, clock=steady)
         self.create_timer(float(self._params['diagnostics_period_s']), self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+                          clock=steady)
 
     def destroy_node(self) -> None:
         self._inputs_node.destroy_node()
         super().destroy_node()
 
     # ------------------------------------------------------------ drawing
+
+    def poll(self) -> int:
+        """Take every delivered input and replay it in the order received (run by the poll timer);
+        return how many messages were taken."""
+        arrived = take_delivered(self._inputs)
+        for _, name, data in arrived:
+            if name == contract.STATE_ESTIMATE.name:
+                self._on_estimate(data)
+            elif name == contract.THRUSTER_COMMAND.name:
+                self._on_thruster_command(data)
+            elif name == contract.JOINT_STATES.name:
+                self._joints.append(data)
+            else:
+                self._latest[name] = data
+        return len(arrived)
 
     def _on_estimate(self, data: bytes) -> None:
         try:
@@ -151,22 +173,13 @@ class MarkerNode(Node):
 
     def _on_thruster_command(self, data: bytes) -> None:
         self._latest[contract.THRUSTER_COMMAND.name] = data
-        if self._draw_request is None:
-            return
-        executor = self.executor
-        if executor is None:
-            self._draw()
-        else:
-            # Queued behind what is waiting: in one process the sim's callbacks for the commands
-            # of this tick were queued before this one, so drawing never delays them.
-            executor.create_task(self._draw)
+        self._draw()
 
     def _draw(self) -> None:
         """Draw the estimate waiting in :attr:`_draw_request` (if still waiting)."""
         state, self._draw_request = self._draw_request, None
         if state is None:
             return
-        self._take_inputs()
         stamp_ns = state.stamp_ns
         joints = self._joint_positions(stamp_ns)
         if joints is None:
@@ -181,17 +194,6 @@ class MarkerNode(Node):
         markers += self._truth_markers()
         self._marker_pub.publish(wire.encode_marker_array(markers))
         self.published += 1
-
-    def _take_inputs(self) -> None:
-        """Take every message the sampled subscriptions hold: joint states into the history, the
-        newest message of each other topic into :attr:`_latest`."""
-        for name, subscription in self._sampled:
-            with subscription.handle:   # as rclpy's executors and wait_for_message take a message
-                while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
-                    if name == contract.JOINT_STATES.name:
-                        self._joints.append(taken[0])
-                    else:
-                        self._latest[name] = taken[0]
 
     def _truth_markers(self) -> list[wire.MarkerFields]:
         truth = self._decoded(contract.GROUND_TRUTH.name, lambda data: wire.decode_odometry(data)[0])
@@ -254,9 +256,6 @@ class MarkerNode(Node):
         status = diagnostic_status('markers', MARKER_NODE, level, message, values)
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
 
-
-def _served_by_no_executor(_data: bytes) -> None:
-    """Callback of the sampled subscriptions: their node is never spun, so it never runs."""
 
 
 def _foothold(data: bytes) -> np.ndarray:

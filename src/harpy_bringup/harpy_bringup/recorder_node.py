@@ -43,6 +43,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 
 from harpy_bringup.bag_writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DURATION_INFINITE, BagError,
                                       BagWriter, qos_profile_dict)
+from harpy_bringup.unspun_inputs import inputs_node, served_by_no_executor, take_delivered
 from harpy_msgs_py.contract import ALL_TOPICS, CLOCK, TOPICS_BY_NAME, type_name_of
 from harpy_msgs_py.names import RECORDER_NODE
 from harpy_msgs_py.node_main import run_node
@@ -147,8 +148,7 @@ class RecorderNode(Node):
         self._clock_in_bag = CLOCK_TOPIC in self._params['topics']
         self._sim_now_ns = 0
         self._held: list[tuple[str, bytes]] = []  # arrived before sim time started
-        self._inputs_node = Node(INPUTS_NODE, context=self.context, cli_args=node_kwargs.get('cli_args'),
-                                 start_parameter_services=False)
+        self._inputs_node = inputs_node(self, INPUTS_NODE, node_kwargs.get('cli_args'))
         self.write_errors = 0  # messages that could not be written (e.g. disk full): logged, not raised
         for name in dict.fromkeys(self._params['topics']):
             topic = TOPICS_BY_NAME.get(name)
@@ -196,7 +196,7 @@ class RecorderNode(Node):
                              depth=max(qos.depth, self._params['queue_depth']),
                              reliability=qos.reliability, durability=qos.durability)
         self._subscriptions_by_topic[name] = self._inputs_node.create_subscription(
-            msg_type, name, _served_by_no_executor, request, raw=True)
+            msg_type, name, served_by_no_executor, request, raw=True)
 
     def _log_time_ns(self, received_ns: int) -> int | None:
         """Log time of a message received at wall time ``received_ns`` (0: unknown, now); None
@@ -243,15 +243,8 @@ class RecorderNode(Node):
         return how many. (Run by the drain timer and by :meth:`finalize`.)"""
         if self._writer is None:
             return 0
-        arrived: list[tuple[int, int, str, bytes]] = []
-        for name, subscription in self._subscriptions_by_topic.items():
-            # the take rclpy's executors do (Subscription.handle.take_message), without an executor
-            with subscription.handle:
-                while (taken := subscription.handle.take_message(subscription.msg_type, True)) is not None:
-                    data, info = taken
-                    arrived.append((info.get('received_timestamp') or 0, len(arrived), name, data))
-        arrived.sort()
-        for received_ns, _, name, data in arrived:
+        arrived = take_delivered(self._subscriptions_by_topic.items())
+        for received_ns, name, data in arrived:
             if name == CLOCK_TOPIC:
                 self._on_clock(data, received_ns)
             else:
@@ -333,9 +326,6 @@ class RecorderNode(Node):
         self._inputs_node.destroy_node()
         super().destroy_node()
 
-
-def _served_by_no_executor(_data: bytes) -> None:
-    """Callback of the recording subscriptions: their node is never spun, so it never runs."""
 
 
 def main(args: Sequence[str] | None = None) -> int:
