@@ -17,13 +17,18 @@ import sys
 from pathlib import Path
 
 import pytest
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from driver_qos import default_file_args
 from fake_drivers import FakeDriver
 from harpy_bringup.driver_check import FAIL, PASS
 from harpy_bringup.driver_check_node import default_expectations, run_check
 from harpy_driver_template.driver_node import DriverNode
-from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
+from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC, JOINT_COMMANDS, THRUSTER_COMMAND
+from ros_helpers import poll_until
 
 DURATION_S = 1.5
 BIN = Path(sys.executable).parent
@@ -82,6 +87,27 @@ def test_the_driver_template_takes_the_ros2_control_effort_array(ros_context):
     _assert_passes(as_array)
     assert 'command_effort' in as_joint_state.failed
     assert 'effort does not follow the command' in as_joint_state.check('command_effort').reason
+
+
+def test_the_driver_template_matches_best_effort_command_publishers(ros_context):
+    """Commands are per tick: the template keeps the newest (depth 1) on a best-effort reader, as
+    the real-time sim does, so a best-effort command publisher (which a reliable reader never
+    matches) reaches it too."""
+    driver = DriverNode(context=ros_context, cli_args=default_file_args('driver_template.yaml'))
+    source = Node('best_effort_commander', context=ros_context)
+    try:
+        best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.BEST_EFFORT)
+        publishers = [source.create_publisher(JointState, JOINT_COMMANDS.name, best_effort),
+                      source.create_publisher(Float64MultiArray, THRUSTER_COMMAND.name, best_effort)]
+        poll_until(lambda: all(pub.get_subscription_count() == 1 for pub in publishers),
+                   'the driver to match the best-effort command publishers')
+        for subscription in driver.subscriptions:
+            if subscription.topic_name in (JOINT_COMMANDS.name, THRUSTER_COMMAND.name):
+                assert subscription.qos_profile.depth == 1
+    finally:
+        source.destroy_node()
+        driver.destroy_node()
 
 
 FAULT_CASES = {

@@ -12,9 +12,11 @@ What a driver must do to stand in for the sim node (``harpy check-driver`` check
   cycle number x period (a bus with distributed clocks gives the same).
 - **Subscribe** /joint_commands (sensor_msgs/JointState: names and effort N m; its stamp is the
   joint state it answers) and /thrusters/command (std_msgs/Float64MultiArray, thruster(2) x axis(3),
-  N in base_link) with ``contract.COMMAND_QOS``; or, with ``joint_command_input: effort_array``, a
-  ros2_control-style std_msgs/Float64MultiArray of six efforts in contract order on
-  ``effort_command_topic``. Decode with :mod:`harpy_msgs_py.wire`, which validates (names, sizes,
+  N in base_link) keeping only the newest, best effort (``contract.stack_per_tick_qos`` in real time,
+  as the sim subscribes them: an older command is of no use once a newer one came, and a best-effort
+  reader matches best-effort and reliable publishers); or, with ``joint_command_input:
+  effort_array``, a ros2_control-style std_msgs/Float64MultiArray of six efforts in contract order
+  on ``effort_command_topic``. Decode with :mod:`harpy_msgs_py.wire`, which validates (names, sizes,
   NaN/inf): a bad command is rejected, counted and never written to the bus.
 - **Watchdog**: a joint command older than ``command_timeout`` (of bus time) is replaced by joint
   damping (tau = -safe_damping x velocity), a thruster command that old by zero thrust
@@ -89,12 +91,13 @@ class DriverNode(Node):
         self._pub_imu = contract.IMU.publisher(self)
         self._pub_joints = contract.JOINT_STATES.publisher(self)
         self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
+        command_qos = contract.stack_per_tick_qos(contract.COMMAND_QOS, lockstep=False)   # the newest
         if p['joint_command_input'] == 'effort_array':
             self.create_subscription(Float64MultiArray, p['effort_command_topic'], self._on_effort_array,
-                                     contract.COMMAND_QOS, raw=True)
+                                     command_qos, raw=True)
         else:
-            contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, raw=True)
-        contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, raw=True)
+            contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, qos=command_qos, raw=True)
+        contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, qos=command_qos, raw=True)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._epoch_ns = self.get_clock().now().nanoseconds     # ROS time of bus cycle 0
