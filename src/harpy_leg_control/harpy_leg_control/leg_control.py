@@ -464,18 +464,19 @@ class LegController:
         stamp = joints.stamp_ns
         self._slew_thrust(stamp)
         rotation = rotation_matrix(base.orientation)
+        heading = yaw_angle(base.orientation)
         kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
                       for leg in range(2)]
         feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
         feet_odom = [base.position + foot for foot in feet_rel]
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
         if self.config.thrust_bias_measured_arm:
-            self._measure_bias_arm(rotation, base, com, new_step)
-        self._update_target(footstep, base.orientation, gait.phase(stamp))
+            self._measure_bias_arm(rotation, heading, base, com, new_step)
+        self._update_target(footstep, heading, gait.phase(stamp))
         if self.config.step_timing_adaptation and not new_step and horizontal is None:
-            self._adapt_step_timing(stamp, base, com, feet_odom[gait.stance_leg])
+            self._adapt_step_timing(stamp, heading, com, feet_odom[gait.stance_leg])
         phase = gait.phase(stamp)
-        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, base, stamp, horizontal)
+        thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, heading, base, stamp, horizontal)
 
         # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
         # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
@@ -515,16 +516,17 @@ class LegController:
             return True
         return False
 
-    def _adapt_step_timing(self, stamp: int, base: BaseState, com: BaseState, stance_foot: np.ndarray) -> None:
-        """Hasten the step while the capture point lies laterally more than the margin outside the
-        span between the stance foot and the swing target (see the module docstring)."""
+    def _adapt_step_timing(self, stamp: int, heading: float, com: BaseState, stance_foot: np.ndarray) -> None:
+        """Hasten the step while the capture point xi = c + c'/omega (eqs. (15)-(16)) lies laterally
+        more than the margin outside the span between the stance foot and the swing target (see the
+        module docstring); ``heading`` is the torso's yaw, rad."""
         config = self.config
         omega = vlip.omega(self._applied_thrust_n, self._mass, self.height)
-        position, velocity = com.position.tolist(), com.linear_velocity.tolist()
-        capture_point = (position[0] + velocity[0] / omega, position[1] + velocity[1] / omega)  # eqs. (15)-(16)
+        capture_point = (com.position[:2] + vlip.capture_point(com.linear_velocity[:2], omega)).tolist()
         target = self._target.tolist()
-        excess = frontal_capture_point_excess(capture_point, (float(stance_foot[0]), float(stance_foot[1])),
-                                              (target[0], target[1]), yaw_angle(base.orientation))
+        excess = frontal_capture_point_excess((capture_point[0], capture_point[1]),
+                                              (float(stance_foot[0]), float(stance_foot[1])),
+                                              (target[0], target[1]), heading)
         if excess > config.step_timing_margin_m:
             self.gait.hasten(stamp, config.min_step_duration_s)
 
@@ -540,20 +542,20 @@ class LegController:
         """Combined thrust the thrusters are commanded now, N (the setpoint after the slew limit)."""
         return self._applied_thrust_n
 
-    def _measure_bias_arm(self, rotation: np.ndarray, base: BaseState, com: BaseState, new_step: bool) -> None:
+    def _measure_bias_arm(self, rotation: np.ndarray, heading: float, base: BaseState, com: BaseState,
+                          new_step: bool) -> None:
         """Accumulate the CoM's lead over the mount centre (heading frame, m); on a new step the
         previous step's mean becomes the thrust-bias arm (see the module docstring)."""
         if new_step and self._arm_samples:
             self._bias_arm = self._arm_sum / self._arm_samples
             self._bias_offset = self._bias_arm * self._bias_ratio
             self._arm_sum, self._arm_samples = 0.0, 0
-        heading = yaw_angle(base.orientation)
         mount = base.position + rotation @ np.asarray(self.allocator.mount_centre)
         lead = com.position - mount
         self._arm_sum += float(lead[0] * math.cos(heading) + lead[1] * math.sin(heading))
         self._arm_samples += 1
 
-    def _update_target(self, footstep: Footstep | None, orientation: np.ndarray, phase: float) -> None:
+    def _update_target(self, footstep: Footstep | None, heading: float, phase: float) -> None:
         """Follow the footstep (plus the thrust-bias shift along the heading) until the swing freezes.
 
         A footstep planned before this step began (stamped at or before its start) belongs to the
@@ -562,7 +564,6 @@ class LegController:
         gait, config = self.gait, self.config
         if (footstep is not None and footstep.stamp_ns > gait.step_start_ns
                 and phase < config.swing_freeze_phase and all_finite(footstep.position)):
-            heading = yaw_angle(orientation)
             bias = self._bias_offset * min(1.0, gait.steps / BIAS_RAMP_STEPS)
             self._target = np.array([footstep.position[0] + bias * math.cos(heading),
                                      footstep.position[1] + bias * math.sin(heading),
@@ -587,14 +588,13 @@ class LegController:
         torques[3 * stance] += roll_moment
         torques[3 * stance + 1] += pitch_moment
 
-    def _thrust_command(self, rotation: np.ndarray, base: BaseState, stamp_ns: int,
+    def _thrust_command(self, rotation: np.ndarray, heading: float, base: BaseState, stamp_ns: int,
                         horizontal: tuple[float, float] | None = None) -> tuple[np.ndarray, float, float, float]:
         """Thruster forces (2, 3) (u_t vertical in the world plus the planner's horizontal thrust, roll
         and yaw by differential thrust), their vertical sum (N), and the torso roll and pitch errors
         (rad)."""
         config, omega_base = self.config, base.angular_velocity
         roll, pitch = attitude_errors(rotation)
-        heading = yaw_angle(base.orientation)
         yaw_rate = self.yaw_rate_rad_s
         reference = self._heading_reference.update(stamp_ns, config.yaw_ref_rad, heading, yaw_rate,
                                                    config.yaw_error_limit_rad)
