@@ -9,6 +9,8 @@ have their chance).
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from typing import Callable
 
@@ -63,3 +65,10 @@ def poll_until(predicate: Callable[[], bool], what: str = 'the condition',
     while not predicate():
         assert time.monotonic() < deadline, f'timed out after {timeout:g} s waiting for {what}'
         time.sleep(period)
+
+
+def fifo_allowed() -> bool:
+    """Whether a child process of this one may take SCHED_FIFO (root, CAP_SYS_NICE or an rtprio
+    limit above 0)."""
+    probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0

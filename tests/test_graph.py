@@ -8,6 +8,8 @@ exactly; any gap comes from a difference in data flow).
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,12 +17,15 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
-from harpy_bringup import bag_tools
+from harpy_bringup import bag_tools, graph
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+from harpy_bringup.errors import GraphError
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
 from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
+from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.pushes import Push
+from ros_helpers import fifo_allowed
 
 DURATION_S = 20.0
 MAX_TILT_DEG = 15.0
@@ -165,8 +170,15 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # how fast the machine is that day) the chain
     # answers nearly every tick within its period and the robot steps in place like the lockstep
     # graph. The sim's loop timing is reported: latencies are positive and below the 4 ms wall
-    # period of a tick at rtf 0.25 for most ticks.
-    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.25), domain_id=domain_id)
+    # period of a tick at rtf 0.25 for most ticks. With a real-time priority the process runs under
+    # SCHED_FIFO during the run (where the system allows it) and under the normal scheduler after.
+    policies: set[int] = set()
+    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.25,
+                                    realtime_priority=DEFAULT_REALTIME_PRIORITY,
+                                    progress=lambda *_: policies.add(os.sched_getscheduler(0))),
+                       domain_id=domain_id)
+    assert policies == {os.SCHED_FIFO if fifo_allowed() else os.SCHED_OTHER}
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
     assert result.summary.survived
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
@@ -174,6 +186,22 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     assert 0.0 < timing['command_latency_p50_ms'] < 8.0
     assert timing['late_tick_fraction'] < 0.05
     assert timing['rtf'] == pytest.approx(0.25, rel=0.05)
+
+
+def test_realtime_priority_is_a_parameter_of_the_control_path_processes_only():
+    # The chain that answers each tick (sim -> estimator -> leg controller) gets it; the planner and
+    # the tools stay on the normal scheduler; in one process it is the process's (not a node
+    # parameter); lockstep runs flat out and refuses it.
+    options = dict(duration_s=1.0, realtime=True, realtime_priority=DEFAULT_REALTIME_PRIORITY)
+    multiprocess = graph._overrides(GraphOptions(**options, multiprocess=True, record_dir=Path('unused')))
+    assert {entry.node_name: values['realtime_priority'] for entry, values in multiprocess.items()
+            if 'realtime_priority' in values} == dict.fromkeys(
+        (SIM_NODE, ESTIMATOR_NODE, LEG_CONTROLLER_NODE), DEFAULT_REALTIME_PRIORITY)
+    assert not any('realtime_priority' in values for values in graph._overrides(GraphOptions(**options)).values())
+    with pytest.raises(GraphError, match='realtime graph'):
+        graph._overrides(GraphOptions(duration_s=1.0, realtime_priority=DEFAULT_REALTIME_PRIORITY))
+    with pytest.raises(GraphError, match='to 99'):
+        graph._overrides(GraphOptions(duration_s=1.0, realtime=True, realtime_priority=100))
 
 
 def test_graph_walks_on_a_velocity_command(domain_id):

@@ -1,11 +1,16 @@
-"""node_main's CPU affinity: the ``cpu_affinity`` text parsed by parse_cpus (pure), and a node's
-console script started with ``-p cpu_affinity:=...`` running with every thread pinned, or refusing a
-CPU it may not use with one 'error:' line and exit code 2 (as a user starts it, on the session's own
-ROS domain from conftest). Waits are on conditions (the node saying it is pinned)."""
+"""node_main's CPU affinity and real-time priority: the ``cpu_affinity`` text parsed by parse_cpus
+(pure), and a node's console script started with ``-p cpu_affinity:=...`` running with every thread
+pinned, or refusing a CPU it may not use with one 'error:' line and exit code 2; started with
+``-p realtime_priority:=N``, every thread under SCHED_FIFO at N, or, where the system refuses (here:
+without CAP_SYS_NICE and with an rtprio limit of 0), a warning and the node running on (as a user
+starts it, on the session's own ROS domain from conftest). Waits are on conditions (the node saying
+what it did)."""
 
 from __future__ import annotations
 
 import os
+import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from harpy_msgs_py.node_main import parse_cpus
-from ros_helpers import poll_until
+from ros_helpers import fifo_allowed, poll_until
 
 AVAILABLE = sorted(os.sched_getaffinity(0))
 FIRST = AVAILABLE[0]
@@ -115,4 +120,69 @@ def test_console_script_refuses_an_unavailable_cpu_in_one_line(domain_id):
     errors = [line for line in done.stderr.splitlines() if line.startswith('error:')]
     assert len(errors) == 1, done.stderr
     assert 'cpu_affinity' in errors[0] and '99' in errors[0]
+    assert 'Traceback' not in done.stderr
+
+
+# ------------------------------------------------------------------ real-time priority
+
+def _run_until_said(command: list[str], said: str) -> tuple[dict[int, tuple[int, int]], str, int]:
+    """Start ``command``, wait until a line contains ``said``, read every thread's (policy,
+    priority), stop it with SIGINT; return those, the output and the exit code."""
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
+    reader.start()
+    threads = {}
+    try:
+        poll_until(lambda: any(said in line for line in lines) or process.poll() is not None,
+                   f'the node to say {said!r}')
+        assert process.poll() is None, ''.join(lines)
+        for task in Path(f'/proc/{process.pid}/task').iterdir():
+            try:
+                threads[int(task.name)] = (os.sched_getscheduler(int(task.name)),
+                                           os.sched_getparam(int(task.name)).sched_priority)
+            except ProcessLookupError:
+                continue                # the thread ended meanwhile
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=15)
+        reader.join(timeout=5)
+    return threads, ''.join(lines), process.returncode
+
+
+@pytest.mark.skipif(not fifo_allowed(), reason='this system refuses SCHED_FIFO (see the refusal test)')
+def test_console_script_runs_every_thread_under_fifo_at_its_priority(domain_id):
+    threads, output, code = _run_until_said([str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=7'],
+                                            'real-time priority: SCHED_FIFO 7')
+    assert code == 0, output
+    assert len(threads) > 1, threads                    # the main thread and the DDS threads
+    assert set(threads.values()) == {(os.SCHED_FIFO, 7)}, threads
+
+
+def _refusing_system() -> list[str] | None:
+    """A command prefix under which SCHED_FIFO is refused: none needed where it is refused
+    already; as root, setpriv without CAP_SYS_NICE (the rtprio limit must then be 0)."""
+    if not fifo_allowed():
+        return []
+    if os.geteuid() == 0 and shutil.which('setpriv') and resource.getrlimit(resource.RLIMIT_RTPRIO)[0] == 0:
+        return ['setpriv', '--bounding-set=-sys_nice', '--inh-caps=-sys_nice']
+    return None
+
+
+@pytest.mark.skipif(_refusing_system() is None, reason='cannot make this system refuse SCHED_FIFO')
+def test_a_refused_realtime_priority_warns_and_the_node_runs_on(domain_id):
+    threads, output, code = _run_until_said(
+        [*_refusing_system(), str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=7'], 'refused')
+    assert code == 0, output
+    assert 'real-time priority 7 refused' in output and 'rtprio' in output
+    assert 'Traceback' not in output
+    assert {policy for policy, _ in threads.values()} == {os.SCHED_OTHER}, threads
+
+
+def test_console_script_refuses_a_priority_out_of_range_in_one_line(domain_id):
+    done = subprocess.run([str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=100'],
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2, done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith('error:')]
+    assert len(errors) == 1 and 'realtime_priority' in errors[0], done.stderr
     assert 'Traceback' not in done.stderr

@@ -19,6 +19,7 @@ from harpy_bringup.pool import PoolError
 from harpy_cp_planner import vlip
 from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
 from harpy_msgs_py.model import THRUST_FRAMES, ModelConfigError, load_model
+from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_msgs_py.params import ParameterConfigError
 
 EXIT_USAGE = 2
@@ -69,6 +70,16 @@ def _pin(text: str) -> tuple[str, str]:
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
     return node, cpus
+
+
+def _priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected an integer 0-99, got {text!r}') from None
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f'must be 0 (the normal scheduler) to 99, got {value}')
+    return value
 
 
 def _kill(text: str) -> tuple[str, float]:
@@ -180,6 +191,10 @@ def _add_run_parser(commands) -> None:
     run.add_argument('--cpu-affinity', type=_pin, action='append', default=[], metavar='NODE=CPUS',
                      help="with --multiprocess: pin a node's process, e.g. harpy_sim=0 or "
                           'harpy_leg_controller=0,1; repeatable')
+    run.add_argument('--realtime-priority', type=_priority, default=None, metavar='PRIO',
+                     help='with --realtime: SCHED_FIFO priority 1-99 of the sim, the estimator and the '
+                          f'leg controller (default {DEFAULT_REALTIME_PRIORITY}, as ros2_control; 0 = the '
+                          'normal scheduler; refused by the system: a warning, and the run goes on)')
     run.add_argument('--network', action='store_true',
                      help='let DDS discovery leave this host (default: localhost only; see README)')
     run.add_argument('--respawn', action='store_true',
@@ -336,12 +351,16 @@ def _run(args: argparse.Namespace) -> int:
                        '(--thrust-frame body) cannot make')
     if args.record is not None:
         _check_bag_folder(args.record)
+    if args.realtime_priority and not args.realtime:
+        raise CliError('--realtime-priority needs --realtime (lockstep runs flat out, on the normal scheduler)')
+    priority = args.realtime_priority if args.realtime_priority is not None else DEFAULT_REALTIME_PRIORITY
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
                            yaw_rate_rad_s=args.wz, use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp,
                            thrust_frame=args.thrust_frame,
                            pushes=tuple(args.push),
                            realtime=args.realtime,
                            realtime_factor=args.rtf,
+                           realtime_priority=priority if args.realtime else 0,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
                            multiprocess=args.multiprocess,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),

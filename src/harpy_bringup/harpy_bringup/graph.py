@@ -15,6 +15,11 @@ code) and the others keep running; with ``respawn`` it is started again. When th
 ends there, with its summary and a finalised bag. ``kills`` scripts such faults as a drill: at a
 sim time the node dies (its process gets SIGKILL; in-process, the node is destroyed).
 
+Real-time priority (``realtime_priority``, real time only): the control path -- the sim, the state
+estimator and the leg controller, whose chain must answer every 2 ms tick -- runs under SCHED_FIFO at
+that priority (their node processes' ``realtime_priority`` parameter; in-process, every thread of
+this process during the run); the planner and the tools stay on the normal scheduler.
+
 Discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless ``network`` is set;
 then the environment's discovery settings apply (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS).
 """
@@ -50,7 +55,7 @@ from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.node_main import EXECUTOR_ENV
+from harpy_msgs_py.node_main import EXECUTOR_ENV, set_realtime_priority
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
 from harpy_sim_node.pushes import Push
@@ -104,6 +109,9 @@ class GraphOptions:
     """Called as progress(sim_time_s, duration_s) about once per simulated second."""
     kills: tuple[tuple[str, float], ...] = ()
     """Fault drill: (node name, sim time s) pairs; the node dies at that time (see module docstring)."""
+    realtime_priority: int = 0
+    """Real time: SCHED_FIFO priority 1-99 of the control path (see the module docstring); 0 = the
+    normal scheduler. (``harpy run --realtime`` defaults to node_main.DEFAULT_REALTIME_PRIORITY.)"""
     respawn: bool = False
     """Start a node again when it died (the sim excepted: its death ends the run)."""
     network: bool = False
@@ -164,6 +172,8 @@ MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy
 """Tool node of every graph run: /robot_description and /visualization/markers (off the control path:
 created after the control nodes, so in one process its callbacks run after theirs)."""
 CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
+CONTROL_PATH = (SIM, ESTIMATOR, LEG_CONTROLLER)
+"""The nodes whose chain answers every tick (sensors -> estimate -> commands): ``realtime_priority``."""
 """In creation order. In one process DDS hands a message to its subscriptions in the order they were
 created, and the executor runs them in that order: the leg controller answers a CoM estimate before
 the planner plans on it, so the planner's work is not on the command's path (it uses the latest
@@ -224,6 +234,14 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     for entry, overrides in result.items():
         if entry.node_name in pins:
             overrides['cpu_affinity'] = pins[entry.node_name]
+    priority = options.realtime_priority
+    if not 0 <= priority <= 99:
+        raise GraphError(f'realtime priority must be 0 (the normal scheduler) to 99, got {priority}')
+    if priority and not options.realtime:
+        raise GraphError('a realtime priority needs the realtime graph (lockstep runs flat out)')
+    if priority and options.multiprocess:
+        for entry in CONTROL_PATH:
+            result[entry]['realtime_priority'] = priority
     return result
 
 
@@ -478,6 +496,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     monitor: GraphMonitor | None = None
     members: _Members | None = None
     start = time.monotonic()
+    prioritised = False
     try:
         monitor = GraphMonitor(options.cmd_vel, options.duration_s, options.yaw_rate_rad_s, context=context)
         executor.add_node(monitor)
@@ -493,6 +512,8 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
                   'the planner and the leg controller to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
         members.start(SIM)
+        if options.realtime_priority and not options.multiprocess:
+            prioritised = _prioritise_this_process(options.realtime_priority, monitor)
         cpu_start = _cpu_seconds(members.processes)
         with stop:
             _spin_until_done(executor, monitor, options, members, stop)
@@ -518,6 +539,8 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             node.destroy_node()
         executor.shutdown()
         context.try_shutdown()
+        if prioritised:
+            set_realtime_priority(0)
 
 
 class _environment:
@@ -590,6 +613,17 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions, mem
     drain_until = time.monotonic() + 0.3
     while time.monotonic() < drain_until:
         executor.spin_once(timeout_sec=0.05)
+
+
+def _prioritise_this_process(priority: int, monitor: Node) -> bool:
+    """In-process real time: every thread of this process under SCHED_FIFO ``priority``; True when
+    done (a refusal is logged, the run goes on)."""
+    problem = set_realtime_priority(priority)
+    if problem is not None:
+        monitor.get_logger().warning(problem)
+        return False
+    monitor.get_logger().info(f'real-time priority: SCHED_FIFO {priority}')
+    return True
 
 
 def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, float]:

@@ -21,6 +21,12 @@ after the last callback has returned, and the process exits 0.
 
 CPU affinity: every node started this way has a read-only parameter ``cpu_affinity`` ('' = any CPU;
 e.g. '1' or '0,1'): all threads of its process, DDS threads included, are pinned to those CPUs.
+
+Real-time priority: and a read-only parameter ``realtime_priority`` (0, the default: the normal
+scheduler; 1-99: every thread of its process, DDS threads included, under SCHED_FIFO at that
+priority, so it runs as soon as a message or timer wakes it instead of waiting for the time slice of
+whatever else runs). As ros2_control's controller manager does, a system that does not allow it (no
+CAP_SYS_NICE, rtprio limit 0) gets a warning naming the fix, and the node runs on normally.
 """
 
 from __future__ import annotations
@@ -118,6 +124,30 @@ def pin_process(cpus: set[int]) -> None:
             pass    # the thread ended meanwhile
 
 
+DEFAULT_REALTIME_PRIORITY = 50
+"""The priority ros2_control's controller manager asks for its control loop by default."""
+REALTIME_PRIORITY = ParamSpec('realtime_priority', 0, "SCHED_FIFO priority of this node's process, 1-99 "
+                              '(0 = the normal scheduler); every thread, DDS threads included',
+                              minimum=0, maximum=99, read_only=True)
+
+
+def set_realtime_priority(priority: int) -> str | None:
+    """Put every thread of this process (and so the threads it starts later) under SCHED_FIFO at
+    ``priority`` (1-99), or back under the normal scheduler (SCHED_OTHER) with 0. Returns None, or
+    why the system refused (then no thread was changed)."""
+    policy = os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER
+    for thread_id in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setscheduler(int(thread_id), policy, os.sched_param(priority))
+        except ProcessLookupError:
+            pass    # the thread ended meanwhile
+        except PermissionError as error:
+            return (f'real-time priority {priority} refused ({error.strerror}): running on the normal '
+                    'scheduler; allow it with an rtprio limit (e.g. "@realtime - rtprio 98" in '
+                    '/etc/security/limits.conf, and the user in group realtime) or CAP_SYS_NICE')
+    return None
+
+
 def executor_name() -> str:
     """The executor chosen by ``HARPY_EXECUTOR`` (default ``events``)."""
     name = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'events'
@@ -206,10 +236,18 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> in
     with StopRequest() as stop:
         try:
             node = build()
-            cpus = parse_cpus(_cpus_text(declare_parameters(node, (AFFINITY,))[AFFINITY.name]))
+            process_params = declare_parameters(node, (AFFINITY, REALTIME_PRIORITY))
+            cpus = parse_cpus(_cpus_text(process_params[AFFINITY.name]))
             if cpus:
                 pin_process(cpus)
                 node.get_logger().info(f'pinned to CPUs {sorted(cpus)}')
+            priority = process_params[REALTIME_PRIORITY.name]
+            if priority:
+                problem = set_realtime_priority(priority)
+                if problem is None:
+                    node.get_logger().info(f'real-time priority: SCHED_FIFO {priority}')
+                else:
+                    node.get_logger().warning(problem)
             if not stop.requested:
                 spin_node(node, stop, name)
         except START_UP_ERRORS as error:
