@@ -9,7 +9,10 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
 - graph lockstep in-process, the same recording every topic, and multiprocess (one process per
   node over DDS, with each process's CPU per tick);
 - real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
-  t = 10 s; survived, late-tick fraction and command latency as the sim measured them.
+  t = 10 s; survived, late-tick fraction and command latency as the sim measured them. These runs
+  give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
+  allows it); the multiprocess run is repeated on the normal scheduler (``--realtime-priority 0``),
+  as a machine without an rtprio allowance runs it.
 
 Prints one table with the targets of the real-time issue and writes ``bench/results/bench.json``.
 ``--quick`` shortens every run (for a smoke test of the script itself; the figures then mean less).
@@ -33,6 +36,7 @@ import numpy as np
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
 from harpy_msgs_py.model import load_model
+from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.world import HarpyWorld, SimConfig
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'bench.json'
@@ -135,6 +139,8 @@ def measure(quick: bool) -> dict:
         realtime = ['--duration', f'{realtime_s:g}', '--realtime', '--push', PUSH]
         realtime_inprocess = run(realtime, 'realtime_inprocess')
         realtime_multiprocess = run(realtime + ['--multiprocess'], 'realtime_multiprocess')
+        realtime_normal = run(realtime + ['--multiprocess', '--realtime-priority', '0'],
+                              'realtime_multiprocess_normal_scheduler')
     host_ms['end'] = host_loop_ms()
     ticks = int(round(lockstep_s * CONTROL_RATE_HZ)) + 1
     report.update({
@@ -145,6 +151,8 @@ def measure(quick: bool) -> dict:
         'rtf_multiprocess_lockstep': multiprocess['rtf'],
         'realtime_inprocess': realtime_row(realtime_inprocess),
         'realtime_multiprocess': realtime_row(realtime_multiprocess),
+        'realtime_multiprocess_normal_scheduler': realtime_row(realtime_normal),
+        'realtime_priority': DEFAULT_REALTIME_PRIORITY,
         'rss_peak_mb': lockstep['rss_peak_mb'],
         'graph_us_per_tick': lockstep['cpu_us_per_tick'],
         'multiprocess_us_per_tick': multiprocess['cpu_us_per_tick'],
@@ -185,7 +193,8 @@ def table(report: dict) -> str:
          _verdict(report['rss_peak_mb'], TARGETS['rss_peak_mb'], False)),
     ]
     for key, label in (('realtime_inprocess', 'real time rtf 1, in-process'),
-                       ('realtime_multiprocess', 'real time rtf 1, multiprocess')):
+                       ('realtime_multiprocess', 'real time rtf 1, multiprocess'),
+                       ('realtime_multiprocess_normal_scheduler', 'the same, normal scheduler')):
         row = report[key]
         rows.append((f'{label}: survived', str(row['survived']), 'True',
                      'met' if row['survived'] else 'MISSED'))
@@ -206,6 +215,8 @@ def table(report: dict) -> str:
                        ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
         lines.append(f'CPU per tick, us: {label} ' + ', '.join(
             f'{name} {us:.0f}' for name, us in report[key].items()))
+    lines.append(f'real time: the sim, estimator and leg controller at SCHED_FIFO {report["realtime_priority"]} '
+                 '(their logs say where the system refused it), except the normal-scheduler row')
     lines.append(f'host speed: a fixed {HOST_LOOP_ITERATIONS:,}-step Python loop took, ms, before ' + ', '.join(
         f'{name} {ms:.1f}' for name, ms in report['host_loop_ms'].items())
         + ' (the same loop on the same host varies up to 2 x; lower is faster)')
