@@ -7,7 +7,7 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
 - physics: HarpyWorld alone, stepping with torque commands and the sensor read-out of every tick;
 - direct loop: the four cores without ROS, with the per-stage cost per tick;
 - graph lockstep in-process, the same recording every topic, and multiprocess (one process per
-  node over DDS, with each process's CPU per tick);
+  node over DDS, with each process's CPU per tick), also with ``--realtime-priority 50``;
 - real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
   t = 10 s; survived, late-tick fraction and command latency as the sim measured them. These runs
   give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
@@ -136,6 +136,8 @@ def measure(quick: bool) -> dict:
         recording = run(duration + ['--record', str(bag)], 'recording')
         recorded_joint_states = bag_info(bag).topic('/joint_states').count
         multiprocess = run(duration + ['--multiprocess'], 'multiprocess')
+        multiprocess_fifo = run(duration + ['--multiprocess', '--realtime-priority', str(DEFAULT_REALTIME_PRIORITY)],
+                                'multiprocess_fifo')
         realtime = ['--duration', f'{realtime_s:g}', '--realtime', '--push', PUSH]
         realtime_inprocess = run(realtime, 'realtime_inprocess')
         realtime_multiprocess = run(realtime + ['--multiprocess'], 'realtime_multiprocess')
@@ -149,6 +151,7 @@ def measure(quick: bool) -> dict:
         'recording_cost': 1.0 - recording['rtf'] / lockstep['rtf'],
         'recorded_joint_states': recorded_joint_states, 'published_joint_states': ticks,
         'rtf_multiprocess_lockstep': multiprocess['rtf'],
+        'rtf_multiprocess_lockstep_fifo': multiprocess_fifo['rtf'],
         'realtime_inprocess': realtime_row(realtime_inprocess),
         'realtime_multiprocess': realtime_row(realtime_multiprocess),
         'realtime_multiprocess_normal_scheduler': realtime_row(realtime_normal),
@@ -157,7 +160,7 @@ def measure(quick: bool) -> dict:
         'graph_us_per_tick': lockstep['cpu_us_per_tick'],
         'multiprocess_us_per_tick': multiprocess['cpu_us_per_tick'],
         'realtime_multiprocess_us_per_tick': realtime_multiprocess['cpu_us_per_tick'],
-        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, multiprocess)),
+        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, multiprocess, multiprocess_fifo)),
         'durations_s': {'lockstep': lockstep_s, 'realtime': realtime_s},
         'host_loop_ms': host_ms,
     })
@@ -189,6 +192,8 @@ def table(report: dict) -> str:
          'met' if report['recorded_joint_states'] == report['published_joint_states'] else 'MISSED'),
         ('graph lockstep, multiprocess', f'{report["rtf_multiprocess_lockstep"]:.2f} x real time', '>= 1.0',
          _verdict(report['rtf_multiprocess_lockstep'], TARGETS['rtf_multiprocess_lockstep'], True)),
+        ('  ... with --realtime-priority', f'{report["rtf_multiprocess_lockstep_fifo"]:.2f} x real time',
+         '>= 1.0', _verdict(report['rtf_multiprocess_lockstep_fifo'], TARGETS['rtf_multiprocess_lockstep'], True)),
         ('peak RSS, in-process graph', f'{report["rss_peak_mb"]:.0f} MB', '< 400 MB',
          _verdict(report['rss_peak_mb'], TARGETS['rss_peak_mb'], False)),
     ]
@@ -216,7 +221,8 @@ def table(report: dict) -> str:
         lines.append(f'CPU per tick, us: {label} ' + ', '.join(
             f'{name} {us:.0f}' for name, us in report[key].items()))
     lines.append(f'real time: the sim, estimator and leg controller at SCHED_FIFO {report["realtime_priority"]} '
-                 '(their logs say where the system refused it), except the normal-scheduler row')
+                 '(their logs say where the system refused it), except the normal-scheduler row; lockstep on '
+                 'the normal scheduler, except the --realtime-priority row (the planner too)')
     lines.append(f'host speed: a fixed {HOST_LOOP_ITERATIONS:,}-step Python loop took, ms, before ' + ', '.join(
         f'{name} {ms:.1f}' for name, ms in report['host_loop_ms'].items())
         + ' (the same loop on the same host varies up to 2 x; lower is faster)')

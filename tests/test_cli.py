@@ -61,7 +61,6 @@ def test_every_command_has_help(command, capsys):
     (['run', '--wz', '0.5', '--thrust-frame', 'body'], 'cannot make'),
     (['sweep-thrust', '0', '--thrust-frame', 'sideways'], 'invalid choice'),
     (['compare-qp', '--workers', '2', '--cluster', 'tcp://127.0.0.1:9'], 'with --cluster'),
-    (['run', '--realtime-priority', '10'], 'needs --realtime'),
     (['run', '--realtime', '--realtime-priority', '100'], 'to 99'),
     (['run', '--realtime', '--realtime-priority', 'high'], 'integer'),
 ])

@@ -188,20 +188,21 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     assert timing['rtf'] == pytest.approx(0.25, rel=0.05)
 
 
-def test_realtime_priority_is_a_parameter_of_the_control_path_processes_only():
-    # The chain that answers each tick (sim -> estimator -> leg controller) gets it; the planner and
-    # the tools stay on the normal scheduler; in one process it is the process's (not a node
-    # parameter); lockstep runs flat out and refuses it.
-    options = dict(duration_s=1.0, realtime=True, realtime_priority=DEFAULT_REALTIME_PRIORITY)
+@pytest.mark.parametrize('realtime, chain', [
+    (True, {SIM_NODE, ESTIMATOR_NODE, LEG_CONTROLLER_NODE}),
+    (False, {SIM_NODE, ESTIMATOR_NODE, PLANNER_NODE, LEG_CONTROLLER_NODE}),
+])
+def test_realtime_priority_is_a_parameter_of_the_chain_processes_only(realtime, chain):
+    # What each tick waits for gets it: in real time sim -> estimator -> leg controller, in lockstep
+    # also the planner (the leg controller awaits its footstep on planning ticks); the tools stay
+    # on the normal scheduler; in one process it is the process's, not a node parameter.
+    options = dict(duration_s=1.0, realtime=realtime, realtime_priority=DEFAULT_REALTIME_PRIORITY)
     multiprocess = graph._overrides(GraphOptions(**options, multiprocess=True, record_dir=Path('unused')))
     assert {entry.node_name: values['realtime_priority'] for entry, values in multiprocess.items()
-            if 'realtime_priority' in values} == dict.fromkeys(
-        (SIM_NODE, ESTIMATOR_NODE, LEG_CONTROLLER_NODE), DEFAULT_REALTIME_PRIORITY)
+            if 'realtime_priority' in values} == dict.fromkeys(chain, DEFAULT_REALTIME_PRIORITY)
     assert not any('realtime_priority' in values for values in graph._overrides(GraphOptions(**options)).values())
-    with pytest.raises(GraphError, match='realtime graph'):
-        graph._overrides(GraphOptions(duration_s=1.0, realtime_priority=DEFAULT_REALTIME_PRIORITY))
     with pytest.raises(GraphError, match='to 99'):
-        graph._overrides(GraphOptions(duration_s=1.0, realtime=True, realtime_priority=100))
+        graph._overrides(GraphOptions(duration_s=1.0, realtime=realtime, realtime_priority=100))
 
 
 def test_graph_walks_on_a_velocity_command(domain_id):

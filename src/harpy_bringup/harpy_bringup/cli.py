@@ -192,9 +192,10 @@ def _add_run_parser(commands) -> None:
                      help="with --multiprocess: pin a node's process, e.g. harpy_sim=0 or "
                           'harpy_leg_controller=0,1; repeatable')
     run.add_argument('--realtime-priority', type=_priority, default=None, metavar='PRIO',
-                     help='with --realtime: SCHED_FIFO priority 1-99 of the sim, the estimator and the '
-                          f'leg controller (default {DEFAULT_REALTIME_PRIORITY}, as ros2_control; 0 = the '
-                          'normal scheduler; refused by the system: a warning, and the run goes on)')
+                     help='SCHED_FIFO priority 1-99 of the sim, the estimator and the leg controller '
+                          '(and in lockstep the planner); 0 = the normal scheduler; default '
+                          f'{DEFAULT_REALTIME_PRIORITY} with --realtime (as ros2_control), 0 in lockstep; '
+                          'refused by the system: a warning, and the run goes on')
     run.add_argument('--network', action='store_true',
                      help='let DDS discovery leave this host (default: localhost only; see README)')
     run.add_argument('--respawn', action='store_true',
@@ -351,16 +352,16 @@ def _run(args: argparse.Namespace) -> int:
                        '(--thrust-frame body) cannot make')
     if args.record is not None:
         _check_bag_folder(args.record)
-    if args.realtime_priority and not args.realtime:
-        raise CliError('--realtime-priority needs --realtime (lockstep runs flat out, on the normal scheduler)')
-    priority = args.realtime_priority if args.realtime_priority is not None else DEFAULT_REALTIME_PRIORITY
+    priority = args.realtime_priority
+    if priority is None:
+        priority = DEFAULT_REALTIME_PRIORITY if args.realtime else 0
     options = GraphOptions(duration_s=args.duration, thrust_n=args.thrust, cmd_vel=(args.vx, args.vy),
                            yaw_rate_rad_s=args.wz, use_qp=not args.no_qp, thrust_in_qp=args.thrust_qp,
                            thrust_frame=args.thrust_frame,
                            pushes=tuple(args.push),
                            realtime=args.realtime,
                            realtime_factor=args.rtf,
-                           realtime_priority=priority if args.realtime else 0,
+                           realtime_priority=priority,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
                            multiprocess=args.multiprocess,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),

@@ -15,10 +15,11 @@ code) and the others keep running; with ``respawn`` it is started again. When th
 ends there, with its summary and a finalised bag. ``kills`` scripts such faults as a drill: at a
 sim time the node dies (its process gets SIGKILL; in-process, the node is destroyed).
 
-Real-time priority (``realtime_priority``, real time only): the control path -- the sim, the state
+Real-time priority (``realtime_priority``): in real time the control path -- the sim, the state
 estimator and the leg controller, whose chain must answer every 2 ms tick -- runs under SCHED_FIFO at
-that priority (their node processes' ``realtime_priority`` parameter; in-process, every thread of
-this process during the run); the planner and the tools stay on the normal scheduler.
+that priority (their node processes' ``realtime_priority`` parameter); the planner and the tools stay
+on the normal scheduler. In lockstep the planner joins them (each planning tick waits for its
+footstep). In-process, every thread of this process runs at that priority during the run.
 
 Discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless ``network`` is set;
 then the environment's discovery settings apply (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS).
@@ -110,8 +111,8 @@ class GraphOptions:
     kills: tuple[tuple[str, float], ...] = ()
     """Fault drill: (node name, sim time s) pairs; the node dies at that time (see module docstring)."""
     realtime_priority: int = 0
-    """Real time: SCHED_FIFO priority 1-99 of the control path (see the module docstring); 0 = the
-    normal scheduler. (``harpy run --realtime`` defaults to node_main.DEFAULT_REALTIME_PRIORITY.)"""
+    """SCHED_FIFO priority 1-99 of the control path (see the module docstring); 0 = the normal
+    scheduler. (``harpy run --realtime`` defaults to node_main.DEFAULT_REALTIME_PRIORITY.)"""
     respawn: bool = False
     """Start a node again when it died (the sim excepted: its death ends the run)."""
     network: bool = False
@@ -173,7 +174,10 @@ MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy
 created after the control nodes, so in one process its callbacks run after theirs)."""
 CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
 CONTROL_PATH = (SIM, ESTIMATOR, LEG_CONTROLLER)
-"""The nodes whose chain answers every tick (sensors -> estimate -> commands): ``realtime_priority``."""
+"""The nodes whose chain answers every tick in real time (sensors -> estimate -> commands)."""
+LOCKSTEP_CHAIN = (SIM, ESTIMATOR, PLANNER, LEG_CONTROLLER)
+"""The nodes each lockstep tick waits for: the control path, and the planner, whose footstep the leg
+controller awaits on the planning ticks."""
 """In creation order. In one process DDS hands a message to its subscriptions in the order they were
 created, and the executor runs them in that order: the leg controller answers a CoM estimate before
 the planner plans on it, so the planner's work is not on the command's path (it uses the latest
@@ -237,10 +241,8 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     priority = options.realtime_priority
     if not 0 <= priority <= 99:
         raise GraphError(f'realtime priority must be 0 (the normal scheduler) to 99, got {priority}')
-    if priority and not options.realtime:
-        raise GraphError('a realtime priority needs the realtime graph (lockstep runs flat out)')
     if priority and options.multiprocess:
-        for entry in CONTROL_PATH:
+        for entry in CONTROL_PATH if options.realtime else LOCKSTEP_CHAIN:
             result[entry]['realtime_priority'] = priority
     return result
 
