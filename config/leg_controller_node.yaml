@@ -10,6 +10,7 @@ harpy_leg_controller:
     swing_apex_m: 0.05                    # apex height of the swing foot above the lift-off/landing line, m
     swing_freeze_phase: 0.9               # swing phase after which the foothold stops following the planner
     touchdown_depth_m: 0.01               # the swing trajectory ends this far below the stance foot height, m
+    stance_friction_fraction: 1.0         # stance foot force kept within this fraction of the friction cone, |f_h| <= fraction mu f_z
     height_kp: 800.0                      # stance height stiffness, N/m
     height_kd: 60.0                       # stance height damping, N s/m
     stance_roll_kp: 30.0                  # torso roll stiffness of the stance hip frontal joint, N m/rad

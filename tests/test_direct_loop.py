@@ -7,10 +7,12 @@ reported); walking 0.2 m/s forward and 0.1 m/s sideways for 10 s with the mean v
 three points of a step (recovery depends on the gait phase at the push); issue 9's worst lateral push
 at its 3 N s target, recovered with the step timing adaptation and not without; the estimator's
 slip gate: stepping in place with it is the run without it, and it keeps the velocity through
-issue 9's sliding touchdown (3 N s forward at 15 N). Every run uses the state estimator (not
+issue 9's sliding touchdown (3 N s forward at 15 N); that push recovered with the stance force kept
+inside the friction cone and not without, which the unpushed gaits never reach. Every run uses the state estimator (not
 ground truth) and is deterministic; each runs once per module.
 """
 
+import math
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -174,13 +176,16 @@ def sliding_push(runs):
     """Issue 9's forward push of 3 N s (30 N for 0.1 s) at 15 N as the right foot lands (the first
     right touchdown after 2 s of the unpushed gait, phase 1/2 of the robustness study's stride),
     after which a landing foot slides at the friction cone's edge; with and without the
-    estimator's slip gate, until three touchdowns after the push."""
+    estimator's slip gate, until three touchdowns after the push. The leg controller's stance force
+    is not limited to the cone (``stance_friction_fraction`` inf): with the limit the foot slides
+    less, and this is a test of the estimator through a slide."""
     unpushed = runs[('in_place', SLIDING_PUSH_THRUST_N, True)]
     switches = np.flatnonzero(np.diff(unpushed.stance)) + 1
     start = float(next(unpushed.t[i] for i in switches if unpushed.t[i] >= 2.0 and unpushed.stance[i] == 1))
     push = Push(start, (SLIDING_PUSH_NS / PUSH_DURATION_S, 0.0, 0.0), PUSH_DURATION_S)
     configs = {gate: DirectLoopConfig(duration_s=start + SLIDING_PUSH_WINDOW_S, thrust_n=SLIDING_PUSH_THRUST_N,
-                                      pushes=(push,), estimator=EstimatorConfig(slip_gate=gate))
+                                      pushes=(push,), estimator=EstimatorConfig(slip_gate=gate),
+                                      leg_control=LegControlConfig(stance_friction_fraction=math.inf))
                for gate in (True, False)}
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('spawn')) as pool:
         return dict(zip(configs, pool.map(run_direct_loop, configs.values())))
@@ -198,6 +203,45 @@ def test_the_slip_gate_keeps_the_velocity_through_a_sliding_touchdown(sliding_pu
     assert errors[False] > 1.0
     assert errors[True] < 0.5
     assert gated.slipping_foot_updates > 0 and trusting.slipping_foot_updates == 0
+
+
+@pytest.fixture(scope='module')
+def sliding_push_recovery(runs):
+    """The sliding push (see ``sliding_push``) until RECOVERY_S after it, with the leg controller's
+    stance friction cone (the default) and without (``stance_friction_fraction`` inf)."""
+    unpushed = runs[('in_place', SLIDING_PUSH_THRUST_N, True)]
+    switches = np.flatnonzero(np.diff(unpushed.stance)) + 1
+    start = float(next(unpushed.t[i] for i in switches if unpushed.t[i] >= 2.0 and unpushed.stance[i] == 1))
+    push = Push(start, (SLIDING_PUSH_NS / PUSH_DURATION_S, 0.0, 0.0), PUSH_DURATION_S)
+    configs = {cone: DirectLoopConfig(duration_s=start + PUSH_DURATION_S + RECOVERY_S,
+                                      thrust_n=SLIDING_PUSH_THRUST_N, pushes=(push,),
+                                      leg_control=LegControlConfig(stance_friction_fraction=1.0 if cone else math.inf))
+               for cone in (True, False)}
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('spawn')) as pool:
+        return dict(zip(configs, pool.map(run_direct_loop, configs.values())))
+
+
+def test_the_sliding_push_is_recovered_with_the_stance_force_inside_the_friction_cone(sliding_push_recovery):
+    # After the push the footholds land 0.17-0.19 m ahead of the CoM, which is 0.45 m above the
+    # foot: along the leg line the stance force's horizontal / vertical ratio is 0.39-0.43, and
+    # the attitude torques add to it until the demand leaves the cone, mu = 0.5. Beyond it the
+    # ground cannot hold the foot: the leg drives it forward (the right foot travels 31 cm over
+    # its second stance after the push), the lean and the demand grow, and the robot falls. With
+    # the demand kept on the cone the foot travels 8 cm and the robot recovers.
+    inside, unlimited = sliding_push_recovery[True], sliding_push_recovery[False]
+    assert not unlimited.survived and unlimited.cone_clamps == 0
+    assert inside.survived and inside.cone_clamps > 0
+    assert inside.tilt_deg[-1] < TILT_LIMIT_DEG
+    assert inside.missed_touchdowns == 0 and inside.leg_fallbacks == 0
+
+
+def test_unpushed_gaits_never_reach_the_friction_cone(runs):
+    # The stance force's demand stays inside the cone without a push: the limit never acts, and
+    # these gaits are those of the force along the leg line.
+    for key in (('in_place', 0.0, True), ('in_place', 0.0, False), ('in_place', 15.0, True),
+                ('in_place', 15.0, False), ('in_place', 25.0, True), ('in_place', 30.0, True), ('noisy',),
+                ('latency',), ('body', 15.0), ('walk', 'forward'), ('walk', 'sideways')):
+        assert runs[key].cone_clamps == 0, key
 
 
 def test_unpushed_gaits_are_never_hastened(runs):

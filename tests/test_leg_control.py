@@ -87,6 +87,39 @@ def test_stance_torques_carry_the_weight_minus_thrust_along_the_leg_line(model, 
     assert np.all(np.abs(command.joint_command.effort) <= model.torque_limits)
 
 
+@pytest.mark.parametrize('lean, fraction', [(0.3, 1.0), (0.8, 1.0), (0.8, 0.5), (0.8, math.inf)])
+def test_the_stance_foot_force_stays_inside_the_friction_cone(model, lean, fraction):
+    # The CoM lies ahead of and beside the stance foot with a horizontal / vertical distance ratio
+    # ``lean``; upright and at rest the stance torques are the leg-line force only, of vertical part
+    # m g - u_t and horizontal part lean times that. The ground gives at most mu f_z horizontally
+    # (mu = foot x ground friction, as PyBullet combines them): beyond fraction * mu the horizontal
+    # part is cut to fraction * mu f_z, in the same direction, with f_z unchanged; within, and
+    # without a limit, it runs along the leg line.
+    thrust = 15.0
+    joints, base, com, height = standing_inputs(model)
+    q = joints.position[:3]
+    foot = base.position + foot_position(model, 0, q)
+    up = com.position[2] - foot[2]
+    direction = np.array([0.8, 0.6])                                   # unit, forward and left
+    com.position = foot + np.array([*(lean * up * direction), up])
+    controller = LegController(model, LegControlConfig(thrust_n=thrust, height_m=height,
+                                                       stance_friction_fraction=fraction))
+    command = controller.update(joints, base, com, None)
+    assert command.stance.foot == 'left_foot'
+    reaction = -np.linalg.solve(foot_jacobian(model, 0, q).T, command.joint_command.effort[:3])
+    vertical = model.total_mass * GRAVITY - thrust
+    assert reaction[2] == pytest.approx(vertical, rel=1e-9)
+    ratio = min(lean, fraction * model.foot_friction * model.ground_friction)
+    np.testing.assert_allclose(reaction[:2], ratio * vertical * direction, atol=1e-9)
+    assert controller.cone_clamps == int(ratio < lean)
+
+
+@pytest.mark.parametrize('fraction', [0.0, -1.0, math.nan])
+def test_a_bad_stance_friction_fraction_is_refused(model, fraction):
+    with pytest.raises(ValueError, match='stance_friction_fraction'):
+        LegController(model, LegControlConfig(stance_friction_fraction=fraction))
+
+
 def test_thrust_setpoint_changes_at_run_time_and_refuses_bad_values(model):
     controller = LegController(model)
     controller.set_thrust(20.0)

@@ -156,6 +156,8 @@ class DirectLoopResult:
     missed_touchdowns: int
     hastened_steps: int
     """Steps the leg controller's step timing adaptation ended sooner."""
+    cone_clamps: int
+    """Ticks on which the leg controller held the stance foot's force on the friction cone."""
     slipping_foot_updates: int
     """Estimator updates whose contact foot the slip gate released (0 with ``use_ground_truth``)."""
     leg_fallbacks: int
@@ -184,6 +186,7 @@ class DirectLoopResult:
             'final_offset_m': self.final_offset_m, 'mean_velocity_m_s': self.mean_velocity.tolist(),
             'step_frequency_hz': self.step_frequency_hz, 'steps': self.steps,
             'missed_touchdowns': self.missed_touchdowns, 'hastened_steps': self.hastened_steps,
+            'cone_clamps': self.cone_clamps,
             'slipping_foot_updates': self.slipping_foot_updates,
             'leg_fallbacks': self.leg_fallbacks,
             'planner_fallback_ticks': self.planner_fallback_ticks,
@@ -437,6 +440,7 @@ def _run(config: DirectLoopConfig, model: HarpyModel, world: HarpyWorld) -> Dire
         mean_velocity=np.array(run.mean_velocity), step_frequency_hz=run.step_frequency_hz,
         steps=controller.gait.steps,
         missed_touchdowns=controller.gait.missed_touchdowns, hastened_steps=controller.gait.hastened_steps,
+        cone_clamps=controller.cone_clamps,
         slipping_foot_updates=loop.estimator.slipping_foot_updates,
         leg_fallbacks=controller.fallbacks,
         planner_fallback_ticks=controller.planner_fallback_ticks, planner_clips=loop.planner_clips,

@@ -27,6 +27,21 @@ gait state and the combined thrust setpoint:
 - stance leg: a ground reaction force along the line from the foot to the whole-body CoM (the VLIP's
   leg force, eq. (9) with lambda along r) whose vertical part holds the base at height z0, mapped to
   joint torques with the foot Jacobian transpose, plus torso roll and pitch held by the stance hip;
+- stance friction cone (``stance_friction_fraction``, beyond the paper): with a point foot the stance
+  leg's three torques are one foot force, f = -J^-T tau. Along the leg line its horizontal / vertical
+  ratio is d / h (d, h: the CoM's horizontal and vertical distance from the foot), and the attitude
+  torques add to it; where that demand leaves the cone |f_h| <= mu f_z (mu the foot-ground friction
+  coefficient), the ground cannot give it and the leg accelerates the foot instead: the foot slides
+  ahead, d grows, and so does the demand. The controller then keeps the demand on the cone
+  (|f_h| scaled down to ``stance_friction_fraction`` mu f_z, f_z kept, so the height is held) and
+  the foot holds. The force then passes off the CoM, so the robot pitches; that is what the
+  ground can give. Issue 9's forward push at 15 N (3 N s at a right touchdown) fell from such a
+  slide. Stepping in place, turning and walking at 0.2 m/s forward and 0.1-0.25 m/s sideways never
+  reach the cone (measured in the direct loop), so they are unchanged; walking forward at 0.5 and
+  0.7 m/s reaches it on 56 and 31 ticks in 10 s. It stands aside while the planner's horizontal
+  thrust is applied: with the limit there, a forward push of 9 N s at 0 N (tests/test_direct_loop.py)
+  tilted the torso 22 deg instead of 6, and it fell when the limit also took in the hip's hold of
+  the thrust moment;
 - thrusters (:mod:`harpy_leg_control.thrust_allocation`): combined thrust u_t vertical in the world
   and differential thrust for roll and yaw; the yaw PD follows the heading reference of a yaw-rate
   command (``yaw_rate_rad_s``, :mod:`harpy_leg_control.heading`, beyond the paper).
@@ -171,6 +186,10 @@ class LegControlConfig:
     """A hastened step's remaining swing runs at the pace of a step of this duration, s (at most the
     step period)."""
     swing_apex_m: float = 0.05
+    stance_friction_fraction: float = 1.0
+    """The stance foot's force stays within this fraction of the friction cone, |f_h| <= fraction *
+    mu * f_z (mu: the model's foot-ground friction coefficient; > 0, math.inf: no limit; not while
+    the planner's horizontal thrust is applied); see the module docstring."""
     swing_freeze_phase: float = 0.9
     """After this swing phase the foothold no longer follows the planner."""
     touchdown_depth_m: float = 0.01
@@ -304,6 +323,7 @@ class LegController:
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._leg_inertia = (LegInertia(model, 0), LegInertia(model, 1))
         self._mass = model.total_mass
+        self._friction = model.foot_friction * model.ground_friction   # PyBullet multiplies the two
         self._min_leg_height = 0.25 * model.nominal_height
         standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
         mount_centre_x = 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0])
@@ -329,6 +349,8 @@ class LegController:
         self._planner_stale = False
         self.ik_clips = 0
         self.thrust_clamps = 0
+        self.cone_clamps = 0
+        """Ticks on which the stance foot's force was held on the friction cone."""
         self.fallen = False
         """Latched once the torso tilt exceeded ``fall_tilt_rad``."""
 
@@ -356,6 +378,8 @@ class LegController:
         if not 0.0 < config.min_step_duration_s <= self.gait.period_s:
             raise ValueError(f'min_step_duration_s must be in (0, {self.gait.period_s}] s (the step period), '
                              f'got {config.min_step_duration_s}')
+        if not config.stance_friction_fraction > 0.0:
+            raise ValueError(f'stance_friction_fraction must be > 0, got {config.stance_friction_fraction}')
         if not (math.isfinite(config.thrust_slew_n_per_s) and config.thrust_slew_n_per_s >= 0.0):
             raise ValueError(f'thrust_slew_n_per_s must be finite and >= 0, got {config.thrust_slew_n_per_s}')
         previous, self.config = self.config, config
@@ -483,7 +507,9 @@ class LegController:
         torques = [0.0] * NUM_JOINTS
         self._stance_torques(torques, r, base, com, joints.velocity, kinematics[gait.stance_leg],
                              feet_rel[gait.stance_leg], vertical_thrust, roll, pitch)
-        if horizontal is not None:
+        if horizontal is None:
+            self._keep_in_friction_cone(torques, r, kinematics[gait.stance_leg][1])
+        else:
             self._hold_thrust_moment(torques, r, base, com, horizontal)
         self._swing_torques(torques, r, base, joints, kinematics[gait.swing_leg], phase)
         return LegCommand(joint_command=JointCommand(stamp, self._clamped(torques)),
@@ -640,6 +666,29 @@ class LegController:
         torques[3 * stance] += config.stance_roll_kp * roll + config.stance_roll_kd * w[0]
         torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
                                     + config.stance_pitch_kd * w[1])
+
+    def _keep_in_friction_cone(self, torques: list[float], r: list[list[float]], jacobian: np.ndarray) -> None:
+        """Scale the horizontal part of the stance foot's force f = -J^-T tau (world axes) down to
+        ``stance_friction_fraction`` mu f_z where it lies beyond, keeping f_z, and map it back to the
+        stance torques in ``torques`` (see the module docstring)."""
+        limit = self.config.stance_friction_fraction * self._friction
+        stance = self.gait.stance_leg
+        tau = torques[3 * stance:3 * stance + 3]
+        force_b = _solve3(jacobian.T, [-tau[0], -tau[1], -tau[2]])      # ground on the foot, base_link
+        if force_b is None:
+            return
+        force_b = force_b.tolist()
+        f_x, f_y, f_z = ([r[i][0] * force_b[0] + r[i][1] * force_b[1] + r[i][2] * force_b[2]
+                          for i in range(3)])
+        horizontal = math.hypot(f_x, f_y)
+        if not (f_z > 0.0 and horizontal > limit * f_z):
+            return
+        scale = limit * f_z / horizontal
+        force = _mtv(r, [scale * f_x, scale * f_y, f_z])
+        jac = jacobian.tolist()
+        for i in range(3):                                          # tau = -J^T f
+            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
+        self.cone_clamps += 1
 
     def _swing_torques(self, torques: list[float], r: list[list[float]], base: BaseState,
                        joints: JointStateSample, swing_kinematics: tuple, phase: float) -> None:

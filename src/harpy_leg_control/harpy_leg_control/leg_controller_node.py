@@ -96,6 +96,8 @@ _GAINS: dict[str, str] = {
     'swing_apex_m': 'apex height of the swing foot above the lift-off/landing line, m',
     'swing_freeze_phase': 'swing phase after which the foothold stops following the planner',
     'touchdown_depth_m': 'the swing trajectory ends this far below the stance foot height, m',
+    'stance_friction_fraction': 'the stance foot force stays within this fraction of the friction '
+                                'cone: |f_h| <= fraction * mu * f_z (mu: the model\'s foot-ground friction)',
     'height_kp': 'stance height stiffness, N/m',
     'height_kd': 'stance height damping, N s/m',
     'stance_roll_kp': 'torso roll stiffness of the stance hip frontal joint, N m/rad',
@@ -513,6 +515,7 @@ class LegControllerNode(Node):
             'restarts': self._sync.restarts,
             'ik_clips': controller.ik_clips,
             'thrust_clamps': controller.thrust_clamps,
+            'cone_clamps': controller.cone_clamps,
             'steps': controller.gait.steps,
             'missed_touchdowns': controller.gait.missed_touchdowns,
             'hastened_steps': controller.gait.hastened_steps,
