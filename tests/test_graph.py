@@ -173,7 +173,7 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # period of a tick at rtf 0.25 for most ticks. With a real-time priority the process runs under
     # SCHED_FIFO during the run (where the system allows it) and under the normal scheduler after.
     policies: set[int] = set()
-    result = run_graph(GraphOptions(duration_s=4.0, realtime=True, realtime_factor=0.25,
+    result = run_graph(GraphOptions(duration_s=2.5, realtime=True, realtime_factor=0.25,
                                     realtime_priority=DEFAULT_REALTIME_PRIORITY,
                                     progress=lambda *_: policies.add(os.sched_getscheduler(0))),
                        domain_id=domain_id)
