@@ -173,15 +173,15 @@ MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy
 """Tool node of every graph run: /robot_description and /visualization/markers (off the control path:
 created after the control nodes, so in one process its callbacks run after theirs)."""
 CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
+"""In creation order. In one process DDS hands a message to its subscriptions in the order they were
+created, and the executor runs them in that order: the leg controller answers a CoM estimate before
+the planner plans on it, so the planner's work is not on the command's path (it uses the latest
+footstep anyway; lockstep waits for it on planning ticks, whatever the order)."""
 CONTROL_PATH = (SIM, ESTIMATOR, LEG_CONTROLLER)
 """The nodes whose chain answers every tick in real time (sensors -> estimate -> commands)."""
 LOCKSTEP_CHAIN = (SIM, ESTIMATOR, PLANNER, LEG_CONTROLLER)
 """The nodes each lockstep tick waits for: the control path, and the planner, whose footstep the leg
 controller awaits on the planning ticks."""
-"""In creation order. In one process DDS hands a message to its subscriptions in the order they were
-created, and the executor runs them in that order: the leg controller answers a CoM estimate before
-the planner plans on it, so the planner's work is not on the command's path (it uses the latest
-footstep anyway; lockstep waits for it on planning ticks, whatever the order)."""
 
 
 def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:

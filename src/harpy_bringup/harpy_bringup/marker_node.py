@@ -9,8 +9,8 @@ The rate is decided on the stamps of /state_estimate/odom (:class:`harpy_msgs_py
 the first estimate of each period passes), so it holds in lockstep and real time alike, and a
 lockstep run gives the same markers every time. A passing estimate is drawn once the leg controller
 has answered it (the next /thrusters/command), or when the next estimate comes without an answer.
-No executor serves the inputs, so the node never wakes per tick (500 estimates and 500 thruster
-commands a second had cost its process about 370 us per tick): the subscriptions belong to a second
+No executor serves the inputs, so the node never wakes per tick (waking for 500 estimates and 500
+thruster commands a second was 15-37 % of its process's cost, make bench): the subscriptions belong to a second
 node, ``harpy_markers_inputs``, that no executor spins (it gets the marker node's arguments, so
 topic remaps apply to both), and a steady timer takes every delivered message each
 ``poll_period_s`` and replays them in the order the middleware received them (its reception

@@ -134,7 +134,7 @@ REALTIME_PRIORITY = ParamSpec('realtime_priority', 0, "SCHED_FIFO priority of th
 def set_realtime_priority(priority: int) -> str | None:
     """Put every thread of this process (and so the threads it starts later) under SCHED_FIFO at
     ``priority`` (1-99), or back under the normal scheduler (SCHED_OTHER) with 0. Returns None, or
-    why the system refused (then no thread was changed)."""
+    why the system refused (the same permission decides for every thread: then none changed)."""
     policy = os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER
     for thread_id in os.listdir('/proc/self/task'):
         try:
