@@ -217,11 +217,13 @@ def test_multiprocess_graph_walks_and_records(domain_id, tmp_path, monkeypatch):
     # Every node (and the recorder) its own process, over DDS, on the domain given to run_graph
     # (not in the environment here: the node processes must get it from the graph script).
     # The thresholds over 20 s are the in-process run's concern; 8 s show the processes keep stepping.
+    # The lockstep chain (sim, estimator, planner, leg controller) runs under SCHED_FIFO where the
+    # system allows it, ahead of the recorder on the normal scheduler: the bag still holds every tick.
     monkeypatch.delenv('ROS_DOMAIN_ID')
     bag_dir = tmp_path / 'multiprocess'
     duration_s = 8.0
-    result = run_graph(GraphOptions(duration_s=duration_s, multiprocess=True, record_dir=bag_dir),
-                       domain_id=domain_id)
+    result = run_graph(GraphOptions(duration_s=duration_s, multiprocess=True, record_dir=bag_dir,
+                                    realtime_priority=DEFAULT_REALTIME_PRIORITY), domain_id=domain_id)
     assert result.summary.survived
     assert result.times_s[0] == 0.0 and result.summary.duration_s == pytest.approx(duration_s, abs=0.01)
     info = bag_tools.bag_info(bag_dir)
