@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Callable
 
 import pytest
 
@@ -90,22 +91,9 @@ def test_console_script_runs_pinned(domain_id, value):
     # joins the graph while it is still being built and pins itself after, so the threads are
     # read once it has said so.
     assert SCRIPT.is_file()
-    process = subprocess.Popen([str(SCRIPT), '--ros-args', '-p', f'cpu_affinity:={value}'],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
-    reader.start()
-    try:
-        poll_until(lambda: any('pinned to CPUs' in line for line in lines) or process.poll() is not None,
-                   'the node to say it is pinned')
-        assert process.poll() is None, ''.join(lines)
-        allowed = _cpus_allowed(process.pid)
-    finally:
-        process.send_signal(signal.SIGINT)
-        process.wait(timeout=15)
-        reader.join(timeout=5)
-    output = ''.join(lines)
-    assert process.returncode == 0, output
+    allowed, output, code = _run_until_said([str(SCRIPT), '--ros-args', '-p', f'cpu_affinity:={value}'],
+                                            'pinned to CPUs', _cpus_allowed)
+    assert code == 0, output
     assert len(allowed) > 1, allowed                   # the main thread and the DDS threads
     assert set(allowed.values()) == {str(FIRST)}, allowed
     assert f'pinned to CPUs [{FIRST}]' in output
@@ -125,35 +113,43 @@ def test_console_script_refuses_an_unavailable_cpu_in_one_line(domain_id):
 
 # ------------------------------------------------------------------ real-time priority
 
-def _run_until_said(command: list[str], said: str) -> tuple[dict[int, tuple[int, int]], str, int]:
-    """Start ``command``, wait until a line contains ``said``, read every thread's (policy,
-    priority), stop it with SIGINT; return those, the output and the exit code."""
+def _scheduling(pid: int) -> dict[int, tuple[int, int]]:
+    """(policy, priority) of every thread of process ``pid``, by thread id."""
+    threads = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            threads[int(task.name)] = (os.sched_getscheduler(int(task.name)),
+                                       os.sched_getparam(int(task.name)).sched_priority)
+        except ProcessLookupError:
+            continue                    # the thread ended meanwhile
+    return threads
+
+
+def _run_until_said(command: list[str], said: str, inspect: Callable[[int], dict]) -> tuple[dict, str, int]:
+    """Start ``command``, wait until a line of its output contains ``said``, read ``inspect(pid)``,
+    stop it with SIGINT; return what was read, the output and the exit code. (The node joins the
+    graph while it is still being built and sets up its process after, so the threads are read once
+    it has said so.)"""
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
     reader.start()
-    threads = {}
     try:
         poll_until(lambda: any(said in line for line in lines) or process.poll() is not None,
                    f'the node to say {said!r}')
         assert process.poll() is None, ''.join(lines)
-        for task in Path(f'/proc/{process.pid}/task').iterdir():
-            try:
-                threads[int(task.name)] = (os.sched_getscheduler(int(task.name)),
-                                           os.sched_getparam(int(task.name)).sched_priority)
-            except ProcessLookupError:
-                continue                # the thread ended meanwhile
+        inspected = inspect(process.pid)
     finally:
         process.send_signal(signal.SIGINT)
         process.wait(timeout=15)
         reader.join(timeout=5)
-    return threads, ''.join(lines), process.returncode
+    return inspected, ''.join(lines), process.returncode
 
 
 @pytest.mark.skipif(not fifo_allowed(), reason='this system refuses SCHED_FIFO (see the refusal test)')
 def test_console_script_runs_every_thread_under_fifo_at_its_priority(domain_id):
     threads, output, code = _run_until_said([str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=7'],
-                                            'real-time priority: SCHED_FIFO 7')
+                                            'real-time priority: SCHED_FIFO 7', _scheduling)
     assert code == 0, output
     assert len(threads) > 1, threads                    # the main thread and the DDS threads
     assert set(threads.values()) == {(os.SCHED_FIFO, 7)}, threads
@@ -172,7 +168,7 @@ def _refusing_system() -> list[str] | None:
 @pytest.mark.skipif(_refusing_system() is None, reason='cannot make this system refuse SCHED_FIFO')
 def test_a_refused_realtime_priority_warns_and_the_node_runs_on(domain_id):
     threads, output, code = _run_until_said(
-        [*_refusing_system(), str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=7'], 'refused')
+        [*_refusing_system(), str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=7'], 'refused', _scheduling)
     assert code == 0, output
     assert 'real-time priority 7 refused' in output and 'rtprio' in output
     assert 'Traceback' not in output
