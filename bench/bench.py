@@ -9,7 +9,9 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
 - graph lockstep in-process, the same recording every topic, and multiprocess (one process per
   node over DDS, with each process's CPU per tick), also with ``--realtime-priority 50``;
 - real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
-  t = 10 s; survived, late-tick fraction and command latency as the sim measured them. These runs
+  t = 10 s; survived, late-tick fraction and command latency as the sim measured them.
+- where the time goes: each control node's callback time per tick of its own, split into inputs,
+  core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics). These runs
   give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
   allows it); the multiprocess run is repeated on the normal scheduler (``--realtime-priority 0``),
   as a machine without an rtprio allowance runs it.
@@ -160,6 +162,9 @@ def measure(quick: bool) -> dict:
         'graph_us_per_tick': lockstep['cpu_us_per_tick'],
         'multiprocess_us_per_tick': multiprocess['cpu_us_per_tick'],
         'realtime_multiprocess_us_per_tick': realtime_multiprocess['cpu_us_per_tick'],
+        'graph_time_per_tick_us': lockstep.get('time_per_tick_us', {}),
+        'realtime_inprocess_time_per_tick_us': realtime_inprocess.get('time_per_tick_us', {}),
+        'realtime_multiprocess_time_per_tick_us': realtime_multiprocess.get('time_per_tick_us', {}),
         'lockstep_survived': all(run['survived'] for run in (lockstep, recording, multiprocess, multiprocess_fifo)),
         'durations_s': {'lockstep': lockstep_s, 'realtime': realtime_s},
         'host_loop_ms': host_ms,
@@ -220,6 +225,15 @@ def table(report: dict) -> str:
                        ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
         lines.append(f'CPU per tick, us: {label} ' + ', '.join(
             f'{name} {us:.0f}' for name, us in report[key].items()))
+    for key, label in (('graph_time_per_tick_us', 'in-process lockstep'),
+                       ('realtime_inprocess_time_per_tick_us', 'in-process real time'),
+                       ('realtime_multiprocess_time_per_tick_us', 'multiprocess real time')):
+        lines.append(f'callback time per tick, us (stages + = total): {label} ' + '; '.join(
+            f'{node} ' + ' + '.join(f'{stage} {us:.0f}' for stage, us in stages.items() if stage != 'total')
+            + f' = {stages.get("total", float("nan")):.0f}' for node, stages in sorted(report[key].items())))
+    lines.append('callback time: wall time in each node\'s callbacks per tick of its own (a sim step, an '
+                 'estimate, a command, a plan), split into inputs (decode, validate, pair), the core (or '
+                 'physics) and the answer (or sensors: encode and publish)')
     lines.append(f'real time: the sim, estimator and leg controller at SCHED_FIFO {report["realtime_priority"]} '
                  '(their logs say where the system refused it), except the normal-scheduler row; lockstep on '
                  'the normal scheduler, except the --realtime-priority row (the planner too)')

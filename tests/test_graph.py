@@ -74,6 +74,34 @@ def test_lockstep_graph_reproduces_the_direct_loop(recorded_run, direct_referenc
     assert np.abs(result.positions[:samples] - direct_reference.base_position[ticks]).max() < 1e-9
 
 
+def test_each_control_node_reports_where_its_callback_time_goes(recorded_run):
+    # Every control node reports its callback time per tick of its own, split into stages that add
+    # up to the total. In one process the callbacks of all nodes run one after another on the
+    # executor's thread, so their time (mean per tick times the node's ticks, from the same report)
+    # cannot exceed the wall time of the run.
+    result, _ = recorded_run
+    work = result.time_per_tick_us
+    stages = {SIM_NODE: ['inputs', 'physics', 'sensors', 'total'],
+              ESTIMATOR_NODE: ['inputs', 'core', 'answer', 'total'],
+              LEG_CONTROLLER_NODE: ['inputs', 'core', 'answer', 'total'],
+              PLANNER_NODE: ['inputs', 'core', 'answer', 'total']}
+    assert {node: list(means) for node, means in work.items()} == stages
+    ticks_key = {SIM_NODE: 'ticks', ESTIMATOR_NODE: 'estimates', LEG_CONTROLLER_NODE: 'commands',
+                 PLANNER_NODE: 'plans'}
+    busy_s = 0.0
+    for status, values in result.diagnostics.items():
+        node = status.split(':')[0]
+        if node not in work:
+            continue
+        means = work[node]
+        assert all(us >= 0.0 for us in means.values()), node
+        assert sum(us for stage, us in means.items() if stage != 'total') == pytest.approx(
+            means['total'], abs=0.2), node           # each stage rounded to 0.1 us
+        assert means['total'] > 0.0, node
+        busy_s += means['total'] * 1e-6 * float(values[ticks_key[node]])
+    assert busy_s <= result.wall_time_s
+
+
 def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
     result, bag_dir = recorded_run
     info = bag_tools.bag_info(bag_dir)

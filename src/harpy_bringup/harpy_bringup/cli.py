@@ -383,11 +383,16 @@ def _run(args: argparse.Namespace) -> int:
     cpu = _cpu_per_tick(result.cpu_s, result.timing.get('ticks'))
     if cpu:
         print(f'{"cpu per tick":<18}' + ', '.join(f'{name} {us:.0f} us' for name, us in cpu.items()))
+    work = result.time_per_tick_us
+    for index, (node, stages) in enumerate(sorted(work.items())):
+        label = 'time per tick' if index == 0 else ''
+        print(f'{label:<18}{node}: ' + ', '.join(f'{stage} {us:.0f}' for stage, us in stages.items()) + ' us')
     if args.record is not None:
         print(f'{"bag":<18}{args.record}')
     if args.json is not None:
         args.json.write_text(json.dumps({**result.summary.as_dict(), **result.timing,
                                          'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu,
+                                         'time_per_tick_us': work,
                                          'node_events': result.events, 'sim_died': result.sim_died,
                                          'yaw_turned_rad': yaw_turned},
                                         indent=2))

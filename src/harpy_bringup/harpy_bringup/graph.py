@@ -59,6 +59,7 @@ from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV, set_realtime_priority
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
+from harpy_msgs_py.work_timing import means_from_diagnostics
 from harpy_sim_node.pushes import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
@@ -149,6 +150,17 @@ class GraphResult:
     """True when the run ended early because the sim (process) died."""
     diagnostics: dict[str, dict[str, object]] = field(default_factory=dict)
     """The last /diagnostics status of each node by status name (level, message and its values)."""
+
+    @property
+    def time_per_tick_us(self) -> dict[str, dict[str, float]]:
+        """Where each control-path node's callback time went, us per tick since its start, by node
+        name and stage (:mod:`harpy_msgs_py.work_timing`), from its last /diagnostics."""
+        means = {}
+        for status_name, values in self.diagnostics.items():
+            stages = means_from_diagnostics(values)
+            if stages:
+                means[status_name.split(':')[0]] = stages
+        return means
 
 
 @dataclass(frozen=True)

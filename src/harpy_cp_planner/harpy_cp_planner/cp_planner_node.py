@@ -58,6 +58,7 @@ from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_frame
 from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import BaseState, Footstep, StanceFoot
+from harpy_msgs_py.work_timing import ANSWER, CORE, WorkTiming, timed
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.condensed_qp import DEFAULT_GAIN, DEFAULT_Q, DEFAULT_R, SolverSettings
@@ -202,7 +203,8 @@ class CpPlannerNode(Node):
         self._effort_pub = contract.CONTROL_EFFORT.publisher(self)
         self._horizontal_thrust_pub = contract.HORIZONTAL_THRUST.publisher(self)
         self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
-        contract.COM_ESTIMATE.subscribe(self, self._on_com, raw=True, qos=contract.stack_per_tick_qos(
+        self._work = WorkTiming((CORE, ANSWER))
+        contract.COM_ESTIMATE.subscribe(self, timed(self._on_com, self._work), raw=True, qos=contract.stack_per_tick_qos(
             contract.COM_ESTIMATE.subscription_qos, self._params['lockstep']))
         contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
@@ -334,7 +336,14 @@ class CpPlannerNode(Node):
             # leg controller too, and its command must reach the sim before the planner's ~0.3 ms
             # of work (in one process the executor runs callbacks first in, first out).
             self._plan_queued = True
-            executor.create_task(self._plan_pending)
+            executor.create_task(self._plan_task)
+
+    def _plan_task(self) -> None:
+        start = time.perf_counter()
+        try:
+            self._plan_pending()
+        finally:
+            self._work.add_callback(time.perf_counter() - start)
 
     def _plan_pending(self) -> None:
         """Plan on the latest estimate that passed the rate gate (a newer one replaces a waiting one)."""
@@ -347,6 +356,7 @@ class CpPlannerNode(Node):
             self._planner.reconfigure(self._config)
         stance = self._stance if self._stance is not None else default_stance(
             com, self._config.stance_half_width)
+        plan_start = time.perf_counter()
         try:
             result = self._planner.plan(com, stance, cmd_vel_to_odom(self._cmd_heading, com.orientation),
                                         self._thrust(), stepping=self._stance is not None)
@@ -361,6 +371,7 @@ class CpPlannerNode(Node):
             self._reject('plan', 'not_finite', 'planner output is not finite')
             self._hold(stamp_ns)
             return
+        answer_start = time.perf_counter()
         if self._planner.config.thrust_in_qp:    # before the footstep: it is applied with it
             force = (result.horizontal_thrust[0], result.horizontal_thrust[1], 0.0)
             self._horizontal_thrust_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, force))
@@ -369,6 +380,9 @@ class CpPlannerNode(Node):
             self._capture_pub.publish(wire.encode_point_stamped(stamp_ns, ODOM_FRAME, result.capture_point))
             effort = (result.control_effort[0], result.control_effort[1], 0.0)
             self._effort_pub.publish(wire.encode_vector3_stamped(stamp_ns, ODOM_FRAME, effort))
+        self._work.add(CORE, answer_start - plan_start)
+        self._work.add(ANSWER, time.perf_counter() - answer_start)
+        self._work.tick()
         self._plans += 1
         self._statuses[result.qp_status] += 1
         self._fallbacks += int(result.fallback_used)
@@ -410,6 +424,7 @@ class CpPlannerNode(Node):
             'solves_in_window': int(times_ms.size),
             'solve_time_median_ms': float(np.median(times_ms)) if times_ms.size else float('nan'),
             'solve_time_max_ms': float(np.max(times_ms)) if times_ms.size else float('nan'),
+            **self._work.diagnostic_values(),
             'fallbacks': self._fallbacks,
             'cmd_vel_clamped': self._clamped_cmd_vel,
         }

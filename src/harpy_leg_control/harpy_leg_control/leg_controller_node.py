@@ -81,6 +81,7 @@ from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_f
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import BaseState, HorizontalThrust, JointStateSample
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
+from harpy_msgs_py.work_timing import ANSWER, CORE, WorkTiming
 
 from harpy_cp_planner import vlip
 from harpy_leg_control.gait import GaitConfig
@@ -276,6 +277,7 @@ class LegControllerNode(Node):
         self._reject_log = LogThrottle(REPEAT_LOG_PERIOD_S)
         self._clamp_log = LogThrottle(REPEAT_LOG_PERIOD_S)
         self._update_seconds = 0.0
+        self._timing = WorkTiming((CORE, ANSWER))
 
         output = values['joint_command_output']
         self._joint_pub = contract.JOINT_COMMANDS.publisher(self) if output != 'effort_array' else None
@@ -456,7 +458,7 @@ class LegControllerNode(Node):
         def reject(error: ValueError) -> None:
             self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
         return synchronized_callback(self._sync, name, decode, self._on_match, reject,
-                                     on_unmatched=on_unmatched)
+                                     on_unmatched=on_unmatched, timing=self._timing)
 
     def _on_match(self, match: Match) -> None:
         if match.restarted:
@@ -473,7 +475,8 @@ class LegControllerNode(Node):
         had_stance = controller.gait.started
         start = time.perf_counter()
         command: LegCommand = controller.update(*match.samples.values(), self._horizontal_thrust)
-        self._update_seconds = time.perf_counter() - start
+        answer_start = time.perf_counter()
+        self._update_seconds = answer_start - start
         if controller.planner_stale != self._was_planner_stale:
             self._was_planner_stale = controller.planner_stale
             if controller.planner_stale:
@@ -484,6 +487,10 @@ class LegControllerNode(Node):
         if command.new_step or not had_stance:
             self._stance_pub.publish(stance_foot_to_msg(command.stance))
         self._publish_command(command)
+        timing = self._timing
+        timing.add(CORE, self._update_seconds)
+        timing.add(ANSWER, time.perf_counter() - answer_start)
+        timing.tick()
 
     def _publish_command(self, command: LegCommand) -> None:
         self._commands += 1
@@ -525,6 +532,7 @@ class LegControllerNode(Node):
             'cmd_vel_clamped': self._clamped_yaw_rate,
             'last_stamp_ns': self._sync.last_stamp_ns if self._sync.last_stamp_ns is not None else 'none',
             'update_time_us': self._update_seconds * 1e6,
+            **self._timing.diagnostic_values(),
         }
         values.update(counter_values('pending', self._sync.pending_counts()))
         values.update(rejection_values(self._rejected))

@@ -42,6 +42,7 @@ from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.synchronizer import Match, StampSynchronizer, synchronized_callback
 from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.work_timing import ANSWER, CORE, WorkTiming
 
 from harpy_leg_control.estimator import EstimatorConfig, StateEstimator
 
@@ -114,6 +115,7 @@ class StateEstimatorNode(Node):
         self._rejected: Counter[str] = Counter()
         self._reject_log = LogThrottle(REPEAT_LOG_PERIOD_S)
         self._update_seconds = 0.0
+        self._timing = WorkTiming((CORE, ANSWER))
         self._last_answer: tuple[bytes, bytes] | None = None     # odom and com of the last estimate
         self.repeated_answers = 0
 
@@ -164,7 +166,7 @@ class StateEstimatorNode(Node):
         def reject(error: ValueError) -> None:
             self._reject(topic, getattr(error, 'reason', 'invalid'), str(error))
         return synchronized_callback(self._sync, name, decode, self._estimate, reject,
-                                     on_repeat=self._repeat_answer)
+                                     on_repeat=self._repeat_answer, timing=self._timing)
 
     def _repeat_answer(self) -> None:
         """Lockstep: the sim sent the last tick again (its answer was lost): send the estimate again."""
@@ -203,7 +205,8 @@ class StateEstimatorNode(Node):
         except ValueError as error:
             self._reject('estimator', 'invalid_input', str(error))
             return
-        self._update_seconds = time.perf_counter() - start
+        answer_start = time.perf_counter()
+        self._update_seconds = answer_start - start
         self._estimates += 1
         pose_covariance, twist_covariance = _covariances(output.covariance,
                                                          rotation_matrix(output.base.orientation))
@@ -212,6 +215,10 @@ class StateEstimatorNode(Node):
         self._odom_pub.publish(odom)
         self._com_pub.publish(com)
         self._last_answer = (odom, com)
+        timing = self._timing
+        timing.add(CORE, self._update_seconds)
+        timing.add(ANSWER, time.perf_counter() - answer_start)
+        timing.tick()
 
     # ------------------------------------------------------------ diagnostics
 
@@ -230,6 +237,7 @@ class StateEstimatorNode(Node):
             'gyro_bias_rad_s': (' '.join(f'{value:.6f}' for value in output.gyro_bias) if output
                                 else 'none'),
             'slipping_foot_updates': self._estimator.slipping_foot_updates,
+            **self._timing.diagnostic_values(),
         }
         values.update(counter_values('pending', self._sync.pending_counts()))
         values.update(rejection_values(self._rejected))

@@ -73,6 +73,8 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any, Callable, Iterable, Mapping, NamedTuple
 
+from harpy_msgs_py.work_timing import WorkTiming, timed
+
 MODES = ('exact', 'latest')
 
 RequiredFn = Callable[[str, int], bool]
@@ -299,14 +301,16 @@ def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[
                           on_match: Callable[[Match], None],
                           reject: Callable[[ValueError], None],
                           on_repeat: Callable[[], None] | None = None,
-                          on_unmatched: Callable[[Any], None] | None = None) -> Callable[[Any], None]:
+                          on_unmatched: Callable[[Any], None] | None = None,
+                          timing: WorkTiming | None = None) -> Callable[[Any], None]:
     """A subscription callback for input ``name`` of ``sync``: ``decode`` the message into a sample
     with a ``stamp_ns``, offer it, and call ``on_match`` when that completes (or triggers) a
     computation. A message ``decode`` refuses (``ValueError``, e.g. convert's MessageValidationError)
     goes to ``reject`` and is not offered. ``on_repeat`` (exact mode) is called when a trigger sample
     repeats the stamp of the last match: the publisher sent that tick again because the answer did
     not arrive (a lockstep sim does so at start-up), and the node sends its answer again.
-    ``on_unmatched`` (optional) receives any other offered sample that completed no computation."""
+    ``on_unmatched`` (optional) receives any other offered sample that completed no computation.
+    ``timing`` (optional) gets the wall time of every call (:meth:`WorkTiming.add_callback`)."""
     offer = sync.offer
     repeats = on_repeat is not None and sync.mode == 'exact' and name == sync.trigger
 
@@ -323,4 +327,5 @@ def synchronized_callback(sync: StampSynchronizer, name: str, decode: Callable[[
             on_repeat()
         elif on_unmatched is not None:
             on_unmatched(sample)
-    return callback
+
+    return callback if timing is None else timed(callback, timing)

@@ -65,6 +65,7 @@ from harpy_msgs_py.params import THRUST_FRAME_PARAMETER, ParamSpec, declare_para
 from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import JointCommand
 from harpy_msgs_py.tick_timing import TickTiming
+from harpy_msgs_py.work_timing import PHYSICS, SENSORS, WorkTiming, timed
 from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
                                          AppliedCommand, CommandGate)
 from harpy_sim_node.pushes import parse_pushes
@@ -209,15 +210,18 @@ class SimNode(Node):
         self._pub_contacts = (contract.CONTACT_LEFT.publisher(self), contract.CONTACT_RIGHT.publisher(self))
         self._pub_diagnostics = contract.DIAGNOSTICS.publisher(self)
         command_qos = contract.stack_per_tick_qos(contract.COMMAND_QOS, self.lockstep)   # real time: the newest
+        self.work_timing = WorkTiming((PHYSICS, SENSORS))
         if p['joint_command_input'] == 'effort_array':
             joint_subscription = self.create_subscription(
-                Float64MultiArray, p['effort_command_topic'], self._on_effort_array, command_qos, raw=True)
+                Float64MultiArray, p['effort_command_topic'], timed(self._on_effort_array, self.work_timing),
+                command_qos, raw=True)
         else:
-            joint_subscription = contract.JOINT_COMMANDS.subscribe(self, self._on_joint_command, qos=command_qos,
-                                                                   raw=True)
+            joint_subscription = contract.JOINT_COMMANDS.subscribe(
+                self, timed(self._on_joint_command, self.work_timing), qos=command_qos, raw=True)
         self._command_subscriptions = [
             joint_subscription,
-            contract.THRUSTER_COMMAND.subscribe(self, self._on_thruster_command, qos=command_qos, raw=True)]
+            contract.THRUSTER_COMMAND.subscribe(self, timed(self._on_thruster_command, self.work_timing),
+                                                qos=command_qos, raw=True)]
         contract.PUSH.subscribe(self, self._on_push)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
@@ -290,7 +294,9 @@ class SimNode(Node):
         else:
             answered = self.gate.latest_joint_stamp_ns // period_ns
         self.timing.tick_stepped(tick, answered)
+        step_start = time.perf_counter()
         self._world.step(command.torques, command.thrust)
+        sensors_start = time.perf_counter()
         self._last_command = command
         watchdog = (command.joint_watchdog, command.thrust_watchdog)
         if any(watchdog) and not any(self._watchdog):
@@ -298,6 +304,10 @@ class SimNode(Node):
             self.get_logger().warning('command watchdog: applying zero thrust / joint damping')
         self._watchdog = watchdog
         self._publish_tick()
+        work = self.work_timing
+        work.add(PHYSICS, sensors_start - step_start)
+        work.add(SENSORS, time.perf_counter() - sensors_start)
+        work.tick()
 
     # ------------------------------------------------------------------------------ callbacks
 
@@ -418,6 +428,13 @@ class SimNode(Node):
             self._advance(self.gate.safe_command(velocity))
 
     def _on_realtime_timer(self) -> None:
+        start = time.perf_counter()
+        try:
+            self._realtime_tick()
+        finally:
+            self.work_timing.add_callback(time.perf_counter() - start)
+
+    def _realtime_tick(self) -> None:
         if self.finished:
             return
         now_ns = time.monotonic_ns()
@@ -471,6 +488,7 @@ class SimNode(Node):
             'repeated_ticks': self.repeated_ticks,
             'rtf': self.rtf,
             **self.timing.as_dict(),
+            **self.work_timing.diagnostic_values(),
         }
         values.update(rejection_values(self.rejected))
         values.update(counter_values('ignored', self.gate.ignored))
