@@ -25,6 +25,12 @@ def test_all_finite_tests_without_raising():
     assert not all_finite([math.inf, -math.inf])   # inf - inf would be nan; |inf| + |inf| is inf
     assert not all_finite(['a'])
     assert not all_finite([[1.0], [1.0, 2.0]])     # ragged
+    largest = np.finfo(float).max
+    assert all_finite(np.full(6, largest), [-largest, largest])     # finite, though their sum is not
+    for size in (6, 65, 1000):                      # checked in Python and, beyond 64, by numpy
+        values = np.zeros((size, 3))
+        values[-1, -1] = math.nan
+        assert all_finite(values[:-1]) and not all_finite(np.zeros(2), values)
 
 
 def test_finite_array_checks_every_entry_of_small_and_large_arrays():

@@ -42,10 +42,18 @@ def finite_array(name: str, values, shape: tuple[int, ...] | None = None) -> np.
 
 
 def all_finite(*arrays) -> bool:
-    """True if every value of every array is a finite number; False also for values that are no
-    numbers at all (ragged or non-numeric input). NaN and inf propagate into the sum of |values|."""
-    try:
-        values = np.concatenate([np.asarray(array, dtype=float).ravel() for array in arrays])
-    except (TypeError, ValueError):
-        return False
-    return math.isfinite(float(np.abs(values).sum()))
+    """True if every value of every array is a finite number (the largest floats included); False
+    also for values that are no numbers at all (ragged or non-numeric input)."""
+    isfinite = math.isfinite
+    for values in arrays:
+        if not (isinstance(values, np.ndarray) and values.dtype == np.float64):
+            try:
+                values = np.asarray(values, dtype=float)
+            except (TypeError, ValueError):
+                return False
+        if values.size <= _SMALL_ARRAY:
+            if not all(map(isfinite, values.ravel().tolist())):
+                return False
+        elif not np.isfinite(values).all():
+            return False
+    return True
