@@ -19,6 +19,7 @@ from harpy_bringup.pool import PoolError
 from harpy_cp_planner import vlip
 from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC
 from harpy_msgs_py.model import THRUST_FRAMES, ModelConfigError, load_model
+from harpy_msgs_py.names import PLANNER_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_msgs_py.params import ParameterConfigError
 
@@ -386,7 +387,9 @@ def _run(args: argparse.Namespace) -> int:
     work = result.time_per_tick_us
     for index, (node, stages) in enumerate(sorted(work.items())):
         label = 'time per tick' if index == 0 else ''
-        print(f'{label:<18}{node}: ' + ', '.join(f'{stage} {us:.0f}' for stage, us in stages.items()) + ' us')
+        unit = ' (per plan)' if node == PLANNER_NODE else ''
+        print(f'{label:<18}{node}{unit}: ' + ', '.join(f'{stage} {us:.0f}' for stage, us in stages.items())
+              + ' us')
     if args.record is not None:
         print(f'{"bag":<18}{args.record}')
     if args.json is not None:
