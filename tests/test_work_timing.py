@@ -72,9 +72,10 @@ def test_the_wrapper_adds_each_call_even_one_that_raises():
     wrapped('good')
     with pytest.raises(RuntimeError):
         wrapped('bad')
+    timed(lambda: callback('timer'), timing)()      # a timer's or a task's callback takes no message
     timing.tick()
-    assert seen == ['good', 'bad']
-    assert timing.means_us()[TOTAL] >= 4000.0       # two sleeps of at least 2 ms
+    assert seen == ['good', 'bad', 'timer']
+    assert timing.means_us()[TOTAL] >= 6000.0       # three sleeps of at least 2 ms
 
 
 def test_a_synchronized_callback_with_timing_counts_its_calls_and_one_without_does_not_wrap():

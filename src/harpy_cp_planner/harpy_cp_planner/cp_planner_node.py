@@ -204,6 +204,7 @@ class CpPlannerNode(Node):
         self._horizontal_thrust_pub = contract.HORIZONTAL_THRUST.publisher(self)
         self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
         self._work = WorkTiming((CORE, ANSWER))
+        self._plan_task = timed(self._plan_pending, self._work)    # an executor task, timed
         contract.COM_ESTIMATE.subscribe(self, timed(self._on_com, self._work), raw=True, qos=contract.stack_per_tick_qos(
             contract.COM_ESTIMATE.subscription_qos, self._params['lockstep']))
         contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
@@ -337,13 +338,6 @@ class CpPlannerNode(Node):
             # of work (in one process the executor runs callbacks first in, first out).
             self._plan_queued = True
             executor.create_task(self._plan_task)
-
-    def _plan_task(self) -> None:
-        start = time.perf_counter()
-        try:
-            self._plan_pending()
-        finally:
-            self._work.add_callback(time.perf_counter() - start)
 
     def _plan_pending(self) -> None:
         """Plan on the latest estimate that passed the rate gate (a newer one replaces a waiting one)."""

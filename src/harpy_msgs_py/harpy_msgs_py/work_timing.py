@@ -76,14 +76,15 @@ class WorkTiming:
         return {f'{FAMILY} {stage}': round(us, 1) for stage, us in self.means_us().items()}
 
 
-def timed(callback: Callable[[Any], None], timing: WorkTiming) -> Callable[[Any], None]:
-    """The subscription callback ``callback`` adding the wall time of each call to ``timing``."""
+def timed(callback: Callable[..., None], timing: WorkTiming) -> Callable[..., None]:
+    """``callback`` (of a subscription, a timer or an executor task) adding the wall time of each
+    call to ``timing``."""
     add_callback = timing.add_callback
 
-    def timed_callback(message: Any) -> None:
+    def timed_callback(*args: Any) -> None:
         start = perf_counter()
         try:
-            callback(message)
+            callback(*args)
         finally:
             add_callback(perf_counter() - start)
     return timed_callback

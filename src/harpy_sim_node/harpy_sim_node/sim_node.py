@@ -231,8 +231,8 @@ class SimNode(Node):
         if self.lockstep:
             self.create_timer(START_CHECK_PERIOD_S, self._on_lockstep_timer, clock=steady)
         else:
-            self.create_timer(1.0 / (p['control_rate_hz'] * p['realtime_factor']), self._on_realtime_timer,
-                              clock=steady)
+            self.create_timer(1.0 / (p['control_rate_hz'] * p['realtime_factor']),
+                              timed(self._on_realtime_timer, self.work_timing), clock=steady)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics, clock=steady)
         self.get_logger().info(
             f'{p["mode"]} simulation at {p["control_rate_hz"]:g} Hz control / '
@@ -428,13 +428,6 @@ class SimNode(Node):
             self._advance(self.gate.safe_command(velocity))
 
     def _on_realtime_timer(self) -> None:
-        start = time.perf_counter()
-        try:
-            self._realtime_tick()
-        finally:
-            self.work_timing.add_callback(time.perf_counter() - start)
-
-    def _realtime_tick(self) -> None:
         if self.finished:
             return
         now_ns = time.monotonic_ns()
