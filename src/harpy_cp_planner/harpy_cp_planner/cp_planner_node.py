@@ -205,8 +205,9 @@ class CpPlannerNode(Node):
         self._diagnostics_pub = contract.DIAGNOSTICS.publisher(self)
         self._work = WorkTiming((CORE, ANSWER))
         self._plan_task = timed(self._plan_pending, self._work)    # an executor task, timed
-        contract.COM_ESTIMATE.subscribe(self, timed(self._on_com, self._work), raw=True, qos=contract.stack_per_tick_qos(
-            contract.COM_ESTIMATE.subscription_qos, self._params['lockstep']))
+        contract.COM_ESTIMATE.subscribe(self, timed(self._on_com, self._work), raw=True,
+                                        qos=contract.stack_per_tick_qos(contract.COM_ESTIMATE.subscription_qos,
+                                                                        self._params['lockstep']))
         contract.CMD_VEL.subscribe(self, self._on_cmd_vel)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
         contract.THRUST_SETPOINT.subscribe(self, self._on_thrust)
