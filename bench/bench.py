@@ -9,12 +9,12 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
 - graph lockstep in-process, the same recording every topic, and multiprocess (one process per
   node over DDS, with each process's CPU per tick), also with ``--realtime-priority 50``;
 - real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
-  t = 10 s; survived, late-tick fraction and command latency as the sim measured them.
-- where the time goes: each control node's callback time per tick of its own, split into inputs,
-  core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics). These runs
+  t = 10 s; survived, late-tick fraction and command latency as the sim measured them. These runs
   give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
   allows it); the multiprocess run is repeated on the normal scheduler (``--realtime-priority 0``),
-  as a machine without an rtprio allowance runs it.
+  as a machine without an rtprio allowance runs it;
+- where the time goes: each control node's callback time per tick of its own, split into inputs,
+  core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics).
 
 Prints one table with the targets of the real-time issue and writes ``bench/results/bench.json``.
 ``--quick`` shortens every run (for a smoke test of the script itself; the figures then mean less).

@@ -98,8 +98,10 @@ def test_a_synchronized_callback_with_timing_counts_its_calls_and_one_without_do
     timing.tick()
     assert [match.stamp_ns for match in matches] == [7]
     assert timing.means_us()[TOTAL] >= 2000.0       # two decodes of at least 1 ms
-    untimed = synchronized_callback(sync, 'a', decode, matches.append, pytest.fail)
-    assert untimed.__name__ == 'callback'
+    before = timing.means_us()
+    untimed = synchronized_callback(sync, 'b', decode, matches.append, pytest.fail)
+    untimed(8)                                      # without timing: nothing is added
+    assert timing.means_us() == before
 
 
 def test_means_are_read_back_from_diagnostic_values_and_malformed_ones_skipped():

@@ -56,7 +56,7 @@ from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.node_main import EXECUTOR_ENV, set_realtime_priority
+from harpy_msgs_py.node_main import EXECUTOR_ENV, apply_realtime_priority, set_realtime_priority
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
 from harpy_msgs_py.work_timing import means_from_diagnostics
@@ -527,7 +527,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         monitor.publish_cmd_vel()
         members.start(SIM)
         if options.realtime_priority and not options.multiprocess:
-            prioritised = _prioritise_this_process(options.realtime_priority, monitor)
+            prioritised = apply_realtime_priority(options.realtime_priority, monitor.get_logger())
         cpu_start = _cpu_seconds(members.processes)
         with stop:
             _spin_until_done(executor, monitor, options, members, stop)
@@ -627,17 +627,6 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions, mem
     drain_until = time.monotonic() + 0.3
     while time.monotonic() < drain_until:
         executor.spin_once(timeout_sec=0.05)
-
-
-def _prioritise_this_process(priority: int, monitor: Node) -> bool:
-    """In-process real time: every thread of this process under SCHED_FIFO ``priority``; True when
-    done (a refusal is logged, the run goes on)."""
-    problem = set_realtime_priority(priority)
-    if problem is not None:
-        monitor.get_logger().warning(problem)
-        return False
-    monitor.get_logger().info(f'real-time priority: SCHED_FIFO {priority}')
-    return True
 
 
 def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, float]:

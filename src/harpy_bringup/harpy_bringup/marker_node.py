@@ -257,7 +257,6 @@ class MarkerNode(Node):
         self._diag_pub.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))
 
 
-
 def _foothold(data: bytes) -> np.ndarray:
     return wire.decode_footstep(data).position
 

@@ -327,7 +327,6 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry point: ``harpy-recorder --ros-args -p output:=DIR``."""
     return run_node(RecorderNode, args)

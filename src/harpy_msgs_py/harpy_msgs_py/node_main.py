@@ -148,6 +148,17 @@ def set_realtime_priority(priority: int) -> str | None:
     return None
 
 
+def apply_realtime_priority(priority: int, logger) -> bool:
+    """:func:`set_realtime_priority` (``priority`` 1-99) and one log line on ``logger`` (an rclpy
+    logger): info when done, a warning naming the fix when refused. True when done."""
+    problem = set_realtime_priority(priority)
+    if problem is not None:
+        logger.warning(problem)
+        return False
+    logger.info(f'real-time priority: SCHED_FIFO {priority}')
+    return True
+
+
 def executor_name() -> str:
     """The executor chosen by ``HARPY_EXECUTOR`` (default ``events``)."""
     name = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'events'
@@ -243,11 +254,7 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> in
                 node.get_logger().info(f'pinned to CPUs {sorted(cpus)}')
             priority = process_params[REALTIME_PRIORITY.name]
             if priority:
-                problem = set_realtime_priority(priority)
-                if problem is None:
-                    node.get_logger().info(f'real-time priority: SCHED_FIFO {priority}')
-                else:
-                    node.get_logger().warning(problem)
+                apply_realtime_priority(priority, node.get_logger())
             if not stop.requested:
                 spin_node(node, stop, name)
         except START_UP_ERRORS as error:
