@@ -24,8 +24,15 @@ run: venv
 	$(BIN)/harpy bag plot runs/latest -o runs/latest/plots
 	$(BIN)/harpy bag render runs/latest -o runs/latest/plots/run.gif
 
+# The tests the wall clock does not judge run on TEST_WORKERS processes (pytest-xdist, a test module
+# per worker, so its fixtures run once); then the `serial` ones (real-time pacing, rates, latency,
+# the graph as processes) one at a time with the machine to themselves. `pytest` alone runs all in
+# one process.
+TEST_WORKERS ?= 2
+
 test: venv
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadscope -m 'not serial'
+	$(BIN)/python -m pytest -m serial
 
 bench: venv
 	$(BIN)/python bench/bench.py

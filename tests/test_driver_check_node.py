@@ -30,6 +30,8 @@ from harpy_driver_template.driver_node import DriverNode
 from harpy_msgs_py.contract import EFFORT_ARRAY_TOPIC, JOINT_COMMANDS, THRUSTER_COMMAND
 from ros_helpers import poll_until
 
+pytestmark = pytest.mark.serial      # rates and jitter of the wall clock
+
 DURATION_S = 1.5
 BIN = Path(sys.executable).parent
 

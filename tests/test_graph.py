@@ -191,6 +191,7 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
     assert contract.FOOTSTEP.name in seen[LEG_CONTROLLER_NODE]
 
 
+@pytest.mark.serial
 def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # Realtime mode: the sim steps on the wall clock with the latest command, the controllers pair
     # the latest inputs over best-effort sensor topics. Paced at a quarter of the wall clock (a wide
@@ -245,6 +246,7 @@ def test_graph_walks_on_a_velocity_command(domain_id):
     assert np.linalg.norm(np.array(result.summary.mean_velocity) - [0.2, 0.0]) < 0.05
 
 
+@pytest.mark.serial
 def test_multiprocess_graph_walks_and_records(domain_id, tmp_path, monkeypatch):
     # Every node (and the recorder) its own process, over DDS, on the domain given to run_graph
     # (not in the environment here: the node processes must get it from the graph script).

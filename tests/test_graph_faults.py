@@ -61,6 +61,7 @@ def test_a_respawned_planner_takes_over_again(domain_id, model):
     assert leg['planner_stale'] == 'False' and leg['planner_present'] == 'True'
 
 
+@pytest.mark.serial
 @pytest.mark.parametrize('victim', [ESTIMATOR_NODE, LEG_CONTROLLER_NODE])
 def test_realtime_graph_goes_to_zero_thrust_and_damping_when_a_control_node_dies(domain_id, victim):
     # Real time at half the wall clock (margin for a loaded machine), 15 N of thrust. Estimator dead:
@@ -79,6 +80,7 @@ def test_realtime_graph_goes_to_zero_thrust_and_damping_when_a_control_node_dies
         assert sim['watchdog_joint'] == 'True' and sim['watchdog_thrust'] == 'True'
 
 
+@pytest.mark.serial
 def test_a_dead_node_process_leaves_the_run_going_and_is_respawned(domain_id, model, tmp_path):
     # Multiprocess: the planner's process gets SIGKILL at 2 s. One event line names it and its exit
     # code, --respawn starts it again, and the run ends normally with a complete bag.
@@ -98,7 +100,7 @@ def test_a_dead_node_process_leaves_the_run_going_and_is_respawned(domain_id, mo
     assert bag.count(contract.JOINT_STATES.name) >= 0.9 * 5.0 * 500
 
 
-@pytest.mark.parametrize('realtime', [False, True])
+@pytest.mark.parametrize('realtime', [False, pytest.param(True, marks=pytest.mark.serial)])
 def test_a_fallen_robot_gains_no_energy(domain_id, realtime):
     # A 15 N s push at 1 s (3.3 m/s to the 4.5 kg robot, three times the robustness study's
     # sagittal push limit; a 10 N s push was once recovered in real time) knocks the robot over

@@ -282,6 +282,7 @@ def test_lockstep_timeout_applies_safe_command_and_watchdog_reports(graph, model
     assert report['_level'] == DiagnosticStatus.WARN
 
 
+@pytest.mark.serial
 def test_realtime_watchdog_engages_when_commands_stop(graph, model):
     # Realtime: the latest command is applied while it is younger than command_timeout (sim time);
     # once commands stop, zero thrust and joint damping only (effort = -safe_damping * velocity).
@@ -320,6 +321,7 @@ def test_commands_are_subscribed_reliable_in_lockstep_and_best_effort_newest_onl
         assert (qos[topic.name].reliability, qos[topic.name].depth) == expected, topic.name
 
 
+@pytest.mark.serial
 def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
     # realtime_factor 0.25: sim time may never run ahead of 0.25 x the wall time since tick 0 (plus
     # one tick); on a loaded machine it may fall behind, but not below a fifth of that pace.
@@ -441,7 +443,7 @@ def test_parameters_come_from_the_yaml_file_and_are_validated(ros_context):
         build_sim_node(context=ros_context, parameter_overrides={'control_rate_hz': 300.0})
 
 
-@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+@pytest.mark.parametrize('mode', ['lockstep', pytest.param('realtime', marks=pytest.mark.serial)])
 def test_tick_0_waits_until_sensors_and_commands_are_matched(ros_context, mode):
     # Tick 0 needs a /joint_states subscriber AND publishers on both command topics: a command sent
     # before its publisher matched would be lost and the lockstep would wait at tick 0 for ever. In
@@ -593,6 +595,7 @@ def _latency_p50_ms(make, model, delay_s):
     return float(report['command_latency_p50_ms'])
 
 
+@pytest.mark.serial
 def test_command_latency_includes_the_peers_answer_time(graph, model):
     # The latency of tick k runs from publishing its sensors to receiving the command answering it,
     # so a peer that answers only after a fixed wall delay D has every latency >= D (a lower bound:
@@ -604,6 +607,7 @@ def test_command_latency_includes_the_peers_answer_time(graph, model):
     assert immediate < 0.5 * delay_ms
 
 
+@pytest.mark.serial
 def test_realtime_reports_the_loop_timing_on_the_steady_clock(graph, model):
     # Realtime with a peer that answers every tick: the periodic report (0.2 s of steady time)
     # carries the figures. Sim time never runs ahead of the wall clock (rtf <= 1, plus one tick).
