@@ -13,6 +13,11 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
   give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
   allows it); the multiprocess run is repeated on the normal scheduler (``--realtime-priority 0``),
   as a machine without an rtprio allowance runs it;
+- real time as on the robot: the driver template (``harpy-driver-template``: the fake bus of a robot
+  hanging in its harness, no physics) with the estimator, the planner and the leg controller, each
+  the console script of "Running the nodes yourself" with its default parameter file (hardware
+  defaults, wall time), the driver and the chain at SCHED_FIFO 50; the loop timing as the driver
+  measured it (its /diagnostics), for as long as the real-time runs;
 - where the time goes: each control node's callback time per tick of its own, split into inputs,
   core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics).
 
@@ -37,7 +42,7 @@ import numpy as np
 
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
-from harpy_msgs_py.model import load_model
+from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.world import HarpyWorld, SimConfig
 
@@ -117,6 +122,82 @@ def realtime_row(result: dict) -> dict:
                                              'command_latency_p99_ms', 'overruns', 'rtf')}
 
 
+def driver_realtime(seconds: float) -> dict:
+    """The control nodes in real time against the driver template (see the module docstring): the
+    driver's loop timing over ``seconds`` of bus cycles once the controllers answer (the cycles
+    before the first command are left out, as the sim starts only when its subscribers are there),
+    and the leg controller's fall and fallback counts."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from harpy_driver_template.driver_node import DRIVER_NODE
+    from harpy_msgs_py.names import LEG_CONTROLLER_NODE
+
+    bin_dir = Path(sys.executable).parent
+    priority = ['-p', f'realtime_priority:={DEFAULT_REALTIME_PRIORITY}']
+
+    def start(script: str, params: str, extra: list[str]) -> subprocess.Popen:
+        return subprocess.Popen([str(bin_dir / script), '--ros-args', '--params-file', str(config_dir() / params),
+                                 *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    reports: dict[str, list[dict[str, str]]] = {DRIVER_NODE: [], LEG_CONTROLLER_NODE: []}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            node = status.name.split(':')[0]
+            if node in reports:
+                reports[node].append({kv.key: kv.value for kv in status.values})
+
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    listener = Node('bench_driver_listener', context=context)
+    listener.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    executor.add_node(listener)
+    processes = [start('harpy-state-estimator', 'state_estimator_node.yaml', priority),
+                 start('harpy-cp-planner', 'cp_planner_node.yaml', []),
+                 start('harpy-leg-controller', 'leg_controller_node.yaml', priority),
+                 start('harpy-driver-template', 'driver_template.yaml', priority)]
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not any(r['watchdog_joint'] == 'False' for r in reports[DRIVER_NODE]):
+            executor.spin_once(timeout_sec=0.1)
+        answered = [r for r in reports[DRIVER_NODE] if r['watchdog_joint'] == 'False']
+        if not answered:
+            raise RuntimeError('the controllers did not answer the driver template within 30 s')
+        first = answered[0]
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+        last = reports[DRIVER_NODE][-1]
+    finally:
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.wait(timeout=30)
+        executor.shutdown()
+        listener.destroy_node()
+        context.try_shutdown()
+
+    def late_ticks(report: dict[str, str]) -> float:
+        return float(report['late_tick_fraction']) * int(report['ticks'])
+
+    ticks = int(last['ticks']) - int(first['ticks'])
+    leg = reports[LEG_CONTROLLER_NODE][-1] if reports[LEG_CONTROLLER_NODE] else {}
+
+    def number(value: str | None) -> float | None:
+        return None if value in (None, 'None') else float(value)
+    return {'leg_controller_fallen': leg.get('fallen') == 'True',
+            'late_tick_fraction': (late_ticks(last) - late_ticks(first)) / ticks if ticks else None,
+            'command_latency_p50_ms': number(last.get('command_latency_p50_ms')),
+            'command_latency_p99_ms': number(last.get('command_latency_p99_ms')),
+            'overruns': int(last['overruns']) - int(first['overruns']), 'ticks': ticks,
+            'leg_fallbacks': int(leg.get('fallbacks', 0))}
+
+
 def measure(quick: bool) -> dict:
     lockstep_s, realtime_s = (3.0, 12.0) if quick else (20.0, 60.0)
     report: dict = {'machine': {'cpus': os.cpu_count(), 'python': platform.python_version()}}
@@ -145,6 +226,8 @@ def measure(quick: bool) -> dict:
         realtime_multiprocess = run(realtime + ['--multiprocess'], 'realtime_multiprocess')
         realtime_normal = run(realtime + ['--multiprocess', '--realtime-priority', '0'],
                               'realtime_multiprocess_normal_scheduler')
+        host_ms['realtime_driver_template'] = host_loop_ms()
+        realtime_driver = driver_realtime(realtime_s)
     host_ms['end'] = host_loop_ms()
     ticks = int(round(lockstep_s * CONTROL_RATE_HZ)) + 1
     report.update({
@@ -157,6 +240,7 @@ def measure(quick: bool) -> dict:
         'realtime_inprocess': realtime_row(realtime_inprocess),
         'realtime_multiprocess': realtime_row(realtime_multiprocess),
         'realtime_multiprocess_normal_scheduler': realtime_row(realtime_normal),
+        'realtime_driver_template': realtime_driver,
         'realtime_priority': DEFAULT_REALTIME_PRIORITY,
         'rss_peak_mb': lockstep['rss_peak_mb'],
         'graph_us_per_tick': lockstep['cpu_us_per_tick'],
@@ -204,10 +288,14 @@ def table(report: dict) -> str:
     ]
     for key, label in (('realtime_inprocess', 'real time rtf 1, in-process'),
                        ('realtime_multiprocess', 'real time rtf 1, multiprocess'),
-                       ('realtime_multiprocess_normal_scheduler', 'the same, normal scheduler')):
+                       ('realtime_multiprocess_normal_scheduler', 'the same, normal scheduler'),
+                       ('realtime_driver_template', 'real time, controllers + driver template')):
         row = report[key]
-        rows.append((f'{label}: survived', str(row['survived']), 'True',
-                     'met' if row['survived'] else 'MISSED'))
+        if 'survived' in row:
+            rows.append((f'{label}: survived', str(row['survived']), 'True',
+                         'met' if row['survived'] else 'MISSED'))
+        else:                          # the robot hangs in its harness: no fall to survive
+            rows.append((label, f'{row["ticks"]} cycles', '', ''))
         rows.append(('  ... late tick fraction', number(row['late_tick_fraction'], '.4f'), '<= 0.005',
                      _verdict(row['late_tick_fraction'], TARGETS['late_tick_fraction'], False)))
         rows.append(('  ... command latency p50 / p99',
@@ -237,6 +325,10 @@ def table(report: dict) -> str:
     lines.append(f'real time: the sim, estimator and leg controller at SCHED_FIFO {report["realtime_priority"]} '
                  '(their logs say where the system refused it), except the normal-scheduler row; lockstep on '
                  'the normal scheduler, except the --realtime-priority row (the planner too)')
+    lines.append('controllers + driver template: the console scripts with their default parameter files '
+                 '(wall time, best-effort sensors), the driver and the chain at SCHED_FIFO '
+                 f'{report["realtime_priority"]}, the figures the driver measured from its first answered '
+                 'cycle on (no physics: the fake bus of a robot hanging in its harness)')
     lines.append(f'host speed: a fixed {HOST_LOOP_ITERATIONS:,}-step Python loop took, ms, before ' + ', '.join(
         f'{name} {ms:.1f}' for name, ms in report['host_loop_ms'].items())
         + ' (the same loop on the same host varies up to 2 x; lower is faster)')

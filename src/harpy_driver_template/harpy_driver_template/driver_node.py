@@ -23,7 +23,13 @@ What a driver must do to stand in for the sim node (``harpy check-driver`` check
   (:class:`harpy_sim_node.command_gate.CommandGate`, the sim's own rule). Before the first command the
   driver is in that safe state.
 - **Report** on /diagnostics about once per ``diagnostics_period_s``: watchdog state, rejected
-  commands, dropped bus frames.
+  commands, dropped bus frames, and the loop timing as the sim reports it
+  (:class:`harpy_msgs_py.tick_timing.TickTiming`, steady clock): the command latency of each cycle
+  (from publishing its sensors to receiving the joint command stamped with them:
+  ``command_latency_p50_ms``, ``command_latency_p99_ms``), the late cycles (torques written, after
+  the next cycle's frame is read, with a joint command that does not answer the cycle, or with none:
+  ``late_tick_fraction``) and the overruns (frames read one or more cycles late, ``overruns``). An
+  effort array carries no stamp: it counts as answering the newest cycle.
 
 The bus I/O is in :meth:`DriverNode._on_cycle`: ``self._bus.read`` (receive the frame of each bus
 cycle since the last call) and ``self._bus.write`` (send torques and thrust for the next cycle). A real driver puts
@@ -52,6 +58,7 @@ from harpy_msgs_py.model import load_model
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters
 from harpy_msgs_py.samples import ImuSample, JointCommand, JointStateSample
+from harpy_msgs_py.tick_timing import TickTiming
 from harpy_sim_node.command_gate import CommandGate
 
 DRIVER_NODE = 'harpy_driver'
@@ -87,6 +94,8 @@ class DriverNode(Node):
         self._rejected: Counter[str] = Counter()
         self._watchdog_engagements = 0
         self._safe = (True, True)
+        self.timing = TickTiming()
+        """Command latency, late cycles and overruns (see the module docstring)."""
 
         self._pub_imu = contract.IMU.publisher(self)
         self._pub_joints = contract.JOINT_STATES.publisher(self)
@@ -115,7 +124,11 @@ class DriverNode(Node):
     def _on_cycle(self) -> None:
         now_s = (time.monotonic_ns() - self._bus_start_ns) * 1e-9
         # Bus I/O, part 1: receive the frame of each cycle since the last call, oldest first.
+        frames = 0
         while (frame := self._bus.read(now_s)) is not None:
+            frames += 1
+            if frames > 1:
+                self.timing.overrun()       # this frame waited a cycle or more to be read
             self._publish(frame)
             stamp_ns = self._stamp_ns(frame)
             self._gate.command_timeout_ns = self._timeout_ns()
@@ -123,6 +136,12 @@ class DriverNode(Node):
             self._gate.new_tick(stamp_ns)
             command = self._gate.latest_command(stamp_ns, frame.velocity)
             safe = (command.joint_watchdog, command.thrust_watchdog)
+            if frame.cycle:
+                # These torques follow the sensors of the previous cycle: on time when the joint
+                # command answers that cycle.
+                stamp = self._gate.latest_joint_stamp_ns
+                answered = None if command.joint_watchdog or stamp is None else self._cycle_of(stamp)
+                self.timing.tick_stepped(frame.cycle - 1, answered)
             if any(safe) and not any(self._safe):
                 self._watchdog_engagements += 1
                 self.get_logger().warning('command watchdog: zero thrust, joint damping')
@@ -133,12 +152,17 @@ class DriverNode(Node):
     def _stamp_ns(self, frame: BusFrame) -> int:
         return self._epoch_ns + frame.cycle * self._period_ns
 
+    def _cycle_of(self, stamp_ns: int) -> int:
+        """The bus cycle a command stamped ``stamp_ns`` answers (the one whose sensors carry that stamp)."""
+        return (stamp_ns - self._epoch_ns) // self._period_ns
+
     def _publish(self, frame: BusFrame) -> None:
         stamp_ns = self._stamp_ns(frame)
         self._pub_imu.publish(wire.encode_imu(ImuSample(stamp_ns, frame.orientation, frame.angular_velocity,
                                                         frame.linear_acceleration)))
         self._pub_joints.publish(wire.encode_joint_state(JointStateSample(stamp_ns, frame.position,
                                                                           frame.velocity, frame.effort)))
+        self.timing.sensors_published(frame.cycle, time.monotonic_ns())
 
     # ------------------------------------------------------------------------------ commands
 
@@ -154,6 +178,7 @@ class DriverNode(Node):
         except MessageValidationError as error:
             self._reject(contract.JOINT_COMMANDS.name, error)
             return
+        self.timing.command_received(self._cycle_of(command.stamp_ns), time.monotonic_ns())
         self._gate.offer_joint(command)
 
     def _on_effort_array(self, data: bytes) -> None:
@@ -163,7 +188,9 @@ class DriverNode(Node):
             self._reject(self.params['effort_command_topic'], error)
             return
         # The array carries no stamp: it answers the latest cycle.
-        self._gate.offer_joint(JointCommand(self._gate.tick_ns, effort))
+        command = JointCommand(self._gate.tick_ns, effort)
+        self.timing.command_received(self._cycle_of(command.stamp_ns), time.monotonic_ns())
+        self._gate.offer_joint(command)
 
     def _on_thruster_command(self, data: bytes) -> None:
         try:
@@ -175,15 +202,21 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------------------ diagnostics
 
-    def _publish_diagnostics(self) -> None:
+    def diagnostics_values(self) -> dict[str, object]:
+        """Counters, state and loop timing reported on /diagnostics."""
         values: dict[str, object] = {
             'watchdog_joint': self._safe[0],
             'watchdog_thrust': self._safe[1],
             'watchdog_engagements': self._watchdog_engagements,
             'dropped_bus_frames': self._bus.dropped_frames,
             'applied_thrust_n': float(np.linalg.norm(self._bus.thrust)),
+            **self.timing.as_dict(),
         }
         values.update(rejection_values(self._rejected))
+        return values
+
+    def _publish_diagnostics(self) -> None:
+        values = self.diagnostics_values()
         problems = []
         if any(self._safe):
             problems.append('command watchdog engaged (zero thrust, joint damping)')
