@@ -39,10 +39,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
+from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.model import config_dir, load_model
+from harpy_msgs_py.names import LEG_CONTROLLER_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.world import HarpyWorld, SimConfig
 
@@ -127,15 +134,6 @@ def driver_realtime(seconds: float) -> dict:
     driver's loop timing over ``seconds`` of bus cycles once the controllers answer (the cycles
     before the first command are left out, as the sim starts only when its subscribers are there),
     and the leg controller's fall and fallback counts."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    from harpy_driver_template.driver_node import DRIVER_NODE
-    from harpy_msgs_py.names import LEG_CONTROLLER_NODE
-
     bin_dir = Path(sys.executable).parent
     priority = ['-p', f'realtime_priority:={DEFAULT_REALTIME_PRIORITY}']
 
