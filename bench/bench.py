@@ -47,6 +47,7 @@ from rclpy.node import Node
 
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
+from harpy_bringup.graph import stop_processes
 from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import LEG_CONTROLLER_NODE
@@ -172,10 +173,7 @@ def driver_realtime(seconds: float) -> dict:
             executor.spin_once(timeout_sec=0.1)
         last = reports[DRIVER_NODE][-1]
     finally:
-        for process in processes:
-            process.terminate()
-        for process in processes:
-            process.wait(timeout=30)
+        stop_processes(processes)
         executor.shutdown()
         listener.destroy_node()
         context.try_shutdown()

@@ -547,7 +547,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             if finalize is not None:
                 finalize()
         if members is not None:
-            _stop(list(members.processes.values()))
+            stop_processes(list(members.processes.values()))
         for node in reversed(nodes):
             executor.remove_node(node)
             node.destroy_node()
@@ -664,7 +664,7 @@ def _param_text(value: object) -> str:
     return str(value)
 
 
-def _stop(processes: list[subprocess.Popen]) -> None:
+def stop_processes(processes: list[subprocess.Popen]) -> None:
     """SIGINT each node process (they close cleanly, the recorder finalises its bag), then wait."""
     for process in processes:
         if process.poll() is None:
