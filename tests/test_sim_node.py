@@ -336,6 +336,44 @@ def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
     assert sim_time >= 0.2 * 0.25 * elapsed
 
 
+@pytest.mark.serial
+def test_realtime_steps_on_the_answer_and_sends_the_sensors_at_their_wall_time(graph):
+    # Realtime at realtime_factor 0.1 (a 20 ms wall period), a peer answering each joint state at
+    # once with a torque that names its tick. The world steps as soon as the answer is in (within
+    # half a period of the sensors, where a step at the next wall time would come a period after
+    # them) and holds the sensors of t_k+1 until their wall time: they go out one wall period apart
+    # all the same; and each tick's effort (the torque applied over the step that led to it) is the
+    # answer to the tick before, the command the step at the wall time would apply.
+    sim, peer = graph(mode='realtime', realtime_factor=0.1)
+    wall_period_s = PERIOD_NS / 1e9 / 0.1
+
+    def torque(stamp_ns):
+        return np.full(6, 0.01 * (stamp_ns // PERIOD_NS % 50))
+
+    arrivals = []
+
+    def answer(sample):
+        arrivals.append(time.monotonic())
+        peer.send(sample.stamp_ns, torque(sample.stamp_ns))
+    peer.on_state = answer
+    peer.listen()
+    wait_for(peer.executor, lambda: len(peer.states) >= 2)
+    stepped_early = []
+    for _ in range(15):
+        count, stamp = len(peer.states), peer.states[-1].stamp_ns
+        spin_until(peer.executor, lambda: sim.world.time_ns == stamp + PERIOD_NS or len(peer.states) > count,
+                   timeout=wall_period_s)
+        stepped_early.append(sim.world.time_ns == stamp + PERIOD_NS and len(peer.states) == count
+                             and time.monotonic() - arrivals[-1] < 0.5 * wall_period_s)
+        wait_for(peer.executor, lambda: len(peer.states) > count)
+    assert sum(stepped_early) >= 12, stepped_early
+    intervals = np.diff(arrivals[-15:])
+    assert 0.75 * wall_period_s < float(np.median(intervals)) < 1.25 * wall_period_s
+    for previous, current in zip(peer.states[-12:-1], peer.states[-11:]):
+        assert current.stamp_ns == previous.stamp_ns + PERIOD_NS
+        np.testing.assert_array_equal(current.effort, torque(previous.stamp_ns))
+
+
 @pytest.mark.parametrize('clock_rate_hz, clock_ms', [
     (None, [0, 10, 20, 30, 40]),             # the 100 Hz default: the first tick of each 10 ms bucket
     (500.0, list(range(0, 41, 2))),          # at the control rate: every tick

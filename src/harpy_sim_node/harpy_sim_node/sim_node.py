@@ -20,7 +20,14 @@ the tick it arrives in, as a thruster command does) and /thrusters/command as
   send the tick's sensors again (``repeated_ticks``): the sim sees only its own matches, and a
   message sent between two other nodes before they matched is lost on a volatile topic; every
   lockstep node answers a repeated tick by sending its answer again.
-- ``mode: realtime``: a wall-clock timer at the control rate steps with the latest commands.
+- ``mode: realtime``: each tick's sensors go out at the tick's wall time (a steady timer at the
+  control rate), as a hardware driver's cycle reads them. The world steps from tick k as soon as
+  the commands answering it are in (a joint command stamped t_k and a thruster command received
+  since the sensors of t_k went out), and holds the sensors of tick k + 1 until their wall time;
+  at that wall time without them it steps with the latest commands (a late tick). So the physics
+  runs while the controllers wait for the next tick, not inside their period: the commands have
+  the whole period less the sending of the sensors, as on hardware. The commands applied, and so
+  the physics, are those the step at the wall time would apply.
 
 ``command_latency_s`` and ``command_drop_fraction`` inject a delay (on sim time) and seeded losses
 (seed ``seed``) into the command link, for robustness studies; in lockstep the sim then still waits
@@ -44,7 +51,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 import rclpy
@@ -77,6 +84,19 @@ EARLY_STEP_PERIODS = 0.25
 MAX_CATCH_UP_TICKS = 5
 """Realtime: ticks a late timer callback may run to catch up with the wall clock; beyond that the
 sim falls behind (each tick more than a period late counts as an overrun) instead of spiralling."""
+
+
+class _TickMessages(NamedTuple):
+    """A tick's outputs, encoded as raw CDR when the world stepped to it, sent at its wall time."""
+
+    stamp_ns: int
+    imu: bytes
+    joints: bytes
+    clock: bytes | None
+    """None on the ticks the clock rate skips."""
+    ground_truth: bytes | None
+    """None on the ticks the tool rate skips, as ``contacts`` then is empty."""
+    contacts: tuple[bytes, ...]
 
 
 def _rates_problem(values: dict[str, Any]) -> str | None:
@@ -193,6 +213,9 @@ class SimNode(Node):
         self.watchdog_engagements = 0
         self._watchdog = (False, False)
         self._last_command: AppliedCommand | None = None
+        self._held: _TickMessages | None = None       # realtime: stepped to, not yet sent
+        self._joint_answered = False    # realtime: the published tick's commands are in
+        self._thrust_answered = False
         self._started = False
         self._matched_wall_ns: int | None = None
         self._tick_wall_ns = 0          # steady-clock time the current tick was published
@@ -253,27 +276,43 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------------------ publishing
 
-    def _publish_tick(self) -> None:
+    def _encode_tick(self) -> _TickMessages:
+        """The current tick's messages; takes the clock and tool rate gates for it."""
         world = self._world
         stamp_ns = world.time_ns
+        tools = self._tool_gate.take(stamp_ns) or self.finished
+        return _TickMessages(
+            stamp_ns, wire.encode_imu(world.imu()), wire.encode_joint_state(world.joint_states()),
+            wire.encode_clock(stamp_ns) if self._clock_gate.take(stamp_ns) else None,
+            wire.encode_odometry(world.ground_truth(), WORLD_FRAME, BASE_FRAME) if tools else None,
+            tuple(wire.encode_contact(contact, WORLD_FRAME) for contact in world.contact_forces())
+            if tools else ())
+
+    def _send_tick(self, messages: _TickMessages) -> None:
         # The IMU first: the estimator estimates on each joint state with the newest IMU sample.
         # /clock after the sensors: in one process its four deliveries would run before the
         # estimator's, on the command's path.
-        self._pub_imu.publish(wire.encode_imu(world.imu()))
-        self._pub_joints.publish(wire.encode_joint_state(world.joint_states()))
+        self._pub_imu.publish(messages.imu)
+        self._pub_joints.publish(messages.joints)
         self._tick_wall_ns = self._repeat_wall_ns = time.monotonic_ns()
-        self.timing.sensors_published(stamp_ns // world.control_period_ns, self._tick_wall_ns)
-        if self._clock_gate.take(stamp_ns):
-            self._pub_clock.publish(wire.encode_clock(stamp_ns))
+        stamp_ns = messages.stamp_ns
+        self.timing.sensors_published(stamp_ns // self._world.control_period_ns, self._tick_wall_ns)
+        if messages.clock is not None:
+            self._pub_clock.publish(messages.clock)
         self.gate.new_tick(stamp_ns)
-        finished = self.finished
-        if self._tool_gate.take(stamp_ns) or finished:
-            self._pub_truth.publish(wire.encode_odometry(world.ground_truth(), WORLD_FRAME, BASE_FRAME))
-            for publisher, contact in zip(self._pub_contacts, world.contact_forces()):
-                publisher.publish(wire.encode_contact(contact, WORLD_FRAME))
-        if finished:
+        self._joint_answered = self._thrust_answered = False
+        if messages.ground_truth is not None:
+            self._pub_truth.publish(messages.ground_truth)
+            for publisher, contact in zip(self._pub_contacts, messages.contacts):
+                publisher.publish(contact)
+        if self.finished:
             self._finished_wall_ns = self._tick_wall_ns
             self._publish_diagnostics()
+
+    def _publish_tick(self) -> None:
+        """Send the current tick's messages now (tick 0, a reset)."""
+        self._held = None
+        self._send_tick(self._encode_tick())
 
     @property
     def finished(self) -> bool:
@@ -281,10 +320,9 @@ class SimNode(Node):
         end_s = self.params['end_time_s']
         return end_s > 0.0 and self._world.time_ns >= round(end_s * 1e9)
 
-    def _advance(self, command: AppliedCommand) -> None:
-        """Step the world with ``command``, track the watchdog, publish the new tick."""
-        if self.finished:
-            return
+    def _step(self, command: AppliedCommand) -> None:
+        """Step the world with ``command``, track the watchdog, and encode the new tick's messages,
+        held until :meth:`_send_held`."""
         period_ns = self._world.control_period_ns
         tick = self._world.time_ns // period_ns
         if command.joint_watchdog:
@@ -303,11 +341,24 @@ class SimNode(Node):
             self.watchdog_engagements += 1
             self.get_logger().warning('command watchdog: applying zero thrust / joint damping')
         self._watchdog = watchdog
-        self._publish_tick()
+        self._held = self._encode_tick()
         work = self.work_timing
         work.add(PHYSICS, sensors_start - step_start)
         work.add(SENSORS, time.perf_counter() - sensors_start)
         work.tick()
+
+    def _send_held(self) -> None:
+        start = time.perf_counter()
+        messages, self._held = self._held, None
+        self._send_tick(messages)
+        self.work_timing.add(SENSORS, time.perf_counter() - start)
+
+    def _advance(self, command: AppliedCommand) -> None:
+        """Step the world with ``command`` and send the new tick at once (lockstep, late ticks)."""
+        if self.finished:
+            return
+        self._step(command)
+        self._send_held()
 
     # ------------------------------------------------------------------------------ callbacks
 
@@ -326,7 +377,8 @@ class SimNode(Node):
         self.timing.command_received(command.stamp_ns // self._world.control_period_ns,
                                      time.monotonic_ns())
         self.gate.offer_joint(command)
-        self._try_lockstep_advance()
+        self._joint_answered = self._joint_answered or command.stamp_ns == self.gate.tick_ns
+        self._try_advance()
 
     def _on_effort_array(self, data: bytes) -> None:
         try:
@@ -338,7 +390,8 @@ class SimNode(Node):
         command = JointCommand(self.gate.tick_ns, effort)
         self.timing.command_received(command.stamp_ns // self._world.control_period_ns, time.monotonic_ns())
         self.gate.offer_joint(command)
-        self._try_lockstep_advance()
+        self._joint_answered = True
+        self._try_advance()
 
     def _on_thruster_command(self, data: bytes) -> None:
         try:
@@ -347,7 +400,8 @@ class SimNode(Node):
             self._reject(contract.THRUSTER_COMMAND.name, error.reason, str(error))
             return
         self.gate.offer_thrust(command.forces)
-        self._try_lockstep_advance()
+        self._thrust_answered = True
+        self._try_advance()
 
     def _on_push(self, msg) -> None:
         if msg.header.frame_id not in ('', WORLD_FRAME):
@@ -375,10 +429,18 @@ class SimNode(Node):
         response.message = 'reset to the standing pose, sim time 0'
         return response
 
-    def _try_lockstep_advance(self) -> None:
-        if self.lockstep and self._started and self.gate.lockstep_ready():
+    def _try_advance(self) -> None:
+        """Lockstep: advance once the tick's commands are paired. Realtime: once they have answered
+        the published tick, step and hold the next tick until its wall time."""
+        if not self._started:
+            return
+        if self.lockstep:
+            if self.gate.lockstep_ready():
+                self._sync_gate()
+                self._advance(self.gate.lockstep_command(self._world.joint_states().velocity))
+        elif self._joint_answered and self._thrust_answered and self._held is None and not self.finished:
             self._sync_gate()
-            self._advance(self.gate.lockstep_command(self._world.joint_states().velocity))
+            self._step(self.gate.latest_command(self._world.time_ns, self._world.joint_states().velocity))
 
     def _peers_matched(self) -> bool:
         """Lockstep start condition: enough /joint_states subscribers and, unless min_subscribers
@@ -428,7 +490,7 @@ class SimNode(Node):
             self._advance(self.gate.safe_command(velocity))
 
     def _on_realtime_timer(self) -> None:
-        if self.finished:
+        if self.finished and self._held is None:
             return
         now_ns = time.monotonic_ns()
         if not self._started:
@@ -446,16 +508,20 @@ class SimNode(Node):
         # when its firing was dispatched), and flooring would step none, then two back to back. Not
         # rounded either: a firing dispatched more than half a period late would then also step the
         # next tick at once, before any command could answer this one (a late tick).
-        due = (int((now_ns - self._origin_wall_ns) / wall_period_ns + EARLY_STEP_PERIODS)
-               - self._world.time_ns // period_ns)
+        sent_tick = self._world.time_ns // period_ns - (self._held is not None)
+        due = int((now_ns - self._origin_wall_ns) / wall_period_ns + EARLY_STEP_PERIODS) - sent_tick
         for _ in range(due - 1):
             self.timing.overrun()       # a tick stepped more than one period after its wall time
         if due > MAX_CATCH_UP_TICKS:
             self._origin_wall_ns += int((due - MAX_CATCH_UP_TICKS) * wall_period_ns)
             due = MAX_CATCH_UP_TICKS
         for _ in range(due):
-            velocity = self._world.joint_states().velocity
-            self._advance(self.gate.latest_command(self._world.time_ns, velocity))
+            if self._held is None:
+                if self.finished:
+                    return
+                velocity = self._world.joint_states().velocity
+                self._step(self.gate.latest_command(self._world.time_ns, velocity))
+            self._send_held()
 
     @property
     def rtf(self) -> float | None:
