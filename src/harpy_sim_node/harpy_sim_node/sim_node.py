@@ -27,7 +27,9 @@ the tick it arrives in, as a thruster command does) and /thrusters/command as
   at that wall time without them it steps with the latest commands (a late tick). So the physics
   runs while the controllers wait for the next tick, not inside their period: the commands have
   the whole period less the sending of the sensors, as on hardware. The commands applied, and so
-  the physics, are those the step at the wall time would apply.
+  the physics, are those the step at the wall time would apply while the controllers send one
+  joint and one thruster command per tick, as the leg controller does; a command arriving after
+  the early step applies from the next step on.
 
 ``command_latency_s`` and ``command_drop_fraction`` inject a delay (on sim time) and seeded losses
 (seed ``seed``) into the command link, for robustness studies; in lockstep the sim then still waits
