@@ -337,14 +337,29 @@ def test_realtime_factor_paces_sim_time_to_a_fraction_of_wall_time(graph):
 
 
 @pytest.mark.serial
-def test_realtime_steps_on_the_answer_and_sends_the_sensors_at_their_wall_time(graph):
+@pytest.mark.parametrize('joint_command_input', ['joint_state', 'effort_array'])
+def test_realtime_steps_on_the_answer_and_sends_the_sensors_at_their_wall_time(graph, joint_command_input):
     # Realtime at realtime_factor 0.1 (a 20 ms wall period), a peer answering each joint state at
-    # once with a torque that names its tick. The world steps as soon as the answer is in (within
-    # half a period of the sensors, where a step at the next wall time would come a period after
-    # them) and holds the sensors of t_k+1 until their wall time: they go out one wall period apart
-    # all the same; and each tick's effort (the torque applied over the step that led to it) is the
-    # answer to the tick before, the command the step at the wall time would apply.
-    sim, peer = graph(mode='realtime', realtime_factor=0.1)
+    # once with a torque that names its tick. With stamped joint commands the world steps as soon
+    # as the answer is in (within half a period of the sensors, where a step at the next wall time
+    # comes a period after them) and holds the sensors of t_k+1 until their wall time; an effort
+    # array has no stamp, so that world steps at the wall time. Either way the sensors go out one
+    # wall period apart, and each tick's effort (the torque applied over the step that led to it)
+    # is the answer to the tick before.
+    from harpy_msgs_py.convert import effort_array_to_msg
+    overrides = dict(mode='realtime', realtime_factor=0.1)
+    if joint_command_input == 'joint_state':
+        sim, peer = graph(**overrides)
+    else:                              # graph() waits for /joint_commands, which this sim ignores
+        sim = build_sim_node(context=graph.context, parameter_overrides=dict(
+            overrides, joint_command_input='effort_array'))
+        graph.executor.add_node(sim)
+        peer = Peer(graph.context, graph.executor)
+        graph.made.append((sim, peer))
+        efforts = peer.node.create_publisher(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC,
+                                             contract.COMMAND_QOS)
+        wait_for(peer.executor, lambda: efforts.get_subscription_count() >= 1
+                 and peer.thrust.get_subscription_count() >= 1)
     wall_period_s = PERIOD_NS / 1e9 / 0.1
 
     def torque(stamp_ns):
@@ -354,7 +369,11 @@ def test_realtime_steps_on_the_answer_and_sends_the_sensors_at_their_wall_time(g
 
     def answer(sample):
         arrivals.append(time.monotonic())
-        peer.send(sample.stamp_ns, torque(sample.stamp_ns))
+        if joint_command_input == 'effort_array':
+            peer.thrust.publish(thruster_command_to_msg(ThrusterCommand(np.zeros((2, 3)))))
+            efforts.publish(effort_array_to_msg(torque(sample.stamp_ns)))
+        else:
+            peer.send(sample.stamp_ns, torque(sample.stamp_ns))
     peer.on_state = answer
     peer.listen()
     wait_for(peer.executor, lambda: len(peer.states) >= 2)
@@ -366,7 +385,10 @@ def test_realtime_steps_on_the_answer_and_sends_the_sensors_at_their_wall_time(g
         stepped_early.append(sim.world.time_ns == stamp + PERIOD_NS and len(peer.states) == count
                              and time.monotonic() - arrivals[-1] < 0.5 * wall_period_s)
         wait_for(peer.executor, lambda: len(peer.states) > count)
-    assert sum(stepped_early) >= 12, stepped_early
+    if joint_command_input == 'effort_array':
+        assert not any(stepped_early), stepped_early
+    else:
+        assert sum(stepped_early) >= 12, stepped_early
     intervals = np.diff(arrivals[-15:])
     assert 0.75 * wall_period_s < float(np.median(intervals)) < 1.25 * wall_period_s
     for previous, current in zip(peer.states[-12:-1], peer.states[-11:]):

@@ -29,7 +29,9 @@ the tick it arrives in, as a thruster command does) and /thrusters/command as
   the whole period less the sending of the sensors, as on hardware. The commands applied, and so
   the physics, are those the step at the wall time would apply while the controllers send one
   joint and one thruster command per tick, as the leg controller does; a command arriving after
-  the early step applies from the next step on.
+  the early step applies from the next step on. With ``joint_command_input: effort_array`` (no
+  stamp to tell an answer to this tick from a late one to the tick before) the world steps at the
+  wall time.
 
 ``command_latency_s`` and ``command_drop_fraction`` inject a delay (on sim time) and seeded losses
 (seed ``seed``) into the command link, for robustness studies; in lockstep the sim then still waits
@@ -392,7 +394,8 @@ class SimNode(Node):
         command = JointCommand(self.gate.tick_ns, effort)
         self.timing.command_received(command.stamp_ns // self._world.control_period_ns, time.monotonic_ns())
         self.gate.offer_joint(command)
-        self._joint_answered = True
+        # Never an early step on it: a late answer to the tick before cannot be told from this
+        # tick's, so the world steps at the wall time with the latest array, as before.
         self._try_advance()
 
     def _on_thruster_command(self, data: bytes) -> None:
