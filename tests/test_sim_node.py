@@ -86,6 +86,21 @@ class _Graph:
                         and peer.thrust.get_subscription_count() >= 1)
         return sim, peer
 
+    def effort_array(self, **overrides):
+        """A sim with ``joint_command_input: effort_array`` and its peer (which __call__ cannot
+        make: it waits for /joint_commands, which this sim ignores), plus the peer's effort array
+        publisher, matched."""
+        sim = build_sim_node(context=self.context,
+                             parameter_overrides=dict(overrides, joint_command_input='effort_array'))
+        self.executor.add_node(sim)
+        peer = Peer(self.context, self.executor)
+        self.made.append((sim, peer))
+        array_pub = peer.node.create_publisher(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC,
+                                               contract.COMMAND_QOS)
+        wait_for(self.executor, lambda: array_pub.get_subscription_count() >= 1
+                 and peer.thrust.get_subscription_count() >= 1)
+        return sim, peer, array_pub
+
     def dispose(self):
         for sim, peer in self.made:
             peer.close()
@@ -350,16 +365,8 @@ def test_realtime_steps_on_the_answer_and_sends_the_sensors_at_their_wall_time(g
     overrides = dict(mode='realtime', realtime_factor=0.1)
     if joint_command_input == 'joint_state':
         sim, peer = graph(**overrides)
-    else:                              # graph() waits for /joint_commands, which this sim ignores
-        sim = build_sim_node(context=graph.context, parameter_overrides=dict(
-            overrides, joint_command_input='effort_array'))
-        graph.executor.add_node(sim)
-        peer = Peer(graph.context, graph.executor)
-        graph.made.append((sim, peer))
-        efforts = peer.node.create_publisher(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC,
-                                             contract.COMMAND_QOS)
-        wait_for(peer.executor, lambda: efforts.get_subscription_count() >= 1
-                 and peer.thrust.get_subscription_count() >= 1)
+    else:
+        sim, peer, efforts = graph.effort_array(**overrides)
     wall_period_s = PERIOD_NS / 1e9 / 0.1
 
     def torque(stamp_ns):
@@ -692,13 +699,7 @@ def test_lockstep_takes_the_ros2_control_effort_array(graph, model):
     # Float64MultiArray, with the validation of /joint_commands (bad arrays rejected, counted, never
     # applied) and the lockstep pairing of the thruster command (the newest since the last advance).
     from harpy_msgs_py.convert import effort_array_to_msg
-    sim = build_sim_node(context=graph.context, parameter_overrides=dict(
-        mode='lockstep', lockstep_timeout=60.0, joint_command_input='effort_array'))
-    graph.executor.add_node(sim)
-    peer = Peer(graph.context, graph.executor)
-    graph.made.append((sim, peer))
-    array_pub = peer.node.create_publisher(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC, contract.COMMAND_QOS)
-    wait_for(peer.executor, lambda: array_pub.get_subscription_count() >= 1 and peer.thrust.get_subscription_count() >= 1)
+    sim, peer, array_pub = graph.effort_array(mode='lockstep', lockstep_timeout=60.0)
     assert peer.joints.get_subscription_count() == 0   # /joint_commands is not listened to
     peer.listen()
     wait_for(peer.executor, lambda: len(peer.states) == 1)

@@ -352,6 +352,7 @@ class SimNode(Node):
         work.tick()
 
     def _send_held(self) -> None:
+        """Send the tick :meth:`_step` encoded (realtime: at its wall time)."""
         start = time.perf_counter()
         messages, self._held = self._held, None
         self._send_tick(messages)
