@@ -178,3 +178,35 @@ def test_leg_mass_matrix_equals_pybullets_with_the_base_fixed(model):
         for leg in range(2):
             np.testing.assert_allclose(inertias[leg].mass_matrix(q[3 * leg + 1], q[3 * leg + 2]),
                                        joints[3 * leg:3 * leg + 3, 3 * leg:3 * leg + 3], atol=1e-9)
+
+
+def test_com_state_from_the_base_and_joints_equals_pybullets_whole_body_com(model):
+    # The CoM state the estimator publishes and the leg controller computes for itself: from the
+    # true base state and joints of a robot tumbling in the air under random torques and thrust
+    # (joint rates up to ~30 rad/s, body rates up to ~10 rad/s), p + R c_B(q) and
+    # v + R (omega x c_B + J_c q_dot) must be PyBullet's mass-weighted mean of its link positions and
+    # velocities. The model's links are the simulation's, so only the solver's linkage constraint
+    # separates them (measured ~1e-8 m, ~2e-6 m/s): the bounds are 1e-6 m and 1e-4 m/s.
+    from harpy_msgs_py.spatial import rotation_matrix
+    from harpy_sim_node.world import HarpyWorld, SimConfig
+
+    from harpy_leg_control.kinematics import WholeBodyCom
+
+    rng = np.random.default_rng(3)
+    com_model = WholeBodyCom(model)
+    with HarpyWorld(model, SimConfig()) as world:
+        world.place_base(np.array([0.0, 0.0, 1.5]))
+        torques = rng.uniform(-3.0, 3.0, 6)
+        thrust = np.array([[1.0, 0.5, 3.0], [-0.5, 0.2, 2.0]])
+        fastest = 0.0
+        for _ in range(60):
+            world.step(torques, thrust)
+            truth, joints = world.ground_truth(), world.joint_states()
+            com = com_model.com_state(truth, rotation_matrix(truth.orientation), joints.position,
+                                      joints.velocity)
+            position, velocity = world.whole_body_com()
+            np.testing.assert_allclose(com.position, position, atol=1e-6)
+            np.testing.assert_allclose(com.linear_velocity, velocity, atol=1e-4)
+            np.testing.assert_array_equal(com.orientation, truth.orientation)
+            fastest = max(fastest, float(np.abs(joints.velocity).max()))
+    assert fastest > 10.0       # the legs really moved

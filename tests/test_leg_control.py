@@ -190,6 +190,34 @@ def test_non_finite_base_or_footstep_never_leaks(model):
     assert np.all(np.isfinite(command.joint_command.effort)) and np.all(np.isfinite(command.swing_target))
 
 
+def test_without_a_com_estimate_the_controller_takes_the_com_from_the_base_and_joints(model):
+    # The node gives no CoM (it has only the odometry): the core computes it from the base and the
+    # joints by the estimator's formula, so its command is the one it gives for that CoM passed in,
+    # bit for bit, on every tick of a moving, leaning base with swinging joints. A base that is not
+    # finite still gives the damping fallback, never NaN.
+    from harpy_msgs_py.spatial import rotation_matrix
+    from harpy_leg_control.kinematics import WholeBodyCom
+
+    com_model = WholeBodyCom(model)
+    given, computed = LegController(model), LegController(model)
+    for k in range(1, 40):
+        joints, base, _, _ = standing_inputs(model, stamp=k * 2_000_000,
+                                             velocity=0.4 * np.sin(np.arange(6) + 0.1 * k))
+        base.orientation = np.array([0.02 * math.sin(0.1 * k), 0.03, 0.0, 1.0])
+        base.orientation /= np.linalg.norm(base.orientation)
+        base.linear_velocity = np.array([0.2, -0.1, 0.05 * math.cos(0.1 * k)])
+        base.angular_velocity = np.array([0.3, -0.2, 0.1])
+        com = com_model.com_state(base, rotation_matrix(base.orientation), joints.position, joints.velocity)
+        expected = given.update(joints, base, com, Footstep(base.stamp_ns, np.array([0.05, -0.1, 0.0])))
+        command = computed.update(joints, base, None, Footstep(base.stamp_ns, np.array([0.05, -0.1, 0.0])))
+        np.testing.assert_array_equal(command.joint_command.effort, expected.joint_command.effort)
+        np.testing.assert_array_equal(command.thrusters.forces, expected.thrusters.forces)
+        assert not command.fallback
+    base.position = np.array([math.nan, 0.0, 0.5])
+    command = computed.update(joints, base, None, None)
+    assert command.fallback and np.all(np.isfinite(command.joint_command.effort))
+
+
 @pytest.mark.parametrize('thrust', [0.0, 15.0])
 def test_first_step_is_shortened_onto_the_stepping_orbit(model, thrust):
     joints, base, com, height = standing_inputs(model)

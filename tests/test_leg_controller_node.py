@@ -20,11 +20,11 @@ from harpy_msgs_py.convert import (footstep_to_msg, joint_command_from_msg, join
                                    odometry_to_msg, stamp_to_ns, stance_foot_from_msg,
                                    thruster_command_from_msg, vector_from_msg)
 from harpy_msgs_py.model import GRAVITY
-from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, ODOM_FRAME
+from harpy_msgs_py.names import BASE_FRAME, ODOM_FRAME
 from harpy_msgs_py.params import ParameterConfigError
 from harpy_msgs_py.samples import BaseState, Footstep, JointStateSample
 
-from harpy_leg_control.kinematics import foot_position, whole_body_com
+from harpy_leg_control.kinematics import foot_position
 from harpy_leg_control.leg_control import LegControlConfig, LegController
 from harpy_leg_control.leg_controller_node import LegControllerNode
 
@@ -39,16 +39,21 @@ PLAN_RATE = {'footstep_rate_hz': 100.0}
 
 
 def inputs(model, stamp):
-    """Standing still, upright, feet on the ground; footstep under the right hip."""
+    """Standing still, upright, feet on the ground; footstep under the right hip. (No CoM estimate:
+    the node computes the CoM from the odometry and the joints, as the core does given None.)"""
     q = np.array(model.standing_joint_positions, dtype=float)
     height = model.foot_radius - foot_position(model, 0, q[:3])[2]
     joints = JointStateSample(stamp, q, np.zeros(6), np.zeros(6))
     base = BaseState(stamp, np.array([0.0, 0.0, height]), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3),
                      np.zeros(3))
-    com = BaseState(stamp, base.position + whole_body_com(model, q)[0], base.orientation, np.zeros(3),
-                    np.zeros(3))
     footstep = Footstep(stamp, np.array([0.01, -0.1, 0.0]))
-    return joints, base, com, footstep
+    return joints, base, footstep
+
+
+def core_command(core, stamp, footstep):
+    """The pure core's command for the tick of ``stamp`` (CoM from the odometry and joints)."""
+    joints, base, _ = inputs(core.model, stamp)
+    return core.update(joints, base, None, footstep)
 
 
 def overrides(**values):
@@ -65,7 +70,7 @@ class Rig:
         def pub(topic):
             return topic.publisher(self.probe)
         self.pubs = {'joints': pub(contract.JOINT_STATES), 'odom': pub(contract.STATE_ESTIMATE),
-                     'com': pub(contract.COM_ESTIMATE), 'footstep': pub(contract.FOOTSTEP)}
+                     'footstep': pub(contract.FOOTSTEP)}
         self.received = {name: [] for name in
                          ('joint_commands', 'thrusters', 'stance', 'setpoint', 'diagnostics')}
         for topic, name in ((contract.JOINT_COMMANDS, 'joint_commands'),
@@ -81,7 +86,6 @@ class Rig:
     def publish(self, name, sample):
         msg = {'joints': joint_state_to_msg,
                'odom': lambda s: odometry_to_msg(s, ODOM_FRAME, BASE_FRAME),
-               'com': lambda s: odometry_to_msg(s, ODOM_FRAME, COM_FRAME),
                'footstep': footstep_to_msg}[name](sample)
         self.pubs[name].publish(msg)
         return msg
@@ -121,11 +125,10 @@ def test_one_command_per_complete_stamp_equal_to_the_core(ros_context, model):
     rig = Rig(ros_context, parameter_overrides=overrides(**LOCKSTEP, **PLAN_RATE))
     try:
         stamps = [k * TICK_NS for k in range(1, 4)]
-        footstep = inputs(model, stamps[0])[3]
-        orders = (('footstep', 'com', 'joints', 'odom'), ('odom', 'joints', 'com'),
-                  ('com', 'odom', 'joints'))
+        footstep = inputs(model, stamps[0])[2]
+        orders = (('footstep', 'joints', 'odom'), ('odom', 'joints'), ('joints', 'odom'))
         for stamp, order in zip(stamps, orders):
-            samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, stamp)))
+            samples = dict(zip(('joints', 'odom', 'footstep'), inputs(model, stamp)))
             for name in order:                                      # any order
                 rig.publish(name, samples[name])
             # The latched footstep keeps only the last value: wait for each tick's command.
@@ -143,7 +146,7 @@ def test_one_command_per_complete_stamp_equal_to_the_core(ros_context, model):
     # The shell adds nothing: the core fed the same samples gives the same torques and thrust.
     core = LegController(model, LegControlConfig())
     for stamp, msg, thrust_msg in zip(stamps, rig.received['joint_commands'], rig.received['thrusters']):
-        expected = core.update(*inputs(model, stamp)[:3], footstep)
+        expected = core_command(core, stamp, footstep)
         np.testing.assert_allclose(joint_command_from_msg(msg).effort, expected.joint_command.effort,
                                    atol=1e-9)
         np.testing.assert_allclose(thruster_command_from_msg(thrust_msg).forces, expected.thrusters.forces,
@@ -151,8 +154,8 @@ def test_one_command_per_complete_stamp_equal_to_the_core(ros_context, model):
 
 
 def test_an_incomplete_tick_waits(rig, model):
-    joints, base, com, footstep = inputs(model, TICK_NS)
-    for name, sample in (('joints', joints), ('odom', base), ('com', com)):
+    joints, base, footstep = inputs(model, TICK_NS)
+    for name, sample in (('joints', joints), ('odom', base)):
         rig.publish(name, sample)
     spin_for(rig.executor, 0.4)
     assert rig.received['joint_commands'] == []
@@ -163,8 +166,8 @@ def test_an_incomplete_tick_waits(rig, model):
 def test_a_repeated_joint_state_of_the_last_tick_gets_the_same_command_again(rig, model):
     # A lockstep sim sends a tick again when no command answered it (lost at start-up, before the
     # peers matched): the controller sends the command it computed, not a second update of the gait.
-    joints, base, com, footstep = inputs(model, TICK_NS)
-    for name, sample in (('footstep', footstep), ('odom', base), ('com', com), ('joints', joints)):
+    joints, base, footstep = inputs(model, TICK_NS)
+    for name, sample in (('footstep', footstep), ('odom', base), ('joints', joints)):
         rig.publish(name, sample)
     wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 1
                    and len(rig.received['thrusters']) == 1, 'the command')
@@ -178,7 +181,7 @@ def test_a_repeated_joint_state_of_the_last_tick_gets_the_same_command_again(rig
 
 
 def test_bad_messages_are_rejected_counted_and_never_produce_nan(rig, model):
-    joints, base, com, footstep = inputs(model, TICK_NS)
+    joints, base, footstep = inputs(model, TICK_NS)
     bad_joints = joint_state_to_msg(joints)
     bad_joints.velocity[1] = math.nan
     rig.pubs['joints'].publish(bad_joints)
@@ -198,7 +201,7 @@ def test_bad_messages_are_rejected_counted_and_never_produce_nan(rig, model):
     assert values['rejected /planner/footstep/wrong_frame'] == '1'
     assert status.level == status.WARN
     assert rig.received['joint_commands'] == []
-    for name, sample in (('joints', joints), ('odom', base), ('com', com), ('footstep', footstep)):
+    for name, sample in (('joints', joints), ('odom', base), ('footstep', footstep)):
         rig.publish(name, sample)
     wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 1, 'the command from valid inputs')
     assert np.all(np.isfinite(joint_command_from_msg(rig.received['joint_commands'][0]).effort))
@@ -272,59 +275,51 @@ def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
     assert 'height_kp' in done.stderr and done.stderr.count('\n') == 1
 
 
-def test_realtime_mode_answers_every_com_estimate_with_the_latest_inputs(ros_context, model):
-    # Realtime (the default): the CoM estimate is the trigger. Each one is answered at once with the
-    # newest joint state and odometry (the command carries the joint state's stamp); joint states
-    # and odometry alone never produce a command, and a CoM estimate before any of them has none.
+def test_realtime_mode_answers_every_odometry_with_the_latest_joint_state(ros_context, model):
+    # Realtime (the default): the odometry is the trigger. Each one is answered at once with the
+    # newest joint state (the command carries the joint state's stamp); joint states alone never
+    # produce a command, and an odometry before any of them has none.
     rig = Rig(ros_context, parameter_overrides=overrides(lockstep=False, diagnostics_period_s=0.05))
     try:
-        joints, base, com, _ = inputs(model, TICK_NS)
-        rig.publish('com', com)
-        values = rig.wait_for_report(lambda v: v.get('sync joints.missing') == '1'
-                                     and v.get('sync odom.missing') == '1', 'the missing inputs counted')
+        joints, base, _ = inputs(model, TICK_NS)
+        rig.publish('odom', base)
+        values = rig.wait_for_report(lambda v: v.get('sync joints.missing') == '1', 'the missing joint state counted')
         assert values['commands'] == '0'
         rig.publish('joints', joints)
-        rig.publish('odom', base)
-        values = rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['pending odom'] == '1',
-                                     'the joint state and odometry received')
-        assert values['commands'] == '0'                     # they do not trigger
+        values = rig.wait_for_report(lambda v: v['pending joints'] == '1', 'the joint state received')
+        assert values['commands'] == '0'                     # it does not trigger
         for count, k in enumerate((2, 3), start=1):           # no footstep at all: feet hold their places
-            rig.publish('com', inputs(model, k * TICK_NS)[2])
+            rig.publish('odom', inputs(model, k * TICK_NS)[1])
             wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == count, f'command {count}')
         assert rig.command_stamps() == [TICK_NS, TICK_NS]     # both with the newest joint state
-        # Newer joint state and odometry: the next estimate is answered with them. Older ones sent
-        # after that are refused as out of order, and the estimate after them still gets the newer.
-        joints, base, _, _ = inputs(model, 4 * TICK_NS)
-        rig.publish('joints', joints)
-        rig.publish('odom', base)
-        rig.publish('com', inputs(model, 5 * TICK_NS)[2])
+        # A newer joint state: the next odometry is answered with it. An older one sent after that is
+        # refused as out of order, and the odometry after it still gets the newer.
+        rig.publish('joints', inputs(model, 4 * TICK_NS)[0])
+        rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['commands'] == '2',
+                            'the newer joint state received')
+        rig.publish('odom', inputs(model, 5 * TICK_NS)[1])
         wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 3, 'the third command')
-        old_joints, old_base, _, _ = inputs(model, TICK_NS)
-        rig.publish('joints', old_joints)
-        rig.publish('odom', old_base)
-        rig.wait_for_report(lambda v: v.get('sync joints.out_of_order') == '1'
-                            and v.get('sync odom.out_of_order') == '1', 'the old inputs refused')
-        rig.publish('com', inputs(model, 6 * TICK_NS)[2])
+        rig.publish('joints', inputs(model, TICK_NS)[0])
+        rig.wait_for_report(lambda v: v.get('sync joints.out_of_order') == '1', 'the old joint state refused')
+        rig.publish('odom', inputs(model, 6 * TICK_NS)[1])
         wait_for(rig.executor, lambda: len(rig.received['joint_commands']) == 4, 'the fourth command')
         assert rig.command_stamps() == [TICK_NS, TICK_NS, 4 * TICK_NS, 4 * TICK_NS]
         values = rig.wait_for_report(lambda v: v['commands'] == '4', 'the report after the commands')
-        assert values['sync joints.missing'] == '1' and values['sync odom.missing'] == '1'
-        assert 'sync joints.stale' not in values and 'sync odom.stale' not in values
+        assert values['sync joints.missing'] == '1'
+        assert 'sync joints.stale' not in values
     finally:
         rig.close()
 
 
 def test_realtime_answers_the_newest_estimate_when_it_fell_behind(ros_context, model):
-    # Real time keeps only the newest sample of each per-tick input (keep last 1): three CoM
+    # Real time keeps only the newest sample of each per-tick input (keep last 1): three odometry
     # estimates that arrive while the node is not running (as when it falls behind) are answered
     # once, for the newest, instead of three commands for ever staler ticks.
     rig = Rig(ros_context, parameter_overrides=overrides(lockstep=False))
     try:
-        joints, base, _, _ = inputs(model, TICK_NS)
-        rig.publish('joints', joints)
-        rig.publish('odom', base)
+        rig.publish('joints', inputs(model, TICK_NS)[0])
         for k in (2, 3, 4):
-            rig.publish('com', inputs(model, k * TICK_NS)[2])
+            rig.publish('odom', inputs(model, k * TICK_NS)[1])
         wait_for(rig.executor, lambda: rig.received['joint_commands'], 'a command')
         spin_for(rig.executor, 0.3)     # nothing more may arrive
         assert len(rig.received['joint_commands']) == 1
@@ -334,7 +329,7 @@ def test_realtime_answers_the_newest_estimate_when_it_fell_behind(ros_context, m
 
 
 @pytest.mark.parametrize('lockstep', [True, False])
-def test_estimates_are_subscribed_reliable_in_lockstep_and_best_effort_newest_only_in_real_time(
+def test_odometry_is_subscribed_reliable_in_lockstep_and_best_effort_newest_only_in_real_time(
         ros_context, lockstep):
     # The estimator publishes reliable; in real time the leg controller reads only the newest
     # estimate, so it asks for best effort (which matches that publisher, as the real-time test
@@ -343,17 +338,18 @@ def test_estimates_are_subscribed_reliable_in_lockstep_and_best_effort_newest_on
     rig = Rig(ros_context, parameter_overrides=overrides(lockstep=lockstep))
     try:
         qos = {sub.topic_name: sub.qos_profile for sub in rig.node.subscriptions}
-        for topic in (contract.STATE_ESTIMATE, contract.COM_ESTIMATE):
-            expected = (ReliabilityPolicy.RELIABLE, 10) if lockstep else (ReliabilityPolicy.BEST_EFFORT, 1)
-            assert (qos[topic.name].reliability, qos[topic.name].depth) == expected, topic.name
+        expected = (ReliabilityPolicy.RELIABLE, 10) if lockstep else (ReliabilityPolicy.BEST_EFFORT, 1)
+        estimate = qos[contract.STATE_ESTIMATE.name]
+        assert (estimate.reliability, estimate.depth) == expected
     finally:
         rig.close()
 
 
 def test_subscribes_only_to_hardware_topics(rig):
     names = {subscription.topic_name for subscription in rig.node.subscriptions}
-    assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.COM_ESTIMATE.name,
-                     contract.FOOTSTEP.name, contract.HORIZONTAL_THRUST.name, contract.CMD_VEL.name}
+    # Not /state_estimate/com: the CoM comes from the odometry and the joints (the planner's input).
+    assert names == {contract.JOINT_STATES.name, contract.STATE_ESTIMATE.name, contract.FOOTSTEP.name,
+                     contract.HORIZONTAL_THRUST.name, contract.CMD_VEL.name}
     assert all(contract.TOPICS_BY_NAME[name].hardware for name in names)
 
 
@@ -361,9 +357,9 @@ def test_sim_time_going_back_restarts_the_gait(rig, model):
     # A sim reset restarts its clock at 0: a complete tick older than the last one starts the gait
     # afresh (stance on the first foot again, step count 0) instead of being refused for ever.
     def tick(stamp):
-        samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, stamp)))
+        samples = dict(zip(('joints', 'odom', 'footstep'), inputs(model, stamp)))
         before = len(rig.received['joint_commands'])
-        for name in ('joints', 'odom', 'com', 'footstep'):
+        for name in ('joints', 'odom', 'footstep'):
             rig.publish(name, samples[name])
         wait_for(rig.executor, lambda: len(rig.received['joint_commands']) > before, f'command for {stamp}')
         return stamp_to_ns(rig.received['joint_commands'][-1].header.stamp)
@@ -393,7 +389,7 @@ def _joint_subscription(node):
 def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_context, model, reliability):
     # Started alone with its parameter file, as a user runs it next to a driver: a driver publishing
     # /joint_states best effort (rclpy's sensor-data profile) or reliable is matched, and its joint
-    # states are used (realtime mode: each CoM estimate is answered at once with the newest joint
+    # states are used (realtime mode: each odometry is answered at once with the newest joint
     # state, and the command carries that joint state's stamp).
     from sensor_msgs.msg import JointState
     rig = Rig(ros_context, cli_args=_default_file_args())
@@ -406,10 +402,9 @@ def test_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_con
 
         def send_tick():
             stamp = (len(sent) + 1) * TICK_NS
-            joints, base, com, _ = inputs(model, stamp)
-            rig.publish('odom', base)
-            rig.publish('com', com)
+            joints, base, _ = inputs(model, stamp)
             driver.publish(joint_state_to_msg(joints))      # only the driver sends joint states
+            rig.publish('odom', base)
             sent.append(stamp)
         # best effort: repeat until answered
         repeat_until(rig.executor, send_tick, lambda: rig.received['joint_commands'],
@@ -437,17 +432,16 @@ def test_reliable_sensor_qos_does_not_match_a_best_effort_driver(ros_context, mo
         assert driver.get_subscription_count() == 0
         assert _joint_subscription(rig.node).get_publisher_count() == 1      # the probe's reliable one
         # Its joint states never reach the node; the reliable publisher's do (a command, stamped
-        # with the newest joint state, answers each CoM estimate: repeated with new stamps until a
+        # with the newest joint state, answers each odometry: repeated with new stamps until a
         # joint state is in before an estimate).
         driver_stamp = TICK_NS
         driver.publish(joint_state_to_msg(inputs(model, driver_stamp)[0]))
         ticks = itertools.count(2)
 
         def send_tick():
-            joints, base, com, _ = inputs(model, next(ticks) * TICK_NS)
-            rig.publish('odom', base)
-            rig.publish('com', com)
+            joints, base, _ = inputs(model, next(ticks) * TICK_NS)
             rig.publish('joints', joints)
+            rig.publish('odom', base)
         repeat_until(rig.executor, send_tick, lambda: rig.received['joint_commands'],
                      'a command for the reliable joint states')
         assert driver_stamp not in rig.command_stamps()
@@ -470,18 +464,18 @@ def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, mod
     late = Footstep(4 * ms, np.array([0.3, -0.3, 0.0]))     # an old plan arriving late
 
     def tick(stamp):
-        joints, base, com, _ = inputs(model, stamp)
-        for name, sample in (('joints', joints), ('odom', base), ('com', com)):
+        joints, base, _ = inputs(model, stamp)
+        for name, sample in (('joints', joints), ('odom', base)):
             rig.publish(name, sample)
 
     def commanded(stamp):
         wait_for(rig.executor, lambda: rig.command_stamps()[-1:] == [stamp], f'the command for {stamp} ns')
 
     def waiting(commands):
-        """The tick's three inputs are held (pending) and no command came for it."""
+        """The tick's two inputs are held (pending) and no command came for it."""
         values = rig.wait_for_report(
             lambda v: v['commands'] == str(commands)
-            and all(v[f'pending {name}'] == '1' for name in ('joints', 'odom', 'com')), 'a waiting tick')
+            and all(v[f'pending {name}'] == '1' for name in ('joints', 'odom')), 'a waiting tick')
         assert values['pending footstep'] == '0'
         assert len(rig.command_stamps()) == commands
 
@@ -526,7 +520,7 @@ def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, mod
     # else was dropped, and lockstep never counts stale or missing inputs.
     assert {key: value for key, value in values.items() if key.startswith('sync ')} == {
         'sync footstep.duplicate': '1', 'sync footstep.out_of_order': '1'}
-    assert all(values[f'pending {name}'] == '0' for name in ('joints', 'odom', 'com', 'footstep'))
+    assert all(values[f'pending {name}'] == '0' for name in ('joints', 'odom', 'footstep'))
     assert values['restarts'] == '0'
     # Each command is the core's for the footstep in use: the tick's own on the grid, else the newest
     # one received (0 ms for 2-8 ms, 10 ms for 12 ms, the extra 14 ms plan for 14-18 ms).
@@ -534,8 +528,7 @@ def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, mod
 
     def core_efforts(footstep_of):
         core = LegController(model, LegControlConfig())
-        return [core.update(*inputs(model, stamp)[:3], footstep_of(stamp)).joint_command.effort
-                for stamp in stamps]
+        return [core_command(core, stamp, footstep_of(stamp)).joint_command.effort for stamp in stamps]
 
     expected = core_efforts(lambda stamp: footsteps[in_use[stamp // ms] * ms])
     for stamp, msg, effort in zip(stamps, rig.received['joint_commands'], expected):
@@ -549,39 +542,32 @@ def test_lockstep_awaits_the_footstep_only_on_the_planners_grid(ros_context, mod
 # ------------------------------------------------------------------ realtime input age
 
 def test_realtime_inputs_older_than_max_input_age_give_no_command(ros_context, model):
-    # Default (realtime) mode, max_input_age_s 0.02: a CoM estimate is answered with the newest joint
-    # state and odometry while each is at most 20 ms older than the estimate; an older one is stale:
-    # no command (the driver's watchdog takes over), counted per input, once per estimate.
+    # Default (realtime) mode, max_input_age_s 0.02: an odometry is answered with the newest joint
+    # state while that is at most 20 ms older than the odometry; an older one is stale: no command
+    # (the driver's watchdog takes over), counted, once per odometry.
     rig = Rig(ros_context, parameter_overrides=overrides(diagnostics_period_s=0.05))
     ms = 1_000_000
     try:
         assert rig.node.get_parameter('max_input_age_s').value == 0.02
-        joints = inputs(model, 2 * ms)[0]
-        base = inputs(model, 6 * ms)[1]
-        rig.publish('joints', joints)
-        rig.publish('odom', base)
-        rig.wait_for_report(lambda v: v['pending joints'] == '1' and v['pending odom'] == '1',
-                            'the joint state and odometry received')
-        rig.publish('com', inputs(model, 22 * ms)[2])         # joints 20 ms older: not older than the limit
-        wait_for(rig.executor, lambda: rig.command_stamps() == [2 * ms], 'the command for the 22 ms estimate')
-        rig.publish('com', inputs(model, 24 * ms)[2])         # joints 22 ms older: stale; odom 18 ms: fresh
-        values = rig.wait_for_report(lambda v: v.get('sync joints.stale') == '1', 'the stale joint state')
-        assert 'sync odom.stale' not in values
-        rig.publish('com', inputs(model, 28 * ms)[2])         # joints 26 ms, odom 22 ms older: both stale
-        values = rig.wait_for_report(lambda v: v.get('sync joints.stale') == '2'
-                                     and v.get('sync odom.stale') == '1', 'both inputs stale')
+        rig.publish('joints', inputs(model, 2 * ms)[0])
+        rig.wait_for_report(lambda v: v['pending joints'] == '1', 'the joint state received')
+        rig.publish('odom', inputs(model, 22 * ms)[1])        # joints 20 ms older: not older than the limit
+        wait_for(rig.executor, lambda: rig.command_stamps() == [2 * ms], 'the command for the 22 ms odometry')
+        rig.publish('odom', inputs(model, 24 * ms)[1])        # joints 22 ms older: stale
+        rig.wait_for_report(lambda v: v.get('sync joints.stale') == '1', 'the stale joint state')
+        rig.publish('odom', inputs(model, 28 * ms)[1])
+        values = rig.wait_for_report(lambda v: v.get('sync joints.stale') == '2', 'stale again')
         assert values['commands'] == '1'
         assert rig.command_stamps() == [2 * ms]
-        # A fresh joint state and odometry: CoM estimates are answered again.
+        # A fresh joint state: odometry is answered again.
         ticks = itertools.count(15)
 
         def send_tick():
-            joints, base, com, _ = inputs(model, next(ticks) * TICK_NS)
+            joints, base, _ = inputs(model, next(ticks) * TICK_NS)
             rig.publish('joints', joints)
             rig.publish('odom', base)
-            rig.publish('com', com)
         repeat_until(rig.executor, send_tick, lambda: len(rig.command_stamps()) >= 2,
-                     'a command after a fresh joint state and odometry')
+                     'a command after a fresh joint state')
         assert rig.command_stamps()[1] >= 30 * ms
     finally:
         rig.close()
@@ -599,7 +585,7 @@ def test_effort_array_output_carries_the_torques_in_contract_order(ros_context, 
         rig.probe.create_subscription(Float64MultiArray, contract.EFFORT_ARRAY_TOPIC, arrays.append,
                                       contract.COMMAND_QOS)
         wait_for(rig.executor, lambda: rig.node.count_subscribers(contract.EFFORT_ARRAY_TOPIC) > 0, 'array subscription')
-        samples = dict(zip(('joints', 'odom', 'com', 'footstep'), inputs(model, TICK_NS)))
+        samples = dict(zip(('joints', 'odom', 'footstep'), inputs(model, TICK_NS)))
         for name, sample in samples.items():
             rig.publish(name, sample)
         wait_for(rig.executor, lambda: arrays and rig.received['thrusters'], 'array and thrust')
@@ -607,7 +593,7 @@ def test_effort_array_output_carries_the_torques_in_contract_order(ros_context, 
         publishers = rig.node.count_publishers(contract.JOINT_COMMANDS.name)
     finally:
         rig.close()
-    expected = LegController(model, LegControlConfig()).update(*inputs(model, TICK_NS))
+    expected = core_command(LegController(model, LegControlConfig()), TICK_NS, inputs(model, TICK_NS)[2])
     assert len(arrays) == 1
     assert [(dim.label, dim.size) for dim in arrays[0].layout.dim] == [('joint', 6)]
     np.testing.assert_allclose(arrays[0].data, expected.joint_command.effort, atol=1e-9)
@@ -643,13 +629,14 @@ def test_planned_horizontal_thrust_is_validated_and_applied(rig, model):
     publisher.publish(vector_to_msg(TICK_NS, ODOM_FRAME, np.array([force[0], force[1], 0.0])))
     wait_for(rig.executor, lambda: rig.node.horizontal_thrust is not None, 'the valid thrust')
     samples = inputs(model, TICK_NS)
-    for name, sample in zip(('joints', 'odom', 'com', 'footstep'), samples):
+    for name, sample in zip(('joints', 'odom', 'footstep'), samples):
         rig.publish(name, sample)
     wait_for(rig.executor, lambda: len(rig.received['thrusters']) == 1, 'the thruster command')
     forces = thruster_command_from_msg(rig.received['thrusters'][0]).forces
     assert np.all(np.isfinite(forces))
     np.testing.assert_allclose(forces.sum(axis=0), [force[0], force[1], 0.0], atol=1e-9)
-    expected = LegController(model, LegControlConfig()).update(*samples, HorizontalThrust(TICK_NS, force))
+    expected = LegController(model, LegControlConfig()).update(samples[0], samples[1], None, samples[2],
+                                                               HorizontalThrust(TICK_NS, force))
     np.testing.assert_allclose(forces, expected.thrusters.forces, atol=1e-9)
 
 
@@ -695,7 +682,7 @@ def test_cmd_vel_angular_z_is_the_yaw_rate_command_limited_and_validated(rig, mo
     assert rig.node.controller.yaw_rate_rad_s == limit
     # The next tick's thrusters carry the yaw moment of the PD for the clamped command at rest:
     # k_d * limit on the first tick (nothing integrated yet), a fore-aft difference of that / a_y.
-    for name, sample in zip(('joints', 'odom', 'com', 'footstep'), inputs(model, TICK_NS)):
+    for name, sample in zip(('joints', 'odom', 'footstep'), inputs(model, TICK_NS)):
         rig.publish(name, sample)
     wait_for(rig.executor, lambda: len(rig.received['thrusters']) == 1, 'the thruster command')
     forces = thruster_command_from_msg(rig.received['thrusters'][0]).forces

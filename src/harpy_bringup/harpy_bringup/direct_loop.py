@@ -8,7 +8,7 @@ It is the reference the ROS graph must reproduce, so each tick follows the locks
       estimate(k):     estimator(IMU, joints, stance foot of k-1)       (/state_estimate/odom, /com)
       plan(k):         planner(CoM estimate, stance of k-1, cmd_vel, thrust setpoint of k-1)
                        on the ticks its rate gate passes (footstep_rate_hz)  (/planner/footstep, ...)
-      control(k):      leg controller(joints, odom, com, latest footstep    (/gait/stance_foot,
+      control(k):      leg controller(joints, odom, latest footstep         (/gait/stance_foot,
                        [, latest horizontal thrust with thrust_in_qp])
                                                                          /thrusters/*, /joint_commands)
       command gate:    the sim's CommandGate pairs the commands of t_k      (as the sim node does)
@@ -27,8 +27,10 @@ in the sim node: without injected faults it applies exactly the commands of tick
 ``command_latency_s`` and ``command_drop_fraction`` inject the sim node's link faults (same gate, seeded
 from ``seed``), with its watchdog (``command_timeout_s``, ``safe_damping``).
 
-With ``use_ground_truth`` the estimator is bypassed (base and whole-body CoM from the simulation,
-world = odom), for tests of the control alone.
+The leg controller computes the whole-body CoM from the odometry and the joints, as its node does
+(it does not subscribe /state_estimate/com, which the planner uses). With ``use_ground_truth`` the
+estimator is bypassed (base and whole-body CoM from the simulation, for the planner and the leg
+controller alike; world = odom), for tests of the control alone.
 
 With ``via_messages`` every value that crosses a topic is passed through its message converter of
 :mod:`harpy_msgs_py.convert` and back (message types only, no rclpy, no DDS). The values a node
@@ -362,7 +364,10 @@ class _Loop:
         t2 = clock()
         self._plan(com)
         t3 = clock()
-        command = self.controller.update(joints, base, com, self.footstep, self.horizontal_thrust)
+        # The leg controller node takes the CoM from the base estimate and the joints itself (not
+        # from /state_estimate/com); with ground truth it gets the simulation's.
+        command = self.controller.update(joints, base, com if config.use_ground_truth else None,
+                                         self.footstep, self.horizontal_thrust)
         t4 = clock()
         applied = self._apply(joints, command)
         t5 = clock()

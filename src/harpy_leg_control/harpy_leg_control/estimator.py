@@ -39,7 +39,7 @@ IMU's own (hardware IMUs estimate orientation); the angular velocity is the gyro
 :class:`GyroBiasEstimator` estimates from the IMU orientation.
 
 The update runs on every control tick, so its 3-vector work is plain float arithmetic and the
-tick's base_link -> odom rotations go through numpy in one stacked call (:func:`_rotate`), which
+tick's base_link -> odom rotations go through numpy in one stacked call (:func:`harpy_msgs_py.spatial.rotate_vectors`), which
 gives the same bits as one product per vector.
 
 Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
@@ -55,8 +55,9 @@ origin, odom == world at the start, so drift against ground truth is directly me
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy.linalg import lapack
@@ -65,7 +66,7 @@ from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
-from harpy_msgs_py.spatial import cross3, rotation_matrix
+from harpy_msgs_py.spatial import cross3, rotate_vectors, rotation_matrix
 
 from harpy_leg_control.kinematics import WholeBodyCom, foot_position_and_jacobian
 
@@ -139,25 +140,25 @@ class EstimatorConfig:
 @dataclass
 class EstimatorOutput:
     """One estimate. ``base``: base_link pose and twist in odom (linear velocity in odom, angular in
-    base_link). ``com``: whole-body CoM position and velocity in odom, with the base's orientation and
-    angular velocity. ``feet``: (2, 3) estimated foot centres in odom (left, right), m. ``contact``:
-    which feet the update treated as fixed on the ground (left, right). ``covariance``: (6, 6) filter
+    base_link). ``feet``: (2, 3) estimated foot centres in odom (left, right), m. ``contact``: which
+    feet the update treated as fixed on the ground (left, right). ``covariance``: (6, 6) filter
     covariance of (base position, base linear velocity) in odom, m^2, m^2/s, m^2/s^2. ``gyro_bias``:
-    (3,) estimated gyro bias in base_link, rad/s, already removed from the angular velocities."""
+    (3,) estimated gyro bias in base_link, rad/s, already removed from the angular velocities.
+    :attr:`com` follows from ``base`` and the tick's joints, computed when first asked for."""
 
     base: BaseState
-    com: BaseState
     feet: np.ndarray
     contact: tuple[bool, bool]
     covariance: np.ndarray
     gyro_bias: np.ndarray
+    _com_of_base: Callable[[], BaseState] = field(repr=False, compare=False)
 
-
-def _rotate(rotation: np.ndarray, vectors: Sequence[Sequence[float]]) -> list[list[float]]:
-    """``rotation @ v`` for each 3-vector v of ``vectors``, as lists of floats, in one numpy call.
-    The stacked product applies numpy's matrix-vector kernel to each vector, so every result has
-    the bits of the single product ``rotation @ v``."""
-    return np.matmul(rotation, np.array(vectors)[:, :, None])[:, :, 0].tolist()
+    @cached_property
+    def com(self) -> BaseState:
+        """Whole-body CoM position and velocity in odom, with the base's orientation and angular
+        velocity (:meth:`harpy_leg_control.kinematics.WholeBodyCom.com_state`). Computed on first
+        access, so that a node can send the base estimate before it."""
+        return self._com_of_base()
 
 
 def relative_rotation_vector(q_from: Sequence[float], q_to: Sequence[float]) -> list[float]:
@@ -373,7 +374,7 @@ class StateEstimator:
             body_vectors += [self._foot_angular_velocity(omega, q[3 * leg:3 * leg + 3].tolist(),
                                                          q_dot[3 * leg:3 * leg + 3].tolist())
                              for leg in range(2)]
-        rotated = _rotate(rotation, body_vectors)
+        rotated = rotate_vectors(rotation, body_vectors)
         relative, rotated_rates, force = rotated[0:2], rotated[2:4], rotated[4]
         radius = self.model.foot_radius
         # v_roll = omega_F x (r e_z) with omega_F in odom (zero when the feet do not roll).
@@ -507,16 +508,8 @@ class StateEstimator:
 
     def _output(self, stamp: int, quaternion: np.ndarray, rotation: np.ndarray, omega: np.ndarray,
                 q: np.ndarray, q_dot: np.ndarray, contacts: tuple[int, ...]) -> EstimatorOutput:
-        position = self._state[_P].copy()
-        velocity = self._state[_V].copy()
-        com_base, com_jacobian = self._whole_body_com(q)
-        com_base = com_base.tolist()
-        com_rate = [a + b for a, b in zip(cross3(omega.tolist(), com_base), (com_jacobian @ q_dot).tolist())]
-        com_offset, com_offset_rate = _rotate(rotation, (com_base, com_rate))
-        com_position = position + com_offset
-        com_velocity = velocity + com_offset_rate
-        base = BaseState(stamp, position, quaternion.copy(), velocity, omega.copy())
-        com = BaseState(stamp, com_position, quaternion.copy(), com_velocity, omega.copy())
+        base = BaseState(stamp, self._state[_P].copy(), quaternion.copy(), self._state[_V].copy(), omega.copy())
         feet = self._state[_FEET[0].start:].reshape(2, 3).copy()
-        return EstimatorOutput(base, com, feet, (0 in contacts, 1 in contacts),
-                               self._covariance[:6, :6].copy(), self.gyro_bias.bias.copy())
+        com_state = self._whole_body_com.com_state
+        return EstimatorOutput(base, feet, (0 in contacts, 1 in contacts), self._covariance[:6, :6].copy(),
+                               self.gyro_bias.bias.copy(), lambda: com_state(base, rotation, q, q_dot))

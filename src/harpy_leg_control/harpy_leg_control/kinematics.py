@@ -23,6 +23,7 @@ import numpy as np
 
 from harpy_msgs_py import spatial
 from harpy_msgs_py.model import HarpyModel, box_inertia, cylinder_inertia, sphere_inertia
+from harpy_msgs_py.samples import BaseState
 
 
 class WorkspaceError(ValueError):
@@ -197,6 +198,20 @@ class WholeBodyCom:
         total = self._total_mass
         return (np.array([value / total for value in weighted]),
                 np.array([[value / total for value in row] for row in jacobian]))
+
+    def com_state(self, base: BaseState, rotation: np.ndarray, q: np.ndarray, q_dot: np.ndarray) -> BaseState:
+        """The whole-body CoM's state in the base state's frame (odom), from the base state and the
+        joints (``q``, ``q_dot`` (6,), rad and rad/s): position p + R c_B(q) and velocity
+        v + R (omega x c_B + J_c(q) q_dot), with the base's orientation and angular velocity
+        (base_link); ``rotation`` is R of ``base.orientation``. The estimator's CoM estimate and the
+        leg controller's CoM both come from here."""
+        com_base, com_jacobian = self(q)
+        com_base = com_base.tolist()
+        com_rate = [a + b for a, b in zip(spatial.cross3(base.angular_velocity.tolist(), com_base),
+                                          (com_jacobian @ q_dot).tolist())]
+        com_offset, com_offset_rate = spatial.rotate_vectors(rotation, (com_base, com_rate))
+        return BaseState(base.stamp_ns, base.position + com_offset, base.orientation.copy(),
+                         base.linear_velocity + com_offset_rate, base.angular_velocity.copy())
 
 
 class LegInertia:

@@ -1,8 +1,10 @@
 """Swing and stance control of Harpy's legs and the LegController that composes them (no ROS).
 
-Per control tick the :class:`LegController` takes the measured joints, the estimated base and
-whole-body CoM (odom) and the planner's footstep, and returns joint torques, thruster forces, the
-gait state and the combined thrust setpoint:
+Per control tick the :class:`LegController` takes the measured joints, the estimated base (odom)
+and the planner's footstep, and returns joint torques, thruster forces, the gait state and the
+combined thrust setpoint. The whole-body CoM it uses follows from the base and the joints by the
+estimator's formula (:meth:`harpy_leg_control.kinematics.WholeBodyCom.com_state`), unless the
+caller gives one (a test, ground truth):
 
 - gait (:mod:`harpy_leg_control.gait`): stepping clock and touchdown detection from kinematics and
   joint effort;
@@ -141,7 +143,7 @@ from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
 from harpy_leg_control.gait import (GaitClock, GaitConfig, first_step_duration, frontal_capture_point_excess,
                                     touchdown_detected)
 from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
-from harpy_leg_control.kinematics import (LegInertia, WorkspaceError, foot_position_and_jacobian,
+from harpy_leg_control.kinematics import (LegInertia, WholeBodyCom, WorkspaceError, foot_position_and_jacobian,
                                           inverse_kinematics, whole_body_com)
 from harpy_leg_control.latency import InFlightCommands
 from harpy_leg_control.thrust_allocation import ThrustAllocator
@@ -322,6 +324,7 @@ class LegController:
         self.allocator = ThrustAllocator(model)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._leg_inertia = (LegInertia(model, 0), LegInertia(model, 1))
+        self._whole_body_com = WholeBodyCom(model)
         self._mass = model.total_mass
         self._friction = model.foot_friction * model.ground_friction   # PyBullet multiplies the two
         self._min_leg_height = 0.25 * model.nominal_height
@@ -422,14 +425,20 @@ class LegController:
 
     # ------------------------------------------------------------------ the tick
 
-    def update(self, joints: JointStateSample, base: BaseState, com: BaseState,
+    def update(self, joints: JointStateSample, base: BaseState, com: BaseState | None,
                footstep: Footstep | None, horizontal_thrust: HorizontalThrust | None = None) -> LegCommand:
         """One control tick; see the module docstring. Stamps the joint command with ``joints.stamp_ns``.
-        ``horizontal_thrust``: the planner's latest (None: none planned, the paper's form)."""
+        ``com``: the whole-body CoM state (odom), or None to compute it from ``base`` and ``joints``
+        (as the node and the direct loop do). ``horizontal_thrust``: the planner's latest (None: none
+        planned, the paper's form)."""
         if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
-                        base.orientation, base.linear_velocity, base.angular_velocity,
-                        com.position, com.linear_velocity)
+                        base.orientation, base.linear_velocity, base.angular_velocity)
                 and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
+            return self._fallback(joints)
+        rotation = rotation_matrix(base.orientation)
+        if com is None:
+            com = self._whole_body_com.com_state(base, rotation, joints.position, joints.velocity)
+        elif not all_finite(com.position, com.linear_velocity):
             return self._fallback(joints)
         if cos_tilt(base.orientation) < math.cos(self.config.fall_tilt_rad):
             self.fallen = True
@@ -440,7 +449,7 @@ class LegController:
             footstep = self._fresh_footstep(footstep, com)
             horizontal = (self._fresh_horizontal_thrust(horizontal_thrust, com)
                           if horizontal_thrust is not None and not self.allocator.body_fixed else None)
-            command = self._control(joints, base, com, footstep, horizontal)
+            command = self._control(joints, base, com, rotation, footstep, horizontal)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
         if not all_finite(command.joint_command.effort, command.thrusters.forces):
@@ -480,14 +489,13 @@ class LegController:
             return None
         return f_x, f_y
 
-    def _control(self, joints: JointStateSample, base: BaseState, com: BaseState,
+    def _control(self, joints: JointStateSample, base: BaseState, com: BaseState, rotation: np.ndarray,
                  footstep: Footstep | None, horizontal: tuple[float, float] | None = None) -> LegCommand:
-        """One tick's command from checked inputs: gait advance, swing target, thrusters, stance and
-        swing torques, clamp."""
+        """One tick's command from checked inputs (``rotation``: R of the base orientation): gait
+        advance, swing target, thrusters, stance and swing torques, clamp."""
         model, gait = self.model, self.gait
         stamp = joints.stamp_ns
         self._slew_thrust(stamp)
-        rotation = rotation_matrix(base.orientation)
         heading = yaw_angle(base.orientation)
         kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
                       for leg in range(2)]

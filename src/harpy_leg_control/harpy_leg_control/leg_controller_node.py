@@ -1,6 +1,6 @@
 """ROS 2 shell around :class:`harpy_leg_control.leg_control.LegController` (node ``harpy_leg_controller``).
 
-Subscribes /joint_states, /state_estimate/odom, /state_estimate/com and /planner/footstep; publishes
+Subscribes /joint_states, /state_estimate/odom and /planner/footstep; publishes
 /joint_commands and /thrusters/command (stamped with the joint-state stamp t_k), /gait/stance_foot
 (latched, whenever a new step begins) and /thrusters/combined_setpoint (latched: the combined thrust
 u_t in N as the z of a Vector3Stamped in the world frame; published at start-up and whenever the
@@ -20,21 +20,26 @@ may still apply the previous plan's thrust (one planning period, 4 ms, older). A
 NaN/inf, a frame other than odom, a non-zero z or |f| beyond the two thrusters' limits is rejected,
 counted and logged, and the previous one stays.
 
-Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggered by the CoM
-estimate (the estimator's last output of a tick). ``lockstep: false`` (the default: hardware, real
-time): every CoM estimate is answered at once with the latest joint state, odometry and footstep; a
-joint state or odometry older than ``max_input_age_s`` is stale (no command: the driver's watchdog
-takes over) and none is sent before the first estimate. ``lockstep: true`` (the graph with a
-lockstep sim; the cycle of :mod:`harpy_msgs_py.contract`): one command per tick, computed once the
-joint state, odometry and CoM estimate of the same stamp t_k have arrived, in any order, and on the ticks where the planner plans (``footstep_rate_hz``, the planner's rate gate
-applied to the same stamps) its footstep of t_k too; on the other ticks the latest footstep is used.
+The whole-body CoM comes from the odometry and the joint state through the model
+(:meth:`harpy_leg_control.kinematics.WholeBodyCom.com_state`, the formula the estimator's
+/state_estimate/com uses), not from /state_estimate/com: the tick's command then waits for one
+estimator message, not two (the estimator sends the CoM estimate, for the planner, after the
+odometry). Input pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`, triggered by
+the odometry (the estimator's answer to the joint state). ``lockstep: false`` (the default:
+hardware, real time): every odometry is answered at once with the latest joint state and footstep;
+a joint state older than ``max_input_age_s`` is stale (no command: the driver's watchdog takes over)
+and none is sent before the first estimate. ``lockstep: true`` (the graph with a lockstep sim; the
+cycle of :mod:`harpy_msgs_py.contract`): one command per tick, computed once the joint state and
+odometry of the same stamp t_k have arrived, in either order, and on the ticks where the planner
+plans (``footstep_rate_hz``, the planner's rate gate applied to the same stamps) its footstep of t_k
+too; on the other ticks the latest footstep is used.
 The sensors are subscribed with the ``sensor_qos`` reliability (best effort matches every driver).
 
 Faults: a footstep older than ``footstep_timeout_s`` makes the core place the swing foot itself
 (:mod:`harpy_leg_control.leg_control`, "planner loss"). In lockstep a tick whose only missing input
 is the footstep waits at most ``footstep_wait_s`` of wall time; then the planner counts as gone and
 footsteps are no longer awaited until one arrives again (a restarted planner takes over). In
-realtime a joint state that arrives while the last answered CoM estimate is more than
+realtime a joint state that arrives while the last answered odometry is more than
 ``max_estimate_age_s`` older is answered with zero thrust and joint damping (the estimator is
 silent). Each is reported on /diagnostics and logged when it begins and ends.
 The hot-path topics travel as raw CDR (:mod:`harpy_msgs_py.wire`). Malformed messages are rejected,
@@ -74,7 +79,7 @@ from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, dia
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.log_throttle import REPEAT_LOG_PERIOD_S, LogThrottle
 from harpy_msgs_py.model import HarpyModel, load_model
-from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
+from harpy_msgs_py.names import (BASE_FRAME, FOOT_FRAMES, LEG_CONTROLLER_NODE, ODOM_FRAME,
                                  WORLD_FRAME)
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import ParamSpec, declare_parameters, declare_thrust_frame
@@ -205,22 +210,16 @@ def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> L
     return replace(base, **changes)
 
 
-_INPUTS = ('joints', 'odom', 'com', 'footstep')
+_INPUTS = ('joints', 'odom', 'footstep')
 
 
-def _state_decoder(child_frame: str):
-    """Decoder of an estimate in odom whose child frame must be ``child_frame``."""
-    def decode(data: bytes) -> BaseState:
-        state, frame_id, child_frame_id = wire.decode_odometry(data)
-        if (frame_id, child_frame_id) != (ODOM_FRAME, child_frame):
-            raise MessageValidationError('wrong_frame', f'estimate must be {ODOM_FRAME!r} -> {child_frame!r}, '
-                                                        f'got {frame_id!r} -> {child_frame_id!r}')
-        return state
-    return decode
-
-
-_decode_state = _state_decoder(BASE_FRAME)
-_decode_com_state = _state_decoder(COM_FRAME)
+def _decode_state(data: bytes) -> BaseState:
+    """The base estimate of an odometry message, which must be odom -> base_link."""
+    state, frame_id, child_frame_id = wire.decode_odometry(data)
+    if (frame_id, child_frame_id) != (ODOM_FRAME, BASE_FRAME):
+        raise MessageValidationError('wrong_frame', f'estimate must be {ODOM_FRAME!r} -> {BASE_FRAME!r}, '
+                                                    f'got {frame_id!r} -> {child_frame_id!r}')
+    return state
 
 
 def parameter_specs(model: HarpyModel) -> tuple[ParamSpec, ...]:
@@ -249,13 +248,13 @@ class LegControllerNode(Node):
         lockstep = bool(values['lockstep'])
         self._footstep_gate = RateGate(values['footstep_rate_hz'])
         max_age = round(values['max_input_age_s'] * 1e9)
-        # Triggered by the CoM estimate, the last message of a tick to arrive (the estimator publishes
-        # odom, then com, after the joint state it answers): in realtime every input is then the
-        # one of this tick, not the previous tick's.
+        # Triggered by the odometry, the last message of a tick to arrive (the estimator answers
+        # the joint state with it): in realtime every input is then the one of this tick, not the
+        # previous tick's.
         self._sync = StampSynchronizer(
-            _INPUTS, trigger='com', mode='exact' if lockstep else 'latest',
+            _INPUTS, trigger='odom', mode='exact' if lockstep else 'latest',
             max_pending=int(values['max_pending']),
-            max_age_ns={'joints': max_age, 'odom': max_age, 'com': None, 'footstep': None},
+            max_age_ns={'joints': max_age, 'odom': None, 'footstep': None},
             required=self._required)
         self._lockstep = lockstep
         self._planner_present = True
@@ -265,7 +264,7 @@ class LegControllerNode(Node):
         self._footstep_wait_s = float(values['footstep_wait_s'])
         self.footstep_waits_expired = 0
         """Lockstep: ticks that went on without their footstep after ``footstep_wait_s``."""
-        self._com_wall = time.monotonic()
+        self._estimate_wall = time.monotonic()
         self._estimate_lost = False
         self.estimate_timeouts = 0
         """Realtime: joint states answered with the safe command because the estimate was silent."""
@@ -292,11 +291,9 @@ class LegControllerNode(Node):
         contract.JOINT_STATES.subscribe(self, self._make_callback(contract.JOINT_STATES.name, 'joints',
                                                                   wire.decode_joint_state, self._on_unmatched_joints),
                                         qos=joint_qos, raw=True)
-        for topic, name, decode in (
-                (contract.STATE_ESTIMATE, 'odom', _decode_state),
-                (contract.COM_ESTIMATE, 'com', self._decode_com)):
-            topic.subscribe(self, self._make_callback(topic.name, name, decode),
-                            qos=contract.stack_per_tick_qos(topic.subscription_qos, lockstep), raw=True)
+        contract.STATE_ESTIMATE.subscribe(
+            self, self._make_callback(contract.STATE_ESTIMATE.name, 'odom', self._decode_estimate),
+            qos=contract.stack_per_tick_qos(contract.STATE_ESTIMATE.subscription_qos, lockstep), raw=True)
         contract.FOOTSTEP.subscribe(self, self._make_callback(contract.FOOTSTEP.name, 'footstep',
                                                               self._decode_footstep), raw=True)
         self._horizontal_thrust: HorizontalThrust | None = None
@@ -361,9 +358,9 @@ class LegControllerNode(Node):
         return name != 'footstep' or (self._lockstep and self._planner_present
                                       and self._footstep_gate.due(stamp_ns))
 
-    def _decode_com(self, data: bytes) -> BaseState:
-        state = _decode_com_state(data)
-        self._com_wall = time.monotonic()
+    def _decode_estimate(self, data: bytes) -> BaseState:
+        state = _decode_state(data)
+        self._estimate_wall = time.monotonic()
         return state
 
     def _decode_footstep(self, data: bytes):
@@ -435,8 +432,8 @@ class LegControllerNode(Node):
 
     def _check_footstep_wait(self) -> None:
         """Lockstep: a tick complete but for the footstep, waiting longer than footstep_wait_s."""
-        if not self._planner_present or not self._sync.pending_counts()['com'] \
-                or time.monotonic() - self._com_wall < self._footstep_wait_s:
+        if not self._planner_present or not self._sync.pending_counts()['odom'] \
+                or time.monotonic() - self._estimate_wall < self._footstep_wait_s:
             return
         self._planner_present = False
         match = self._sync.retry()
@@ -474,7 +471,9 @@ class LegControllerNode(Node):
         controller = self.controller
         had_stance = controller.gait.started
         start = time.perf_counter()
-        command: LegCommand = controller.update(*match.samples.values(), self._horizontal_thrust)
+        samples = match.samples
+        command: LegCommand = controller.update(samples['joints'], samples['odom'], None, samples['footstep'],
+                                                self._horizontal_thrust)
         answer_start = time.perf_counter()
         self._update_seconds = answer_start - start
         if controller.planner_stale != self._was_planner_stale:

@@ -1,7 +1,8 @@
 """ROS 2 shell around :class:`harpy_leg_control.estimator.StateEstimator` (node ``harpy_state_estimator``).
 
 Subscribes /imu/data, /joint_states and /gait/stance_foot; publishes /state_estimate/odom (odom ->
-base_link) and /state_estimate/com (odom -> com), stamped with the joint-state stamp, as raw CDR
+base_link; the leg controller's input) and then /state_estimate/com (odom -> com; the planner's),
+stamped with the joint-state stamp, as raw CDR
 (:mod:`harpy_msgs_py.wire`). Pairing is :class:`harpy_msgs_py.synchronizer.StampSynchronizer`,
 triggered by the joint states: with ``lockstep: true`` one estimate per tick, once the IMU sample and
 the joint state of the same stamp have both arrived (in either order); with ``lockstep: false`` (the
@@ -211,8 +212,10 @@ class StateEstimatorNode(Node):
         pose_covariance, twist_covariance = _covariances(output.covariance,
                                                          rotation_matrix(output.base.orientation))
         odom = wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME, pose_covariance, twist_covariance)
-        com = wire.encode_odometry(output.com, ODOM_FRAME, COM_FRAME)
         self._odom_pub.publish(odom)
+        # The CoM estimate after the odometry is out: the leg controller's command waits only for the
+        # odometry (it computes the CoM itself), the planner's plan for this.
+        com = wire.encode_odometry(output.com, ODOM_FRAME, COM_FRAME)
         self._com_pub.publish(com)
         self._last_answer = (odom, com)
         timing = self._timing

@@ -46,11 +46,13 @@ footstep is for the other (swing) foot, planned to touch down at that start plus
 (``gait.step_period_s`` in config/harpy.yaml).
 
 Lockstep cycle for sim tick k (all stamped t_k): sim -> /imu/data, /joint_states; estimator ->
-/state_estimate/odom, /state_estimate/com; planner, on the ticks its rate gate passes
-(``gait.footstep_rate_hz``, :mod:`harpy_msgs_py.rates`) -> /planner/footstep (+ capture point and
-effort, at the planner's ``tool_rate_hz``); leg controller (waits for the joint states, odom and com of t_k, and on planning ticks for
-the footstep of t_k; else it uses the latest footstep) -> /gait/stance_foot when it changes,
-/thrusters/command, /joint_commands (stamped t_k); sim steps once it has both commands.
+/state_estimate/odom, then /state_estimate/com; planner (from the CoM estimate), on the ticks its
+rate gate passes (``gait.footstep_rate_hz``, :mod:`harpy_msgs_py.rates`) -> /planner/footstep (+
+capture point and effort, at the planner's ``tool_rate_hz``); leg controller (waits for the joint
+states and odom of t_k, and on planning ticks for the footstep of t_k; else it uses the latest
+footstep; it computes the whole-body CoM from those two itself, so the CoM estimate is off the
+command's path) -> /gait/stance_foot when it changes, /thrusters/command, /joint_commands (stamped
+t_k); sim steps once it has both commands.
 
 Rates: sensors, estimates and commands every control tick; footsteps at ``gait.footstep_rate_hz``;
 /clock at the sim's ``clock_rate_hz``; ground truth and contacts at its ``tool_rate_hz``, capture point
