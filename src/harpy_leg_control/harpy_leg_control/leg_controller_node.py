@@ -170,16 +170,16 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('contact_load_fraction', _GAIT_DEFAULTS.contact_load_fraction,
               'effort-implied swing foot load, as a fraction of m g - u_t, that counts as landed',
               minimum=0.01, maximum=0.99, read_only=True),
-    ParamSpec('lockstep', False, 'compute once joints, odom and com (and, on planning ticks, the '
-              'footstep) of one stamp are here; false: answer each CoM estimate with the latest inputs',
+    ParamSpec('lockstep', False, 'compute once joints and odom (and, on planning ticks, the '
+              'footstep) of one stamp are here; false: answer each odometry with the latest inputs',
               read_only=True),
     ParamSpec('sensor_qos', 'best_effort', 'reliability of the /joint_states subscription (best_effort '
               'matches reliable and best-effort drivers)', choices=tuple(contract.SENSOR_RELIABILITY),
               read_only=True),
-    ParamSpec('max_input_age_s', 0.02, 'realtime: a joint state or odometry older than this (against '
-              'the CoM estimate stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
+    ParamSpec('max_input_age_s', 0.02, 'realtime: a joint state older than this (against the '
+              'odometry stamp) is stale, s', minimum=0.0, maximum=10.0, read_only=True),
     ParamSpec('max_estimate_age_s', 0.04, 'realtime: a joint state arriving this long (sim s) after the '
-              'last answered CoM estimate gets zero thrust and joint damping', minimum=0.001,
+              'last answered odometry gets zero thrust and joint damping', minimum=0.001,
               maximum=10.0, read_only=True),
     ParamSpec('footstep_wait_s', 0.5, 'lockstep: wall seconds a tick waits for the planner\'s footstep '
               'before the planner counts as gone', minimum=0.001, maximum=3600.0, read_only=True),
