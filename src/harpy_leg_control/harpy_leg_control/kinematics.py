@@ -170,10 +170,14 @@ class WholeBodyCom:
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """CoM (3,) in the base frame, m, and d CoM / d q (3, 6), m/rad, at joint values ``q`` (6,)."""
+        com, jacobian = self._floats(spatial.as_floats(q))
+        return np.array(com), np.array(jacobian)
+
+    def _floats(self, angles: list[float]) -> tuple[list[float], list[list[float]]]:
+        """:meth:`__call__` on Python floats: the CoM (3 floats) and the Jacobian's rows (3 x 6)."""
         m_leg, c2, s_z0 = self._m_leg, self._c2, self._s_z0
         tibia_weight, l4a = self._tibia_weight, self._l4a
         weighted = list(self._thrusters)
-        angles = spatial.as_floats(q)
         jacobian = ([], [], [])                          # rows x, y, z; columns JOINT_NAMES order
         for leg in range(2):
             gamma_h, phi_h, phi_k = angles[3 * leg:3 * leg + 3]
@@ -196,22 +200,28 @@ class WholeBodyCom:
             jacobian[1].extend((-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k))
             jacobian[2].extend((cg * hy - sg * hz, cg * dhz_h, cg * dhz_k))
         total = self._total_mass
-        return (np.array([value / total for value in weighted]),
-                np.array([[value / total for value in row] for row in jacobian]))
+        return [value / total for value in weighted], [[value / total for value in row] for row in jacobian]
 
     def com_state(self, base: BaseState, rotation: np.ndarray, q: np.ndarray, q_dot: np.ndarray) -> BaseState:
         """The whole-body CoM's state in the base state's frame (odom), from the base state and the
         joints (``q``, ``q_dot`` (6,), rad and rad/s): position p + R c_B(q) and velocity
         v + R (omega x c_B + J_c(q) q_dot), with the base's orientation and angular velocity
         (base_link); ``rotation`` is R of ``base.orientation``. The estimator's CoM estimate and the
-        leg controller's CoM both come from here."""
-        com_base, com_jacobian = self(q)
-        com_base = com_base.tolist()
-        com_rate = [a + b for a, b in zip(spatial.cross3(base.angular_velocity.tolist(), com_base),
-                                          (com_jacobian @ q_dot).tolist())]
-        com_offset, com_offset_rate = spatial.rotate_vectors(rotation, (com_base, com_rate))
-        return BaseState(base.stamp_ns, base.position + com_offset, base.orientation.copy(),
-                         base.linear_velocity + com_offset_rate, base.angular_velocity.copy())
+        leg controller's CoM both come from here, on every tick, so it computes on Python floats."""
+        com, jacobian = self._floats(spatial.as_floats(q))
+        qd0, qd1, qd2, qd3, qd4, qd5 = spatial.as_floats(q_dot)
+        turning = spatial.cross3(base.angular_velocity.tolist(), com)       # omega x c_B
+        body_rate = [turning[i] + row[0] * qd0 + row[1] * qd1 + row[2] * qd2 + row[3] * qd3
+                     + row[4] * qd4 + row[5] * qd5 for i, row in enumerate(jacobian)]   # + J_c q_dot
+        r = rotation.tolist()
+        position, velocity = base.position.tolist(), base.linear_velocity.tolist()
+        return BaseState(base.stamp_ns,
+                         np.array([position[i] + r[i][0] * com[0] + r[i][1] * com[1] + r[i][2] * com[2]
+                                   for i in range(3)]),
+                         base.orientation.copy(),
+                         np.array([velocity[i] + r[i][0] * body_rate[0] + r[i][1] * body_rate[1]
+                                   + r[i][2] * body_rate[2] for i in range(3)]),
+                         base.angular_velocity.copy())
 
 
 class LegInertia:
