@@ -39,7 +39,7 @@ IMU's own (hardware IMUs estimate orientation); the angular velocity is the gyro
 :class:`GyroBiasEstimator` estimates from the IMU orientation.
 
 The update runs on every control tick, so its 3-vector work is plain float arithmetic and the
-tick's base_link -> odom rotations go through numpy in one stacked call (:func:`harpy_msgs_py.spatial.rotate_vectors`), which
+tick's base_link -> odom rotations go through numpy in one stacked call (:func:`_rotate`), which
 gives the same bits as one product per vector.
 
 Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
@@ -66,7 +66,7 @@ from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
-from harpy_msgs_py.spatial import cross3, rotate_vectors, rotation_matrix
+from harpy_msgs_py.spatial import cross3, rotation_matrix
 
 from harpy_leg_control.kinematics import WholeBodyCom, foot_position_and_jacobian
 
@@ -159,6 +159,13 @@ class EstimatorOutput:
         velocity (:meth:`harpy_leg_control.kinematics.WholeBodyCom.com_state`). Computed on first
         access, so that a node can send the base estimate before it."""
         return self._com_of_base()
+
+
+def _rotate(rotation: np.ndarray, vectors: Sequence[Sequence[float]]) -> list[list[float]]:
+    """``rotation @ v`` for each 3-vector v of ``vectors``, as lists of floats, in one numpy call.
+    The stacked product applies numpy's matrix-vector kernel to each vector, so every result has
+    the bits of the single product ``rotation @ v``."""
+    return np.matmul(rotation, np.array(vectors)[:, :, None])[:, :, 0].tolist()
 
 
 def relative_rotation_vector(q_from: Sequence[float], q_to: Sequence[float]) -> list[float]:
@@ -374,7 +381,7 @@ class StateEstimator:
             body_vectors += [self._foot_angular_velocity(omega, q[3 * leg:3 * leg + 3].tolist(),
                                                          q_dot[3 * leg:3 * leg + 3].tolist())
                              for leg in range(2)]
-        rotated = rotate_vectors(rotation, body_vectors)
+        rotated = _rotate(rotation, body_vectors)
         relative, rotated_rates, force = rotated[0:2], rotated[2:4], rotated[4]
         radius = self.model.foot_radius
         # v_roll = omega_F x (r e_z) with omega_F in odom (zero when the feet do not roll).

@@ -25,13 +25,6 @@ def cross3(a: Sequence[float], b: Sequence[float]) -> list[float]:
     return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
-def rotate_vectors(rotation: np.ndarray, vectors: Sequence[Sequence[float]]) -> list[list[float]]:
-    """``rotation @ v`` for each 3-vector v of ``vectors``, as lists of floats, in one numpy call.
-    The stacked product applies numpy's matrix-vector kernel to each vector, so every result has
-    the bits of the single product ``rotation @ v``."""
-    return np.matmul(rotation, np.array(vectors)[:, :, None])[:, :, 0].tolist()
-
-
 def rotation_matrix(quaternion_xyzw: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w): body -> parent frame."""
     x, y, z, w = as_floats(quaternion_xyzw)
