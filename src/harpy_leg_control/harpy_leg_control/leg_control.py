@@ -144,7 +144,7 @@ from harpy_leg_control.gait import (GaitClock, GaitConfig, first_step_duration, 
                                     touchdown_detected)
 from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
 from harpy_leg_control.kinematics import (LegInertia, WholeBodyCom, WorkspaceError, foot_position_and_jacobian,
-                                          inverse_kinematics, whole_body_com)
+                                          inverse_kinematics)
 from harpy_leg_control.latency import InFlightCommands
 from harpy_leg_control.thrust_allocation import ThrustAllocator
 
@@ -328,7 +328,7 @@ class LegController:
         self._mass = model.total_mass
         self._friction = model.foot_friction * model.ground_friction   # PyBullet multiplies the two
         self._min_leg_height = 0.25 * model.nominal_height
-        standing_com = whole_body_com(model, np.asarray(model.standing_joint_positions))[0]
+        standing_com = self._whole_body_com(np.asarray(model.standing_joint_positions))[0]
         mount_centre_x = 0.5 * (model.thruster_mount[0][0] + model.thruster_mount[1][0])
         self._bias_arm = float(standing_com[0] - mount_centre_x)
         self._arm_sum, self._arm_samples = 0.0, 0

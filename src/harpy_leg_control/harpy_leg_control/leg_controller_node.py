@@ -213,15 +213,6 @@ def config_from(values: dict[str, Any], base: LegControlConfig = _DEFAULTS) -> L
 _INPUTS = ('joints', 'odom', 'footstep')
 
 
-def _decode_state(data: bytes) -> BaseState:
-    """The base estimate of an odometry message, which must be odom -> base_link."""
-    state, frame_id, child_frame_id = wire.decode_odometry(data)
-    if (frame_id, child_frame_id) != (ODOM_FRAME, BASE_FRAME):
-        raise MessageValidationError('wrong_frame', f'estimate must be {ODOM_FRAME!r} -> {BASE_FRAME!r}, '
-                                                    f'got {frame_id!r} -> {child_frame_id!r}')
-    return state
-
-
 def parameter_specs(model: HarpyModel) -> tuple[ParamSpec, ...]:
     """The node's parameters; ``footstep_rate_hz`` defaults to the model's ``gait.footstep_rate_hz``."""
     return PARAMETERS + (
@@ -359,7 +350,11 @@ class LegControllerNode(Node):
                                       and self._footstep_gate.due(stamp_ns))
 
     def _decode_estimate(self, data: bytes) -> BaseState:
-        state = _decode_state(data)
+        """The base estimate of an odometry message, which must be odom -> base_link."""
+        state, frame_id, child_frame_id = wire.decode_odometry(data)
+        if (frame_id, child_frame_id) != (ODOM_FRAME, BASE_FRAME):
+            raise MessageValidationError('wrong_frame', f'estimate must be {ODOM_FRAME!r} -> {BASE_FRAME!r}, '
+                                                        f'got {frame_id!r} -> {child_frame_id!r}')
         self._estimate_wall = time.monotonic()
         return state
 

@@ -445,8 +445,12 @@ class SimNode(Node):
                 self._sync_gate()
                 self._advance(self.gate.lockstep_command(self._world.joint_states().velocity))
         elif self._joint_answered and self._thrust_answered and self._held is None and not self.finished:
-            self._sync_gate()
-            self._step(self.gate.latest_command(self._world.time_ns, self._world.joint_states().velocity))
+            self._step_with_latest()
+
+    def _step_with_latest(self) -> None:
+        """Realtime: step with the latest commands (the gate's watchdog applied), holding the next tick."""
+        self._sync_gate()
+        self._step(self.gate.latest_command(self._world.time_ns, self._world.joint_states().velocity))
 
     def _peers_matched(self) -> bool:
         """Lockstep start condition: enough /joint_states subscribers and, unless min_subscribers
@@ -525,8 +529,7 @@ class SimNode(Node):
             if self._held is None:
                 if self.finished:
                     return
-                velocity = self._world.joint_states().velocity
-                self._step(self.gate.latest_command(self._world.time_ns, velocity))
+                self._step_with_latest()
             self._send_held()
 
     @property
