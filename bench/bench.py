@@ -51,7 +51,7 @@ from harpy_bringup.graph import stop_processes
 from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import LEG_CONTROLLER_NODE
-from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
+from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY, limit_blas_threads
 from harpy_sim_node.world import HarpyWorld, SimConfig
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'bench.json'
@@ -86,8 +86,13 @@ def physics_rtf(sim_seconds: float) -> float:
 
 
 def direct_loop(sim_seconds: float) -> dict:
-    """The cores composed without ROS: rtf and the cost of each stage per tick."""
-    result = run_direct_loop(DirectLoopConfig(duration_s=sim_seconds))
+    """The cores composed without ROS: rtf and the cost of each stage per tick (BLAS on one
+    thread, as in the graph's processes)."""
+    limit = limit_blas_threads(1)
+    try:
+        result = run_direct_loop(DirectLoopConfig(duration_s=sim_seconds))
+    finally:
+        limit.restore_original_limits()
     ticks = len(result.t)
     return {'rtf': result.rtf, 'survived': result.survived,
             'us_per_tick': {stage: result.stage_time_s[stage] * 1e6 / ticks for stage in STAGES}}

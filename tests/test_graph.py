@@ -16,6 +16,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
+from threadpoolctl import threadpool_info
 
 from harpy_bringup import bag_tools, graph
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
@@ -200,14 +201,23 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # answers nearly every tick within its period and the robot steps in place like the lockstep
     # graph. The sim's loop timing is reported: latencies are positive and below the 4 ms wall
     # period of a tick at rtf 0.25 for most ticks. With a real-time priority the process runs under
-    # SCHED_FIFO during the run (where the system allows it) and under the normal scheduler after.
+    # SCHED_FIFO during the run (where the system allows it) and under the normal scheduler after;
+    # its BLAS libraries run on one thread during the run and as before after.
     policies: set[int] = set()
+    blas_threads: set[tuple[int, ...]] = set()
+    blas_before = _blas_threads()
+
+    def progress(*_) -> None:
+        policies.add(os.sched_getscheduler(0))
+        blas_threads.add(_blas_threads())
+
     result = run_graph(GraphOptions(duration_s=2.5, realtime=True, realtime_factor=0.25,
-                                    realtime_priority=DEFAULT_REALTIME_PRIORITY,
-                                    progress=lambda *_: policies.add(os.sched_getscheduler(0))),
+                                    realtime_priority=DEFAULT_REALTIME_PRIORITY, progress=progress),
                        domain_id=domain_id)
     assert policies == {os.SCHED_FIFO if fifo_allowed() else os.SCHED_OTHER}
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert blas_threads == {(1,) * len(blas_before)}
+    assert _blas_threads() == blas_before
     assert result.summary.survived
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
@@ -236,6 +246,21 @@ def test_realtime_priority_is_a_parameter_of_the_chain_processes_only(realtime, 
     assert not any('realtime_priority' in values for values in graph._overrides(GraphOptions(**options)).values())
     with pytest.raises(GraphError, match='to 99'):
         graph._overrides(GraphOptions(duration_s=1.0, realtime=realtime, realtime_priority=100))
+
+
+def _blas_threads() -> tuple[int, ...]:
+    """Thread counts of the BLAS libraries loaded in this process."""
+    return tuple(library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas')
+
+
+def test_every_node_process_gets_the_blas_thread_count():
+    # Multiprocess, each node process's blas_threads parameter; in one process, not a node parameter.
+    multiprocess = graph._overrides(GraphOptions(duration_s=1.0, multiprocess=True, blas_threads=2))
+    assert {values['blas_threads'] for values in multiprocess.values()} == {2}
+    assert len(multiprocess) == 5                       # sim, estimator, planner, leg controller, markers
+    assert not any('blas_threads' in values for values in graph._overrides(GraphOptions(duration_s=1.0)).values())
+    with pytest.raises(GraphError, match='blas threads'):
+        graph._overrides(GraphOptions(duration_s=1.0, blas_threads=-1))
 
 
 def test_graph_walks_on_a_velocity_command(domain_id):

@@ -21,6 +21,9 @@ that priority (their node processes' ``realtime_priority`` parameter); the plann
 on the normal scheduler. In lockstep the planner joins them (each planning tick waits for its
 footstep). In-process, every thread of this process runs at that priority during the run.
 
+BLAS threads (``blas_threads``, default 1): every node process's ``blas_threads`` parameter, or
+in-process this process's BLAS/LAPACK libraries during the run (see :mod:`harpy_msgs_py.node_main`).
+
 Discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless ``network`` is set;
 then the environment's discovery settings apply (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS).
 """
@@ -56,7 +59,8 @@ from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.node_main import EXECUTOR_ENV, apply_realtime_priority, set_realtime_priority
+from harpy_msgs_py.node_main import (EXECUTOR_ENV, apply_realtime_priority, limit_blas_threads,
+                                     set_realtime_priority)
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
 from harpy_msgs_py.work_timing import means_from_diagnostics
@@ -120,6 +124,9 @@ class GraphOptions:
     """False: DDS discovery on this host only; True: the environment's discovery settings."""
     on_event: Callable[[str], None] | None = None
     """Called with one line for each node fault (death, respawn) as it happens."""
+    blas_threads: int = 1
+    """Threads of the BLAS/LAPACK libraries in each process of the graph (node_main's
+    ``blas_threads``; 0 = the libraries' own default)."""
     effort_array_commands: bool = False
     """Joint torques travel in the ros2_control form (Float64MultiArray on
     ``contract.EFFORT_ARRAY_TOPIC``) instead of /joint_commands."""
@@ -256,6 +263,11 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     if priority and options.multiprocess:
         for entry in CONTROL_PATH if options.realtime else LOCKSTEP_CHAIN:
             result[entry]['realtime_priority'] = priority
+    if options.blas_threads < 0:
+        raise GraphError(f'blas threads must be >= 0 (0 = the libraries\' default), got {options.blas_threads}')
+    if options.multiprocess:
+        for overrides in result.values():
+            overrides['blas_threads'] = options.blas_threads
     return result
 
 
@@ -511,6 +523,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     members: _Members | None = None
     start = time.monotonic()
     prioritised = False
+    blas_limit = None
     try:
         monitor = GraphMonitor(options.cmd_vel, options.duration_s, options.yaw_rate_rad_s, context=context)
         executor.add_node(monitor)
@@ -526,8 +539,10 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
                   'the planner and the leg controller to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
         members.start(SIM)
-        if options.realtime_priority and not options.multiprocess:
-            prioritised = apply_realtime_priority(options.realtime_priority, monitor.get_logger())
+        if not options.multiprocess:
+            blas_limit = limit_blas_threads(options.blas_threads)
+            if options.realtime_priority:
+                prioritised = apply_realtime_priority(options.realtime_priority, monitor.get_logger())
         cpu_start = _cpu_seconds(members.processes)
         with stop:
             _spin_until_done(executor, monitor, options, members, stop)
@@ -555,6 +570,8 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         context.try_shutdown()
         if prioritised:
             set_realtime_priority(0)
+        if blas_limit is not None:
+            blas_limit.restore_original_limits()
 
 
 class _environment:

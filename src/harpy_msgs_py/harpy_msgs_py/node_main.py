@@ -27,6 +27,13 @@ scheduler; 1-99: every thread of its process, DDS threads included, under SCHED_
 priority, so it runs as soon as a message or timer wakes it instead of waiting for the time slice of
 whatever else runs). As ros2_control's controller manager does, a system that does not allow it (no
 CAP_SYS_NICE, rtprio limit 0) gets a warning naming the fix, and the node runs on normally.
+
+BLAS threads: and a read-only parameter ``blas_threads`` (default 1; 0 = the libraries' own
+default, one thread per CPU): the thread count of the BLAS/LAPACK libraries loaded in the process
+(numpy's and scipy's OpenBLAS), set through threadpoolctl once the node is built. The nodes' matrices
+are small (12 x 12 in the filter, 80 x 40 in the QP); OpenBLAS's worker thread gains nothing on them,
+and after the calls it takes it spins on the other CPU for a while, beside another process's share of
+the real-time chain.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from threadpoolctl import threadpool_limits
 
 from harpy_msgs_py.model import ModelConfigError
 from harpy_msgs_py.params import ParamSpec, ParameterConfigError, declare_parameters
@@ -159,6 +167,20 @@ def apply_realtime_priority(priority: int, logger) -> bool:
     return True
 
 
+BLAS_THREADS = ParamSpec('blas_threads', 1, "Threads of the BLAS/LAPACK libraries in this node's process "
+                         "(numpy's and scipy's OpenBLAS); 0 = the libraries' own default (one per CPU)",
+                         minimum=0, maximum=MAX_CPUS, read_only=True)
+
+
+def limit_blas_threads(threads: int) -> threadpool_limits | None:
+    """Run the BLAS/LAPACK libraries loaded so far (numpy's and scipy's OpenBLAS) on ``threads``
+    threads (>= 1); 0 leaves them as they are and returns None. Returns the limit, whose
+    ``restore_original_limits()`` undoes it."""
+    if threads < 0:
+        raise ValueError(f'blas_threads must be >= 0, got {threads}')
+    return threadpool_limits(limits=threads, user_api='blas') if threads else None
+
+
 def executor_name() -> str:
     """The executor chosen by ``HARPY_EXECUTOR`` (default ``events``)."""
     name = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'events'
@@ -247,7 +269,8 @@ def run_node(build: Callable[[], Node], args: Sequence[str] | None = None) -> in
     with StopRequest() as stop:
         try:
             node = build()
-            process_params = declare_parameters(node, (AFFINITY, REALTIME_PRIORITY))
+            process_params = declare_parameters(node, (AFFINITY, REALTIME_PRIORITY, BLAS_THREADS))
+            limit_blas_threads(process_params[BLAS_THREADS.name])
             cpus = parse_cpus(_cpus_text(process_params[AFFINITY.name]))
             if cpus:
                 pin_process(cpus)
