@@ -51,7 +51,8 @@ from harpy_bringup.graph import stop_processes
 from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import LEG_CONTROLLER_NODE
-from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY, limit_blas_threads
+from harpy_msgs_py.blas_threads import limit_blas_threads
+from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.world import HarpyWorld, SimConfig
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'bench.json'

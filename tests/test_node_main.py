@@ -20,11 +20,7 @@ from typing import Callable
 
 import pytest
 
-import numpy  # noqa: F401  (loads numpy's OpenBLAS, which the BLAS tests limit)
-import scipy.linalg  # noqa: F401  (and scipy's)
-from threadpoolctl import threadpool_info
-
-from harpy_msgs_py.node_main import limit_blas_threads, parse_cpus
+from harpy_msgs_py.node_main import parse_cpus
 from ros_helpers import fifo_allowed, poll_until
 
 AVAILABLE = sorted(os.sched_getaffinity(0))
@@ -189,30 +185,6 @@ def test_console_script_refuses_a_priority_out_of_range_in_one_line(domain_id):
 
 
 # ------------------------------------------------------------------ BLAS threads
-
-def _blas_threads() -> list[int]:
-    """Thread counts of the BLAS libraries loaded in this process (numpy's and scipy's OpenBLAS)."""
-    return [library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas']
-
-
-def test_blas_runs_on_the_threads_asked_for_until_restored():
-    before = _blas_threads()
-    assert len(before) >= 2                             # numpy's and scipy's OpenBLAS
-    limit = limit_blas_threads(1)
-    try:
-        assert _blas_threads() == [1] * len(before)
-    finally:
-        limit.restore_original_limits()
-    assert _blas_threads() == before
-
-
-def test_zero_blas_threads_leaves_the_libraries_alone_and_a_negative_count_is_refused():
-    before = _blas_threads()
-    assert limit_blas_threads(0) is None
-    assert _blas_threads() == before
-    with pytest.raises(ValueError, match='blas_threads'):
-        limit_blas_threads(-1)
-
 
 def test_console_script_refuses_a_negative_blas_thread_count_in_one_line(domain_id):
     done = subprocess.run([str(SCRIPT), '--ros-args', '-p', 'blas_threads:=-1'],

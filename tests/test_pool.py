@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 import pytest
+import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS too, before a case limits it)
+from threadpoolctl import threadpool_info
 
 from harpy_bringup import pool
 from harpy_bringup.pool import Case, PoolError, lease_domain, run_cases
@@ -24,6 +26,11 @@ def seeded_case(params, domain_id):
     values = np.random.default_rng(params['seed']).normal(size=5)
     return {'values': values, 'domain_id': domain_id, 'env_domain': os.environ.get('ROS_DOMAIN_ID'),
             'discovery': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'), 'pid': os.getpid()}
+
+
+def blas_threads_case(params, domain_id):
+    """Thread counts of the BLAS libraries loaded in the worker, as the case sees them."""
+    return [library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas']
 
 
 def failing_case(params, domain_id):
@@ -84,6 +91,18 @@ def test_a_failing_case_is_reported_and_the_others_finish():
     assert [outcome.ok for outcome in outcomes] == [True, False, True, True]
     assert outcomes[1].error == 'ValueError: case 9 fails on purpose'
     assert reported[-1] == (4, 1, 4)
+
+
+def test_a_case_runs_blas_on_one_thread_and_the_worker_gets_its_threads_back():
+    # As the graph's processes do (harpy_msgs_py.blas_threads): the study's other workers have the
+    # other CPUs. Here in this process, then in a worker of its own.
+    before = blas_threads_case({}, None)
+    assert len(before) >= 2                                # numpy's and scipy's OpenBLAS
+    outcome = pool.run_case(Case('blas', 'test_pool:blas_threads_case', {}, False))
+    assert outcome.ok and outcome.value == [1] * len(before)
+    assert blas_threads_case({}, None) == before
+    (outcome,) = run_cases([Case('blas', 'test_pool:blas_threads_case', {}, False)], workers=1)
+    assert outcome.ok and outcome.value == [1] * len(before), outcome
 
 
 def test_bad_studies_are_refused():

@@ -22,7 +22,7 @@ on the normal scheduler. In lockstep the planner joins them (each planning tick 
 footstep). In-process, every thread of this process runs at that priority during the run.
 
 BLAS threads (``blas_threads``, default 1): every node process's ``blas_threads`` parameter, or
-in-process this process's BLAS/LAPACK libraries during the run (see :mod:`harpy_msgs_py.node_main`).
+in-process this process's BLAS/LAPACK libraries during the run (:mod:`harpy_msgs_py.blas_threads`).
 
 Discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless ``network`` is set;
 then the environment's discovery settings apply (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS).
@@ -59,8 +59,8 @@ from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.node_main import (EXECUTOR_ENV, apply_realtime_priority, limit_blas_threads,
-                                     set_realtime_priority)
+from harpy_msgs_py.blas_threads import limit_blas_threads
+from harpy_msgs_py.node_main import EXECUTOR_ENV, apply_realtime_priority, set_realtime_priority
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
 from harpy_msgs_py.work_timing import means_from_diagnostics

@@ -38,6 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
+from harpy_msgs_py.blas_threads import limit_blas_threads
+
 DOMAIN_IDS = tuple(range(200, 231))
 """ROS domain ids the cases lease (200-230: above the test suite's 100-199 and the usual low ids,
 below Fast DDS's port limit of 232). At most this many graph cases run at once on one machine."""
@@ -128,12 +130,19 @@ def run_case(case: Case) -> CaseOutcome:
     ran_on = 'direct loop (no ROS)'
     try:
         function = _function(case.function)
-        if case.needs_graph:
-            with lease_domain() as domain_id:
-                ran_on = f'graph, ROS domain {domain_id} (localhost only)'
-                value = function(case.params, domain_id)
-        else:
-            value = function(case.params, None)
+        # BLAS on one thread, as in the graph's processes (harpy_msgs_py.blas_threads): the
+        # other worker processes have the other CPUs. Limited once the case's module has loaded
+        # numpy and scipy, undone after (a Dask worker runs other work too).
+        blas_limit = limit_blas_threads(1)
+        try:
+            if case.needs_graph:
+                with lease_domain() as domain_id:
+                    ran_on = f'graph, ROS domain {domain_id} (localhost only)'
+                    value = function(case.params, domain_id)
+            else:
+                value = function(case.params, None)
+        finally:
+            blas_limit.restore_original_limits()
         error = None
     except Exception as exc:  # noqa: BLE001 - a failed case is reported, the study goes on
         value, error = None, f'{type(exc).__name__}: {exc}'

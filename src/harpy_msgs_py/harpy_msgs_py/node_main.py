@@ -30,10 +30,7 @@ CAP_SYS_NICE, rtprio limit 0) gets a warning naming the fix, and the node runs o
 
 BLAS threads: and a read-only parameter ``blas_threads`` (default 1; 0 = the libraries' own
 default, one thread per CPU): the thread count of the BLAS/LAPACK libraries loaded in the process
-(numpy's and scipy's OpenBLAS), set through threadpoolctl once the node is built. The nodes' matrices
-are small (12 x 12 in the filter, 80 x 40 in the QP); OpenBLAS's worker thread gains nothing on them,
-and after the calls it takes it spins on the other CPU for a while, beside another process's share of
-the real-time chain.
+(numpy's and scipy's OpenBLAS), set once the node is built (why: :mod:`harpy_msgs_py.blas_threads`).
 """
 
 from __future__ import annotations
@@ -50,8 +47,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from threadpoolctl import threadpool_limits
 
+from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.model import ModelConfigError
 from harpy_msgs_py.params import ParamSpec, ParameterConfigError, declare_parameters
 
@@ -170,15 +167,6 @@ def apply_realtime_priority(priority: int, logger) -> bool:
 BLAS_THREADS = ParamSpec('blas_threads', 1, "Threads of the BLAS/LAPACK libraries in this node's process "
                          "(numpy's and scipy's OpenBLAS); 0 = the libraries' own default (one per CPU)",
                          minimum=0, maximum=MAX_CPUS, read_only=True)
-
-
-def limit_blas_threads(threads: int) -> threadpool_limits | None:
-    """Run the BLAS/LAPACK libraries loaded so far (numpy's and scipy's OpenBLAS) on ``threads``
-    threads (>= 1); 0 leaves them as they are and returns None. Returns the limit, whose
-    ``restore_original_limits()`` undoes it."""
-    if threads < 0:
-        raise ValueError(f'blas_threads must be >= 0, got {threads}')
-    return threadpool_limits(limits=threads, user_api='blas') if threads else None
 
 
 def executor_name() -> str:
