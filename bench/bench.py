@@ -248,6 +248,9 @@ def measure(quick: bool) -> dict:
         'graph_us_per_tick': lockstep['cpu_us_per_tick'],
         'multiprocess_us_per_tick': multiprocess['cpu_us_per_tick'],
         'realtime_multiprocess_us_per_tick': realtime_multiprocess['cpu_us_per_tick'],
+        'graph_us_per_tick_by_thread': lockstep['cpu_threads_us_per_tick'],
+        'multiprocess_us_per_tick_by_thread': multiprocess['cpu_threads_us_per_tick'],
+        'realtime_multiprocess_us_per_tick_by_thread': realtime_multiprocess['cpu_threads_us_per_tick'],
         'graph_time_per_tick_us': lockstep.get('time_per_tick_us', {}),
         'realtime_inprocess_time_per_tick_us': realtime_inprocess.get('time_per_tick_us', {}),
         'realtime_multiprocess_time_per_tick_us': realtime_multiprocess.get('time_per_tick_us', {}),
@@ -313,14 +316,19 @@ def table(report: dict) -> str:
     for key, label in (('graph_us_per_tick', 'in-process graph'),
                        ('multiprocess_us_per_tick', 'multiprocess lockstep'),
                        ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
+        threads = report.get(f'{key}_by_thread', {})
         lines.append(f'CPU per tick, us: {label} ' + ', '.join(
-            f'{name} {us:.0f}' for name, us in report[key].items()))
+            f'{name} {us:.0f}' + (' (' + ' + '.join(f'{group} {group_us:.0f}' for group, group_us
+                                                    in threads[name].items()) + ')' if name in threads else '')
+            for name, us in report[key].items()))
     for key, label in (('graph_time_per_tick_us', 'in-process lockstep'),
                        ('realtime_inprocess_time_per_tick_us', 'in-process real time'),
                        ('realtime_multiprocess_time_per_tick_us', 'multiprocess real time')):
         lines.append(f'callback time per tick, us (stages + = total): {label} ' + '; '.join(
             f'{node} ' + ' + '.join(f'{stage} {us:.0f}' for stage, us in stages.items() if stage != 'total')
             + f' = {stages.get("total", float("nan")):.0f}' for node, stages in sorted(report[key].items())))
+    lines.append('CPU per tick (main + dds + other): of each process\'s main thread (executor and callbacks), '
+                 'its Fast DDS threads (reception, events, discovery) and the rest (timer thread, BLAS, ended threads)')
     lines.append('callback time: wall time in each node\'s callbacks per tick of its own (a sim step, an '
                  'estimate, a command, a plan), split into inputs (decode, validate, pair), the core (or '
                  'physics) and the answer (or sensors: encode and publish)')

@@ -9,6 +9,8 @@ exactly; any gap comes from a difference in data flow).
 from __future__ import annotations
 
 import os
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -261,6 +263,48 @@ def test_every_node_process_gets_the_blas_thread_count():
     assert not any('blas_threads' in values for values in graph._overrides(GraphOptions(duration_s=1.0)).values())
     with pytest.raises(GraphError, match='blas threads'):
         graph._overrides(GraphOptions(duration_s=1.0, blas_threads=-1))
+
+
+def _burn(seconds: float) -> float:
+    """Spin this thread for ``seconds`` of its own CPU time; return the CPU time it used."""
+    start = time.thread_time()
+    while time.thread_time() - start < seconds:
+        pass
+    return time.thread_time() - start
+
+
+def test_a_process_cpu_time_splits_into_main_dds_and_other_threads():
+    # The kernel's per-thread clocks are the reference: a thread named like a Fast DDS thread
+    # (dds.*) counts as dds, any other as other, the main thread as main; each group gets what its
+    # threads burned, to within the /proc clock tick (10 ms) per thread.
+    used: dict[str, float] = {}
+    burned = threading.Barrier(3)
+    sampled = threading.Event()
+
+    def worker(name: str, seconds: float) -> None:
+        Path(f'/proc/self/task/{threading.get_native_id()}/comm').write_text(name)
+        used[name] = _burn(seconds)
+        burned.wait()
+        sampled.wait()                  # alive until read: an ended thread's time is only in the total
+
+    before = graph._process_cpu_seconds(os.getpid())
+    threads = [threading.Thread(target=worker, args=('dds.test', 0.3)),
+               threading.Thread(target=worker, args=('worker', 0.2))]
+    for thread in threads:
+        thread.start()
+    used['main'] = _burn(0.2)
+    burned.wait()
+    after = graph._process_cpu_seconds(os.getpid())
+    sampled.set()
+    for thread in threads:
+        thread.join()
+    spent = {group: after[group] - before[group] for group in ('total', 'main', 'dds', 'other')}
+    tick = 1.0 / os.sysconf('SC_CLK_TCK')
+    assert spent['dds'] == pytest.approx(used['dds.test'], abs=2 * tick)
+    assert spent['other'] >= used['worker'] - 2 * tick     # and the threads pytest runs, if any
+    assert spent['main'] >= used['main'] - 2 * tick
+    assert spent['total'] == pytest.approx(spent['main'] + spent['dds'] + spent['other'], abs=1e-9)
+    assert graph._process_cpu_seconds(2 ** 22 + 1) is None  # above Linux's largest pid: no such process
 
 
 def test_graph_walks_on_a_velocity_command(domain_id):

@@ -381,9 +381,15 @@ def _run(args: argparse.Namespace) -> int:
     print(f'{"wall time":<18}{result.wall_time_s:.1f} s '
           f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time, with start-up)')
     print(_timing_lines(result.timing, args.realtime))
-    cpu = _cpu_per_tick(result.cpu_s, result.timing.get('ticks'))
+    ticks = result.timing.get('ticks')
+    cpu = _cpu_per_tick(result.cpu_s, ticks)
+    cpu_threads = {name: _cpu_per_tick(split, ticks) for name, split in result.cpu_threads_s.items()}
     if cpu:
-        print(f'{"cpu per tick":<18}' + ', '.join(f'{name} {us:.0f} us' for name, us in cpu.items()))
+        print(f'{"cpu per tick":<18}' + ', '.join(
+            f'{name} {us:.0f} us' + (' (' + ', '.join(f'{group} {group_us:.0f}' for group, group_us
+                                                       in cpu_threads[name].items()) + ')'
+                                    if cpu_threads.get(name) else '')
+            for name, us in cpu.items()))
     work = result.time_per_tick_us
     for index, (node, stages) in enumerate(sorted(work.items())):
         label = 'time per tick' if index == 0 else ''
@@ -395,6 +401,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps({**result.summary.as_dict(), **result.timing,
                                          'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu,
+                                         'cpu_threads_us_per_tick': cpu_threads,
                                          'time_per_tick_us': work,
                                          'node_events': result.events, 'sim_died': result.sim_died,
                                          'yaw_turned_rad': yaw_turned},
@@ -421,7 +428,8 @@ def _timing_lines(timing: dict[str, float | None], realtime: bool) -> str:
 
 
 def _cpu_per_tick(cpu_s: dict[str, float], ticks: float | None) -> dict[str, float]:
-    """CPU microseconds per sim tick of each process of the graph (empty without ticks)."""
+    """CPU microseconds per sim tick of each entry of ``cpu_s`` (seconds: of each process of the
+    graph, or of each thread group of one; empty without ticks)."""
     if not ticks:
         return {}
     return {name: seconds * 1e6 / ticks for name, seconds in cpu_s.items()}

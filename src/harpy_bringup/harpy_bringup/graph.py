@@ -149,6 +149,8 @@ class GraphResult:
     cpu_s: dict[str, float] = field(default_factory=dict)
     """CPU seconds (user + system, every thread) spent by each node process while the graph ran
     (multiprocess; in-process: this process, as ``graph``)."""
+    cpu_threads_s: dict[str, dict[str, float]] = field(default_factory=dict)
+    """``cpu_s`` of each process split into :data:`THREAD_GROUPS` (main thread, DDS threads, other)."""
     timing: dict[str, float | None] = field(default_factory=dict)
     """The sim's loop timing from its last /diagnostics (keys :data:`TIMING_KEYS`; None: no data)."""
     events: list[str] = field(default_factory=list)
@@ -548,7 +550,11 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             _spin_until_done(executor, monitor, options, members, stop)
         cpu_end = _cpu_seconds(members.processes)
         result = monitor.result(model.nominal_height)
-        result.cpu_s = {name: cpu_end[name] - cpu_start.get(name, 0.0) for name in cpu_end}
+        spent = {name: {group: seconds - cpu_start.get(name, {}).get(group, 0.0)
+                        for group, seconds in split.items()} for name, split in cpu_end.items()}
+        result.cpu_s = {name: split['total'] for name, split in spent.items()}
+        result.cpu_threads_s = {name: {group: split[group] for group in THREAD_GROUPS}
+                                for name, split in spent.items()}
         result.interrupted = stop.requested
         result.bag_dir = options.record_dir
         result.wall_time_s = time.monotonic() - start
@@ -646,21 +652,50 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions, mem
         executor.spin_once(timeout_sec=0.05)
 
 
-def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, float]:
-    """CPU seconds so far of each node process by executable name (from /proc), or of this whole
-    process as ``graph`` when the graph runs in-process."""
-    if not processes:
-        return {'graph': time.process_time()}
-    ticks_per_s = os.sysconf('SC_CLK_TCK')
+THREAD_GROUPS = ('main', 'dds', 'other')
+"""How a process's CPU time is split: its main thread (the executor and every callback), Fast DDS's
+threads (named ``dds.*``: reception, events, discovery) and the rest (the EventsExecutor's timer
+thread, rclpy's, BLAS workers, threads that ended)."""
+
+
+def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, dict[str, float]]:
+    """CPU seconds so far (user + system, from /proc) of each node process by executable name, or
+    of this process as ``graph`` when the graph runs in-process: ``total`` and its split into
+    :data:`THREAD_GROUPS`."""
+    pids = ({Path(process.args[0]).name: process.pid for process in processes.values()} if processes
+            else {'graph': os.getpid()})
     seconds = {}
-    for process in processes.values():
-        try:
-            stat = Path(f'/proc/{process.pid}/stat').read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rindex(')') + 2:].split()
-        seconds[Path(process.args[0]).name] = (int(fields[11]) + int(fields[12])) / ticks_per_s
+    for name, pid in pids.items():
+        split = _process_cpu_seconds(pid)
+        if split is not None:
+            seconds[name] = split
     return seconds
+
+
+def _process_cpu_seconds(pid: int) -> dict[str, float] | None:
+    """``total``, ``main``, ``dds`` and ``other`` CPU seconds of process ``pid`` (None once it is gone)."""
+    ticks_per_s = os.sysconf('SC_CLK_TCK')
+
+    def cpu(stat: str) -> float:
+        fields = stat[stat.rindex(')') + 2:].split()
+        return (int(fields[11]) + int(fields[12])) / ticks_per_s
+
+    try:
+        total = cpu(Path(f'/proc/{pid}/stat').read_text())
+        tasks = list(Path(f'/proc/{pid}/task').iterdir())
+    except OSError:
+        return None
+    main = dds = 0.0
+    for task in tasks:
+        try:
+            stat = (task / 'stat').read_text()
+        except OSError:
+            continue                    # the thread ended meanwhile: its time counts as other
+        if int(task.name) == pid:
+            main = cpu(stat)
+        elif stat[stat.index('(') + 1:stat.rindex(')')].startswith('dds.'):
+            dds += cpu(stat)
+    return {'total': total, 'main': main, 'dds': dds, 'other': max(total - main - dds, 0.0)}
 
 
 def _spawn(entry: _NodeEntry, overrides: dict[str, object], executor: str,
