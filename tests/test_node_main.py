@@ -175,21 +175,11 @@ def test_a_refused_realtime_priority_warns_and_the_node_runs_on(domain_id):
     assert {policy for policy, _ in threads.values()} == {os.SCHED_OTHER}, threads
 
 
-def test_console_script_refuses_a_priority_out_of_range_in_one_line(domain_id):
-    done = subprocess.run([str(SCRIPT), '--ros-args', '-p', 'realtime_priority:=100'],
+@pytest.mark.parametrize('parameter, value', [('realtime_priority', '100'), ('blas_threads', '-1')])
+def test_console_script_refuses_a_process_parameter_out_of_range_in_one_line(domain_id, parameter, value):
+    done = subprocess.run([str(SCRIPT), '--ros-args', '-p', f'{parameter}:={value}'],
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2, done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith('error:')]
-    assert len(errors) == 1 and 'realtime_priority' in errors[0], done.stderr
-    assert 'Traceback' not in done.stderr
-
-
-# ------------------------------------------------------------------ BLAS threads
-
-def test_console_script_refuses_a_negative_blas_thread_count_in_one_line(domain_id):
-    done = subprocess.run([str(SCRIPT), '--ros-args', '-p', 'blas_threads:=-1'],
-                          capture_output=True, text=True, timeout=30)
-    assert done.returncode == 2, done.stderr
-    errors = [line for line in done.stderr.splitlines() if line.startswith('error:')]
-    assert len(errors) == 1 and 'blas_threads' in errors[0], done.stderr
+    assert len(errors) == 1 and parameter in errors[0], done.stderr
     assert 'Traceback' not in done.stderr
