@@ -49,9 +49,9 @@ from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
 from harpy_bringup.graph import stop_processes
 from harpy_driver_template.driver_node import DRIVER_NODE
+from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import LEG_CONTROLLER_NODE
-from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.world import HarpyWorld, SimConfig
 

@@ -57,9 +57,9 @@ from rclpy.task import Future
 from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
 from harpy_msgs_py import contract, wire
+from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.node_main import EXECUTOR_ENV, apply_realtime_priority, set_realtime_priority
 from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
