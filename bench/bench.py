@@ -47,7 +47,7 @@ from rclpy.node import Node
 
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
-from harpy_bringup.graph import stop_processes
+from harpy_bringup.graph import stop_processes, thread_split_text
 from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.model import config_dir, load_model
@@ -318,8 +318,7 @@ def table(report: dict) -> str:
                        ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
         threads = report.get(f'{key}_by_thread', {})
         lines.append(f'CPU per tick, us: {label} ' + ', '.join(
-            f'{name} {us:.0f}' + (' (' + ' + '.join(f'{group} {group_us:.0f}' for group, group_us
-                                                    in threads[name].items()) + ')' if name in threads else '')
+            f'{name} {us:.0f}' + (f' ({thread_split_text(threads[name])})' if name in threads else '')
             for name, us in report[key].items()))
     for key, label in (('graph_time_per_tick_us', 'in-process lockstep'),
                        ('realtime_inprocess_time_per_tick_us', 'in-process real time'),
@@ -327,7 +326,7 @@ def table(report: dict) -> str:
         lines.append(f'callback time per tick, us (stages + = total): {label} ' + '; '.join(
             f'{node} ' + ' + '.join(f'{stage} {us:.0f}' for stage, us in stages.items() if stage != 'total')
             + f' = {stages.get("total", float("nan")):.0f}' for node, stages in sorted(report[key].items())))
-    lines.append('CPU per tick (main + dds + other): of each process\'s main thread (executor and callbacks), '
+    lines.append('CPU per tick (main, dds, other): of each process\'s main thread (executor and callbacks), '
                  'its Fast DDS threads (reception, events, discovery) and the rest (timer thread, BLAS, ended threads)')
     lines.append('callback time: wall time in each node\'s callbacks per tick of its own (a sim step, an '
                  'estimate, a command, a plan), split into inputs (decode, validate, pair), the core (or '

@@ -14,6 +14,8 @@ import sys
 import time
 from typing import Callable
 
+from threadpoolctl import threadpool_info
+
 WAIT_TIMEOUT_S = 20.0
 """How long a test waits for something that should happen, s: generous, since a slow or loaded
 machine only makes the wait longer; a passing test never waits this long."""
@@ -72,3 +74,9 @@ def fifo_allowed() -> bool:
     limit above 0)."""
     probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
     return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0
+
+
+def blas_thread_counts() -> tuple[int, ...]:
+    """Thread counts of the BLAS libraries loaded in this process (numpy's and scipy's OpenBLAS,
+    once both are imported)."""
+    return tuple(library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas')

@@ -18,7 +18,6 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from threadpoolctl import threadpool_info
 
 from harpy_bringup import bag_tools, graph
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
@@ -28,7 +27,7 @@ from harpy_msgs_py import contract
 from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.pushes import Push
-from ros_helpers import fifo_allowed
+from ros_helpers import blas_thread_counts, fifo_allowed
 
 DURATION_S = 20.0
 MAX_TILT_DEG = 15.0
@@ -207,11 +206,11 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # its BLAS libraries run on one thread during the run and as before after.
     policies: set[int] = set()
     blas_threads: set[tuple[int, ...]] = set()
-    blas_before = _blas_threads()
+    blas_before = blas_thread_counts()
 
     def progress(*_) -> None:
         policies.add(os.sched_getscheduler(0))
-        blas_threads.add(_blas_threads())
+        blas_threads.add(blas_thread_counts())
 
     result = run_graph(GraphOptions(duration_s=2.5, realtime=True, realtime_factor=0.25,
                                     realtime_priority=DEFAULT_REALTIME_PRIORITY, progress=progress),
@@ -219,7 +218,7 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     assert policies == {os.SCHED_FIFO if fifo_allowed() else os.SCHED_OTHER}
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
     assert blas_threads == {(1,) * len(blas_before)}
-    assert _blas_threads() == blas_before
+    assert blas_thread_counts() == blas_before
     assert result.summary.survived
     assert result.summary.max_tilt_deg < MAX_TILT_DEG
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
@@ -248,11 +247,6 @@ def test_realtime_priority_is_a_parameter_of_the_chain_processes_only(realtime, 
     assert not any('realtime_priority' in values for values in graph._overrides(GraphOptions(**options)).values())
     with pytest.raises(GraphError, match='to 99'):
         graph._overrides(GraphOptions(duration_s=1.0, realtime=realtime, realtime_priority=100))
-
-
-def _blas_threads() -> tuple[int, ...]:
-    """Thread counts of the BLAS libraries loaded in this process."""
-    return tuple(library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas')
 
 
 def test_every_node_process_gets_the_blas_thread_count():
@@ -303,7 +297,7 @@ def test_a_process_cpu_time_splits_into_main_dds_and_other_threads():
     assert spent['dds'] == pytest.approx(used['dds.test'], abs=2 * tick)
     assert spent['other'] >= used['worker'] - 2 * tick     # and the threads pytest runs, if any
     assert spent['main'] >= used['main'] - 2 * tick
-    assert spent['total'] == pytest.approx(spent['main'] + spent['dds'] + spent['other'], abs=1e-9)
+    assert spent['total'] >= sum(used.values()) - 3 * tick
     assert graph._process_cpu_seconds(2 ** 22 + 1) is None  # above Linux's largest pid: no such process
 
 

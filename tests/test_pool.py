@@ -14,10 +14,10 @@ import time
 import numpy as np
 import pytest
 import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS too, before a case limits it)
-from threadpoolctl import threadpool_info
 
 from harpy_bringup import pool
 from harpy_bringup.pool import Case, PoolError, lease_domain, run_cases
+from ros_helpers import blas_thread_counts
 
 
 def seeded_case(params, domain_id):
@@ -30,7 +30,7 @@ def seeded_case(params, domain_id):
 
 def blas_threads_case(params, domain_id):
     """Thread counts of the BLAS libraries loaded in the worker, as the case sees them."""
-    return [library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas']
+    return list(blas_thread_counts())
 
 
 def failing_case(params, domain_id):

@@ -658,6 +658,11 @@ threads (named ``dds.*``: reception, events, discovery) and the rest (the Events
 thread, rclpy's, BLAS workers, threads that ended)."""
 
 
+def thread_split_text(split: dict[str, float]) -> str:
+    """'main 480, dds 90, other 36': a process's CPU (any unit, rounded) by :data:`THREAD_GROUPS`."""
+    return ', '.join(f'{group} {split[group]:.0f}' for group in THREAD_GROUPS)
+
+
 def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, dict[str, float]]:
     """CPU seconds so far (user + system, from /proc) of each node process by executable name, or
     of this process as ``graph`` when the graph runs in-process: ``total`` and its split into

@@ -510,7 +510,6 @@ class SimNode(Node):
                 self._origin_wall_ns = now_ns
                 self._publish_tick()
             return
-        self._sync_gate()
         period_ns = self._world.control_period_ns
         wall_period_ns = period_ns / self.params['realtime_factor']
         # Ticks whose wall time is less than EARLY_STEP_PERIODS away: the timer fires about one
