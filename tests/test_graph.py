@@ -193,7 +193,7 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
     assert contract.FOOTSTEP.name in seen[LEG_CONTROLLER_NODE]
 
 
-def test_a_graph_refuses_to_run_beside_another_sim_on_its_domain(domain_id):
+def test_a_graph_refuses_to_run_beside_another_clock_on_its_domain(domain_id):
     # Another /clock publisher on the run's domain (a second harpy run, a bag played with its clock)
     # would drive this graph's node clocks: the run stops (before its sim starts, once discovery has
     # seen the other publisher) with an error that names the topic and the domain.
@@ -209,8 +209,8 @@ def test_a_graph_refuses_to_run_beside_another_sim_on_its_domain(domain_id):
         context.try_shutdown()
 
 
-def test_a_graph_stops_when_another_sim_joins_its_domain(domain_id):
-    # A second /joint_states publisher appearing at 1 s of a 10 s run: the run stops with the error
+def test_a_graph_stops_when_another_clock_joins_its_domain(domain_id):
+    # A second /clock publisher appearing at 1 s of a 10 s run: the run stops with the error
     # well before its end (the check runs every CHECK_PERIOD_S of wall time; DDS discovery between
     # busy participants took up to about 3 s here).
     context = Context()
@@ -221,10 +221,10 @@ def test_a_graph_stops_when_another_sim_joins_its_domain(domain_id):
     def join(now_s, _duration):
         reached.append(now_s)
         if now_s >= 1.0 and len(reached) == 1:
-            contract.JOINT_STATES.publisher(other)
+            contract.CLOCK.publisher(other)
 
     try:
-        with pytest.raises(GraphError, match=f'another publisher of /joint_states is on ROS domain {domain_id}'):
+        with pytest.raises(GraphError, match=f'another publisher of /clock is on ROS domain {domain_id}'):
             run_graph(GraphOptions(duration_s=10.0, markers=False, progress=join), domain_id=domain_id)
     finally:
         other.destroy_node()

@@ -26,11 +26,12 @@ in-process this process's BLAS/LAPACK libraries during the run (:mod:`harpy_msgs
 
 Discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless ``network`` is set;
 then the environment's discovery settings apply (ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_STATIC_PEERS).
-One graph per ROS domain: a publisher of /clock or /joint_states other than this graph's sim (a
-second run, a hardware driver, a bag played with its clock) would feed this graph's nodes, so the
-run refuses to start beside one and stops when one appears (``SIM_OUTPUT_TOPICS``). DDS discovery
-between busy processes took up to about 3 s here, so the check may see another graph only after
-the run has started.
+One graph per ROS domain: another publisher of /clock (a second run's sim, a bag played with its
+clock) would drive this graph's node clocks, and its sim's sensors would reach this graph's nodes, so
+the run refuses to start beside one and stops when one appears (:func:`check_no_other_clock`).
+DDS discovery between busy processes took up to about 3 s here, so the check may see another graph
+only after the run has started. Other publishers of the sim's topics are allowed: fault drills
+inject malformed /joint_states into a running graph.
 """
 
 from __future__ import annotations
@@ -81,9 +82,7 @@ DRAIN_S = 0.1
 STALL_S = 30.0
 """Wall seconds without sim progress after which the run is given up as stalled."""
 CHECK_PERIOD_S = 0.25
-"""Wall seconds between the graph script's checks (progress, stalls, node processes, other sims)."""
-SIM_OUTPUT_TOPICS = (contract.CLOCK.name, contract.JOINT_STATES.name)
-"""Topics only the graph's own sim publishes on its domain (see the module docstring)."""
+"""Wall seconds between the graph script's checks (progress, stalls, node processes, other clocks)."""
 EXECUTORS = ('events', 'single')
 """'events' = rclpy.experimental.EventsExecutor (the default: measured faster, see bench/graph_speed.py),
 'single' = SingleThreadedExecutor."""
@@ -433,15 +432,14 @@ def _wait_for(executor, condition: Callable[[], bool], timeout_s: float, what: s
 DISCOVERY_RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 
 
-def check_no_other_sim(node: Node, own_publishers: int) -> None:
-    """Raise GraphError when a topic of SIM_OUTPUT_TOPICS has more publishers on ``node``'s domain
-    than ``own_publishers`` (the graph's own sim: 0 before it starts, 1 after)."""
-    crowded = [name for name in SIM_OUTPUT_TOPICS if node.count_publishers(name) > own_publishers]
-    if crowded:
+def check_no_other_clock(node: Node, own_publishers: int) -> None:
+    """Raise GraphError when /clock has more publishers on ``node``'s domain than ``own_publishers``
+    (the graph's own sim: 0 before it starts, 1 after)."""
+    if node.count_publishers(contract.CLOCK.name) > own_publishers:
         raise GraphError(
-            f'another publisher of {" and ".join(crowded)} is on ROS domain {node.context.get_domain_id()} '
-            '(a second harpy run, a hardware driver or a bag played with its clock): its messages would '
-            'reach this graph\'s nodes. Stop it, or give this run a domain of its own '
+            f'another publisher of {contract.CLOCK.name} is on ROS domain {node.context.get_domain_id()} '
+            '(a second harpy run, or a bag played with its clock): its clock and sensors would reach '
+            'this graph\'s nodes. Stop it, or give this run a domain of its own '
             '(ROS_DOMAIN_ID=<0-101> harpy run ...)')
 
 
@@ -559,7 +557,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
         _wait_for(executor, lambda: monitor.command_receivers_matched(), 60.0,
                   'the planner and the leg controller to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
-        check_no_other_sim(monitor, 0)
+        check_no_other_clock(monitor, 0)
         members.start(SIM)
         if not options.multiprocess:
             blas_limit = limit_blas_threads(options.blas_threads)
@@ -660,7 +658,7 @@ def _spin_until_done(executor, monitor: GraphMonitor, options: GraphOptions, mem
             members.check(now_s)
         if members.sim_died:
             break
-        check_no_other_sim(monitor, 1)
+        check_no_other_clock(monitor, 1)
         if now_s != last_time:
             last_time, last_progress = now_s, time.monotonic()
         elif time.monotonic() - last_progress > STALL_S:
