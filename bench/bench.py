@@ -53,6 +53,7 @@ from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.names import LEG_CONTROLLER_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
+from harpy_msgs_py.tick_timing import DeadlineLimits
 from harpy_sim_node.world import HarpyWorld, SimConfig
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'bench.json'
@@ -63,8 +64,8 @@ PUSH = '10:10,0:0.1'
 HOST_LOOP_ITERATIONS = 300_000
 TARGETS = {
     'rtf_graph_lockstep': 2.0, 'lockstep_vs_direct': 0.6, 'rtf_multiprocess_lockstep': 1.0,
-    'recording_cost': 0.10, 'late_tick_fraction': 0.005, 'command_latency_p99_ms': 2.0,
-    'rss_peak_mb': 400.0,
+    'recording_cost': 0.10, 'late_tick_fraction': DeadlineLimits.late_tick_fraction,
+    'command_latency_p99_ms': DeadlineLimits.command_latency_p99_ms, 'rss_peak_mb': 400.0,
 }
 
 

@@ -8,3 +8,5 @@ harpy_driver:
     joint_command_input: joint_state  # joint_state: /joint_commands; effort_array: ros2_control Float64MultiArray (read only)
     effort_command_topic: /effort_controller/commands  # topic of the effort array commands (read only)
     diagnostics_period_s: 1.0       # s of steady time between /diagnostics reports (read only)
+    late_tick_limit: 0.005          # /diagnostics warns above this fraction of late cycles in a report
+    latency_p99_limit_ms: 0.0       # ... or above this command latency p99, wall ms (0 = one bus cycle)

@@ -17,6 +17,9 @@ harpy_sim:
     clock_rate_hz: 100.0      # Hz, /clock (node clocks step in 10 ms; message stamps are exact)
     tool_rate_hz: 100.0       # Hz, ground truth and contacts (tools only)
     diagnostics_period_s: 1.0 # s of steady time between /diagnostics reports
+    late_tick_limit: 0.005    # realtime: /diagnostics warns above this fraction of late ticks in a report
+    latency_p99_limit_ms: 0.0 # realtime: ... or above this command latency p99, wall ms (0 = one tick:
+                              # the control period over realtime_factor)
     end_time_s: 0.0           # s of sim time at which the sim stops (0 = never)
     scripted_pushes: ''       # 'T:FX,FY[,FZ][:DUR];...' pushes on the torso (s, N world, s)
     gui: false                # PyBullet GUI

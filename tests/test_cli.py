@@ -108,6 +108,9 @@ def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
     assert set(summary['time_per_tick_us']) == {'harpy_sim', 'harpy_state_estimator', 'harpy_cp_planner',
                                                'harpy_leg_controller'}
     assert all(stages['total'] > 0.0 for stages in summary['time_per_tick_us'].values())
+    # Lockstep has no wall-clock deadlines: no verdict line, and kept_up is null.
+    assert not [line for line in run.stdout.splitlines() if line.startswith('real time')]
+    assert summary['kept_up'] is None
 
     info = subprocess.run([HARPY, 'bag', 'info', str(bag_dir)], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0, info.stderr
@@ -237,3 +240,32 @@ def test_sweep_thrust_body_frame_rows_stand_beside_the_world_rows(tmp_path):
                                                                    ('thrust_15N_body', 'body')]
     rows = [line.split()[0] for line in done.stdout.splitlines() if line.startswith(('world ', 'body '))]
     assert rows == ['world', 'body']
+
+
+REALTIME_LIMITS = {'late_tick_limit': 0.005, 'latency_p99_limit_ms': 2.0}
+"""The limits a realtime sim reports with its figures (config/sim_node.yaml at rtf 1)."""
+
+
+def test_a_realtime_summary_says_whether_the_run_kept_up_with_the_sims_limits():
+    # Within both limits (0.4 % late, p99 1.9 ms): kept up. Beyond (31 %, 7.35 ms): both misses, each
+    # with its limit, and what to try next, which depends on whether the graph ran as one process.
+    within = {'late_tick_fraction': 0.004, 'command_latency_p99_ms': 1.9, **REALTIME_LIMITS}
+    lines = cli._timing_lines(within, realtime=True).splitlines()
+    assert 'real time         kept up (late ticks <= 0.5 %, command latency p99 <= 2 ms)' in lines
+    assert cli.missed_deadlines(within) == []
+    beyond = {'late_tick_fraction': 0.31, 'command_latency_p99_ms': 7.35, **REALTIME_LIMITS}
+    for multiprocess in (False, True):
+        lines = cli._timing_lines(beyond, realtime=True, multiprocess=multiprocess).splitlines()
+        verdict = lines.index('real time         missed: 31.0 % of the ticks late (limit 0.5 %), '
+                              'command latency p99 7.35 ms (limit 2 ms)')
+        assert lines[verdict + 1].strip() == cli.KEEP_UP_HINTS[multiprocess]
+    assert ('--multiprocess' in cli.KEEP_UP_HINTS[False]) and ('--multiprocess' not in cli.KEEP_UP_HINTS[True])
+
+
+def test_a_summary_without_the_sims_limits_gives_no_verdict():
+    # Lockstep (the sim reports no deadlines) or a realtime run whose sim sent no report.
+    figures = {'late_tick_fraction': 0.31, 'command_latency_p99_ms': 7.35}
+    assert cli.missed_deadlines(figures) is None
+    for lines in (cli._timing_lines(figures, realtime=True),
+                  cli._timing_lines({**figures, **REALTIME_LIMITS}, realtime=False)):
+        assert not [line for line in lines.splitlines() if line.startswith('real time')]

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -51,13 +52,19 @@ class _Controller(Node):
         self.answered += 1
 
 
-def _run(ros_context, delay_s: float | None, seconds: float) -> dict[str, object]:
+def _run(ros_context, delay_s: float | None, seconds: float,
+         reports: list | None = None) -> dict[str, object]:
     """The driver's diagnostics values after ``seconds`` of cycles with a controller answering after
-    ``delay_s`` (None: no controller). A delayed controller spins in a thread of its own, so its
-    compute time does not hold up the driver's bus cycles (as a controller process would not)."""
+    ``delay_s`` (None: no controller); its /diagnostics statuses go to ``reports`` when given. A
+    delayed controller spins in a thread of its own, so its compute time does not hold up the
+    driver's bus cycles (as a controller process would not)."""
     executor = EventsExecutor(context=ros_context)   # as the nodes' mains spin
     driver = DriverNode(context=ros_context, cli_args=default_file_args('driver_template.yaml'))
     executor.add_node(driver)
+    listener = Node('driver_timing_listener', context=ros_context)
+    if reports is not None:
+        contract.DIAGNOSTICS.subscribe(listener, lambda msg: reports.extend(msg.status))
+        executor.add_node(listener)
     controller = None if delay_s is None else _Controller(delay_s, context=ros_context)
     controller_executor = SingleThreadedExecutor(context=ros_context)
     stop = threading.Event()
@@ -71,6 +78,7 @@ def _run(ros_context, delay_s: float | None, seconds: float) -> dict[str, object
         spin_for(executor, seconds)
         return driver.diagnostics_values()
     finally:
+        listener.destroy_node()
         stop.set()
         thread.join()
         controller_executor.shutdown()
@@ -91,6 +99,22 @@ def test_without_commands_every_cycle_is_late_and_no_latency_is_measured(ros_con
     assert values['late_tick_fraction'] == 1.0
     assert values['command_latency_p50_ms'] is None and values['command_latency_p99_ms'] is None
     assert values['watchdog_joint'] is True
+
+
+def test_a_report_of_cycles_without_commands_warns_that_the_loop_is_not_keeping_up(ros_context):
+    # 1.3 s of cycles, one report a second (config/driver_template.yaml): every cycle of its window
+    # is late (no command), so it warns with the figure and the limit of late_tick_limit (0.5 %);
+    # the latency limit is one bus cycle (latency_p99_limit_ms 0: 2 ms at 500 Hz).
+    reports: list = []
+    _run(ros_context, None, 1.3, reports)
+    assert reports
+    status = reports[0]
+    values = {item.key: item.value for item in status.values}
+    assert status.level == DiagnosticStatus.WARN
+    assert 'not keeping up since the last report: 100.0 % of the ticks late (limit 0.5 %)' in status.message
+    assert float(values['window_late_tick_fraction']) == 1.0
+    assert values['window_command_latency_p99_ms'] == 'None'
+    assert float(values['late_tick_limit']) == 0.005 and float(values['latency_p99_limit_ms']) == 2.0
 
 
 @pytest.mark.serial

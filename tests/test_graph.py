@@ -265,6 +265,10 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     assert 0.0 < timing['command_latency_p50_ms'] < 8.0
     assert timing['late_tick_fraction'] < 0.05
     assert timing['rtf'] == pytest.approx(0.25, rel=0.05)
+    # The sim's deadlines come with the figures: config/sim_node.yaml's 0.5 % late, and one tick of
+    # wall time for the latency (2 ms of sim time at rtf 0.25).
+    assert timing['late_tick_limit'] == 0.005
+    assert timing['latency_p99_limit_ms'] == pytest.approx(8.0)
     # The real-time sim steps from its timer: that callback's time is counted too. A step of the
     # physics (two 1 ms PyBullet steps) is inside the callback that ran it.
     sim = result.time_per_tick_us[SIM_NODE]

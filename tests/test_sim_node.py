@@ -694,6 +694,58 @@ def test_realtime_reports_the_loop_timing_on_the_steady_clock(graph, model):
     assert 0.0 < float(report['rtf']) <= 1.0 + PERIOD_NS / 1e9 / sim_time + 0.01
 
 
+def _report_with(peer, key):
+    """The first /diagnostics report that has ``key`` and covers at least one tick of its window."""
+    for array in peer.diagnostics:
+        status = array.status[0]
+        values = {kv.key: kv.value for kv in status.values}
+        if values.get(key) not in (None, 'None'):
+            return status, values
+    return None
+
+
+@pytest.mark.parametrize('answer_delay_s', [None, 0.005])
+def test_realtime_warns_when_a_report_window_misses_the_deadlines(graph, model, answer_delay_s):
+    # Realtime at rtf 1 (a tick is 2 ms of wall time). With a controller that listens but never
+    # answers every step has no command, so every tick of a window is late (100 %, limit 0.5 %) and
+    # no latency is measured; a controller
+    # that answers 5 ms after each joint state makes every latency at least 5 ms (p99 above the
+    # limit of one tick, 2 ms) and, slower than a tick, leaves ticks late too. Either way the report
+    # warns with the figures and their limits, which it also reports as values.
+    sim, peer = graph(mode='realtime', diagnostics_period_s=0.2)
+    target = model.standing_joint_positions
+    if answer_delay_s is not None:
+        def answer(sample):
+            time.sleep(answer_delay_s)
+            peer.send(sample.stamp_ns, pd_torques(sample, target))
+        peer.on_state = answer
+    peer.listen()       # the clock starts once a controller is there (min_subscribers)
+    key = 'window_command_latency_p99_ms' if answer_delay_s else 'window_late_tick_fraction'
+    wait_for(peer.executor, lambda: _report_with(peer, key) is not None)
+    status, values = _report_with(peer, key)
+    assert float(values['late_tick_limit']) == 0.005
+    assert float(values['latency_p99_limit_ms']) == pytest.approx(2.0)
+    assert status.level == DiagnosticStatus.WARN
+    if answer_delay_s is None:
+        assert float(values['window_late_tick_fraction']) == 1.0
+        assert 'not keeping up since the last report: 100.0 % of the ticks late (limit 0.5 %)' in status.message
+    else:
+        assert float(values['window_command_latency_p99_ms']) >= 5.0
+        assert 'not keeping up since the last report: ' in status.message
+        assert 'ms (limit 2 ms)' in status.message
+
+
+def test_lockstep_reports_no_deadlines(graph, model):
+    # Lockstep waits for every command: wall-clock deadlines do not apply, and the report has none.
+    sim, peer = graph(mode='lockstep', lockstep_timeout=60.0, end_time_s=0.02, diagnostics_period_s=60.0)
+    target = model.standing_joint_positions
+    peer.on_state = lambda sample: peer.send(sample.stamp_ns, pd_torques(sample, target))
+    peer.listen()
+    wait_for(peer.executor, lambda: peer.diagnostics)
+    report = peer.latest_diagnostics()
+    assert not {'late_tick_limit', 'latency_p99_limit_ms', 'window_late_tick_fraction'} & set(report)
+
+
 def test_lockstep_takes_the_ros2_control_effort_array(graph, model):
     # joint_command_input: effort_array: the sim takes the six efforts (contract order) as a
     # Float64MultiArray, with the validation of /joint_commands (bad arrays rejected, counted, never

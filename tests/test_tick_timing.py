@@ -4,7 +4,8 @@ Every expectation follows from the rules in the module docstring of harpy_msgs_p
 
 import pytest
 
-from harpy_msgs_py.tick_timing import AS_DICT_KEYS, TickTiming, TimingFigures
+from harpy_msgs_py.tick_timing import (AS_DICT_KEYS, DeadlineLimits, TickTiming, TimingFigures, deadline_limits,
+                                     missed_limits)
 
 US = 1_000
 MS = 1_000_000
@@ -284,3 +285,75 @@ def test_as_dict_has_the_five_whole_run_keys():
 def test_bad_settings_are_refused(kwargs):
     with pytest.raises(ValueError):
         TickTiming(**kwargs)
+
+
+# ------------------------------------------------------------------------------ deadlines
+
+def late_and_p99(timing):
+    run = run_figures(timing)
+    return run.late_tick_fraction, run.command_latency_p99_ms
+
+
+def step_each(timing, late_ticks, ticks):
+    """Step ``ticks`` ticks; the first ``late_ticks`` of them without a command (late)."""
+    for tick in range(ticks):
+        timing.tick_stepped(tick, None if tick < late_ticks else tick)
+
+
+def test_a_loop_at_its_limits_keeps_up_and_one_beyond_them_does_not():
+    limits = DeadlineLimits()
+    # 5 of 1000 ticks late is exactly 0.5 %; p99 (rank 990) of 990 answers at 2.0 ms and 10 at
+    # 5 ms is 2.0 ms: both at their limits, nothing missed.
+    timing = TickTiming()
+    answer_each(timing, [2 * MS] * 990 + [5 * MS] * 10)
+    step_each(timing, 5, 1000)
+    assert missed_limits(*late_and_p99(timing), limits) == []
+    # One more late tick and one more slow answer: both over.
+    timing = TickTiming()
+    answer_each(timing, [2 * MS] * 989 + [5 * MS] * 11)
+    step_each(timing, 6, 1000)
+    assert missed_limits(*late_and_p99(timing), limits) == [
+        '0.6 % of the ticks late (limit 0.5 %)', 'command latency p99 5.00 ms (limit 2 ms)']
+
+
+def test_a_span_without_ticks_or_answers_misses_no_limit():
+    timing = TickTiming()
+    assert missed_limits(*late_and_p99(timing), DeadlineLimits()) == []
+    step_each(timing, 0, 10)      # stepped on time, latency never measured
+    assert missed_limits(*late_and_p99(timing), DeadlineLimits(late_tick_fraction=0.0)) == []
+
+
+def test_limits_are_the_callers():
+    timing = TickTiming()
+    answer_each(timing, [3 * MS] * 10)
+    step_each(timing, 1, 10)
+    assert missed_limits(*late_and_p99(timing), DeadlineLimits(late_tick_fraction=0.2,
+                                                             command_latency_p99_ms=4.0)) == []
+    assert missed_limits(*late_and_p99(timing), DeadlineLimits(late_tick_fraction=0.05,
+                                                             command_latency_p99_ms=2.5)) == [
+        '10.0 % of the ticks late (limit 5 %)', 'command latency p99 3.00 ms (limit 2.5 ms)']
+
+
+def test_a_report_covers_its_window_warns_when_it_misses_and_starts_a_new_one():
+    limits = DeadlineLimits(late_tick_fraction=0.005, command_latency_p99_ms=2.0)
+    timing = TickTiming()
+    answer_each(timing, [1 * MS] * 100)
+    step_each(timing, 0, 100)
+    assert timing.report_window(limits) == (
+        {'window_late_tick_fraction': 0.0, 'window_command_latency_p99_ms': 1.0}, None)
+    # The next window: 10 of 100 steps late, answers at 3 ms. The run as a whole is 5 % late.
+    answer_each(timing, [3 * MS] * 100, first_tick=100)
+    step_each(timing, 10, 100)
+    values, problem = timing.report_window(limits)
+    assert values == {'window_late_tick_fraction': 0.1, 'window_command_latency_p99_ms': 3.0}
+    assert problem == ('not keeping up since the last report: 10.0 % of the ticks late (limit 0.5 %), '
+                       'command latency p99 3.00 ms (limit 2 ms)')
+    assert run_figures(timing).late_tick_fraction == pytest.approx(0.05)
+    # A window without ticks (a loop before its first tick): no figures, no warning.
+    assert timing.report_window(limits) == (
+        {'window_late_tick_fraction': None, 'window_command_latency_p99_ms': None}, None)
+
+
+def test_a_latency_limit_of_zero_is_one_tick_of_wall_time():
+    assert deadline_limits(0.01, 0.0, 8.0) == DeadlineLimits(0.01, 8.0)
+    assert deadline_limits(0.01, 3.5, 8.0) == DeadlineLimits(0.01, 3.5)

@@ -22,6 +22,7 @@ from harpy_msgs_py.model import THRUST_FRAMES, ModelConfigError, load_model
 from harpy_msgs_py.names import PLANNER_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_msgs_py.params import ParameterConfigError
+from harpy_msgs_py.tick_timing import DeadlineLimits, missed_limits
 
 EXIT_USAGE = 2
 CHECK_FAILED = 1
@@ -380,7 +381,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f'{"yaw turned":<18}{yaw_turned:+.3f} rad (commanded {args.wz:+.3f} rad/s)')
     print(f'{"wall time":<18}{result.wall_time_s:.1f} s '
           f'({result.summary.duration_s / max(result.wall_time_s, 1e-9):.2f} x real time, with start-up)')
-    print(_timing_lines(result.timing, args.realtime))
+    print(_timing_lines(result.timing, args.realtime, args.multiprocess))
     ticks = result.timing.get('ticks')
     cpu = _cpu_per_tick(result.cpu_s, ticks)
     cpu_threads = {name: _cpu_per_tick(split, ticks) for name, split in result.cpu_threads_s.items()}
@@ -397,7 +398,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.record is not None:
         print(f'{"bag":<18}{args.record}')
     if args.json is not None:
+        missed = missed_deadlines(result.timing)
         args.json.write_text(json.dumps({**result.summary.as_dict(), **result.timing,
+                                         'kept_up': None if missed is None else not missed,
                                          'wall_time_s': result.wall_time_s, 'cpu_us_per_tick': cpu,
                                          'cpu_threads_us_per_tick': cpu_threads,
                                          'time_per_tick_us': work,
@@ -411,8 +414,28 @@ def _event(line: str) -> None:
     print(f'\n{line}', file=sys.stderr, flush=True)
 
 
-def _timing_lines(timing: dict[str, float | None], realtime: bool) -> str:
-    """The sim's loop timing as summary lines ('n/a' where it has no figure)."""
+KEEP_UP_HINTS = {
+    False: 'one process runs every node on one thread (cpu per tick below): --multiprocess spreads '
+           'the graph over the cores; --rtf 0.5 halves the pace',
+    True: 'the chain needed more CPU than the machine gave it (cpu per tick below; without an rtprio '
+          'allowance it runs on the normal scheduler); --rtf 0.5 halves the pace',
+}
+"""What to try when a real-time run did not keep up, in one process (False) or as processes (True)."""
+
+
+def missed_deadlines(timing: dict[str, float | None]) -> list[str] | None:
+    """What the run's figures miss of the sim's real-time limits (``late_tick_limit``,
+    ``latency_p99_limit_ms``, which it reports in realtime mode); None without them (lockstep)."""
+    late_limit, latency_limit = timing.get('late_tick_limit'), timing.get('latency_p99_limit_ms')
+    if late_limit is None or latency_limit is None:
+        return None
+    return missed_limits(timing.get('late_tick_fraction'), timing.get('command_latency_p99_ms'),
+                         DeadlineLimits(late_limit, latency_limit))
+
+
+def _timing_lines(timing: dict[str, float | None], realtime: bool, multiprocess: bool = False) -> str:
+    """The sim's loop timing as summary lines ('n/a' where it has no figure), in real time with
+    whether the run kept up with the sim's limits."""
     def text(key: str, form: str) -> str:
         value = timing.get(key)
         return 'n/a' if value is None else format(value, form)
@@ -422,6 +445,13 @@ def _timing_lines(timing: dict[str, float | None], realtime: bool) -> str:
     if realtime:
         lines.append(f'{"late ticks":<18}{text("late_tick_fraction", ".4f")} of the ticks, '
                      f'{text("overruns", ".0f")} overruns')
+        missed = missed_deadlines(timing)
+        if missed == []:
+            lines.append(f'{"real time":<18}kept up (late ticks <= {100 * timing["late_tick_limit"]:g} %, '
+                         f'command latency p99 <= {timing["latency_p99_limit_ms"]:g} ms)')
+        elif missed:
+            lines.append(f'{"real time":<18}missed: ' + ', '.join(missed))
+            lines.append(f'{"":<18}{KEEP_UP_HINTS[multiprocess]}')
     return '\n'.join(lines)
 
 

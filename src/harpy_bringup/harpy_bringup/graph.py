@@ -74,8 +74,9 @@ from harpy_sim_node.pushes import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
 TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fraction', 'overruns', 'rtf',
-               'ticks')
-"""Loop timing the sim reports on /diagnostics (see :mod:`harpy_sim_node.sim_node`)."""
+               'ticks', 'late_tick_limit', 'latency_p99_limit_ms')
+"""Loop timing the sim reports on /diagnostics (see :mod:`harpy_sim_node.sim_node`; the limits in
+realtime only)."""
 CMD_VEL_PERIOD_S = 0.2
 DRAIN_S = 0.1
 """Wall seconds the executor runs queued events of a node removed in-process before it is destroyed."""

@@ -28,8 +28,10 @@ What a driver must do to stand in for the sim node (``harpy check-driver`` check
   (from publishing its sensors to receiving the joint command stamped with them:
   ``command_latency_p50_ms``, ``command_latency_p99_ms``), the late cycles (torques written, after
   the next cycle's frame is read, with a joint command that does not answer the cycle, or with none:
-  ``late_tick_fraction``) and the overruns (frames read one or more cycles late, ``overruns``). An
-  effort array carries no stamp: it counts as answering the newest cycle.
+  ``late_tick_fraction``) and the overruns (frames read one or more cycles late, ``overruns``); and
+  the same for the cycles since the previous report, warning when they miss ``late_tick_limit`` or
+  ``latency_p99_limit_ms`` (0: one bus cycle), :meth:`harpy_msgs_py.tick_timing.TickTiming.report_window`.
+  An effort array carries no stamp: it counts as answering the newest cycle.
 
 The bus I/O is in :meth:`DriverNode._on_cycle`: ``self._bus.read`` (receive the frame of each bus
 cycle since the last call) and ``self._bus.write`` (send torques and thrust for the next cycle). A real driver puts
@@ -56,9 +58,9 @@ from harpy_msgs_py.convert import MessageValidationError, diagnostic_array, diag
 from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import ParamSpec, declare_parameters
+from harpy_msgs_py.params import DEADLINE_PARAMETERS, ParamSpec, declare_parameters
 from harpy_msgs_py.samples import ImuSample, JointCommand, JointStateSample
-from harpy_msgs_py.tick_timing import TickTiming
+from harpy_msgs_py.tick_timing import DeadlineLimits, TickTiming, deadline_limits
 from harpy_sim_node.command_gate import CommandGate
 
 DRIVER_NODE = 'harpy_driver'
@@ -78,6 +80,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s', minimum=0.05,
               maximum=60.0, read_only=True),
+    *DEADLINE_PARAMETERS,
 )
 
 
@@ -215,6 +218,11 @@ class DriverNode(Node):
         values.update(rejection_values(self._rejected))
         return values
 
+    def deadline_limits(self) -> DeadlineLimits:
+        """The loop's limits (``late_tick_limit``, ``latency_p99_limit_ms``; one tick is a bus cycle)."""
+        return deadline_limits(float(self.params['late_tick_limit']), float(self.params['latency_p99_limit_ms']),
+                               self._period_ns / 1e6)
+
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
         problems = []
@@ -224,6 +232,12 @@ class DriverNode(Node):
             problems.append(f'{sum(self._rejected.values())} rejected commands')
         if self._bus.dropped_frames:
             problems.append(f'{self._bus.dropped_frames} bus frames dropped')
+        limits = self.deadline_limits()
+        window_values, behind = self.timing.report_window(limits)
+        values.update(window_values, late_tick_limit=limits.late_tick_fraction,
+                      latency_p99_limit_ms=limits.command_latency_p99_ms)
+        if behind:
+            problems.append(behind)
         status = diagnostic_status(f'{DRIVER_NODE}: bus', DRIVER_NODE, 'warn' if problems else 'ok',
                                    '; '.join(problems) or 'ok', values)
         self._pub_diagnostics.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from harpy_msgs_py.model import THRUST_FRAMES, HarpyModel, with_thrust_frame
+from harpy_msgs_py.tick_timing import DeadlineLimits
 
 
 class ParameterConfigError(ValueError):
@@ -131,6 +132,16 @@ def declare_parameters(node: Node, specs: Sequence[ParamSpec],
     node.add_post_set_parameters_callback(update)
     return values
 
+
+DEADLINE_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('late_tick_limit', DeadlineLimits.late_tick_fraction, 'real time: /diagnostics warns when more '
+              'than this fraction of the ticks since the previous report were late', minimum=0.0, maximum=1.0),
+    ParamSpec('latency_p99_limit_ms', 0.0, 'real time: /diagnostics warns when the command latency p99 '
+              'since the previous report is above this, wall ms (0 = one tick of wall time)',
+              minimum=0.0, maximum=1000.0),
+)
+"""Deadline limits of a real-time loop (the sim in realtime mode, a hardware driver):
+:func:`harpy_msgs_py.tick_timing.deadline_limits`."""
 
 THRUST_FRAME_PARAMETER = ParamSpec(
     'thrust_frame', '', "how the thrusters are mounted: '' = the robot model's thrusters.frame; 'world': "

@@ -28,6 +28,10 @@ Figures (:class:`TimingFigures`) cover the whole run and a window: the time sinc
 ``figures(reset_window=True)`` (or since construction), for periodic /diagnostics. Answers are
 counted in the window they arrive in, so a window's ``answered_fraction`` is capped at 1.
 Memory is constant: the histograms and a ring of the publish times of the last ``ring_size`` ticks.
+
+Deadlines (:class:`DeadlineLimits`, :func:`missed_limits`): a loop keeps up when at most a fraction
+of its ticks are late and the command latency p99 stays below a limit (by default the real-time
+targets of the bench, 0.5 % and 2 ms); a node reports a window that misses them as a warning.
 """
 
 from __future__ import annotations
@@ -62,6 +66,38 @@ class TimingFigures:
     command_latency_p99_ms: float | None
     command_latency_max_ms: float | None
     overruns: int
+
+
+@dataclass(frozen=True)
+class DeadlineLimits:
+    """What a real-time loop must keep within to keep up (defaults: the bench's real-time targets)."""
+
+    late_tick_fraction: float = 0.005
+    """Late ticks over ticks stepped, at most."""
+    command_latency_p99_ms: float = 2.0
+    """99th percentile of the command latency, ms, at most."""
+
+
+def missed_limits(late_tick_fraction: float | None, command_latency_p99_ms: float | None,
+                  limits: DeadlineLimits) -> list[str]:
+    """The limits a loop's figures miss, each as a short phrase with the figure and its limit; a
+    figure of None (no ticks, no answers) misses nothing."""
+    missed = []
+    if late_tick_fraction is not None and late_tick_fraction > limits.late_tick_fraction:
+        missed.append(f'{100 * late_tick_fraction:.1f} % of the ticks late '
+                      f'(limit {100 * limits.late_tick_fraction:g} %)')
+    if command_latency_p99_ms is not None and command_latency_p99_ms > limits.command_latency_p99_ms:
+        missed.append(f'command latency p99 {command_latency_p99_ms:.2f} ms '
+                      f'(limit {limits.command_latency_p99_ms:g} ms)')
+    return missed
+
+
+def deadline_limits(late_tick_limit: float, latency_p99_limit_ms: float,
+                    tick_wall_period_ms: float) -> DeadlineLimits:
+    """The limits of a loop from its ``late_tick_limit`` and ``latency_p99_limit_ms`` parameters:
+    a latency limit of 0 means one tick of wall time (``tick_wall_period_ms``): an answer later than
+    that comes after the next tick has begun."""
+    return DeadlineLimits(late_tick_limit, latency_p99_limit_ms or tick_wall_period_ms)
 
 
 class RunAndWindow(NamedTuple):
@@ -192,6 +228,16 @@ class TickTiming:
         if reset_window:
             self._window = _Tally(self._bins)
         return result
+
+    def report_window(self, limits: DeadlineLimits) -> tuple[dict[str, float | None], str | None]:
+        """The window since the previous report as /diagnostics values (``window_late_tick_fraction``,
+        ``window_command_latency_p99_ms``) and, when it misses ``limits``, the problem to warn with
+        (else None); starts a new window."""
+        window = self.figures(reset_window=True).window
+        values = {'window_late_tick_fraction': window.late_tick_fraction,
+                  'window_command_latency_p99_ms': window.command_latency_p99_ms}
+        missed = missed_limits(window.late_tick_fraction, window.command_latency_p99_ms, limits)
+        return values, ('not keeping up since the last report: ' + ', '.join(missed)) if missed else None
 
     def as_dict(self) -> dict[str, float | int | None]:
         """The whole run's headline figures, keys :data:`AS_DICT_KEYS`."""

@@ -44,7 +44,11 @@ tick, the wall time from publishing its sensors to receiving the joint command t
 that does not answer the tick just before: in lockstep only the safe command of a lockstep timeout,
 ``late_tick_fraction``); in realtime the overruns (ticks the sim itself stepped more than a period
 late, ``overruns``); ``ticks`` stepped; and ``rtf``, sim seconds per wall second since tick 0. All
-go to /diagnostics. The sensors, /clock and the commands travel as raw CDR (:mod:`harpy_msgs_py.wire`).
+go to /diagnostics. In realtime a report also covers its own window (the time since the previous
+one: ``window_late_tick_fraction``, ``window_command_latency_p99_ms``) and warns when the window
+misses ``late_tick_limit`` or ``latency_p99_limit_ms`` (the loop did not keep up,
+:func:`harpy_msgs_py.tick_timing.missed_limits`). The sensors, /clock and the commands travel as raw
+CDR (:mod:`harpy_msgs_py.wire`).
 
 The node is the clock source, so its own timers run on the steady wall clock, never on sim time.
 Bad messages are rejected with the converters' reason, counted and reported on /diagnostics
@@ -72,10 +76,10 @@ from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejecti
 from harpy_msgs_py.model import load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters
+from harpy_msgs_py.params import DEADLINE_PARAMETERS, THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters
 from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import JointCommand
-from harpy_msgs_py.tick_timing import TickTiming
+from harpy_msgs_py.tick_timing import DeadlineLimits, TickTiming, deadline_limits
 from harpy_msgs_py.work_timing import PHYSICS, SENSORS, WorkTiming, timed
 from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
                                          AppliedCommand, CommandGate)
@@ -153,6 +157,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.1, maximum=10000.0, read_only=True),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics, steady (wall) time, s',
               minimum=0.05, maximum=60.0, read_only=True),
+    *DEADLINE_PARAMETERS,
     ParamSpec('end_time_s', 0.0, 'sim time at which the simulation stops advancing, s (0 = never)',
               minimum=0.0, maximum=1.0e6),
     ParamSpec('scripted_pushes', '', "pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the "
@@ -564,9 +569,22 @@ class SimNode(Node):
             values['applied_thrust_n'] = float(np.linalg.norm(self._world.applied_thrust))
         return values
 
+    def deadline_limits(self) -> DeadlineLimits:
+        """The realtime loop's limits (``late_tick_limit``, ``latency_p99_limit_ms``; one tick is the
+        control period over ``realtime_factor``)."""
+        return deadline_limits(float(self.params['late_tick_limit']), float(self.params['latency_p99_limit_ms']),
+                               self._world.control_period_ns / 1e6 / float(self.params['realtime_factor']))
+
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
         problems = []
+        if not self.lockstep:
+            limits = self.deadline_limits()
+            window_values, behind = self.timing.report_window(limits)
+            values.update(window_values, late_tick_limit=limits.late_tick_fraction,
+                          latency_p99_limit_ms=limits.command_latency_p99_ms)
+            if behind:
+                problems.append(behind)
         if any(self._watchdog):
             problems.append('command watchdog engaged (zero thrust, joint damping)')
         if self.lockstep_timeouts:
