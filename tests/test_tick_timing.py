@@ -339,19 +339,20 @@ def test_a_report_covers_its_window_warns_when_it_misses_and_starts_a_new_one():
     timing = TickTiming()
     answer_each(timing, [1 * MS] * 100)
     step_each(timing, 0, 100)
+    with_limits = {'late_tick_limit': 0.005, 'latency_p99_limit_ms': 2.0}
     assert timing.report_window(limits) == (
-        {'window_late_tick_fraction': 0.0, 'window_command_latency_p99_ms': 1.0}, None)
+        {'window_late_tick_fraction': 0.0, 'window_command_latency_p99_ms': 1.0, **with_limits}, None)
     # The next window: 10 of 100 steps late, answers at 3 ms. The run as a whole is 5 % late.
     answer_each(timing, [3 * MS] * 100, first_tick=100)
     step_each(timing, 10, 100)
     values, problem = timing.report_window(limits)
-    assert values == {'window_late_tick_fraction': 0.1, 'window_command_latency_p99_ms': 3.0}
+    assert values == {'window_late_tick_fraction': 0.1, 'window_command_latency_p99_ms': 3.0, **with_limits}
     assert problem == ('not keeping up since the last report: 10.0 % of the ticks late (limit 0.5 %), '
                        'command latency p99 3.00 ms (limit 2 ms)')
     assert run_figures(timing).late_tick_fraction == pytest.approx(0.05)
     # A window without ticks (a loop before its first tick): no figures, no warning.
     assert timing.report_window(limits) == (
-        {'window_late_tick_fraction': None, 'window_command_latency_p99_ms': None}, None)
+        {'window_late_tick_fraction': None, 'window_command_latency_p99_ms': None, **with_limits}, None)
 
 
 def test_a_latency_limit_of_zero_is_one_tick_of_wall_time():

@@ -232,10 +232,8 @@ class DriverNode(Node):
             problems.append(f'{sum(self._rejected.values())} rejected commands')
         if self._bus.dropped_frames:
             problems.append(f'{self._bus.dropped_frames} bus frames dropped')
-        limits = self.deadline_limits()
-        window_values, behind = self.timing.report_window(limits)
-        values.update(window_values, late_tick_limit=limits.late_tick_fraction,
-                      latency_p99_limit_ms=limits.command_latency_p99_ms)
+        window_values, behind = self.timing.report_window(self.deadline_limits())
+        values.update(window_values)
         if behind:
             problems.append(behind)
         status = diagnostic_status(f'{DRIVER_NODE}: bus', DRIVER_NODE, 'warn' if problems else 'ok',

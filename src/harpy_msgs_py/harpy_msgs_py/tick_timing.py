@@ -231,11 +231,14 @@ class TickTiming:
 
     def report_window(self, limits: DeadlineLimits) -> tuple[dict[str, float | None], str | None]:
         """The window since the previous report as /diagnostics values (``window_late_tick_fraction``,
-        ``window_command_latency_p99_ms``) and, when it misses ``limits``, the problem to warn with
-        (else None); starts a new window."""
+        ``window_command_latency_p99_ms``, and ``limits`` as ``late_tick_limit`` and
+        ``latency_p99_limit_ms``) and, when it misses ``limits``, the problem to warn with (else
+        None); starts a new window."""
         window = self.figures(reset_window=True).window
         values = {'window_late_tick_fraction': window.late_tick_fraction,
-                  'window_command_latency_p99_ms': window.command_latency_p99_ms}
+                  'window_command_latency_p99_ms': window.command_latency_p99_ms,
+                  'late_tick_limit': limits.late_tick_fraction,
+                  'latency_p99_limit_ms': limits.command_latency_p99_ms}
         missed = missed_limits(window.late_tick_fraction, window.command_latency_p99_ms, limits)
         return values, ('not keeping up since the last report: ' + ', '.join(missed)) if missed else None
 

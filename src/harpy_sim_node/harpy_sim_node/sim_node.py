@@ -579,10 +579,8 @@ class SimNode(Node):
         values = self.diagnostics_values()
         problems = []
         if not self.lockstep:
-            limits = self.deadline_limits()
-            window_values, behind = self.timing.report_window(limits)
-            values.update(window_values, late_tick_limit=limits.late_tick_fraction,
-                          latency_p99_limit_ms=limits.command_latency_p99_ms)
+            window_values, behind = self.timing.report_window(self.deadline_limits())
+            values.update(window_values)
             if behind:
                 problems.append(behind)
         if any(self._watchdog):
