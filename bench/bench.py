@@ -6,8 +6,10 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
 
 - physics: HarpyWorld alone, stepping with torque commands and the sensor read-out of every tick;
 - direct loop: the four cores without ROS, with the per-stage cost per tick;
-- graph lockstep in-process, the same recording every topic, and multiprocess (one process per
-  node over DDS, with each process's CPU per tick), also with ``--realtime-priority 50``;
+- graph lockstep in-process, the same recording every topic (its cost against the mean of a
+  lockstep run before it and one after it: the host's speed drifts by up to 2 x within minutes, and
+  a drift between two rows then counts half), and multiprocess (one process per node over DDS,
+  with each process's CPU per tick), also with ``--realtime-priority 50``;
 - real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
   t = 10 s; survived, late-tick fraction and command latency as the sim measured them. These runs
   give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
@@ -221,6 +223,7 @@ def measure(quick: bool) -> dict:
         bag = scratch / 'bag'
         recording = run(duration + ['--record', str(bag)], 'recording')
         recorded_joint_states = bag_info(bag).topic('/joint_states').count
+        lockstep_after = run(duration, 'lockstep_after_recording')
         multiprocess = run(duration + ['--multiprocess'], 'multiprocess')
         multiprocess_fifo = run(duration + ['--multiprocess', '--realtime-priority', str(DEFAULT_REALTIME_PRIORITY)],
                                 'multiprocess_fifo')
@@ -236,7 +239,8 @@ def measure(quick: bool) -> dict:
     report.update({
         'rtf_graph_lockstep': lockstep['rtf'],
         'rtf_graph_recording': recording['rtf'],
-        'recording_cost': 1.0 - recording['rtf'] / lockstep['rtf'],
+        'rtf_graph_lockstep_after_recording': lockstep_after['rtf'],
+        'recording_cost': 1.0 - recording['rtf'] / (0.5 * (lockstep['rtf'] + lockstep_after['rtf'])),
         'recorded_joint_states': recorded_joint_states, 'published_joint_states': ticks,
         'rtf_multiprocess_lockstep': multiprocess['rtf'],
         'rtf_multiprocess_lockstep_fifo': multiprocess_fifo['rtf'],
@@ -255,7 +259,8 @@ def measure(quick: bool) -> dict:
         'graph_time_per_tick_us': lockstep.get('time_per_tick_us', {}),
         'realtime_inprocess_time_per_tick_us': realtime_inprocess.get('time_per_tick_us', {}),
         'realtime_multiprocess_time_per_tick_us': realtime_multiprocess.get('time_per_tick_us', {}),
-        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, multiprocess, multiprocess_fifo)),
+        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, lockstep_after, multiprocess,
+                                                             multiprocess_fifo)),
         'durations_s': {'lockstep': lockstep_s, 'realtime': realtime_s},
         'host_loop_ms': host_ms,
     })
@@ -280,7 +285,8 @@ def table(report: dict) -> str:
         ('  ... against the direct loop', f'{lockstep_vs_direct:.2f}', '>= 0.6',
          _verdict(lockstep_vs_direct, TARGETS['lockstep_vs_direct'], True)),
         ('graph lockstep, recording every topic', f'{report["rtf_graph_recording"]:.2f} x real time', '', ''),
-        ('  ... cost of recording', f'{100 * report["recording_cost"]:.1f} %', '<= 10 %',
+        ('  ... lockstep again, after it', f'{report["rtf_graph_lockstep_after_recording"]:.2f} x real time', '', ''),
+        ('  ... cost of recording (against both)', f'{100 * report["recording_cost"]:.1f} %', '<= 10 %',
          _verdict(report['recording_cost'], TARGETS['recording_cost'], False)),
         ('  ... /joint_states in the bag', f'{report["recorded_joint_states"]} of '
          f'{report["published_joint_states"]}', 'all',
