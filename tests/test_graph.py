@@ -196,14 +196,15 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
 def test_a_graph_refuses_to_run_beside_another_clock_on_its_domain(domain_id):
     # Another /clock publisher on the run's domain (a second harpy run, a bag played with its clock)
     # would drive this graph's node clocks: the run stops (before its sim starts, once discovery has
-    # seen the other publisher) with an error that names the topic and the domain.
+    # seen the other publisher; else in the run, so it lasts long enough for up to ~3 s of
+    # discovery) with an error that names the topic and the domain.
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     other = Node('other_sim', context=context)
     contract.CLOCK.publisher(other)
     try:
         with pytest.raises(GraphError, match=f'another publisher of /clock is on ROS domain {domain_id}'):
-            run_graph(GraphOptions(duration_s=2.0, markers=False), domain_id=domain_id)
+            run_graph(GraphOptions(duration_s=6.0, markers=False), domain_id=domain_id)
     finally:
         other.destroy_node()
         context.try_shutdown()
