@@ -49,7 +49,7 @@ from rclpy.node import Node
 
 from harpy_bringup.bag_tools import bag_info
 from harpy_bringup.direct_loop import STAGES, DirectLoopConfig, run_direct_loop
-from harpy_bringup.graph import stop_processes, thread_split_text
+from harpy_bringup.graph import cpu_text, stop_processes
 from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.model import config_dir, load_model
@@ -323,10 +323,7 @@ def table(report: dict) -> str:
     for key, label in (('graph_us_per_tick', 'in-process graph'),
                        ('multiprocess_us_per_tick', 'multiprocess lockstep'),
                        ('realtime_multiprocess_us_per_tick', 'multiprocess real time')):
-        threads = report.get(f'{key}_by_thread', {})
-        lines.append(f'CPU per tick, us: {label} ' + ', '.join(
-            f'{name} {us:.0f}' + (f' ({thread_split_text(threads[name])})' if name in threads else '')
-            for name, us in report[key].items()))
+        lines.append(f'CPU per tick, us: {label} ' + cpu_text(report[key], report.get(f'{key}_by_thread', {})))
     for key, label in (('graph_time_per_tick_us', 'in-process lockstep'),
                        ('realtime_inprocess_time_per_tick_us', 'in-process real time'),
                        ('realtime_multiprocess_time_per_tick_us', 'multiprocess real time')):

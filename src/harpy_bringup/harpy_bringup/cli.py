@@ -342,7 +342,7 @@ def _check_bag_folder(path: Path) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from harpy_bringup.graph import GraphOptions, run_graph, thread_split_text
+    from harpy_bringup.graph import GraphOptions, cpu_text, run_graph
     from harpy_bringup.metrics import yaw_turned_rad
     if args.thrust is not None:
         _check_thrust(args.thrust)
@@ -386,9 +386,7 @@ def _run(args: argparse.Namespace) -> int:
     cpu = _cpu_per_tick(result.cpu_s, ticks)
     cpu_threads = {name: _cpu_per_tick(split, ticks) for name, split in result.cpu_threads_s.items()}
     if cpu:
-        print(f'{"cpu per tick":<18}' + ', '.join(
-            f'{name} {us:.0f} us' + (f' ({thread_split_text(cpu_threads[name])})' if cpu_threads.get(name) else '')
-            for name, us in cpu.items()))
+        print(f'{"cpu per tick":<18}' + cpu_text(cpu, cpu_threads, ' us'))
     work = result.time_per_tick_us
     for index, (node, stages) in enumerate(sorted(work.items())):
         label = 'time per tick' if index == 0 else ''

@@ -678,9 +678,12 @@ threads (named ``dds.*``: reception, events, discovery) and the rest (the Events
 thread, rclpy's, BLAS workers, threads that ended)."""
 
 
-def thread_split_text(split: dict[str, float]) -> str:
-    """'main 480, dds 90, other 36': a process's CPU (any unit, rounded) by :data:`THREAD_GROUPS`."""
-    return ', '.join(f'{group} {split[group]:.0f}' for group in THREAD_GROUPS)
+def cpu_text(cpu: dict[str, float], by_thread: dict[str, dict[str, float]], unit: str = '') -> str:
+    """'sim 606 us (main 480, dds 90, other 36), ...': each process's CPU (any unit, rounded), with
+    its split by :data:`THREAD_GROUPS` where ``by_thread`` has one."""
+    return ', '.join(f'{name} {value:.0f}{unit}' + (
+        ' (' + ', '.join(f'{group} {by_thread[name][group]:.0f}' for group in THREAD_GROUPS) + ')'
+        if by_thread.get(name) else '') for name, value in cpu.items())
 
 
 def _cpu_seconds(processes: dict[str, subprocess.Popen]) -> dict[str, dict[str, float]]:

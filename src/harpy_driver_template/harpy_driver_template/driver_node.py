@@ -58,9 +58,9 @@ from harpy_msgs_py.convert import MessageValidationError, diagnostic_array, diag
 from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import DEADLINE_PARAMETERS, ParamSpec, declare_parameters
+from harpy_msgs_py.params import DEADLINE_PARAMETERS, ParamSpec, declare_parameters, deadline_limits_of
 from harpy_msgs_py.samples import ImuSample, JointCommand, JointStateSample
-from harpy_msgs_py.tick_timing import DeadlineLimits, TickTiming, deadline_limits
+from harpy_msgs_py.tick_timing import TickTiming
 from harpy_sim_node.command_gate import CommandGate
 
 DRIVER_NODE = 'harpy_driver'
@@ -218,11 +218,6 @@ class DriverNode(Node):
         values.update(rejection_values(self._rejected))
         return values
 
-    def deadline_limits(self) -> DeadlineLimits:
-        """The loop's limits (``late_tick_limit``, ``latency_p99_limit_ms``; one tick is a bus cycle)."""
-        return deadline_limits(float(self.params['late_tick_limit']), float(self.params['latency_p99_limit_ms']),
-                               self._period_ns / 1e6)
-
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
         problems = []
@@ -232,7 +227,7 @@ class DriverNode(Node):
             problems.append(f'{sum(self._rejected.values())} rejected commands')
         if self._bus.dropped_frames:
             problems.append(f'{self._bus.dropped_frames} bus frames dropped')
-        window_values, behind = self.timing.report_window(self.deadline_limits())
+        window_values, behind = self.timing.report_window(deadline_limits_of(self.params, self._period_ns / 1e6))
         values.update(window_values)
         if behind:
             problems.append(behind)

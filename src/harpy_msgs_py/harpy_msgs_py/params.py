@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from harpy_msgs_py.model import THRUST_FRAMES, HarpyModel, with_thrust_frame
-from harpy_msgs_py.tick_timing import DeadlineLimits
+from harpy_msgs_py.tick_timing import DeadlineLimits, deadline_limits
 
 
 class ParameterConfigError(ValueError):
@@ -140,8 +140,15 @@ DEADLINE_PARAMETERS: tuple[ParamSpec, ...] = (
               'since the previous report is above this, wall ms (0 = one tick of wall time)',
               minimum=0.0, maximum=1000.0),
 )
-"""Deadline limits of a real-time loop (the sim in realtime mode, a hardware driver):
-:func:`harpy_msgs_py.tick_timing.deadline_limits`."""
+"""Deadline limits of a real-time loop (the sim in realtime mode, a hardware driver): read with
+:func:`deadline_limits_of`."""
+
+
+def deadline_limits_of(params: dict[str, Any], tick_wall_period_ms: float) -> DeadlineLimits:
+    """The limits of :data:`DEADLINE_PARAMETERS` in a node's declared ``params``, one tick lasting
+    ``tick_wall_period_ms`` of wall time (:func:`harpy_msgs_py.tick_timing.deadline_limits`)."""
+    return deadline_limits(float(params['late_tick_limit']), float(params['latency_p99_limit_ms']),
+                           tick_wall_period_ms)
 
 THRUST_FRAME_PARAMETER = ParamSpec(
     'thrust_frame', '', "how the thrusters are mounted: '' = the robot model's thrusters.frame; 'world': "

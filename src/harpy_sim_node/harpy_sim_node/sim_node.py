@@ -76,10 +76,11 @@ from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejecti
 from harpy_msgs_py.model import load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
-from harpy_msgs_py.params import DEADLINE_PARAMETERS, THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters
+from harpy_msgs_py.params import (DEADLINE_PARAMETERS, THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters,
+                                  deadline_limits_of)
 from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import JointCommand
-from harpy_msgs_py.tick_timing import DeadlineLimits, TickTiming, deadline_limits
+from harpy_msgs_py.tick_timing import TickTiming
 from harpy_msgs_py.work_timing import PHYSICS, SENSORS, WorkTiming, timed
 from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
                                          AppliedCommand, CommandGate)
@@ -569,17 +570,13 @@ class SimNode(Node):
             values['applied_thrust_n'] = float(np.linalg.norm(self._world.applied_thrust))
         return values
 
-    def deadline_limits(self) -> DeadlineLimits:
-        """The realtime loop's limits (``late_tick_limit``, ``latency_p99_limit_ms``; one tick is the
-        control period over ``realtime_factor``)."""
-        return deadline_limits(float(self.params['late_tick_limit']), float(self.params['latency_p99_limit_ms']),
-                               self._world.control_period_ns / 1e6 / float(self.params['realtime_factor']))
-
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
         problems = []
         if not self.lockstep:
-            window_values, behind = self.timing.report_window(self.deadline_limits())
+            # One tick of wall time: the control period over realtime_factor.
+            tick_ms = self._world.control_period_ns / 1e6 / float(self.params['realtime_factor'])
+            window_values, behind = self.timing.report_window(deadline_limits_of(self.params, tick_ms))
             values.update(window_values)
             if behind:
                 problems.append(behind)
