@@ -80,3 +80,19 @@ def blas_thread_counts() -> tuple[int, ...]:
     """Thread counts of the BLAS libraries loaded in this process (numpy's and scipy's OpenBLAS,
     once both are imported)."""
     return tuple(library['num_threads'] for library in threadpool_info() if library['user_api'] == 'blas')
+
+
+def log_lines(node, store: list, logger_name: str) -> None:
+    """Append to ``store`` the /rosout lines (rcl_interfaces/Log) of logger ``logger_name`` that
+    ``node`` receives: reliable and transient local, as rcl publishes them, so that lines logged
+    before the subscription matched arrive too."""
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+    def on_line(line: Log) -> None:
+        if line.name == logger_name:
+            store.append(line)
+    node.create_subscription(Log, '/rosout', on_line, qos)

@@ -15,15 +15,17 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from driver_qos import default_file_args
-from harpy_driver_template.driver_node import DriverNode
+from harpy_driver_template.driver_node import DRIVER_NODE, DriverNode
 from harpy_msgs_py import contract, wire
+from harpy_msgs_py.log_throttle import DEADLINE_LOG_PERIOD_S
 from harpy_msgs_py.samples import JointCommand, ThrusterCommand
-from ros_helpers import spin_for, wait_for
+from ros_helpers import log_lines, spin_for, wait_for
 
 ANSWER_DELAY_S = 0.004
 """Twice the 2 ms bus cycle of config/driver_template.yaml."""
@@ -53,9 +55,10 @@ class _Controller(Node):
 
 
 def _run(ros_context, delay_s: float | None, seconds: float,
-         reports: list | None = None) -> dict[str, object]:
+         reports: list | None = None, log: list | None = None) -> dict[str, object]:
     """The driver's diagnostics values after ``seconds`` of cycles with a controller answering after
-    ``delay_s`` (None: no controller); its /diagnostics statuses go to ``reports`` when given. A
+    ``delay_s`` (None: no controller); its /diagnostics statuses go to ``reports`` and its /rosout
+    lines to ``log`` when given. A
     delayed controller spins in a thread of its own, so its compute time does not hold up the
     driver's bus cycles (as a controller process would not)."""
     executor = EventsExecutor(context=ros_context)   # as the nodes' mains spin
@@ -64,6 +67,9 @@ def _run(ros_context, delay_s: float | None, seconds: float,
     listener = Node('driver_timing_listener', context=ros_context)
     if reports is not None:
         contract.DIAGNOSTICS.subscribe(listener, lambda msg: reports.extend(msg.status))
+    if log is not None:
+        log_lines(listener, log, DRIVER_NODE)
+    if reports is not None or log is not None:
         executor.add_node(listener)
     controller = None if delay_s is None else _Controller(delay_s, context=ros_context)
     controller_executor = SingleThreadedExecutor(context=ros_context)
@@ -102,15 +108,17 @@ def test_without_commands_every_cycle_is_late_and_no_latency_is_measured(ros_con
 
 
 def test_a_report_of_cycles_without_commands_warns_that_the_loop_is_not_keeping_up(ros_context):
-    # 1.3 s of cycles, one report a second (config/driver_template.yaml): every cycle of its window
+    # 2.3 s of cycles, one report a second (config/driver_template.yaml): every cycle of its window
     # is late (no command), so it warns with the figure and the limit of late_tick_limit (0.5 %);
-    # the latency limit is one bus cycle (latency_p99_limit_ms 0: 2 ms at 500 Hz).
+    # the latency limit is one bus cycle (latency_p99_limit_ms 0: 2 ms at 500 Hz). Both reports
+    # warn; the console stays quiet, since no controller has answered yet.
     reports: list = []
-    _run(ros_context, None, 1.3, reports)
-    assert reports
+    log: list = []
+    _run(ros_context, None, 2.3, reports, log)
+    assert len(reports) >= 2 and all(status.level == DiagnosticStatus.WARN for status in reports)
+    assert not [line for line in log if 'not keeping up' in line.msg]
     status = reports[0]
     values = {item.key: item.value for item in status.values}
-    assert status.level == DiagnosticStatus.WARN
     assert 'not keeping up since the last report: 100.0 % of the ticks late (limit 0.5 %)' in status.message
     assert float(values['window_late_tick_fraction']) == 1.0
     assert values['window_command_latency_p99_ms'] == 'None'
@@ -119,9 +127,15 @@ def test_a_report_of_cycles_without_commands_warns_that_the_loop_is_not_keeping_
 
 @pytest.mark.serial
 def test_latency_is_never_below_the_answer_delay_and_a_slow_answer_makes_every_cycle_late(ros_context):
-    values = _run(ros_context, ANSWER_DELAY_S, 0.5)
+    # 2.5 s of cycles answered late: the reports at 1 s and 2 s warn; the console line comes for
+    # the first window that began after the first answer, once within DEADLINE_LOG_PERIOD_S (10 s).
+    log: list = []
+    values = _run(ros_context, ANSWER_DELAY_S, 2.5, log=log)
     assert values['command_latency_p50_ms'] >= 1e3 * ANSWER_DELAY_S
     assert values['late_tick_fraction'] > 0.9
+    warnings = [line for line in log if 'not keeping up since the last report' in line.msg]
+    assert len(warnings) == 1 and warnings[0].level == Log.WARN
+    assert 2.5 < DEADLINE_LOG_PERIOD_S
 
 
 @pytest.mark.serial

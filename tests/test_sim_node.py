@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -22,11 +23,12 @@ from std_srvs.srv import Trigger
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import (joint_command_to_msg, joint_state_from_msg, stamp_to_ns,
                                    thruster_command_to_msg)
-from harpy_msgs_py.names import JOINT_NAMES
+from harpy_msgs_py.log_throttle import DEADLINE_LOG_PERIOD_S
+from harpy_msgs_py.names import JOINT_NAMES, SIM_NODE
 from harpy_msgs_py.samples import JointCommand, ThrusterCommand
 from harpy_sim_node.sim_node import build_sim_node
 
-from ros_helpers import spin_for, spin_until, wait_for
+from ros_helpers import log_lines, spin_for, spin_until, wait_for
 
 PERIOD_NS = 2_000_000   # 500 Hz default control rate
 
@@ -733,6 +735,40 @@ def test_realtime_warns_when_a_report_window_misses_the_deadlines(graph, model, 
         assert float(values['window_command_latency_p99_ms']) >= 5.0
         assert 'not keeping up since the last report: ' in status.message
         assert 'ms (limit 2 ms)' in status.message
+
+
+@pytest.mark.parametrize('answer_delay_s, lines_expected', [(None, 0), (0.005, 1)])
+def test_realtime_logs_its_deadline_warning_once_answered_and_at_most_once_per_log_period(
+        graph, model, answer_delay_s, lines_expected):
+    # Every report (each 0.2 s) warns on /diagnostics: with no controller answering every tick is
+    # late; with one answering 5 ms after each joint state every latency is at least 5 ms (limit
+    # 2 ms). The console line needs a window that began after the first answer (so never without
+    # answers), then comes once per DEADLINE_LOG_PERIOD_S (10 s): within the second or so until
+    # the fifth warning report, exactly one line.
+    sim, peer = graph(mode='realtime', diagnostics_period_s=0.2)
+    lines: list = []
+    log_lines(peer.node, lines, SIM_NODE)
+    if answer_delay_s is not None:
+        target = model.standing_joint_positions
+
+        def answer(sample):
+            time.sleep(answer_delay_s)
+            peer.send(sample.stamp_ns, pd_torques(sample, target))
+        peer.on_state = answer
+    start_s = time.monotonic()
+    peer.listen()
+
+    def warning_reports() -> int:
+        return sum(1 for array in peer.diagnostics
+                   if array.status[0].message.startswith('not keeping up since the last report'))
+    wait_for(peer.executor, lambda: warning_reports() >= 5)
+    spin_for(peer.executor, 0.2)    # the last report's line, had it logged one, arrives
+    assert time.monotonic() - start_s < DEADLINE_LOG_PERIOD_S    # all within one log period
+    warnings = [line for line in lines if 'not keeping up since the last report' in line.msg]
+    assert len(warnings) == lines_expected
+    if warnings:
+        assert warnings[0].level == Log.WARN
+        assert 'ms (limit 2 ms)' in warnings[0].msg
 
 
 def test_lockstep_reports_no_deadlines(graph, model):

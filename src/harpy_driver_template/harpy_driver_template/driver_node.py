@@ -30,7 +30,8 @@ What a driver must do to stand in for the sim node (``harpy check-driver`` check
   the next cycle's frame is read, with a joint command that does not answer the cycle, or with none:
   ``late_tick_fraction``) and the overruns (frames read one or more cycles late, ``overruns``); and
   the same for the cycles since the previous report, warning when they miss ``late_tick_limit`` or
-  ``latency_p99_limit_ms`` (0: one bus cycle), :meth:`harpy_msgs_py.tick_timing.TickTiming.report_window`.
+  ``latency_p99_limit_ms`` (0: one bus cycle), :meth:`harpy_msgs_py.tick_timing.TickTiming.report_window`,
+  and logging it once the controllers answer, at most every 10 s (:class:`harpy_msgs_py.log_throttle.DeadlineLog`).
   An effort array carries no stamp: it counts as answering the newest cycle.
 
 The bus I/O is in :meth:`DriverNode._on_cycle`: ``self._bus.read`` (receive the frame of each bus
@@ -56,6 +57,7 @@ from harpy_driver_template.fake_bus import BusFrame, FakeBus, FakeBusConfig
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import MessageValidationError, diagnostic_array, diagnostic_status
 from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
+from harpy_msgs_py.log_throttle import DeadlineLog
 from harpy_msgs_py.model import load_model
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import DEADLINE_PARAMETERS, ParamSpec, declare_parameters, deadline_limits_of
@@ -99,6 +101,7 @@ class DriverNode(Node):
         self._safe = (True, True)
         self.timing = TickTiming()
         """Command latency, late cycles and overruns (see the module docstring)."""
+        self._deadline_log = DeadlineLog()
 
         self._pub_imu = contract.IMU.publisher(self)
         self._pub_joints = contract.JOINT_STATES.publisher(self)
@@ -231,6 +234,8 @@ class DriverNode(Node):
         values.update(window_values)
         if behind:
             problems.append(behind)
+        if self._deadline_log.ready(behind, self.timing.answered, time.monotonic()):
+            self.get_logger().warning(behind)
         status = diagnostic_status(f'{DRIVER_NODE}: bus', DRIVER_NODE, 'warn' if problems else 'ok',
                                    '; '.join(problems) or 'ok', values)
         self._pub_diagnostics.publish(diagnostic_array(self.get_clock().now().nanoseconds, [status]))

@@ -14,6 +14,10 @@ import math
 REPEAT_LOG_PERIOD_S = 1.0
 """Steady seconds between two lines of a repeated rejection or clamp warning in the nodes."""
 
+DEADLINE_LOG_PERIOD_S = 10.0
+"""Steady seconds between two console lines of a real-time loop's "not keeping up" warning (the
+sim's, a driver's); its /diagnostics report warns for every window that misses, once a second."""
+
 
 class LogThrottle:
     """At most one line per ``period_s`` seconds of the caller's clock (the first one passes)."""
@@ -31,3 +35,23 @@ class LogThrottle:
             return False
         self._last_s = now_s
         return True
+
+
+class DeadlineLog:
+    """When a real-time loop logs the "not keeping up" warning of a report window
+    (:meth:`harpy_msgs_py.tick_timing.TickTiming.report_window`): only for a window that began after
+    the loop's first answered tick, and at most once per ``period_s`` of the caller's clock. The
+    window in which the controllers' first answers arrive counts the ticks before them as late
+    (every real-time start has a few); /diagnostics still warns for it."""
+
+    def __init__(self, period_s: float = DEADLINE_LOG_PERIOD_S) -> None:
+        self._throttle = LogThrottle(period_s)
+        self._answered_before_window = False
+
+    def ready(self, warning: str | None, answered: int, now_s: float) -> bool:
+        """Call at every report with its warning (None: the window kept up) and the ticks answered
+        since the start (:attr:`harpy_msgs_py.tick_timing.TickTiming.answered`); True when the
+        warning is to be logged now (``now_s``: s, a monotonic clock)."""
+        log = warning is not None and self._answered_before_window and self._throttle.ready(now_s)
+        self._answered_before_window = answered > 0
+        return log

@@ -216,6 +216,11 @@ class TickTiming:
             tally.late += late
         return late
 
+    @property
+    def answered(self) -> int:
+        """Ticks answered since construction (each tick's first command counted once)."""
+        return self._run.answered
+
     def overrun(self) -> None:
         """The loop fell behind the wall clock once."""
         self._run.overruns += 1

@@ -47,8 +47,10 @@ late, ``overruns``); ``ticks`` stepped; and ``rtf``, sim seconds per wall second
 go to /diagnostics. In realtime a report also covers its own window (the time since the previous
 one: ``window_late_tick_fraction``, ``window_command_latency_p99_ms``) and warns when the window
 misses ``late_tick_limit`` or ``latency_p99_limit_ms`` (the loop did not keep up,
-:func:`harpy_msgs_py.tick_timing.missed_limits`). The sensors, /clock and the commands travel as raw
-CDR (:mod:`harpy_msgs_py.wire`).
+:func:`harpy_msgs_py.tick_timing.missed_limits`); it logs that warning too, so that a console shows it
+during the run, once the controllers answer and at most every 10 s
+(:class:`harpy_msgs_py.log_throttle.DeadlineLog`).
+The sensors, /clock and the commands travel as raw CDR (:mod:`harpy_msgs_py.wire`).
 
 The node is the clock source, so its own timers run on the steady wall clock, never on sim time.
 Bad messages are rejected with the converters' reason, counted and reported on /diagnostics
@@ -73,6 +75,7 @@ from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
                                    wrench_force_from_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
+from harpy_msgs_py.log_throttle import DeadlineLog
 from harpy_msgs_py.model import load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
@@ -219,6 +222,7 @@ class SimNode(Node):
                                 drop_fraction=p['command_drop_fraction'], seed=p['seed'])
         self.rejected: Counter[str] = Counter()
         self.timing = TickTiming()
+        self._deadline_log = DeadlineLog()
         self.lockstep_timeouts = 0
         self.watchdog_engagements = 0
         self._watchdog = (False, False)
@@ -580,6 +584,8 @@ class SimNode(Node):
             values.update(window_values)
             if behind:
                 problems.append(behind)
+            if self._deadline_log.ready(behind, self.timing.answered, time.monotonic()):
+                self.get_logger().warning(behind)
         if any(self._watchdog):
             problems.append('command watchdog engaged (zero thrust, joint damping)')
         if self.lockstep_timeouts:
