@@ -12,6 +12,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Callable
 
 from threadpoolctl import threadpool_info
@@ -96,3 +97,14 @@ def log_lines(node, store: list, logger_name: str) -> None:
         if line.name == logger_name:
             store.append(line)
     node.create_subscription(Log, '/rosout', on_line, qos)
+
+
+def assert_console_script_refuses(script_name: str, parameter: str, value: str) -> None:
+    """The console script ``script_name`` of this venv, started with ``-p parameter:=value`` (a
+    value its parameter descriptor refuses), exits with status 2 and one stderr line naming the
+    parameter."""
+    script = Path(sys.executable).with_name(script_name)
+    done = subprocess.run([str(script), '--ros-args', '-p', f'{parameter}:={value}'],
+                          capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2, done.stderr
+    assert parameter in done.stderr and done.stderr.count('\n') == 1, done.stderr

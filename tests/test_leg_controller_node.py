@@ -29,7 +29,7 @@ from harpy_leg_control.leg_control import LegControlConfig, LegController
 from harpy_leg_control.leg_controller_node import LegControllerNode
 
 from driver_qos import default_file_args, driver_qos
-from ros_helpers import repeat_until, spin_for, wait_for
+from ros_helpers import assert_console_script_refuses, repeat_until, spin_for, wait_for
 
 TICK_NS = 2_000_000
 LOCKSTEP = {'lockstep': True, 'sensor_qos': 'reliable'}
@@ -264,15 +264,7 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context, model):
 
 
 def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    script = Path(sys.executable).with_name('harpy-leg-controller')
-    done = subprocess.run([str(script), '--ros-args', '-p', 'height_kp:=-1.0'],
-                          capture_output=True, text=True, timeout=30)
-    assert done.returncode == 2
-    assert 'height_kp' in done.stderr and done.stderr.count('\n') == 1
+    assert_console_script_refuses('harpy-leg-controller', 'height_kp', '-1.0')
 
 
 def test_realtime_mode_answers_every_odometry_with_the_latest_joint_state(ros_context, model):

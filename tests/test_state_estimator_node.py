@@ -26,7 +26,7 @@ from harpy_leg_control.kinematics import foot_jacobian, foot_position
 from harpy_leg_control.state_estimator_node import StateEstimatorNode
 
 from driver_qos import default_file_args, driver_qos
-from ros_helpers import repeat_until, spin_for, wait_for
+from ros_helpers import assert_console_script_refuses, repeat_until, spin_for, wait_for
 
 TICK_NS = 2_000_000
 LOCKSTEP = [Parameter('lockstep', value=True), Parameter('sensor_qos', value='reliable')]
@@ -263,15 +263,7 @@ def test_parameter_file_loads_and_matches_the_core_defaults(ros_context):
 
 
 def test_console_script_exits_2_with_one_line_on_a_bad_parameter(domain_id):
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    script = Path(sys.executable).with_name('harpy-state-estimator')
-    done = subprocess.run([str(script), '--ros-args', '-p', 'accel_noise_density:=-1.0'],
-                          capture_output=True, text=True, timeout=30)
-    assert done.returncode == 2
-    assert 'accel_noise_density' in done.stderr and done.stderr.count('\n') == 1
+    assert_console_script_refuses('harpy-state-estimator', 'accel_noise_density', '-1.0')
 
 
 def test_diagnostics_run_on_the_steady_clock_stamped_with_sim_time(ros_context):
