@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from rcl_interfaces.msg import Log
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from threadpoolctl import threadpool_info
 
 WAIT_TIMEOUT_S = 20.0
@@ -87,9 +89,6 @@ def log_lines(node, store: list, logger_name: str) -> None:
     """Append to ``store`` the /rosout lines (rcl_interfaces/Log) of logger ``logger_name`` that
     ``node`` receives: reliable and transient local, as rcl publishes them, so that lines logged
     before the subscription matched arrive too."""
-    from rcl_interfaces.msg import Log
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
