@@ -239,7 +239,8 @@ class TickTiming:
         ``window_command_latency_p99_ms``, and ``limits`` as ``late_tick_limit`` and
         ``latency_p99_limit_ms``) and, when it misses ``limits``, the problem to warn with (else
         None); starts a new window."""
-        window = self.figures(reset_window=True).window
+        window = self._window.figures(self.bin_width_ns)
+        self._window = _Tally(self._bins)
         values = {'window_late_tick_fraction': window.late_tick_fraction,
                   'window_command_latency_p99_ms': window.command_latency_p99_ms,
                   'late_tick_limit': limits.late_tick_fraction,
