@@ -311,3 +311,26 @@ def test_thrust_with_zero_budget_leaves_the_papers_solution():
             with_thrust.set_thrust_limit(bad)
     with pytest.raises(ValueError, match='thrust_r_diag'):
         CondensedQP(OMEGA, thrust_mass=MASS, thrust_r_diag=(0.0, 1.0))
+
+
+def test_a_sigint_during_a_solve_reaches_the_process_handler():
+    # OSQP installs its own SIGINT handler while it solves and, on Ctrl-C, only stops early: the
+    # process's handler (harpy run's stop, a node's shutdown) never heard of it, and a Ctrl-C that
+    # came during a plan was lost. Tolerances no solve reaches keep OSQP iterating until the signal
+    # (sent 0.2 s into the solve) stops it; the handler installed here must then have seen it.
+    import os
+    import signal
+    import threading
+
+    qp = CondensedQP(OMEGA, settings=SolverSettings(eps_abs=1e-300, eps_rel=1e-300, max_iter=20_000_000))
+    seen = []
+    previous = signal.signal(signal.SIGINT, lambda number, frame: seen.append(number))
+    sender = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT))
+    try:
+        sender.start()
+        result = qp.solve(np.array([0.02, -0.01, 0.05, 0.03]))
+        sender.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert result.status == 'interrupted' and result.fallback_used
+    assert seen == [signal.SIGINT]

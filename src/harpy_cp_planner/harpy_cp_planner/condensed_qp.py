@@ -43,6 +43,7 @@ circle |f| <= f_max (the thrusters' budget left by the vertical thrust, set by t
 from __future__ import annotations
 
 import math
+import signal
 import time
 from dataclasses import dataclass
 
@@ -324,6 +325,9 @@ class CondensedQP:
         solve it restarts from the last good solution. On infeasibility, maximum iterations, time limit
         or a non-finite result the fallback of :meth:`fallback` is returned with ``fallback_used``.
         Accepted solutions are clipped onto the box (removes ADMM residuals of order eps_abs).
+        OSQP catches a SIGINT (Ctrl-C) that comes during its solve and only stops early: that signal
+        is raised again on return, so the process's own handler sees it (with Python's default one,
+        KeyboardInterrupt comes out of this call).
         """
         start = time.perf_counter()
         x0 = np.asarray(x0, dtype=float).reshape(-1)
@@ -355,4 +359,7 @@ class CondensedQP:
             self._previous_failed = False
             return QPResult(u, status, int(result.info.iter), time.perf_counter() - start, False)
         self._previous_failed = True
-        return QPResult(self.fallback(), status, int(result.info.iter), time.perf_counter() - start, True)
+        fallback = QPResult(self.fallback(), status, int(result.info.iter), time.perf_counter() - start, True)
+        if result.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+            signal.raise_signal(signal.SIGINT)
+        return fallback
