@@ -154,9 +154,14 @@ def test_ctrl_c_ends_the_run_cleanly_with_a_summary_and_a_complete_bag(tmp_path)
     def recording() -> bool:
         assert process.poll() is None, 'harpy run ended before it was interrupted'
         return (bag_dir / 'metadata.yaml').is_file() and bag_tools.bag_info(bag_dir).message_count >= 2000
-    poll_until(recording, '2000 recorded messages', timeout=60.0, period=0.2)
-    process.send_signal(signal.SIGINT)
-    out, err = process.communicate(timeout=60)
+    try:
+        poll_until(recording, '2000 recorded messages', timeout=60.0, period=0.2)
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:      # a run still going would hold this ROS domain for the next test
+            process.kill()
+            process.communicate()
     assert process.returncode == 0, err
     assert 'interrupted' in out and 'survived' in out
     assert 'Traceback' not in err and 'FATAL' not in err
