@@ -3,7 +3,7 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-PACKAGES := harpy_msgs_py harpy_sim_node harpy_cp_planner harpy_leg_control harpy_bringup harpy_driver_template
+PACKAGES := harpy_msgs_py harpy_sim_node harpy_cp_planner harpy_leg_control harpy_driver_template harpy_control harpy_bringup
 STAMP := $(VENV)/.installed
 SETUP_FILES := requirements.txt $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 

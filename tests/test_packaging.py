@@ -16,7 +16,7 @@ from ros_helpers import poll_until, spin_until
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('harpy_msgs_py', 'harpy_sim_node', 'harpy_cp_planner', 'harpy_leg_control',
-            'harpy_bringup', 'harpy_driver_template')
+            'harpy_bringup', 'harpy_driver_template', 'harpy_control')
 
 
 @pytest.fixture(scope='module')
@@ -48,6 +48,7 @@ def test_each_node_is_listed_once(install_tree):
         'harpy_cp_planner': ['harpy-cp-planner'],
         'harpy_bringup': ['harpy', 'harpy-markers', 'harpy-recorder', 'harpy_graph'],
         'harpy_driver_template': ['harpy-driver-template'],
+        'harpy_control': ['harpy-control'],
     }
     for package, names in expected.items():
         assert sorted(path.name for path in (install_tree / package / 'lib' / package).iterdir()) == names

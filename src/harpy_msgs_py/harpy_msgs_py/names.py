@@ -33,3 +33,5 @@ PLANNER_NODE = 'harpy_cp_planner'
 LEG_CONTROLLER_NODE = 'harpy_leg_controller'
 RECORDER_NODE = 'harpy_recorder'
 MARKER_NODE = 'harpy_markers'
+CONTROL_NODE = 'harpy_control'
+"""The control loop (estimator, planner and leg controller chained in one node)."""

@@ -1,0 +1,207 @@
+"""The control chain: estimator -> planner -> leg controller, in memory, once per tick (no ROS).
+
+This is the update of ros2_control's chained controllers, or legged_control's one controller: the
+stages hand each other plain values, never messages. Per tick k, with the sensors of t_k::
+
+    estimate(k):  StateEstimator.update(IMU, joints, stance foot of k-1)   -> base, CoM (odom)
+                  or, with estimator_source 'topic', the newest outside estimate (base) and the
+                  whole-body CoM computed from it and the joints (WholeBodyCom.com_state)
+    plan(k):      on the ticks the planner's rate gate passes (footstep_rate_hz, every 2nd tick at
+                  250 Hz): FootstepPlanner.plan(CoM, stance of k-1, cmd_vel in odom, u_t of k-1)
+                  or, with planner_source 'topic', the newest footstep from outside
+    control(k):   LegController.update(joints, base, None, newest footstep [, horizontal thrust])
+
+which is the order of :mod:`harpy_bringup.direct_loop`, so a chain stepped with the same world in
+lockstep gives the same commands, tick for tick. Before the first command there is no stance foot:
+the estimator decides contact from the kinematics and the planner assumes
+:func:`~harpy_cp_planner.footstep_planner.default_stance` with no gait running.
+
+Faults, as ros2_control deactivates a failed chain: a stage that raises, or a command that is not
+finite, latches :attr:`ControlChain.failure` (the stage and the error, reported once by the shell)
+and every tick from then on gets the safe command (zero thrust, joint damping) until
+:meth:`ControlChain.recover`. An outside estimate older than ``max_estimate_age_ns`` (or none yet)
+gets the safe command for that tick only (counted in :attr:`ControlChain.estimate_timeouts`). With
+:attr:`ControlChain.planner_enabled` false (a killed planner) no footstep comes, and the leg
+controller places the swing foot itself once the last one is stale (its planner-loss fallback).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from harpy_msgs_py.model import HarpyModel
+from harpy_msgs_py.rates import RateGate
+from harpy_msgs_py.samples import BaseState, Footstep, HorizontalThrust, ImuSample, JointStateSample, StanceFoot
+from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.work_timing import WorkTiming
+
+from harpy_cp_planner.footstep_planner import FootstepPlanner, PlanResult, cmd_vel_to_odom, default_stance
+from harpy_leg_control.estimator import StateEstimator
+from harpy_leg_control.kinematics import WholeBodyCom
+from harpy_leg_control.leg_control import LegCommand, LegController
+
+SOURCES = ('loop', 'topic')
+"""Where a stage's output comes from: computed in the loop, or the newest message from outside."""
+ESTIMATOR, PLANNER, LEG_CONTROLLER = 'estimator', 'planner', 'leg_controller'
+STAGES = (ESTIMATOR, PLANNER, LEG_CONTROLLER)
+
+
+@dataclass
+class ChainOutput:
+    """One tick's result: the command and what the stages computed on the way (odom frame)."""
+
+    command: LegCommand
+    base: BaseState | None
+    """The base estimate the leg controller used (None on a safe command without one)."""
+    com: BaseState | None
+    """The whole-body CoM the planner used."""
+    plan: PlanResult | None
+    """The plan made this tick (None on the other ticks, or with the planner from a topic)."""
+    covariance: np.ndarray | None
+    """(6, 6) filter covariance of this tick's estimate (None unless estimated in the loop)."""
+    new_stance: bool
+    """The command begins a step (or is the first): /gait/stance_foot has news."""
+
+
+def _check_source(name: str, value: str) -> str:
+    if value not in SOURCES:
+        raise ValueError(f'{name} must be one of {list(SOURCES)}, got {value!r}')
+    return value
+
+
+class ControlChain:
+    """The three stages of one control tick (see the module docstring). The cores are built by the
+    caller and stay reachable (:attr:`estimator`, :attr:`planner`, :attr:`controller`) for their
+    parameters and counters."""
+
+    def __init__(self, model: HarpyModel, estimator: StateEstimator, planner: FootstepPlanner,
+                 controller: LegController, footstep_rate_hz: float, estimator_source: str = 'loop',
+                 planner_source: str = 'loop', max_estimate_age_ns: int = 40_000_000) -> None:
+        self.estimator, self.planner, self.controller = estimator, planner, controller
+        self.estimator_source = _check_source('estimator_source', estimator_source)
+        self.planner_source = _check_source('planner_source', planner_source)
+        self.max_estimate_age_ns = max_estimate_age_ns
+        self._whole_body_com = WholeBodyCom(model)
+        self.plan_gate = RateGate(footstep_rate_hz)
+        self.cmd_vel_heading = np.zeros(2)
+        """/cmd_vel linear x, y in the robot's heading frame, m/s (the planner turns it into odom)."""
+        self.planner_enabled = True
+        self.timing = WorkTiming(STAGES)
+        self.failure: str | None = None
+        self.estimate_timeouts = 0
+        self.planner_rejections = 0
+        self.plans = 0
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget what passed between ticks (a new run from its first tick; the cores keep theirs)."""
+        self.stance: StanceFoot | None = None
+        self.thrust_setpoint_n = self.controller.thrust_n
+        self.footstep: Footstep | None = None
+        self.horizontal_thrust: HorizontalThrust | None = None
+        self.last_plan: PlanResult | None = None
+        self.outside_estimate: BaseState | None = None
+        self.plan_gate.reset()
+
+    def recover(self) -> None:
+        """Clear a latched failure: the chain runs its stages again from the next tick."""
+        self.failure = None
+
+    # ------------------------------------------------------------ stages from topics
+
+    def offer_estimate(self, base: BaseState) -> None:
+        """The newest outside base estimate (odom -> base_link), for ``estimator_source`` 'topic'."""
+        self.outside_estimate = base
+
+    def offer_footstep(self, footstep: Footstep) -> None:
+        """The newest outside footstep (odom), for ``planner_source`` 'topic'."""
+        self.footstep = footstep
+
+    def offer_horizontal_thrust(self, thrust: HorizontalThrust) -> None:
+        """The newest outside planned horizontal thrust (odom, N), for ``planner_source`` 'topic'."""
+        self.horizontal_thrust = thrust
+
+    # ------------------------------------------------------------ the tick
+
+    def update(self, joints: JointStateSample, imu: ImuSample,
+               imu_reading_stamp_ns: int | None = None) -> ChainOutput:
+        """One tick: the command answering the sensors of ``joints.stamp_ns`` (``imu_reading_stamp_ns``:
+        see :meth:`harpy_leg_control.estimator.StateEstimator.update`)."""
+        if self.failure is not None:
+            return self._safe(joints)
+        stage = ESTIMATOR
+        try:
+            clock = time.perf_counter
+            start = clock()
+            estimated = self._estimate(joints, imu, imu_reading_stamp_ns)
+            if estimated is None:
+                self.estimate_timeouts += 1
+                return self._safe(joints)
+            base, com, covariance = estimated
+            planned = clock()
+            stage = PLANNER
+            plan = self._plan(com)
+            controlled = clock()
+            stage = LEG_CONTROLLER
+            had_stance = self.controller.gait.started
+            command = self.controller.update(joints, base, None, self.footstep, self.horizontal_thrust)
+            if not _finite_command(command):
+                raise FloatingPointError(f'command at {joints.stamp_ns} ns is not finite')
+        except Exception as error:  # noqa: BLE001 -- any stage error deactivates the chain
+            self.failure = f'{stage}: {type(error).__name__}: {error}'
+            return self._safe(joints)
+        timing = self.timing
+        timing.add(ESTIMATOR, planned - start)
+        timing.add(PLANNER, controlled - planned)
+        timing.add(LEG_CONTROLLER, clock() - controlled)
+        timing.tick()
+        self.stance = command.stance
+        self.thrust_setpoint_n = command.thrust_setpoint_n
+        return ChainOutput(command, base, com, plan, covariance, command.new_step or not had_stance)
+
+    def _estimate(self, joints: JointStateSample, imu: ImuSample,
+                  imu_reading_stamp_ns: int | None) -> tuple[BaseState, BaseState, np.ndarray | None] | None:
+        """Base and whole-body CoM in odom (and the filter covariance), or None without a fresh
+        outside estimate."""
+        if self.estimator_source == 'loop':
+            stance = self.stance
+            output = self.estimator.update(imu, joints, None if stance is None else stance.foot,
+                                           imu_reading_stamp_ns)
+            return output.base, output.com, output.covariance
+        base = self.outside_estimate
+        if base is None or joints.stamp_ns - base.stamp_ns > self.max_estimate_age_ns:
+            return None
+        com = self._whole_body_com.com_state(base, rotation_matrix(base.orientation), joints.position,
+                                             joints.velocity)
+        return base, com, None
+
+    def _plan(self, com: BaseState) -> PlanResult | None:
+        """Plan on the ticks the rate gate passes (planner in the loop and enabled)."""
+        if self.planner_source != 'loop' or not self.planner_enabled or not self.plan_gate.take(com.stamp_ns):
+            return None
+        stance = self.stance
+        planner = self.planner
+        plan_stance = stance if stance is not None else default_stance(com, planner.config.stance_half_width)
+        plan = planner.plan(com, plan_stance, cmd_vel_to_odom(self.cmd_vel_heading, com.orientation),
+                            self.thrust_setpoint_n, stepping=stance is not None)
+        self.plans += 1
+        self.last_plan = plan
+        self.footstep = plan.footstep
+        if planner.config.thrust_in_qp:
+            self.horizontal_thrust = HorizontalThrust(plan.footstep.stamp_ns, plan.horizontal_thrust)
+        return plan
+
+    def _safe(self, joints: JointStateSample) -> ChainOutput:
+        command = self.controller.safe_command(joints)
+        return ChainOutput(command, None, None, None, None, False)
+
+
+def _finite_command(command: LegCommand) -> bool:
+    """Every joint torque and thruster force is a finite number."""
+    values = np.concatenate((np.asarray(command.joint_command.effort, dtype=float).ravel(),
+                             np.asarray(command.thrusters.forces, dtype=float).ravel()))
+    return bool(np.all(np.isfinite(values))) and math.isfinite(command.thrust_setpoint_n)

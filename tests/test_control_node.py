@@ -1,0 +1,128 @@
+"""The control node over real rclpy and DDS (harpy_control.control_node).
+
+Expectations: the direct loop (the reference composition of the same cores) for the commands; the
+contract for the topics; the stage nodes' own checks for the prefixed parameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
+from harpy_control.control_node import ControlNode
+from harpy_msgs_py import contract, wire
+from harpy_sim_node.command_gate import DEFAULT_SAFE_DAMPING
+from ros_helpers import wait_for
+
+DURATION_S = 2.0
+PUSH = '0.8:6.0,3.0'
+
+
+def _sim_node(context, duration_s=DURATION_S, **overrides):
+    parameters = {'hardware': 'sim', 'mode': 'lockstep', 'end_time_s': duration_s,
+                  'sim.scripted_pushes': PUSH, 'publish.commands_hz': 500.0, **overrides}
+    return ControlNode(context=context, parameter_overrides=[Parameter(name, value=value)
+                                                             for name, value in parameters.items()])
+
+
+def _command_log(node, context):
+    """Every /joint_commands message the node publishes, decoded, in a deep reliable history."""
+    received = []
+    listener = node.create_subscription(
+        JointState, contract.JOINT_COMMANDS.name, lambda data: received.append(wire.decode_joint_command(data)),
+        QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    return received, listener
+
+
+def test_lockstep_node_with_the_sim_inside_equals_the_direct_loop(ros_context):
+    from harpy_sim_node.pushes import parse_pushes
+    reference = run_direct_loop(DirectLoopConfig(duration_s=DURATION_S, pushes=parse_pushes(PUSH)))
+    node = _sim_node(ros_context)
+    received, _ = _command_log(node, ros_context)
+    executor = EventsExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        wait_for(executor, lambda: node.finished and len(received) >= reference.t.size, 'the run and its commands')
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    assert [command.stamp_ns for command in received] == [round(t * 1e9) for t in reference.t]
+    np.testing.assert_array_equal(np.array([command.effort for command in received]), reference.joint_torque)
+
+
+def test_a_failing_stage_brings_the_safe_command_and_the_node_lives_on(ros_context):
+    node = _sim_node(ros_context, duration_s=1.0)
+    received, _ = _command_log(node, ros_context)
+    planner = node.chain.planner
+    real_plan = planner.plan
+    fail_at_ns = 500_000_000
+
+    def plan_that_breaks(com, *args, **kwargs):          # a fault drill: the planner raises from 0.5 s on
+        if com.stamp_ns >= fail_at_ns:
+            raise RuntimeError('drill: planner broke')
+        return real_plan(com, *args, **kwargs)
+    planner.plan = plan_that_breaks
+    executor = EventsExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        wait_for(executor, lambda: node.finished and len(received) >= 500, 'the run past the failure')
+        values = node.diagnostics_values()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    assert values['failure'].startswith('planner: RuntimeError: drill')
+    after = [command for command in received if command.stamp_ns > fail_at_ns]
+    assert len(after) > 200
+    # The safe command: joint damping only, tau = -kd * qdot within the torque limits (zero thrust).
+    assert all(np.all(np.abs(command.effort) < 5.0) for command in after)
+    assert node.chain.controller.fallbacks >= len(after)
+    assert DEFAULT_SAFE_DAMPING > 0
+
+
+def test_stage_parameters_keep_their_names_and_checks_under_a_prefix(ros_context):
+    node = _sim_node(ros_context)
+    try:
+        refused = node.set_parameters([Parameter('leg.swing_frequency_rad_s', value=-1.0)])[0]
+        assert not refused.successful and 'swing_frequency_rad_s' in refused.reason
+        accepted = node.set_parameters([Parameter('leg.swing_frequency_rad_s', value=35.0)])[0]
+        assert accepted.successful
+        assert node.chain.controller.config.swing_frequency_rad_s == 35.0
+        assert not node.set_parameters([Parameter('leg.thrust_n', value=100.0)])[0].successful   # >= m g
+        assert node.set_parameters([Parameter('estimator.foot_velocity_noise', value=0.05)])[0].successful
+        assert node.chain.estimator.config.foot_velocity_noise == 0.05
+        assert not node.set_parameters([Parameter('planner.horizon', value=0)])[0].successful
+    finally:
+        node.destroy_node()
+
+
+def test_the_parameter_file_declares_what_the_node_has(ros_context):
+    """config/control_node.yaml names every parameter the node declares (and nothing else), with the
+    declared defaults, so a user editing it edits what runs."""
+    import yaml
+    from harpy_msgs_py.model import config_dir
+    tree = yaml.safe_load((config_dir() / 'control_node.yaml').read_text())['harpy_control']['ros__parameters']
+
+    def flat(values, prefix=''):
+        for name, value in values.items():
+            if isinstance(value, dict):
+                yield from flat(value, f'{prefix}{name}.')
+            else:
+                yield f'{prefix}{name}', value
+    in_file = dict(flat(tree))
+    node = _sim_node(ros_context)
+    try:
+        declared = {name: node.get_parameter(name).value for name in node._parameters
+                    if name not in ('use_sim_time', 'start_type_description_service')
+                    and not name.startswith('sim.')}
+    finally:
+        node.destroy_node()
+    in_file = {name: value for name, value in in_file.items() if not name.startswith('sim.')}
+    overridden = {'hardware', 'mode', 'end_time_s', 'publish.commands_hz'}
+    assert set(in_file) == set(declared)
+    for name, value in in_file.items():
+        if name not in overridden:
+            assert declared[name] == pytest.approx(value) if isinstance(value, float) else declared[name] == value, name
