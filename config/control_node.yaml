@@ -15,6 +15,7 @@ harpy_control:
     control_rate_hz: 500.0                   # tick rate, Hz
     realtime_factor: 1.0                     # realtime (sim, fake_bus): sim seconds per wall second
     end_time_s: 0.0                          # sim: the loop stops at this sim time, s (0 = never)
+    wait_for_cmd_vel: false                  # sim, fake_bus: tick 0 waits for the first /cmd_vel (a graph script sets the velocity command before the run starts, so lockstep stays deterministic)
     min_tool_subscribers: 0                  # sim: /sim/ground_truth/odom subscribers (recorders, monitors) awaited before tick 0
     sensor_qos: best_effort                  # topics: reliability of the sensor subscriptions
     max_imu_age_s: 0.02                      # topics, realtime: an IMU sample older than this (against the joint state) is stale, s

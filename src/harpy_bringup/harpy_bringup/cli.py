@@ -115,6 +115,11 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
                              'machine is too slow for the controllers to keep up)')
     parser.add_argument('--multiprocess', action='store_true',
                         help='run each node as its own process, over DDS')
+    parser.add_argument('--layout', choices=('loop', 'nodes'), default='loop',
+                        help="loop (default): the control node runs the estimator, planner and leg "
+                             "controller in one loop per tick, with the sim inside it (with --multiprocess: "
+                             "the sim node and the planner node as processes of their own); nodes: each "
+                             "algorithm its own node, joined by topics (the earlier design)")
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help='executor of the graph, or of each node process (default: events, '
                              'the faster one)')
@@ -365,7 +370,7 @@ def _run(args: argparse.Namespace) -> int:
                            realtime_factor=args.rtf,
                            realtime_priority=priority,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
-                           multiprocess=args.multiprocess,
+                           multiprocess=args.multiprocess, layout=args.layout,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
                            effort_array_commands=args.effort_array,
                            progress=_progress if args.duration >= 5.0 else None,

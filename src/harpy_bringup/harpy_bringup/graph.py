@@ -67,7 +67,7 @@ from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV, apply_realtime_priority, set_realtime_priority
-from harpy_msgs_py.names import (ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
+from harpy_msgs_py.names import (CONTROL_NODE, ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
                                  RECORDER_NODE, SIM_NODE)
 from harpy_msgs_py.work_timing import means_from_diagnostics
 from harpy_sim_node.pushes import Push
@@ -134,6 +134,10 @@ class GraphOptions:
     blas_threads: int = 1
     """Threads of the BLAS/LAPACK libraries in each process of the graph (node_main's
     ``blas_threads``; 0 = the libraries' own default)."""
+    layout: str = 'loop'
+    """'loop': the control node runs the estimator, planner and leg controller in one loop per tick
+    (in-process with the simulator inside it; multiprocess over the sim node's topics, with the
+    planner in a process of its own); 'nodes': each algorithm its own node, joined by topics."""
     effort_array_commands: bool = False
     """Joint torques travel in the ros2_control form (Float64MultiArray on
     ``contract.EFFORT_ARRAY_TOPIC``) instead of /joint_commands."""
@@ -200,6 +204,9 @@ MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy
                      'marker_node.yaml')
 """Tool node of every graph run: /robot_description and /visualization/markers (off the control path:
 created after the control nodes, so in one process its callbacks run after theirs)."""
+CONTROL = _NodeEntry(CONTROL_NODE, 'harpy_control.control_node:ControlNode', 'harpy-control', 'control_node.yaml')
+"""The control loop (layout 'loop'): estimator, planner and leg controller in one node."""
+LAYOUTS = ('loop', 'nodes')
 CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
 """In creation order. In one process DDS hands a message to its subscriptions in the order they were
 created, and the executor runs them in that order: the leg controller answers a CoM estimate before
@@ -212,25 +219,63 @@ LOCKSTEP_CHAIN = (SIM, ESTIMATOR, PLANNER, LEG_CONTROLLER)
 controller awaits on the planning ticks."""
 
 
-def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
-    """Per-node parameter overrides implied by the options (on top of each node's YAML file)."""
-    recording = options.record_dir is not None
-    tools = int(recording) + int(options.markers)
-    sim = {
+def _loop_overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
+    """Layout 'loop': the control node (with the sim inside in-process; over the sim node's topics
+    with the planner node beside it multiprocess) and the tools."""
+    tools = int(options.record_dir is not None) + int(options.markers)
+    control: dict[str, object] = {
+        'mode': 'realtime' if options.realtime else 'lockstep', 'realtime_factor': float(options.realtime_factor),
+        'planner.use_qp': options.use_qp, 'planner.thrust_in_qp': options.thrust_in_qp}
+    if options.thrust_n is not None:
+        control['leg.thrust_n'] = float(options.thrust_n)
+    result: dict[_NodeEntry, dict[str, object]] = {}
+    if options.multiprocess:
+        sim = _sim_overrides(options, tools, controllers=1)
+        control.update({'hardware': 'topics', 'planner_source': 'topic', 'use_sim_time': True,
+                        'sensor_qos': 'best_effort' if options.realtime else 'reliable'})
+        planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True,
+                                      'lockstep': not options.realtime, 'thrust_in_qp': options.thrust_in_qp}
+        if options.thrust_n is not None:
+            planner.update(thrust_n=float(options.thrust_n), thrust_source='parameter')
+        if options.effort_array_commands:
+            sim['joint_command_input'] = 'effort_array'
+            control['joint_command_output'] = 'effort_array'
+        result.update({SIM: sim, CONTROL: control, PLANNER: planner})
+    else:
+        control.update({'hardware': 'sim', 'end_time_s': float(options.duration_s), 'wait_for_cmd_vel': True,
+                        'min_tool_subscribers': 1 + tools, 'sim.gui': options.gui,
+                        'sim.scripted_pushes': ';'.join(push.as_text() for push in options.pushes)})
+        result[CONTROL] = control
+    if options.thrust_frame:
+        for overrides in result.values():
+            overrides['thrust_frame'] = options.thrust_frame
+    return result
+
+
+def _sim_overrides(options: GraphOptions, tools: int, controllers: int) -> dict[str, object]:
+    """The sim node's overrides, ``controllers`` control nodes subscribing its sensors."""
+    return {
         'mode': 'realtime' if options.realtime else 'lockstep',
         'realtime_factor': float(options.realtime_factor),
         'gui': options.gui,
         'end_time_s': float(options.duration_s),
-        # Wait for the estimator and the leg controller (and the marker node and the recorder) before
-        # tick 0, and for the monitor (and the marker node and the recorder) on the ground truth, so
-        # all of them see the run from tick 0.
-        'min_subscribers': 2 + tools,
+        # Wait for the control nodes (and the marker node and the recorder) before tick 0, and for
+        # the monitor (and the marker node and the recorder) on the ground truth, so all of them see
+        # the run from tick 0.
+        'min_subscribers': controllers + tools,
         'min_tool_subscribers': 1 + tools,
         # Across processes a subscription the sim already counts may still be finishing discovery
         # (a recorder then missed the first ticks): start half a second after the peers matched.
         'start_delay_s': 0.5 if options.multiprocess else 0.0,
         'scripted_pushes': ';'.join(push.as_text() for push in options.pushes),
     }
+
+
+def _nodes_overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
+    """Layout 'nodes': the sim, estimator, planner and leg controller nodes and the tools."""
+    recording = options.record_dir is not None
+    tools = int(recording) + int(options.markers)
+    sim = _sim_overrides(options, tools, controllers=2)
     # Lockstep pairs by stamp over reliable delivery (the sim waits for every tick's answer);
     # realtime takes the latest inputs over best effort, as next to hardware drivers.
     sync = {'use_sim_time': True, 'lockstep': not options.realtime,
@@ -251,10 +296,26 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     if options.effort_array_commands:
         sim['joint_command_input'] = 'effort_array'
         leg['joint_command_output'] = 'effort_array'
-    result = {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
+    return {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
+
+
+def control_path(options: GraphOptions) -> tuple[_NodeEntry, ...]:
+    """The nodes whose chain answers every tick in real time (with the planner in lockstep, where
+    each planning tick waits for its footstep)."""
+    if options.layout == 'loop':
+        chain = (SIM, CONTROL) if options.multiprocess else (CONTROL,)
+        return chain + ((PLANNER,) if options.multiprocess and not options.realtime else ())
+    return CONTROL_PATH if options.realtime else LOCKSTEP_CHAIN
+
+
+def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
+    """Per-node parameter overrides implied by the options (on top of each node's YAML file)."""
+    if options.layout not in LAYOUTS:
+        raise GraphError(f'layout must be one of {list(LAYOUTS)}, got {options.layout!r}')
+    result = _loop_overrides(options) if options.layout == 'loop' else _nodes_overrides(options)
     if options.markers:
         result[MARKERS] = {'use_sim_time': True}
-    if recording:
+    if options.record_dir is not None:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
     pins = dict(options.cpu_affinity)
     unknown = sorted(set(pins) - {entry.node_name for entry in result})
@@ -270,7 +331,7 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     if not 0 <= priority <= 99:
         raise GraphError(f'realtime priority must be 0 (the normal scheduler) to 99, got {priority}')
     if priority and options.multiprocess:
-        for entry in CONTROL_PATH if options.realtime else LOCKSTEP_CHAIN:
+        for entry in control_path(options):
             result[entry]['realtime_priority'] = priority
     if options.blas_threads < 0:
         raise GraphError(f'blas threads must be >= 0 (0 = the libraries\' default), got {options.blas_threads}')
@@ -290,8 +351,11 @@ class GraphMonitor(Node):
     tool may read /sim/...; the control nodes never do)."""
 
     def __init__(self, cmd_vel: tuple[float, float], duration_s: float, yaw_rate_rad_s: float = 0.0,
+                 receivers: tuple[str, ...] = (PLANNER_NODE, LEG_CONTROLLER_NODE), timing_source: str = SIM_NODE,
                  **node_kwargs) -> None:
         super().__init__(MONITOR_NODE, **node_kwargs)
+        self._receivers = set(receivers)
+        self._timing_source = timing_source
         self.times_ns: list[int] = []
         self.positions: list[np.ndarray] = []
         self.orientations: list[np.ndarray] = []
@@ -336,9 +400,10 @@ class GraphMonitor(Node):
             self.check_due.set_result(True)
 
     def command_receivers_matched(self) -> bool:
-        """True once the planner and the leg controller both subscribe to /cmd_vel (and are matched)."""
+        """True once the nodes that take /cmd_vel all subscribe to it (and are matched)."""
         nodes = {info.node_name for info in self.get_subscriptions_info_by_topic(contract.CMD_VEL.name)}
-        return {PLANNER_NODE, LEG_CONTROLLER_NODE} <= nodes and self.cmd_vel_publisher.get_subscription_count() >= 2
+        return (self._receivers <= nodes
+                and self.cmd_vel_publisher.get_subscription_count() >= len(self._receivers))
 
     def publish_cmd_vel(self) -> None:
         self.cmd_vel_publisher.publish(self._cmd_vel)
@@ -377,7 +442,7 @@ class GraphMonitor(Node):
             self.diagnostics[status.name] = {'level': int.from_bytes(status.level, 'little')
                                              if isinstance(status.level, bytes) else int(status.level),
                                              'message': status.message, **values}
-            if status.hardware_id == SIM_NODE:
+            if status.hardware_id == self._timing_source:
                 self.sim_diagnostics = values
 
     def timing(self) -> dict[str, float | None]:
@@ -474,6 +539,9 @@ class _Members:
     def start(self, entry: _NodeEntry) -> None:
         self._entries[entry.node_name] = entry
         options = self._options
+        if entry is PLANNER and CONTROL_NODE in self.nodes:
+            self.nodes[CONTROL_NODE].chain.planner_enabled = True     # the planner stage, in the loop
+            return
         if options.multiprocess:
             self.processes[entry.node_name] = _spawn(entry, self._overrides[entry], options.executor,
                                                      self._env)
@@ -489,6 +557,9 @@ class _Members:
             if name in self.processes:
                 self.processes[name].kill()
                 self.processes[name].wait()
+            elif name == PLANNER_NODE and CONTROL_NODE in self.nodes:
+                self.nodes[CONTROL_NODE].chain.planner_enabled = False
+                self._died(name, 'stopped in the control loop (fault drill)')
             elif name in self.nodes:
                 node = self.nodes.pop(name)
                 self._executor.remove_node(node)
@@ -545,21 +616,26 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     prioritised = False
     blas_limit = None
     try:
-        monitor = GraphMonitor(options.cmd_vel, options.duration_s, options.yaw_rate_rad_s, context=context)
-        executor.add_node(monitor)
         overrides = _overrides(options)
-        _check_kills(options, {entry.node_name for entry in overrides})
+        inside = options.layout == 'loop' and not options.multiprocess
+        controls = [entry for entry in (CONTROL, *CONTROL_NODES) if entry in overrides]
+        receivers = tuple(entry.node_name for entry in controls if entry is not ESTIMATOR)
+        monitor = GraphMonitor(options.cmd_vel, options.duration_s, options.yaw_rate_rad_s, receivers,
+                               CONTROL_NODE if inside else SIM_NODE, context=context)
+        executor.add_node(monitor)
+        _check_kills(options, {entry.node_name for entry in overrides} | ({PLANNER_NODE} if inside else set()))
         members = _Members(options, executor, context, overrides, env)
-        for entry in (list(CONTROL_NODES) + ([MARKERS] if options.markers else [])
+        for entry in (controls + ([MARKERS] if options.markers else [])
                       + ([RECORDER] if options.record_dir is not None else [])):
             members.start(entry)
-        # Deliver the velocity command before the first tick: the planner (linear) and the leg
-        # controller (angular.z) must be matched.
+        # Deliver the velocity command before the first tick: every node that takes it must be
+        # matched (the planner linear, the leg controller angular.z; the control loop both).
         _wait_for(executor, lambda: monitor.command_receivers_matched(), 60.0,
-                  'the planner and the leg controller to subscribe to /cmd_vel')
+                  f'{", ".join(receivers)} to subscribe to /cmd_vel')
         monitor.publish_cmd_vel()
-        check_no_other_clock(monitor, 0)
-        members.start(SIM)
+        check_no_other_clock(monitor, int(inside))     # in the loop the sim is already there
+        if SIM in overrides:
+            members.start(SIM)
         if not options.multiprocess:
             blas_limit = limit_blas_threads(options.blas_threads)
             if options.realtime_priority:

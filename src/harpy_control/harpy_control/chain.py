@@ -91,6 +91,7 @@ class ControlChain:
         """/cmd_vel linear x, y in the robot's heading frame, m/s (the planner turns it into odom)."""
         self.planner_enabled = True
         self.timing = WorkTiming(STAGES)
+        """Wall time of each stage (the loop that runs the chain counts the ticks)."""
         self.failure: str | None = None
         self.estimate_timeouts = 0
         self.planner_rejections = 0
@@ -158,7 +159,6 @@ class ControlChain:
         timing.add(ESTIMATOR, planned - start)
         timing.add(PLANNER, controlled - planned)
         timing.add(LEG_CONTROLLER, clock() - controlled)
-        timing.tick()
         self.stance = command.stance
         self.thrust_setpoint_n = command.thrust_setpoint_n
         return ChainOutput(command, base, com, plan, covariance, command.new_step or not had_stance)

@@ -54,7 +54,7 @@ from harpy_msgs_py.samples import HorizontalThrust
 from harpy_control import stage_params as stages
 from harpy_control.chain import SOURCES, ControlChain
 from harpy_control.hardware_setup import HARDWARE, build_hardware, sim_specs
-from harpy_control.loop import ControlLoop, RealtimePacer, TickResult
+from harpy_control.loop import OBSERVE, ControlLoop, RealtimePacer, TickResult
 from harpy_control.observers import Observers, rate_specs
 from harpy_control.topic_hardware import JOINT_COMMAND_OUTPUTS
 from harpy_cp_planner.footstep_planner import FootstepPlanner
@@ -81,6 +81,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.01, maximum=10.0, read_only=True),
     ParamSpec('end_time_s', 0.0, 'sim: the loop stops at this sim time, s (0 = never)', minimum=0.0,
               maximum=1.0e6, read_only=True),
+    ParamSpec('wait_for_cmd_vel', False, 'sim, fake_bus: tick 0 waits for the first /cmd_vel (a graph script '
+              'sets the velocity command before the run starts, so lockstep stays deterministic)', read_only=True),
     ParamSpec('min_tool_subscribers', 0, 'sim: /sim/ground_truth/odom subscribers (recorders, monitors) '
               'awaited before tick 0', minimum=0, maximum=100, read_only=True),
     ParamSpec('sensor_qos', 'best_effort', 'topics: reliability of the sensor subscriptions',
@@ -125,6 +127,7 @@ class ControlNode(Node):
         self._reported_failure: str | None = None
         self._pacer = RealtimePacer(self.hardware.control_period_ns, p['realtime_factor'])
         self._started = False
+        self._cmd_vel_received = False
         self._origin_wall_ns = 0
         self._diag_pub = contract.DIAGNOSTICS.publisher(self)
         self._subscribe_inputs(sim)
@@ -198,6 +201,8 @@ class ControlNode(Node):
             self.loop.timing.overrun()
 
     def _pub_count_ok(self) -> bool:
+        if self.params['wait_for_cmd_vel'] and not self._cmd_vel_received:
+            return False
         needed = self.params['min_tool_subscribers']
         return needed == 0 or self.count_subscribers(contract.GROUND_TRUTH.name) >= needed
 
@@ -216,6 +221,7 @@ class ControlNode(Node):
         self._run_tick(0, time.monotonic_ns() + self.hardware.control_period_ns)
 
     def _run_tick(self, now_ns: int, deadline_wall_ns: int | None) -> TickResult | None:
+        start = time.perf_counter()
         result = self.loop.tick(now_ns, deadline_wall_ns)
         if result is None:
             return None
@@ -227,7 +233,11 @@ class ControlNode(Node):
         deadline_s = float('inf')
         if deadline_wall_ns is not None:
             deadline_s = time.perf_counter() + (deadline_wall_ns - time.monotonic_ns()) * 1e-9
+        observe = time.perf_counter()
         self.observers.publish_tick(result, self.world, deadline_s)
+        end = time.perf_counter()
+        self.loop.work.add(OBSERVE, end - observe)
+        self.loop.work.add_callback(end - start)
         return result
 
     @property
@@ -246,6 +256,7 @@ class ControlNode(Node):
     def _on_cmd_vel(self, msg: Twist) -> None:
         """linear x, y: the walking velocity (heading frame); angular.z: the yaw rate."""
         topic = contract.CMD_VEL.name
+        self._cmd_vel_received = True
         try:
             linear = finite_array((msg.linear.x, msg.linear.y), 2, 'cmd_vel.linear')
             yaw_rate = float(finite_array((msg.angular.z,), 1, 'cmd_vel.angular.z')[0])
@@ -327,7 +338,7 @@ class ControlNode(Node):
             'steps': controller.gait.steps, 'missed_touchdowns': controller.gait.missed_touchdowns,
             'thrust_n': controller.thrust_n,
             **self.loop.timing.as_dict(),
-            **{f'time_per_tick_us {stage}': value for stage, value in chain.timing.means_us().items()},
+            **self.loop.work.diagnostic_values(),
             **{f'skipped {name}': count for name, count in self.observers.skipped.items()},
         }
         if self.world is not None:

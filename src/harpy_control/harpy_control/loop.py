@@ -21,10 +21,15 @@ import time
 from dataclasses import dataclass
 
 from harpy_msgs_py.tick_timing import TickTiming
+from harpy_msgs_py.work_timing import WorkTiming
 
-from harpy_control.chain import ChainOutput, ControlChain
+from harpy_control.chain import STAGES, ChainOutput, ControlChain
 from harpy_control.hardware import HardwareInterface, SensorFrame
 
+READ, WRITE, OBSERVE = 'read', 'write', 'observe'
+WORK_STAGES = (READ, *STAGES, WRITE, OBSERVE)
+"""Where a tick's time goes: the hardware's read, the chain's stages, its write (with the sim inside:
+the physics step), and the observation publishing after it (timed by the node)."""
 MAX_CATCH_UP_TICKS = 5
 EARLY_TICK_PERIODS = 0.25
 """A wake-up this many periods before a tick's wall time runs it (timers fire about a period apart at
@@ -53,12 +58,14 @@ class ControlLoop:
     def __init__(self, hardware: HardwareInterface, chain: ControlChain) -> None:
         self.hardware, self.chain = hardware, chain
         self.timing = TickTiming()
+        self.work = chain.timing = WorkTiming(WORK_STAGES)
         self.ticks = 0
 
     def tick(self, now_ns: int = 0, deadline_wall_ns: int | None = None) -> TickResult | None:
         """Run one tick on the sensors due by ``now_ns`` (hardware time, ns from the start); None when
         the hardware has none. ``deadline_wall_ns``: the steady time the write must come by."""
         clock = time.monotonic_ns
+        start = clock()
         frame = self.hardware.read(now_ns)
         if frame is None:
             return None
@@ -67,8 +74,13 @@ class ControlLoop:
         timing = self.timing
         timing.sensors_published(index, read_wall)
         output = self.chain.update(frame.joints, frame.imu, frame.imu_reading_stamp_ns)
+        written = clock()
         self.hardware.write(output.command)
         write_wall = clock()
+        work = self.work
+        work.add(READ, (read_wall - start) * 1e-9)
+        work.add(WRITE, (write_wall - written) * 1e-9)
+        work.tick()
         timing.command_received(index, write_wall)
         result = TickResult(frame, output, read_wall, write_wall, deadline_wall_ns)
         timing.tick_stepped(index, index - 1 if result.late else index)
