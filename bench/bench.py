@@ -6,22 +6,23 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
 
 - physics: HarpyWorld alone, stepping with torque commands and the sensor read-out of every tick;
 - direct loop: the four cores without ROS, with the per-stage cost per tick;
-- graph lockstep in-process, the same recording every topic (its cost against the mean of a
-  lockstep run before it and one after it: the host's speed drifts by up to 2 x within minutes, and
-  a drift between two rows then counts half), and multiprocess (one process per node over DDS,
-  with each process's CPU per tick), also with ``--realtime-priority 50``;
+- the control loop in lockstep in-process (the control node with the sim inside, observation topics
+  on), the same recording every topic (its cost against the mean of a lockstep run before it and one
+  after it: the host's speed drifts by up to 2 x within minutes, and a drift between two rows then
+  counts half), and multiprocess (the sim node, the control node over topics and the planner node
+  over DDS, with each process's CPU per tick), also with ``--realtime-priority 50``;
 - real time at rtf 1, in-process and multiprocess: 60 s stepping in place with a 1 N s push at
   t = 10 s; survived, late-tick fraction and command latency as the sim measured them. These runs
   give the control path ``harpy run``'s default real-time priority (SCHED_FIFO 50 where the system
   allows it); the multiprocess run is repeated on the normal scheduler (``--realtime-priority 0``),
   as a machine without an rtprio allowance runs it;
 - real time as on the robot: the driver template (``harpy-driver-template``: the fake bus of a robot
-  hanging in its harness, no physics) with the estimator, the planner and the leg controller, each
-  the console script of "Running the nodes yourself" with its default parameter file (hardware
-  defaults, wall time), the driver and the chain at SCHED_FIFO 50; the loop timing as the driver
-  measured it (its /diagnostics), for as long as the real-time runs;
-- where the time goes: each control node's callback time per tick of its own, split into inputs,
-  core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics).
+  hanging in its harness, no physics) with the control node (``harpy-control``, hardware ``topics``),
+  each the console script with its default parameter file (hardware defaults, wall time), both at
+  SCHED_FIFO 50; the loop timing as the driver measured it (its /diagnostics), for as long as the
+  real-time runs;
+- where the time goes: each control node's callback time per tick of its own, split into its stages
+  (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics).
 
 Prints one table with the targets of the real-time issue and writes ``bench/results/bench.json``.
 ``--quick`` shortens every run (for a smoke test of the script itself; the figures then mean less).
@@ -42,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -53,7 +55,7 @@ from harpy_bringup.graph import cpu_text, stop_processes
 from harpy_driver_template.driver_node import DRIVER_NODE
 from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.names import LEG_CONTROLLER_NODE
+from harpy_msgs_py.names import CONTROL_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_msgs_py.tick_timing import DeadlineLimits
 from harpy_sim_node.world import HarpyWorld, SimConfig
@@ -65,9 +67,10 @@ PUSH = '10:10,0:0.1'
 """1 N s along x at t = 10 s (10 N for 0.1 s)."""
 HOST_LOOP_ITERATIONS = 300_000
 TARGETS = {
-    'rtf_graph_lockstep': 2.0, 'lockstep_vs_direct': 0.6, 'rtf_multiprocess_lockstep': 1.0,
+    'lockstep_vs_direct': 0.8, 'rtf_multiprocess_lockstep': 1.0,
     'recording_cost': 0.10, 'late_tick_fraction': DeadlineLimits.late_tick_fraction,
-    'command_latency_p99_ms': DeadlineLimits.command_latency_p99_ms, 'rss_peak_mb': 400.0,
+    'command_latency_p99_ms': DeadlineLimits.command_latency_p99_ms, 'driver_latency_p99_ms': 1.0,
+    'rss_peak_mb': 400.0,
 }
 
 
@@ -118,6 +121,12 @@ def harpy_run(arguments: list[str], scratch: Path, name: str) -> dict:
     return result
 
 
+def observation_rate_hz(group: str) -> float:
+    """The control node's default publish rate of an observation group (config/control_node.yaml)."""
+    parameters = yaml.safe_load((config_dir() / 'control_node.yaml').read_text())['harpy_control']['ros__parameters']
+    return min(float(parameters['publish'][f'{group}_hz']), CONTROL_RATE_HZ)
+
+
 def host_loop_ms() -> float:
     """Wall time of a fixed pure-Python loop (the best of three), ms: a measure of how fast this host
     runs single-threaded Python at the moment. On a shared virtual machine it varies within minutes
@@ -140,10 +149,10 @@ def realtime_row(result: dict) -> dict:
 
 
 def driver_realtime(seconds: float) -> dict:
-    """The control nodes in real time against the driver template (see the module docstring): the
-    driver's loop timing over ``seconds`` of bus cycles once the controllers answer (the cycles
+    """The control node in real time against the driver template (see the module docstring): the
+    driver's loop timing over ``seconds`` of bus cycles once the controller answers (the cycles
     before the first command are left out, as the sim starts only when its subscribers are there),
-    and the leg controller's fall and fallback counts."""
+    and the control node's fall and fallback counts."""
     bin_dir = Path(sys.executable).parent
     priority = ['-p', f'realtime_priority:={DEFAULT_REALTIME_PRIORITY}']
 
@@ -151,7 +160,7 @@ def driver_realtime(seconds: float) -> dict:
         return subprocess.Popen([str(bin_dir / script), '--ros-args', '--params-file', str(config_dir() / params),
                                  *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
-    reports: dict[str, list[dict[str, str]]] = {DRIVER_NODE: [], LEG_CONTROLLER_NODE: []}
+    reports: dict[str, list[dict[str, str]]] = {DRIVER_NODE: [], CONTROL_NODE: []}
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -165,9 +174,7 @@ def driver_realtime(seconds: float) -> dict:
     listener = Node('bench_driver_listener', context=context)
     listener.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     executor.add_node(listener)
-    processes = [start('harpy-state-estimator', 'state_estimator_node.yaml', priority),
-                 start('harpy-cp-planner', 'cp_planner_node.yaml', []),
-                 start('harpy-leg-controller', 'leg_controller_node.yaml', priority),
+    processes = [start('harpy-control', 'control_node.yaml', priority),
                  start('harpy-driver-template', 'driver_template.yaml', priority)]
     try:
         deadline = time.monotonic() + 30.0
@@ -191,7 +198,7 @@ def driver_realtime(seconds: float) -> dict:
         return float(report['late_tick_fraction']) * int(report['ticks'])
 
     ticks = int(last['ticks']) - int(first['ticks'])
-    leg = reports[LEG_CONTROLLER_NODE][-1] if reports[LEG_CONTROLLER_NODE] else {}
+    leg = reports[CONTROL_NODE][-1] if reports[CONTROL_NODE] else {}
 
     def number(value: str | None) -> float | None:
         return None if value in (None, 'None') else float(value)
@@ -235,7 +242,8 @@ def measure(quick: bool) -> dict:
         host_ms['realtime_driver_template'] = host_loop_ms()
         realtime_driver = driver_realtime(realtime_s)
     host_ms['end'] = host_loop_ms()
-    ticks = int(round(lockstep_s * CONTROL_RATE_HZ)) + 1
+    # /joint_states goes out at the control node's publish.sensors_hz, on the first tick of each period.
+    ticks = int(round(lockstep_s * observation_rate_hz('sensors'))) + 1
     report.update({
         'rtf_graph_lockstep': lockstep['rtf'],
         'rtf_graph_recording': recording['rtf'],
@@ -280,9 +288,8 @@ def table(report: dict) -> str:
     rows = [
         ('physics alone (HarpyWorld + sensor read-out)', f'{report["rtf_physics"]:.2f} x real time', '', ''),
         ('direct loop (four cores, no ROS)', f'{report["rtf_direct"]:.2f} x real time', '', ''),
-        ('graph lockstep, in-process', f'{report["rtf_graph_lockstep"]:.2f} x real time', '>= 2.0',
-         _verdict(report['rtf_graph_lockstep'], TARGETS['rtf_graph_lockstep'], True)),
-        ('  ... against the direct loop', f'{lockstep_vs_direct:.2f}', '>= 0.6',
+        ('control loop lockstep, in-process (sim inside)', f'{report["rtf_graph_lockstep"]:.2f} x real time', '', ''),
+        ('  ... against the direct loop', f'{lockstep_vs_direct:.2f}', '>= 0.8',
          _verdict(lockstep_vs_direct, TARGETS['lockstep_vs_direct'], True)),
         ('graph lockstep, recording every topic', f'{report["rtf_graph_recording"]:.2f} x real time', '', ''),
         ('  ... lockstep again, after it', f'{report["rtf_graph_lockstep_after_recording"]:.2f} x real time', '', ''),
@@ -310,10 +317,11 @@ def table(report: dict) -> str:
             rows.append((label, f'{row["ticks"]} cycles', '', ''))
         rows.append(('  ... late tick fraction', number(row['late_tick_fraction'], '.4f'), '<= 0.005',
                      _verdict(row['late_tick_fraction'], TARGETS['late_tick_fraction'], False)))
+        limit = TARGETS['driver_latency_p99_ms' if key == 'realtime_driver_template' else 'command_latency_p99_ms']
         rows.append(('  ... command latency p50 / p99',
                      f'{number(row["command_latency_p50_ms"], ".3f")} / '
-                     f'{number(row["command_latency_p99_ms"], ".3f")} ms', 'p99 <= 2 ms',
-                     _verdict(row['command_latency_p99_ms'], TARGETS['command_latency_p99_ms'], False)))
+                     f'{number(row["command_latency_p99_ms"], ".3f")} ms', f'p99 <= {limit:g} ms',
+                     _verdict(row['command_latency_p99_ms'], limit, False)))
     width = max(len(row[0]) for row in rows) + 2
     lines = [f'{"benchmark":<{width}}{"result":>24}  {"target":>12}  verdict', '-' * (width + 47)]
     lines += [f'{name:<{width}}{value:>24}  {target:>12}  {verdict}' for name, value, target, verdict in rows]
@@ -335,10 +343,10 @@ def table(report: dict) -> str:
     lines.append('callback time: wall time in each node\'s callbacks per tick of its own (a sim step, an '
                  'estimate, a command, a plan), split into inputs (decode, validate, pair), the core (or '
                  'physics) and the answer (or sensors: encode and publish)')
-    lines.append(f'real time: the sim, estimator and leg controller at SCHED_FIFO {report["realtime_priority"]} '
+    lines.append(f'real time: the control loop (and the sim node, multiprocess) at SCHED_FIFO {report["realtime_priority"]} '
                  '(their logs say where the system refused it), except the normal-scheduler row; lockstep on '
                  'the normal scheduler, except the --realtime-priority row (the planner too)')
-    lines.append('controllers + driver template: the console scripts with their default parameter files '
+    lines.append('control node + driver template: the console scripts with their default parameter files '
                  '(wall time, best-effort sensors), the driver and the chain at SCHED_FIFO '
                  f'{report["realtime_priority"]}, the figures the driver measured from its first answered '
                  'cycle on (no physics: the fake bus of a robot hanging in its harness)')

@@ -29,8 +29,7 @@ from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
 from harpy_msgs_py.convert import ns_to_stamp
 from harpy_msgs_py.diagnostic_keys import REJECTED, REJECTED_TOTAL, counters
-from harpy_msgs_py.names import (BASE_FRAME, COM_FRAME, ESTIMATOR_NODE, JOINT_NAMES, LEG_CONTROLLER_NODE,
-                                 ODOM_FRAME, PLANNER_NODE, SIM_NODE)
+from harpy_msgs_py.names import BASE_FRAME, COM_FRAME, CONTROL_NODE, JOINT_NAMES, ODOM_FRAME, PLANNER_NODE, SIM_NODE
 
 HOSTILE_STAMP_NS = 1_000_001          # off the tick grid
 NAN, INF, HUGE = math.nan, math.inf, 1e9
@@ -192,7 +191,10 @@ def hostile_run(tmp_path_factory, domain_id):
         # Its publishers exist before the graph starts: a fast graph (a 6 s run takes about 4 s of
         # wall time) must still see the whole table for two or more diagnostics periods.
         assert hostile.stdout.readline().strip() == 'ready'
-        result = run_graph(GraphOptions(duration_s=HOSTILE_RUN_S, record_dir=bag_dir), domain_id=domain_id)
+        # As processes: the sim node, the control node over its topics and the planner node, so that
+        # every input of the contract has a subscriber.
+        result = run_graph(GraphOptions(duration_s=HOSTILE_RUN_S, record_dir=bag_dir, multiprocess=True),
+                           domain_id=domain_id)
     finally:
         hostile.send_signal(signal.SIGINT)
         try:
@@ -216,19 +218,16 @@ def test_the_graph_runs_to_its_end_through_the_whole_table(hostile_run):
 
 def test_bad_footsteps_do_not_displace_the_planners_footsteps(hostile_run):
     # The hostile node publishes on /planner/footstep beside the planner. Every footstep the planner
-    # sends must still reach the leg controller: with a subscription depth of 1 a hostile sample
-    # arriving before the good one was taken replaced it, and each lockstep tick so robbed waited
-    # footstep_wait_s (0.5 s of wall time) and went on as if the planner had died (72 waits in this
-    # 6 s run). The planner answers in well under a millisecond, so no wait may expire.
+    # sends must still reach the control loop, and no hostile one may take its place: the swing
+    # foot never falls back on the controller's own placement (a stale footstep).
     result, _, _ = hostile_run
-    control = result.diagnostics[f'{LEG_CONTROLLER_NODE}: control']
-    assert int(control['footstep_waits_expired']) == 0
-    assert control['planner_present'] == 'True'
+    control = result.diagnostics[f'{CONTROL_NODE}: loop']
+    assert int(control['planner_fallback_ticks']) == 0
+    assert control['planner_stale'] == 'False'
 
 
 @pytest.mark.parametrize('status', [
-    f'{ESTIMATOR_NODE}: estimate', f'{LEG_CONTROLLER_NODE}: control', f'{PLANNER_NODE}: capture point QP',
-    f'{SIM_NODE}: commands',
+    f'{CONTROL_NODE}: loop', f'{PLANNER_NODE}: capture point QP', f'{SIM_NODE}: commands',
 ])
 def test_every_node_counts_and_reports_its_rejections(hostile_run, status):
     result, _, _ = hostile_run

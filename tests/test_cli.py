@@ -104,7 +104,7 @@ def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
     summary = json.loads(summary_file.read_text())
     assert summary['survived'] and summary['duration_s'] == pytest.approx(3.0, abs=0.01)
     # Where the control nodes' callback time went: printed and in the JSON, per node and stage.
-    assert 'time per tick' in run.stdout and 'harpy_cp_planner (per plan): inputs' in run.stdout
+    assert 'time per tick' in run.stdout and 'harpy_control: inputs' in run.stdout
     assert set(summary['time_per_tick_us']) == {'harpy_sim', 'harpy_state_estimator', 'harpy_cp_planner',
                                                'harpy_leg_controller'}
     assert all(stages['total'] > 0.0 for stages in summary['time_per_tick_us'].values())

@@ -126,3 +126,31 @@ def test_the_parameter_file_declares_what_the_node_has(ros_context):
     for name, value in in_file.items():
         if name not in overridden:
             assert declared[name] == pytest.approx(value) if isinstance(value, float) else declared[name] == value, name
+
+
+def test_the_planner_from_a_topic_gives_the_commands_of_the_planner_in_the_loop(ros_context):
+    # The same planner core as a harpy-cp-planner node: in lockstep each planning tick waits for its
+    # footstep, so the commands are the direct loop's (the planner takes the stance foot of the tick
+    # before from /gait/stance_foot, sent before the CoM estimate it plans on), but for the CoM's
+    # trip through an Odometry message (its twist rotated into the child frame and back, REP 105,
+    # which changes the last bits of a float64: 1e-11 N m here, held to 1e-6 N m over the run).
+    from harpy_cp_planner.cp_planner_node import CpPlannerNode
+    from harpy_sim_node.pushes import parse_pushes
+    reference = run_direct_loop(DirectLoopConfig(duration_s=DURATION_S, pushes=parse_pushes(PUSH)))
+    node = _sim_node(ros_context, planner_source='topic')
+    planner = CpPlannerNode(context=ros_context, parameter_overrides=[Parameter('lockstep', value=True)])
+    received, _ = _command_log(node, ros_context)
+    executor = EventsExecutor(context=ros_context)
+    executor.add_node(planner)
+    executor.add_node(node)
+    try:
+        wait_for(executor, lambda: node.finished and len(received) >= reference.t.size, 'the run and its commands')
+        waits = node.footstep_waits_expired
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        planner.destroy_node()
+    assert waits == 0
+    assert [command.stamp_ns for command in received] == [round(t * 1e9) for t in reference.t]
+    np.testing.assert_allclose(np.array([command.effort for command in received]), reference.joint_torque,
+                               rtol=0.0, atol=1e-6)

@@ -24,7 +24,7 @@ from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_bringup.errors import GraphError
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
-from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
+from harpy_msgs_py.names import CONTROL_NODE, PLANNER_NODE, SIM_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_sim_node.pushes import Push
 from ros_helpers import blas_thread_counts, fifo_allowed
@@ -38,7 +38,9 @@ MAX_DRIFT_M = 0.10
 @pytest.fixture(scope='module')
 def recorded_run(tmp_path_factory, domain_id):
     bag_dir = tmp_path_factory.mktemp('graph') / 'run'
-    result = run_graph(GraphOptions(duration_s=DURATION_S, record_dir=bag_dir), domain_id=domain_id)
+    # Every observation topic at the control rate: the bag then holds every tick.
+    result = run_graph(GraphOptions(duration_s=DURATION_S, record_dir=bag_dir, observation_rate_hz=500.0),
+                       domain_id=domain_id)
     return result, bag_dir
 
 
@@ -77,19 +79,15 @@ def test_lockstep_graph_reproduces_the_direct_loop(recorded_run, direct_referenc
 
 
 def test_each_control_node_reports_where_its_callback_time_goes(recorded_run):
-    # Every control node reports its callback time per tick of its own, split into stages that add
-    # up to the total. In one process the callbacks of all nodes run one after another on the
-    # executor's thread, so their time (mean per tick times the node's ticks, from the same report)
-    # cannot exceed the wall time of the run.
+    # The control loop reports its time per tick, split into stages that add up to the total. In
+    # one process every callback runs on the executor's thread, so the loop's time (mean per tick
+    # times its ticks, from the same report) cannot exceed the wall time of the run.
     result, _ = recorded_run
     work = result.time_per_tick_us
-    stages = {SIM_NODE: ['inputs', 'physics', 'sensors', 'total'],
-              ESTIMATOR_NODE: ['inputs', 'core', 'answer', 'total'],
-              LEG_CONTROLLER_NODE: ['inputs', 'core', 'answer', 'total'],
-              PLANNER_NODE: ['inputs', 'core', 'answer', 'total']}
+    stages = {CONTROL_NODE: ['inputs', 'read', 'estimator', 'planner', 'leg_controller', 'write', 'observe',
+                             'total']}
     assert {node: list(means) for node, means in work.items()} == stages
-    ticks_key = {SIM_NODE: 'ticks', ESTIMATOR_NODE: 'estimates', LEG_CONTROLLER_NODE: 'commands',
-                 PLANNER_NODE: 'plans'}
+    ticks_key = {CONTROL_NODE: 'ticks'}
     busy_s = 0.0
     for status, values in result.diagnostics.items():
         node = status.split(':')[0]
@@ -109,17 +107,13 @@ def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
     info = bag_tools.bag_info(bag_dir)
     assert info.complete
     ticks = round(DURATION_S * 500.0)
-    # The sim publishes one message per tick on each sensor topic (tick 0 .. the end tick): none
-    # may be dropped in lockstep. Tick 0 goes out once more for each second it waited for its first
-    # command (a slow start; a node that had answered it answers again). Ground truth goes out on every 5th
-    # tick (100 Hz of 500 Hz).
-    repeats = int(result.diagnostics[f'{SIM_NODE}: commands']['repeated_ticks'])
-    for topic in (contract.JOINT_STATES.name, contract.IMU.name):
-        assert info.topic(topic).count - repeats in (ticks, ticks + 1), topic
-    assert info.topic(contract.GROUND_TRUTH.name).count in (ticks // 5, ticks // 5 + 1)
-    # Every tick's command answers one sensor tick.
-    commands = info.topic(contract.JOINT_COMMANDS.name).count
-    assert ticks - 1 <= commands <= ticks + 1 + repeats
+    # At the control rate the loop publishes, after each tick's step, the sensors and ground truth
+    # of the tick the world stepped to (ticks 1 .. the end tick) and the command of the tick (ticks
+    # 0 .. the one before the end): none may be dropped in lockstep.
+    for topic in (contract.JOINT_STATES.name, contract.IMU.name, contract.GROUND_TRUTH.name,
+                  contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name):
+        assert info.topic(topic).count == ticks, topic
+    assert int(result.diagnostics[f'{CONTROL_NODE}: loop']['ticks']) == ticks
 
 
 def test_graph_bag_passes_an_independent_reader(recorded_run):
@@ -150,14 +144,14 @@ def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_r
     # /diagnostics (which carries wall-clock solve times).
     _, first_dir = recorded_run
     second_dir = tmp_path / 'again'
-    run_graph(GraphOptions(duration_s=3.0, record_dir=second_dir), domain_id=domain_id)
+    run_graph(GraphOptions(duration_s=3.0, record_dir=second_dir, observation_rate_hz=500.0), domain_id=domain_id)
     first = bag_tools.read_bag(first_dir)
     second = bag_tools.read_bag(second_dir)
-    # The second run covers 3 s: 1,500 ticks; footsteps at gait.footstep_rate_hz, ground truth at
-    # the sim's tool rate (100 Hz), the others once per tick.
+    # The second run covers 3 s: 1,500 ticks; footsteps at gait.footstep_rate_hz, the others once
+    # per tick.
     rates_hz = {contract.JOINT_STATES.name: 500.0, contract.JOINT_COMMANDS.name: 500.0,
                 contract.THRUSTER_COMMAND.name: 500.0, contract.STATE_ESTIMATE.name: 500.0,
-                contract.FOOTSTEP.name: model.footstep_rate_hz, contract.GROUND_TRUTH.name: 100.0}
+                contract.FOOTSTEP.name: model.footstep_rate_hz, contract.GROUND_TRUTH.name: 500.0}
     for topic, rate_hz in rates_hz.items():
         a = [m.data for m in first.messages[topic]]
         b = [m.data for m in second.messages[topic]]
@@ -166,8 +160,9 @@ def test_two_lockstep_runs_record_identical_data(tmp_path, domain_id, recorded_r
 
 
 def test_control_nodes_use_no_simulation_topics(domain_id):
-    # Graph introspection during a run: the estimator, planner and leg controller subscribe to and
-    # publish nothing under /sim/ (so the sim node can be swapped for hardware drivers).
+    # Graph introspection during a multiprocess run: the control node (over the sim node's topics)
+    # and the planner subscribe to and publish nothing under /sim/ (so the sim node can be swapped
+    # for hardware drivers).
     seen: dict[str, set[str]] = {}
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -175,22 +170,22 @@ def test_control_nodes_use_no_simulation_topics(domain_id):
 
     def inspect(now_s, _duration):
         if now_s >= 1.0 and not seen:
-            for name in (ESTIMATOR_NODE, PLANNER_NODE, LEG_CONTROLLER_NODE):
+            for name in (CONTROL_NODE, PLANNER_NODE):
                 subscriptions = observer.get_subscriber_names_and_types_by_node(name, '/')
                 publications = observer.get_publisher_names_and_types_by_node(name, '/')
                 seen[name] = {topic for topic, _ in subscriptions + publications}
 
     try:
-        run_graph(GraphOptions(duration_s=2.0, progress=inspect), domain_id=domain_id)
+        run_graph(GraphOptions(duration_s=2.0, multiprocess=True, progress=inspect), domain_id=domain_id)
     finally:
         observer.destroy_node()
         context.try_shutdown()
-    assert set(seen) == {ESTIMATOR_NODE, PLANNER_NODE, LEG_CONTROLLER_NODE}
+    assert set(seen) == {CONTROL_NODE, PLANNER_NODE}
     for name, topics in seen.items():
         assert topics, name
         assert not [topic for topic in topics if topic.startswith('/sim/')], (name, topics)
-    assert contract.JOINT_STATES.name in seen[ESTIMATOR_NODE]
-    assert contract.FOOTSTEP.name in seen[LEG_CONTROLLER_NODE]
+    assert contract.JOINT_STATES.name in seen[CONTROL_NODE]
+    assert contract.FOOTSTEP.name in seen[CONTROL_NODE]
 
 
 def test_a_graph_refuses_to_run_beside_another_clock_on_its_domain(domain_id):
@@ -273,20 +268,20 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # wall time for the latency (2 ms of sim time at rtf 0.25).
     assert timing['late_tick_limit'] == 0.005
     assert timing['latency_p99_limit_ms'] == pytest.approx(8.0)
-    # The real-time sim steps from its timer: that callback's time is counted too. A step of the
-    # physics (two 1 ms PyBullet steps) is inside the callback that ran it.
-    sim = result.time_per_tick_us[SIM_NODE]
-    assert 0.0 < sim['physics'] < sim['total']
+    # The loop ticks from its timer: that callback's time is counted. A step of the physics (two
+    # 1 ms PyBullet steps) is inside the tick's write, which is inside the tick.
+    loop = result.time_per_tick_us[CONTROL_NODE]
+    assert 0.0 < loop['write'] < loop['total']
 
 
 @pytest.mark.parametrize('realtime, chain', [
-    (True, {SIM_NODE, ESTIMATOR_NODE, LEG_CONTROLLER_NODE}),
-    (False, {SIM_NODE, ESTIMATOR_NODE, PLANNER_NODE, LEG_CONTROLLER_NODE}),
+    (True, {SIM_NODE, CONTROL_NODE}),
+    (False, {SIM_NODE, CONTROL_NODE, PLANNER_NODE}),
 ])
 def test_realtime_priority_is_a_parameter_of_the_chain_processes_only(realtime, chain):
-    # What each tick waits for gets it: in real time sim -> estimator -> leg controller, in lockstep
-    # also the planner (the leg controller awaits its footstep on planning ticks); the tools stay
-    # on the normal scheduler; in one process it is the process's, not a node parameter.
+    # What each tick waits for gets it: in real time sim -> control loop, in lockstep also the
+    # planner (each planning tick waits on its work); the tools stay on the normal scheduler; in one
+    # process it is the process's, not a node parameter.
     options = dict(duration_s=1.0, realtime=realtime, realtime_priority=DEFAULT_REALTIME_PRIORITY)
     multiprocess = graph._overrides(GraphOptions(**options, multiprocess=True, record_dir=Path('unused')))
     assert {entry.node_name: values['realtime_priority'] for entry, values in multiprocess.items()
@@ -300,7 +295,7 @@ def test_every_node_process_gets_the_blas_thread_count():
     # Multiprocess, each node process's blas_threads parameter; in one process, not a node parameter.
     multiprocess = graph._overrides(GraphOptions(duration_s=1.0, multiprocess=True, blas_threads=2))
     assert {values['blas_threads'] for values in multiprocess.values()} == {2}
-    assert len(multiprocess) == 5                       # sim, estimator, planner, leg controller, markers
+    assert len(multiprocess) == 4                       # sim, control loop, planner, markers
     assert not any('blas_threads' in values for values in graph._overrides(GraphOptions(duration_s=1.0)).values())
     with pytest.raises(GraphError, match='blas threads'):
         graph._overrides(GraphOptions(duration_s=1.0, blas_threads=-1))
@@ -385,14 +380,17 @@ def test_ros2_control_effort_array_commands_step_in_place_as_before(recorded_run
     # joint order, /effort_controller/commands) and the sim takes that form instead of
     # /joint_commands: since lockstep pairs the array with the tick it arrives in as it pairs the
     # stamped command, the robot follows the very same trajectory as the default run (its first
-    # 6 s; the default run's 20 s meet issue 4's thresholds).
+    # 6 s; the default run's 20 s meet issue 4's thresholds), compared at the ground truth samples
+    # both runs have.
     reference, _ = recorded_run
     duration_s = 6.0
-    result = run_graph(GraphOptions(duration_s=duration_s, effort_array_commands=True), domain_id=domain_id)
+    result = run_graph(GraphOptions(duration_s=duration_s, effort_array_commands=True, layout='nodes'),
+                       domain_id=domain_id)
     assert result.summary.survived and result.summary.duration_s == pytest.approx(duration_s, abs=0.01)
-    samples = len(result.times_s)
-    np.testing.assert_array_equal(result.times_s, reference.times_s[:samples])
-    assert np.abs(result.positions - reference.positions[:samples]).max() < 1e-9
+    common, ours, theirs = np.intersect1d(np.round(result.times_s * 500.0).astype(int),
+                                          np.round(reference.times_s * 500.0).astype(int), return_indices=True)
+    assert common.size >= result.times_s.size - 1          # all but tick 0, which the loop never publishes
+    assert np.abs(result.positions[ours] - reference.positions[theirs]).max() < 1e-9
 
 
 def test_graph_with_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(domain_id):

@@ -16,12 +16,12 @@ from harpy_bringup import bag_tools
 from harpy_bringup.graph import GraphOptions, run_graph
 from harpy_msgs_py import contract
 from harpy_msgs_py.model import config_dir
-from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE, PLANNER_NODE, SIM_NODE
+from harpy_msgs_py.names import CONTROL_NODE, PLANNER_NODE, SIM_NODE
 from harpy_sim_node.pushes import Push
 
 MAX_TILT_DEG = 15.0
 MAX_HEIGHT_ERROR_M = 0.05
-LEG_STATUS = f'{LEG_CONTROLLER_NODE}: control'
+CONTROL_STATUS = f'{CONTROL_NODE}: loop'
 SIM_STATUS = f'{SIM_NODE}: commands'
 
 
@@ -34,20 +34,20 @@ def check_stepping(result, model):
 
 
 def test_lockstep_graph_keeps_stepping_for_ten_seconds_after_its_planner_died(domain_id, model):
-    # The planner dies at 1 s. The lockstep leg controller stops waiting for its footsteps after
-    # footstep_wait_s, places the feet from its own capture point once the last footstep is stale,
-    # and says so on /diagnostics; the run goes on to the end, reported as one event line.
+    # The planner stage stops at 1 s. The leg controller places the feet from its own capture point
+    # once the last footstep is stale (footstep_timeout_s), and the loop says so on /diagnostics;
+    # the run goes on to the end, reported as one event line.
     result = run_graph(GraphOptions(duration_s=12.0, kills=((PLANNER_NODE, 1.0),)), domain_id=domain_id)
     check_stepping(result, model)
     assert result.summary.duration_s == pytest.approx(12.0, abs=0.01)
     assert len(result.events) == 1 and PLANNER_NODE in result.events[0]
-    leg = result.diagnostics[LEG_STATUS]
+    leg = result.diagnostics[CONTROL_STATUS]
     assert leg['planner_stale'] == 'True' and leg['planner_present'] == 'False'
     # The own placement runs from the kill plus footstep_timeout_s (0.1 s) to the end, 10.9 s of
     # ticks; the last report counted them up to one diagnostics period (steady time) before the end,
     # which is rtf times that in sim seconds of this run.
-    parameters = yaml.safe_load((config_dir() / 'leg_controller_node.yaml').read_text())
-    period_s = parameters[LEG_CONTROLLER_NODE]['ros__parameters']['diagnostics_period_s']
+    parameters = yaml.safe_load((config_dir() / 'control_node.yaml').read_text())
+    period_s = parameters[CONTROL_NODE]['ros__parameters']['diagnostics_period_s']
     report_age_s = float(result.timing['rtf']) * period_s
     assert int(leg['planner_fallback_ticks']) > 0.95 * (12.0 - 1.1 - report_age_s) * 500
 
@@ -57,27 +57,20 @@ def test_a_respawned_planner_takes_over_again(domain_id, model):
                        domain_id=domain_id)
     check_stepping(result, model)
     assert len(result.events) == 1 and 'respawning' in result.events[0]
-    leg = result.diagnostics[LEG_STATUS]
+    leg = result.diagnostics[CONTROL_STATUS]
     assert leg['planner_stale'] == 'False' and leg['planner_present'] == 'True'
 
 
 @pytest.mark.serial
-@pytest.mark.parametrize('victim', [ESTIMATOR_NODE, LEG_CONTROLLER_NODE])
-def test_realtime_graph_goes_to_zero_thrust_and_damping_when_a_control_node_dies(domain_id, victim):
-    # Real time at half the wall clock (margin for a loaded machine), 15 N of thrust. Estimator dead:
-    # the leg controller itself answers the joint states with zero thrust and damping (the sim's
-    # watchdog never needs to engage) and reports it. Leg controller dead: the sim's watchdog
-    # applies zero thrust and damping.
+def test_realtime_graph_goes_to_zero_thrust_and_damping_when_the_control_node_dies(domain_id):
+    # Real time at half the wall clock (margin for a loaded machine), 15 N of thrust, the sim node
+    # and the control node as processes: once the control node's process is killed the sim's
+    # watchdog applies zero thrust and joint damping, as a driver's must.
     result = run_graph(GraphOptions(duration_s=3.0, thrust_n=15.0, realtime=True, realtime_factor=0.5,
-                                    kills=((victim, 1.5),)), domain_id=domain_id)
+                                    multiprocess=True, kills=((CONTROL_NODE, 1.5),)), domain_id=domain_id)
     sim = result.diagnostics[SIM_STATUS]
     assert float(sim['applied_thrust_n']) == 0.0
-    if victim == ESTIMATOR_NODE:
-        leg = result.diagnostics[LEG_STATUS]
-        assert leg['estimate_lost'] == 'True' and int(leg['estimate_timeouts']) > 0
-        assert sim['watchdog_joint'] == 'False' and sim['watchdog_thrust'] == 'False'
-    else:
-        assert sim['watchdog_joint'] == 'True' and sim['watchdog_thrust'] == 'True'
+    assert sim['watchdog_joint'] == 'True' and sim['watchdog_thrust'] == 'True'
 
 
 @pytest.mark.serial
@@ -115,7 +108,7 @@ def test_a_fallen_robot_gains_no_energy(domain_id, realtime):
                        domain_id=domain_id)
     fell_at_s = result.summary.fell_at_s
     assert not result.summary.survived and fell_at_s < 3.5
-    assert result.diagnostics[LEG_STATUS]['fallen'] == 'True'
+    assert result.diagnostics[CONTROL_STATUS]['fallen'] == 'True'
     assert result.positions[result.times_s > fell_at_s + 1.0, 2].max() < 0.65
     speed = np.linalg.norm(result.velocities, axis=1)
     assert speed[result.times_s > fell_at_s + 3.0].max() < 0.05

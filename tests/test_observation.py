@@ -37,3 +37,12 @@ def test_the_expected_cost_rises_at_once_and_decays_geometrically():
     gate.record_cost(0.0)
     gate.record_cost(0.0)
     assert abs(gate.cost_s - COST_DECAY ** 2) < 1e-15
+
+
+def test_a_skipped_topic_is_tried_again_once_its_expected_cost_has_decayed():
+    # One 10 ms publish against 1 ms of slack per tick: skipped until 0.01 * 0.95^n < 0.001, i.e.
+    # n = ceil(log(0.1) / log(0.95)) = 45 skips, then sent again.
+    gate = TryPublish(rate_hz=1.0)
+    gate.record_cost(0.010)
+    sent_at = next(n for n in range(1000) if gate.publish(lambda: None, time.perf_counter() + 0.001))
+    assert sent_at == 45

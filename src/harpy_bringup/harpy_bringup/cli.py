@@ -120,6 +120,9 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
                              "controller in one loop per tick, with the sim inside it (with --multiprocess: "
                              "the sim node and the planner node as processes of their own); nodes: each "
                              "algorithm its own node, joined by topics (the earlier design)")
+    parser.add_argument('--observe-rate', type=_positive_float, default=None, metavar='HZ',
+                        help="with the control loop: every observation topic at HZ (500: every tick, "
+                             "e.g. to record every tick; default: config/control_node.yaml's publish rates)")
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help='executor of the graph, or of each node process (default: events, '
                              'the faster one)')
@@ -371,6 +374,7 @@ def _run(args: argparse.Namespace) -> int:
                            realtime_priority=priority,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
                            multiprocess=args.multiprocess, layout=args.layout,
+                           observation_rate_hz=args.observe_rate,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
                            effort_array_commands=args.effort_array,
                            progress=_progress if args.duration >= 5.0 else None,

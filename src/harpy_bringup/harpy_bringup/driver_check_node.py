@@ -35,7 +35,7 @@ from harpy_bringup.driver_check import (CommandRecord, DriverRecording, DriverRe
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import stamp_to_ns
 from harpy_msgs_py.model import config_dir, load_model
-from harpy_msgs_py.names import ESTIMATOR_NODE, LEG_CONTROLLER_NODE
+from harpy_msgs_py.names import CONTROL_NODE
 from harpy_msgs_py.samples import JointCommand, ThrusterCommand
 
 CHECK_NODE = 'harpy_driver_check'
@@ -43,9 +43,8 @@ COMMAND_START, COMMAND_STOP = 0.35, 0.6
 """Fractions of the recording: commands are sent between them."""
 PHASE_PERIOD_S = 0.005
 SENSOR_TOPICS = (contract.JOINT_STATES, contract.IMU)
-SENSOR_READERS = ((ESTIMATOR_NODE, 'state_estimator_node.yaml', (contract.JOINT_STATES, contract.IMU)),
-                  (LEG_CONTROLLER_NODE, 'leg_controller_node.yaml', (contract.JOINT_STATES,)))
-"""Control nodes that subscribe the driver's sensors: node, parameter file, topics."""
+SENSOR_READERS = ((CONTROL_NODE, 'control_node.yaml', (contract.JOINT_STATES, contract.IMU)),)
+"""The control node, which subscribes the driver's sensors: node, parameter file, topics."""
 DEFAULT_SENSOR_QOS = 'best_effort'
 """The nodes' ``sensor_qos`` default (their ParamSpec) when the parameter file does not set it."""
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.BEST_EFFORT,

@@ -57,11 +57,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from harpy_bringup.errors import GraphError
 from harpy_bringup.metrics import RunSummary, summarize
+from harpy_control.observers import rate_specs
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
@@ -73,6 +75,8 @@ from harpy_msgs_py.work_timing import means_from_diagnostics
 from harpy_sim_node.pushes import Push
 
 MONITOR_NODE = 'harpy_graph_monitor'
+MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+"""The monitor's ground truth: every message of a lockstep run (batches of ticks at up to 500 Hz)."""
 TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fraction', 'overruns', 'rtf',
                'ticks', 'late_tick_limit', 'latency_p99_limit_ms')
 """Loop timing the sim reports on /diagnostics (see :mod:`harpy_sim_node.sim_node`; the limits in
@@ -134,6 +138,9 @@ class GraphOptions:
     blas_threads: int = 1
     """Threads of the BLAS/LAPACK libraries in each process of the graph (node_main's
     ``blas_threads``; 0 = the libraries' own default)."""
+    observation_rate_hz: float | None = None
+    """Layout 'loop': every observation topic of the control node at this rate, Hz (the control rate:
+    every tick, as a bag of every tick needs); None keeps config/control_node.yaml's rates."""
     layout: str = 'loop'
     """'loop': the control node runs the estimator, planner and leg controller in one loop per tick
     (in-process with the simulator inside it; multiprocess over the sim node's topics, with the
@@ -228,6 +235,8 @@ def _loop_overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]
         'planner.use_qp': options.use_qp, 'planner.thrust_in_qp': options.thrust_in_qp}
     if options.thrust_n is not None:
         control['leg.thrust_n'] = float(options.thrust_n)
+    if options.observation_rate_hz is not None:
+        control.update({spec.name: float(options.observation_rate_hz) for spec in rate_specs()})
     result: dict[_NodeEntry, dict[str, object]] = {}
     if options.multiprocess:
         sim = _sim_overrides(options, tools, controllers=1)
@@ -318,12 +327,12 @@ def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     if options.record_dir is not None:
         result[RECORDER] = {'output': str(options.record_dir), 'use_sim_time': True}
     pins = dict(options.cpu_affinity)
+    if pins and not options.multiprocess:
+        raise GraphError('cpu affinity pins node processes: it needs the multiprocess graph')
     unknown = sorted(set(pins) - {entry.node_name for entry in result})
     if unknown:
         raise GraphError(f'cpu affinity for unknown nodes {unknown}; the nodes are '
                          f'{sorted(entry.node_name for entry in result)}')
-    if pins and not options.multiprocess:
-        raise GraphError('cpu affinity pins node processes: it needs the multiprocess graph')
     for entry, overrides in result.items():
         if entry.node_name in pins:
             overrides['cpu_affinity'] = pins[entry.node_name]
@@ -385,7 +394,8 @@ class GraphMonitor(Node):
         self.sim_diagnostics: dict[str, str] = {}
         self.diagnostics: dict[str, dict[str, str]] = {}
         """The latest /diagnostics status of every node, by status name: level, message and values."""
-        contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth, raw=True)
+        # Deep: the control loop in lockstep publishes a batch of ticks before the executor gets here.
+        contract.GROUND_TRUTH.subscribe(self, self._on_ground_truth, raw=True, qos=MONITOR_QOS)
         contract.STANCE_FOOT.subscribe(self, self._on_stance)
         contract.DIAGNOSTICS.subscribe(self, self._on_diagnostics)
 
@@ -558,6 +568,7 @@ class _Members:
                 self.processes[name].kill()
                 self.processes[name].wait()
             elif name == PLANNER_NODE and CONTROL_NODE in self.nodes:
+                self._entries[name] = PLANNER
                 self.nodes[CONTROL_NODE].chain.planner_enabled = False
                 self._died(name, 'stopped in the control loop (fault drill)')
             elif name in self.nodes:

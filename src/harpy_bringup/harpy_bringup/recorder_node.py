@@ -316,8 +316,11 @@ class RecorderNode(Node):
 
     def _report(self, message: str, error: bool = False) -> None:
         """Log ``message``, or print it once the context is shut down (at exit)."""
-        if self.context.ok():
-            (self.get_logger().error if error else self.get_logger().info)(message)
+        # Two call sites: rclpy refuses one call site logging at two severities.
+        if self.context.ok() and error:
+            self.get_logger().error(message)
+        elif self.context.ok():
+            self.get_logger().info(message)
         else:
             print(f'[{RECORDER_NODE}] {message}', file=sys.stderr)
 

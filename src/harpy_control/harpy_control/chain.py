@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,6 +50,18 @@ ESTIMATOR, PLANNER, LEG_CONTROLLER = 'estimator', 'planner', 'leg_controller'
 STAGES = (ESTIMATOR, PLANNER, LEG_CONTROLLER)
 
 
+@dataclass(frozen=True)
+class Estimate:
+    """The estimator stage's output (odom): base, whole-body CoM and the filter covariance (None from
+    an outside estimate)."""
+
+    base: BaseState
+    com: BaseState
+    covariance: np.ndarray | None
+    outside_plan_due: bool = False
+    """The tick is one the outside planner plans on (``planner_source`` 'topic', its rate gate)."""
+
+
 @dataclass
 class ChainOutput:
     """One tick's result: the command and what the stages computed on the way (odom frame)."""
@@ -65,6 +77,8 @@ class ChainOutput:
     """(6, 6) filter covariance of this tick's estimate (None unless estimated in the loop)."""
     new_stance: bool
     """The command begins a step (or is the first): /gait/stance_foot has news."""
+    outside_plan_due: bool
+    """The outside planner plans on this tick's CoM (it goes out for it)."""
 
 
 def _check_source(name: str, value: str) -> str:
@@ -90,6 +104,11 @@ class ControlChain:
         self.cmd_vel_heading = np.zeros(2)
         """/cmd_vel linear x, y in the robot's heading frame, m/s (the planner turns it into odom)."""
         self.planner_enabled = True
+        """The planner stage in the loop runs (False: a killed planner; the leg controller's own
+        foot placement takes over once the last footstep is stale)."""
+        self.outside_planner_present = True
+        """``planner_source`` 'topic': footsteps are expected on planning ticks (False after a lockstep
+        wait for one ran out, until the next arrives)."""
         self.timing = WorkTiming(STAGES)
         """Wall time of each stage (the loop that runs the chain counts the ticks)."""
         self.failure: str | None = None
@@ -107,6 +126,7 @@ class ControlChain:
         self.last_plan: PlanResult | None = None
         self.outside_estimate: BaseState | None = None
         self.plan_gate.reset()
+        self.outside_planner_present = True
 
     def recover(self) -> None:
         """Clear a latched failure: the chain runs its stages again from the next tick."""
@@ -132,52 +152,69 @@ class ControlChain:
                imu_reading_stamp_ns: int | None = None) -> ChainOutput:
         """One tick: the command answering the sensors of ``joints.stamp_ns`` (``imu_reading_stamp_ns``:
         see :meth:`harpy_leg_control.estimator.StateEstimator.update`)."""
+        return self.control(joints, self.estimate(joints, imu, imu_reading_stamp_ns))
+
+    def estimate(self, joints: JointStateSample, imu: ImuSample,
+                 imu_reading_stamp_ns: int | None = None) -> Estimate | None:
+        """The tick's first stage: base and CoM, or None when the tick gets the safe command (a latched
+        failure, or no fresh outside estimate)."""
         if self.failure is not None:
-            return self._safe(joints)
-        stage = ESTIMATOR
+            return None
+        start = time.perf_counter()
         try:
-            clock = time.perf_counter
-            start = clock()
             estimated = self._estimate(joints, imu, imu_reading_stamp_ns)
-            if estimated is None:
-                self.estimate_timeouts += 1
-                return self._safe(joints)
-            base, com, covariance = estimated
-            planned = clock()
-            stage = PLANNER
-            plan = self._plan(com)
+        except Exception as error:  # noqa: BLE001 -- any stage error deactivates the chain
+            self.failure = f'{ESTIMATOR}: {type(error).__name__}: {error}'
+            return None
+        self.timing.add(ESTIMATOR, time.perf_counter() - start)
+        if estimated is None:
+            self.estimate_timeouts += 1
+            return None
+        plan_due = (self.planner_source == 'topic' and self.outside_planner_present
+                    and self.plan_gate.take(estimated.com.stamp_ns))
+        return replace(estimated, outside_plan_due=plan_due)
+
+    def control(self, joints: JointStateSample, estimate: Estimate | None) -> ChainOutput:
+        """The tick's other stages on ``estimate``: the plan (in the loop, on its ticks) and the leg
+        controller's command; the safe command without an estimate."""
+        if estimate is None or self.failure is not None:
+            return self._safe(joints)
+        clock = time.perf_counter
+        stage = PLANNER
+        try:
+            start = clock()
+            plan = self._plan(estimate.com)
             controlled = clock()
             stage = LEG_CONTROLLER
             had_stance = self.controller.gait.started
-            command = self.controller.update(joints, base, None, self.footstep, self.horizontal_thrust)
+            command = self.controller.update(joints, estimate.base, None, self.footstep, self.horizontal_thrust)
             if not _finite_command(command):
                 raise FloatingPointError(f'command at {joints.stamp_ns} ns is not finite')
         except Exception as error:  # noqa: BLE001 -- any stage error deactivates the chain
             self.failure = f'{stage}: {type(error).__name__}: {error}'
             return self._safe(joints)
-        timing = self.timing
-        timing.add(ESTIMATOR, planned - start)
-        timing.add(PLANNER, controlled - planned)
-        timing.add(LEG_CONTROLLER, clock() - controlled)
+        self.timing.add(PLANNER, controlled - start)
+        self.timing.add(LEG_CONTROLLER, clock() - controlled)
         self.stance = command.stance
         self.thrust_setpoint_n = command.thrust_setpoint_n
-        return ChainOutput(command, base, com, plan, covariance, command.new_step or not had_stance)
+        return ChainOutput(command, estimate.base, estimate.com, plan, estimate.covariance,
+                           command.new_step or not had_stance, estimate.outside_plan_due)
 
     def _estimate(self, joints: JointStateSample, imu: ImuSample,
-                  imu_reading_stamp_ns: int | None) -> tuple[BaseState, BaseState, np.ndarray | None] | None:
+                  imu_reading_stamp_ns: int | None) -> Estimate | None:
         """Base and whole-body CoM in odom (and the filter covariance), or None without a fresh
         outside estimate."""
         if self.estimator_source == 'loop':
             stance = self.stance
             output = self.estimator.update(imu, joints, None if stance is None else stance.foot,
                                            imu_reading_stamp_ns)
-            return output.base, output.com, output.covariance
+            return Estimate(output.base, output.com, output.covariance)
         base = self.outside_estimate
         if base is None or joints.stamp_ns - base.stamp_ns > self.max_estimate_age_ns:
             return None
         com = self._whole_body_com.com_state(base, rotation_matrix(base.orientation), joints.position,
                                              joints.velocity)
-        return base, com, None
+        return Estimate(base, com, None)
 
     def _plan(self, com: BaseState) -> PlanResult | None:
         """Plan on the ticks the rate gate passes (planner in the loop and enabled)."""
@@ -197,7 +234,7 @@ class ControlChain:
 
     def _safe(self, joints: JointStateSample) -> ChainOutput:
         command = self.controller.safe_command(joints)
-        return ChainOutput(command, None, None, None, None, False)
+        return ChainOutput(command, None, None, None, None, False, False)
 
 
 def _finite_command(command: LegCommand) -> bool:

@@ -54,7 +54,7 @@ from harpy_msgs_py.samples import HorizontalThrust
 from harpy_control import stage_params as stages
 from harpy_control.chain import SOURCES, ControlChain
 from harpy_control.hardware_setup import HARDWARE, build_hardware, sim_specs
-from harpy_control.loop import OBSERVE, ControlLoop, RealtimePacer, TickResult
+from harpy_control.loop import OBSERVE, ControlLoop, PendingTick, RealtimePacer, TickResult
 from harpy_control.observers import Observers, rate_specs
 from harpy_control.topic_hardware import JOINT_COMMAND_OUTPUTS
 from harpy_cp_planner.footstep_planner import FootstepPlanner
@@ -92,6 +92,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('max_estimate_age_s', 0.04, 'estimator_source topic: an outside estimate older than this '
               '(against the joint state) gives the safe command, s', minimum=0.001, maximum=10.0,
               read_only=True),
+    ParamSpec('footstep_wait_s', 0.5, 'lockstep, planner_source topic: wall seconds a planning tick waits for '
+              'its footstep before the planner counts as gone (the leg controller then places the feet '
+              'itself once the last footstep is stale)', minimum=0.001, maximum=3600.0, read_only=True),
     ParamSpec('joint_command_output', 'joint_state', 'topics: /joint_commands, the ros2_control effort '
               'array on effort_command_topic, or both', choices=JOINT_COMMAND_OUTPUTS, read_only=True),
     ParamSpec('effort_command_topic', contract.EFFORT_ARRAY_TOPIC, 'topic of the effort array', read_only=True),
@@ -113,11 +116,13 @@ class ControlNode(Node):
         self.lockstep = p['mode'] == 'lockstep'
         sim = declare_parameters(self, sim_specs()) if p['hardware'] == 'sim' else {}
         self.hardware = build_hardware(self, p, sim, model, self._on_frame, self._reject)
-        self.loop = ControlLoop(self.hardware, self.chain)
+        self.loop = ControlLoop(self.hardware, self.chain,
+                                await_outside_plan=self.lockstep and p['planner_source'] == 'topic')
+        self._pending: PendingTick | None = None
+        self._pending_wall = 0.0
+        self.footstep_waits_expired = 0
         self.world = getattr(self.hardware, 'world', None)
         rates = {name[len('publish.'):-len('_hz')]: value for name, value in p.items() if name.startswith('publish.')}
-        if p['planner_source'] == 'topic':      # the outside planner plans on every CoM estimate it takes
-            rates['estimate'] = max(rates['estimate'], p['control_rate_hz'])
         self.observers = Observers(self, rates, sim_inside=self.world is not None,
                                    commands_observed=p['hardware'] != 'topics')
         self.observers.publish_setpoint(self.chain.controller.thrust_n)
@@ -136,6 +141,8 @@ class ControlNode(Node):
         if p['hardware'] != 'topics':
             period_s = 0.001 if self.lockstep else self._pacer.wall_period_ns / 1e9
             self._tick_timer = self.create_timer(period_s, self._on_timer, clock=steady)
+        if self.loop.await_outside_plan:
+            self.create_timer(0.01, self._check_footstep_wait, clock=steady)
 
     # ------------------------------------------------------------ set-up
 
@@ -196,6 +203,7 @@ class ControlNode(Node):
         for tick in self._pacer.due_ticks(now):
             self._run_tick(tick * self.hardware.control_period_ns, self._pacer.deadline_ns(tick))
             if self.finished:
+                self._publish_diagnostics()     # the end time's figures, once
                 break
         for _ in range(self._pacer.overruns - overruns):
             self.loop.timing.overrun()
@@ -209,8 +217,10 @@ class ControlNode(Node):
     def _run_lockstep_batch(self) -> None:
         end = time.perf_counter() + LOCKSTEP_BATCH_S
         period = self.hardware.control_period_ns
-        while not self.finished and time.perf_counter() < end:
+        while not self.finished and self._pending is None and time.perf_counter() < end:
             self._run_tick(self.loop.ticks * period, None)
+        if self.finished:
+            self._publish_diagnostics()         # the end time's figures, once
 
     def _on_frame(self) -> None:
         """topics: a tick's sensors are paired: run it, with a deadline one period from now."""
@@ -225,6 +235,31 @@ class ControlNode(Node):
         result = self.loop.tick(now_ns, deadline_wall_ns)
         if result is None:
             return None
+        if isinstance(result, PendingTick):        # the outside planner plans on this tick's CoM
+            self._pending, self._pending_wall = result, time.monotonic()
+            self.observers.publish_com(result.estimate.com)
+            self.loop.work.add_callback(time.perf_counter() - start)
+            return None
+        return self._after_tick(result, start)
+
+    def _finish_pending(self) -> None:
+        start = time.perf_counter()
+        pending, self._pending = self._pending, None
+        self._after_tick(self.loop.finish(pending), start, com_sent=True)
+
+    def _check_footstep_wait(self) -> None:
+        """Lockstep: a planning tick that waited footstep_wait_s goes on without its footstep."""
+        if self._pending is None or time.monotonic() - self._pending_wall < self.params['footstep_wait_s']:
+            return
+        self.chain.outside_planner_present = False
+        self.footstep_waits_expired += 1
+        self.get_logger().warning(f'no footstep for {self.params["footstep_wait_s"]:g} s: the planner counts as '
+                                  'gone, the feet follow the controller\'s own capture point')
+        self._finish_pending()
+
+    def _after_tick(self, result: TickResult, start: float, com_sent: bool = False) -> TickResult:
+        """What follows a tick's write: a failure's report, the observations, the timing."""
+        deadline_wall_ns = result.deadline_wall_ns
         if self.chain.failure is not None and self._reported_failure is None:
             self._reported_failure = self.chain.failure
             self.get_logger().error(f'stage failed, safe command (zero thrust, joint damping) from now on: '
@@ -234,7 +269,7 @@ class ControlNode(Node):
         if deadline_wall_ns is not None:
             deadline_s = time.perf_counter() + (deadline_wall_ns - time.monotonic_ns()) * 1e-9
         observe = time.perf_counter()
-        self.observers.publish_tick(result, self.world, deadline_s)
+        self.observers.publish_tick(result, self.world, deadline_s, com_sent)
         end = time.perf_counter()
         self.loop.work.add(OBSERVE, end - observe)
         self.loop.work.add_callback(end - start)
@@ -290,9 +325,17 @@ class ControlNode(Node):
 
     def _on_footstep(self, data: bytes) -> None:
         try:
-            self.chain.offer_footstep(wire.decode_footstep(data))
+            footstep = wire.decode_footstep(data)
+            _check_not_older(footstep.stamp_ns, self.chain.footstep, 'footstep')
         except MessageValidationError as error:
             self._reject(contract.FOOTSTEP.name, error.reason, str(error))
+            return
+        self.chain.offer_footstep(footstep)
+        if not self.chain.outside_planner_present:
+            self.chain.outside_planner_present = True
+            self.get_logger().info('footsteps arrive again: awaiting them on planning ticks')
+        if self._pending is not None and footstep.stamp_ns == self._pending.stamp_ns:
+            self._finish_pending()
 
     def _on_horizontal_thrust(self, msg: Vector3Stamped) -> None:
         try:
@@ -301,6 +344,7 @@ class ControlNode(Node):
             if frame_id != ODOM_FRAME or force[2] != 0.0 or not float(np.hypot(force[0], force[1])) <= limit:
                 raise MessageValidationError('out_of_range', f'horizontal thrust {list(force)} N in {frame_id!r}: '
                                                              f'odom, z = 0 and |(x, y)| <= {limit:g} N')
+            _check_not_older(stamp_ns, self.chain.horizontal_thrust, 'horizontal thrust')
         except MessageValidationError as error:
             self._reject(contract.HORIZONTAL_THRUST.name, error.reason, str(error))
             return
@@ -312,6 +356,7 @@ class ControlNode(Node):
             if (frame_id, child_frame_id) != (ODOM_FRAME, BASE_FRAME):
                 raise MessageValidationError('wrong_frame', f'estimate must be {ODOM_FRAME!r} -> {BASE_FRAME!r}, '
                                                             f'got {frame_id!r} -> {child_frame_id!r}')
+            _check_not_older(state.stamp_ns, self.chain.outside_estimate, 'estimate')
         except MessageValidationError as error:
             self._reject(contract.STATE_ESTIMATE.name, error.reason, str(error))
             return
@@ -335,6 +380,8 @@ class ControlNode(Node):
             'failure': chain.failure or 'none', 'rtf': self.rtf, 'plans': chain.plans,
             'estimate_timeouts': chain.estimate_timeouts, 'fallbacks': controller.fallbacks,
             'fallen': controller.fallen, 'planner_stale': controller.planner_stale,
+            'planner_present': chain.planner_enabled and chain.outside_planner_present,
+            'footstep_waits_expired': self.footstep_waits_expired, 'planner_fallback_ticks': controller.planner_fallback_ticks,
             'steps': controller.gait.steps, 'missed_touchdowns': controller.gait.missed_touchdowns,
             'thrust_n': controller.thrust_n,
             **self.loop.timing.as_dict(),
@@ -344,6 +391,8 @@ class ControlNode(Node):
         if self.world is not None:
             values['sim_time_s'] = self.world.time_ns / 1e9
             values['watchdog_ticks'] = self.hardware.watchdog_ticks
+            applied = self.hardware.last_applied
+            values['applied_thrust_n'] = float(np.linalg.norm(applied.thrust)) if applied is not None else 0.0
         values.update(rejection_values(self.rejected))
         return values
 
@@ -371,6 +420,14 @@ class ControlNode(Node):
         if getattr(self, 'hardware', None) is not None:
             self.hardware.close()
         super().destroy_node()
+
+
+def _check_not_older(stamp_ns: int, current, what: str) -> None:
+    """Refuse an outside stage's output older than the one in use (a stray or replayed message; a
+    restarted run clears the one in use first)."""
+    if current is not None and stamp_ns < current.stamp_ns:
+        raise MessageValidationError('older', f'{what} stamped {stamp_ns} ns is older than the one in use '
+                                              f'({current.stamp_ns} ns)')
 
 
 def _reason(build, *args) -> str | None:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from harpy_msgs_py.tick_timing import TickTiming
 from harpy_msgs_py.work_timing import WorkTiming
 
-from harpy_control.chain import STAGES, ChainOutput, ControlChain
+from harpy_control.chain import STAGES, ChainOutput, ControlChain, Estimate
 from harpy_control.hardware import HardwareInterface, SensorFrame
 
 READ, WRITE, OBSERVE = 'read', 'write', 'observe'
@@ -52,16 +52,35 @@ class TickResult:
         return self.deadline_wall_ns is not None and self.write_wall_ns > self.deadline_wall_ns
 
 
-class ControlLoop:
-    """read -> chain -> write on ``hardware`` (see the module docstring)."""
+@dataclass
+class PendingTick:
+    """A tick read and estimated that waits for the outside planner's footstep (lockstep with
+    ``planner_source`` 'topic'): :meth:`ControlLoop.finish` completes it."""
 
-    def __init__(self, hardware: HardwareInterface, chain: ControlChain) -> None:
+    frame: SensorFrame
+    estimate: Estimate
+    start_wall_ns: int
+    read_wall_ns: int
+    deadline_wall_ns: int | None
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.frame.stamp_ns
+
+
+class ControlLoop:
+    """read -> chain -> write on ``hardware`` (see the module docstring). With ``await_outside_plan``
+    (lockstep, planner from a topic) a planning tick stops after its estimate: :meth:`tick` returns a
+    :class:`PendingTick`, and :meth:`finish` completes it once the footstep is in."""
+
+    def __init__(self, hardware: HardwareInterface, chain: ControlChain, await_outside_plan: bool = False) -> None:
         self.hardware, self.chain = hardware, chain
+        self.await_outside_plan = await_outside_plan
         self.timing = TickTiming()
         self.work = chain.timing = WorkTiming(WORK_STAGES)
         self.ticks = 0
 
-    def tick(self, now_ns: int = 0, deadline_wall_ns: int | None = None) -> TickResult | None:
+    def tick(self, now_ns: int = 0, deadline_wall_ns: int | None = None) -> TickResult | PendingTick | None:
         """Run one tick on the sensors due by ``now_ns`` (hardware time, ns from the start); None when
         the hardware has none. ``deadline_wall_ns``: the steady time the write must come by."""
         clock = time.monotonic_ns
@@ -70,20 +89,30 @@ class ControlLoop:
         if frame is None:
             return None
         read_wall = clock()
-        index = frame.stamp_ns // self.hardware.control_period_ns
-        timing = self.timing
-        timing.sensors_published(index, read_wall)
-        output = self.chain.update(frame.joints, frame.imu, frame.imu_reading_stamp_ns)
+        self.work.add(READ, (read_wall - start) * 1e-9)
+        self.timing.sensors_published(frame.stamp_ns // self.hardware.control_period_ns, read_wall)
+        estimate = self.chain.estimate(frame.joints, frame.imu, frame.imu_reading_stamp_ns)
+        pending = PendingTick(frame, estimate, start, read_wall, deadline_wall_ns)
+        if self.await_outside_plan and estimate is not None and estimate.outside_plan_due:
+            return pending
+        return self.finish(pending)
+
+    def finish(self, pending: PendingTick) -> TickResult:
+        """The rest of the tick: the chain's control stages, the write, and the tick's timing."""
+        clock = time.monotonic_ns
+        frame = pending.frame
+        output = self.chain.control(frame.joints, pending.estimate)
         written = clock()
         self.hardware.write(output.command)
         write_wall = clock()
+        index = frame.stamp_ns // self.hardware.control_period_ns
+        timing = self.timing
+        timing.command_received(index, write_wall)
+        result = TickResult(frame, output, pending.read_wall_ns, write_wall, pending.deadline_wall_ns)
+        timing.tick_stepped(index, index - 1 if result.late else index)
         work = self.work
-        work.add(READ, (read_wall - start) * 1e-9)
         work.add(WRITE, (write_wall - written) * 1e-9)
         work.tick()
-        timing.command_received(index, write_wall)
-        result = TickResult(frame, output, read_wall, write_wall, deadline_wall_ns)
-        timing.tick_stepped(index, index - 1 if result.late else index)
         self.ticks += 1
         return result
 

@@ -9,8 +9,8 @@ written:
 - the deadline: the publish is skipped, and counted in :attr:`TryPublish.skipped`, when its expected
   cost would end it after the tick's deadline (``now + cost > deadline``). The expected cost is the
   longest of its recent publishes (it rises at once to a slower one and decays by
-  :data:`COST_DECAY` per publish towards faster ones), so one slow publish makes the next ones
-  careful. In lockstep the deadline is infinite: nothing is skipped and no message is lost.
+  :data:`COST_DECAY` per publish towards faster ones, and by the same factor at each skip, so that
+  one slow publish makes the next ones careful without silencing the topic). In lockstep the deadline is infinite: nothing is skipped and no message is lost.
 """
 
 from __future__ import annotations
@@ -49,6 +49,7 @@ class TryPublish:
         start = time.perf_counter()
         if not self.fits(start, deadline_s):
             self.skipped += 1
+            self.cost_s *= COST_DECAY         # so that one slow publish does not silence the topic
             return False
         send()
         self.record_cost(time.perf_counter() - start)

@@ -76,8 +76,14 @@ class Observers:
         self._pub[contract.THRUST_SETPOINT.name].publish(vector_to_msg(stamp, WORLD_FRAME,
                                                                        np.array([0.0, 0.0, thrust_n])))
 
-    def publish_tick(self, tick: TickResult, world: Any = None, deadline_s: float = NO_DEADLINE) -> None:
-        """The observations of one tick; ``world`` is the HarpyWorld inside (after its step), or None."""
+    def publish_com(self, com) -> None:
+        """The whole-body CoM estimate now, for an outside planner that plans on it."""
+        self._pub[contract.COM_ESTIMATE.name].publish(wire.encode_odometry(com, ODOM_FRAME, COM_FRAME))
+
+    def publish_tick(self, tick: TickResult, world: Any = None, deadline_s: float = NO_DEADLINE,
+                     com_sent: bool = False) -> None:
+        """The observations of one tick; ``world`` is the HarpyWorld inside (after its step), or None;
+        ``com_sent``: the CoM estimate already went out for an outside planner."""
         output, stamp = tick.output, tick.frame.stamp_ns
         send = self._sender(stamp, deadline_s)
         pub = self._pub
@@ -87,7 +93,9 @@ class Observers:
         if self._sim_inside and world is not None:
             self._publish_world(world, self._sender(world.time_ns, deadline_s))
         if output.base is not None:
-            send('estimate', lambda: self._publish_estimate(output))
+            send('estimate', lambda: self._publish_estimate(output, with_com=not com_sent))
+            if output.outside_plan_due and not com_sent:
+                self.publish_com(output.com)
         plan = output.plan
         if plan is not None:
             send('footstep', lambda: pub[contract.FOOTSTEP.name].publish(wire.encode_footstep(plan.footstep)))
@@ -119,7 +127,7 @@ class Observers:
         for topic, contact in zip((contract.CONTACT_LEFT, contract.CONTACT_RIGHT), world.contact_forces()):
             pub[topic.name].publish(wire.encode_contact(contact, WORLD_FRAME))
 
-    def _publish_estimate(self, output) -> None:
+    def _publish_estimate(self, output, with_com: bool) -> None:
         pub = self._pub
         covariance = output.covariance
         if covariance is not None:
@@ -128,8 +136,8 @@ class Observers:
         else:
             odom = wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME)
         pub[contract.STATE_ESTIMATE.name].publish(odom)
-        if output.com is not None:
-            pub[contract.COM_ESTIMATE.name].publish(wire.encode_odometry(output.com, ODOM_FRAME, COM_FRAME))
+        if with_com and not output.outside_plan_due:
+            self.publish_com(output.com)
 
     def _publish_plan_tools(self, plan, stamp_ns: int) -> None:
         pub = self._pub

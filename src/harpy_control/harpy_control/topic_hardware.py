@@ -7,8 +7,9 @@ either order; one tick each), otherwise each joint state goes with the newest IM
 is older than ``max_imu_age_ns`` (the IMU sample then carries the joint state's stamp, and the
 reading's own stamp is kept for the gyro bias). The loop runs when a tick's sensors are paired:
 :attr:`on_frame` is called, and its :meth:`read` gives that frame. :meth:`write` publishes
-/joint_commands (stamped with the frame's stamp), or the ros2_control effort array, or both, then
-/thrusters/command, as raw CDR. Malformed sensor messages are rejected by :attr:`on_reject` with the
+/thrusters/command, then /joint_commands (stamped with the frame's stamp), or the ros2_control
+effort array, or both, as raw CDR (the thrust first: the sim steps once the stamped joint command is
+in). In lockstep a tick's sensors that come again (the sim's start-up repeat) get the same answer again. Malformed sensor messages are rejected by :attr:`on_reject` with the
 topic and reason (the loop then does not run, and the driver's watchdog takes over).
 """
 
@@ -42,6 +43,8 @@ class TopicHardware(HardwareInterface):
         self.control_period_ns = control_period_ns
         self._on_frame, self._on_reject = on_frame, on_reject
         self._frame: SensorFrame | None = None
+        self._last_answer: list[tuple[object, bytes]] = []
+        self.repeated_answers = 0
         self.restarted = False
         """The last frame's time went back (a sim reset or restart)."""
         self.sync = StampSynchronizer(('joints', 'imu'), trigger='joints', mode='exact' if lockstep else 'latest',
@@ -59,7 +62,14 @@ class TopicHardware(HardwareInterface):
     def _callback(self, topic: str, name: str, decode) -> Callable[[bytes], None]:
         def reject(error: ValueError) -> None:
             self._on_reject(topic, getattr(error, 'reason', 'invalid'), str(error))
-        return synchronized_callback(self.sync, name, decode, self._on_match, reject)
+        return synchronized_callback(self.sync, name, decode, self._on_match, reject, on_repeat=self._repeat)
+
+    def _repeat(self) -> None:
+        """Lockstep: the sensors of the last tick came again (the sim's answer was lost before every
+        peer had matched): send the same commands again."""
+        self.repeated_answers += 1
+        for publisher, data in self._last_answer:
+            publisher.publish(data)
 
     def _on_match(self, match: Match) -> None:
         joints, imu = match.samples['joints'], match.samples['imu']
@@ -76,8 +86,11 @@ class TopicHardware(HardwareInterface):
         return frame
 
     def write(self, command: LegCommand) -> None:
-        if self._joint_pub is not None:
-            self._joint_pub.publish(wire.encode_joint_command(command.joint_command))
+        answer = [(self._thruster_pub, wire.encode_thruster_command(command.thrusters))]
         if self._effort_pub is not None:
-            self._effort_pub.publish(wire.encode_effort_array(command.joint_command.effort))
-        self._thruster_pub.publish(wire.encode_thruster_command(command.thrusters))
+            answer.append((self._effort_pub, wire.encode_effort_array(command.joint_command.effort)))
+        if self._joint_pub is not None:
+            answer.append((self._joint_pub, wire.encode_joint_command(command.joint_command)))
+        for publisher, data in answer:
+            publisher.publish(data)
+        self._last_answer = answer
