@@ -105,8 +105,7 @@ def test_run_records_a_bag_that_info_and_plot_read(tmp_path):
     assert summary['survived'] and summary['duration_s'] == pytest.approx(3.0, abs=0.01)
     # Where the control nodes' callback time went: printed and in the JSON, per node and stage.
     assert 'time per tick' in run.stdout and 'harpy_control: inputs' in run.stdout
-    assert set(summary['time_per_tick_us']) == {'harpy_sim', 'harpy_state_estimator', 'harpy_cp_planner',
-                                               'harpy_leg_controller'}
+    assert set(summary['time_per_tick_us']) == {'harpy_control'}
     assert all(stages['total'] > 0.0 for stages in summary['time_per_tick_us'].values())
     # Lockstep has no wall-clock deadlines: no verdict line, and kept_up is null.
     assert not [line for line in run.stdout.splitlines() if line.startswith('real time')]
@@ -181,7 +180,8 @@ def test_a_full_disk_is_a_clear_error_and_the_run_goes_on(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
 
     bag = tmp_path / 'run'
-    completed = subprocess.run([HARPY, 'run', '--duration', '3', '--record', str(bag)],
+    # Every observation at the control rate: a bag of every tick, well past the limit.
+    completed = subprocess.run([HARPY, 'run', '--duration', '3', '--record', str(bag), '--observe-rate', '500'],
                                preexec_fn=limit_file_size, capture_output=True, text=True, timeout=180)
     assert completed.returncode == 0, completed.stderr[-2000:]
     assert 'survived' in completed.stdout

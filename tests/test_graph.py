@@ -107,11 +107,12 @@ def test_bag_has_every_tick_of_the_lockstep_run(recorded_run, model):
     info = bag_tools.bag_info(bag_dir)
     assert info.complete
     ticks = round(DURATION_S * 500.0)
-    # At the control rate the loop publishes, after each tick's step, the sensors and ground truth
-    # of the tick the world stepped to (ticks 1 .. the end tick) and the command of the tick (ticks
-    # 0 .. the one before the end): none may be dropped in lockstep.
-    for topic in (contract.JOINT_STATES.name, contract.IMU.name, contract.GROUND_TRUTH.name,
-                  contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name):
+    # At the control rate the loop publishes the sensors and ground truth of tick 0 at the start and,
+    # after each tick's step, of the tick the world stepped to (ticks 0 .. the end tick), and the
+    # command of each tick (0 .. the one before the end): none may be dropped in lockstep.
+    for topic in (contract.JOINT_STATES.name, contract.IMU.name, contract.GROUND_TRUTH.name):
+        assert info.topic(topic).count == ticks + 1, topic
+    for topic in (contract.JOINT_COMMANDS.name, contract.THRUSTER_COMMAND.name):
         assert info.topic(topic).count == ticks, topic
     assert int(result.diagnostics[f'{CONTROL_NODE}: loop']['ticks']) == ticks
 
@@ -389,7 +390,7 @@ def test_ros2_control_effort_array_commands_step_in_place_as_before(recorded_run
     assert result.summary.survived and result.summary.duration_s == pytest.approx(duration_s, abs=0.01)
     common, ours, theirs = np.intersect1d(np.round(result.times_s * 500.0).astype(int),
                                           np.round(reference.times_s * 500.0).astype(int), return_indices=True)
-    assert common.size >= result.times_s.size - 1          # all but tick 0, which the loop never publishes
+    assert common.size == result.times_s.size
     assert np.abs(result.positions[ours] - reference.positions[theirs]).max() < 1e-9
 
 

@@ -193,8 +193,11 @@ def test_recorded_run_holds_the_description_and_markers_at_the_configured_rate(w
     assert abs(len(arrays) - (math.floor(WALK_DURATION_S * rate) + 1)) <= 1
     stamps = np.array([array.markers[0].header.stamp.sec * 10 ** 9 + array.markers[0].header.stamp.nanosec
                        for array in arrays])
-    # One per period: consecutive stamps lie one period apart, give or take one 2 ms tick.
-    assert np.all(np.abs(np.diff(stamps) * 1e-9 - 1.0 / rate) <= 2.5e-3)
+    # One per period: consecutive stamps lie one period apart, give or take one period of the
+    # estimate the markers are drawn on (the control loop's publish.estimate_hz).
+    control = yaml.safe_load((config_dir() / 'control_node.yaml').read_text())['harpy_control']['ros__parameters']
+    estimate_period_s = 1.0 / control['publish']['estimate_hz']
+    assert np.all(np.abs(np.diff(stamps) * 1e-9 - 1.0 / rate) <= estimate_period_s + 0.5e-3)
     namespaces = {marker.ns for marker in arrays[-1].markers}
     assert {'estimate/feet', 'estimate/foothold', 'estimate/capture_point', 'estimate/com',
             'estimate/thrust', 'ground_truth/legs'} <= namespaces

@@ -10,6 +10,8 @@ front view (y, the robot walks straight) far less.
 
 from __future__ import annotations
 
+import math
+
 import subprocess
 import sys
 from pathlib import Path
@@ -38,7 +40,10 @@ def gif(walking_bag, tmp_path_factory):
                                capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr
     assert completed.stdout.strip() == str(path)
-    assert 'rendering [' in completed.stderr and '31/31 frames' in completed.stderr   # progress bar
+    # Progress bar: the drawn robot's estimates span tick 0 to the run's last tick, one control period
+    # (2 ms) before its end: floor((duration - 0.002 s) x 10 fps) + 1 frames.
+    frames = math.floor((WALK_DURATION_S - 0.002) * 10.0) + 1
+    assert 'rendering [' in completed.stderr and f'{frames}/{frames} frames' in completed.stderr
     return path
 
 

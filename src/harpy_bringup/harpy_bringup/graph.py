@@ -251,6 +251,9 @@ def _loop_overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]
             control['joint_command_output'] = 'effort_array'
         result.update({SIM: sim, CONTROL: control, PLANNER: planner})
     else:
+        if options.effort_array_commands:
+            raise GraphError('the effort array is a command topic between processes: with the sim inside the '
+                             'control loop there is none (add --multiprocess)')
         control.update({'hardware': 'sim', 'end_time_s': float(options.duration_s), 'wait_for_cmd_vel': True,
                         'min_tool_subscribers': 1 + tools, 'sim.gui': options.gui,
                         'sim.scripted_pushes': ';'.join(push.as_text() for push in options.pushes)})

@@ -193,6 +193,8 @@ class ControlNode(Node):
             if self._pub_count_ok():
                 self._started, self._origin_wall_ns = True, now
                 self._pacer.start(now)
+                if self.world is not None:          # tick 0's sensors and ground truth, as a sim node sends them
+                    self.observers.publish_world(self.world)
             return
         if self.finished:
             return
@@ -269,7 +271,7 @@ class ControlNode(Node):
         if deadline_wall_ns is not None:
             deadline_s = time.perf_counter() + (deadline_wall_ns - time.monotonic_ns()) * 1e-9
         observe = time.perf_counter()
-        self.observers.publish_tick(result, self.world, deadline_s, com_sent)
+        self.observers.publish_tick(result, self.world, deadline_s, com_sent, final=self.finished)
         end = time.perf_counter()
         self.loop.work.add(OBSERVE, end - observe)
         self.loop.work.add_callback(end - start)

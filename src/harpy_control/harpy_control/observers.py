@@ -3,7 +3,7 @@
 Every topic keeps its contract name and type, so bags, plots, markers, ``harpy check-driver`` and the
 ros2 CLI work as before. Each goes out at its ``publish.<name>_hz`` rate (0: never) through a
 :class:`harpy_control.observation.TryPublish`, skipped and counted when it would end past the tick's
-deadline. /gait/stance_foot (latched) goes out whenever a step begins, /thrusters/combined_setpoint
+deadline; on a run's last tick every group goes out. /gait/stance_foot (latched) goes out whenever a step begins, /thrusters/combined_setpoint
 (latched) whenever the thrust setpoint changes; both are small and not rate-gated. The sensors,
 /clock, ground truth and contacts are published only with the simulator inside (``sim``).
 """
@@ -76,22 +76,27 @@ class Observers:
         self._pub[contract.THRUST_SETPOINT.name].publish(vector_to_msg(stamp, WORLD_FRAME,
                                                                        np.array([0.0, 0.0, thrust_n])))
 
+    def publish_world(self, world: Any) -> None:
+        """The world's observations now (its start, before the first tick)."""
+        self._publish_world(world, self._sender(world.time_ns, NO_DEADLINE))
+
     def publish_com(self, com) -> None:
         """The whole-body CoM estimate now, for an outside planner that plans on it."""
         self._pub[contract.COM_ESTIMATE.name].publish(wire.encode_odometry(com, ODOM_FRAME, COM_FRAME))
 
     def publish_tick(self, tick: TickResult, world: Any = None, deadline_s: float = NO_DEADLINE,
-                     com_sent: bool = False) -> None:
+                     com_sent: bool = False, final: bool = False) -> None:
         """The observations of one tick; ``world`` is the HarpyWorld inside (after its step), or None;
-        ``com_sent``: the CoM estimate already went out for an outside planner."""
+        ``com_sent``: the CoM estimate already went out for an outside planner; ``final``: the run's
+        last tick, on which every group goes out whatever its rate (a bag then ends at the end)."""
         output, stamp = tick.output, tick.frame.stamp_ns
-        send = self._sender(stamp, deadline_s)
+        send = self._sender(stamp, deadline_s, final)
         pub = self._pub
         if output.new_stance:
             pub[contract.STANCE_FOOT.name].publish(stance_foot_to_msg(output.command.stance))
         self.publish_setpoint(output.command.thrust_setpoint_n)
         if self._sim_inside and world is not None:
-            self._publish_world(world, self._sender(world.time_ns, deadline_s))
+            self._publish_world(world, self._sender(world.time_ns, deadline_s, final))
         if output.base is not None:
             send('estimate', lambda: self._publish_estimate(output, with_com=not com_sent))
             if output.outside_plan_due and not com_sent:
@@ -103,12 +108,13 @@ class Observers:
         if self._commands_observed:
             send('commands', lambda: self._publish_commands(output.command))
 
-    def _sender(self, stamp_ns: int, deadline_s: float) -> Callable[[str, Callable[[], None]], None]:
+    def _sender(self, stamp_ns: int, deadline_s: float,
+                final: bool = False) -> Callable[[str, Callable[[], None]], None]:
         gates = self.gates
 
         def send(group: str, action: Callable[[], None]) -> None:
             gate = gates.get(group)
-            if gate is not None and gate.due(stamp_ns):
+            if gate is not None and (gate.due(stamp_ns) or final):
                 gate.publish(action, deadline_s)
         return send
 
