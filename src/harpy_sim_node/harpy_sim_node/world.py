@@ -1,7 +1,8 @@
 """HarpyWorld: the PyBullet simulation of Harpy, built from ``config/harpy.yaml`` (no ROS imports).
 
 The model is the URDF of :mod:`harpy_msgs_py.urdf` (primitive shapes only). Frames: ``world`` (z
-up, ground plane at z = 0) and ``base_link`` (torso centre, which is also the torso's centre of
+up, origin at the robot's start; the ground is the plane z = 0, or the slope of
+:class:`harpy_msgs_py.terrain.SlopeTerrain` built by :mod:`harpy_sim_node.ground`) and ``base_link`` (torso centre, which is also the torso's centre of
 mass, so PyBullet's base pose is the base_link pose). Each leg is the chain torso -P(x)- hip -H(y)-
 femur -K(-y)- tibia -T(-y)- tarsus - foot; the passive tarsus joint T is geared to the knee (tarsus
 angle = -knee angle), which realises the paper's parallel linkage: the tarsus keeps the femur
@@ -45,8 +46,10 @@ from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import JOINT_NAMES, LEGS, NUM_JOINTS
 from harpy_msgs_py.samples import BaseState, ContactWrench, ImuSample, JointStateSample
 from harpy_msgs_py.spatial import rotation_matrix
+from harpy_msgs_py.terrain import SlopeTerrain
 from harpy_msgs_py.urdf import harpy_urdf
 
+from harpy_sim_node.ground import build_ground
 from harpy_sim_node.pushes import Push
 
 NS_PER_S = 1_000_000_000
@@ -74,7 +77,9 @@ class SimConfig:
     """Simulation settings. ``physics_rate_hz`` must be an integer multiple of ``control_rate_hz``.
 
     ``gravity`` (m/s^2, along -z of the world) is a parameter so that tests can suspend the robot in
-    zero gravity.
+    zero gravity. The ground (:class:`harpy_msgs_py.terrain.SlopeTerrain`): ``slope_deg`` deg
+    (|.| < 60, 0 = flat), uphill along ``slope_heading_deg`` deg from +x about +z, and
+    ``slope_start_m`` m of flat run-up before the slope (None: the robot starts on the slope).
     """
 
     physics_rate_hz: float = 1000.0
@@ -84,6 +89,14 @@ class SimConfig:
     seed: int = 0
     pushes: tuple[Push, ...] = ()
     gravity: float = GRAVITY
+    slope_deg: float = 0.0
+    slope_heading_deg: float = 0.0
+    slope_start_m: float | None = None
+
+    @property
+    def terrain(self) -> SlopeTerrain:
+        """The ground's geometry; ValueError for an out-of-range slope."""
+        return SlopeTerrain(self.slope_deg, self.slope_heading_deg, self.slope_start_m)
 
 
 def _seconds_to_ns(seconds: float) -> int:
@@ -91,11 +104,12 @@ def _seconds_to_ns(seconds: float) -> int:
 
 
 class HarpyWorld:
-    """PyBullet world with Harpy standing on a flat ground plane (see the module docstring)."""
+    """PyBullet world with Harpy standing on the ground of ``config.terrain`` (module docstring)."""
 
     def __init__(self, model: HarpyModel, config: SimConfig = SimConfig()) -> None:
         self.model = model
         self.config = config
+        self.terrain = config.terrain
         self._set_rates(config)
         self._gravity_world = (0.0, 0.0, -config.gravity)
         self._torque_limits = model.torque_limits.tolist()
@@ -137,15 +151,12 @@ class HarpyWorld:
         self._accel_noise = np.zeros(3)
 
     def _build_ground(self) -> None:
-        """Gravity, time step and the flat ground plane at z = 0."""
+        """Gravity, time step and the ground body of the terrain."""
         cid = self.client_id
         pybullet.setGravity(0.0, 0.0, -self.config.gravity, physicsClientId=cid)
         pybullet.setTimeStep(self.physics_period_ns / NS_PER_S, physicsClientId=cid)
         pybullet.setPhysicsEngineParameter(numSubSteps=0, physicsClientId=cid)
-        plane_shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=cid)
-        self.ground_id = pybullet.createMultiBody(0.0, plane_shape, physicsClientId=cid)
-        pybullet.changeDynamics(self.ground_id, -1, lateralFriction=self.model.ground_friction,
-                                physicsClientId=cid)
+        self.ground_id = build_ground(pybullet, cid, self.terrain, self.model.ground_friction)
 
     def _load_robot(self) -> None:
         """Load the URDF; look up joint and link indices and the link masses."""
@@ -206,8 +217,10 @@ class HarpyWorld:
     # life cycle
 
     def reset(self) -> None:
-        """Standing pose from the model (``standing.*``), at rest, lowest foot touching the ground;
-        sim time 0; pushes, commands and the noise generator restart."""
+        """Standing pose from the model (``standing.*``), torso upright at x = y = 0, at rest, moved
+        vertically until the first foot sphere touches the ground under it (the other one touches
+        too when the uphill direction is +x or -x, the feet then being at one height); sim time 0;
+        pushes, commands and the noise generator restart."""
         pb, cid, robot = self._pb, self.client_id, self.robot_id
         pb.resetBasePositionAndOrientation(robot, (0, 0, self.model.standing_base_height),
                                            (0, 0, 0, 1), physicsClientId=cid)
@@ -217,9 +230,9 @@ class HarpyWorld:
         for leg, tarsus in enumerate(self._tarsus_indices):
             knee_angle = self.model.standing_joint_positions[3 * leg + 2]
             pb.resetJointState(robot, tarsus, -float(knee_angle), 0.0, physicsClientId=cid)
-        lowest = min(state[0][2] for state in pb.getLinkStates(
+        drop = min(self.terrain.sphere_drop(state[0], self.model.foot_radius) for state in pb.getLinkStates(
             robot, self._foot_links, computeForwardKinematics=1, physicsClientId=cid))
-        height = self.model.standing_base_height - (lowest - self.model.foot_radius)
+        height = self.model.standing_base_height - drop
         pb.resetBasePositionAndOrientation(robot, (0, 0, height), (0, 0, 0, 1), physicsClientId=cid)
 
         self._step_count = 0
