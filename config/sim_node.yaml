@@ -22,6 +22,10 @@ harpy_sim:
                               # the control period over realtime_factor)
     end_time_s: 0.0           # s of sim time at which the sim stops (0 = never)
     scripted_pushes: ''       # 'T:FX,FY[,FZ][:DUR];...' pushes on the torso (s, N world, s)
+    slope_deg: 0.0            # deg, ground inclination (|.| < 60; 0 = the flat plane; < 0 downhill)
+    slope_heading_deg: 0.0    # deg, uphill direction from world +x about +z (0 = the robot's heading)
+    slope_start_m: -1.0       # m of flat run-up before the slope along that direction (< 0: none,
+                              # the robot starts standing on the slope)
     gui: false                # PyBullet GUI
     seed: 0                   # seed of the sensor noise and of the command drops
     command_latency_s: 0.0    # s of sim time, injected command latency (robustness studies)

@@ -589,6 +589,26 @@ def test_bad_scripted_pushes_stop_start_up(ros_context, pushes):
         build_sim_node(context=ros_context, parameter_overrides={'scripted_pushes': pushes})
 
 
+@pytest.mark.parametrize('overrides', [{'slope_deg': 60.0}, {'slope_deg': -61.0}, {'slope_deg': float('nan')},
+                                       {'slope_heading_deg': float('inf')}, {'slope_start_m': -2.0}])
+def test_bad_slopes_stop_start_up(ros_context, overrides):
+    from harpy_msgs_py.params import ParameterConfigError
+    with pytest.raises(ParameterConfigError, match='slope'):
+        build_sim_node(context=ros_context, parameter_overrides=overrides)
+
+
+@pytest.mark.parametrize('start, expected_start', [(-1.0, None), (0.75, 0.75)])
+def test_slope_parameters_build_the_world_terrain(ros_context, start, expected_start):
+    # A negative slope_start_m means no flat run-up: the robot starts on the slope.
+    from harpy_msgs_py.terrain import SlopeTerrain
+    sim = build_sim_node(context=ros_context, parameter_overrides={
+        'slope_deg': 30.0, 'slope_heading_deg': 180.0, 'slope_start_m': start})
+    try:
+        assert sim.world.terrain == SlopeTerrain(30.0, 180.0, expected_start)
+    finally:
+        sim.destroy_node()
+
+
 # ------------------------------------------------------------------ rates and loop timing
 
 TIMING_KEYS = ('command_latency_p50_ms', 'command_latency_p99_ms', 'late_tick_fraction', 'overruns',

@@ -83,6 +83,7 @@ from harpy_msgs_py.params import (DEADLINE_PARAMETERS, THRUST_FRAME_PARAMETER, P
                                   deadline_limits_of)
 from harpy_msgs_py.rates import DEFAULT_TOOL_RATE_HZ, RateGate
 from harpy_msgs_py.samples import JointCommand
+from harpy_msgs_py.terrain import MAX_SLOPE_DEG, SlopeTerrain
 from harpy_msgs_py.tick_timing import TickTiming
 from harpy_msgs_py.work_timing import PHYSICS, SENSORS, WorkTiming, timed
 from harpy_sim_node.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_SAFE_DAMPING,
@@ -116,6 +117,14 @@ def _rates_problem(values: dict[str, Any]) -> str | None:
     if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
         return (f'physics_rate_hz ({values["physics_rate_hz"]}) must be an integer multiple of '
                 f'control_rate_hz ({values["control_rate_hz"]})')
+    return None
+
+
+def _slope_problem(slope_deg: float) -> str | None:
+    try:
+        SlopeTerrain(slope_deg=slope_deg)
+    except ValueError as error:
+        return str(error)
     return None
 
 
@@ -166,6 +175,14 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=1.0e6),
     ParamSpec('scripted_pushes', '', "pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the "
               "world frame, s; DUR default 0.1)", check=_pushes_problem, read_only=True),
+    ParamSpec('slope_deg', 0.0, f'ground inclination about a horizontal axis, deg (|.| < {MAX_SLOPE_DEG:g}; '
+              '0: the flat ground plane; negative: downhill along the heading)', check=_slope_problem,
+              read_only=True),
+    ParamSpec('slope_heading_deg', 0.0, 'uphill direction, deg from world +x about +z (0: the robot\'s '
+              'starting heading)', minimum=-360.0, maximum=360.0, read_only=True),
+    ParamSpec('slope_start_m', -1.0, 'flat run-up: distance along the uphill direction from the start to the '
+              'foot of the slope, m; negative: none, the robot starts standing on the slope',
+              minimum=-1.0, maximum=1.0e4, read_only=True),
     ParamSpec('gui', False, 'open the PyBullet GUI', read_only=True),
     ParamSpec('seed', 0, 'seed of the sensor noise and of the command drops', minimum=0,
               maximum=2 ** 31 - 1, read_only=True),
@@ -215,7 +232,9 @@ class SimNode(Node):
         self._world = HarpyWorld(model, SimConfig(
             physics_rate_hz=p['physics_rate_hz'], control_rate_hz=p['control_rate_hz'],
             gui=p['gui'], noise=noise, seed=p['seed'],
-            pushes=parse_pushes(p['scripted_pushes'])))
+            pushes=parse_pushes(p['scripted_pushes']), slope_deg=p['slope_deg'],
+            slope_heading_deg=p['slope_heading_deg'],
+            slope_start_m=p['slope_start_m'] if p['slope_start_m'] >= 0.0 else None))
         self.lockstep = p['mode'] == 'lockstep'
         self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep,
                                 latency_ns=round(p['command_latency_s'] * 1e9),
