@@ -96,12 +96,17 @@ def pyramid_tangents(normal: list[float]) -> tuple[list[float], list[float]]:
 @dataclass(frozen=True)
 class StanceWeights:
     """Cost weights: ``force`` per N^2 and ``moment`` per (N m)^2 of the wrench residual, ``foot``
-    per N^2 of f - f_ref, ``thrust`` per N^2 of each thrust variable (module docstring)."""
+    per N^2 of f - f_ref, ``thrust`` per N^2 of each thrust variable (module docstring).
+
+    The regularisers set the conditioning: the wrench fixes 6 combinations of the 9 (world) forces
+    and only they fix the other 3, so OSQP resolves those to about its tolerance / their weight. The
+    price is a bias: where a thruster is free of its limits, stationarity gives a force residual of
+    -(thrust / force) t_i (1 % of the thrust at the defaults, e.g. 0.2 N at 20 N)."""
 
     force: float = 1.0
     moment: float = 1.0
-    foot: float = 1e-6
-    thrust: float = 1e-3
+    foot: float = 1e-2
+    thrust: float = 1e-2
 
     def __post_init__(self) -> None:
         for name in ('force', 'moment', 'foot', 'thrust'):
