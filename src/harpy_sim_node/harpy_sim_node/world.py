@@ -24,23 +24,6 @@ from typing import Sequence
 
 import numpy as np
 
-
-def _import_pybullet():
-    """Import pybullet without the build-time banner it prints on the C stderr, so command-line
-    output stays clean; errors raised by the import still propagate."""
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, 'w') as devnull:
-            os.dup2(devnull.fileno(), 2)
-            import pybullet as module
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-    return module
-
-
-pybullet = _import_pybullet()
-
 from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import JOINT_NAMES, LEGS, NUM_JOINTS
@@ -49,27 +32,14 @@ from harpy_msgs_py.spatial import rotation_matrix
 from harpy_msgs_py.terrain import SlopeTerrain
 from harpy_msgs_py.urdf import harpy_urdf
 
+from harpy_sim_node.bullet import pybullet
 from harpy_sim_node.ground import build_ground
 from harpy_sim_node.pushes import Push
+from harpy_sim_node.sensor_noise import SensorNoise, draw_noise
 
 NS_PER_S = 1_000_000_000
 _GEAR_MAX_FORCE = 1.0e4
 """N m; the gear constraint must never give way (joint torques are at most tens of N m)."""
-
-
-@dataclass(frozen=True)
-class SensorNoise:
-    """Gaussian sensor noise (standard deviations) and constant biases; all zero by default.
-
-    gyro rad/s, accel m/s^2 (both in base_link), encoder position rad, encoder velocity rad/s.
-    """
-
-    gyro_std: float = 0.0
-    gyro_bias: tuple = (0.0, 0.0, 0.0)
-    accel_std: float = 0.0
-    accel_bias: tuple = (0.0, 0.0, 0.0)
-    encoder_std: float = 0.0
-    encoder_velocity_std: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -387,11 +357,11 @@ class HarpyWorld:
         self._cache: dict[str, object] = {}
         if self._noisy:
             noise, rng = self.config.noise, self._rng
-            self._noisy_position = self._joint_position + _draw(rng, noise.encoder_std, NUM_JOINTS)
+            self._noisy_position = self._joint_position + draw_noise(rng, noise.encoder_std, NUM_JOINTS)
             self._noisy_velocity = (self._joint_velocity
-                                    + _draw(rng, noise.encoder_velocity_std, NUM_JOINTS))
-            self._gyro_noise = self._gyro_bias + _draw(rng, noise.gyro_std, 3)
-            self._accel_noise = self._accel_bias + _draw(rng, noise.accel_std, 3)
+                                    + draw_noise(rng, noise.encoder_velocity_std, NUM_JOINTS))
+            self._gyro_noise = self._gyro_bias + draw_noise(rng, noise.gyro_std, 3)
+            self._accel_noise = self._accel_bias + draw_noise(rng, noise.accel_std, 3)
         else:
             self._noisy_position = self._joint_position
             self._noisy_velocity = self._joint_velocity
@@ -520,9 +490,3 @@ def _rotate_back(rotation_rows: Sequence[float], vector: Sequence[float]) -> lis
     r, (x, y, z) = rotation_rows, vector
     return [x * r[0] + y * r[3] + z * r[6], x * r[1] + y * r[4] + z * r[7], x * r[2] + y * r[5] + z * r[8]]
 
-
-def _draw(rng: np.random.Generator, std: float, size: int) -> np.ndarray:
-    """Zero-mean Gaussian noise; no draw at all when ``std`` is zero (keeps runs bit-identical)."""
-    if std == 0.0:
-        return np.zeros(size)
-    return rng.normal(0.0, std, size)
