@@ -254,6 +254,25 @@ def test_the_solution_is_optimal_against_an_independent_solver(model, seed):
     assert np.all(np.abs(result.tau) <= model.torque_limits[:3] + 1e-6)
 
 
+def test_the_control_loop_tolerances_stay_within_a_tenth_of_a_newton(model):
+    # DEFAULT_SETTINGS (1e-3) against a 1e-9 solve of the same 200 random tick-like problems, each
+    # started from the same previous thrust (the slew limit on).
+    rng = np.random.default_rng(11)
+    fast, exact = StanceQP(model), StanceQP(model, settings=TIGHT)
+    accel, moment, slope, previous = np.zeros(3), np.zeros(3), 20.0, np.zeros((2, 3))
+    for _ in range(200):
+        accel, moment = accel + rng.normal(0.0, 0.1, 3), moment + rng.normal(0.0, 0.05, 3)
+        slope = float(np.clip(slope + rng.normal(0.0, 1.0), 0.0, 45.0))
+        arguments = (accel, moment, FOOT_BELOW_COM, levers(model), SlopeTerrain(slope).slope_normal(),
+                     np.eye(3) * 0.5, DT)
+        exact.reset(previous)
+        ours, reference = fast.solve(*arguments), exact.solve(*arguments)
+        previous = ours.thrust
+        assert ours.status == reference.status == 'solved'
+        np.testing.assert_allclose(ours.force, reference.force, atol=0.1)
+        np.testing.assert_allclose(ours.thrust, reference.thrust, atol=0.1)
+
+
 def test_a_repeated_problem_is_warm_started(model):
     qp = StanceQP(model)
     arguments = (np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.2, 0.0]), FOOT_BELOW_COM, levers(model),

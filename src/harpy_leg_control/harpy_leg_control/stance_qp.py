@@ -191,30 +191,21 @@ class StanceQP:
     def _constraint_pattern(self) -> tuple[sparse.csc_matrix, np.ndarray]:
         """A (m, n) with every entry that ever changes stored (placeholders 1), and the positions in
         A.data of the f block (the first FOOT_ROWS rows, row by row)."""
-        rows, cols, values = [], [], []
-        for row in range(FOOT_ROWS):                       # pyramid, normal force, torques on f
-            rows += [row] * FOOT
-            cols += list(range(FOOT))
-            values += [1.0] * FOOT
+        entries = [(row, column, 1.0) for row in range(FOOT_ROWS) for column in range(FOOT)]
         row = FOOT_ROWS
-        for thruster in range(2):
-            first = FOOT + thruster * self._per_thruster
-            if not self.body_frame:                        # the hull's faces
-                for face in self._faces:
-                    rows += [row] * 3
-                    cols += [first, first + 1, first + 2]
-                    values += face.tolist()
+        if not self.body_frame:                            # the hull's faces, per thruster
+            for first in (FOOT, FOOT + 3):
+                for face in self._faces.tolist():
+                    entries += [(row, first + axis, face[axis]) for axis in range(3)]
                     row += 1
         for column in range(FOOT, self.size):              # slew (and, in 'body', 0 <= s <= T_max)
-            rows.append(row)
-            cols.append(column)
-            values.append(1.0)
+            entries.append((row, column, 1.0))
             row += 1
+        rows, cols, values = zip(*entries)
         matrix = sparse.csc_matrix((values, (rows, cols)), shape=(row, self.size))
-        position = {(r, c): k for c in range(self.size)
-                    for k, r in zip(range(matrix.indptr[c], matrix.indptr[c + 1]),
-                                    matrix.indices[matrix.indptr[c]:matrix.indptr[c + 1]])}
-        foot_idx = np.array([position[(r, c)] for r in range(FOOT_ROWS) for c in range(FOOT)])
+        matrix.sort_indices()
+        # Columns 0-2 (f) hold only the f rows, so entry (r, c) is the r-th of column c.
+        foot_idx = np.array([matrix.indptr[c] + r for r in range(FOOT_ROWS) for c in range(FOOT)])
         return matrix, foot_idx
 
     def _static_bounds(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +222,7 @@ class StanceQP:
 
     def reset(self, thrust: np.ndarray | None = None) -> None:
         """Start the slew limit from ``thrust`` (2, 3) N, world (None: zero); in 'body' from each
-        row's magnitude (the force along z_b)."""
+        row's magnitude (the force along z_b). Forgets the last good solution (the fallback)."""
         rows = np.zeros((2, 3)) if thrust is None else np.asarray(thrust, dtype=float).reshape(2, 3)
         self._previous = np.linalg.norm(rows, axis=1) if self.body_frame else rows.reshape(-1).copy()
         self._last_good = None
