@@ -12,7 +12,9 @@ on a shared machine take the core away). The accuracy column is the largest forc
 difference (N) from the same problem solved at tolerance 1e-9. Prints a table and writes
 bench/results/stance_qp_speed.json as rows {"frame", "stream", "median_ms", "p99_ms",
 "cpu_median_ms", "cpu_p99_ms", "iterations_p99", "force_error_p99_n", "not_solved"}.
-Target: p99 0.3 ms.
+Target: p99 0.3 ms. On a shared machine run it as `chrt -f 50 .venv/bin/python bench/stance_qp_speed.py`
+(as the control loop runs): on the normal scheduler other processes' time slices (about 4 ms) land
+in the wall p99.
 """
 
 from __future__ import annotations

@@ -312,11 +312,12 @@ class StanceQP:
     def friction_use(self, force: np.ndarray, normal: np.ndarray) -> float:
         """|f_t| / (mu f_n) for ground force ``force`` (N) and unit ``normal``, world; inf when
         f_n <= 0."""
-        normal_force = float(force @ normal)
+        (fx, fy, fz), (nx, ny, nz) = force.tolist(), normal.tolist()       # floats: cheaper here
+        normal_force = fx * nx + fy * ny + fz * nz
         if normal_force <= 0.0:
             return math.inf
-        tangential = force - normal_force * normal
-        return math.sqrt(float(tangential @ tangential)) / (self.mu * normal_force)
+        tx, ty, tz = fx - normal_force * nx, fy - normal_force * ny, fz - normal_force * nz
+        return math.sqrt(tx * tx + ty * ty + tz * tz) / (self.mu * normal_force)
 
     def _fallback(self, status: str, iterations: int, start: float) -> StanceResult:
         """The last good solution (zero forces before any), flagged, with this call's status."""
