@@ -215,6 +215,19 @@ PARAMETERS: tuple[ParamSpec, ...] = (
 )
 
 
+def _build_world(p: dict[str, Any]) -> HarpyWorld:
+    """The world of the node's parameter values ``p`` (a negative ``slope_start_m``: no run-up)."""
+    model = with_thrust_frame(load_model(p['robot_model'] or None), p['thrust_frame'])
+    noise = SensorNoise(gyro_std=p['gyro_std'], gyro_bias=tuple(p['gyro_bias']),
+                        accel_std=p['accel_std'], accel_bias=tuple(p['accel_bias']),
+                        encoder_std=p['encoder_std'], encoder_velocity_std=p['encoder_velocity_std'])
+    return HarpyWorld(model, SimConfig(
+        physics_rate_hz=p['physics_rate_hz'], control_rate_hz=p['control_rate_hz'], gui=p['gui'],
+        noise=noise, seed=p['seed'], pushes=parse_pushes(p['scripted_pushes']), slope_deg=p['slope_deg'],
+        slope_heading_deg=p['slope_heading_deg'],
+        slope_start_m=p['slope_start_m'] if p['slope_start_m'] >= 0.0 else None))
+
+
 class SimNode(Node):
     """The ``harpy_sim`` node. ``node_kwargs`` go to :class:`rclpy.node.Node` (context,
     parameter_overrides, cli_args, ...)."""
@@ -224,17 +237,7 @@ class SimNode(Node):
         self._world: HarpyWorld | None = None
         self.params = declare_parameters(self, PARAMETERS, _rates_problem)
         p = self.params
-        model = with_thrust_frame(load_model(p['robot_model'] or None), p['thrust_frame'])
-        noise = SensorNoise(gyro_std=p['gyro_std'], gyro_bias=tuple(p['gyro_bias']),
-                            accel_std=p['accel_std'], accel_bias=tuple(p['accel_bias']),
-                            encoder_std=p['encoder_std'],
-                            encoder_velocity_std=p['encoder_velocity_std'])
-        self._world = HarpyWorld(model, SimConfig(
-            physics_rate_hz=p['physics_rate_hz'], control_rate_hz=p['control_rate_hz'],
-            gui=p['gui'], noise=noise, seed=p['seed'],
-            pushes=parse_pushes(p['scripted_pushes']), slope_deg=p['slope_deg'],
-            slope_heading_deg=p['slope_heading_deg'],
-            slope_start_m=p['slope_start_m'] if p['slope_start_m'] >= 0.0 else None))
+        self._world = _build_world(p)
         self.lockstep = p['mode'] == 'lockstep'
         self.gate = CommandGate(self._timeout_ns(), p['safe_damping'], self.lockstep,
                                 latency_ns=round(p['command_latency_s'] * 1e9),
@@ -292,7 +295,7 @@ class SimNode(Node):
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics, clock=steady)
         self.get_logger().info(
             f'{p["mode"]} simulation at {p["control_rate_hz"]:g} Hz control / '
-            f'{p["physics_rate_hz"]:g} Hz physics, model {model.source}')
+            f'{p["physics_rate_hz"]:g} Hz physics, model {self._world.model.source}')
 
     @property
     def world(self) -> HarpyWorld:
