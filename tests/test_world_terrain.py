@@ -86,21 +86,26 @@ def _box_on_slope(world, y, half=0.05):
     return box, centre
 
 
-@pytest.mark.parametrize('slope_deg', [20.0, 24.0, 30.0, 35.0])
+@pytest.mark.parametrize('slope_deg', [20.0, 24.0, 30.0, 35.0, 45.0])
 def test_a_body_slides_only_on_a_slope_steeper_than_atan_mu(model, slope_deg):
     # Coulomb: mu = foot x ground friction (PyBullet multiplies them); a block holds while
-    # tan(theta) <= mu and otherwise slides down at g (sin(theta) - mu cos(theta)).
+    # tan(theta) <= mu and otherwise slides down at a = g (sin(theta) - mu cos(theta)): from 0.1 s
+    # (the contact settled) to 0.5 s it covers a (0.5^2 - 0.1^2) / 2, so the friction coefficient
+    # the slide implies, (sin(theta) - a / g) / cos(theta), is mu.
     mu, theta = model.foot_friction * model.ground_friction, math.radians(slope_deg)
     with HarpyWorld(model, SimConfig(slope_deg=slope_deg)) as world:
-        box, start = _box_on_slope(world, y=3.0)
-        steps = 250
-        for _ in range(steps):
-            world.step(np.zeros(NUM_JOINTS), NO_THRUST)
-        moved = np.array(pybullet.getBasePositionAndOrientation(box, physicsClientId=world.client_id)[0]) - start
-        downhill = -float(moved @ world.terrain.uphill_tangent())
-        t = steps * world.control_period_ns / 1e9
-        expected = max(0.5 * GRAVITY * (math.sin(theta) - mu * math.cos(theta)) * t * t, 0.0)
+        box, _ = _box_on_slope(world, y=3.0)
+        downhill = -world.terrain.uphill_tangent()
+        positions = []
+        for ticks in (50, 200):
+            for _ in range(ticks):
+                world.step(np.zeros(NUM_JOINTS), NO_THRUST)
+            positions.append(np.array(pybullet.getBasePositionAndOrientation(
+                box, physicsClientId=world.client_id)[0]))
+        t1, t2 = (np.array([50, 250]) * world.control_period_ns / 1e9).tolist()
+        slid = float((positions[1] - positions[0]) @ downhill)
         if math.tan(theta) < mu:
-            assert abs(downhill) < 1e-3
+            assert abs(slid) < 1e-4
         else:
-            assert downhill == pytest.approx(expected, rel=0.05)
+            acceleration = 2.0 * slid / (t2 * t2 - t1 * t1)
+            assert (math.sin(theta) - acceleration / GRAVITY) / math.cos(theta) == pytest.approx(mu, rel=0.01)
