@@ -74,11 +74,11 @@ def test_robot_starts_with_both_feet_resting_on_the_ground(model, terrain):
         np.testing.assert_array_equal(state.orientation, [0.0, 0.0, 0.0, 1.0])
 
 
-def _box_on_slope(world, y, half=0.05):
-    """A 1 kg box resting on the slope at (0, y), faces along the slope's frame, foot friction."""
+def _box_on_slope(world, x, y, half=0.05):
+    """A 1 kg box resting on the slope at (x, y), faces along the slope's frame, foot friction."""
     cid, terrain = world.client_id, world.terrain
     shape = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[half] * 3, physicsClientId=cid)
-    centre = terrain.project(np.array([0.0, y, 0.0])) + half * terrain.slope_normal()
+    centre = terrain.project(np.array([x, y, 0.0])) + half * terrain.slope_normal()
     box = pybullet.createMultiBody(1.0, shape, basePosition=centre.tolist(),
                                    baseOrientation=terrain.frame_xyzw(), physicsClientId=cid)
     pybullet.changeDynamics(box, -1, lateralFriction=world.model.foot_friction, linearDamping=0.0,
@@ -86,15 +86,16 @@ def _box_on_slope(world, y, half=0.05):
     return box, centre
 
 
+@pytest.mark.parametrize('start', [None, 0.5])
 @pytest.mark.parametrize('slope_deg', [20.0, 24.0, 30.0, 35.0, 45.0])
-def test_a_body_slides_only_on_a_slope_steeper_than_atan_mu(model, slope_deg):
+def test_a_body_slides_only_on_a_slope_steeper_than_atan_mu(model, slope_deg, start):
     # Coulomb: mu = foot x ground friction (PyBullet multiplies them); a block holds while
     # tan(theta) <= mu and otherwise slides down at a = g (sin(theta) - mu cos(theta)): from 0.1 s
     # (the contact settled) to 0.5 s it covers a (0.5^2 - 0.1^2) / 2, so the friction coefficient
     # the slide implies, (sin(theta) - a / g) / cos(theta), is mu.
     mu, theta = model.foot_friction * model.ground_friction, math.radians(slope_deg)
-    with HarpyWorld(model, SimConfig(slope_deg=slope_deg)) as world:
-        box, _ = _box_on_slope(world, y=3.0)
+    with HarpyWorld(model, SimConfig(slope_deg=slope_deg, slope_start_m=start)) as world:
+        box, _ = _box_on_slope(world, x=3.0, y=3.0)             # on the slope, 2.5 m past any kink
         downhill = -world.terrain.uphill_tangent()
         positions = []
         for ticks in (50, 200):
