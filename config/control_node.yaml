@@ -120,6 +120,9 @@ harpy_control:
       safe_damping: 0.5                      # joint damping of the safe command, N m s/rad
       push_duration: 0.1                     # duration of a /sim/push, sim seconds
       scripted_pushes: ''                    # pushes on the torso, 'T:FX,FY[,FZ][:DUR];...' (s, N in the world frame, s; DUR default 0.1)
+      slope_deg: 0.0                         # ground inclination about a horizontal axis, deg (|.| < 60; 0: the flat ground plane; negative: downhill along the heading)
+      slope_heading_deg: 0.0                 # uphill direction, deg from world +x about +z (0: the robot's starting heading)
+      slope_start_m: -1.0                    # flat run-up: distance along the uphill direction from the start to the foot of the slope, m; negative: none, the robot starts standing on the slope
       gui: false                             # open the PyBullet GUI
       seed: 0                                # seed of the sensor noise and of the command drops
       command_latency_s: 0.0                 # injected command latency, sim seconds (a command applies from the first tick at least this long after it arrived)

@@ -15,9 +15,8 @@ from harpy_driver_template.fake_bus import FakeBus, FakeBusConfig
 from harpy_msgs_py.model import HarpyModel
 from harpy_msgs_py.params import ParamSpec, ParameterConfigError
 from harpy_sim_node.command_gate import CommandGate
-from harpy_sim_node.pushes import parse_pushes
 from harpy_sim_node.sim_node import PARAMETERS as SIM_NODE_PARAMETERS
-from harpy_sim_node.world import HarpyWorld, SensorNoise, SimConfig
+from harpy_sim_node.sim_node import world_from_parameters
 
 from harpy_control.hardware import FakeBusHardware, HardwareInterface, SimHardware
 from harpy_control.stage_params import prefixed
@@ -27,7 +26,7 @@ HARDWARE = ('topics', 'sim', 'fake_bus')
 SIM_PREFIX = 'sim'
 _SIM_NAMES = ('physics_rate_hz', 'command_timeout', 'safe_damping', 'push_duration', 'scripted_pushes', 'gui',
               'seed', 'command_latency_s', 'command_drop_fraction', 'gyro_std', 'gyro_bias', 'accel_std',
-              'accel_bias', 'encoder_std', 'encoder_velocity_std')
+              'accel_bias', 'encoder_std', 'encoder_velocity_std', 'slope_deg', 'slope_heading_deg', 'slope_start_m')
 """The sim node's parameters that the simulator inside the loop has (the rest are the loop's own)."""
 
 
@@ -55,12 +54,7 @@ def _sim_hardware(sim: dict[str, Any], model: HarpyModel, control_rate_hz: float
     if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
         raise ParameterConfigError(f'sim.physics_rate_hz ({s["physics_rate_hz"]}) must be an integer multiple '
                                    f'of control_rate_hz ({control_rate_hz})')
-    noise = SensorNoise(gyro_std=s['gyro_std'], gyro_bias=tuple(s['gyro_bias']), accel_std=s['accel_std'],
-                        accel_bias=tuple(s['accel_bias']), encoder_std=s['encoder_std'],
-                        encoder_velocity_std=s['encoder_velocity_std'])
-    world = HarpyWorld(model, SimConfig(physics_rate_hz=s['physics_rate_hz'], control_rate_hz=control_rate_hz,
-                                        gui=s['gui'], noise=noise, seed=s['seed'],
-                                        pushes=parse_pushes(s['scripted_pushes'])))
+    world = world_from_parameters({**s, 'control_rate_hz': control_rate_hz}, model)
     gate = CommandGate(round(s['command_timeout'] * 1e9), s['safe_damping'], lockstep=True,
                        latency_ns=round(s['command_latency_s'] * 1e9),
                        drop_fraction=s['command_drop_fraction'], seed=s['seed'])

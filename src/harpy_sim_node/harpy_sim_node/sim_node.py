@@ -76,7 +76,7 @@ from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, dia
                                    wrench_force_from_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.log_throttle import DeadlineLog
-from harpy_msgs_py.model import load_model, with_thrust_frame
+from harpy_msgs_py.model import HarpyModel, load_model, with_thrust_frame
 from harpy_msgs_py.names import BASE_FRAME, SIM_NODE, WORLD_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import (DEADLINE_PARAMETERS, THRUST_FRAME_PARAMETER, ParamSpec, declare_parameters,
@@ -216,8 +216,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
 
 
 def _build_world(p: dict[str, Any]) -> HarpyWorld:
-    """The world of the node's parameter values ``p`` (a negative ``slope_start_m``: no run-up)."""
-    model = with_thrust_frame(load_model(p['robot_model'] or None), p['thrust_frame'])
+    """The world of the node's parameter values ``p``."""
+    return world_from_parameters(p, with_thrust_frame(load_model(p['robot_model'] or None), p['thrust_frame']))
+
+
+def world_from_parameters(p: dict[str, Any], model: HarpyModel) -> HarpyWorld:
+    """The world of ``model`` with the sim parameters ``p`` (rates, noise, seed, pushes, GUI, slope; a
+    negative ``slope_start_m``: no run-up): the sim node's, and the control loop's with the sim inside."""
     noise = SensorNoise(gyro_std=p['gyro_std'], gyro_bias=tuple(p['gyro_bias']),
                         accel_std=p['accel_std'], accel_bias=tuple(p['accel_bias']),
                         encoder_std=p['encoder_std'], encoder_velocity_std=p['encoder_velocity_std'])
