@@ -2,6 +2,7 @@
 `ros2 run harpy_sim_node harpy-sim-node` looks) starts from the install tree and publishes /clock."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -19,14 +20,19 @@ PACKAGES = ('harpy_msgs_py', 'harpy_sim_node', 'harpy_cp_planner', 'harpy_leg_co
             'harpy_bringup', 'harpy_driver_template')
 
 
+def colcon_build(src: Path, base: Path) -> subprocess.CompletedProcess:
+    """`colcon build` of the packages under ``src``, with its build, install and log trees in ``base``."""
+    colcon = Path(sys.executable).with_name('colcon')
+    return subprocess.run(
+        [str(colcon), '--log-base', str(base / 'log'), 'build', '--base-paths', str(src),
+         '--build-base', str(base / 'build'), '--install-base', str(base / 'install')],
+        cwd=base, capture_output=True, text=True, timeout=120)
+
+
 @pytest.fixture(scope='module')
 def install_tree(tmp_path_factory):
     base = tmp_path_factory.mktemp('colcon')
-    colcon = Path(sys.executable).with_name('colcon')
-    result = subprocess.run(
-        [str(colcon), '--log-base', str(base / 'log'), 'build', '--base-paths', str(REPO / 'src'),
-         '--build-base', str(base / 'build'), '--install-base', str(base / 'install')],
-        cwd=base, capture_output=True, text=True, timeout=120)
+    result = colcon_build(REPO / 'src', base)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return base / 'install'
 
@@ -169,3 +175,18 @@ def test_building_the_contract_package_without_config_fails_loudly_naming_the_pa
                             text=True, timeout=60)
     assert result.returncode != 0
     assert str(workspace / 'config' / 'harpy.yaml') in result.stderr
+
+
+def test_colcon_build_of_src_alone_tells_the_user_the_model_is_missing(tmp_path):
+    # src/ copied into a colcon workspace without config/ beside it. colcon runs setup.py through
+    # distutils' run_setup, which swallows the SystemExit and its text; the user of `colcon build`
+    # must still see the missing model's path and what to do, not only "setup() was never called".
+    workspace = tmp_path / 'ws'
+    shutil.copytree(REPO / 'src', workspace / 'src', ignore=shutil.ignore_patterns('*.egg-info', '__pycache__'))
+    result = colcon_build(workspace / 'src', workspace)
+    assert result.returncode != 0
+    output = result.stdout + result.stderr
+    lines = [line for line in output.splitlines() if str(workspace / 'config' / 'harpy.yaml') in line]
+    assert len(lines) == 1, output[-3000:]
+    assert lines[0].startswith('harpy_msgs_py: the robot model') and 'config/ next to src/' in lines[0]
+    assert not (workspace / 'install' / 'harpy_msgs_py' / 'share' / 'harpy_msgs_py' / 'package.xml').exists()

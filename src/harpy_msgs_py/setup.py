@@ -1,5 +1,6 @@
 import glob
 import os
+import sys
 
 from setuptools import setup
 
@@ -11,9 +12,13 @@ CONFIG_DIR = os.path.normpath(os.path.join(HERE, '..', '..', 'config'))
 CONFIG_FILES = sorted(os.path.relpath(path, HERE) for path in glob.glob(os.path.join(CONFIG_DIR, '*.yaml')))
 if not os.path.isfile(os.path.join(CONFIG_DIR, 'harpy.yaml')):
     # Without them every node stops at start with "cannot read robot model": fail the build instead.
-    raise SystemExit(f'harpy_msgs_py: the robot model {os.path.join(CONFIG_DIR, "harpy.yaml")} is missing; '
+    # The message goes to stderr before the exit: colcon runs this file through distutils' run_setup,
+    # which swallows SystemExit (and its message) and reports only that setup() was never called.
+    sys.stderr.write(f'harpy_msgs_py: the robot model {os.path.join(CONFIG_DIR, "harpy.yaml")} is missing; '
                      'build from a checkout of the whole repository (src/ and config/ side by side), '
-                     'or link config/ next to src/ in the workspace')
+                     'or link config/ next to src/ in the workspace\n')
+    sys.stderr.flush()
+    raise SystemExit(1)
 
 setup(
     name=PACKAGE,
