@@ -19,7 +19,7 @@ HARPY = str(Path(sys.executable).parent / 'harpy')
 
 @pytest.mark.parametrize('command', [[], ['run'], ['bag'], ['bag', 'info'], ['bag', 'plot'], ['bag', 'recover'],
                                      ['bag', 'render'], ['urdf'],
-                                     ['compare-qp'], ['sweep-thrust'], ['check-driver']])
+                                     ['compare-qp'], ['sweep-thrust'], ['check-driver'], ['robustness']])
 def test_every_command_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli.main([*command, '--help'])
@@ -64,7 +64,8 @@ def test_every_command_has_help(command, capsys):
     (['run', '--realtime', '--realtime-priority', '100'], 'to 99'),
     (['run', '--realtime', '--realtime-priority', 'high'], 'integer'),
 ])
-def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
+def test_errors_are_one_line_and_exit_2(arguments, problem, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     try:
         code = cli.main(arguments)
     except SystemExit as exit_info:
@@ -73,6 +74,7 @@ def test_errors_are_one_line_and_exit_2(arguments, problem, capsys):
     error = capsys.readouterr().err.strip()
     assert len(error.splitlines()) == 1, error
     assert problem in error
+    assert not any(tmp_path.iterdir()), 'a refused command left files behind (e.g. a study folder)'
 
 
 @pytest.mark.parametrize('arguments, problem', [
@@ -202,6 +204,59 @@ def test_a_study_writes_json_with_where_each_case_ran(tmp_path):
     assert all(run['ran_on'].startswith('direct loop (no ROS)') and run['error'] is None
                for run in document['runs'])
     assert 'thrust_10N: direct loop (no ROS)' in done.stdout
+
+
+STUDIES_TWICE = [
+    pytest.param(['compare-qp', '--duration', '1.5'], 'compare-qp', id='compare-qp'),
+    pytest.param(['sweep-thrust', '0', '--duration', '1.5'], 'sweep-thrust', id='sweep-thrust'),
+    pytest.param(['robustness', '--quick'], None, id='robustness', marks=pytest.mark.slow),
+]
+"""Every study verb of `harpy --help`, with its defaults but the shortest run the CLI offers, and the
+folder its default output goes under (None: it writes nothing but the terminal)."""
+
+
+def _folder_of(stderr: str) -> Path:
+    """The run folder a study says it writes to ('writing to DIR (...)' on stderr)."""
+    line = next(line for line in stderr.splitlines() if line.startswith('writing to '))
+    return Path(line.split()[2])
+
+
+@pytest.mark.parametrize('arguments, study', STUDIES_TWICE)
+def test_a_study_runs_twice_with_its_defaults_and_overwrites_nothing(tmp_path, arguments, study):
+    # Issue 33: the second `harpy sweep-thrust ...` failed every case (the recorder refuses to
+    # overwrite the first run's bags). Each invocation now writes a new folder of its own.
+    runs = [subprocess.run([HARPY, *arguments], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+            for _ in range(2)]
+    for done in runs:
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+        assert 'FAILED' not in done.stdout + done.stderr and 'plot: None' not in done.stdout
+    if study is None:
+        assert not any(tmp_path.iterdir())
+        assert runs[0].stdout == runs[1].stdout       # deterministic (fixed seeds), and it ran again
+        return
+    first, second = (tmp_path / _folder_of(done.stderr) for done in runs)
+    base = tmp_path / cli.STUDY_RUNS / study
+    assert first != second and first.parent == second.parent == base
+    assert (base / 'latest').resolve() == second.resolve()
+    for folder, done in zip((first, second), runs):
+        bags = sorted(path.parent.name for path in folder.glob('*/metadata.yaml'))
+        assert bags and all(f'{bag}: graph' in done.stdout for bag in bags), bags
+        assert f'plot: {folder.relative_to(tmp_path)}/' in done.stdout
+
+
+@pytest.mark.parametrize('arguments', [['compare-qp'], ['sweep-thrust', '0', '10']])
+def test_a_study_refuses_an_out_that_holds_results_before_any_case_runs(tmp_path, arguments, capsys):
+    out = tmp_path / 'results'
+    (out / 'thrust_0N').mkdir(parents=True)
+    (out / 'thrust_0N' / 'metadata.yaml').write_text('a bag of an earlier run\n')
+    assert cli.main([*arguments, '--duration', '1', '--out', str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ''                       # no table: nothing ran
+    error = captured.err.strip()
+    assert len(error.splitlines()) == 1, error
+    assert error.startswith(f'harpy: error: {out} exists and is not an empty folder') and '--out' in error
+    assert [path.relative_to(out) for path in out.rglob('*')] == [Path('thrust_0N'),
+                                                                   Path('thrust_0N/metadata.yaml')]
 
 
 def test_run_thrust_qp_sets_the_planners_thrust_in_qp():

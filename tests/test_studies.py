@@ -6,6 +6,7 @@ frequency falls with thrust as omega = sqrt((g - u_t/m)/z0) says (paper, after e
 from __future__ import annotations
 
 import math
+from datetime import datetime
 
 import numpy as np
 import pytest
@@ -128,3 +129,29 @@ def test_the_direct_backend_refuses_graph_only_options(tmp_path):
     with pytest.raises(studies.StudyError, match='direct loop'):
         studies.sweep_thrust(tmp_path, [0.0], 1.0, Push(0.5, (1.0, 0.0, 0.0), 0.1),
                              options=studies.RunOptions(backend='direct', realtime=True))
+
+
+def test_each_run_folder_is_new_even_within_one_second_and_latest_points_at_the_newest(tmp_path):
+    base = tmp_path / 'sweep-thrust'
+    (base / 'thrust_0N').mkdir(parents=True)        # an older layout's bag: left alone
+    now = datetime(2026, 12, 25, 13, 5, 9)
+    first, second, third = (studies.new_run_folder(base, now) for _ in range(3))
+    assert [first.name, second.name, third.name] == ['20261225-130509', '20261225-130509-2',
+                                                     '20261225-130509-3']
+    assert all(folder.is_dir() and not any(folder.iterdir()) for folder in (first, second, third))
+    latest = base / studies.LATEST_LINK
+    assert latest.is_symlink() and str(latest.readlink()) == third.name   # relative: the tree can move
+    assert latest.resolve() == third.resolve()
+    assert sorted(path.name for path in base.iterdir()) == [
+        '20261225-130509', '20261225-130509-2', '20261225-130509-3', 'latest', 'thrust_0N']
+    before = datetime.now().replace(microsecond=0)
+    later = studies.new_run_folder(base)                # the default stamp: the local time now
+    assert before <= datetime.strptime(later.name[:15], studies.RUN_STAMP_FORMAT) <= datetime.now()
+    assert latest.resolve() == later.resolve()
+
+
+def test_a_latest_that_is_not_a_symlink_is_refused_and_left_alone(tmp_path):
+    (tmp_path / studies.LATEST_LINK).mkdir()
+    with pytest.raises(studies.StudyError, match='not a symlink'):
+        studies.new_run_folder(tmp_path)
+    assert [path.name for path in tmp_path.iterdir()] == [studies.LATEST_LINK]

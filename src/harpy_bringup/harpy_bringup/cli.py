@@ -245,6 +245,17 @@ def _add_urdf_parser(commands) -> None:
                       help='file to write (default: standard output)')
 
 
+STUDY_RUNS = Path('runs')
+"""Where a study writes by default: STUDY_RUNS/<study>/<date-time>/, one folder per invocation."""
+
+
+def _out_help(study: str) -> str:
+    """The --out help of a study."""
+    base = STUDY_RUNS / study
+    return (f'folder for the bags and the plot; must be new or empty (default: a new {base}/<date-time> '
+            f'per run, {base}/latest links to the newest)')
+
+
 def _add_study_parsers(commands) -> None:
     """``harpy compare-qp`` and ``harpy sweep-thrust``."""
     compare = commands.add_parser('compare-qp', help='the same push with and without the QP',
@@ -253,7 +264,7 @@ def _add_study_parsers(commands) -> None:
     _add_run_options(compare, 10.0)
     compare.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                          help=f'the push of both runs (default {DEFAULT_PUSH})')
-    compare.add_argument('--out', type=Path, default=Path('runs/compare-qp'), metavar='DIR')
+    compare.add_argument('--out', type=Path, default=None, metavar='DIR', help=_out_help('compare-qp'))
     _add_study_options(compare)
 
     sweep = commands.add_parser('sweep-thrust', help='capture point and omega against combined thrust',
@@ -262,7 +273,7 @@ def _add_study_parsers(commands) -> None:
     _add_run_options(sweep, 10.0)
     sweep.add_argument('--push', type=_push, default=None, metavar='T:FX,FY[:DUR]',
                        help=f'the push of every run (default {DEFAULT_PUSH})')
-    sweep.add_argument('--out', type=Path, default=Path('runs/sweep-thrust'), metavar='DIR')
+    sweep.add_argument('--out', type=Path, default=None, metavar='DIR', help=_out_help('sweep-thrust'))
     sweep.add_argument('--thrust-frame', choices=THRUST_FRAMES, default=THRUST_FRAMES[0],
                        help='body: also run every thrust with the thrusters fixed to the torso (theta_T = '
                             'torso tilt), beside the world-vertical rows')
@@ -328,17 +339,18 @@ def _progress(now_s: float, duration_s: float) -> None:
         print(file=sys.stderr)
 
 
-def _check_bag_folder(path: Path) -> None:
-    """The bag folder must be new or empty, and writable (tried: permissions do not bind root)."""
+def _check_new_folder(path: Path, what: str = 'bag folder', hint: str = '') -> None:
+    """The folder (``what``: a bag folder, a study's --out) must be new or empty, and writable
+    (tried: permissions do not bind root); CliError naming it (and ``hint``, what else to do) if not."""
     if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise CliError(f'{path} exists and is not an empty folder; choose a new bag folder')
+        raise CliError(f'{path} exists and is not an empty folder; choose a new {what}{hint}')
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / '.harpy_write_probe'
         probe.write_bytes(b'probe')
         probe.unlink()
     except OSError as error:
-        raise CliError(f'cannot write the bag folder {path}: {error.strerror or error}') from None
+        raise CliError(f'cannot write the {what} {path}: {error.strerror or error}') from None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -353,7 +365,7 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError('--wz turns with a fore-aft thrust difference, which thrusters fixed to the torso '
                        '(--thrust-frame body) cannot make')
     if args.record is not None:
-        _check_bag_folder(args.record)
+        _check_new_folder(args.record)
     priority = args.realtime_priority
     if priority is None:
         priority = DEFAULT_REALTIME_PRIORITY if args.realtime else 0
@@ -509,12 +521,28 @@ def _study_progress(done: int, failed: int, total: int, outcome) -> None:
 
 
 def _study_options(args: argparse.Namespace):
+    """The study's RunOptions, checked (before any output folder is made)."""
     from harpy_bringup.studies import RunOptions
     if args.cluster is not None and args.workers is not None:
         raise CliError('--workers sets local processes; with --cluster the cluster has its own workers')
-    return RunOptions(backend=args.backend, realtime=args.realtime, multiprocess=args.multiprocess,
-                      executor=args.executor, workers=args.workers, cluster=args.cluster,
-                      progress=_study_progress)
+    options = RunOptions(backend=args.backend, realtime=args.realtime, multiprocess=args.multiprocess,
+                         executor=args.executor, workers=args.workers, cluster=args.cluster,
+                         progress=_study_progress)
+    options.check()
+    return options
+
+
+def _study_folder(out: Path | None, study: str) -> Path:
+    """Where the study writes: ``--out``, refused up front when it already holds results; by
+    default a new STUDY_RUNS/<study>/<date-time> folder, so that a second run overwrites nothing."""
+    from harpy_bringup.studies import LATEST_LINK, new_run_folder
+    if out is not None:
+        _check_new_folder(out, '--out folder', hint=f' (or drop --out: each run then gets a new '
+                                                    f'{STUDY_RUNS / study}/<date-time>)')
+        return out
+    folder = new_run_folder(STUDY_RUNS / study)
+    print(f'writing to {folder} ({folder.parent / LATEST_LINK} links to it)', file=sys.stderr, flush=True)
+    return folder
 
 
 def _json_ready(value):
@@ -539,7 +567,9 @@ def _finish_study(result, json_path: Path | None) -> int:
 def _compare(args: argparse.Namespace) -> int:
     from harpy_bringup import studies
     push = args.push if args.push is not None else _push(DEFAULT_PUSH)
-    result = studies.compare_qp(args.out, duration_s=args.duration, push=push, options=_study_options(args))
+    options = _study_options(args)
+    result = studies.compare_qp(_study_folder(args.out, args.command), duration_s=args.duration, push=push,
+                                options=options)
     return _finish_study(result, args.json)
 
 
@@ -551,8 +581,9 @@ def _sweep(args: argparse.Namespace) -> int:
         raise CliError(f'each thrust once, please: got {" ".join(f"{t:g}" for t in args.thrusts)}')
     push = args.push if args.push is not None else _push(DEFAULT_PUSH)
     frames = tuple(dict.fromkeys((THRUST_FRAMES[0], args.thrust_frame)))
-    result = studies.sweep_thrust(args.out, thrusts=args.thrusts, duration_s=args.duration, push=push,
-                                  options=_study_options(args), thrust_frames=frames)
+    options = _study_options(args)
+    result = studies.sweep_thrust(_study_folder(args.out, args.command), thrusts=args.thrusts,
+                                  duration_s=args.duration, push=push, options=options, thrust_frames=frames)
     return _finish_study(result, args.json)
 
 

@@ -13,12 +13,18 @@ Each run is a :class:`~harpy_bringup.pool.Case` (plain data) run by :mod:`harpy_
 one after another. ``backend='graph'`` (the default) runs the ROS graph, records a bag per run and
 analyses the bag; ``backend='direct'`` runs the direct loop (the same cores without ROS, no bag)
 and analyses its per-tick series. Every row says which it used and where it ran (``ran_on``).
+
+:func:`new_run_folder` gives each invocation of a study its own output folder (the CLI's default),
+so that a second run neither overwrites nor trips over the first one's bags.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
 from dataclasses import asdict, dataclass, field, replace
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -33,6 +39,37 @@ from harpy_bringup.study_plots import plot_compare, plot_sweep
 from harpy_msgs_py.model import THRUST_FRAMES, load_model
 from harpy_msgs_py.spatial import tilt_angle
 from harpy_sim_node.pushes import Push
+
+
+RUN_STAMP_FORMAT = '%Y%m%d-%H%M%S'
+"""The name of a study's default output folder: the local date and time it started."""
+LATEST_LINK = 'latest'
+"""The symlink in a study's default output base that points at its newest run folder."""
+
+
+def new_run_folder(base: Path, now: datetime | None = None) -> Path:
+    """Create and return a new, empty folder for one invocation of a study: ``base/<date-time>``
+    (RUN_STAMP_FORMAT of ``now``, default the local time; ``-2``, ``-3``, ... after it for further
+    runs in the same second), and point the symlink ``base/latest`` at it. Nothing already in
+    ``base`` is touched but that link; StudyError when ``base/latest`` is not a symlink."""
+    link = base / LATEST_LINK
+    if link.exists() and not link.is_symlink():
+        raise StudyError(f'{link} is not a symlink; move it away so that it can point at the newest run')
+    base.mkdir(parents=True, exist_ok=True)
+    stamp = (now or datetime.now()).strftime(RUN_STAMP_FORMAT)
+    for attempt in itertools.count(1):
+        folder = base / (stamp if attempt == 1 else f'{stamp}-{attempt}')
+        try:
+            folder.mkdir()              # atomic: of two runs racing for a name, one gets it
+        except FileExistsError:
+            continue
+        break
+    # Relative, so that the tree can be moved; a new link renamed over the old one, so that the
+    # link always exists and two runs finishing together leave one of them, never an error.
+    temporary = base / f'.{LATEST_LINK}-{os.getpid()}-{folder.name}'
+    temporary.symlink_to(folder.name, target_is_directory=True)
+    os.replace(temporary, link)
+    return folder
 
 
 BACKENDS = ('graph', 'direct')
