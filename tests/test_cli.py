@@ -232,7 +232,10 @@ def test_a_study_runs_twice_with_its_defaults_and_overwrites_nothing(tmp_path, a
         assert 'FAILED' not in done.stdout + done.stderr and 'plot: None' not in done.stdout
     if study is None:
         assert not any(tmp_path.iterdir())
-        assert runs[0].stdout == runs[1].stdout       # deterministic (fixed seeds), and it ran again
+        # The figures are deterministic (fixed seeds): the second run gave all of them again.
+        figures = [[line for line in done.stdout.splitlines() if not line.startswith('wall time ')]
+                   for done in runs]
+        assert figures[0] == figures[1] and len(figures[0]) > 10
         return
     first, second = (tmp_path / _folder_of(done.stderr) for done in runs)
     base = tmp_path / cli.STUDY_RUNS / study

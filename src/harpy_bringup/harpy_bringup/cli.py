@@ -11,7 +11,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from harpy_bringup.bag_writer import BagError
 from harpy_bringup.errors import GraphError, StudyError
@@ -23,6 +23,9 @@ from harpy_msgs_py.names import PLANNER_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_msgs_py.params import ParameterConfigError
 from harpy_msgs_py.tick_timing import DeadlineLimits, missed_limits
+
+if TYPE_CHECKING:
+    from harpy_bringup.studies import RunOptions
 
 EXIT_USAGE = 2
 CHECK_FAILED = 1
@@ -520,7 +523,7 @@ def _study_progress(done: int, failed: int, total: int, outcome) -> None:
           f'{outcome.wall_time_s:.1f} s)', file=sys.stderr, flush=True)
 
 
-def _study_options(args: argparse.Namespace):
+def _study_options(args: argparse.Namespace) -> RunOptions:
     """The study's RunOptions, checked (before any output folder is made)."""
     from harpy_bringup.studies import RunOptions
     if args.cluster is not None and args.workers is not None:
