@@ -65,7 +65,7 @@ def new_run_folder(base: Path, now: datetime | None = None) -> Path:
             continue
         break
     # Relative, so that the tree can be moved; a new link renamed over the old one, so that the
-    # link always exists and two runs finishing together leave one of them, never an error.
+    # link always exists and two runs starting together leave one of them, never an error.
     temporary = base / f'.{LATEST_LINK}-{os.getpid()}-{folder.name}'
     temporary.symlink_to(folder.name, target_is_directory=True)
     os.replace(temporary, link)
