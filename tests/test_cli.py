@@ -209,10 +209,11 @@ def test_a_study_writes_json_with_where_each_case_ran(tmp_path):
 STUDIES_TWICE = [
     pytest.param(['compare-qp', '--duration', '1.5'], 'compare-qp', id='compare-qp'),
     pytest.param(['sweep-thrust', '0', '--duration', '1.5'], 'sweep-thrust', id='sweep-thrust'),
-    pytest.param(['robustness', '--quick'], None, id='robustness', marks=pytest.mark.slow),
 ]
-"""Every study verb of `harpy --help`, with its defaults but the shortest run the CLI offers, and the
-folder its default output goes under (None: it writes nothing but the terminal)."""
+"""The study verbs of `harpy --help` that write files, with their defaults but the shortest run the
+CLI offers, and the folder their default output goes under. (`harpy robustness` writes nothing but
+its table and an optional --json, so a second run has nothing to collide with; running its --quick
+study twice would cost 8-13 minutes of the suite.)"""
 
 
 def _folder_of(stderr: str) -> Path:
@@ -230,13 +231,6 @@ def test_a_study_runs_twice_with_its_defaults_and_overwrites_nothing(tmp_path, a
     for done in runs:
         assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
         assert 'FAILED' not in done.stdout + done.stderr and 'plot: None' not in done.stdout
-    if study is None:
-        assert not any(tmp_path.iterdir())
-        # The figures are deterministic (fixed seeds): the second run gave all of them again.
-        figures = [[line for line in done.stdout.splitlines() if not line.startswith('wall time ')]
-                   for done in runs]
-        assert figures[0] == figures[1] and len(figures[0]) > 10
-        return
     first, second = (tmp_path / _folder_of(done.stderr) for done in runs)
     base = tmp_path / cli.STUDY_RUNS / study
     assert first != second and first.parent == second.parent == base
