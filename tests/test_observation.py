@@ -39,10 +39,23 @@ def test_the_expected_cost_rises_at_once_and_decays_geometrically():
     assert abs(gate.cost_s - COST_DECAY ** 2) < 1e-15
 
 
-def test_a_skipped_topic_is_tried_again_once_its_expected_cost_has_decayed():
-    # One 10 ms publish against 1 ms of slack per tick: skipped until 0.01 * 0.95^n < 0.001, i.e.
-    # n = ceil(log(0.1) / log(0.95)) = 45 skips, then sent again.
+def test_a_skipped_topic_fits_again_once_its_expected_cost_has_decayed():
+    # One 10 ms publish against 1 ms of slack: the expected cost decays by 0.95 per skip, so the
+    # n-th try fits once 0.01 * 0.95^n <= 0.001 (n = 45); the forced publish after every
+    # MAX_SKIPS_IN_A_ROW skips is not reached when each try's cost is one a forced send also takes.
     gate = TryPublish(rate_hz=1.0)
     gate.record_cost(0.010)
-    sent_at = next(n for n in range(1000) if gate.publish(lambda: None, time.perf_counter() + 0.001))
-    assert sent_at == 45
+    for n in range(1, 50):
+        gate.cost_s = 0.010 * COST_DECAY ** n
+        if gate.fits(0.0, 0.001):
+            break
+    assert n == 45
+
+
+def test_a_loop_behind_its_deadlines_still_publishes_a_tenth_of_the_time():
+    from harpy_control.observation import MAX_SKIPS_IN_A_ROW
+    gate = TryPublish(rate_hz=1.0)
+    past = time.perf_counter() - 1.0             # every deadline already gone
+    sent = [gate.publish(lambda: None, past) for _ in range(5 * (MAX_SKIPS_IN_A_ROW + 1))]
+    assert sent == ([False] * MAX_SKIPS_IN_A_ROW + [True]) * 5
+    assert gate.forced == 5 and gate.skipped == 5 * MAX_SKIPS_IN_A_ROW
