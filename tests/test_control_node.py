@@ -154,3 +154,45 @@ def test_the_planner_from_a_topic_gives_the_commands_of_the_planner_in_the_loop(
     assert [command.stamp_ns for command in received] == [round(t * 1e9) for t in reference.t]
     np.testing.assert_allclose(np.array([command.effort for command in received]), reference.joint_torque,
                                rtol=0.0, atol=1e-6)
+
+
+def test_cmd_vel_sets_the_walking_velocity_and_yaw_rate_within_their_limits(ros_context):
+    # linear x, y: the planner stage's velocity, clamped per axis to planner.max_cmd_vel; angular.z:
+    # the leg stage's yaw rate, clamped to leg.max_yaw_rate_rad_s; a non-finite command is refused
+    # and the previous one stays. Each clamp and refusal is counted.
+    from geometry_msgs.msg import Twist
+    node = _sim_node(ros_context)
+    try:
+        limit = node.get_parameter('planner.max_cmd_vel').value
+        yaw_limit = node.get_parameter('leg.max_yaw_rate_rad_s').value
+
+        def twist(x, y, z):
+            msg = Twist()
+            msg.linear.x, msg.linear.y, msg.angular.z = x, y, z
+            return msg
+        node._on_cmd_vel(twist(0.2, -0.1, 0.3))
+        np.testing.assert_array_equal(node.chain.cmd_vel_heading, [0.2, -0.1])
+        assert node.chain.controller.config.yaw_rate_rad_s == 0.3
+        node._on_cmd_vel(twist(5.0, 5.0, 0.0))
+        np.testing.assert_array_equal(node.chain.cmd_vel_heading, [limit[0], limit[1]])
+        node._on_cmd_vel(twist(float('nan'), 0.0, 0.0))
+        np.testing.assert_array_equal(node.chain.cmd_vel_heading, [limit[0], limit[1]])
+        assert node.rejected[f'{contract.CMD_VEL.name}/not_finite'] == 1
+        assert node.rejected[f'{contract.CMD_VEL.name}/clamped'] == 1
+        node._on_cmd_vel(twist(0.0, 0.0, 10.0 * yaw_limit))
+        assert node.chain.controller.yaw_rate_rad_s == pytest.approx(yaw_limit)
+    finally:
+        node.destroy_node()
+
+
+def test_cmd_vel_yaw_is_refused_with_thrusters_fixed_to_the_torso(ros_context):
+    from geometry_msgs.msg import Twist
+    node = _sim_node(ros_context, thrust_frame='body')
+    try:
+        msg = Twist()
+        msg.angular.z = 0.3
+        node._on_cmd_vel(msg)
+        assert node.rejected[f'{contract.CMD_VEL.name}/no_yaw_authority'] == 1
+        assert node.chain.controller.config.yaw_rate_rad_s == 0.0
+    finally:
+        node.destroy_node()

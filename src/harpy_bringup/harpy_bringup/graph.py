@@ -62,6 +62,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from harpy_bringup.errors import GraphError
+from harpy_bringup.loop_thread import LoopThread
 from harpy_bringup.metrics import RunSummary, summarize
 from harpy_control.observers import rate_specs
 from harpy_msgs_py import contract, wire
@@ -548,6 +549,8 @@ class _Members:
         self._kills = sorted(options.kills, key=lambda kill: kill[1])
         self.events: list[str] = []
         self.sim_died = False
+        self.loop_thread: LoopThread | None = None
+        """In-process real time: the control node's own executor and thread (:mod:`harpy_bringup.loop_thread`)."""
 
     def start(self, entry: _NodeEntry) -> None:
         self._entries[entry.node_name] = entry
@@ -560,8 +563,19 @@ class _Members:
                                                      self._env)
         else:
             node = _build(entry, self._context, self._overrides[entry])
-            self._executor.add_node(node)
+            if entry is CONTROL and options.realtime:
+                self.loop_thread = LoopThread(node, self._context)
+                self.loop_thread.start()
+            else:
+                self._executor.add_node(node)
             self.nodes[entry.node_name] = node
+
+    def stop_loop_thread(self) -> None:
+        """Hand the control node of a real-time in-process run back from its thread."""
+        if self.loop_thread is not None:
+            self.loop_thread.stop()
+            self._executor.add_node(self.loop_thread.node)
+            self.loop_thread = None
 
     def check(self, sim_time_s: float) -> None:
         """Carry out the kills due by ``sim_time_s`` and handle node processes that died."""
@@ -677,6 +691,7 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             if finalize is not None:
                 finalize()
         if members is not None:
+            members.stop_loop_thread()
             stop_processes(list(members.processes.values()))
         for node in reversed(nodes):
             executor.remove_node(node)
