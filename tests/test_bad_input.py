@@ -125,9 +125,9 @@ def _pushes():
 def _twists():
     twist, turn = Twist(), Twist()
     twist.linear.x = NAN
-    turn.angular.z = NAN  # the leg controller's yaw-rate command
+    turn.angular.z = NAN  # the control loop's yaw-rate command
     # A finite but too fast command is clamped, not rejected: test_cp_planner_node,
-    # test_leg_controller_node.
+    # test_control_node.
     return [twist, turn]
 
 

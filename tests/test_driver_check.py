@@ -38,7 +38,7 @@ TYPES = {'/joint_states': 'sensor_msgs/msg/JointState', '/imu/data': 'sensor_msg
 
 @pytest.fixture(scope='module')
 def expect(model):
-    requests = [NodeRequest('harpy_state_estimator', topic, QosSpec('best_effort'), 'test') for topic in TYPES]
+    requests = [NodeRequest('harpy_control', topic, QosSpec('best_effort'), 'test') for topic in TYPES]
     return expectations_from(model, ReferenceTiming(RATE_HZ, 0.05), TYPES, requests,
                              {'/joint_commands': RELIABLE, '/thrusters/command': RELIABLE})
 
@@ -263,7 +263,7 @@ def test_topics_types_and_extra_publishers(expect):
     two.publishers['/joint_states'].append(Endpoint('harpy_sim', TYPES['/joint_states'], RELIABLE))
     assert 'only the driver' in evaluate(two, expect).check('topics').reason
     controllers = conforming(expect)
-    controllers.command_publishers = {'/joint_commands': ['harpy_leg_controller']}
+    controllers.command_publishers = {'/joint_commands': ['harpy_control']}
     assert 'stop the controllers' in evaluate(controllers, expect).check('topics').reason
 
 
@@ -275,7 +275,7 @@ def test_qos_against_nodes_that_request_reliable(expect):
                               for topic, kind in TYPES.items()}
     assert _failed(best_effort, expect) == ()
     report = evaluate(best_effort, reliable_nodes)
-    assert report.failed == ('qos',) and 'harpy_state_estimator' in report.check('qos').reason
+    assert report.failed == ('qos',) and 'harpy_control' in report.check('qos').reason
     latched_commands = conforming(expect)
     latched_commands.command_subscriptions['/joint_commands'] = [
         Endpoint('driver', 'sensor_msgs/msg/JointState', QosSpec('reliable', 'transient_local'))]

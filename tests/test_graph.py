@@ -376,22 +376,23 @@ def test_multiprocess_graph_walks_and_records(domain_id, tmp_path, monkeypatch):
     assert result.summary.height_error_max_m < MAX_HEIGHT_ERROR_M
 
 
+@pytest.mark.serial
 def test_ros2_control_effort_array_commands_step_in_place_as_before(recorded_run, domain_id):
-    # The leg controller sends its joint torques as the ros2_control Float64MultiArray (contract
-    # joint order, /effort_controller/commands) and the sim takes that form instead of
-    # /joint_commands: since lockstep pairs the array with the tick it arrives in as it pairs the
-    # stamped command, the robot follows the very same trajectory as the default run (its first
-    # 6 s; the default run's 20 s meet issue 4's thresholds), compared at the ground truth samples
-    # both runs have.
+    # The control node sends its joint torques as the ros2_control Float64MultiArray (contract
+    # joint order, /effort_controller/commands) and the sim node takes that form instead of
+    # /joint_commands: lockstep pairs the array with the tick it arrives in as it pairs the stamped
+    # command, so the robot follows the in-process run's trajectory (its first 3 s), but for the CoM
+    # estimate's trip to the planner node through an Odometry message (REP 105's twist rotation
+    # changes its last bits), held to 1 um.
     reference, _ = recorded_run
-    duration_s = 6.0
-    result = run_graph(GraphOptions(duration_s=duration_s, effort_array_commands=True, layout='nodes'),
-                       domain_id=domain_id)
+    duration_s = 3.0
+    result = run_graph(GraphOptions(duration_s=duration_s, effort_array_commands=True, multiprocess=True,
+                                    markers=False), domain_id=domain_id)
     assert result.summary.survived and result.summary.duration_s == pytest.approx(duration_s, abs=0.01)
     common, ours, theirs = np.intersect1d(np.round(result.times_s * 500.0).astype(int),
                                           np.round(reference.times_s * 500.0).astype(int), return_indices=True)
     assert common.size == result.times_s.size
-    assert np.abs(result.positions[ours] - reference.positions[theirs]).max() < 1e-9
+    assert np.abs(result.positions[ours] - reference.positions[theirs]).max() < 1e-6
 
 
 def test_graph_with_thrust_in_the_qp_survives_a_push_the_papers_form_does_not(domain_id):

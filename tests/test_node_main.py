@@ -26,7 +26,7 @@ from ros_helpers import fifo_allowed, poll_until
 AVAILABLE = sorted(os.sched_getaffinity(0))
 FIRST = AVAILABLE[0]
 UNAVAILABLE = max(AVAILABLE) + 1
-SCRIPT = Path(sys.executable).with_name('harpy-leg-controller')
+SCRIPT = Path(sys.executable).with_name('harpy-control')
 two_cpus = pytest.mark.skipif(AVAILABLE[:2] != [0, 1], reason='needs CPUs 0 and 1')
 
 

@@ -50,7 +50,6 @@ def test_each_node_is_listed_once(install_tree):
     # the harpy CLI and the graph script), the same names as the venv's console scripts.
     expected = {
         'harpy_sim_node': ['harpy-sim-node'],
-        'harpy_leg_control': ['harpy-leg-controller', 'harpy-state-estimator'],
         'harpy_cp_planner': ['harpy-cp-planner'],
         'harpy_bringup': ['harpy', 'harpy-markers', 'harpy-recorder', 'harpy_graph'],
         'harpy_driver_template': ['harpy-driver-template'],
@@ -118,9 +117,8 @@ def test_venv_console_script_reports_a_bad_parameter_in_one_line():
 
 
 @pytest.mark.parametrize('package, executable, params_file, node_name', [
-    ('harpy_leg_control', 'harpy-state-estimator', 'state_estimator_node.yaml', 'harpy_state_estimator'),
+    ('harpy_control', 'harpy-control', 'control_node.yaml', 'harpy_control'),
     ('harpy_cp_planner', 'harpy-cp-planner', 'cp_planner_node.yaml', 'harpy_cp_planner'),
-    ('harpy_leg_control', 'harpy-leg-controller', 'leg_controller_node.yaml', 'harpy_leg_controller'),
     ('harpy_bringup', 'harpy-recorder', 'recorder_node.yaml', 'harpy_recorder'),
 ])
 def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, ros_context, tmp_path,

@@ -16,10 +16,4 @@ setup(
     zip_safe=True,
     description='Leg kinematics, gait, swing/stance control, thrust allocation and state estimation for Harpy.',
     license='Apache-2.0',
-    entry_points={
-        'console_scripts': [
-            'harpy-state-estimator = harpy_leg_control.state_estimator_node:main',
-            'harpy-leg-controller = harpy_leg_control.leg_controller_node:main',
-        ],
-    },
 )

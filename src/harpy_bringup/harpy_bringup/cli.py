@@ -118,11 +118,6 @@ def _add_run_options(parser: argparse.ArgumentParser, duration: float) -> None:
                              'machine is too slow for the controllers to keep up)')
     parser.add_argument('--multiprocess', action='store_true',
                         help='run each node as its own process, over DDS')
-    parser.add_argument('--layout', choices=('loop', 'nodes'), default='loop',
-                        help="loop (default): the control node runs the estimator, planner and leg "
-                             "controller in one loop per tick, with the sim inside it (with --multiprocess: "
-                             "the sim node and the planner node as processes of their own); nodes: each "
-                             "algorithm its own node, joined by topics (the earlier design)")
     parser.add_argument('--observe-rate', type=_positive_float, default=None, metavar='HZ',
                         help="with the control loop: every observation topic at HZ (500: every tick, "
                              "e.g. to record every tick; default: config/control_node.yaml's publish rates)")
@@ -180,7 +175,7 @@ def _add_run_parser(commands) -> None:
                               description='Run sim, estimator, planner and leg controller together.')
     _add_run_options(run, 20.0)
     run.add_argument('--thrust', type=_float, default=None, metavar='N',
-                     help='combined thrust u_t in newtons (default: config/leg_controller_node.yaml)')
+                     help='combined thrust u_t in newtons (default: leg.thrust_n of config/control_node.yaml)')
     run.add_argument('--vx', type=_float, default=0.0, metavar='V', help='forward velocity command, m/s')
     run.add_argument('--vy', type=_float, default=0.0, metavar='V', help='sideways velocity command, m/s')
     run.add_argument('--wz', type=_float, default=0.0, metavar='RAD_S',
@@ -203,7 +198,7 @@ def _add_run_parser(commands) -> None:
                      help='leave out the marker node (no /robot_description, no /visualization/markers)')
     run.add_argument('--cpu-affinity', type=_pin, action='append', default=[], metavar='NODE=CPUS',
                      help="with --multiprocess: pin a node's process, e.g. harpy_sim=0 or "
-                          'harpy_leg_controller=0,1; repeatable')
+                          'harpy_control=0,1; repeatable')
     run.add_argument('--realtime-priority', type=_priority, default=None, metavar='PRIO',
                      help='SCHED_FIFO priority 1-99 of the sim, the estimator and the leg controller '
                           '(and in lockstep the planner); 0 = the normal scheduler; default '
@@ -388,7 +383,7 @@ def _run(args: argparse.Namespace) -> int:
                            realtime_factor=args.rtf,
                            realtime_priority=priority,
                            gui=args.gui, record_dir=args.record, markers=not args.no_markers,
-                           multiprocess=args.multiprocess, layout=args.layout,
+                           multiprocess=args.multiprocess,
                            observation_rate_hz=args.observe_rate,
                            executor=args.executor, cpu_affinity=tuple(args.cpu_affinity),
                            effort_array_commands=args.effort_array,

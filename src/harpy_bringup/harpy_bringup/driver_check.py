@@ -17,7 +17,7 @@ the only QoS a driver can get wrong for them is reliability against nodes config
 ``sensor_qos: reliable`` (the lockstep graph): a best-effort publisher then delivers nothing, with
 only an "incompatible QoS" warning. The check still evaluates every policy (a future node may request
 more), and also checks the other direction: the driver's command subscriptions must accept the
-leg controller's reliable, volatile publishers (a driver that requests transient-local commands never
+control node's reliable, volatile publishers (a driver that requests transient-local commands never
 receives one).
 
 Frames: the IMU orientation is base_link in a world frame with z up (REP 103/105); its linear
@@ -229,7 +229,7 @@ class Expectations:
     """Sensor topic name -> its contract type ('sensor_msgs/msg/JointState')."""
     node_requests: tuple[NodeRequest, ...]
     command_offers: dict[str, QosSpec]
-    """Command topic name -> the QoS the leg controller publishes it with."""
+    """Command topic name -> the QoS the control node publishes it with."""
     gravity: float = GRAVITY
 
     @property
@@ -334,7 +334,7 @@ def check_qos(recording: DriverRecording, expect: Expectations) -> Check:
         for subscription in recording.command_subscriptions.get(topic, []):
             reason = qos_incompatibility(offered, subscription.qos)
             if reason:
-                problems.append(f'{subscription.node} will not receive {topic} from the leg controller: {reason}')
+                problems.append(f'{subscription.node} will not receive {topic} from the control node: {reason}')
     offered = {topic: [p.qos.describe() for p in publishers]
                for topic, publishers in recording.publishers.items()}
     if problems:

@@ -5,7 +5,7 @@ whatever the driver offers; whether the control nodes would match is a check of 
 /diagnostics. Timeline from the first joint state, for ``duration_s`` of wall time: sensors only
 until 35 %; from 35 % to 60 % it answers every joint state with a small joint torque
 (:meth:`driver_check.Expectations.check_torques`, stamped with that joint state's stamp) and zero
-thrust, as the leg controller would; after 60 % it sends nothing, and the driver's watchdog must
+thrust, as the control node would; after 60 % it sends nothing, and the driver's watchdog must
 take over. At the end it reads the publishers of the sensor topics and the subscriptions of the
 command topics, with their QoS, from the ROS graph.
 

@@ -1,25 +1,31 @@
 """The whole Harpy graph from one script, standing in for a launch file.
 
-In-process (default): the sim, state estimator, planner and leg controller nodes, the marker node
+In-process (default): the control node (:mod:`harpy_control.control_node`: the estimator, planner
+and leg controller in one loop per tick, with the simulator inside it), the marker node
 (/robot_description and /visualization/markers) and, with ``record_dir``, the recorder run in one
-process on one executor, each with its own parameter file from ``config/``. ``--multiprocess``: each node is its own process (its console script with
-``--ros-args --params-file``), talking over DDS; this process keeps only the monitor (and nothing
-else), so the same graph also runs across machines with a shared ROS_DOMAIN_ID.
+process, each with its own parameter file from ``config/``; in real time the control node spins on
+an executor and a thread of its own (:mod:`harpy_bringup.loop_thread`), the tools on the graph's.
+``--multiprocess``: the robot's layout, each node its own process (its console script with
+``--ros-args --params-file``) over DDS: the sim node, the control node over the sim's topics, the
+planner node (the planner stage from a topic) and the tools; this process keeps only the monitor,
+so the same graph also runs across machines with a shared ROS_DOMAIN_ID.
 
-Lockstep (default) is deterministic: the sim advances one tick when the commands answering the
-previous tick arrive (see the lockstep cycle in :mod:`harpy_msgs_py.contract`). The run ends when
-the sim reaches ``duration_s`` of sim time (the sim stops there by itself) or on Ctrl-C.
+Lockstep (default) is deterministic: the loop ticks as fast as it can with the sim inside, or the sim
+node advances one tick when the commands answering the previous tick arrive (see the lockstep cycle
+in :mod:`harpy_msgs_py.contract`). The run ends when the sim reaches ``duration_s`` of sim time (it
+stops there by itself) or on Ctrl-C.
 
 Node faults, as under launch: a node process that dies is reported in one line (its name and exit
 code) and the others keep running; with ``respawn`` it is started again. When the sim dies the run
 ends there, with its summary and a finalised bag. ``kills`` scripts such faults as a drill: at a
-sim time the node dies (its process gets SIGKILL; in-process, the node is destroyed).
+sim time the node dies (its process gets SIGKILL; in-process, the node is destroyed, and the planner,
+a stage of the loop, stops planning: the leg controller's planner-loss fallback takes over).
 
-Real-time priority (``realtime_priority``): in real time the control path -- the sim, the state
-estimator and the leg controller, whose chain must answer every 2 ms tick -- runs under SCHED_FIFO at
-that priority (their node processes' ``realtime_priority`` parameter); the planner and the tools stay
-on the normal scheduler. In lockstep the planner joins them (each planning tick waits for its
-footstep). In-process, every thread of this process runs at that priority during the run.
+Real-time priority (``realtime_priority``): in real time the control path -- the sim node and the
+control node, which must answer every 2 ms tick -- runs under SCHED_FIFO at that priority (their
+node processes' ``realtime_priority`` parameter); the planner and the tools stay on the normal
+scheduler. In lockstep the planner joins them (each planning tick waits for its footstep).
+In-process, every thread of this process runs at that priority during the run.
 
 BLAS threads (``blas_threads``, default 1): every node process's ``blas_threads`` parameter, or
 in-process this process's BLAS/LAPACK libraries during the run (:mod:`harpy_msgs_py.blas_threads`).
@@ -70,8 +76,7 @@ from harpy_msgs_py.blas_threads import limit_blas_threads
 from harpy_msgs_py.convert import MessageValidationError, stance_foot_from_msg
 from harpy_msgs_py.model import config_dir, load_model
 from harpy_msgs_py.node_main import EXECUTOR_ENV, apply_realtime_priority, set_realtime_priority
-from harpy_msgs_py.names import (CONTROL_NODE, ESTIMATOR_NODE, LEG_CONTROLLER_NODE, MARKER_NODE, PLANNER_NODE,
-                                 RECORDER_NODE, SIM_NODE)
+from harpy_msgs_py.names import CONTROL_NODE, MARKER_NODE, PLANNER_NODE, RECORDER_NODE, SIM_NODE
 from harpy_msgs_py.work_timing import means_from_diagnostics
 from harpy_sim_node.pushes import Push
 
@@ -140,12 +145,8 @@ class GraphOptions:
     """Threads of the BLAS/LAPACK libraries in each process of the graph (node_main's
     ``blas_threads``; 0 = the libraries' own default)."""
     observation_rate_hz: float | None = None
-    """Layout 'loop': every observation topic of the control node at this rate, Hz (the control rate:
+    """Every observation topic of the control node at this rate, Hz (the control rate:
     every tick, as a bag of every tick needs); None keeps config/control_node.yaml's rates."""
-    layout: str = 'loop'
-    """'loop': the control node runs the estimator, planner and leg controller in one loop per tick
-    (in-process with the simulator inside it; multiprocess over the sim node's topics, with the
-    planner in a process of its own); 'nodes': each algorithm its own node, joined by topics."""
     effort_array_commands: bool = False
     """Joint torques travel in the ros2_control form (Float64MultiArray on
     ``contract.EFFORT_ARRAY_TOPIC``) instead of /joint_commands."""
@@ -200,12 +201,8 @@ class _NodeEntry:
 
 
 SIM = _NodeEntry(SIM_NODE, 'harpy_sim_node.sim_node:SimNode', 'harpy-sim-node', 'sim_node.yaml')
-ESTIMATOR = _NodeEntry(ESTIMATOR_NODE, 'harpy_leg_control.state_estimator_node:StateEstimatorNode',
-                       'harpy-state-estimator', 'state_estimator_node.yaml')
 PLANNER = _NodeEntry(PLANNER_NODE, 'harpy_cp_planner.cp_planner_node:CpPlannerNode',
                      'harpy-cp-planner', 'cp_planner_node.yaml')
-LEG_CONTROLLER = _NodeEntry(LEG_CONTROLLER_NODE, 'harpy_leg_control.leg_controller_node:LegControllerNode',
-                            'harpy-leg-controller', 'leg_controller_node.yaml')
 RECORDER = _NodeEntry(RECORDER_NODE, 'harpy_bringup.recorder_node:RecorderNode', 'harpy-recorder',
                       'recorder_node.yaml')
 MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy-markers',
@@ -213,23 +210,12 @@ MARKERS = _NodeEntry(MARKER_NODE, 'harpy_bringup.marker_node:MarkerNode', 'harpy
 """Tool node of every graph run: /robot_description and /visualization/markers (off the control path:
 created after the control nodes, so in one process its callbacks run after theirs)."""
 CONTROL = _NodeEntry(CONTROL_NODE, 'harpy_control.control_node:ControlNode', 'harpy-control', 'control_node.yaml')
-"""The control loop (layout 'loop'): estimator, planner and leg controller in one node."""
-LAYOUTS = ('loop', 'nodes')
-CONTROL_NODES = (ESTIMATOR, LEG_CONTROLLER, PLANNER)
-"""In creation order. In one process DDS hands a message to its subscriptions in the order they were
-created, and the executor runs them in that order: the leg controller answers a CoM estimate before
-the planner plans on it, so the planner's work is not on the command's path (it uses the latest
-footstep anyway; lockstep waits for it on planning ticks, whatever the order)."""
-CONTROL_PATH = (SIM, ESTIMATOR, LEG_CONTROLLER)
-"""The nodes whose chain answers every tick in real time (sensors -> estimate -> commands)."""
-LOCKSTEP_CHAIN = (SIM, ESTIMATOR, PLANNER, LEG_CONTROLLER)
-"""The nodes each lockstep tick waits for: the control path, and the planner, whose footstep the leg
-controller awaits on the planning ticks."""
+"""The control loop: estimator, planner and leg controller in one node."""
 
 
 def _loop_overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
-    """Layout 'loop': the control node (with the sim inside in-process; over the sim node's topics
-    with the planner node beside it multiprocess) and the tools."""
+    """The control node: in-process with the sim inside it; multiprocess over the sim node's topics,
+    with the planner node beside it."""
     tools = int(options.record_dir is not None) + int(options.markers)
     control: dict[str, object] = {
         'mode': 'realtime' if options.realtime else 'lockstep', 'realtime_factor': float(options.realtime_factor),
@@ -284,48 +270,17 @@ def _sim_overrides(options: GraphOptions, tools: int, controllers: int) -> dict[
     }
 
 
-def _nodes_overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
-    """Layout 'nodes': the sim, estimator, planner and leg controller nodes and the tools."""
-    recording = options.record_dir is not None
-    tools = int(recording) + int(options.markers)
-    sim = _sim_overrides(options, tools, controllers=2)
-    # Lockstep pairs by stamp over reliable delivery (the sim waits for every tick's answer);
-    # realtime takes the latest inputs over best effort, as next to hardware drivers.
-    sync = {'use_sim_time': True, 'lockstep': not options.realtime,
-            'sensor_qos': 'best_effort' if options.realtime else 'reliable'}
-    planner: dict[str, object] = {'use_qp': options.use_qp, 'use_sim_time': True, 'lockstep': not options.realtime}
-    if options.thrust_in_qp:
-        planner['thrust_in_qp'] = True
-    leg: dict[str, object] = dict(sync)
-    if options.thrust_n is not None:
-        # Planner and leg controller get the same u_t as parameters, so both use it from tick 0
-        # (as the direct loop does), rather than the planner learning it one tick late by topic.
-        leg['thrust_n'] = float(options.thrust_n)
-        planner['thrust_n'] = float(options.thrust_n)
-        planner['thrust_source'] = 'parameter'
-    if options.thrust_frame:
-        for overrides in (sim, planner, leg):
-            overrides['thrust_frame'] = options.thrust_frame
-    if options.effort_array_commands:
-        sim['joint_command_input'] = 'effort_array'
-        leg['joint_command_output'] = 'effort_array'
-    return {SIM: sim, ESTIMATOR: dict(sync), PLANNER: planner, LEG_CONTROLLER: leg}
-
-
 def control_path(options: GraphOptions) -> tuple[_NodeEntry, ...]:
     """The nodes whose chain answers every tick in real time (with the planner in lockstep, where
     each planning tick waits for its footstep)."""
-    if options.layout == 'loop':
-        chain = (SIM, CONTROL) if options.multiprocess else (CONTROL,)
-        return chain + ((PLANNER,) if options.multiprocess and not options.realtime else ())
-    return CONTROL_PATH if options.realtime else LOCKSTEP_CHAIN
+    if not options.multiprocess:
+        return (CONTROL,)
+    return (SIM, CONTROL) + (() if options.realtime else (PLANNER,))
 
 
 def _overrides(options: GraphOptions) -> dict[_NodeEntry, dict[str, object]]:
     """Per-node parameter overrides implied by the options (on top of each node's YAML file)."""
-    if options.layout not in LAYOUTS:
-        raise GraphError(f'layout must be one of {list(LAYOUTS)}, got {options.layout!r}')
-    result = _loop_overrides(options) if options.layout == 'loop' else _nodes_overrides(options)
+    result = _loop_overrides(options)
     if options.markers:
         result[MARKERS] = {'use_sim_time': True}
     if options.record_dir is not None:
@@ -364,7 +319,7 @@ class GraphMonitor(Node):
     tool may read /sim/...; the control nodes never do)."""
 
     def __init__(self, cmd_vel: tuple[float, float], duration_s: float, yaw_rate_rad_s: float = 0.0,
-                 receivers: tuple[str, ...] = (PLANNER_NODE, LEG_CONTROLLER_NODE), timing_source: str = SIM_NODE,
+                 receivers: tuple[str, ...] = (CONTROL_NODE,), timing_source: str = SIM_NODE,
                  **node_kwargs) -> None:
         super().__init__(MONITOR_NODE, **node_kwargs)
         self._receivers = set(receivers)
@@ -645,9 +600,9 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
     blas_limit = None
     try:
         overrides = _overrides(options)
-        inside = options.layout == 'loop' and not options.multiprocess
-        controls = [entry for entry in (CONTROL, *CONTROL_NODES) if entry in overrides]
-        receivers = tuple(entry.node_name for entry in controls if entry is not ESTIMATOR)
+        inside = not options.multiprocess
+        controls = [entry for entry in (CONTROL, PLANNER) if entry in overrides]
+        receivers = tuple(entry.node_name for entry in controls)
         monitor = GraphMonitor(options.cmd_vel, options.duration_s, options.yaw_rate_rad_s, receivers,
                                CONTROL_NODE if inside else SIM_NODE, context=context)
         executor.add_node(monitor)

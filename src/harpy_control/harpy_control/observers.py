@@ -23,7 +23,6 @@ from harpy_msgs_py.spatial import rotation_matrix
 
 from harpy_control.loop import TickResult
 from harpy_control.observation import NO_DEADLINE, TryPublish
-from harpy_leg_control.state_estimator_node import _covariances
 
 OBSERVATION_RATES: dict[str, tuple[float, str]] = {
     'clock': (100.0, '/clock (sim inside only); node clocks on sim time step at this rate'),
@@ -41,6 +40,17 @@ def rate_specs() -> tuple[ParamSpec, ...]:
     return tuple(ParamSpec(f'publish.{name}_hz', rate, f'{what}, Hz (0 = not published; at or above '
                            'the control rate: every tick)', minimum=0.0, maximum=100_000.0, read_only=True)
                  for name, (rate, what) in OBSERVATION_RATES.items())
+
+
+def odometry_covariances(covariance: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose and twist covariances (36,) of the Odometry message from the filter's (6, 6): position
+    (odom) and linear velocity (base_link, as the twist is, so rotated by R^T . R); orientation and
+    angular rates are the IMU's and stay 0 (not estimated)."""
+    pose = np.zeros((6, 6))
+    pose[:3, :3] = covariance[:3, :3]
+    twist = np.zeros((6, 6))
+    twist[:3, :3] = rotation.T @ covariance[3:6, 3:6] @ rotation
+    return pose.reshape(-1), twist.reshape(-1)
 
 
 class Observers:
@@ -137,7 +147,7 @@ class Observers:
         pub = self._pub
         covariance = output.covariance
         if covariance is not None:
-            pose, twist = _covariances(covariance, rotation_matrix(output.base.orientation))
+            pose, twist = odometry_covariances(covariance, rotation_matrix(output.base.orientation))
             odom = wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME, pose, twist)
         else:
             odom = wire.encode_odometry(output.base, ODOM_FRAME, BASE_FRAME)

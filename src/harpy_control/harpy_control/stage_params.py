@@ -18,6 +18,7 @@ from typing import Any, Iterable
 from harpy_msgs_py.model import HarpyModel
 from harpy_msgs_py.params import ParamSpec
 
+from harpy_control import estimator_params, leg_params
 from harpy_cp_planner import vlip
 from harpy_cp_planner.cp_planner_node import config_from_parameters as planner_config_from
 from harpy_cp_planner.cp_planner_node import parameter_specs as planner_node_specs
@@ -25,20 +26,12 @@ from harpy_cp_planner.footstep_planner import PlannerConfig
 from harpy_leg_control.estimator import EstimatorConfig
 from harpy_leg_control.gait import GaitConfig
 from harpy_leg_control.leg_control import LegControlConfig, LegController
-from harpy_leg_control.leg_controller_node import PARAMETERS as LEG_NODE_PARAMETERS
-from harpy_leg_control.leg_controller_node import config_from as leg_config_from
-from harpy_leg_control.state_estimator_node import ESTIMATOR_PARAMETERS
-from harpy_leg_control.state_estimator_node import PARAMETERS as ESTIMATOR_NODE_PARAMETERS
 
 ESTIMATOR_PREFIX, PLANNER_PREFIX, LEG_PREFIX = 'estimator', 'planner', 'leg'
-GAIT_PARAMETERS = ('first_stance', 'early_touchdown_phase', 'late_touchdown_phase', 'contact_height_m',
-                   'contact_load_fraction')
 _PLANNER_NODE_ONLY = ('rate_hz', 'lockstep', 'tool_rate_hz', 'diagnostics_period_s', 'thrust_source',
                       'thrust_n')
 """The planner node's parameters that the loop does not have: it plans at the footstep rate on the
 tick's estimate, takes u_t from the leg stage and reports on its own timers."""
-_LEG_NODE_ONLY = ('lockstep', 'sensor_qos', 'max_input_age_s', 'max_estimate_age_s', 'footstep_wait_s',
-                  'diagnostics_period_s', 'max_pending', 'joint_command_output', 'effort_command_topic')
 
 
 def prefixed(specs: Iterable[ParamSpec], prefix: str) -> tuple[ParamSpec, ...]:
@@ -53,15 +46,12 @@ def unprefixed(values: dict[str, Any], prefix: str) -> dict[str, Any]:
 
 
 def estimator_specs() -> tuple[ParamSpec, ...]:
-    return prefixed((spec for spec in ESTIMATOR_NODE_PARAMETERS if spec.name in ESTIMATOR_PARAMETERS),
-                    ESTIMATOR_PREFIX)
+    return prefixed(estimator_params.PARAMETERS, ESTIMATOR_PREFIX)
 
 
 def estimator_config(values: dict[str, Any]) -> EstimatorConfig:
     """EstimatorConfig from the ``estimator.`` values (ValueError with the reason when refused)."""
-    own = unprefixed(values, ESTIMATOR_PREFIX)
-    return EstimatorConfig(**{name: own[name] if isinstance(own[name], bool) else float(own[name])
-                              for name in ESTIMATOR_PARAMETERS})
+    return estimator_params.config_from(unprefixed(values, ESTIMATOR_PREFIX))
 
 
 def planner_specs(model: HarpyModel) -> tuple[ParamSpec, ...]:
@@ -75,7 +65,7 @@ def planner_config(values: dict[str, Any], model: HarpyModel) -> PlannerConfig:
 
 
 def leg_specs() -> tuple[ParamSpec, ...]:
-    return prefixed((spec for spec in LEG_NODE_PARAMETERS if spec.name not in _LEG_NODE_ONLY), LEG_PREFIX)
+    return prefixed(leg_params.PARAMETERS, LEG_PREFIX)
 
 
 def leg_config(values: dict[str, Any], model: HarpyModel, base: LegControlConfig | None = None) -> LegControlConfig:
@@ -84,9 +74,9 @@ def leg_config(values: dict[str, Any], model: HarpyModel, base: LegControlConfig
     own = unprefixed(values, LEG_PREFIX)
     vlip.check_thrust_below_weight(float(own['thrust_n']), model.total_mass, what='leg.thrust_n')
     if base is not None:
-        return leg_config_from(own, base)
-    gait = GaitConfig(step_period_s=model.step_period, **{name: own[name] for name in GAIT_PARAMETERS})
-    return replace(leg_config_from(own), gait=gait, thrust_slew_n_per_s=model.thrust_slew_n_per_s)
+        return leg_params.config_from(own, base)
+    gait = GaitConfig(step_period_s=model.step_period, **{name: own[name] for name in leg_params.GAIT_PARAMETERS})
+    return replace(leg_params.config_from(own), gait=gait, thrust_slew_n_per_s=model.thrust_slew_n_per_s)
 
 
 def check_leg(values: dict[str, Any], model: HarpyModel, running: LegController | None) -> str | None:

@@ -6,7 +6,7 @@ What a driver must do to stand in for the sim node (``harpy check-driver`` check
   z-up world, rad/s, proper acceleration m/s^2: +g up at rest) and then /joint_states
   (sensor_msgs/JointState: the six names in contract order, position rad, velocity rad/s, effort
   N m) once per bus cycle at the control rate, both stamped with that cycle's time, so that the
-  estimator pairs them; with ``contract.SENSOR_QOS`` (reliable, volatile): a reliable publisher
+  control loop pairs them; with ``contract.SENSOR_QOS`` (reliable, volatile): a reliable publisher
   matches best-effort and reliable subscriptions.
 - **Stamp** with the time the bus sampled, never going back: here the node's clock at start plus
   cycle number x period (a bus with distributed clocks gives the same).

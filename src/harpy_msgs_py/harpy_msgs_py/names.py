@@ -28,9 +28,7 @@ COM_FRAME = 'com'
 FOOT_FRAMES: tuple[str, ...] = ('left_foot', 'right_foot')
 
 SIM_NODE = 'harpy_sim'
-ESTIMATOR_NODE = 'harpy_state_estimator'
 PLANNER_NODE = 'harpy_cp_planner'
-LEG_CONTROLLER_NODE = 'harpy_leg_controller'
 RECORDER_NODE = 'harpy_recorder'
 MARKER_NODE = 'harpy_markers'
 CONTROL_NODE = 'harpy_control'
