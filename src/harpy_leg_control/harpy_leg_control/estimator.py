@@ -38,9 +38,9 @@ The measurement matrix is constant for a given set of contact feet, so the four 
 IMU's own (hardware IMUs estimate orientation); the angular velocity is the gyro's minus its bias, which
 :class:`GyroBiasEstimator` estimates from the IMU orientation.
 
-The update runs on every control tick, so its 3-vector work is plain float arithmetic and the
-tick's base_link -> odom rotations go through numpy in one stacked call (:func:`_rotate`), which
-gives the same bits as one product per vector.
+The update runs on every control tick, so the leg odometry, the prediction and the update run as
+compiled kernels on preallocated arrays (:mod:`harpy_leg_control.estimator_kernels`; H as the
+column indices of its +1 and -1 entries).
 
 Contact: the gait's stance foot when given; otherwise (unknown) the lower foot in odom plus any foot
 within ``contact_height_tolerance_m`` of it (double support when standing).
@@ -60,15 +60,15 @@ from functools import cached_property
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.linalg import lapack
 
 from harpy_msgs_py.finite import finite_array
 from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import FOOT_FRAMES
 from harpy_msgs_py.samples import BaseState, ImuSample, JointStateSample
-from harpy_msgs_py.spatial import cross3, rotation_matrix
+from harpy_msgs_py.spatial import rotation_matrix
 
-from harpy_leg_control.kinematics import WholeBodyCom, foot_position_and_jacobian
+from harpy_leg_control import estimator_kernels as kernels
+from harpy_leg_control.kinematics import WholeBodyCom, model_leg_constants
 
 _P, _V = slice(0, 3), slice(3, 6)
 _FEET = (slice(6, 9), slice(9, 12))
@@ -161,13 +161,6 @@ class EstimatorOutput:
         return self._com_of_base()
 
 
-def _rotate(rotation: np.ndarray, vectors: Sequence[Sequence[float]]) -> list[list[float]]:
-    """``rotation @ v`` for each 3-vector v of ``vectors``, as lists of floats, in one numpy call.
-    The stacked product applies numpy's matrix-vector kernel to each vector, so every result has
-    the bits of the single product ``rotation @ v``."""
-    return np.matmul(rotation, np.array(vectors)[:, :, None])[:, :, 0].tolist()
-
-
 def relative_rotation_vector(q_from: Sequence[float], q_to: Sequence[float]) -> list[float]:
     """Rotation vector (axis times angle, rad, in the ``q_from`` body frame) of the turn from unit
     quaternion ``q_from`` to ``q_to`` (x, y, z, w): the logarithm of q_from^-1 q_to, the shorter way
@@ -254,7 +247,8 @@ class StateEstimator:
     def __init__(self, model: HarpyModel, config: EstimatorConfig = EstimatorConfig()) -> None:
         self.model = model
         self._whole_body_com = WholeBodyCom(model)
-        self._gravity = (0.0, 0.0, -GRAVITY)
+        self._legs = model_leg_constants(model)
+        self._odometry = np.empty((kernels.ODOMETRY_ROWS, 3))
         self.gyro_bias = GyroBiasEstimator(config.gyro_bias_time_constant_s)
         """The gyro bias estimate (reset with :meth:`reset`)."""
         self.slipping_foot_updates = 0
@@ -267,28 +261,24 @@ class StateEstimator:
         self.config = config
         self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
         self._process_noise = {contacts: self._process_noise_rates(contacts) for contacts in _CONTACT_SETS}
+        self._contact_masks = {contacts: np.array([leg in contacts for leg in range(2)]) for contacts in _CONTACT_SETS}
         self.gyro_bias.time_constant_s = config.gyro_bias_time_constant_s
 
-    def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """H and the measurement variances for a set of contact feet (rows: both relative foot
-        positions, then per contact foot its velocity row block and its height row)."""
+        positions, then per contact foot its velocity row block and its height row). H as the
+        kernels take it: per row the state index of its +1 entry and of its -1 entry (-1: none)."""
         config = self.config
-        rows = _RELATIVE_ROWS + _CONTACT_ROWS * len(contacts)
-        matrix = np.zeros((rows, _STATE_SIZE))
-        variances = np.empty(rows)
-        for leg in range(2):
-            block = slice(3 * leg, 3 * leg + 3)
-            matrix[block, _P] = -np.eye(3)
-            matrix[block, _FEET[leg]] = np.eye(3)
-            variances[block] = config.foot_position_noise ** 2
-        row = _RELATIVE_ROWS
-        for leg in contacts:
-            matrix[row:row + 3, _V] = np.eye(3)
-            variances[row:row + 3] = config.foot_velocity_noise ** 2
-            matrix[row + 3, _FEET[leg].start + 2] = 1.0
-            variances[row + 3] = config.foot_height_noise ** 2
-            row += _CONTACT_ROWS
-        return matrix, variances
+        plus, minus, variances = [], [], []
+        for leg in range(2):                                   # p_F,i - p
+            plus += range(_FEET[leg].start, _FEET[leg].stop)
+            minus += range(_P.start, _P.stop)
+            variances += [config.foot_position_noise ** 2] * 3
+        for leg in contacts:                                   # v, then p_F,i,z
+            plus += [*range(_V.start, _V.stop), _FEET[leg].start + 2]
+            minus += [-1] * _CONTACT_ROWS
+            variances += [config.foot_velocity_noise ** 2] * 3 + [config.foot_height_noise ** 2]
+        return np.array(plus), np.array(minus), np.array(variances)
 
     def _process_noise_rates(self, contacts: tuple[int, ...]) -> np.ndarray:
         """Diagonal of the process noise per second (12,) for a set of contact feet (the variance
@@ -350,46 +340,33 @@ class StateEstimator:
         bias = self.gyro_bias.update(stamp if imu_reading_stamp_ns is None else int(imu_reading_stamp_ns),
                                      quaternion, omega)
         omega = omega - bias
-        relative, velocity_from_foot, rolling, acceleration = self._leg_odometry(
-            rotation, omega.tolist(), q, q_dot, specific_force.tolist())
+        odometry = self._leg_odometry(rotation, omega, q, q_dot, specific_force)
+        rows = odometry.tolist()
+        relative, velocity_from_foot = rows[0:2], rows[2:4]
         contacts = self._contacts(stance_foot, relative)
 
         if self._last_stamp is None:
             self._initialise(relative, velocity_from_foot, contacts)
         else:
             dt = (stamp - self._last_stamp) * 1e-9
-            self._predict(dt, acceleration, rolling, contacts)
+            kernels.predict(self._state, self._covariance, dt, odometry[6], odometry[4:6],
+                            self._contact_masks[contacts], self._process_noise[contacts])
             contacts = self._correct(dt, relative, velocity_from_foot, contacts)
         self._last_stamp = stamp
         self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
         return self._last_output
 
-    def _leg_odometry(self, rotation: np.ndarray, omega: list[float], q: np.ndarray, q_dot: np.ndarray,
-                      specific_force: list[float]) -> tuple[list[list[float]], list[list[float]],
-                                                            list[list[float]], list[float]]:
-        """Per leg (left, right), in odom: the relative foot position R r_i(q), the base velocity
-        v_roll,i - R (omega x r_i + J_i(q) q_dot_i) a contact foot implies, and the rolling velocity
-        v_roll,i of its centre (m, m/s); and the acceleration a = R f + g_vec, m/s^2. ``omega``
-        (rad/s) and ``specific_force`` (m/s^2) in base_link; ``q``, ``q_dot`` (6,) joints."""
-        legs = [foot_position_and_jacobian(self.model, leg, q[3 * leg:3 * leg + 3]) for leg in range(2)]
-        r = [position.tolist() for position, _ in legs]
-        r_dot = np.matmul(np.array([jacobian for _, jacobian in legs]),
-                          q_dot.reshape(2, 3, 1))[:, :, 0].tolist()          # J_i(q) q_dot_i
-        foot_rates = [[a + b for a, b in zip(cross3(omega, r[leg]), r_dot[leg])] for leg in range(2)]
-        body_vectors = [*r, *foot_rates, specific_force]
-        if self.config.rolling_feet:
-            body_vectors += [self._foot_angular_velocity(omega, q[3 * leg:3 * leg + 3].tolist(),
-                                                         q_dot[3 * leg:3 * leg + 3].tolist())
-                             for leg in range(2)]
-        rotated = _rotate(rotation, body_vectors)
-        relative, rotated_rates, force = rotated[0:2], rotated[2:4], rotated[4]
-        radius = self.model.foot_radius
-        # v_roll = omega_F x (r e_z) with omega_F in odom (zero when the feet do not roll).
-        rolling = ([[foot_omega[1] * radius, -foot_omega[0] * radius, 0.0] for foot_omega in rotated[5:7]]
-                   if self.config.rolling_feet else [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-        velocity_from_foot = [[a - b for a, b in zip(rolling[leg], rotated_rates[leg])] for leg in range(2)]
-        acceleration = [f + g for f, g in zip(force, self._gravity)]
-        return relative, velocity_from_foot, rolling, acceleration
+    def _leg_odometry(self, rotation: np.ndarray, omega: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
+                      specific_force: np.ndarray) -> np.ndarray:
+        """Per leg (left, right), in odom, (7, 3) rows: the relative foot positions R r_i(q) (0-1), the
+        base velocities v_roll,i - R (omega x r_i + J_i(q) q_dot_i) a contact foot implies (2-3) and
+        the rolling velocities v_roll,i of their centres (4-5) (m, m/s; v_roll = omega_F x (r e_z),
+        zero when the feet do not roll); the acceleration a = R f + g_vec, m/s^2 (6). ``omega``
+        (rad/s) and ``specific_force`` (m/s^2) in base_link; ``q``, ``q_dot`` (6,) joints. The
+        array is reused by the next update."""
+        kernels.leg_odometry(self._legs, rotation, omega, q, q_dot, specific_force, -GRAVITY, self.model.foot_radius,
+                             self.config.rolling_feet, self._odometry)
+        return self._odometry
 
     def _contacts(self, stance_foot: str | None, relative: list[list[float]]) -> tuple[int, ...]:
         if stance_foot is not None:
@@ -417,44 +394,14 @@ class StateEstimator:
                                     np.full(6, config.foot_position_noise ** 2)])
         self._covariance = np.diag(variances)
 
-    @staticmethod
-    def _foot_angular_velocity(omega: list[float], q_leg: list[float], q_dot_leg: list[float]) -> list[float]:
-        """Angular velocity (base_link, rad/s) of a foot sphere, which turns with the tarsus, which the
-        parallel linkage keeps parallel to the femur: omega + gamma_h_dot e_x + phi_h_dot R_x(gamma_h) e_y
-        (R times this is omega_F, and its centre rolls on flat ground at v_roll = omega_F x (r e_z))."""
-        gamma_h = q_leg[0]
-        return [omega[0] + q_dot_leg[0], omega[1] + q_dot_leg[1] * math.cos(gamma_h),
-                omega[2] + q_dot_leg[1] * math.sin(gamma_h)]
-
-    def _predict(self, dt: float, acceleration: list[float], rolling: list[list[float]],
-                 contacts: tuple[int, ...]) -> None:
-        state, covariance = self._state, self._covariance
-        values = state.tolist()
-        for axis in range(3):
-            values[axis] += values[3 + axis] * dt + 0.5 * acceleration[axis] * dt * dt
-            values[3 + axis] += acceleration[axis] * dt
-        for leg in contacts:
-            for axis in range(3):
-                values[_FEET[leg].start + axis] += rolling[leg][axis] * dt
-        state[:] = values
-        # P <- F P F^T + Q dt with F = [[I, dt I], [0, I]] on (p, v) and identity on the feet.
-        covariance[_P, :] += dt * covariance[_V, :]
-        covariance[:, _P] += dt * covariance[:, _V]
-        covariance.flat[::_STATE_SIZE + 1] += self._process_noise[contacts] * dt
-
     def _innovation(self, relative: list[list[float]], velocity_from_foot: list[list[float]],
                     contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Innovation y, P H^T and S = H P H^T + R of the leg odometry for a set of contact feet."""
-        matrix, variances = self._measurements[contacts]
         measured = [*relative[0], *relative[1]]
         for leg in contacts:
             measured += velocity_from_foot[leg]
             measured.append(self.model.foot_radius)
-        innovation = np.array(measured) - matrix @ self._state
-        ph_t = self._covariance @ matrix.T
-        innovation_covariance = matrix @ ph_t
-        innovation_covariance.flat[::matrix.shape[0] + 1] += variances
-        return innovation, ph_t, innovation_covariance
+        return kernels.innovation(self._state, self._covariance, np.array(measured), *self._measurements[contacts])
 
     def _slipping_feet(self, innovation: np.ndarray, innovation_covariance: np.ndarray,
                        contacts: tuple[int, ...]) -> tuple[int, ...]:
@@ -498,19 +445,7 @@ class StateEstimator:
             contacts = tuple(leg for leg in contacts if leg not in slipping)
             innovation, ph_t, innovation_covariance = self._innovation(relative, velocity_from_foot,
                                                                        contacts)
-        matrix = self._measurements[contacts][0]
-        covariance = self._covariance
-        # K = P H^T S^-1, from S K^T = H P: LAPACK's gesv, the routine numpy.linalg.solve calls,
-        # through scipy's direct wrapper (without numpy's per-call checks and error state: a
-        # quarter of the cost). K^T is laid out row-major as numpy's solve returns it, so that
-        # the products with K below run the same BLAS kernels.
-        _, _, gain_transposed, info = lapack.dgesv(innovation_covariance, ph_t.T)
-        if info != 0:
-            raise np.linalg.LinAlgError(f'singular innovation covariance (LAPACK dgesv info {info})')
-        gain = np.ascontiguousarray(gain_transposed).T
-        self._state += gain @ innovation
-        covariance -= gain @ ph_t.T
-        self._covariance = 0.5 * (covariance + covariance.T)
+        kernels.apply_gain(self._state, self._covariance, innovation, ph_t, innovation_covariance)
         return contacts
 
     def _output(self, stamp: int, quaternion: np.ndarray, rotation: np.ndarray, omega: np.ndarray,

@@ -25,6 +25,8 @@ from harpy_msgs_py import spatial
 from harpy_msgs_py.model import HarpyModel, box_inertia, cylinder_inertia, sphere_inertia
 from harpy_msgs_py.samples import BaseState
 
+from harpy_leg_control import kinematics_kernels as kernels
+
 
 class WorkspaceError(ValueError):
     """A foot target outside the leg's reachable workspace."""
@@ -73,27 +75,24 @@ def foot_position_and_jacobian(model: HarpyModel, leg: int, q: np.ndarray) -> tu
     """p_F (3,) and d p_F / d q (3, 3) of one leg in the base frame in one pass (eqs. 1-2), m and m/rad.
 
     The same quantities as :func:`foot_position` and :func:`foot_jacobian`, written out in scalars
-    for the control loop: with v = l3^H + l4^K(phi_k) the leg vector in the femur frame and
-    b = l2^P + R_y(phi_h) v, p_F = l1^B + R_x(gamma_h) b.
+    for the control loop (compiled: :func:`harpy_leg_control.kinematics_kernels.foot_kinematics`):
+    with v = l3^H + l4^K(phi_k) the leg vector in the femur frame and b = l2^P + R_y(phi_h) v,
+    p_F = l1^B + R_x(gamma_h) b.
     """
-    gamma_h, phi_h, phi_k = spatial.as_floats(q)
-    cg, sg = math.cos(gamma_h), math.sin(gamma_h)
-    ch, sh = math.cos(phi_h), math.sin(phi_h)
-    ck, sk = math.cos(phi_k), math.sin(phi_k)
-    l4a = model.tibia_length
-    l1 = model.hip_frontal_offset[leg].tolist()
-    l2 = model.hip_sagittal_offset[leg].tolist()
-    vx, vz = -l4a * ck, -(model.femur_length + model.tarsus_length + l4a * sk)
-    wx, wz = ch * vx + sh * vz, -sh * vx + ch * vz                 # R_y(phi_h) v
-    bx, by, bz = l2[0] + wx, l2[1], l2[2] + wz
-    ux, uz = -sh * vx + ch * vz, -ch * vx - sh * vz                # dR_y/dphi_h v
-    dvx, dvz = l4a * sk, -l4a * ck                                  # d l4^K / d phi_k
-    ex, ez = ch * dvx + sh * dvz, -sh * dvx + ch * dvz
-    position = np.array([l1[0] + bx, l1[1] + cg * by - sg * bz, l1[2] + sg * by + cg * bz])
-    jacobian = np.array([[0.0, ux, ex],
-                         [-sg * by - cg * bz, -sg * uz, -sg * ez],
-                         [cg * by - sg * bz, cg * uz, cg * ez]])
+    position, jacobian = np.empty(3), np.empty((3, 3))
+    kernels.foot_kinematics(model_leg_constants(model)[leg], np.asarray(q, dtype=float), 0, position, jacobian)
     return position, jacobian
+
+
+_LEG_CONSTANTS: dict[int, tuple[HarpyModel, np.ndarray]] = {}
+
+
+def model_leg_constants(model: HarpyModel) -> np.ndarray:
+    """:func:`harpy_leg_control.kinematics_kernels.leg_constants` of ``model``, computed once per model."""
+    entry = _LEG_CONSTANTS.get(id(model))
+    if entry is None or entry[0] is not model:
+        entry = _LEG_CONSTANTS[id(model)] = (model, kernels.leg_constants(model))
+    return entry[1]
 
 
 def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndarray:
@@ -148,80 +147,46 @@ class WholeBodyCom:
     Per leg, with v_i the link centres below H in the femur frame (eq. 2's l4^K split into tibia and
     tarsus) and S = sum_i m_i v_i(phi_k), the mass-weighted sum of the leg's link centres is
     m_leg l1 + R_x(gamma_h) (c2 l2 + R_y(phi_h) S), c2 = m_leg - m_hip / 2; differentiating this
-    gives the Jacobian columns. The constants of the model are computed once; each call is written
-    out in scalars (the estimator calls it every tick)."""
+    gives the Jacobian columns. The constants of the model are computed once; each call runs the
+    compiled kernels of :mod:`harpy_leg_control.kinematics_kernels` (the estimator and the leg
+    controller call it every tick)."""
 
     def __init__(self, model: HarpyModel) -> None:
         masses = model.masses
         l3, l4b = model.femur_length, model.tarsus_length
         m_femur, m_tibia, m_tarsus, m_foot = masses.femur, masses.tibia, masses.tarsus, masses.foot
         m_lower = m_tarsus + m_foot
-        self._m_leg = masses.hip + m_femur + m_tibia + m_lower
-        self._c2 = self._m_leg - 0.5 * masses.hip
+        m_leg = masses.hip + m_femur + m_tibia + m_lower
         # Constant parts of S (femur frame, x and z): sum_i m_i v_i without the phi_k terms.
-        self._s_z0 = -(0.5 * m_femur + m_tibia + m_lower) * l3 - (0.5 * m_tarsus + m_foot) * l4b
-        self._tibia_weight = 0.5 * m_tibia + m_lower     # weight of l4a (-cos, -sin)(phi_k) in S
-        self._l4a = model.tibia_length
+        s_z0 = -(0.5 * m_femur + m_tibia + m_lower) * l3 - (0.5 * m_tarsus + m_foot) * l4b
+        tibia_weight = 0.5 * m_tibia + m_lower        # weight of l4a (-cos, -sin)(phi_k) in S
         mounts = model.thruster_mount.tolist()
-        self._thrusters = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
-        self._frontal_offsets = model.hip_frontal_offset.tolist()
-        self._sagittal_offsets = model.hip_sagittal_offset.tolist()
-        self._total_mass = model.total_mass
+        thrusters = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
+        self._constants = np.array([m_leg, m_leg - 0.5 * masses.hip, s_z0, tibia_weight, model.tibia_length,
+                                    model.total_mass, *thrusters,
+                                    *(value for leg in range(2) for value in (*model.hip_frontal_offset[leg].tolist(),
+                                                                              *model.hip_sagittal_offset[leg].tolist()))])
+        """The kernels' constants (:func:`harpy_leg_control.kinematics_kernels.whole_body_com`)."""
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """CoM (3,) in the base frame, m, and d CoM / d q (3, 6), m/rad, at joint values ``q`` (6,)."""
-        com, jacobian = self._floats(spatial.as_floats(q))
-        return np.array(com), np.array(jacobian)
-
-    def _floats(self, angles: list[float]) -> tuple[list[float], list[list[float]]]:
-        """:meth:`__call__` on Python floats: the CoM (3 floats) and the Jacobian's rows (3 x 6)."""
-        m_leg, c2, s_z0 = self._m_leg, self._c2, self._s_z0
-        tibia_weight, l4a = self._tibia_weight, self._l4a
-        weighted = list(self._thrusters)
-        jacobian = ([], [], [])                          # rows x, y, z; columns JOINT_NAMES order
-        for leg in range(2):
-            gamma_h, phi_h, phi_k = angles[3 * leg:3 * leg + 3]
-            cg, sg = math.cos(gamma_h), math.sin(gamma_h)
-            ch, sh = math.cos(phi_h), math.sin(phi_h)
-            ck, sk = math.cos(phi_k), math.sin(phi_k)
-            sx, sz = -tibia_weight * l4a * ck, s_z0 - tibia_weight * l4a * sk
-            dsx, dsz = tibia_weight * l4a * sk, -tibia_weight * l4a * ck
-            l1, l2 = self._frontal_offsets[leg], self._sagittal_offsets[leg]
-            # Hip frame (after R_x) sum: c2 l2 + R_y(phi_h) S, and its phi_h and phi_k derivatives.
-            hx = c2 * l2[0] + ch * sx + sh * sz
-            hy = c2 * l2[1]
-            hz = c2 * l2[2] - sh * sx + ch * sz
-            dhx_h, dhz_h = -sh * sx + ch * sz, -ch * sx - sh * sz
-            dhx_k, dhz_k = ch * dsx + sh * dsz, -sh * dsx + ch * dsz
-            weighted[0] += m_leg * l1[0] + hx
-            weighted[1] += m_leg * l1[1] + cg * hy - sg * hz
-            weighted[2] += m_leg * l1[2] + sg * hy + cg * hz
-            jacobian[0].extend((0.0, dhx_h, dhx_k))
-            jacobian[1].extend((-sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k))
-            jacobian[2].extend((cg * hy - sg * hz, cg * dhz_h, cg * dhz_k))
-        total = self._total_mass
-        return [value / total for value in weighted], [[value / total for value in row] for row in jacobian]
+        com, jacobian = np.empty(3), np.empty((3, 6))
+        kernels.whole_body_com(self._constants, np.asarray(q, dtype=float), com, jacobian)
+        return com, jacobian
 
     def com_state(self, base: BaseState, rotation: np.ndarray, q: np.ndarray, q_dot: np.ndarray) -> BaseState:
         """The whole-body CoM's state in the base state's frame (odom), from the base state and the
         joints (``q``, ``q_dot`` (6,), rad and rad/s): position p + R c_B(q) and velocity
         v + R (omega x c_B + J_c(q) q_dot), with the base's orientation and angular velocity
         (base_link); ``rotation`` is R of ``base.orientation``. The estimator's CoM estimate and the
-        leg controller's CoM both come from here, on every tick, so it computes on Python floats."""
-        com, jacobian = self._floats(spatial.as_floats(q))
-        qd0, qd1, qd2, qd3, qd4, qd5 = spatial.as_floats(q_dot)
-        turning = spatial.cross3(base.angular_velocity.tolist(), com)       # omega x c_B
-        body_rate = [turning[i] + row[0] * qd0 + row[1] * qd1 + row[2] * qd2 + row[3] * qd3
-                     + row[4] * qd4 + row[5] * qd5 for i, row in enumerate(jacobian)]   # + J_c q_dot
-        r = rotation.tolist()
-        position, velocity = base.position.tolist(), base.linear_velocity.tolist()
-        return BaseState(base.stamp_ns,
-                         np.array([position[i] + r[i][0] * com[0] + r[i][1] * com[1] + r[i][2] * com[2]
-                                   for i in range(3)]),
-                         base.orientation.copy(),
-                         np.array([velocity[i] + r[i][0] * body_rate[0] + r[i][1] * body_rate[1]
-                                   + r[i][2] * body_rate[2] for i in range(3)]),
-                         base.angular_velocity.copy())
+        leg controller's CoM both come from here, on every tick (compiled:
+        :func:`harpy_leg_control.kinematics_kernels.com_state`)."""
+        position, velocity = np.empty(3), np.empty(3)
+        as_array = np.asarray
+        kernels.com_state(self._constants, as_array(rotation, dtype=float), as_array(base.position, dtype=float),
+                          as_array(base.linear_velocity, dtype=float), as_array(base.angular_velocity, dtype=float),
+                          as_array(q, dtype=float), as_array(q_dot, dtype=float), position, velocity)
+        return BaseState(base.stamp_ns, position, base.orientation.copy(), velocity, base.angular_velocity.copy())
 
 
 class LegInertia:

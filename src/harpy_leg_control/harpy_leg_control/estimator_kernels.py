@@ -1,0 +1,137 @@
+"""Compiled (numba) kernels of the state estimator's tick (:mod:`harpy_leg_control.estimator`):
+leg odometry, the Kalman prediction and the Kalman update, on preallocated float64 arrays.
+
+State x (12,) = [p, v, p_F,left, p_F,right] in odom, covariance P (12, 12). The measurement matrix
+H of every set of contact feet has at most two non-zero entries per row, +1 and -1, so it is given
+as two column indices per row (``plus``, ``minus``; -1: none): (H x)_i = x[plus_i] - x[minus_i].
+P H^T and H P H^T are then differences of entries of P, which is exactly what the dense products
+give (their other terms are zeros), and the rest follows the dense code's formulas, with the gain
+from the same LAPACK routine (gesv, LU with partial pivoting) on S K^T = H P. The products with K
+sum in index order, where BLAS may order and fuse them differently: a few units in the last place.
+tests/test_kernels.py checks each kernel against its plain-Python definition.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from harpy_leg_control.kinematics_kernels import foot_kinematics
+
+ODOMETRY_ROWS = 7
+"""Rows of :func:`leg_odometry`'s output: relative foot positions (2), velocities from the feet (2),
+rolling velocities (2), acceleration (1)."""
+
+
+@njit(cache=True)
+def _rotate(rotation: np.ndarray, x: float, y: float, z: float, out: np.ndarray) -> None:
+    for i in range(3):
+        out[i] = rotation[i, 0] * x + rotation[i, 1] * y + rotation[i, 2] * z
+
+
+@njit(cache=True)
+def leg_odometry(legs: np.ndarray, rotation: np.ndarray, omega: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
+                 specific_force: np.ndarray, gravity_z: float, radius: float, rolling_feet: bool,
+                 out: np.ndarray) -> None:
+    """Per leg, in odom, into ``out`` (7, 3): rows 0-1 the relative foot positions R r_i(q) (m), 2-3
+    the base velocities v_roll,i - R (omega x r_i + J_i(q) q_dot_i) a contact foot implies, 4-5 the
+    rolling velocities v_roll,i = omega_F,i x (radius e_z) (zero without ``rolling_feet``), m/s; row 6
+    the acceleration R f + (0, 0, gravity_z), m/s^2. ``legs``: :func:`kinematics_kernels.leg_constants`;
+    ``omega`` (rad/s) and ``specific_force`` (m/s^2) base_link; ``q``, ``q_dot`` (6,)."""
+    position = np.empty(3)
+    jacobian = np.empty((3, 3))
+    rotated = np.empty(3)
+    for leg in range(2):
+        first = 3 * leg
+        foot_kinematics(legs[leg], q, first, position, jacobian)
+        r0, r1, r2 = position[0], position[1], position[2]
+        qd0, qd1, qd2 = q_dot[first], q_dot[first + 1], q_dot[first + 2]
+        rate0 = (omega[1] * r2 - omega[2] * r1) + (jacobian[0, 0] * qd0 + jacobian[0, 1] * qd1 + jacobian[0, 2] * qd2)
+        rate1 = (omega[2] * r0 - omega[0] * r2) + (jacobian[1, 0] * qd0 + jacobian[1, 1] * qd1 + jacobian[1, 2] * qd2)
+        rate2 = (omega[0] * r1 - omega[1] * r0) + (jacobian[2, 0] * qd0 + jacobian[2, 1] * qd1 + jacobian[2, 2] * qd2)
+        _rotate(rotation, r0, r1, r2, out[leg])
+        _rotate(rotation, rate0, rate1, rate2, rotated)
+        if rolling_feet:                 # the foot sphere turns with the femur (estimator docstring)
+            gamma_h = q[first]
+            _rotate(rotation, omega[0] + qd0, omega[1] + qd1 * math.cos(gamma_h),
+                    omega[2] + qd1 * math.sin(gamma_h), out[4 + leg])
+            foot_x, foot_y = out[4 + leg, 0], out[4 + leg, 1]
+            out[4 + leg, 0], out[4 + leg, 1], out[4 + leg, 2] = foot_y * radius, -foot_x * radius, 0.0
+        else:
+            out[4 + leg, 0], out[4 + leg, 1], out[4 + leg, 2] = 0.0, 0.0, 0.0
+        for i in range(3):
+            out[2 + leg, i] = out[4 + leg, i] - rotated[i]
+    _rotate(rotation, specific_force[0], specific_force[1], specific_force[2], out[6])
+    out[6, 2] += gravity_z
+
+
+@njit(cache=True)
+def predict(state: np.ndarray, covariance: np.ndarray, dt: float, acceleration: np.ndarray,
+            rolling: np.ndarray, contact: np.ndarray, noise_rates: np.ndarray) -> None:
+    """Kalman prediction in place over ``dt`` s: p += v dt + a dt^2 / 2, v += a dt, contact feet
+    (``contact`` (2,) bool) += v_roll dt (``rolling`` (2, 3)); P <- F P F^T + diag(noise_rates) dt
+    with F = [[I, dt I], [0, I]] on (p, v)."""
+    for axis in range(3):
+        state[axis] += state[3 + axis] * dt + 0.5 * acceleration[axis] * dt * dt
+        state[3 + axis] += acceleration[axis] * dt
+    for leg in range(2):
+        if contact[leg]:
+            for axis in range(3):
+                state[6 + 3 * leg + axis] += rolling[leg, axis] * dt
+    size = state.size
+    for row in range(3):
+        for column in range(size):
+            covariance[row, column] += dt * covariance[3 + row, column]
+    for row in range(size):
+        for column in range(3):
+            covariance[row, column] += dt * covariance[row, 3 + column]
+    for index in range(size):
+        covariance[index, index] += noise_rates[index] * dt
+
+
+@njit(cache=True)
+def innovation(state: np.ndarray, covariance: np.ndarray, measured: np.ndarray, plus: np.ndarray,
+               minus: np.ndarray, variances: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Innovation y = z - H x (rows,), P H^T (12, rows) and S = H P H^T + diag(variances) for the
+    measurement ``measured`` of the model (``plus``, ``minus``) (module docstring)."""
+    rows, size = measured.size, state.size
+    residual = np.empty(rows)
+    ph_t = np.empty((size, rows))
+    for i in range(rows):
+        a, b = plus[i], minus[i]
+        residual[i] = measured[i] - (state[a] - state[b] if b >= 0 else state[a])
+        for k in range(size):
+            ph_t[k, i] = covariance[k, a] - covariance[k, b] if b >= 0 else covariance[k, a]
+    s = np.empty((rows, rows))
+    for i in range(rows):
+        a, b = plus[i], minus[i]
+        for j in range(rows):
+            s[i, j] = ph_t[a, j] - ph_t[b, j] if b >= 0 else ph_t[a, j]
+        s[i, i] += variances[i]
+    return residual, ph_t, s
+
+
+@njit(cache=True)
+def apply_gain(state: np.ndarray, covariance: np.ndarray, residual: np.ndarray, ph_t: np.ndarray,
+               s: np.ndarray) -> None:
+    """Kalman update in place: K = P H^T S^-1 (from S K^T = H P, LU), x += K y, P <- sym(P - K H P)."""
+    gain = np.linalg.solve(s, np.ascontiguousarray(ph_t.T)).T          # (12, rows)
+    size, rows = ph_t.shape
+    for k in range(size):
+        total = 0.0
+        for i in range(rows):
+            total += gain[k, i] * residual[i]
+        state[k] += total
+    for k in range(size):
+        for l in range(size):
+            total = 0.0
+            for i in range(rows):
+                total += gain[k, i] * ph_t[l, i]
+            covariance[k, l] -= total
+    for k in range(size):
+        for l in range(k + 1, size):
+            mean = 0.5 * (covariance[k, l] + covariance[l, k])
+            covariance[k, l] = mean
+            covariance[l, k] = mean

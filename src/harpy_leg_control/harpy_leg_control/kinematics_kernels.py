@@ -1,0 +1,113 @@
+"""Compiled (numba) kernels of the leg kinematics (:mod:`harpy_leg_control.kinematics`, eqs. 1-2)
+and the whole-body CoM, for the estimator and the leg controller, which call them every tick.
+
+They compute the same IEEE operations in the same order as the scalar Python they replace (numba
+does not contract a * b + c into a fused multiply-add, and its cos/sin are the C library's), so the
+results match it to the last bit; tests/test_kernels.py checks each against its plain-Python
+definition (``kernel.py_func``). Compiled once per machine, cached on disk (``cache=True``).
+
+Model constants come as float64 arrays (see :func:`leg_constants`, :meth:`WholeBodyCom`), joints
+``q`` (6,) in JOINT_NAMES order (left gamma_h, phi_h, phi_k, then right), rad; outputs are written
+into caller-owned arrays. Everything in base_link unless stated, m, m/rad.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from harpy_msgs_py.model import HarpyModel
+
+
+def leg_constants(model: HarpyModel) -> np.ndarray:
+    """(2, 8) per leg: l1^B (3), l2^P (3), l4a (tibia), l3 + l4b (femur + tarsus), m."""
+    upper = model.femur_length + model.tarsus_length
+    return np.array([[*model.hip_frontal_offset[leg].tolist(), *model.hip_sagittal_offset[leg].tolist(),
+                      model.tibia_length, upper] for leg in range(2)])
+
+
+@njit(cache=True)
+def foot_kinematics(c: np.ndarray, q: np.ndarray, first: int, position: np.ndarray,
+                    jacobian: np.ndarray) -> None:
+    """p_F (3,) into ``position`` and d p_F / d q (3, 3) into ``jacobian`` of the leg of constants
+    ``c`` (a row of :func:`leg_constants`) at the joints ``q[first:first + 3]``
+    (:func:`harpy_leg_control.kinematics.foot_position_and_jacobian`)."""
+    gamma_h, phi_h, phi_k = q[first], q[first + 1], q[first + 2]
+    cg, sg = math.cos(gamma_h), math.sin(gamma_h)
+    ch, sh = math.cos(phi_h), math.sin(phi_h)
+    ck, sk = math.cos(phi_k), math.sin(phi_k)
+    l4a = c[6]
+    vx, vz = -l4a * ck, -(c[7] + l4a * sk)
+    wx, wz = ch * vx + sh * vz, -sh * vx + ch * vz                 # R_y(phi_h) v
+    bx, by, bz = c[3] + wx, c[4], c[5] + wz
+    ux, uz = -sh * vx + ch * vz, -ch * vx - sh * vz                # dR_y/dphi_h v
+    dvx, dvz = l4a * sk, -l4a * ck                                  # d l4^K / d phi_k
+    ex, ez = ch * dvx + sh * dvz, -sh * dvx + ch * dvz
+    position[0] = c[0] + bx
+    position[1] = c[1] + cg * by - sg * bz
+    position[2] = c[2] + sg * by + cg * bz
+    jacobian[0, 0], jacobian[0, 1], jacobian[0, 2] = 0.0, ux, ex
+    jacobian[1, 0], jacobian[1, 1], jacobian[1, 2] = -sg * by - cg * bz, -sg * uz, -sg * ez
+    jacobian[2, 0], jacobian[2, 1], jacobian[2, 2] = cg * by - sg * bz, cg * uz, cg * ez
+
+
+@njit(cache=True)
+def whole_body_com(constants: np.ndarray, q: np.ndarray, com: np.ndarray, jacobian: np.ndarray) -> None:
+    """Whole-body CoM (3,) into ``com`` and d CoM / d q (3, 6) into ``jacobian`` at the joints
+    ``q`` (:meth:`harpy_leg_control.kinematics.WholeBodyCom.__call__`). ``constants``: m_leg, c2,
+    s_z0, tibia weight, l4a, total mass, the thrusters' weighted mount sum (3), then per leg l1 (3)
+    and l2 (3) (:meth:`WholeBodyCom.__init__` builds it)."""
+    m_leg, c2, s_z0, tibia_weight, l4a, total = (constants[0], constants[1], constants[2], constants[3],
+                                                 constants[4], constants[5])
+    w0, w1, w2 = constants[6], constants[7], constants[8]
+    for leg in range(2):
+        gamma_h, phi_h, phi_k = q[3 * leg], q[3 * leg + 1], q[3 * leg + 2]
+        cg, sg = math.cos(gamma_h), math.sin(gamma_h)
+        ch, sh = math.cos(phi_h), math.sin(phi_h)
+        ck, sk = math.cos(phi_k), math.sin(phi_k)
+        sx, sz = -tibia_weight * l4a * ck, s_z0 - tibia_weight * l4a * sk
+        dsx, dsz = tibia_weight * l4a * sk, -tibia_weight * l4a * ck
+        base = 9 + 6 * leg
+        l1x, l1y, l1z = constants[base], constants[base + 1], constants[base + 2]
+        l2x, l2y, l2z = constants[base + 3], constants[base + 4], constants[base + 5]
+        hx = c2 * l2x + ch * sx + sh * sz
+        hy = c2 * l2y
+        hz = c2 * l2z - sh * sx + ch * sz
+        dhx_h, dhz_h = -sh * sx + ch * sz, -ch * sx - sh * sz
+        dhx_k, dhz_k = ch * dsx + sh * dsz, -sh * dsx + ch * dsz
+        w0 += m_leg * l1x + hx
+        w1 += m_leg * l1y + cg * hy - sg * hz
+        w2 += m_leg * l1z + sg * hy + cg * hz
+        column = 3 * leg
+        jacobian[0, column], jacobian[0, column + 1], jacobian[0, column + 2] = 0.0, dhx_h, dhx_k
+        jacobian[1, column], jacobian[1, column + 1], jacobian[1, column + 2] = \
+            -sg * hy - cg * hz, -sg * dhz_h, -sg * dhz_k
+        jacobian[2, column], jacobian[2, column + 1], jacobian[2, column + 2] = \
+            cg * hy - sg * hz, cg * dhz_h, cg * dhz_k
+    com[0], com[1], com[2] = w0 / total, w1 / total, w2 / total
+    for row in range(3):
+        for column in range(6):
+            jacobian[row, column] = jacobian[row, column] / total
+
+
+@njit(cache=True)
+def com_state(constants: np.ndarray, rotation: np.ndarray, base_position: np.ndarray,
+              base_velocity: np.ndarray, omega: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
+              position: np.ndarray, velocity: np.ndarray) -> None:
+    """Whole-body CoM position p + R c_B(q) and velocity v + R (omega x c_B + J_c(q) q_dot) into
+    ``position`` and ``velocity`` (odom, m and m/s) from the base's (odom; ``omega`` base_link,
+    rad/s; ``rotation`` R_B) (:meth:`harpy_leg_control.kinematics.WholeBodyCom.com_state`)."""
+    com = np.empty(3)
+    jacobian = np.empty((3, 6))
+    whole_body_com(constants, q, com, jacobian)
+    turning = (omega[1] * com[2] - omega[2] * com[1], omega[2] * com[0] - omega[0] * com[2],
+               omega[0] * com[1] - omega[1] * com[0])
+    rate = np.empty(3)
+    for i in range(3):
+        rate[i] = (turning[i] + jacobian[i, 0] * q_dot[0] + jacobian[i, 1] * q_dot[1] + jacobian[i, 2] * q_dot[2]
+                   + jacobian[i, 3] * q_dot[3] + jacobian[i, 4] * q_dot[4] + jacobian[i, 5] * q_dot[5])
+    for i in range(3):
+        position[i] = base_position[i] + rotation[i, 0] * com[0] + rotation[i, 1] * com[1] + rotation[i, 2] * com[2]
+        velocity[i] = base_velocity[i] + rotation[i, 0] * rate[0] + rotation[i, 1] * rate[1] + rotation[i, 2] * rate[2]
