@@ -101,30 +101,19 @@ def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndar
     Closed form: the frontal angle rotates the leg plane onto the target; the knee follows from the
     distance H -> foot; the hip sagittal angle aligns the leg vector. The knee branch is the one with
     phi_k in [-pi/2, pi/2] (the tibia points backwards, as in the standing pose). Raises
-    :class:`WorkspaceError` when the target is out of reach or above the hip.
+    :class:`WorkspaceError` when the target is out of reach or above the hip. Compiled:
+    :func:`harpy_leg_control.kinematics_kernels.inverse_kinematics`.
     """
     fx, fy, fz = spatial.as_floats(foot)
-    l1x, l1y, l1z = model.hip_frontal_offset[leg].tolist()
-    tx, ty, tz = fx - l1x, fy - l1y, fz - l1z
-    ox, oy, oz = model.hip_sagittal_offset[leg].tolist()
-    radial_sq = ty * ty + tz * tz - oy * oy
-    if not radial_sq > 0.0:
+    constants = model_leg_constants(model)[leg]
+    q = np.empty(3)
+    outcome = kernels.inverse_kinematics(constants, fx, fy, fz, q)
+    if outcome == kernels.IK_TOO_CLOSE:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is too close to the hip axis')
-    plane_z = -math.sqrt(radial_sq)     # foot below the hip in the leg plane
-    gamma_h = math.remainder(math.atan2(tz, ty) - math.atan2(plane_z, oy), math.tau)
-    sagittal_x, sagittal_z = tx - ox, plane_z - oz
-    tibia, upper = model.tibia_length, model.femur_length + model.tarsus_length
-    distance_sq = sagittal_x * sagittal_x + sagittal_z * sagittal_z
-    sin_phi_k = (distance_sq - tibia * tibia - upper * upper) / (2.0 * tibia * upper)
-    if not -1.0 <= sin_phi_k <= 1.0:
-        raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is out of reach '
-                             f'(H -> foot distance {math.sqrt(distance_sq):.4f} m)')
-    phi_k = math.asin(sin_phi_k)
-    # Leg vector H -> foot in the femur frame: l3^H + l4^K(phi_k).
-    leg_x = -tibia * math.cos(phi_k)
-    leg_z = -(upper + tibia * sin_phi_k)
-    phi_h = math.remainder(math.atan2(sagittal_x, sagittal_z) - math.atan2(leg_x, leg_z), math.tau)
-    return np.array([gamma_h, phi_h, phi_k])
+    if outcome == kernels.IK_OUT_OF_REACH:
+        raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is out of reach of leg {leg} (the H -> foot '
+                             f'distance is not within {abs(constants[7] - constants[6]):.4f}-{constants[6] + constants[7]:.4f} m)')
+    return q
 
 
 def thruster_positions(model: HarpyModel) -> np.ndarray:
@@ -217,35 +206,14 @@ class LegInertia:
         self._tibia = (m.tibia, float(axial), float(transverse), float(transverse))  # along x at phi_k = 0
         self._tarsus = (m.tarsus, *(float(v) for v in cylinder_inertia(m.tarsus, r, model.tarsus_length)))
         self._foot = (m.foot, *(float(v) for v in sphere_inertia(m.foot, model.foot_radius)))
+        self.constants = np.array([self._hip_m00, *self._l2, self._l3, self._l4a, self._l4b])
+        """The kernel's constants: hip M00 term, l2 (3), l3, l4a, l4b (m, kg m^2)."""
+        self.links = np.array([self._femur, self._tibia, self._tarsus, self._foot])
+        """(4, 4) mass (kg) and principal inertias (kg m^2) of femur, tibia, tarsus, foot."""
 
     def mass_matrix(self, phi_h: float, phi_k: float) -> np.ndarray:
-        """M (3, 3), kg m^2, in the joint order (gamma_h, phi_h, phi_k)."""
-        l2x, c_y, l2z = self._l2
-        l3, l4a, l4b = self._l3, self._l4a, self._l4b
-        ch, sh, ck, sk = math.cos(phi_h), math.sin(phi_h), math.cos(phi_k), math.sin(phi_k)
-        # Link CoMs and dCoM/dphi_k relative to the hip sagittal joint, femur frame (x, z), then
-        # rotated by R_y(phi_h); the tibia's own angle is phi_h - phi_k.
-        lower_x, lower_e = -l4a * ck, (l4a * sk, -l4a * ck)
-        links = (
-            (self._femur, (0.0, -0.5 * l3), (0.0, 0.0), phi_h, False),
-            (self._tibia, (-0.5 * l4a * ck, -l3 - 0.5 * l4a * sk), (0.5 * l4a * sk, -0.5 * l4a * ck),
-             phi_h - phi_k, True),
-            (self._tarsus, (lower_x, -l3 - l4a * sk - 0.5 * l4b), lower_e, phi_h, False),
-            (self._foot, (lower_x, -l3 - l4a * sk - l4b), lower_e, phi_h, False),
-        )
-        m00, m01, m02, m11, m12, m22 = self._hip_m00, 0.0, 0.0, 0.0, 0.0, 0.0
-        for (mass, i_xx, i_yy, i_zz), (fx, fz), (ex_f, ez_f), angle, turns_with_knee in links:
-            d_x, d_z = ch * fx + sh * fz, -sh * fx + ch * fz            # R_y(phi_h) applied
-            e_x, e_z = ch * ex_f + sh * ez_f, -sh * ex_f + ch * ez_f
-            c_z = l2z + d_z
-            ca, sa = math.cos(angle), math.sin(angle)
-            m00 += mass * (c_y * c_y + c_z * c_z) + ca * ca * i_xx + sa * sa * i_zz   # (R I R^T)_xx
-            m01 -= mass * c_y * d_x
-            m02 += mass * c_y * e_z
-            m11 += mass * (d_x * d_x + d_z * d_z) + i_yy
-            m12 += mass * (d_z * e_x - d_x * e_z)
-            m22 += mass * (e_x * e_x + e_z * e_z)
-            if turns_with_knee:                                         # angular rate -phi_k about y
-                m12 -= i_yy
-                m22 += i_yy
-        return np.array([[m00, m01, m02], [m01, m11, m12], [m02, m12, m22]])
+        """M (3, 3), kg m^2, in the joint order (gamma_h, phi_h, phi_k) (compiled:
+        :func:`harpy_leg_control.kinematics_kernels.mass_matrix`)."""
+        out = np.empty((3, 3))
+        kernels.mass_matrix(self.constants, self.links, float(phi_h), float(phi_k), out)
+        return out

@@ -111,3 +111,84 @@ def com_state(constants: np.ndarray, rotation: np.ndarray, base_position: np.nda
     for i in range(3):
         position[i] = base_position[i] + rotation[i, 0] * com[0] + rotation[i, 1] * com[1] + rotation[i, 2] * com[2]
         velocity[i] = base_velocity[i] + rotation[i, 0] * rate[0] + rotation[i, 1] * rate[1] + rotation[i, 2] * rate[2]
+
+
+IK_SOLVED, IK_TOO_CLOSE, IK_OUT_OF_REACH = 0, 1, 2
+"""Outcomes of :func:`inverse_kinematics`."""
+
+
+@njit(cache=True)
+def inverse_kinematics(c: np.ndarray, fx: float, fy: float, fz: float, q: np.ndarray) -> int:
+    """Joint values (3,) into ``q`` that put the foot of the leg of constants ``c`` (a row of
+    :func:`leg_constants`) at (fx, fy, fz) (base frame, m); the outcome (IK_*; ``q`` is only written
+    when solved). :func:`harpy_leg_control.kinematics.inverse_kinematics` documents the closed form."""
+    tx, ty, tz = fx - c[0], fy - c[1], fz - c[2]
+    ox, oy, oz = c[3], c[4], c[5]
+    radial_sq = ty * ty + tz * tz - oy * oy
+    if not radial_sq > 0.0:
+        return IK_TOO_CLOSE
+    plane_z = -math.sqrt(radial_sq)     # foot below the hip in the leg plane
+    gamma_h = _remainder_tau(math.atan2(tz, ty) - math.atan2(plane_z, oy))
+    sagittal_x, sagittal_z = tx - ox, plane_z - oz
+    tibia, upper = c[6], c[7]
+    distance_sq = sagittal_x * sagittal_x + sagittal_z * sagittal_z
+    sin_phi_k = (distance_sq - tibia * tibia - upper * upper) / (2.0 * tibia * upper)
+    if not -1.0 <= sin_phi_k <= 1.0:
+        return IK_OUT_OF_REACH
+    phi_k = math.asin(sin_phi_k)
+    leg_x = -tibia * math.cos(phi_k)
+    leg_z = -(upper + tibia * sin_phi_k)
+    q[0] = gamma_h
+    q[1] = _remainder_tau(math.atan2(sagittal_x, sagittal_z) - math.atan2(leg_x, leg_z))
+    q[2] = phi_k
+    return IK_SOLVED
+
+
+@njit(cache=True)
+def _remainder_tau(x: float) -> float:
+    """math.remainder(x, 2 pi) for the angle differences of :func:`inverse_kinematics` (|x| < 4 pi):
+    x minus the nearest multiple of 2 pi, ties to the even multiple; exact, as IEEE remainder is."""
+    tau = 2.0 * math.pi
+    quotient = x / tau
+    n = math.floor(quotient + 0.5)
+    if n - quotient == 0.5 and n % 2.0 != 0.0:          # a tie: the even multiple
+        n -= 1.0
+    return x - n * tau
+
+
+@njit(cache=True)
+def mass_matrix(c: np.ndarray, links: np.ndarray, phi_h: float, phi_k: float, out: np.ndarray) -> None:
+    """The swing leg's joint-space mass matrix (3, 3), kg m^2, into ``out``
+    (:meth:`harpy_leg_control.kinematics.LegInertia.mass_matrix`). ``c``: hip M00 term, l2 (3), l3,
+    l4a, l4b; ``links`` (4, 4): mass and principal inertia (x, y, z) of femur, tibia, tarsus, foot."""
+    m00, l2z, c_y = c[0], c[3], c[2]
+    l3, l4a, l4b = c[4], c[5], c[6]
+    ch, sh, ck, sk = math.cos(phi_h), math.sin(phi_h), math.cos(phi_k), math.sin(phi_k)
+    lower_x, lower_ex, lower_ez = -l4a * ck, l4a * sk, -l4a * ck
+    m01, m02, m11, m12, m22 = 0.0, 0.0, 0.0, 0.0, 0.0
+    for link in range(4):
+        if link == 0:
+            fx, fz, ex_f, ez_f, angle = 0.0, -0.5 * l3, 0.0, 0.0, phi_h
+        elif link == 1:
+            fx, fz, ex_f, ez_f, angle = -0.5 * l4a * ck, -l3 - 0.5 * l4a * sk, 0.5 * l4a * sk, -0.5 * l4a * ck, phi_h - phi_k
+        elif link == 2:
+            fx, fz, ex_f, ez_f, angle = lower_x, -l3 - l4a * sk - 0.5 * l4b, lower_ex, lower_ez, phi_h
+        else:
+            fx, fz, ex_f, ez_f, angle = lower_x, -l3 - l4a * sk - l4b, lower_ex, lower_ez, phi_h
+        mass, i_xx, i_yy, i_zz = links[link, 0], links[link, 1], links[link, 2], links[link, 3]
+        d_x, d_z = ch * fx + sh * fz, -sh * fx + ch * fz
+        e_x, e_z = ch * ex_f + sh * ez_f, -sh * ex_f + ch * ez_f
+        c_z = l2z + d_z
+        ca, sa = math.cos(angle), math.sin(angle)
+        m00 += mass * (c_y * c_y + c_z * c_z) + ca * ca * i_xx + sa * sa * i_zz
+        m01 -= mass * c_y * d_x
+        m02 += mass * c_y * e_z
+        m11 += mass * (d_x * d_x + d_z * d_z) + i_yy
+        m12 += mass * (d_z * e_x - d_x * e_z)
+        m22 += mass * (e_x * e_x + e_z * e_z)
+        if link == 1:                                   # the tibia turns at -phi_k about y
+            m12 -= i_yy
+            m22 += i_yy
+    out[0, 0], out[0, 1], out[0, 2] = m00, m01, m02
+    out[1, 0], out[1, 1], out[1, 2] = m01, m11, m12
+    out[2, 0], out[2, 1], out[2, 2] = m02, m12, m22

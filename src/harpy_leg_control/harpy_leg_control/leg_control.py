@@ -143,8 +143,8 @@ from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
 from harpy_leg_control.gait import (GaitClock, GaitConfig, first_step_duration, frontal_capture_point_excess,
                                     touchdown_detected)
 from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
-from harpy_leg_control.kinematics import (LegInertia, WholeBodyCom, WorkspaceError, foot_position_and_jacobian,
-                                          inverse_kinematics)
+from harpy_leg_control import leg_kernels as kernels
+from harpy_leg_control.kinematics import LegInertia, WholeBodyCom, model_leg_constants
 from harpy_leg_control.latency import InFlightCommands
 from harpy_leg_control.thrust_allocation import ThrustAllocator
 
@@ -325,6 +325,10 @@ class LegController:
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._leg_inertia = (LegInertia(model, 0), LegInertia(model, 1))
         self._whole_body_com = WholeBodyCom(model)
+        self._legs = model_leg_constants(model)
+        # Per-tick arrays the kernels write into (feet rows left, right; see _control).
+        self._foot_positions, self._foot_jacobians = np.empty((2, 3)), np.empty((2, 3, 3))
+        self._feet_relative, self._feet_odom = np.empty((2, 3)), np.empty((2, 3))
         self._mass = model.total_mass
         self._friction = model.foot_friction * model.ground_friction   # PyBullet multiplies the two
         self._min_leg_height = 0.25 * model.nominal_height
@@ -399,6 +403,7 @@ class LegController:
         self._swing_stiffness = omega * omega                              # 1/s^2
         self._swing_damping = 2.0 * config.swing_damping_ratio * omega     # 1/s
         self._in_flight = InFlightCommands(config.command_latency_s) if config.command_latency_s > 0.0 else None
+        self._stance_gain_values = self._stance_gains()
 
     @property
     def thrust_bias_offset_m(self) -> float:
@@ -497,10 +502,10 @@ class LegController:
         stamp = joints.stamp_ns
         self._slew_thrust(stamp)
         heading = yaw_angle(base.orientation)
-        kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
-                      for leg in range(2)]
-        feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
-        feet_odom = [base.position + foot for foot in feet_rel]
+        positions, jacobians, feet_rel, feet_odom = (self._foot_positions, self._foot_jacobians,
+                                                     self._feet_relative, self._feet_odom)
+        kernels.feet(self._legs, joints.position, rotation, base.position, positions, jacobians, feet_rel, feet_odom)
+        kinematics = [(positions[leg], jacobians[leg]) for leg in range(2)]   # base_link; feet_rel: world axes
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
         if self.config.thrust_bias_measured_arm:
             self._measure_bias_arm(rotation, heading, base, com, new_step)
@@ -510,17 +515,20 @@ class LegController:
         phase = gait.phase(stamp)
         thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, heading, base, stamp, horizontal)
 
-        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
-        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
-        r = rotation.tolist()
-        torques = [0.0] * NUM_JOINTS
-        self._stance_torques(torques, r, base, com, joints.velocity, kinematics[gait.stance_leg],
-                             feet_rel[gait.stance_leg], vertical_thrust, roll, pitch)
+        # The stance and swing torques come from compiled kernels (leg_kernels): numpy's and
+        # Python's per-call overhead on 3-vectors dominated the controller's cost.
+        torques = np.zeros(NUM_JOINTS)
+        stance = gait.stance_leg
+        kernels.stance_torques(self._stance_gain_values, rotation, base.position, base.angular_velocity, com.position,
+                               positions[stance], jacobians[stance], joints.velocity[3 * stance:3 * stance + 3],
+                               feet_rel[stance], vertical_thrust, roll, pitch, torques[3 * stance:3 * stance + 3])
         if horizontal is None:
-            self._keep_in_friction_cone(torques, r, kinematics[gait.stance_leg][1])
+            limit = self.config.stance_friction_fraction * self._friction
+            if kernels.friction_cone(limit, rotation, jacobians[stance], torques[3 * stance:3 * stance + 3]):
+                self.cone_clamps += 1
         else:
-            self._hold_thrust_moment(torques, r, base, com, horizontal)
-        self._swing_torques(torques, r, base, joints, kinematics[gait.swing_leg], phase)
+            self._hold_thrust_moment(torques, rotation.tolist(), base, com, horizontal)
+        self._swing_torques(torques, rotation, base, joints, kinematics[gait.swing_leg], phase)
         return LegCommand(joint_command=JointCommand(stamp, self._clamped(torques)),
                           thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
                           thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
@@ -644,98 +652,46 @@ class LegController:
             self.thrust_clamps += 1
         return thrust, float(rotation[2] @ (thrust[0] + thrust[1])), roll, pitch
 
-    def _stance_torques(self, torques: list[float], r: list[list[float]], base: BaseState, com: BaseState,
-                        qd: np.ndarray, stance_kinematics: tuple, foot_rel_world: np.ndarray,
-                        vertical_thrust: float, roll: float, pitch: float) -> None:
-        """Stance leg torques into ``torques``: the VLIP leg force towards the CoM holding height z0
-        (tau = -J^T f), plus torso roll and pitch by the stance hip."""
-        config, stance = self.config, self.gait.stance_leg
-        w = base.angular_velocity.tolist()
-        base_p = base.position.tolist()
-        foot_b, jac = (value.tolist() for value in stance_kinematics)
-        qd_stance = qd[3 * stance:3 * stance + 3].tolist()
-        # Foot velocity relative to the base, base_link: J q_dot + omega x r.
-        v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
-                 for i, c in enumerate(cross3(w, foot_b))]
-        foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
-        foot_rel = foot_rel_world.tolist()                         # base -> stance foot, world axes
-        height = self.model.foot_radius - foot_rel[2]
-        vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
-                    + config.height_kd * foot_vel_z)
-        vertical = max(vertical, 0.0)
-        com_p = com.position.tolist()
-        leg_line = [com_p[i] - base_p[i] - foot_rel[i] for i in range(3)]   # stance foot -> CoM
-        if leg_line[2] < self._min_leg_height:                     # CoM not above the foot: push up only
-            leg_line = [0.0, 0.0, 1.0]
-        scale = vertical / leg_line[2]
-        force = _mtv(r, [scale * value for value in leg_line])   # ground reaction, base_link
-        for i in range(3):                                          # tau = -J^T f
-            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
-        torques[3 * stance] += config.stance_roll_kp * roll + config.stance_roll_kd * w[0]
-        torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
-                                    + config.stance_pitch_kd * w[1])
+    def _stance_gains(self) -> np.ndarray:
+        """The stance kernel's settings (:func:`harpy_leg_control.leg_kernels.stance_torques`): weight
+        m g (N), height kp, kd, target height (m), foot radius (m), minimum leg height (m), roll kp,
+        kd, pitch kp, kd, pitch reference (rad); built by :meth:`configure`."""
+        config = self.config
+        return np.array([self._mass * GRAVITY, config.height_kp, config.height_kd, self.height, self.model.foot_radius,
+                         self._min_leg_height, config.stance_roll_kp, config.stance_roll_kd, config.stance_pitch_kp,
+                         config.stance_pitch_kd, config.pitch_ref_rad])
 
-    def _keep_in_friction_cone(self, torques: list[float], r: list[list[float]], jacobian: np.ndarray) -> None:
-        """Scale the horizontal part of the stance foot's force f = -J^-T tau (world axes) down to
-        ``stance_friction_fraction`` mu f_z where it lies beyond, keeping f_z, and map it back to the
-        stance torques in ``torques`` (see the module docstring)."""
-        limit = self.config.stance_friction_fraction * self._friction
-        stance = self.gait.stance_leg
-        tau = torques[3 * stance:3 * stance + 3]
-        force_b = _solve3(jacobian.T, [-tau[0], -tau[1], -tau[2]])      # ground on the foot, base_link
-        if force_b is None:
-            return
-        force_b = force_b.tolist()
-        f_x, f_y, f_z = ([r[i][0] * force_b[0] + r[i][1] * force_b[1] + r[i][2] * force_b[2]
-                          for i in range(3)])
-        horizontal = math.hypot(f_x, f_y)
-        if not (f_z > 0.0 and horizontal > limit * f_z):
-            return
-        scale = limit * f_z / horizontal
-        force = _mtv(r, [scale * f_x, scale * f_y, f_z])
-        jac = jacobian.tolist()
-        for i in range(3):                                          # tau = -J^T f
-            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
-        self.cone_clamps += 1
-
-    def _swing_torques(self, torques: list[float], r: list[list[float]], base: BaseState,
-                       joints: JointStateSample, swing_kinematics: tuple, phase: float) -> None:
-        """Swing leg torques into ``torques``: the swing reference (odom) in the base frame, IK and
-        joint PD with the reference's joint velocities as feed-forward."""
+    def _swing_torques(self, torques: np.ndarray, rotation: np.ndarray, base: BaseState, joints: JointStateSample,
+                       swing_kinematics: tuple, phase: float) -> None:
+        """Swing leg torques into ``torques``: the swing reference (odom) in the base frame, IK (towards
+        the current foot where out of reach, counted in :attr:`ik_clips`) and joint PD with the
+        reference's joint velocities as feed-forward, scaled by the leg's mass matrix."""
         config, swing = self.config, self.gait.swing_leg
-        w, base_p = base.angular_velocity.tolist(), base.position.tolist()
         in_flight = self._in_flight
         if in_flight is not None:                 # the command acts one latency later: aim there
             phase += config.command_latency_s / self.gait.step_duration_s
-        ref_pos, ref_vel = swing_reference(phase, self.gait.step_duration_s, self._lift_off, self._target,
-                                           config.swing_apex_m)
-        ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
-        foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
-        vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
-                                         cross3(w, foot_des))]
-        q_des = self._reachable_ik(swing, foot_des, swing_kinematics[0]).tolist()
-        qd_des = _solve3(swing_kinematics[1], vel_des)
-        qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
-        q, qd = joints.position, joints.velocity
-        q_swing, qd_swing = q[3 * swing:3 * swing + 3], qd[3 * swing:3 * swing + 3]
+        q_des, qd_des = np.empty(3), np.empty(3)
+        outcome = kernels.swing_targets(self._legs[swing], phase, self.gait.step_duration_s, self._lift_off,
+                                        self._target, config.swing_apex_m, rotation, base.position,
+                                        base.linear_velocity, base.angular_velocity, swing_kinematics[0],
+                                        swing_kinematics[1], q_des, qd_des)
+        if outcome == kernels.SWING_UNREACHABLE:
+            raise ValueError(f'leg {swing}: current foot position {swing_kinematics[0].tolist()} has no IK solution')
+        self.ik_clips += outcome == kernels.SWING_CLIPPED
+        q_swing, qd_swing = joints.position[3 * swing:3 * swing + 3], joints.velocity[3 * swing:3 * swing + 3]
         if in_flight is not None:                 # Smith predictor (harpy_leg_control.latency)
             q_swing, qd_swing = in_flight.predict(q_swing, qd_swing, joints.stamp_ns)
-        q_swing, qd_swing = q_swing.tolist(), qd_swing.tolist()
-        stiffness, damping = self._swing_stiffness, self._swing_damping
-        acceleration = [stiffness * (q_des[i] - q_swing[i]) + damping * (qd_des[i] - qd_swing[i])
-                        for i in range(3)]
+        acceleration = np.empty(3)
+        inertia = self._leg_inertia[swing]
+        kernels.swing_torques(inertia.constants, inertia.links, self._swing_stiffness, self._swing_damping, q_des,
+                              qd_des, q_swing, qd_swing, acceleration, torques[3 * swing:3 * swing + 3])
         if in_flight is not None:
             in_flight.record(joints.stamp_ns, acceleration)
-        mass = self._leg_inertia[swing].mass_matrix(q_swing[1], q_swing[2]).tolist()
-        for i in range(3):
-            torques[3 * swing + i] = (mass[i][0] * acceleration[0] + mass[i][1] * acceleration[1]
-                                      + mass[i][2] * acceleration[2])
 
-    def _clamped(self, torques: list[float]) -> np.ndarray:
-        """Joint torques (6,) clamped to the model's limits, N m."""
-        clamped = np.array(torques)
-        np.clip(clamped, -self._torque_limits, self._torque_limits, out=clamped)
-        return clamped
+    def _clamped(self, torques: np.ndarray) -> np.ndarray:
+        """Joint torques (6,) clamped to the model's limits in place, N m."""
+        np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
+        return torques
 
     # ------------------------------------------------------------------ helpers
 
@@ -758,22 +714,6 @@ class LegController:
         if pushed is None:
             return 0.0
         return float(-(rotation[2, :] @ pushed))
-
-    def _reachable_ik(self, leg: int, foot_des, foot_now: np.ndarray) -> np.ndarray:
-        """IK of ``foot_des``; when out of reach, of the nearest reachable point towards the current
-        foot position (counted in :attr:`ik_clips`)."""
-        try:
-            return inverse_kinematics(self.model, leg, foot_des)
-        except WorkspaceError:
-            foot_des = np.asarray(foot_des, dtype=float)
-        for fraction in (0.5, 0.25, 0.0):
-            try:
-                result = inverse_kinematics(self.model, leg, foot_now + fraction * (foot_des - foot_now))
-            except WorkspaceError:
-                continue
-            self.ik_clips += 1
-            return result
-        raise ValueError(f'leg {leg}: current foot position {foot_now.tolist()} has no IK solution')
 
     def reset(self) -> None:
         """Forget a fall (after the robot was set upright again, e.g. a simulation reset)."""
