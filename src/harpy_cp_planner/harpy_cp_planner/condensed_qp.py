@@ -8,7 +8,8 @@ From eq. (17), p' = omega xi / K + x'_ref, so the upper right entry is omega / K
 omega, which is the same at its K = 1. Eigenvalues are +/- omega for any K.
 
 Eq. (20) x_{k+1} = A_d x_k + B_d u_k, exact zero-order hold: expm([[A, B], [0, 0]] dt) =
-[[A_d, B_d], [0, I]]. Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
+[[A_d, B_d], [0, I]], which the QP computes in closed form (:func:`discretize_closed_form`; the
+matrix exponential was most of the cost of a rebuild for a new omega). Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
 u = [u_0; ...; u_{N-1}], F = [I; A_d; ...; A_d^N], G block lower triangular with a zero first row.
 
 Cost and the linear term (derivation). The QP minimises
@@ -91,6 +92,28 @@ def discretize_zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray,
     return exponential[:n, :n], exponential[:n, n:]
 
 
+def discretize_closed_form(omega: float, dt: float, gain=DEFAULT_GAIN,
+                           thrust_mass: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A_d (4, 4) and B_d (4, 2) (or (4, 4) with ``thrust_mass``, kg) of eq. (20) for the A, B of
+    :func:`continuous_state_space`, in closed form (what :func:`discretize_zoh` approximates with the
+    matrix exponential, to a few units in the last place). Per axis, with c = cosh(omega dt),
+    s = sinh(omega dt): A^2 = omega^2 I gives exp(A t) = [[c, s / K], [K s, c]], and the integral of
+    exp(A t) B over the step gives the x'_ref column [s / omega, K (c - 1) / omega] and the f column
+    [(c - 1) / (m omega^2), K s / (m omega^2)] (module docstring)."""
+    c, s = math.cosh(omega * dt), math.sinh(omega * dt)
+    columns = NUM_INPUTS if thrust_mass is None else NUM_INPUTS + NUM_THRUST_INPUTS
+    a_d, b_d = np.zeros((NUM_STATES, NUM_STATES)), np.zeros((NUM_STATES, columns))
+    for axis, k in enumerate(float(value) for value in gain):
+        p, xi = axis, NUM_INPUTS + axis
+        a_d[p, p] = a_d[xi, xi] = c
+        a_d[p, xi], a_d[xi, p] = s / k, k * s
+        b_d[p, axis], b_d[xi, axis] = s / omega, k * (c - 1.0) / omega
+        if thrust_mass is not None:
+            scale = thrust_mass * omega * omega
+            b_d[p, NUM_INPUTS + axis], b_d[xi, NUM_INPUTS + axis] = (c - 1.0) / scale, k * s / scale
+    return a_d, b_d
+
+
 def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """F (4 (N+1), 4) and G (4 (N+1), 2 N) of eqs. (21)-(23): X = F x_0 + G u, X = [x_0; ...; x_N]."""
     n, m = b_d.shape
@@ -98,10 +121,11 @@ def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int) -> tuple
     for _ in range(horizon):
         powers.append(a_d @ powers[-1])
     f = np.vstack(powers)                                      # eq. (23)
+    blocks = [power @ b_d for power in powers[:horizon]]       # A_d^k B_d, each once
     g = np.zeros((n * (horizon + 1), m * horizon))
     for row in range(1, horizon + 1):                          # eq. (23): block (k, j) = A_d^(k-1-j) B_d
         for col in range(row):
-            g[n * row:n * (row + 1), m * col:m * (col + 1)] = powers[row - 1 - col] @ b_d
+            g[n * row:n * (row + 1), m * col:m * (col + 1)] = blocks[row - 1 - col]
     return f, g
 
 
@@ -230,6 +254,10 @@ class CondensedQP:
             options['time_limit'] = settings.time_limit_s
         self._solver = osqp.OSQP()
         self._solver.setup(self._osqp_p(), np.zeros(n_u), constraints, self._lower, self._upper, **options)
+        # The extension's solver object under osqp.OSQP (osqp 1.1, pinned): the per-tick q update
+        # and solve call it directly, without the wrapper's bookkeeping for derivatives (unused
+        # here) and its namespace of every info field, a third of a solve's Python cost.
+        self._extension_solver = self._solver._solver
         self._last_good: np.ndarray | None = None
         self._last_good_dual: np.ndarray | None = None
         self._previous_failed = False
@@ -252,13 +280,20 @@ class CondensedQP:
             raise ValueError(f'omega must be > 0 rad/s and finite, got {omega}')
         self.omega = omega
         self.a_c, self.b_c = continuous_state_space(omega, self.gain, self.thrust_mass)
-        self.a_d, self.b_d = discretize_zoh(self.a_c, self.b_c, self.dt)
+        self.a_d, self.b_d = discretize_closed_form(omega, self.dt, self.gain, self.thrust_mass)
         self.f, self.g = prediction_matrices(self.a_d, self.b_d, self.horizon)
         weighted_g = self.g * self._q_bar[:, None]                       # Qbar G
         self.p = self.g.T @ weighted_g + np.diag(self._r_bar)            # P = G' Qbar G + Rbar
         self._cross = weighted_g.T @ self.f                              # G' Qbar F  (2N, 4)
         self._cross_ref = weighted_g.T @ self._x_d_stacked               # G' Qbar X_d (2N,)
-        self._p_factor = scipy.linalg.cho_factor(self.p)
+        self._p_factor = None                    # Cholesky of P, for solve_unconstrained when asked
+
+    @property
+    def p_factor(self) -> tuple[np.ndarray, bool]:
+        """scipy's Cholesky factor of P (cho_factor), computed on first use after each build."""
+        if self._p_factor is None:
+            self._p_factor = scipy.linalg.cho_factor(self.p)
+        return self._p_factor
 
     def _set_thrust_bounds(self, thrust_max_n: float) -> None:
         """Put the octagon of apothem thrust_max_n cos(pi/8) into the box and the diagonal rows."""
@@ -307,7 +342,7 @@ class CondensedQP:
 
     def solve_unconstrained(self, x0: np.ndarray) -> np.ndarray:
         """Closed-form minimiser u = -P^-1 c / 2 (N, inputs per step), ignoring every constraint."""
-        u = -0.5 * scipy.linalg.cho_solve(self._p_factor, self.linear_term(np.asarray(x0, dtype=float)))
+        u = -0.5 * scipy.linalg.cho_solve(self.p_factor, self.linear_term(np.asarray(x0, dtype=float)))
         return u.reshape(self.horizon, self.inputs_per_step)
 
     def fallback(self) -> np.ndarray:
@@ -340,26 +375,28 @@ class CondensedQP:
             self._upper[self._box_upper.size:self._box_upper.size + b_in.size] = b_in
             self._solver.update(q=self.linear_term(x0), u=self._upper)
         else:
-            self._solver.update(q=self.linear_term(x0))
+            self._extension_solver.update_data_vec(q=self.linear_term(x0), l=None, u=None)
         if self._previous_failed:
             n_u = self.inputs_per_step * self.horizon
             if self._last_good is None:
                 self._solver.warm_start(x=np.zeros(n_u), y=np.zeros(self._lower.size))
             else:
                 self._solver.warm_start(x=self._last_good.reshape(-1), y=self._last_good_dual)
-        result = self._solver.solve(raise_error=False)
-        status = str(result.info.status)
+        solver = self._extension_solver
+        solver.solve()
+        info, result = solver.info, solver.solution
+        status = str(info.status)
         solution = np.array(result.x, dtype=float)
-        good = (result.info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
+        good = (info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
                 and bool(np.isfinite(solution).all()))
         if good:
             u = np.clip(solution, self._box_lower, self._box_upper).reshape(self.horizon, self.inputs_per_step)
             self._last_good = u
             self._last_good_dual = np.array(result.y, dtype=float)
             self._previous_failed = False
-            return QPResult(u, status, int(result.info.iter), time.perf_counter() - start, False)
+            return QPResult(u, status, int(info.iter), time.perf_counter() - start, False)
         self._previous_failed = True
-        fallback = QPResult(self.fallback(), status, int(result.info.iter), time.perf_counter() - start, True)
-        if result.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+        fallback = QPResult(self.fallback(), status, int(info.iter), time.perf_counter() - start, True)
+        if info.status_val == osqp.SolverStatus.OSQP_SIGINT:
             signal.raise_signal(signal.SIGINT)
         return fallback

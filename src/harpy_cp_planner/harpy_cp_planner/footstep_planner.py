@@ -358,6 +358,7 @@ class FootstepPlanner:
         """New settings: rebuild the QP (new solver object); the moving reference is kept."""
         self.config = config
         self._gain = np.array(config.gain)
+        self._omega_thrust_n, self._omega_value = math.nan, math.nan      # see _omega
         self._qp_thrust = 0.0
         thrust_inputs = {}
         if config.thrust_in_qp:
@@ -396,6 +397,13 @@ class FootstepPlanner:
             self._torso_up = mixed / np.linalg.norm(mixed)
         self._torso_up_stamp_ns = stamp_ns
         return self._torso_up
+
+    def _omega(self, thrust_n: float) -> float:
+        """vlip.omega of the combined thrust (N), rad/s, recomputed only when the thrust changes."""
+        if thrust_n != self._omega_thrust_n:
+            self._omega_value = vlip.omega(thrust_n, self.config.mass, self.config.z0)
+            self._omega_thrust_n = thrust_n
+        return self._omega_value
 
     def _slew(self, setpoint_n: float, stamp_ns: int) -> float:
         """The thrust the leg controller applies at ``stamp_ns`` for this setpoint (item 9), N;
@@ -510,7 +518,7 @@ class FootstepPlanner:
             omega, tilt_shift = vlip.body_thrust_capture_terms(thrust_n, torso_up, config.mass, config.z0)
             qp_thrust = float(thrust_n) * float(torso_up[2])
         else:
-            omega, tilt_shift = vlip.omega(thrust_n, config.mass, config.z0), None
+            omega, tilt_shift = self._omega(thrust_n), None
             qp_thrust = float(thrust_n)
         if abs(qp_thrust - self._qp_thrust) > config.thrust_tolerance_n:
             self._qp.set_omega(omega)
@@ -533,14 +541,16 @@ class FootstepPlanner:
             elapsed = period
 
         heading = heading_matrix(yaw_angle(orientation))
-        xi_0 = vlip.velocity_capture_point(com_velocity, cmd, omega, self._gain)      # eq. (17)
+        # Eq. (17), xi = K (p' - x'_ref) / omega, on inputs checked above (vlip.velocity_capture_point's
+        # checks cost more than the formula).
+        xi_0 = self._gain * (com_velocity - cmd) / omega
         state = np.concatenate([com_xy - reference, xi_0])
         if config.track_gait_orbit and stepping:
             state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
             if config.walking_orbit:
                 state -= self._walking_orbit(elapsed, omega, cmd)
         u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
-        xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
+        xi = self._gain * (com_velocity - (cmd + u_0)) / omega                         # eq. (17)
         capture_xy = com_xy + xi if tilt_shift is None else com_xy + xi + tilt_shift
 
         side = side_sign(swing)
