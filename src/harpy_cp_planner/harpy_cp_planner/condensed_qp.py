@@ -43,6 +43,7 @@ circle |f| <= f_max (the thrusters' budget left by the vertical thrust, set by t
 
 from __future__ import annotations
 
+import functools
 import math
 import signal
 import time
@@ -121,12 +122,20 @@ def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int) -> tuple
     for _ in range(horizon):
         powers.append(a_d @ powers[-1])
     f = np.vstack(powers)                                      # eq. (23)
-    blocks = [power @ b_d for power in powers[:horizon]]       # A_d^k B_d, each once
-    g = np.zeros((n * (horizon + 1), m * horizon))
-    for row in range(1, horizon + 1):                          # eq. (23): block (k, j) = A_d^(k-1-j) B_d
-        for col in range(row):
-            g[n * row:n * (row + 1), m * col:m * (col + 1)] = blocks[row - 1 - col]
-    return f, g
+    # eq. (23): block (k, j) = A_d^(k-1-j) B_d for j < k, else 0; each A_d^i B_d computed once
+    # and copied into its places with one gather (index 0 of the stack: the zero block).
+    blocks = np.stack([np.zeros((n, m))] + [power @ b_d for power in powers[:horizon]])
+    return f, blocks.reshape(-1)[_toeplitz_gather(n, m, horizon)]
+
+
+@functools.lru_cache(maxsize=8)
+def _toeplitz_gather(n: int, m: int, horizon: int) -> np.ndarray:
+    """Flat indices into the stack [0, B_d, A_d B_d, ...] (each block (n, m)) that lay out G of
+    :func:`prediction_matrices` (n (N+1), m N)."""
+    rows, cols = np.arange(n * (horizon + 1))[:, None], np.arange(m * horizon)[None, :]
+    block_row, block_col = rows // n, cols // m
+    power = np.where(block_col < block_row, block_row - block_col, 0)    # 1 + (k - 1 - j), or the zero block
+    return (power * n + rows % n) * m + cols % m
 
 
 def shifted(u: np.ndarray) -> np.ndarray:
