@@ -21,7 +21,10 @@ its peak RSS comes from the kernel (``os.wait4``). Rows:
   defaults, wall time), the driver and the chain at SCHED_FIFO 50; the loop timing as the driver
   measured it (its /diagnostics), for as long as the real-time runs;
 - where the time goes: each control node's callback time per tick of its own, split into inputs,
-  core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics).
+  core and answer (:mod:`harpy_msgs_py.work_timing`, from the nodes' /diagnostics);
+- real-time direct loop (bench/realtime_direct.py): the direct loop paced at 2 ms under SCHED_FIFO,
+  compute p50 / p99 and late ticks; the cores before and after issue 30 (bench/cores_speed.py),
+  replayed on the recorded calls, with the plan p99 (``plan_p99_ms``).
 
 Prints one table with the targets of the real-time issue and writes ``bench/results/bench.json``.
 ``--quick`` shortens every run (for a smoke test of the script itself; the figures then mean less).
@@ -57,6 +60,9 @@ from harpy_msgs_py.names import LEG_CONTROLLER_NODE
 from harpy_msgs_py.node_main import DEFAULT_REALTIME_PRIORITY
 from harpy_msgs_py.tick_timing import DeadlineLimits
 from harpy_sim_node.world import HarpyWorld, SimConfig
+
+import cores_speed
+import realtime_direct
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'bench.json'
 HARPY = Path(sys.executable).parent / 'harpy'
@@ -234,6 +240,10 @@ def measure(quick: bool) -> dict:
                               'realtime_multiprocess_normal_scheduler')
         host_ms['realtime_driver_template'] = host_loop_ms()
         realtime_driver = driver_realtime(realtime_s)
+    host_ms['realtime_direct'] = host_loop_ms()
+    report['realtime_direct'] = realtime_direct.measure(realtime_s)
+    report['cores_speed'] = cores_speed.report(host_loop_ms, rounds=1 if quick else 3)
+    report['plan_p99_ms'] = report['cores_speed']['current']['plan_p99_ms']
     host_ms['end'] = host_loop_ms()
     ticks = int(round(lockstep_s * CONTROL_RATE_HZ)) + 1
     report.update({
@@ -330,6 +340,7 @@ def table(report: dict) -> str:
         lines.append(f'callback time per tick, us (stages + = total): {label} ' + '; '.join(
             f'{node} ' + ' + '.join(f'{stage} {us:.0f}' for stage, us in stages.items() if stage != 'total')
             + f' = {stages.get("total", float("nan")):.0f}' for node, stages in sorted(report[key].items())))
+    lines += ['', realtime_direct.table(report['realtime_direct']), cores_speed.table(report['cores_speed']), '']
     lines.append('CPU per tick (main, dds, other): of each process\'s main thread (executor and callbacks), '
                  'its Fast DDS threads (reception, events, discovery) and the rest (timer thread, BLAS, ended threads)')
     lines.append('callback time: wall time in each node\'s callbacks per tick of its own (a sim step, an '

@@ -3,7 +3,8 @@
 Each core (StateEstimator.update, FootstepPlanner.plan, LegController.update) is replayed on the
 recorded direct-loop calls of tests/data/core_recordings.npz (tests/core_recording.py: walking with a
 push, thrust in the QP, thrusters on the torso with the slip gate and latency, a planner outage),
-the arguments built beforehand so that only the core's own call is timed. The reference is the code
+the arguments built beforehand so that only the core's own call is timed, after one untimed replay
+(start-up: loading the compiled kernels from their cache, first-call allocations). The reference is the code
 the recordings were made from (the commit that last wrote them, ``--reference`` to choose another):
 its src/ tree is taken from git into a temporary folder and run by a child process with it first on
 the path; the current tree by another. The two alternate ``--rounds`` times (the host's speed drifts
@@ -48,7 +49,8 @@ def _recorded_commit() -> str:
 
 def _export_tree(commit: str, folder: Path) -> Path:
     """src/ and config/ of ``commit`` under ``folder`` (git archive); the src/ folder."""
-    archive = subprocess.run(['git', 'archive', commit, 'src', 'config'], cwd=ROOT, check=True, capture_output=True).stdout
+    archive = subprocess.run(['git', 'archive', commit, 'src', 'config'], cwd=ROOT, check=True,
+                             capture_output=True).stdout
     with tarfile.open(fileobj=BytesIO(archive)) as tar:
         tar.extractall(folder, filter='data')
     return folder / 'src'
@@ -65,6 +67,7 @@ def time_cores(repetitions: int) -> dict:
     with np.load(RECORDINGS) as data:
         recordings = {key: data[key] for key in data.files}
     times = {core: [] for core in CORES}
+    plan_times: dict[str, list[float]] = {}
     ticks = 0
     for name, (config, _) in SCENARIOS.items():
         arrays = scenario_arrays(recordings, name)
@@ -76,9 +79,13 @@ def time_cores(repetitions: int) -> dict:
             inputs = {key[len(prefix):]: value for key, value in arrays.items() if key.startswith(prefix)}
             rows = [{key: value[index] for key, value in inputs.items()}
                     for index in range(len(next(iter(inputs.values()))))]
+            _replay_times(build_cores(config, model)[core], call, rows)     # warm-up: caches, compiled kernels
             for _ in range(repetitions):
-                times[core].extend(_replay_times(build_cores(config, model)[core], call, rows))
-    return {'times_s': times, 'ticks': ticks}
+                elapsed = _replay_times(build_cores(config, model)[core], call, rows)
+                times[core].extend(elapsed)
+                if core == 'planner':
+                    plan_times.setdefault(name, []).extend(elapsed)
+    return {'times_s': times, 'ticks': ticks, 'plan_times_s': plan_times}
 
 
 def _replay_times(instance, call, rows: list[dict]) -> list[float]:
@@ -117,7 +124,9 @@ def _summary(result: dict) -> dict:
     calls = {core: np.array(values) for core, values in times.items()}
     return {'us_per_call': {core: float(np.median(values) * 1e6) for core, values in calls.items()},
             'us_per_tick': {core: float(values.sum() / ticks * 1e6) for core, values in calls.items()},
-            'plan_p99_ms': float(np.percentile(calls['planner'], 99) * 1e3)}
+            'plan_p99_ms': float(np.percentile(calls['planner'], 99) * 1e3),
+            'plan_p99_ms_by_scenario': {name: float(np.percentile(values, 99) * 1e3)
+                                        for name, values in result['plan_times_s'].items()}}
 
 
 def report(host_loop_ms: Callable[[], float], rounds: int = 3, reference: str | None = None) -> dict:
@@ -138,7 +147,9 @@ def report(host_loop_ms: Callable[[], float], rounds: int = 3, reference: str | 
         result[code] = {
             'us_per_call': {core: float(np.median([s['us_per_call'][core] for s in summaries])) for core in CORES},
             'us_per_tick': {core: float(np.median([s['us_per_tick'][core] for s in summaries])) for core in CORES},
-            'plan_p99_ms': float(np.median([s['plan_p99_ms'] for s in summaries]))}
+            'plan_p99_ms': float(np.median([s['plan_p99_ms'] for s in summaries])),
+            'plan_p99_ms_by_scenario': {name: float(np.median([s['plan_p99_ms_by_scenario'][name] for s in summaries]))
+                                        for name in summaries[0]['plan_p99_ms_by_scenario']}}
     return result
 
 
@@ -152,7 +163,9 @@ def table(result: dict) -> str:
         lines.append(f'{core:<16}{reference["us_per_call"][core]:>12.1f}{current["us_per_call"][core]:>12.1f}'
                      f'{before:>12.1f}{after:>12.1f}{before / after:>9.2f}x')
     lines.append(f'plan p99 (whole plan), ms: reference {reference["plan_p99_ms"]:.3f}, '
-                 f'current {current["plan_p99_ms"]:.3f} (target <= 0.3)')
+                 f'current {current["plan_p99_ms"]:.3f} (target <= 0.3); per scenario, reference / current: '
+                 + ', '.join(f'{name} {value:.3f} / {current["plan_p99_ms_by_scenario"][name]:.3f}'
+                             for name, value in reference['plan_p99_ms_by_scenario'].items()))
     lines.append('host speed: bench.py\'s fixed Python loop before each run, ms: '
                  + ', '.join(f'{value:.1f}' for value in result['host_loop_ms']))
     return '\n'.join(lines)
