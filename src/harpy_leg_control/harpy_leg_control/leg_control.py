@@ -322,6 +322,7 @@ class LegController:
         gait_config = config.gait or GaitConfig(step_period_s=model.step_period)
         self.gait = GaitClock(gait_config)
         self.allocator = ThrustAllocator(model)
+        self._mount_centre = np.array(self.allocator.mount_centre)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._leg_inertia = (LegInertia(model, 0), LegInertia(model, 1))
         self._whole_body_com = WholeBodyCom(model)
@@ -340,6 +341,8 @@ class LegController:
         self._heading_reference = HeadingReference()
         self._applied_thrust_n = 0.0
         self._applied_stamp_ns: int | None = None
+        self._omega_key: tuple[float, float] | None = None           # see _omega
+        self._omega_value = math.nan
         self.configure(config)
         self._lift_off = np.zeros(3)
         self._target = np.zeros(3)
@@ -438,7 +441,8 @@ class LegController:
         planned, the paper's form)."""
         if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
                         base.orientation, base.linear_velocity, base.angular_velocity)
-                and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
+                and abs(math.sqrt(sum(value * value for value in np.asarray(base.orientation, dtype=float).tolist()))
+                        - 1.0) < 1e-3):
             return self._fallback(joints)
         rotation = rotation_matrix(base.orientation)
         if com is None:
@@ -563,14 +567,23 @@ class LegController:
         more than the margin outside the span between the stance foot and the swing target (see the
         module docstring); ``heading`` is the torso's yaw, rad."""
         config = self.config
-        omega = vlip.omega(self._applied_thrust_n, self._mass, self.height)
-        capture_point = (com.position[:2] + vlip.capture_point(com.linear_velocity[:2], omega)).tolist()
+        omega = self._omega()
+        p_x, p_y, _ = com.position.tolist()
+        v_x, v_y, _ = com.linear_velocity.tolist()
+        capture_point = (p_x + v_x / omega, p_y + v_y / omega)            # eqs. (15)-(16), c + c' / omega
         target = self._target.tolist()
         excess = frontal_capture_point_excess((capture_point[0], capture_point[1]),
                                               (float(stance_foot[0]), float(stance_foot[1])),
                                               (target[0], target[1]), heading)
         if excess > config.step_timing_margin_m:
             self.gait.hasten(stamp, config.min_step_duration_s)
+
+    def _omega(self) -> float:
+        """VLIP omega (rad/s) of the applied thrust and the held height, recomputed when they change."""
+        key = (self._applied_thrust_n, self.height)
+        if key != self._omega_key:
+            self._omega_key, self._omega_value = key, vlip.omega(self._applied_thrust_n, self._mass, self.height)
+        return self._omega_value
 
     def _slew_thrust(self, stamp: int) -> None:
         """Move the applied combined thrust towards the setpoint by at most the slew rate times the
@@ -592,7 +605,7 @@ class LegController:
             self._bias_arm = self._arm_sum / self._arm_samples
             self._bias_offset = self._bias_arm * self._bias_ratio
             self._arm_sum, self._arm_samples = 0.0, 0
-        mount = base.position + rotation @ np.asarray(self.allocator.mount_centre)
+        mount = base.position + rotation @ self._mount_centre
         lead = com.position - mount
         self._arm_sum += float(lead[0] * math.cos(heading) + lead[1] * math.sin(heading))
         self._arm_samples += 1

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from harpy_msgs_py.model import HarpyModel
 
@@ -40,6 +41,7 @@ class ThrustAllocator:
     def __init__(self, model: HarpyModel) -> None:
         mounts = np.asarray(model.thruster_mount, dtype=float)
         self._centre = 0.5 * (mounts[0] + mounts[1])
+        self._centre_tuple = tuple(float(value) for value in self._centre)
         half_span = 0.5 * (mounts[0] - mounts[1])
         if abs(half_span[0]) > 1e-12 or abs(half_span[2]) > 1e-12 or half_span[1] <= 0.0:
             raise ValueError(f'thruster mounts must be mirror images across the x-z plane, got '
@@ -52,7 +54,7 @@ class ThrustAllocator:
     @property
     def mount_centre(self) -> tuple[float, float, float]:
         """c, the mean of the two mounts, base_link, m."""
-        return tuple(float(value) for value in self._centre)
+        return self._centre_tuple
 
     def allocate(self, rotation: np.ndarray, thrust_n: float, roll_moment: float,
                  yaw_moment: float, horizontal_x: float = 0.0,
@@ -68,35 +70,10 @@ class ThrustAllocator:
         """
         if self.body_fixed:
             return self._allocate_body_fixed(thrust_n, roll_moment)
-        up_x, up_y, up_z = (float(value) for value in rotation[2])   # R_B^T e_z: world vertical in base_link
-        cx, _, cz = self._centre
-        if horizontal_x or horizontal_y:        # rows 0, 1 of R_B: world x, y in base_link
-            total_x = thrust_n * up_x + horizontal_x * float(rotation[0, 0]) + horizontal_y * float(rotation[1, 0])
-            total_y = thrust_n * up_y + horizontal_x * float(rotation[0, 1]) + horizontal_y * float(rotation[1, 1])
-            total_z = thrust_n * up_z + horizontal_x * float(rotation[0, 2]) + horizontal_y * float(rotation[1, 2])
-            half = (0.5 * total_x, 0.5 * total_y, 0.5 * total_z)
-        else:
-            total_y = thrust_n * up_y
-            half = (0.5 * thrust_n * up_x, 0.5 * total_y, 0.5 * thrust_n * up_z)
-        # c x F on the roll and yaw axes (c has no y part): (c x F)_x = -c_z F_y, (c x F)_z = c_x F_y.
-        scale = 1.0 / (2.0 * self._half_span)
-        diff_x = -(yaw_moment - cx * total_y) * scale
-        diff_z = (roll_moment + cz * total_y) * scale
-        limit = self.max_per_thruster
-        clamped = False
-        half_norm = math.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])
-        if half_norm > limit:
-            ratio = limit / half_norm
-            half = (half[0] * ratio, half[1] * ratio, half[2] * ratio)
-            diff_x = diff_z = 0.0
-            clamped = True
-        else:
-            factor = min(_max_step(half, diff_x, diff_z, limit), _max_step(half, -diff_x, -diff_z, limit))
-            if factor < 1.0:
-                diff_x, diff_z = diff_x * factor, diff_z * factor
-                clamped = True
-        forces = np.array([[half[0] + diff_x, half[1], half[2] + diff_z],
-                           [half[0] - diff_x, half[1], half[2] - diff_z]])
+        forces = np.empty((2, 3))
+        clamped = _allocate(np.asarray(rotation, dtype=float), float(thrust_n), float(roll_moment), float(yaw_moment),
+                            float(horizontal_x), float(horizontal_y), self._centre_tuple[0], self._centre_tuple[2],
+                            self._half_span, self.max_per_thruster, forces)
         return forces, clamped
 
     def _allocate_body_fixed(self, thrust_n: float, roll_moment: float) -> tuple[np.ndarray, bool]:
@@ -113,12 +90,50 @@ class ThrustAllocator:
         return np.array([[0.0, 0.0, half + diff], [0.0, 0.0, half - diff]]), clamped
 
 
-def _max_step(base: tuple[float, float, float], dx: float, dz: float, limit: float) -> float:
+@njit(cache=True)
+def _allocate(rotation: np.ndarray, thrust_n: float, roll_moment: float, yaw_moment: float, horizontal_x: float,
+              horizontal_y: float, cx: float, cz: float, half_span: float, limit: float, forces: np.ndarray) -> bool:
+    """:meth:`ThrustAllocator.allocate` with world-fixed thrusters, compiled: forces (2, 3) into
+    ``forces``; whether clamping acted. ``cx``, ``cz``: the mount centre c (m, base_link; c_y = 0);
+    ``half_span`` |a| (m); ``limit`` per thruster (N)."""
+    up_x, up_y, up_z = rotation[2, 0], rotation[2, 1], rotation[2, 2]   # R_B^T e_z: world vertical in base_link
+    if horizontal_x != 0.0 or horizontal_y != 0.0:      # rows 0, 1 of R_B: world x, y in base_link
+        total_x = thrust_n * up_x + horizontal_x * rotation[0, 0] + horizontal_y * rotation[1, 0]
+        total_y = thrust_n * up_y + horizontal_x * rotation[0, 1] + horizontal_y * rotation[1, 1]
+        total_z = thrust_n * up_z + horizontal_x * rotation[0, 2] + horizontal_y * rotation[1, 2]
+        half_x, half_y, half_z = 0.5 * total_x, 0.5 * total_y, 0.5 * total_z
+    else:
+        total_y = thrust_n * up_y
+        half_x, half_y, half_z = 0.5 * thrust_n * up_x, 0.5 * total_y, 0.5 * thrust_n * up_z
+    # c x F on the roll and yaw axes (c has no y part): (c x F)_x = -c_z F_y, (c x F)_z = c_x F_y.
+    scale = 1.0 / (2.0 * half_span)
+    diff_x = -(yaw_moment - cx * total_y) * scale
+    diff_z = (roll_moment + cz * total_y) * scale
+    clamped = False
+    half_norm = math.sqrt(half_x * half_x + half_y * half_y + half_z * half_z)
+    if half_norm > limit:
+        ratio = limit / half_norm
+        half_x, half_y, half_z = half_x * ratio, half_y * ratio, half_z * ratio
+        diff_x = diff_z = 0.0
+        clamped = True
+    else:
+        factor = min(_max_step(half_x, half_y, half_z, diff_x, diff_z, limit),
+                     _max_step(half_x, half_y, half_z, -diff_x, -diff_z, limit))
+        if factor < 1.0:
+            diff_x, diff_z = diff_x * factor, diff_z * factor
+            clamped = True
+    forces[0, 0], forces[0, 1], forces[0, 2] = half_x + diff_x, half_y, half_z + diff_z
+    forces[1, 0], forces[1, 1], forces[1, 2] = half_x - diff_x, half_y, half_z - diff_z
+    return clamped
+
+
+@njit(cache=True)
+def _max_step(base_x: float, base_y: float, base_z: float, dx: float, dz: float, limit: float) -> float:
     """Largest alpha in [0, 1] with |base + alpha (dx, 0, dz)| <= limit (|base| <= limit assumed)."""
     a = dx * dx + dz * dz
     if a == 0.0:
         return 1.0
-    b = base[0] * dx + base[2] * dz
-    c = base[0] * base[0] + base[1] * base[1] + base[2] * base[2] - limit * limit
+    b = base_x * dx + base_z * dz
+    c = base_x * base_x + base_y * base_y + base_z * base_z - limit * limit
     root = (-b + math.sqrt(max(b * b - a * c, 0.0))) / a
     return min(1.0, max(0.0, root))
