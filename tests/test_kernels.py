@@ -110,10 +110,15 @@ def test_leg_kernels_match_their_python(model, rng):
         leg_kernels.feet(legs, q, rotation, np.zeros(3), positions, jacobians, np.zeros((2, 3)), np.zeros((2, 3)))
         lift_off = positions[1] + rng.normal(scale=0.02, size=3)
         target = positions[1] + rng.normal(scale=0.05, size=3)
+        far = positions[1] + [0.0, 0.0, -0.5]                   # out of reach: IK towards the current foot
+        outcome = leg_kernels.swing_targets(legs[1], 1.0, 0.25, lift_off, far, 0.05, np.eye(3), np.zeros(3), np.zeros(3),
+                                            np.zeros(3), positions[1], jacobians[1], np.zeros(3), np.zeros(3))
+        assert outcome == leg_kernels.SWING_CLIPPED
         for phase in (rng.uniform(-0.1, 1.2), 1.0):
-            compare(leg_kernels.swing_targets, legs[1], phase, 0.25, lift_off, target, 0.05, rotation, np.zeros(3),
-                    rng.normal(scale=0.2, size=3), rng.normal(scale=0.5, size=3), positions[1], jacobians[1],
-                    np.zeros(3), np.zeros(3))
+            for aim in (target, far):
+                compare(leg_kernels.swing_targets, legs[1], phase, 0.25, lift_off, aim, 0.05, rotation, np.zeros(3),
+                        rng.normal(scale=0.2, size=3), rng.normal(scale=0.5, size=3), positions[1], jacobians[1],
+                        np.zeros(3), np.zeros(3))
         compare(leg_kernels.swing_torques, inertia.constants, inertia.links, 2500.0, 100.0, rng.normal(size=3),
                 rng.normal(size=3), q[3:], rng.normal(size=3), np.zeros(3), np.zeros(3))
         gains = np.array([43.0, 800.0, 60.0, 0.5, 0.02, 0.13, 30.0, 1.0, 40.0, 1.5, 0.0])
