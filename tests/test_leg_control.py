@@ -507,3 +507,16 @@ def test_no_step_is_hastened_while_the_planners_horizontal_thrust_is_applied(mod
 def test_bad_step_timing_settings_are_refused(model, changes):
     with pytest.raises(ValueError):
         LegController(model, LegControlConfig(**changes))
+
+
+def test_list_and_integer_inputs_give_the_commands_of_float_arrays(model):
+    """The compiled kernels take float64 arrays; the controller converts other numbers itself."""
+    joints, base, com, height = standing_inputs(model, velocity=np.array([0.1, -0.2, 0.3, 0.0, 0.1, -0.1]))
+    listed = JointStateSample(joints.stamp_ns, joints.position.tolist(), joints.velocity.tolist(),
+                              np.zeros(6, dtype=int))
+    listed_base = BaseState(base.stamp_ns, base.position.tolist(), [0, 0, 0, 1], [0, 0, 0], [0, 0, 0])
+    commands = [LegController(model, LegControlConfig(height_m=height)).update(j, b, None, None)
+                for j, b in ((joints, base), (listed, listed_base))]
+    assert not commands[0].fallback and not commands[1].fallback
+    np.testing.assert_array_equal(commands[1].joint_command.effort, commands[0].joint_command.effort)
+    np.testing.assert_array_equal(commands[1].thrusters.forces, commands[0].thrusters.forces)

@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+
+from harpy_leg_control.kernel_types import BOOL, FLAGS, FLOAT, IN1, IN2, INDICES, OUT1, OUT2
 from harpy_leg_control.kinematics_kernels import foot_kinematics
 
 ODOMETRY_ROWS = 7
@@ -25,13 +27,13 @@ ODOMETRY_ROWS = 7
 rolling velocities (2), acceleration (1)."""
 
 
-@njit(cache=True)
+@njit((IN2, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
 def _rotate(rotation: np.ndarray, x: float, y: float, z: float, out: np.ndarray) -> None:
     for i in range(3):
         out[i] = rotation[i, 0] * x + rotation[i, 1] * y + rotation[i, 2] * z
 
 
-@njit(cache=True)
+@njit((IN2, IN2, IN1, IN1, IN1, IN1, FLOAT, FLOAT, BOOL, OUT2), cache=True)
 def leg_odometry(legs: np.ndarray, rotation: np.ndarray, omega: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
                  specific_force: np.ndarray, gravity_z: float, radius: float, rolling_feet: bool,
                  out: np.ndarray) -> None:
@@ -67,7 +69,7 @@ def leg_odometry(legs: np.ndarray, rotation: np.ndarray, omega: np.ndarray, q: n
     out[6, 2] += gravity_z
 
 
-@njit(cache=True)
+@njit((OUT1, OUT2, FLOAT, IN1, IN2, FLAGS, IN1), cache=True)
 def predict(state: np.ndarray, covariance: np.ndarray, dt: float, acceleration: np.ndarray,
             rolling: np.ndarray, contact: np.ndarray, noise_rates: np.ndarray) -> None:
     """Kalman prediction in place over ``dt`` s: p += v dt + a dt^2 / 2, v += a dt, contact feet
@@ -91,7 +93,7 @@ def predict(state: np.ndarray, covariance: np.ndarray, dt: float, acceleration: 
         covariance[index, index] += noise_rates[index] * dt
 
 
-@njit(cache=True)
+@njit((IN1, IN2, IN1, INDICES, INDICES, IN1), cache=True)
 def innovation(state: np.ndarray, covariance: np.ndarray, measured: np.ndarray, plus: np.ndarray,
                minus: np.ndarray, variances: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Innovation y = z - H x (rows,), P H^T (12, rows) and S = H P H^T + diag(variances) for the
@@ -113,7 +115,7 @@ def innovation(state: np.ndarray, covariance: np.ndarray, measured: np.ndarray, 
     return residual, ph_t, s
 
 
-@njit(cache=True)
+@njit((OUT1, OUT2, IN1, IN2, IN2), cache=True)
 def apply_gain(state: np.ndarray, covariance: np.ndarray, residual: np.ndarray, ph_t: np.ndarray,
                s: np.ndarray) -> None:
     """Kalman update in place: K = P H^T S^-1 (from S K^T = H P, LU), x += K y, P <- sym(P - K H P)."""

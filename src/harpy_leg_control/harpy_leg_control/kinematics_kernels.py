@@ -18,7 +18,9 @@ import math
 import numpy as np
 from numba import njit
 
+
 from harpy_msgs_py.model import HarpyModel
+from harpy_leg_control.kernel_types import FLOAT, IN1, IN2, INT, OUT1, OUT2
 
 
 def leg_constants(model: HarpyModel) -> np.ndarray:
@@ -28,7 +30,7 @@ def leg_constants(model: HarpyModel) -> np.ndarray:
                       model.tibia_length, upper] for leg in range(2)])
 
 
-@njit(cache=True)
+@njit((IN1, IN1, INT, OUT1, OUT2), cache=True)
 def foot_kinematics(c: np.ndarray, q: np.ndarray, first: int, position: np.ndarray,
                     jacobian: np.ndarray) -> None:
     """p_F (3,) into ``position`` and d p_F / d q (3, 3) into ``jacobian`` of the leg of constants
@@ -53,7 +55,7 @@ def foot_kinematics(c: np.ndarray, q: np.ndarray, first: int, position: np.ndarr
     jacobian[2, 0], jacobian[2, 1], jacobian[2, 2] = cg * by - sg * bz, cg * uz, cg * ez
 
 
-@njit(cache=True)
+@njit((IN1, IN1, OUT1, OUT2), cache=True)
 def whole_body_com(constants: np.ndarray, q: np.ndarray, com: np.ndarray, jacobian: np.ndarray) -> None:
     """Whole-body CoM (3,) into ``com`` and d CoM / d q (3, 6) into ``jacobian`` at the joints
     ``q`` (:meth:`harpy_leg_control.kinematics.WholeBodyCom.__call__`). ``constants``: m_leg, c2,
@@ -92,7 +94,7 @@ def whole_body_com(constants: np.ndarray, q: np.ndarray, com: np.ndarray, jacobi
             jacobian[row, column] = jacobian[row, column] / total
 
 
-@njit(cache=True)
+@njit((IN1, IN2, IN1, IN1, IN1, IN1, IN1, OUT1, OUT1), cache=True)
 def com_state(constants: np.ndarray, rotation: np.ndarray, base_position: np.ndarray,
               base_velocity: np.ndarray, omega: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
               position: np.ndarray, velocity: np.ndarray) -> None:
@@ -117,7 +119,19 @@ IK_SOLVED, IK_TOO_CLOSE, IK_OUT_OF_REACH = 0, 1, 2
 """Outcomes of :func:`inverse_kinematics`."""
 
 
-@njit(cache=True)
+@njit((FLOAT,), cache=True)
+def _remainder_tau(x: float) -> float:
+    """math.remainder(x, 2 pi) for the angle differences of :func:`inverse_kinematics` (|x| < 4 pi):
+    x minus the nearest multiple of 2 pi, ties to the even multiple; exact, as IEEE remainder is."""
+    tau = 2.0 * math.pi
+    quotient = x / tau
+    n = math.floor(quotient + 0.5)
+    if n - quotient == 0.5 and n % 2.0 != 0.0:          # a tie: the even multiple
+        n -= 1.0
+    return x - n * tau
+
+
+@njit((IN1, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
 def inverse_kinematics(c: np.ndarray, fx: float, fy: float, fz: float, q: np.ndarray) -> int:
     """Joint values (3,) into ``q`` that put the foot of the leg of constants ``c`` (a row of
     :func:`leg_constants`) at (fx, fy, fz) (base frame, m); the outcome (IK_*; ``q`` is only written
@@ -144,19 +158,7 @@ def inverse_kinematics(c: np.ndarray, fx: float, fy: float, fz: float, q: np.nda
     return IK_SOLVED
 
 
-@njit(cache=True)
-def _remainder_tau(x: float) -> float:
-    """math.remainder(x, 2 pi) for the angle differences of :func:`inverse_kinematics` (|x| < 4 pi):
-    x minus the nearest multiple of 2 pi, ties to the even multiple; exact, as IEEE remainder is."""
-    tau = 2.0 * math.pi
-    quotient = x / tau
-    n = math.floor(quotient + 0.5)
-    if n - quotient == 0.5 and n % 2.0 != 0.0:          # a tie: the even multiple
-        n -= 1.0
-    return x - n * tau
-
-
-@njit(cache=True)
+@njit((IN1, IN2, FLOAT, FLOAT, OUT2), cache=True)
 def mass_matrix(c: np.ndarray, links: np.ndarray, phi_h: float, phi_k: float, out: np.ndarray) -> None:
     """The swing leg's joint-space mass matrix (3, 3), kg m^2, into ``out``
     (:meth:`harpy_leg_control.kinematics.LegInertia.mass_matrix`). ``c``: hip M00 term, l2 (3), l3,

@@ -126,7 +126,7 @@ omega_n = 50 rad/s and takes 10 ms.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -308,6 +308,15 @@ def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
                      a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
 
 
+def _float_arrays(sample: JointStateSample | BaseState) -> JointStateSample | BaseState:
+    """``sample`` with every array field a float64 array, as the compiled kernels take them (a copy
+    of the sample only where a field is not: a list, an integer array)."""
+    arrays = {name: value for name, value in vars(sample).items() if name != 'stamp_ns'}
+    if all(type(value) is np.ndarray and value.dtype == np.float64 for value in arrays.values()):
+        return sample
+    return replace(sample, **{name: np.asarray(value, dtype=float) for name, value in arrays.items()})
+
+
 def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
     """matrix^T @ vector for a 3 x 3 nested list (world -> base_link with matrix = R_B)."""
     return [matrix[0][i] * vector[0] + matrix[1][i] * vector[1] + matrix[2][i] * vector[2] for i in range(3)]
@@ -444,11 +453,14 @@ class LegController:
                 and abs(math.sqrt(sum(value * value for value in np.asarray(base.orientation, dtype=float).tolist()))
                         - 1.0) < 1e-3):
             return self._fallback(joints)
+        joints, base = _float_arrays(joints), _float_arrays(base)
         rotation = rotation_matrix(base.orientation)
         if com is None:
             com = self._whole_body_com.com_state(base, rotation, joints.position, joints.velocity)
         elif not all_finite(com.position, com.linear_velocity):
             return self._fallback(joints)
+        else:
+            com = _float_arrays(com)
         if cos_tilt(base.orientation) < math.cos(self.config.fall_tilt_rad):
             self.fallen = True
         if self.fallen:

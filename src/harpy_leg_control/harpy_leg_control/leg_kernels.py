@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
+
+from harpy_leg_control.kernel_types import FLOAT, IN1, IN2, OUT1, OUT2, OUT3
 from harpy_leg_control.kinematics_kernels import IK_SOLVED, foot_kinematics, inverse_kinematics, mass_matrix
 
 SWING_SOLVED, SWING_CLIPPED, SWING_UNREACHABLE = 0, 1, 2
@@ -23,7 +25,7 @@ SWING_SOLVED, SWING_CLIPPED, SWING_UNREACHABLE = 0, 1, 2
 (an IK clip), or of none."""
 
 
-@njit(cache=True)
+@njit((IN2, IN1, IN2, IN1, OUT2, OUT3, OUT2, OUT2), cache=True)
 def feet(legs: np.ndarray, q: np.ndarray, rotation: np.ndarray, base_position: np.ndarray,
          positions: np.ndarray, jacobians: np.ndarray, relative: np.ndarray, odom: np.ndarray) -> None:
     """Both feet (rows left, right): base_link positions (2, 3) and Jacobians (2, 3, 3) at ``q``
@@ -36,14 +38,14 @@ def feet(legs: np.ndarray, q: np.ndarray, rotation: np.ndarray, base_position: n
             odom[leg, i] = base_position[i] + relative[leg, i]
 
 
-@njit(cache=True)
+@njit((IN2, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
 def _to_base(r: np.ndarray, x: float, y: float, z: float, out: np.ndarray) -> None:
     """R^T (x, y, z) (odom -> base_link) into ``out``."""
     for i in range(3):
         out[i] = r[0, i] * x + r[1, i] * y + r[2, i] * z
 
 
-@njit(cache=True)
+@njit((IN2, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
 def solve3(matrix: np.ndarray, x: float, y: float, z: float, out: np.ndarray) -> bool:
     """``out`` with matrix @ out = (x, y, z) by Cramer's rule; False (``out`` untouched) when
     |det| <= 1e-12 or not finite (:func:`harpy_leg_control.leg_control._solve3`)."""
@@ -61,7 +63,7 @@ def solve3(matrix: np.ndarray, x: float, y: float, z: float, out: np.ndarray) ->
     return True
 
 
-@njit(cache=True)
+@njit((FLOAT, FLOAT, IN1, IN1, FLOAT, OUT1, OUT1), cache=True)
 def swing_reference(phase: float, period_s: float, lift_off: np.ndarray, target: np.ndarray, apex_m: float,
                     position: np.ndarray, velocity: np.ndarray) -> None:
     """:func:`harpy_leg_control.leg_control.swing_reference` into ``position`` and ``velocity`` (odom)."""
@@ -81,7 +83,7 @@ def swing_reference(phase: float, period_s: float, lift_off: np.ndarray, target:
         velocity[2] += dbump / period_s
 
 
-@njit(cache=True)
+@njit((IN1, FLOAT, FLOAT, IN1, IN1, FLOAT, IN2, IN1, IN1, IN1, IN1, IN2, OUT1, OUT1), cache=True)
 def swing_targets(leg: np.ndarray, phase: float, period_s: float, lift_off: np.ndarray, target: np.ndarray,
                   apex_m: float, r: np.ndarray, base_position: np.ndarray, base_velocity: np.ndarray,
                   omega: np.ndarray, foot_now: np.ndarray, jacobian: np.ndarray, q_des: np.ndarray,
@@ -113,7 +115,7 @@ def swing_targets(leg: np.ndarray, phase: float, period_s: float, lift_off: np.n
     return outcome
 
 
-@njit(cache=True)
+@njit((IN1, IN2, FLOAT, FLOAT, IN1, IN1, IN1, IN1, OUT1, OUT1), cache=True)
 def swing_torques(inertia: np.ndarray, links: np.ndarray, stiffness: float, damping: float, q_des: np.ndarray,
                   qd_des: np.ndarray, q: np.ndarray, qd: np.ndarray, acceleration: np.ndarray,
                   torques: np.ndarray) -> None:
@@ -128,7 +130,7 @@ def swing_torques(inertia: np.ndarray, links: np.ndarray, stiffness: float, damp
         torques[i] = mass[i, 0] * acceleration[0] + mass[i, 1] * acceleration[1] + mass[i, 2] * acceleration[2]
 
 
-@njit(cache=True)
+@njit((IN1, IN2, IN1, IN1, IN1, IN1, IN2, IN1, IN1, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
 def stance_torques(gains: np.ndarray, r: np.ndarray, base_position: np.ndarray, omega: np.ndarray,
                    com_position: np.ndarray, foot: np.ndarray, jacobian: np.ndarray, qd: np.ndarray,
                    foot_relative: np.ndarray, vertical_thrust: float, roll: float, pitch: float,
@@ -164,7 +166,7 @@ def stance_torques(gains: np.ndarray, r: np.ndarray, base_position: np.ndarray, 
     torques[1] += gains[8] * (pitch - gains[10]) + gains[9] * omega[1]
 
 
-@njit(cache=True)
+@njit((FLOAT, IN2, IN2, OUT1), cache=True)
 def friction_cone(limit: float, r: np.ndarray, jacobian: np.ndarray, torques: np.ndarray) -> bool:
     """Scale the horizontal part of the stance foot's force f = -J^-T tau (odom axes) down to
     ``limit`` f_z where it lies beyond, keeping f_z, and map it back into the stance ``torques`` (3,);

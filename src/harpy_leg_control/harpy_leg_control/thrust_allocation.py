@@ -32,7 +32,9 @@ import math
 import numpy as np
 from numba import njit
 
+
 from harpy_msgs_py.model import HarpyModel
+from harpy_leg_control.kernel_types import FLOAT, IN2, OUT2
 
 
 class ThrustAllocator:
@@ -90,7 +92,19 @@ class ThrustAllocator:
         return np.array([[0.0, 0.0, half + diff], [0.0, 0.0, half - diff]]), clamped
 
 
-@njit(cache=True)
+@njit((FLOAT, FLOAT, FLOAT, FLOAT, FLOAT, FLOAT), cache=True)
+def _max_step(base_x: float, base_y: float, base_z: float, dx: float, dz: float, limit: float) -> float:
+    """Largest alpha in [0, 1] with |base + alpha (dx, 0, dz)| <= limit (|base| <= limit assumed)."""
+    a = dx * dx + dz * dz
+    if a == 0.0:
+        return 1.0
+    b = base_x * dx + base_z * dz
+    c = base_x * base_x + base_y * base_y + base_z * base_z - limit * limit
+    root = (-b + math.sqrt(max(b * b - a * c, 0.0))) / a
+    return min(1.0, max(0.0, root))
+
+
+@njit((IN2, FLOAT, FLOAT, FLOAT, FLOAT, FLOAT, FLOAT, FLOAT, FLOAT, FLOAT, OUT2), cache=True)
 def _allocate(rotation: np.ndarray, thrust_n: float, roll_moment: float, yaw_moment: float, horizontal_x: float,
               horizontal_y: float, cx: float, cz: float, half_span: float, limit: float, forces: np.ndarray) -> bool:
     """:meth:`ThrustAllocator.allocate` with world-fixed thrusters, compiled: forces (2, 3) into
@@ -125,15 +139,3 @@ def _allocate(rotation: np.ndarray, thrust_n: float, roll_moment: float, yaw_mom
     forces[0, 0], forces[0, 1], forces[0, 2] = half_x + diff_x, half_y, half_z + diff_z
     forces[1, 0], forces[1, 1], forces[1, 2] = half_x - diff_x, half_y, half_z - diff_z
     return clamped
-
-
-@njit(cache=True)
-def _max_step(base_x: float, base_y: float, base_z: float, dx: float, dz: float, limit: float) -> float:
-    """Largest alpha in [0, 1] with |base + alpha (dx, 0, dz)| <= limit (|base| <= limit assumed)."""
-    a = dx * dx + dz * dz
-    if a == 0.0:
-        return 1.0
-    b = base_x * dx + base_z * dz
-    c = base_x * base_x + base_y * base_y + base_z * base_z - limit * limit
-    root = (-b + math.sqrt(max(b * b - a * c, 0.0))) / a
-    return min(1.0, max(0.0, root))
