@@ -97,6 +97,10 @@ def test_estimator_kernels_match_their_python(model, rng):
         compare(estimator_kernels.innovation, state, covariance, measured, plus, minus, variances)
         residual, ph_t, s = estimator_kernels.innovation(state, covariance, measured, plus, minus, variances)
         compare(estimator_kernels.apply_gain, state, covariance, residual, ph_t, s)
+        odometry, contacts = rng.normal(size=(7, 3)), np.array([1])
+        compare(estimator_kernels.measurement, odometry, 0.02, contacts)
+        compare(estimator_kernels.correct, state, covariance, odometry, 0.02, contacts, plus[:10], minus[:10],
+                variances)
 
 
 def test_leg_kernels_match_their_python(model, rng):

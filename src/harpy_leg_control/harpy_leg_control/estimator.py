@@ -262,6 +262,7 @@ class StateEstimator:
         self._measurements = {contacts: self._measurement_model(contacts) for contacts in _CONTACT_SETS}
         self._process_noise = {contacts: self._process_noise_rates(contacts) for contacts in _CONTACT_SETS}
         self._contact_masks = {contacts: np.array([leg in contacts for leg in range(2)]) for contacts in _CONTACT_SETS}
+        self._contact_indices = {contacts: np.array(contacts, dtype=np.int64) for contacts in _CONTACT_SETS}
         self.gyro_bias.time_constant_s = config.gyro_bias_time_constant_s
 
     def _measurement_model(self, contacts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -351,7 +352,11 @@ class StateEstimator:
             dt = (stamp - self._last_stamp) * 1e-9
             kernels.predict(self._state, self._covariance, dt, odometry[6], odometry[4:6],
                             self._contact_masks[contacts], self._process_noise[contacts])
-            contacts = self._correct(dt, relative, velocity_from_foot, contacts)
+            if self.config.slip_gate and contacts:
+                contacts = self._correct(dt, relative, velocity_from_foot, contacts)
+            else:
+                kernels.correct(self._state, self._covariance, odometry, self.model.foot_radius,
+                                self._contact_indices[contacts], *self._measurements[contacts])
         self._last_stamp = stamp
         self._last_output = self._output(stamp, quaternion, rotation, omega, q, q_dot, contacts)
         return self._last_output
@@ -428,11 +433,10 @@ class StateEstimator:
 
     def _correct(self, dt: float, relative: list[list[float]], velocity_from_foot: list[list[float]],
                  contacts: tuple[int, ...]) -> tuple[int, ...]:
-        """Kalman update with the leg odometry; returns the contact feet it took as fixed (those the
-        slip gate did not release)."""
+        """Kalman update with the leg odometry behind the slip gate; returns the contact feet it took
+        as fixed (those the gate did not release). Without the gate, ``kernels.correct`` does it."""
         innovation, ph_t, innovation_covariance = self._innovation(relative, velocity_from_foot, contacts)
-        slipping = (self._slipping_feet(innovation, innovation_covariance, contacts)
-                    if self.config.slip_gate and contacts else ())
+        slipping = self._slipping_feet(innovation, innovation_covariance, contacts)
         if slipping:
             # Released like a swing foot for this update: the swing density instead of the stance
             # density the prediction added, and no velocity or height rows.

@@ -137,3 +137,30 @@ def apply_gain(state: np.ndarray, covariance: np.ndarray, residual: np.ndarray, 
             mean = 0.5 * (covariance[k, l] + covariance[l, k])
             covariance[k, l] = mean
             covariance[l, k] = mean
+
+
+@njit((IN2, FLOAT, INDICES), cache=True)
+def measurement(odometry: np.ndarray, radius: float, contacts: np.ndarray) -> np.ndarray:
+    """The leg odometry's measurement z: both relative foot positions (rows 0-1 of
+    :func:`leg_odometry`'s output), then per contact foot (``contacts``: leg indices) the base velocity
+    it implies (its row 2 + leg) and its centre's height above the ground, the foot ``radius`` (m)."""
+    measured = np.empty(6 + 4 * contacts.size)
+    for leg in range(2):
+        for i in range(3):
+            measured[3 * leg + i] = odometry[leg, i]
+    for index in range(contacts.size):
+        row = 6 + 4 * index
+        for i in range(3):
+            measured[row + i] = odometry[2 + contacts[index], i]
+        measured[row + 3] = radius
+    return measured
+
+
+@njit((OUT1, OUT2, IN2, FLOAT, INDICES, INDICES, INDICES, IN1), cache=True)
+def correct(state: np.ndarray, covariance: np.ndarray, odometry: np.ndarray, radius: float, contacts: np.ndarray,
+            plus: np.ndarray, minus: np.ndarray, variances: np.ndarray) -> None:
+    """The whole Kalman update with the leg odometry (:func:`measurement`, :func:`innovation`,
+    :func:`apply_gain`) in one call, for updates without the slip test."""
+    residual, ph_t, s = innovation(state, covariance, measurement(odometry, radius, contacts), plus, minus,
+                                   variances)
+    apply_gain(state, covariance, residual, ph_t, s)

@@ -311,10 +311,15 @@ def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
 def _float_arrays(sample: JointStateSample | BaseState) -> JointStateSample | BaseState:
     """``sample`` with every array field a float64 array, as the compiled kernels take them (a copy
     of the sample only where a field is not: a list, an integer array)."""
-    arrays = {name: value for name, value in vars(sample).items() if name != 'stamp_ns'}
-    if all(type(value) is np.ndarray and value.dtype == np.float64 for value in arrays.values()):
+    names = _ARRAY_FIELDS[type(sample)]
+    if all(type(value) is np.ndarray and value.dtype == np.float64
+           for value in (getattr(sample, name) for name in names)):
         return sample
-    return replace(sample, **{name: np.asarray(value, dtype=float) for name, value in arrays.items()})
+    return replace(sample, **{name: np.asarray(getattr(sample, name), dtype=float) for name in names})
+
+
+_ARRAY_FIELDS = {JointStateSample: ('position', 'velocity', 'effort'),
+                 BaseState: ('position', 'orientation', 'linear_velocity', 'angular_velocity')}
 
 
 def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
