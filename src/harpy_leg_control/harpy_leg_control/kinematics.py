@@ -16,7 +16,6 @@ therefore the knee-to-foot vector in the femur frame, which is what the simulati
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

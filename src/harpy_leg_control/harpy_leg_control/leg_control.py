@@ -92,41 +92,12 @@ the planner's capture-point placement without the QP (eq. (17) of the same VLIP,
 ``gait.footstep_rate_hz`` like the planner), and counts the
 ticks in :attr:`LegController.planner_fallback_ticks`; a fresh footstep takes over again.
 
-Damping under latency: the damping command tau = -k_d q_dot is computed from a joint velocity that is
-one command latency tau_d old when applied. On a mode of effective inertia I (the other joints and
-the floating base free) the loop I s + k_d e^(-s tau_d) has crossover k_d / I and phase margin
-pi/2 - k_d tau_d / I, so it pumps energy in once k_d tau_d > (pi/2) I. Harpy's most mobile mode (both
-legs swinging at hip and knee against the torso) has I = 3.0e-3 kg m^2, the smallest eigenvalue of
-the joint-space mass matrix with the base free (tests/test_leg_control.py computes it from
-PyBullet's), so the default k_d = 0.05 N m s/rad stays stable up to about 95 ms of latency: beyond
-the 50 ms for which a driver holds the last command before its watchdog's own, local damping takes
-over, plus the pipeline. The earlier 1.0 was stable only up to about 5 ms, which is what made a
-fallen robot gain energy in real time (0.1, stable to 48 ms, still shook on a starved machine).
-
-Swing under latency: by the same bound a joint PD with one damping gain k_d on every joint is as
-fast on the leg's light mode (the shank, about 6e-3 kg m^2 with the base fixed) as it is slow on
-the heavy one (the whole leg about the hip, about 8e-2 kg m^2): the former PD, k_p = 150 N m/rad and
-k_d = 4 N m s/rad, damped the light mode at k_d / I = 700 1/s and fell with one tick (2 ms) of added
-command latency. Scaling the gains by M(q) gives every mode the damping 2 zeta omega_n (100 1/s at
-the default 50 rad/s), far inside the bound at a few ms.
-
-Stance attitude under latency: the stance hip holds the torso's roll and pitch against its small
-inertia, so these PD loops have the highest crossover of the controller and lose phase first as the
-command ages. Measured in the direct loop (stepping in place 10 s at 0 and 15 N): with pitch and
-roll damping of 3 and 2 N m s/rad and omega_n = 60 rad/s the robot fell with 6 ms of command
-latency; with the defaults 1.5 and 1 N m s/rad and 50 rad/s it steps in place with 8 ms (every
-acceptance run of tests/test_direct_loop.py meets its limits with none) and falls with 10 ms.
-What falls at 10 ms is the swing loop, not the stance loops: with omega_n = 30 rad/s the robot
-steps in place with 10 ms at the default stance gains. With ``command_latency_s`` set to the bus's
-latency the swing PD acts on the swing leg's state predicted over that latency from the
-accelerations in flight (:mod:`harpy_leg_control.latency`, a Smith predictor), which keeps
-omega_n = 50 rad/s and takes 10 ms.
+The gains and their margins under command latency: :mod:`harpy_leg_control.leg_control_config`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -135,197 +106,30 @@ from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import (BaseState, Footstep, HorizontalThrust, JointCommand, JointStateSample,
-                                   StanceFoot, ThrusterCommand)
+                                   ThrusterCommand)
 from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
+from harpy_leg_control import leg_kernels as kernels
 from harpy_leg_control.gait import (GaitClock, GaitConfig, first_step_duration, frontal_capture_point_excess,
                                     touchdown_detected)
 from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
-from harpy_leg_control import leg_kernels as kernels
 from harpy_leg_control.kinematics import LegInertia, WholeBodyCom, model_leg_constants
 from harpy_leg_control.latency import InFlightCommands
+from harpy_leg_control.leg_control_config import MAX_COMMAND_LATENCY_S, LegCommand, LegControlConfig
+from harpy_leg_control.leg_helpers import (_float_arrays, _mtv, _solve3, attitude_errors, minimum_jerk,
+                                           swing_reference)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
+
+__all__ = ['BIAS_RAMP_STEPS', 'MAX_COMMAND_LATENCY_S', 'LegCommand', 'LegControlConfig', 'LegController',
+           'attitude_errors', 'minimum_jerk', 'swing_reference']
+"""The public names, as before the settings and helpers moved to leg_control_config and leg_helpers."""
 
 
 BIAS_RAMP_STEPS = 4
 """The thrust-bias foothold shift grows over the first steps (0 on the first, full from this one on):
 starting from rest the CoM stands over the feet, and a full shift at once throws it backwards."""
-
-MAX_COMMAND_LATENCY_S = 0.05
-"""Largest command latency the predictor accepts, s (the driver's own watchdog holds a command no
-longer than this)."""
-
-
-@dataclass(frozen=True)
-class LegControlConfig:
-    """Gains and settings of the leg controller. SI units; angles rad."""
-
-    thrust_n: float = 0.0
-    """Combined thrust u_t, N, vertical in the world (changeable at run time)."""
-    height_m: float | None = None
-    """Base height z0 the stance leg holds above the ground, m; None: the model's nominal height."""
-    gait: GaitConfig | None = None
-    """None: GaitConfig with the model's step period."""
-    short_first_step: bool = True
-    """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
-    thrust_bias_feedforward: bool = True
-    """Shift footholds to cancel the thrust's pitch moment about the CoM (see the module docstring)."""
-    thrust_slew_n_per_s: float = 0.0
-    """Largest rate of change of the applied combined thrust, N/s, from zero on the first tick (0: the
-    setpoint at once); see the module docstring."""
-    thrust_bias_measured_arm: bool = True
-    """The shift's arm is the CoM's lead over the mount centre measured over the last step (else the
-    standing pose's); see the module docstring."""
-    step_timing_adaptation: bool = True
-    """End a step sooner while the capture point runs laterally outside the span between the stance
-    foot and the foothold (see the module docstring; not while the planner's horizontal thrust is
-    applied)."""
-    step_timing_margin_m: float = 0.1
-    """How far outside that span (m) the capture point must lie before the step is hastened."""
-    min_step_duration_s: float = 0.15
-    """A hastened step's remaining swing runs at the pace of a step of this duration, s (at most the
-    step period)."""
-    swing_apex_m: float = 0.05
-    stance_friction_fraction: float = 1.0
-    """The stance foot's force stays within this fraction of the friction cone, |f_h| <= fraction *
-    mu * f_z (mu: the model's foot-ground friction coefficient; > 0, math.inf: no limit; not while
-    the planner's horizontal thrust is applied); see the module docstring."""
-    swing_freeze_phase: float = 0.9
-    """After this swing phase the foothold no longer follows the planner."""
-    touchdown_depth_m: float = 0.01
-    """The swing trajectory ends this far below the stance foot's height, so the foot meets the
-    ground even when the body sits slightly high."""
-    swing_frequency_rad_s: float = 50.0
-    """Natural frequency omega_n of the swing leg's joint error dynamics, rad/s (see the module
-    docstring: the joint torques are M(q) (omega_n^2 e + 2 zeta omega_n e_dot))."""
-    swing_damping_ratio: float = 1.0
-    """Damping ratio zeta of the swing leg's joint error dynamics."""
-    height_kp: float = 800.0
-    height_kd: float = 60.0
-    stance_roll_kp: float = 30.0
-    stance_roll_kd: float = 1.0
-    stance_pitch_kp: float = 40.0
-    stance_pitch_kd: float = 1.5
-    pitch_ref_rad: float = 0.0
-    thruster_roll_kp: float = 20.0
-    thruster_roll_kd: float = 1.5
-    thruster_yaw_kp: float = 5.0
-    thruster_yaw_kd: float = 1.0
-    yaw_ref_rad: float = 0.0
-    command_latency_s: float = 0.0
-    """Known command latency of the bus, s (measured on the hardware; 0: none, the paper's
-    controller). The swing leg's PD then acts on its state predicted this far ahead from the
-    commands in flight, and aims at the reference of that time (Smith predictor,
-    :mod:`harpy_leg_control.latency`)."""
-    yaw_rate_rad_s: float = 0.0
-    """Commanded yaw rate, rad/s (odom z; /cmd_vel angular.z): the heading reference advances at it,
-    limited to +/- ``max_yaw_rate_rad_s`` (:mod:`harpy_leg_control.heading`; changeable at run time)."""
-    max_yaw_rate_rad_s: float = 1.0
-    """Limit of the yaw-rate command, rad/s."""
-    yaw_error_limit_rad: float = 0.3
-    """While turning, the heading reference stays within this of the heading, rad (no wind-up)."""
-    damping_kd: float = 0.05
-    """Joint damping of the fallback command, N m s/rad (kept low enough to stay stable under command
-    latency: see the module docstring)."""
-    footstep_timeout_s: float = 0.1
-    """A footstep older than this (sim s, against the CoM stamp) is stale: the controller then
-    places the swing foot itself (see the module docstring)."""
-    fall_tilt_rad: float = math.radians(60.0)
-    """Torso tilt beyond which the robot has fallen: from then on zero thrust and joint damping only
-    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`.
-
-    Not the run's fall verdict (:func:`harpy_bringup.metrics.has_fallen`, 45 deg): this latch acts on
-    the robot and cannot be undone without a reset, so it sits beyond the verdict on purpose. It
-    never cuts the thrust of a robot a run still counts as standing, and between the two the
-    controller keeps trying to recover."""
-
-
-@dataclass
-class LegCommand:
-    """One tick's output of the leg controller."""
-
-    joint_command: JointCommand
-    thrusters: ThrusterCommand
-    stance: StanceFoot
-    thrust_setpoint_n: float
-    new_step: bool = False
-    """True on the tick a new step (new stance foot) began."""
-    phase: float = 0.0
-    swing_target: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    """Foothold the swing foot is heading for (odom, m)."""
-    fallback: bool = False
-
-
-def minimum_jerk(s: float) -> tuple[float, float]:
-    """b(s) = 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] and db/ds (zero velocity and acceleration at ends)."""
-    s = min(max(s, 0.0), 1.0)
-    s2 = s * s
-    return s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s)
-
-
-def swing_reference(phase: float, period_s: float, lift_off: np.ndarray, target: np.ndarray,
-                    apex_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Swing foot position (3,) and velocity (3,) at ``phase`` in [0, 1] (odom, m and m/s).
-
-    The foot moves from ``lift_off`` to ``target`` along a minimum-jerk profile b(s), with the bump
-    16 apex s^2 (1 - s)^2 added to z (apex height at mid-swing, zero velocity at both ends). After
-    phase 1 the reference rests at ``target``.
-    """
-    s = min(max(phase, 0.0), 1.0)
-    b, db = minimum_jerk(s)
-    delta = target - lift_off
-    one_minus = 1.0 - s
-    bump = 16.0 * apex_m * s * s * one_minus * one_minus
-    dbump = 32.0 * apex_m * s * one_minus * (1.0 - 2.0 * s)
-    position = lift_off + b * delta
-    position[2] += bump
-    velocity = (db / period_s) * delta
-    velocity[2] += dbump / period_s
-    if phase >= 1.0:
-        velocity = np.zeros(3)
-    return position, velocity
-
-
-def attitude_errors(rotation: np.ndarray) -> tuple[float, float]:
-    """Torso roll and pitch away from upright, rad, independent of yaw (from R_B^T e_z)."""
-    up_x, up_y, up_z = rotation[2, 0], rotation[2, 1], rotation[2, 2]
-    return math.atan2(up_y, up_z), math.atan2(-up_x, up_z)
-
-
-def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
-    """x with matrix @ x = vector for a 3 x 3 matrix (Cramer's rule in scalars), None if singular."""
-    (a, b, c), (d, e, f), (g, h, i) = matrix.tolist()
-    x, y, z = (float(value) for value in vector)
-    cof0, cof1, cof2 = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * cof0 + b * cof1 + c * cof2
-    if not abs(det) > 1e-12:
-        return None
-    yi_fz, dz_yg = y * i - f * z, d * z - y * g
-    return np.array([x * cof0 - b * yi_fz + c * (y * h - e * z),
-                     a * yi_fz + x * cof1 + c * dz_yg,
-                     a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
-
-
-def _float_arrays(sample: JointStateSample | BaseState) -> JointStateSample | BaseState:
-    """``sample`` with every array field a float64 array, as the compiled kernels take them (a copy
-    of the sample only where a field is not: a list, an integer array)."""
-    names = _ARRAY_FIELDS[type(sample)]
-    if all(type(value) is np.ndarray and value.dtype == np.float64
-           for value in (getattr(sample, name) for name in names)):
-        return sample
-    return replace(sample, **{name: np.asarray(getattr(sample, name), dtype=float) for name in names})
-
-
-_ARRAY_FIELDS = {JointStateSample: ('position', 'velocity', 'effort'),
-                 BaseState: ('position', 'orientation', 'linear_velocity', 'angular_velocity')}
-
-
-def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
-    """matrix^T @ vector for a 3 x 3 nested list (world -> base_link with matrix = R_B)."""
-    return [matrix[0][i] * vector[0] + matrix[1][i] * vector[1] + matrix[2][i] * vector[2] for i in range(3)]
-
 
 class LegController:
     """Gait, swing and stance control and thrust allocation; one :meth:`update` per control tick."""
@@ -519,7 +323,7 @@ class LegController:
                  footstep: Footstep | None, horizontal: tuple[float, float] | None = None) -> LegCommand:
         """One tick's command from checked inputs (``rotation``: R of the base orientation): gait
         advance, swing target, thrusters, stance and swing torques, clamp."""
-        model, gait = self.model, self.gait
+        gait = self.gait
         stamp = joints.stamp_ns
         self._slew_thrust(stamp)
         heading = yaw_angle(base.orientation)

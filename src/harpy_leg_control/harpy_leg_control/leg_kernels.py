@@ -63,13 +63,20 @@ def solve3(matrix: np.ndarray, x: float, y: float, z: float, out: np.ndarray) ->
     return True
 
 
+@njit((FLOAT,), cache=True)
+def minimum_jerk(s: float) -> tuple[float, float]:
+    """b(s) = 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] and db/ds (zero velocity and acceleration at ends)."""
+    s = min(max(s, 0.0), 1.0)
+    s2 = s * s
+    return s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s)
+
+
 @njit((FLOAT, FLOAT, IN1, IN1, FLOAT, OUT1, OUT1), cache=True)
 def swing_reference(phase: float, period_s: float, lift_off: np.ndarray, target: np.ndarray, apex_m: float,
                     position: np.ndarray, velocity: np.ndarray) -> None:
     """:func:`harpy_leg_control.leg_control.swing_reference` into ``position`` and ``velocity`` (odom)."""
     s = min(max(phase, 0.0), 1.0)
-    s2 = s * s
-    b, db = s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s)    # minimum jerk
+    b, db = minimum_jerk(s)
     one_minus = 1.0 - s
     bump = 16.0 * apex_m * s * s * one_minus * one_minus
     dbump = 32.0 * apex_m * s * one_minus * (1.0 - 2.0 * s)
