@@ -156,7 +156,8 @@ def report(host_loop_ms: Callable[[], float], rounds: int = 3, reference: str | 
 def table(result: dict) -> str:
     lines = [f'cores replayed on the recordings, reference {result["reference_commit"][:10]} against the current '
              f'tree, {result["rounds"]} alternating rounds (medians)',
-             f'{"core":<16}{"ref us/call":>12}{"now us/call":>12}{"ref us/tick":>12}{"now us/tick":>12}{"speed-up":>10}']
+             f'{"core":<16}' + ''.join(f'{title:>12}' for title in ('ref us/call', 'now us/call', 'ref us/tick',
+                                                                    'now us/tick')) + f'{"speed-up":>10}']
     reference, current = result['reference'], result['current']
     for core in CORES:
         before, after = reference['us_per_tick'][core], current['us_per_tick'][core]

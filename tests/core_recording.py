@@ -1,4 +1,4 @@
-"""Recorded inputs and outputs of the four cores, and their replay (issue 30: the reference of every
+"""Recorded inputs and outputs of the three control cores, and their replay (issue 30: the reference of every
 speed-up is the code before it).
 
 A recording is a direct loop run (:mod:`harpy_bringup.direct_loop`) of a few hundred ticks whose
@@ -9,10 +9,11 @@ same settings and collects the same named arrays, so an unchanged core reproduce
 for bit and a faster one must stay within :data:`TOLERANCE` of it.
 
 The scenarios cover the paths the loop takes: walking with a speed change, a yaw-rate command,
-sensor noise and a 3 N s lateral push (foothold limits, friction cone, hastened steps); thrust inside the QP (the thrust slew moving omega, the thrust
-budget, the hip's hold of the thrust moment) with a sagittal push; thrusters fixed to the torso
-with a forward push, the slip gate and a command latency (the Smith predictor); a planner outage (the leg
-controller's own footsteps) without the QP.
+sensor noise and a 3 N s lateral push (foothold limits, friction cone, hastened steps); thrust
+inside the QP (the thrust slew moving omega, the thrust budget, the hip's hold of the thrust
+moment) with a sagittal push; thrusters fixed to the torso with a forward push, the slip gate and
+a command latency (the Smith predictor); a planner outage (the leg controller's own footsteps)
+without the QP.
 
 ``python tests/core_recording.py`` writes :data:`RECORDINGS` (run it only on the reference code).
 Units and frames are those of the cores' own interfaces (SI, odom, base_link; stamps in ns).

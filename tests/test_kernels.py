@@ -115,8 +115,9 @@ def test_leg_kernels_match_their_python(model, rng):
         lift_off = positions[1] + rng.normal(scale=0.02, size=3)
         target = positions[1] + rng.normal(scale=0.05, size=3)
         far = positions[1] + [0.0, 0.0, -0.5]                   # out of reach: IK towards the current foot
-        outcome = leg_kernels.swing_targets(legs[1], 1.0, 0.25, lift_off, far, 0.05, np.eye(3), np.zeros(3), np.zeros(3),
-                                            np.zeros(3), positions[1], jacobians[1], np.zeros(3), np.zeros(3))
+        outcome = leg_kernels.swing_targets(legs[1], 1.0, 0.25, lift_off, far, 0.05, np.eye(3), np.zeros(3),
+                                            np.zeros(3), np.zeros(3), positions[1], jacobians[1], np.zeros(3),
+                                            np.zeros(3))
         assert outcome == leg_kernels.SWING_CLIPPED
         for phase in (rng.uniform(-0.1, 1.2), 1.0):
             for aim in (target, far):

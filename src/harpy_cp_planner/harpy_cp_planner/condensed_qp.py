@@ -9,7 +9,8 @@ omega, which is the same at its K = 1. Eigenvalues are +/- omega for any K.
 
 Eq. (20) x_{k+1} = A_d x_k + B_d u_k, exact zero-order hold: expm([[A, B], [0, 0]] dt) =
 [[A_d, B_d], [0, I]], which the QP computes in closed form (:func:`discretize_closed_form`; the
-matrix exponential was most of the cost of a rebuild for a new omega). Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
+matrix exponential was most of the cost of a rebuild for a new omega).
+Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
 u = [u_0; ...; u_{N-1}], F = [I; A_d; ...; A_d^N], G block lower triangular with a zero first row.
 
 Cost and the linear term (derivation). The QP minimises

@@ -332,8 +332,8 @@ class FootstepPlanner:
 
     def __init__(self, model: HarpyModel, config: PlannerConfig) -> None:
         self.model = model
-        self._hip_offsets = {foot: np.asarray(model.hip_frontal_offset[leg][:2]
-                                              + model.hip_sagittal_offset[leg][:2])
+        self._hip_offsets = {foot: tuple((model.hip_frontal_offset[leg][:2]
+                                          + model.hip_sagittal_offset[leg][:2]).tolist())
                              for leg, foot in zip(range(len(LEGS)), FOOT_FRAMES)}
         self._reference: np.ndarray | None = None
         self._last_stamp_ns = 0
@@ -415,26 +415,50 @@ class FootstepPlanner:
         return self._slewed_thrust_n
 
     def _nominal_orbit(self, elapsed: float, stance_foot: str, omega: float,
-                       heading: np.ndarray) -> np.ndarray:
-        """[p; xi] (4,) of the periodic in-place gait ``elapsed`` s into a step (odom axes)."""
+                       heading: tuple[float, float]) -> tuple[float, float, float, float]:
+        """[p; xi] (4,) of the periodic in-place gait ``elapsed`` s into a step (odom axes; ``heading``
+        (cos, sin) of the yaw): the lateral part along the heading frame's y axis (-sin, cos)."""
         config = self.config
         to_mid_step = omega * (elapsed - 0.5 * config.step_period)
         half_cosh = math.cosh(0.5 * omega * config.step_period)
         width = side_sign(stance_foot) * config.stance_half_width
         lateral_p = width * (1.0 - math.cosh(to_mid_step) / half_cosh)
         lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
-        return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
+        cos_yaw, sin_yaw = heading
+        return -sin_yaw * lateral_p, cos_yaw * lateral_p, -sin_yaw * lateral_xi, cos_yaw * lateral_xi
 
-    def _walking_orbit(self, elapsed: float, omega: float, velocity: np.ndarray) -> np.ndarray:
+    def _walking_orbit(self, elapsed: float, omega: float,
+                       velocity: tuple[float, float]) -> tuple[float, float, float, float]:
         """[p - r; xi] (4,) odom of the periodic walking gait at mean ``velocity`` (2,) m/s,
         ``elapsed`` s into a step, beyond the in-place orbit (item 5b)."""
         config = self.config
         half = 0.5 * config.step_period
         tau = elapsed - half
-        amplitude = velocity * (half / math.sinh(omega * half))
-        position = amplitude * math.sinh(omega * tau) - velocity * tau
-        capture = self._gain * (amplitude * math.cosh(omega * tau) - velocity / omega)
-        return np.concatenate([position, capture])
+        spread, rise, swell = half / math.sinh(omega * half), math.sinh(omega * tau), math.cosh(omega * tau)
+        position, capture = [], []
+        for v, gain in zip(velocity, config.gain):
+            amplitude = v * spread
+            position.append(amplitude * rise - v * tau)
+            capture.append(gain * (amplitude * swell - v / omega))
+        return position[0], position[1], capture[0], capture[1]
+
+    def _qp_state(self, com_xy: np.ndarray, com_velocity: np.ndarray, reference: np.ndarray, cmd: np.ndarray,
+                  omega: float, heading: tuple[float, float], elapsed: float, stance_foot: str,
+                  stepping: bool) -> np.ndarray:
+        """The QP's x_0 = [p - r; xi] (4,) with xi = K (p' - x'_ref) / omega (eq. 17), less the gait
+        orbits (items 3 and 5b) while stepping; on floats (a plan's numpy calls on 2-vectors cost more
+        than its arithmetic)."""
+        config = self.config
+        (p_x, p_y), (v_x, v_y) = com_xy.tolist(), com_velocity.tolist()
+        (r_x, r_y), (c_x, c_y) = reference.tolist(), cmd.tolist()
+        k_x, k_y = config.gain
+        state = [p_x - r_x, p_y - r_y, k_x * (v_x - c_x) / omega, k_y * (v_y - c_y) / omega]
+        if config.track_gait_orbit and stepping:
+            state = [value - orbit for value, orbit in
+                     zip(state, self._nominal_orbit(elapsed, stance_foot, omega, heading))]
+            if config.walking_orbit:
+                state = [value - orbit for value, orbit in zip(state, self._walking_orbit(elapsed, omega, (c_x, c_y)))]
+        return np.array(state)
 
     def _ramp_command(self, cmd: np.ndarray, stamp_ns: int) -> np.ndarray:
         """The command after the acceleration limit ``max_cmd_acceleration`` over the sim time since
@@ -469,29 +493,36 @@ class FootstepPlanner:
         return u_0, f_0, result.status, result.iterations, result.solve_time_s, result.fallback_used
 
     def _limited(self, foothold: np.ndarray, stance_xy: np.ndarray, com_xy: np.ndarray,
-                 heading: np.ndarray, swing: str) -> tuple[np.ndarray, list[str]]:
+                 heading: tuple[float, float], swing: str) -> tuple[tuple[float, float], list[str]]:
         """The foothold (odom x, y) kept off the stance foot's side (``min_foot_separation`` in the
-        heading frame) and within ``reach_limit`` of the swing hip, and the reasons it was moved."""
+        heading frame, ``heading`` (cos, sin) of the yaw) and within ``reach_limit`` of the swing hip,
+        and the reasons it was moved."""
         config = self.config
         side = side_sign(swing)
         reasons = []
-        from_com = foothold - com_xy
-        com_distance = float(np.hypot(from_com[0], from_com[1]))
+        (f_x, f_y), (s_x, s_y), (c_x, c_y) = foothold.tolist(), stance_xy.tolist(), com_xy.tolist()
+        cos_yaw, sin_yaw = heading
+        from_x, from_y = f_x - c_x, f_y - c_y
+        com_distance = math.hypot(from_x, from_y)
         if com_distance > config.friction_reach:
-            foothold = com_xy + from_com * (config.friction_reach / com_distance)
+            scale = config.friction_reach / com_distance
+            f_x, f_y = c_x + from_x * scale, c_y + from_y * scale
             reasons.append('friction')
-        local = heading.T @ (foothold - stance_xy)
-        if side * local[1] < config.min_foot_separation:
-            local[1] = side * config.min_foot_separation
-            foothold = stance_xy + heading @ local
+        d_x, d_y = f_x - s_x, f_y - s_y
+        local_x, local_y = cos_yaw * d_x + sin_yaw * d_y, -sin_yaw * d_x + cos_yaw * d_y      # heading frame
+        if side * local_y < config.min_foot_separation:
+            local_y = side * config.min_foot_separation
+            f_x, f_y = s_x + (cos_yaw * local_x - sin_yaw * local_y), s_y + (sin_yaw * local_x + cos_yaw * local_y)
             reasons.append('crossing')
-        hip = com_xy + heading @ self._hip_offsets[swing]
-        offset = foothold - hip
-        distance = float(np.hypot(offset[0], offset[1]))
+        o_x, o_y = self._hip_offsets[swing]
+        hip_x, hip_y = c_x + (cos_yaw * o_x - sin_yaw * o_y), c_y + (sin_yaw * o_x + cos_yaw * o_y)
+        off_x, off_y = f_x - hip_x, f_y - hip_y
+        distance = math.hypot(off_x, off_y)
         if distance > config.reach_limit:
-            foothold = hip + offset * (config.reach_limit / distance)
+            scale = config.reach_limit / distance
+            f_x, f_y = hip_x + off_x * scale, hip_y + off_y * scale
             reasons.append('reach')
-        return foothold, reasons
+        return (f_x, f_y), reasons
 
     def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float,
              stepping: bool = True) -> PlanResult:
@@ -540,22 +571,17 @@ class FootstepPlanner:
             reference = reference + cmd * touchdown_in
             elapsed = period
 
-        heading = heading_matrix(yaw_angle(orientation))
+        yaw = yaw_angle(orientation)
+        heading = (math.cos(yaw), math.sin(yaw))
+        state = self._qp_state(com_xy, com_velocity, reference, cmd, omega, heading, elapsed, stance.foot, stepping)
+        u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
         # Eq. (17), xi = K (p' - x'_ref) / omega, on inputs checked above (vlip.velocity_capture_point's
         # checks cost more than the formula).
-        xi_0 = self._gain * (com_velocity - cmd) / omega
-        state = np.concatenate([com_xy - reference, xi_0])
-        if config.track_gait_orbit and stepping:
-            state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
-            if config.walking_orbit:
-                state -= self._walking_orbit(elapsed, omega, cmd)
-        u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
-        xi = self._gain * (com_velocity - (cmd + u_0)) / omega                         # eq. (17)
+        xi = self._gain * (com_velocity - (cmd + u_0)) / omega
         capture_xy = com_xy + xi if tilt_shift is None else com_xy + xi + tilt_shift
 
-        side = side_sign(swing)
-        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
-        nominal = capture_xy + heading @ np.array([0.0, side * lateral])
+        lateral = side_sign(swing) * (config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period)))
+        nominal = capture_xy + np.array([-heading[1] * lateral, heading[0] * lateral])   # along the heading's y
         if config.walking_orbit:
             nominal = nominal + walking_step_offset(cmd, omega, period, self._gain)
         foothold, reasons = self._limited(nominal, stance_xy, com_xy, heading, swing)

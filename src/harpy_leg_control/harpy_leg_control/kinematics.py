@@ -110,8 +110,9 @@ def inverse_kinematics(model: HarpyModel, leg: int, foot: np.ndarray) -> np.ndar
     if outcome == kernels.IK_TOO_CLOSE:
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is too close to the hip axis')
     if outcome == kernels.IK_OUT_OF_REACH:
+        shortest, longest = abs(constants[7] - constants[6]), constants[6] + constants[7]
         raise WorkspaceError(f'foot target {np.round(foot, 4).tolist()} is out of reach of leg {leg} (the H -> foot '
-                             f'distance is not within {abs(constants[7] - constants[6]):.4f}-{constants[6] + constants[7]:.4f} m)')
+                             f'distance is not within {shortest:.4f}-{longest:.4f} m)')
     return q
 
 
@@ -150,10 +151,10 @@ class WholeBodyCom:
         tibia_weight = 0.5 * m_tibia + m_lower        # weight of l4a (-cos, -sin)(phi_k) in S
         mounts = model.thruster_mount.tolist()
         thrusters = [masses.thruster * (mounts[0][i] + mounts[1][i]) for i in range(3)]
+        offsets = [value for leg in range(2) for value in (*model.hip_frontal_offset[leg].tolist(),
+                                                           *model.hip_sagittal_offset[leg].tolist())]
         self._constants = np.array([m_leg, m_leg - 0.5 * masses.hip, s_z0, tibia_weight, model.tibia_length,
-                                    model.total_mass, *thrusters,
-                                    *(value for leg in range(2) for value in (*model.hip_frontal_offset[leg].tolist(),
-                                                                              *model.hip_sagittal_offset[leg].tolist()))])
+                                    model.total_mass, *thrusters, *offsets])
         """The kernels' constants (:func:`harpy_leg_control.kinematics_kernels.whole_body_com`)."""
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

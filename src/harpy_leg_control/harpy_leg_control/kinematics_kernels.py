@@ -172,7 +172,8 @@ def mass_matrix(c: np.ndarray, links: np.ndarray, phi_h: float, phi_k: float, ou
         if link == 0:
             fx, fz, ex_f, ez_f, angle = 0.0, -0.5 * l3, 0.0, 0.0, phi_h
         elif link == 1:
-            fx, fz, ex_f, ez_f, angle = -0.5 * l4a * ck, -l3 - 0.5 * l4a * sk, 0.5 * l4a * sk, -0.5 * l4a * ck, phi_h - phi_k
+            fx, fz, angle = -0.5 * l4a * ck, -l3 - 0.5 * l4a * sk, phi_h - phi_k
+            ex_f, ez_f = 0.5 * l4a * sk, -0.5 * l4a * ck
         elif link == 2:
             fx, fz, ex_f, ez_f, angle = lower_x, -l3 - l4a * sk - 0.5 * l4b, lower_ex, lower_ez, phi_h
         else:
