@@ -520,3 +520,15 @@ def test_list_and_integer_inputs_give_the_commands_of_float_arrays(model):
     assert not commands[0].fallback and not commands[1].fallback
     np.testing.assert_array_equal(commands[1].joint_command.effort, commands[0].joint_command.effort)
     np.testing.assert_array_equal(commands[1].thrusters.forces, commands[0].thrusters.forces)
+
+
+@pytest.mark.parametrize('field, value', [('position', np.zeros(5)), ('velocity', [[0.0] * 3, [0.0]]),
+                                          ('effort', np.full(6, np.nan))])
+def test_misshaped_or_non_finite_joints_give_the_fallback(model, field, value):
+    """The compiled kernels do not check bounds: the controller refuses such input before them."""
+    joints, base, _, height = standing_inputs(model)
+    setattr(joints, field, value)
+    controller = LegController(model, LegControlConfig(height_m=height))
+    command = controller.update(joints, base, None, None)
+    assert command.fallback and controller.fallbacks == 1
+    assert np.all(np.isfinite(command.joint_command.effort))

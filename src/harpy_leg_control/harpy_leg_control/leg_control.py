@@ -118,7 +118,7 @@ from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_mome
 from harpy_leg_control.kinematics import LegInertia, WholeBodyCom, model_leg_constants
 from harpy_leg_control.latency import InFlightCommands
 from harpy_leg_control.leg_control_config import MAX_COMMAND_LATENCY_S, LegCommand, LegControlConfig
-from harpy_leg_control.leg_helpers import (_float_arrays, _mtv, _solve3, attitude_errors, minimum_jerk,
+from harpy_leg_control.leg_helpers import (_mtv, _solve3, attitude_errors, checked_sample, minimum_jerk,
                                            swing_reference)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
 
@@ -257,19 +257,20 @@ class LegController:
         ``com``: the whole-body CoM state (odom), or None to compute it from ``base`` and ``joints``
         (as the node and the direct loop do). ``horizontal_thrust``: the planner's latest (None: none
         planned, the paper's form)."""
-        if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
-                        base.orientation, base.linear_velocity, base.angular_velocity)
-                and abs(math.sqrt(sum(value * value for value in np.asarray(base.orientation, dtype=float).tolist()))
-                        - 1.0) < 1e-3):
+        sample, base = checked_sample(joints), checked_sample(base)
+        if not (sample is not None and base is not None
+                and kernels.finite7(sample.position, sample.velocity, sample.effort, base.position, base.orientation,
+                                   base.linear_velocity, base.angular_velocity)
+                and abs(math.sqrt(sum(value * value for value in base.orientation.tolist())) - 1.0) < 1e-3):
             return self._fallback(joints)
-        joints, base = _float_arrays(joints), _float_arrays(base)
+        joints = sample
         rotation = rotation_matrix(base.orientation)
         if com is None:
             com = self._whole_body_com.com_state(base, rotation, joints.position, joints.velocity)
-        elif not all_finite(com.position, com.linear_velocity):
-            return self._fallback(joints)
         else:
-            com = _float_arrays(com)
+            com = checked_sample(com)
+            if com is None or not kernels.finite2(com.position, com.linear_velocity):
+                return self._fallback(joints)
         if cos_tilt(base.orientation) < math.cos(self.config.fall_tilt_rad):
             self.fallen = True
         if self.fallen:
@@ -282,7 +283,7 @@ class LegController:
             command = self._control(joints, base, com, rotation, footstep, horizontal)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
-        if not all_finite(command.joint_command.effort, command.thrusters.forces):
+        if not kernels.finite_command(command.joint_command.effort, command.thrusters.forces):
             return self._fallback(joints)
         self._last_thrust = command.thrusters.forces
         return command

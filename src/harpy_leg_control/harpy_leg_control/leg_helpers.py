@@ -1,5 +1,5 @@
 """Helpers of the leg controller (:mod:`harpy_leg_control.leg_control`) on small vectors and samples:
-the swing reference, the torso's attitude errors, a 3 x 3 solve, float64 inputs for the kernels.
+the swing reference, the torso's attitude errors, a 3 x 3 solve, checked float64 inputs for the kernels.
 Frames and units as in the controller (odom, base_link; m, rad, s)."""
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.samples import BaseState, JointStateSample
 
 from harpy_leg_control import leg_kernels as kernels
@@ -47,18 +48,28 @@ def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
     return solution if kernels.solve3(np.asarray(matrix, dtype=float), x, y, z, solution) else None
 
 
-def _float_arrays(sample: JointStateSample | BaseState) -> JointStateSample | BaseState:
-    """``sample`` with every array field a float64 array, as the compiled kernels take them (a copy
-    of the sample only where a field is not: a list, an integer array)."""
-    names = _ARRAY_FIELDS[type(sample)]
-    if all(type(value) is np.ndarray and value.dtype == np.float64
-           for value in (getattr(sample, name) for name in names)):
+def checked_sample(sample: JointStateSample | BaseState) -> JointStateSample | BaseState | None:
+    """``sample`` with every array field a float64 array of its shape (joints (6,); base position and
+    velocities (3,), orientation (4,)), as the compiled kernels take them (they do not check bounds):
+    the sample itself when it is so already, a converted copy (lists, integer arrays), or None when a
+    field is no such array at all (ragged, non-numeric, misshaped)."""
+    shapes = _ARRAY_SHAPES[type(sample)]
+    values = {name: getattr(sample, name) for name in shapes}
+    if all(type(value) is np.ndarray and value.dtype == np.float64 and value.shape == shapes[name]
+           for name, value in values.items()):
         return sample
-    return replace(sample, **{name: np.asarray(getattr(sample, name), dtype=float) for name in names})
+    try:
+        values = {name: np.asarray(value, dtype=float) for name, value in values.items()}
+    except (TypeError, ValueError):
+        return None
+    if any(value.shape != shapes[name] for name, value in values.items()):
+        return None
+    return replace(sample, **values)
 
 
-_ARRAY_FIELDS = {JointStateSample: ('position', 'velocity', 'effort'),
-                 BaseState: ('position', 'orientation', 'linear_velocity', 'angular_velocity')}
+_ARRAY_SHAPES = {JointStateSample: {name: (NUM_JOINTS,) for name in ('position', 'velocity', 'effort')},
+                 BaseState: {'position': (3,), 'orientation': (4,), 'linear_velocity': (3,),
+                             'angular_velocity': (3,)}}
 
 
 def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:

@@ -194,3 +194,37 @@ def friction_cone(limit: float, r: np.ndarray, jacobian: np.ndarray, torques: np
     for i in range(3):                                                     # tau = -J^T f
         torques[i] = -(jacobian[0, i] * force[0] + jacobian[1, i] * force[1] + jacobian[2, i] * force[2])
     return True
+
+
+@njit((IN1,), cache=True)
+def _finite(values: np.ndarray) -> bool:
+    for value in values:
+        if not math.isfinite(value):
+            return False
+    return True
+
+
+@njit((IN1,) * 7, cache=True)
+def finite7(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, e: np.ndarray, f: np.ndarray,
+            g: np.ndarray) -> bool:
+    """True if every value of the seven (1-D float64) arrays is finite (the largest floats included):
+    the controller's check of the joints and the base."""
+    return _finite(a) and _finite(b) and _finite(c) and _finite(d) and _finite(e) and _finite(f) and _finite(g)
+
+
+@njit((IN1, IN1), cache=True)
+def finite2(a: np.ndarray, b: np.ndarray) -> bool:
+    """True if every value of both (1-D float64) arrays is finite: the check of a given CoM."""
+    return _finite(a) and _finite(b)
+
+
+@njit((IN1, IN2), cache=True)
+def finite_command(effort: np.ndarray, forces: np.ndarray) -> bool:
+    """True if the joint torques (6,) and the thruster forces (2, 3) are all finite."""
+    if not _finite(effort):
+        return False
+    for row in range(forces.shape[0]):
+        if not _finite(forces[row]):
+            return False
+    return True
+
