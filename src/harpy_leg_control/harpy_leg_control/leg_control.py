@@ -563,7 +563,10 @@ class LegController:
     def _fallback(self, joints: JointStateSample) -> LegCommand:
         """Joint damping (or zero torque if velocities are bad), last good thrust (zero once fallen)."""
         self.fallbacks += 1
-        velocity = np.asarray(joints.velocity, dtype=float)
+        try:
+            velocity = np.asarray(joints.velocity, dtype=float)
+        except (TypeError, ValueError):          # ragged or non-numeric: no damping to compute
+            velocity = np.full(NUM_JOINTS, math.nan)
         if velocity.shape == (NUM_JOINTS,) and all_finite(velocity):
             torques = np.clip(-self.config.damping_kd * velocity, -self._torque_limits, self._torque_limits)
         else:
