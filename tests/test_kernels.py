@@ -1,14 +1,13 @@
 """The compiled kernels of the cores (numba) against their plain-Python definitions (``kernel.py_func``,
-the same source run by the interpreter), on random inputs around the robot's working range; the
-closed-form QP discretisation against the matrix exponential. Agreement to a few units in the last
-place (1e-13 relative; the kernels' own math library calls may round differently from Python's)."""
+the same source run by the interpreter), on random inputs around the robot's working range, and the
+angle remainder against IEEE remainder. Agreement to 1e-13 relative (tests/test_core_recordings.py
+holds the cores to the code before the kernels)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from harpy_cp_planner.condensed_qp import continuous_state_space, discretize_closed_form, discretize_zoh
 from harpy_leg_control import estimator_kernels, kinematics_kernels, leg_kernels, thrust_allocation
 from harpy_leg_control.kinematics import LegInertia, WholeBodyCom, model_leg_constants
 from harpy_msgs_py.spatial import rotation_matrix
@@ -130,7 +129,8 @@ def test_leg_kernels_match_their_python(model, rng):
         compare(leg_kernels.stance_torques, gains, rotation, rng.normal(size=3), rng.normal(size=3),
                 rng.normal(size=3) + [0.0, 0.0, 0.5], positions[0], jacobians[0], rng.normal(size=3),
                 rotation @ positions[0], 5.0, 0.02, -0.01, np.zeros(3))
-        compare(leg_kernels.friction_cone, 0.4, rotation, jacobians[0], rng.normal(scale=5.0, size=3))
+        compare(leg_kernels.stance_foot_force, rotation, jacobians[0], rng.normal(scale=5.0, size=3), np.zeros(3))
+        compare(leg_kernels.stance_torques_of_force, rotation, jacobians[0], *rng.normal(size=3), np.zeros(3))
 
 
 def test_thrust_allocation_kernel_matches_its_python(rng):
@@ -139,13 +139,3 @@ def test_thrust_allocation_kernel_matches_its_python(rng):
         for horizontal in ((0.0, 0.0), tuple(rng.normal(scale=5.0, size=2))):
             compare(thrust_allocation._allocate, rotation, rng.uniform(0.0, 40.0), rng.normal(), rng.normal(),
                     *horizontal, -0.05, 0.16, 0.2, 20.0, np.zeros((2, 3)))
-
-
-@pytest.mark.parametrize('thrust_mass', [None, 4.4])
-def test_closed_form_discretisation_is_the_zero_order_hold(thrust_mass):
-    for omega in (4.5, 6.0, 8.2):
-        a, b = continuous_state_space(omega, (1.0, 1.3), thrust_mass)
-        a_d, b_d = discretize_zoh(a, b, 0.025)
-        closed_a, closed_b = discretize_closed_form(omega, 0.025, (1.0, 1.3), thrust_mass)
-        np.testing.assert_allclose(closed_a, a_d, rtol=1e-13, atol=1e-15)
-        np.testing.assert_allclose(closed_b, b_d, rtol=1e-13, atol=1e-15)

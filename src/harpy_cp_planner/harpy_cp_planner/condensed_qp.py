@@ -8,8 +8,7 @@ From eq. (17), p' = omega xi / K + x'_ref, so the upper right entry is omega / K
 omega, which is the same at its K = 1. Eigenvalues are +/- omega for any K.
 
 Eq. (20) x_{k+1} = A_d x_k + B_d u_k, exact zero-order hold: expm([[A, B], [0, 0]] dt) =
-[[A_d, B_d], [0, I]], which the QP computes in closed form (:func:`discretize_closed_form`; the
-matrix exponential was most of the cost of a rebuild for a new omega).
+[[A_d, B_d], [0, I]].
 Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
 u = [u_0; ...; u_{N-1}], F = [I; A_d; ...; A_d^N], G block lower triangular with a zero first row.
 
@@ -92,28 +91,6 @@ def discretize_zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray,
     augmented[:n, n:] = b
     exponential = scipy.linalg.expm(augmented * dt)
     return exponential[:n, :n], exponential[:n, n:]
-
-
-def discretize_closed_form(omega: float, dt: float, gain=DEFAULT_GAIN,
-                           thrust_mass: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """A_d (4, 4) and B_d (4, 2) (or (4, 4) with ``thrust_mass``, kg) of eq. (20) for the A, B of
-    :func:`continuous_state_space`, in closed form (what :func:`discretize_zoh` approximates with the
-    matrix exponential, to a few units in the last place). Per axis, with c = cosh(omega dt),
-    s = sinh(omega dt): A^2 = omega^2 I gives exp(A t) = [[c, s / K], [K s, c]], and the integral of
-    exp(A t) B over the step gives the x'_ref column [s / omega, K (c - 1) / omega] and the f column
-    [(c - 1) / (m omega^2), K s / (m omega^2)] (module docstring)."""
-    c, s = math.cosh(omega * dt), math.sinh(omega * dt)
-    columns = NUM_INPUTS if thrust_mass is None else NUM_INPUTS + NUM_THRUST_INPUTS
-    a_d, b_d = np.zeros((NUM_STATES, NUM_STATES)), np.zeros((NUM_STATES, columns))
-    for axis, k in enumerate(float(value) for value in gain):
-        p, xi = axis, NUM_INPUTS + axis
-        a_d[p, p] = a_d[xi, xi] = c
-        a_d[p, xi], a_d[xi, p] = s / k, k * s
-        b_d[p, axis], b_d[xi, axis] = s / omega, k * (c - 1.0) / omega
-        if thrust_mass is not None:
-            scale = thrust_mass * omega * omega
-            b_d[p, NUM_INPUTS + axis], b_d[xi, NUM_INPUTS + axis] = (c - 1.0) / scale, k * s / scale
-    return a_d, b_d
 
 
 def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -290,7 +267,7 @@ class CondensedQP:
             raise ValueError(f'omega must be > 0 rad/s and finite, got {omega}')
         self.omega = omega
         self.a_c, self.b_c = continuous_state_space(omega, self.gain, self.thrust_mass)
-        self.a_d, self.b_d = discretize_closed_form(omega, self.dt, self.gain, self.thrust_mass)
+        self.a_d, self.b_d = discretize_zoh(self.a_c, self.b_c, self.dt)
         self.f, self.g = prediction_matrices(self.a_d, self.b_d, self.horizon)
         weighted_g = self.g * self._q_bar[:, None]                       # Qbar G
         self.p = self.g.T @ weighted_g + np.diag(self._r_bar)            # P = G' Qbar G + Rbar

@@ -332,8 +332,8 @@ class FootstepPlanner:
 
     def __init__(self, model: HarpyModel, config: PlannerConfig) -> None:
         self.model = model
-        self._hip_offsets = {foot: tuple((model.hip_frontal_offset[leg][:2]
-                                          + model.hip_sagittal_offset[leg][:2]).tolist())
+        self._hip_offsets = {foot: np.asarray(model.hip_frontal_offset[leg][:2]
+                                              + model.hip_sagittal_offset[leg][:2])
                              for leg, foot in zip(range(len(LEGS)), FOOT_FRAMES)}
         self._reference: np.ndarray | None = None
         self._last_stamp_ns = 0
@@ -493,36 +493,29 @@ class FootstepPlanner:
         return u_0, f_0, result.status, result.iterations, result.solve_time_s, result.fallback_used
 
     def _limited(self, foothold: np.ndarray, stance_xy: np.ndarray, com_xy: np.ndarray,
-                 heading: tuple[float, float], swing: str) -> tuple[tuple[float, float], list[str]]:
+                 heading: np.ndarray, swing: str) -> tuple[np.ndarray, list[str]]:
         """The foothold (odom x, y) kept off the stance foot's side (``min_foot_separation`` in the
-        heading frame, ``heading`` (cos, sin) of the yaw) and within ``reach_limit`` of the swing hip,
-        and the reasons it was moved."""
+        heading frame) and within ``reach_limit`` of the swing hip, and the reasons it was moved."""
         config = self.config
         side = side_sign(swing)
         reasons = []
-        (f_x, f_y), (s_x, s_y), (c_x, c_y) = foothold.tolist(), stance_xy.tolist(), com_xy.tolist()
-        cos_yaw, sin_yaw = heading
-        from_x, from_y = f_x - c_x, f_y - c_y
-        com_distance = math.hypot(from_x, from_y)
+        from_com = foothold - com_xy
+        com_distance = float(np.hypot(from_com[0], from_com[1]))
         if com_distance > config.friction_reach:
-            scale = config.friction_reach / com_distance
-            f_x, f_y = c_x + from_x * scale, c_y + from_y * scale
+            foothold = com_xy + from_com * (config.friction_reach / com_distance)
             reasons.append('friction')
-        d_x, d_y = f_x - s_x, f_y - s_y
-        local_x, local_y = cos_yaw * d_x + sin_yaw * d_y, -sin_yaw * d_x + cos_yaw * d_y      # heading frame
-        if side * local_y < config.min_foot_separation:
-            local_y = side * config.min_foot_separation
-            f_x, f_y = s_x + (cos_yaw * local_x - sin_yaw * local_y), s_y + (sin_yaw * local_x + cos_yaw * local_y)
+        local = heading.T @ (foothold - stance_xy)
+        if side * local[1] < config.min_foot_separation:
+            local[1] = side * config.min_foot_separation
+            foothold = stance_xy + heading @ local
             reasons.append('crossing')
-        o_x, o_y = self._hip_offsets[swing]
-        hip_x, hip_y = c_x + (cos_yaw * o_x - sin_yaw * o_y), c_y + (sin_yaw * o_x + cos_yaw * o_y)
-        off_x, off_y = f_x - hip_x, f_y - hip_y
-        distance = math.hypot(off_x, off_y)
+        hip = com_xy + heading @ self._hip_offsets[swing]
+        offset = foothold - hip
+        distance = float(np.hypot(offset[0], offset[1]))
         if distance > config.reach_limit:
-            scale = config.reach_limit / distance
-            f_x, f_y = hip_x + off_x * scale, hip_y + off_y * scale
+            foothold = hip + offset * (config.reach_limit / distance)
             reasons.append('reach')
-        return (f_x, f_y), reasons
+        return foothold, reasons
 
     def plan(self, com: BaseState, stance: StanceFoot, cmd_vel: np.ndarray, thrust_n: float,
              stepping: bool = True) -> PlanResult:
@@ -571,9 +564,9 @@ class FootstepPlanner:
             reference = reference + cmd * touchdown_in
             elapsed = period
 
-        yaw = yaw_angle(orientation)
-        heading = (math.cos(yaw), math.sin(yaw))
-        state = self._qp_state(com_xy, com_velocity, reference, cmd, omega, heading, elapsed, stance.foot, stepping)
+        heading = heading_matrix(yaw_angle(orientation))
+        cos_sin = (float(heading[0, 0]), float(heading[1, 0]))
+        state = self._qp_state(com_xy, com_velocity, reference, cmd, omega, cos_sin, elapsed, stance.foot, stepping)
         u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
         # Eq. (17), xi = K (p' - x'_ref) / omega, on inputs checked above (vlip.velocity_capture_point's
         # checks cost more than the formula).
@@ -581,7 +574,7 @@ class FootstepPlanner:
         capture_xy = com_xy + xi if tilt_shift is None else com_xy + xi + tilt_shift
 
         lateral = side_sign(swing) * (config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period)))
-        nominal = capture_xy + np.array([-heading[1] * lateral, heading[0] * lateral])   # along the heading's y
+        nominal = capture_xy + heading @ np.array([0.0, lateral])
         if config.walking_orbit:
             nominal = nominal + walking_step_offset(cmd, omega, period, self._gain)
         foothold, reasons = self._limited(nominal, stance_xy, com_xy, heading, swing)

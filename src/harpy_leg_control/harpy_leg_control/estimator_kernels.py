@@ -5,9 +5,11 @@ State x (12,) = [p, v, p_F,left, p_F,right] in odom, covariance P (12, 12). The 
 H of every set of contact feet has at most two non-zero entries per row, +1 and -1, so it is given
 as two column indices per row (``plus``, ``minus``; -1: none): (H x)_i = x[plus_i] - x[minus_i].
 P H^T and H P H^T are then differences of entries of P, which is exactly what the dense products
-give (their other terms are zeros), and the rest follows the dense code's formulas, with the gain
-from the same LAPACK routine (gesv, LU with partial pivoting) on S K^T = H P. The products with K
-sum in index order, where BLAS may order and fuse them differently: a few units in the last place.
+give (their other terms are zeros). The rest keeps the dense code's operations: the gain from the
+same LAPACK routine (gesv, LU with partial pivoting) on S K^T = H P, and every matrix product that
+numpy computed (the rotations, J q_dot, the products with K) as a matrix product here too, which
+numba hands to the same BLAS routines: the results are numpy's to the last bit, so a closed-loop
+run (where last-bit differences grow) is that of the code before the kernels.
 tests/test_kernels.py checks each kernel against its plain-Python definition.
 """
 
@@ -27,12 +29,6 @@ ODOMETRY_ROWS = 7
 rolling velocities (2), acceleration (1)."""
 
 
-@njit((IN2, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
-def _rotate(rotation: np.ndarray, x: float, y: float, z: float, out: np.ndarray) -> None:
-    for i in range(3):
-        out[i] = rotation[i, 0] * x + rotation[i, 1] * y + rotation[i, 2] * z
-
-
 @njit((IN2, IN2, IN1, IN1, IN1, IN1, FLOAT, FLOAT, BOOL, OUT2), cache=True)
 def leg_odometry(legs: np.ndarray, rotation: np.ndarray, omega: np.ndarray, q: np.ndarray, q_dot: np.ndarray,
                  specific_force: np.ndarray, gravity_z: float, radius: float, rolling_feet: bool,
@@ -42,30 +38,28 @@ def leg_odometry(legs: np.ndarray, rotation: np.ndarray, omega: np.ndarray, q: n
     rolling velocities v_roll,i = omega_F,i x (radius e_z) (zero without ``rolling_feet``), m/s; row 6
     the acceleration R f + (0, 0, gravity_z), m/s^2. ``legs``: :func:`kinematics_kernels.leg_constants`;
     ``omega`` (rad/s) and ``specific_force`` (m/s^2) base_link; ``q``, ``q_dot`` (6,)."""
+    rotation = np.ascontiguousarray(rotation)       # (the BLAS calls of '@' want contiguous operands)
     position = np.empty(3)
     jacobian = np.empty((3, 3))
-    rotated = np.empty(3)
     for leg in range(2):
         first = 3 * leg
         foot_kinematics(legs[leg], q, first, position, jacobian)
-        r0, r1, r2 = position[0], position[1], position[2]
-        qd0, qd1, qd2 = q_dot[first], q_dot[first + 1], q_dot[first + 2]
-        rate0 = (omega[1] * r2 - omega[2] * r1) + (jacobian[0, 0] * qd0 + jacobian[0, 1] * qd1 + jacobian[0, 2] * qd2)
-        rate1 = (omega[2] * r0 - omega[0] * r2) + (jacobian[1, 0] * qd0 + jacobian[1, 1] * qd1 + jacobian[1, 2] * qd2)
-        rate2 = (omega[0] * r1 - omega[1] * r0) + (jacobian[2, 0] * qd0 + jacobian[2, 1] * qd1 + jacobian[2, 2] * qd2)
-        _rotate(rotation, r0, r1, r2, out[leg])
-        _rotate(rotation, rate0, rate1, rate2, rotated)
+        r_dot = jacobian @ np.ascontiguousarray(q_dot[first:first + 3])                          # J_i(q) q_dot_i
+        rate = np.array([omega[1] * position[2] - omega[2] * position[1] + r_dot[0],
+                         omega[2] * position[0] - omega[0] * position[2] + r_dot[1],
+                         omega[0] * position[1] - omega[1] * position[0] + r_dot[2]])   # omega x r + J q_dot
+        out[leg] = rotation @ position
+        rotated = rotation @ rate
         if rolling_feet:                 # the foot sphere turns with the femur (estimator docstring)
-            gamma_h = q[first]
-            _rotate(rotation, omega[0] + qd0, omega[1] + qd1 * math.cos(gamma_h),
-                    omega[2] + qd1 * math.sin(gamma_h), out[4 + leg])
-            foot_x, foot_y = out[4 + leg, 0], out[4 + leg, 1]
-            out[4 + leg, 0], out[4 + leg, 1], out[4 + leg, 2] = foot_y * radius, -foot_x * radius, 0.0
+            gamma_h, qd0, qd1 = q[first], q_dot[first], q_dot[first + 1]
+            foot_omega = rotation @ np.array([omega[0] + qd0, omega[1] + qd1 * math.cos(gamma_h),
+                                              omega[2] + qd1 * math.sin(gamma_h)])
+            out[4 + leg, 0], out[4 + leg, 1], out[4 + leg, 2] = foot_omega[1] * radius, -foot_omega[0] * radius, 0.0
         else:
             out[4 + leg, 0], out[4 + leg, 1], out[4 + leg, 2] = 0.0, 0.0, 0.0
         for i in range(3):
             out[2 + leg, i] = out[4 + leg, i] - rotated[i]
-    _rotate(rotation, specific_force[0], specific_force[1], specific_force[2], out[6])
+    out[6] = rotation @ np.ascontiguousarray(specific_force)
     out[6, 2] += gravity_z
 
 
@@ -119,24 +113,11 @@ def innovation(state: np.ndarray, covariance: np.ndarray, measured: np.ndarray, 
 def apply_gain(state: np.ndarray, covariance: np.ndarray, residual: np.ndarray, ph_t: np.ndarray,
                s: np.ndarray) -> None:
     """Kalman update in place: K = P H^T S^-1 (from S K^T = H P, LU), x += K y, P <- sym(P - K H P)."""
-    gain = np.linalg.solve(s, np.ascontiguousarray(ph_t.T)).T          # (12, rows)
-    size, rows = ph_t.shape
-    for k in range(size):
-        total = 0.0
-        for i in range(rows):
-            total += gain[k, i] * residual[i]
-        state[k] += total
-    for k in range(size):
-        for l in range(size):
-            total = 0.0
-            for i in range(rows):
-                total += gain[k, i] * ph_t[l, i]
-            covariance[k, l] -= total
-    for k in range(size):
-        for l in range(k + 1, size):
-            mean = 0.5 * (covariance[k, l] + covariance[l, k])
-            covariance[k, l] = mean
-            covariance[l, k] = mean
+    ph_t = np.ascontiguousarray(ph_t)
+    gain = np.ascontiguousarray(np.linalg.solve(s, ph_t.T)).T          # (12, rows), laid out as numpy's
+    state += gain @ np.ascontiguousarray(residual)
+    covariance -= gain @ ph_t.T
+    covariance[:, :] = 0.5 * (covariance + covariance.T)
 
 
 @njit((IN2, FLOAT, INDICES), cache=True)

@@ -349,9 +349,7 @@ class LegController:
                                positions[stance], jacobians[stance], joints.velocity[3 * stance:3 * stance + 3],
                                feet_rel[stance], vertical_thrust, roll, pitch, torques[3 * stance:3 * stance + 3])
         if horizontal is None:
-            limit = self.config.stance_friction_fraction * self._friction
-            if kernels.friction_cone(limit, rotation, jacobians[stance], torques[3 * stance:3 * stance + 3]):
-                self.cone_clamps += 1
+            self._keep_in_friction_cone(rotation, jacobians[stance], torques[3 * stance:3 * stance + 3])
         else:
             self._hold_thrust_moment(torques, rotation.tolist(), base, com, horizontal)
         self._swing_torques(torques, rotation, base, joints, kinematics[gait.swing_leg], phase)
@@ -495,6 +493,22 @@ class LegController:
         return np.array([self._mass * GRAVITY, config.height_kp, config.height_kd, self.height, self.model.foot_radius,
                          self._min_leg_height, config.stance_roll_kp, config.stance_roll_kd, config.stance_pitch_kp,
                          config.stance_pitch_kd, config.pitch_ref_rad])
+
+    def _keep_in_friction_cone(self, rotation: np.ndarray, jacobian: np.ndarray, torques: np.ndarray) -> None:
+        """Scale the horizontal part of the stance foot's force f = -J^-T tau (odom axes) down to
+        ``stance_friction_fraction`` mu f_z where it lies beyond, keeping f_z, and map it back to the
+        stance ``torques`` (3,) (see the module docstring)."""
+        force = np.empty(3)
+        if not kernels.stance_foot_force(rotation, jacobian, torques, force):
+            return
+        f_x, f_y, f_z = force.tolist()
+        limit = self.config.stance_friction_fraction * self._friction
+        horizontal = math.hypot(f_x, f_y)
+        if not (f_z > 0.0 and horizontal > limit * f_z):
+            return
+        scale = limit * f_z / horizontal
+        kernels.stance_torques_of_force(rotation, jacobian, scale * f_x, scale * f_y, f_z, torques)
+        self.cone_clamps += 1
 
     def _swing_torques(self, torques: np.ndarray, rotation: np.ndarray, base: BaseState, joints: JointStateSample,
                        swing_kinematics: tuple, phase: float) -> None:

@@ -1,8 +1,11 @@
 """Compiled (numba) kernels of the leg controller's tick (:mod:`harpy_leg_control.leg_control`): both
 feet's kinematics, the swing leg's joint targets and torques, the stance leg's torques and the
 friction cone. They follow the scalar Python they replace operation by operation (same formulas,
-same order), so that the controller's results stay those of the recordings (tests/test_kernels.py
-checks each against its plain-Python definition, ``kernel.py_func``).
+same order; where the code before them used a numpy matrix product, a matrix product here too,
+which numba hands to the same BLAS routine), so that the controller's results stay those of the
+recordings bit for bit (tests/test_kernels.py checks each against its plain-Python definition,
+``kernel.py_func``). The friction cone's norm stays in Python (:func:`math.hypot`, whose rounding
+the compiled hypot does not always share).
 
 Frames as in the controller: R_B (``rotation``) base_link -> odom; positions m, velocities m/s,
 angles rad, torques N m; joint slices (3,) per leg in JOINT_NAMES order; outputs go into
@@ -30,11 +33,11 @@ def feet(legs: np.ndarray, q: np.ndarray, rotation: np.ndarray, base_position: n
          positions: np.ndarray, jacobians: np.ndarray, relative: np.ndarray, odom: np.ndarray) -> None:
     """Both feet (rows left, right): base_link positions (2, 3) and Jacobians (2, 3, 3) at ``q``
     (6,), the base -> foot vectors in odom axes R p_F (2, 3) and the odom positions p_B + R p_F."""
+    rotation = np.ascontiguousarray(rotation)
     for leg in range(2):
         foot_kinematics(legs[leg], q, 3 * leg, positions[leg], jacobians[leg])
+        relative[leg] = rotation @ np.ascontiguousarray(positions[leg])    # numpy's product (module docstring)
         for i in range(3):
-            relative[leg, i] = (rotation[i, 0] * positions[leg, 0] + rotation[i, 1] * positions[leg, 1]
-                                + rotation[i, 2] * positions[leg, 2])
             odom[leg, i] = base_position[i] + relative[leg, i]
 
 
@@ -173,27 +176,26 @@ def stance_torques(gains: np.ndarray, r: np.ndarray, base_position: np.ndarray, 
     torques[1] += gains[8] * (pitch - gains[10]) + gains[9] * omega[1]
 
 
-@njit((FLOAT, IN2, IN2, OUT1), cache=True)
-def friction_cone(limit: float, r: np.ndarray, jacobian: np.ndarray, torques: np.ndarray) -> bool:
-    """Scale the horizontal part of the stance foot's force f = -J^-T tau (odom axes) down to
-    ``limit`` f_z where it lies beyond, keeping f_z, and map it back into the stance ``torques`` (3,);
-    True when it did."""
+@njit((IN2, IN2, IN1, OUT1), cache=True)
+def stance_foot_force(r: np.ndarray, jacobian: np.ndarray, torques: np.ndarray, force: np.ndarray) -> bool:
+    """The stance foot's ground force f = -J^-T tau in odom axes (R_B ``r`` applied) into ``force`` for
+    the stance ``torques`` (3,); False (``force`` untouched) where J is singular."""
     force_b = np.empty(3)
-    transposed = np.ascontiguousarray(jacobian.T)
-    if not solve3(transposed, -torques[0], -torques[1], -torques[2], force_b):
+    if not solve3(np.ascontiguousarray(jacobian.T), -torques[0], -torques[1], -torques[2], force_b):
         return False
-    f_x = r[0, 0] * force_b[0] + r[0, 1] * force_b[1] + r[0, 2] * force_b[2]
-    f_y = r[1, 0] * force_b[0] + r[1, 1] * force_b[1] + r[1, 2] * force_b[2]
-    f_z = r[2, 0] * force_b[0] + r[2, 1] * force_b[1] + r[2, 2] * force_b[2]
-    horizontal = math.hypot(f_x, f_y)
-    if not (f_z > 0.0 and horizontal > limit * f_z):
-        return False
-    scale = limit * f_z / horizontal
-    force = np.empty(3)
-    _to_base(r, scale * f_x, scale * f_y, f_z, force)
-    for i in range(3):                                                     # tau = -J^T f
-        torques[i] = -(jacobian[0, i] * force[0] + jacobian[1, i] * force[1] + jacobian[2, i] * force[2])
+    for i in range(3):
+        force[i] = r[i, 0] * force_b[0] + r[i, 1] * force_b[1] + r[i, 2] * force_b[2]
     return True
+
+
+@njit((IN2, IN2, FLOAT, FLOAT, FLOAT, OUT1), cache=True)
+def stance_torques_of_force(r: np.ndarray, jacobian: np.ndarray, f_x: float, f_y: float, f_z: float,
+                            torques: np.ndarray) -> None:
+    """The stance ``torques`` (3,) tau = -J^T R^T f that make the foot's ground force f (odom axes)."""
+    force = np.empty(3)
+    _to_base(r, f_x, f_y, f_z, force)
+    for i in range(3):
+        torques[i] = -(jacobian[0, i] * force[0] + jacobian[1, i] * force[1] + jacobian[2, i] * force[2])
 
 
 @njit((IN1,), cache=True)
