@@ -154,6 +154,7 @@ def report(host_loop_ms: Callable[[], float], rounds: int = 3, reference: str | 
 
 
 def table(result: dict) -> str:
+    """The report of :func:`report` as printed lines."""
     lines = [f'cores replayed on the recordings, reference {result["reference_commit"][:10]} against the current '
              f'tree, {result["rounds"]} alternating rounds (medians)',
              f'{"core":<16}' + ''.join(f'{title:>12}' for title in ('ref us/call', 'now us/call', 'ref us/tick',
@@ -173,6 +174,7 @@ def table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Print and write the report (or, with --child, time this process's cores for the parent)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--child', type=int, metavar='REPETITIONS', help=argparse.SUPPRESS)
     parser.add_argument('--rounds', type=int, default=3, help='alternating rounds of reference and current')

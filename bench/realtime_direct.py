@@ -111,6 +111,7 @@ def measure(duration_s: float = 60.0, priority: int = DEFAULT_PRIORITY) -> dict:
 
 
 def table(result: dict) -> str:
+    """The result of :func:`measure` as printed lines, with the targets' verdicts."""
     verdict = {key: 'met' if result[key] <= target else 'MISSED' for key, target in TARGETS.items()}
     return '\n'.join([
         f'real-time direct loop, {result["ticks"]} ticks of {PERIOD_S * 1e3:g} ms '
@@ -122,6 +123,7 @@ def table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run, print and write the result; exit status 1 if the robot fell."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=60.0, help='wall seconds (60)')
     parser.add_argument('--priority', type=int, default=DEFAULT_PRIORITY, help='SCHED_FIFO priority (0: none)')

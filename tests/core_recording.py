@@ -274,6 +274,7 @@ def scenario_arrays(recordings: dict[str, np.ndarray], name: str) -> dict[str, n
 
 
 def main() -> int:
+    """Record every scenario and write :data:`RECORDINGS`."""
     arrays = {}
     for name, (config, ticks) in SCENARIOS.items():
         arrays.update({f'{name}/{key}': value for key, value in record(config, ticks).items()})
