@@ -16,6 +16,8 @@ $(STAMP): $(SETUP_FILES)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
 		$(foreach p,$(PACKAGES),-e src/$(p))
+	# Compile the cores' numba kernels into their disk cache now, not at the first node start-up.
+	$(BIN)/python -c 'import harpy_leg_control.estimator, harpy_leg_control.leg_control'
 	touch $(STAMP)
 
 run: venv
