@@ -8,7 +8,8 @@ From eq. (17), p' = omega xi / K + x'_ref, so the upper right entry is omega / K
 omega, which is the same at its K = 1. Eigenvalues are +/- omega for any K.
 
 Eq. (20) x_{k+1} = A_d x_k + B_d u_k, exact zero-order hold: expm([[A, B], [0, 0]] dt) =
-[[A_d, B_d], [0, I]]. Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
+[[A_d, B_d], [0, I]].
+Eqs. (21)-(23): stacked X = [x_0; ...; x_N] = F x_0 + G u with
 u = [u_0; ...; u_{N-1}], F = [I; A_d; ...; A_d^N], G block lower triangular with a zero first row.
 
 Cost and the linear term (derivation). The QP minimises
@@ -42,6 +43,7 @@ circle |f| <= f_max (the thrusters' budget left by the vertical thrust, set by t
 
 from __future__ import annotations
 
+import functools
 import math
 import signal
 import time
@@ -98,11 +100,20 @@ def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int) -> tuple
     for _ in range(horizon):
         powers.append(a_d @ powers[-1])
     f = np.vstack(powers)                                      # eq. (23)
-    g = np.zeros((n * (horizon + 1), m * horizon))
-    for row in range(1, horizon + 1):                          # eq. (23): block (k, j) = A_d^(k-1-j) B_d
-        for col in range(row):
-            g[n * row:n * (row + 1), m * col:m * (col + 1)] = powers[row - 1 - col] @ b_d
-    return f, g
+    # eq. (23): block (k, j) = A_d^(k-1-j) B_d for j < k, else 0; each A_d^i B_d computed once
+    # and copied into its places with one gather (index 0 of the stack: the zero block).
+    blocks = np.stack([np.zeros((n, m))] + [power @ b_d for power in powers[:horizon]])
+    return f, blocks.reshape(-1)[_toeplitz_gather(n, m, horizon)]
+
+
+@functools.lru_cache(maxsize=8)
+def _toeplitz_gather(n: int, m: int, horizon: int) -> np.ndarray:
+    """Flat indices into the stack [0, B_d, A_d B_d, ...] (each block (n, m)) that lay out G of
+    :func:`prediction_matrices` (n (N+1), m N)."""
+    rows, cols = np.arange(n * (horizon + 1))[:, None], np.arange(m * horizon)[None, :]
+    block_row, block_col = rows // n, cols // m
+    power = np.where(block_col < block_row, block_row - block_col, 0)    # 1 + (k - 1 - j), or the zero block
+    return (power * n + rows % n) * m + cols % m
 
 
 def shifted(u: np.ndarray) -> np.ndarray:
@@ -230,6 +241,10 @@ class CondensedQP:
             options['time_limit'] = settings.time_limit_s
         self._solver = osqp.OSQP()
         self._solver.setup(self._osqp_p(), np.zeros(n_u), constraints, self._lower, self._upper, **options)
+        # The extension's solver object under osqp.OSQP (osqp 1.1, pinned): the per-tick q update
+        # and solve call it directly, without the wrapper's bookkeeping for derivatives (unused
+        # here) and its namespace of every info field, a third of a solve's Python cost.
+        self._extension_solver = self._solver._solver
         self._last_good: np.ndarray | None = None
         self._last_good_dual: np.ndarray | None = None
         self._previous_failed = False
@@ -258,7 +273,14 @@ class CondensedQP:
         self.p = self.g.T @ weighted_g + np.diag(self._r_bar)            # P = G' Qbar G + Rbar
         self._cross = weighted_g.T @ self.f                              # G' Qbar F  (2N, 4)
         self._cross_ref = weighted_g.T @ self._x_d_stacked               # G' Qbar X_d (2N,)
-        self._p_factor = scipy.linalg.cho_factor(self.p)
+        self._p_factor = None                    # Cholesky of P, for solve_unconstrained when asked
+
+    @property
+    def p_factor(self) -> tuple[np.ndarray, bool]:
+        """scipy's Cholesky factor of P (cho_factor), computed on first use after each build."""
+        if self._p_factor is None:
+            self._p_factor = scipy.linalg.cho_factor(self.p)
+        return self._p_factor
 
     def _set_thrust_bounds(self, thrust_max_n: float) -> None:
         """Put the octagon of apothem thrust_max_n cos(pi/8) into the box and the diagonal rows."""
@@ -307,7 +329,7 @@ class CondensedQP:
 
     def solve_unconstrained(self, x0: np.ndarray) -> np.ndarray:
         """Closed-form minimiser u = -P^-1 c / 2 (N, inputs per step), ignoring every constraint."""
-        u = -0.5 * scipy.linalg.cho_solve(self._p_factor, self.linear_term(np.asarray(x0, dtype=float)))
+        u = -0.5 * scipy.linalg.cho_solve(self.p_factor, self.linear_term(np.asarray(x0, dtype=float)))
         return u.reshape(self.horizon, self.inputs_per_step)
 
     def fallback(self) -> np.ndarray:
@@ -340,26 +362,28 @@ class CondensedQP:
             self._upper[self._box_upper.size:self._box_upper.size + b_in.size] = b_in
             self._solver.update(q=self.linear_term(x0), u=self._upper)
         else:
-            self._solver.update(q=self.linear_term(x0))
+            self._extension_solver.update_data_vec(q=self.linear_term(x0), l=None, u=None)
         if self._previous_failed:
             n_u = self.inputs_per_step * self.horizon
             if self._last_good is None:
                 self._solver.warm_start(x=np.zeros(n_u), y=np.zeros(self._lower.size))
             else:
                 self._solver.warm_start(x=self._last_good.reshape(-1), y=self._last_good_dual)
-        result = self._solver.solve(raise_error=False)
-        status = str(result.info.status)
+        solver = self._extension_solver
+        solver.solve()
+        info, result = solver.info, solver.solution
+        status = str(info.status)
         solution = np.array(result.x, dtype=float)
-        good = (result.info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
+        good = (info.status_val in ACCEPTED_STATUSES and solution.size == self._box_upper.size
                 and bool(np.isfinite(solution).all()))
         if good:
             u = np.clip(solution, self._box_lower, self._box_upper).reshape(self.horizon, self.inputs_per_step)
             self._last_good = u
             self._last_good_dual = np.array(result.y, dtype=float)
             self._previous_failed = False
-            return QPResult(u, status, int(result.info.iter), time.perf_counter() - start, False)
+            return QPResult(u, status, int(info.iter), time.perf_counter() - start, False)
         self._previous_failed = True
-        fallback = QPResult(self.fallback(), status, int(result.info.iter), time.perf_counter() - start, True)
-        if result.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+        fallback = QPResult(self.fallback(), status, int(info.iter), time.perf_counter() - start, True)
+        if info.status_val == osqp.SolverStatus.OSQP_SIGINT:
             signal.raise_signal(signal.SIGINT)
         return fallback

@@ -358,6 +358,7 @@ class FootstepPlanner:
         """New settings: rebuild the QP (new solver object); the moving reference is kept."""
         self.config = config
         self._gain = np.array(config.gain)
+        self._omega_thrust_n, self._omega_value = math.nan, math.nan      # see _omega
         self._qp_thrust = 0.0
         thrust_inputs = {}
         if config.thrust_in_qp:
@@ -397,6 +398,13 @@ class FootstepPlanner:
         self._torso_up_stamp_ns = stamp_ns
         return self._torso_up
 
+    def _omega(self, thrust_n: float) -> float:
+        """vlip.omega of the combined thrust (N), rad/s, recomputed only when the thrust changes."""
+        if thrust_n != self._omega_thrust_n:
+            self._omega_value = vlip.omega(thrust_n, self.config.mass, self.config.z0)
+            self._omega_thrust_n = thrust_n
+        return self._omega_value
+
     def _slew(self, setpoint_n: float, stamp_ns: int) -> float:
         """The thrust the leg controller applies at ``stamp_ns`` for this setpoint (item 9), N;
         ValueError for a non-finite setpoint or one at or above the weight."""
@@ -407,26 +415,50 @@ class FootstepPlanner:
         return self._slewed_thrust_n
 
     def _nominal_orbit(self, elapsed: float, stance_foot: str, omega: float,
-                       heading: np.ndarray) -> np.ndarray:
-        """[p; xi] (4,) of the periodic in-place gait ``elapsed`` s into a step (odom axes)."""
+                       heading: tuple[float, float]) -> tuple[float, float, float, float]:
+        """[p; xi] (4,) of the periodic in-place gait ``elapsed`` s into a step (odom axes; ``heading``
+        (cos, sin) of the yaw): the lateral part along the heading frame's y axis (-sin, cos)."""
         config = self.config
         to_mid_step = omega * (elapsed - 0.5 * config.step_period)
         half_cosh = math.cosh(0.5 * omega * config.step_period)
         width = side_sign(stance_foot) * config.stance_half_width
         lateral_p = width * (1.0 - math.cosh(to_mid_step) / half_cosh)
         lateral_xi = -config.gain[1] * width * math.sinh(to_mid_step) / half_cosh
-        return np.concatenate([heading[:, 1] * lateral_p, heading[:, 1] * lateral_xi])
+        cos_yaw, sin_yaw = heading
+        return -sin_yaw * lateral_p, cos_yaw * lateral_p, -sin_yaw * lateral_xi, cos_yaw * lateral_xi
 
-    def _walking_orbit(self, elapsed: float, omega: float, velocity: np.ndarray) -> np.ndarray:
+    def _walking_orbit(self, elapsed: float, omega: float,
+                       velocity: tuple[float, float]) -> tuple[float, float, float, float]:
         """[p - r; xi] (4,) odom of the periodic walking gait at mean ``velocity`` (2,) m/s,
         ``elapsed`` s into a step, beyond the in-place orbit (item 5b)."""
         config = self.config
         half = 0.5 * config.step_period
         tau = elapsed - half
-        amplitude = velocity * (half / math.sinh(omega * half))
-        position = amplitude * math.sinh(omega * tau) - velocity * tau
-        capture = self._gain * (amplitude * math.cosh(omega * tau) - velocity / omega)
-        return np.concatenate([position, capture])
+        spread, rise, swell = half / math.sinh(omega * half), math.sinh(omega * tau), math.cosh(omega * tau)
+        position, capture = [], []
+        for v, gain in zip(velocity, config.gain):
+            amplitude = v * spread
+            position.append(amplitude * rise - v * tau)
+            capture.append(gain * (amplitude * swell - v / omega))
+        return position[0], position[1], capture[0], capture[1]
+
+    def _qp_state(self, com_xy: np.ndarray, com_velocity: np.ndarray, reference: np.ndarray, cmd: np.ndarray,
+                  omega: float, heading: tuple[float, float], elapsed: float, stance_foot: str,
+                  stepping: bool) -> np.ndarray:
+        """The QP's x_0 = [p - r; xi] (4,) with xi = K (p' - x'_ref) / omega (eq. 17), less the gait
+        orbits (items 3 and 5b) while stepping; on floats (a plan's numpy calls on 2-vectors cost more
+        than its arithmetic)."""
+        config = self.config
+        (p_x, p_y), (v_x, v_y) = com_xy.tolist(), com_velocity.tolist()
+        (r_x, r_y), (c_x, c_y) = reference.tolist(), cmd.tolist()
+        k_x, k_y = config.gain
+        state = [p_x - r_x, p_y - r_y, k_x * (v_x - c_x) / omega, k_y * (v_y - c_y) / omega]
+        if config.track_gait_orbit and stepping:
+            state = [value - orbit for value, orbit in
+                     zip(state, self._nominal_orbit(elapsed, stance_foot, omega, heading))]
+            if config.walking_orbit:
+                state = [value - orbit for value, orbit in zip(state, self._walking_orbit(elapsed, omega, (c_x, c_y)))]
+        return np.array(state)
 
     def _ramp_command(self, cmd: np.ndarray, stamp_ns: int) -> np.ndarray:
         """The command after the acceleration limit ``max_cmd_acceleration`` over the sim time since
@@ -510,7 +542,7 @@ class FootstepPlanner:
             omega, tilt_shift = vlip.body_thrust_capture_terms(thrust_n, torso_up, config.mass, config.z0)
             qp_thrust = float(thrust_n) * float(torso_up[2])
         else:
-            omega, tilt_shift = vlip.omega(thrust_n, config.mass, config.z0), None
+            omega, tilt_shift = self._omega(thrust_n), None
             qp_thrust = float(thrust_n)
         if abs(qp_thrust - self._qp_thrust) > config.thrust_tolerance_n:
             self._qp.set_omega(omega)
@@ -533,19 +565,16 @@ class FootstepPlanner:
             elapsed = period
 
         heading = heading_matrix(yaw_angle(orientation))
-        xi_0 = vlip.velocity_capture_point(com_velocity, cmd, omega, self._gain)      # eq. (17)
-        state = np.concatenate([com_xy - reference, xi_0])
-        if config.track_gait_orbit and stepping:
-            state -= self._nominal_orbit(elapsed, stance.foot, omega, heading)
-            if config.walking_orbit:
-                state -= self._walking_orbit(elapsed, omega, cmd)
+        cos_sin = (float(heading[0, 0]), float(heading[1, 0]))
+        state = self._qp_state(com_xy, com_velocity, reference, cmd, omega, cos_sin, elapsed, stance.foot, stepping)
         u_0, f_0, status, iterations, solve_time, fallback = self._control_effort(state)
-        xi = vlip.velocity_capture_point(com_velocity, cmd + u_0, omega, self._gain)  # eq. (17)
+        # Eq. (17), xi = K (p' - x'_ref) / omega, on inputs checked above (vlip.velocity_capture_point's
+        # checks cost more than the formula).
+        xi = self._gain * (com_velocity - (cmd + u_0)) / omega
         capture_xy = com_xy + xi if tilt_shift is None else com_xy + xi + tilt_shift
 
-        side = side_sign(swing)
-        lateral = config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period))
-        nominal = capture_xy + heading @ np.array([0.0, side * lateral])
+        lateral = side_sign(swing) * (config.stance_half_width * (1.0 - math.tanh(0.5 * omega * period)))
+        nominal = capture_xy + heading @ np.array([0.0, lateral])
         if config.walking_orbit:
             nominal = nominal + walking_step_offset(cmd, omega, period, self._gain)
         foothold, reasons = self._limited(nominal, stance_xy, com_xy, heading, swing)

@@ -92,41 +92,12 @@ the planner's capture-point placement without the QP (eq. (17) of the same VLIP,
 ``gait.footstep_rate_hz`` like the planner), and counts the
 ticks in :attr:`LegController.planner_fallback_ticks`; a fresh footstep takes over again.
 
-Damping under latency: the damping command tau = -k_d q_dot is computed from a joint velocity that is
-one command latency tau_d old when applied. On a mode of effective inertia I (the other joints and
-the floating base free) the loop I s + k_d e^(-s tau_d) has crossover k_d / I and phase margin
-pi/2 - k_d tau_d / I, so it pumps energy in once k_d tau_d > (pi/2) I. Harpy's most mobile mode (both
-legs swinging at hip and knee against the torso) has I = 3.0e-3 kg m^2, the smallest eigenvalue of
-the joint-space mass matrix with the base free (tests/test_leg_control.py computes it from
-PyBullet's), so the default k_d = 0.05 N m s/rad stays stable up to about 95 ms of latency: beyond
-the 50 ms for which a driver holds the last command before its watchdog's own, local damping takes
-over, plus the pipeline. The earlier 1.0 was stable only up to about 5 ms, which is what made a
-fallen robot gain energy in real time (0.1, stable to 48 ms, still shook on a starved machine).
-
-Swing under latency: by the same bound a joint PD with one damping gain k_d on every joint is as
-fast on the leg's light mode (the shank, about 6e-3 kg m^2 with the base fixed) as it is slow on
-the heavy one (the whole leg about the hip, about 8e-2 kg m^2): the former PD, k_p = 150 N m/rad and
-k_d = 4 N m s/rad, damped the light mode at k_d / I = 700 1/s and fell with one tick (2 ms) of added
-command latency. Scaling the gains by M(q) gives every mode the damping 2 zeta omega_n (100 1/s at
-the default 50 rad/s), far inside the bound at a few ms.
-
-Stance attitude under latency: the stance hip holds the torso's roll and pitch against its small
-inertia, so these PD loops have the highest crossover of the controller and lose phase first as the
-command ages. Measured in the direct loop (stepping in place 10 s at 0 and 15 N): with pitch and
-roll damping of 3 and 2 N m s/rad and omega_n = 60 rad/s the robot fell with 6 ms of command
-latency; with the defaults 1.5 and 1 N m s/rad and 50 rad/s it steps in place with 8 ms (every
-acceptance run of tests/test_direct_loop.py meets its limits with none) and falls with 10 ms.
-What falls at 10 ms is the swing loop, not the stance loops: with omega_n = 30 rad/s the robot
-steps in place with 10 ms at the default stance gains. With ``command_latency_s`` set to the bus's
-latency the swing PD acts on the swing leg's state predicted over that latency from the
-accelerations in flight (:mod:`harpy_leg_control.latency`, a Smith predictor), which keeps
-omega_n = 50 rad/s and takes 10 ms.
+The gains and their margins under command latency: :mod:`harpy_leg_control.leg_control_config`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -135,183 +106,30 @@ from harpy_msgs_py.model import GRAVITY, HarpyModel
 from harpy_msgs_py.names import NUM_JOINTS
 from harpy_msgs_py.rates import RateGate
 from harpy_msgs_py.samples import (BaseState, Footstep, HorizontalThrust, JointCommand, JointStateSample,
-                                   StanceFoot, ThrusterCommand)
+                                   ThrusterCommand)
 from harpy_msgs_py.spatial import cos_tilt, cross3, rotation_matrix, yaw_angle
 
 from harpy_cp_planner import vlip
 from harpy_cp_planner.footstep_planner import FootstepPlanner, PlannerConfig
+from harpy_leg_control import leg_kernels as kernels
 from harpy_leg_control.gait import (GaitClock, GaitConfig, first_step_duration, frontal_capture_point_excess,
                                     touchdown_detected)
 from harpy_leg_control.heading import HeadingReference, clamp_yaw_rate, yaw_moment
-from harpy_leg_control.kinematics import (LegInertia, WholeBodyCom, WorkspaceError, foot_position_and_jacobian,
-                                          inverse_kinematics)
+from harpy_leg_control.kinematics import LegInertia, WholeBodyCom, model_leg_constants
 from harpy_leg_control.latency import InFlightCommands
+from harpy_leg_control.leg_control_config import MAX_COMMAND_LATENCY_S, LegCommand, LegControlConfig
+from harpy_leg_control.leg_helpers import (_mtv, _solve3, attitude_errors, checked_sample, minimum_jerk,
+                                           swing_reference)
 from harpy_leg_control.thrust_allocation import ThrustAllocator
+
+__all__ = ['BIAS_RAMP_STEPS', 'MAX_COMMAND_LATENCY_S', 'LegCommand', 'LegControlConfig', 'LegController',
+           'attitude_errors', 'minimum_jerk', 'swing_reference']
+"""The public names, as before the settings and helpers moved to leg_control_config and leg_helpers."""
 
 
 BIAS_RAMP_STEPS = 4
 """The thrust-bias foothold shift grows over the first steps (0 on the first, full from this one on):
 starting from rest the CoM stands over the feet, and a full shift at once throws it backwards."""
-
-MAX_COMMAND_LATENCY_S = 0.05
-"""Largest command latency the predictor accepts, s (the driver's own watchdog holds a command no
-longer than this)."""
-
-
-@dataclass(frozen=True)
-class LegControlConfig:
-    """Gains and settings of the leg controller. SI units; angles rad."""
-
-    thrust_n: float = 0.0
-    """Combined thrust u_t, N, vertical in the world (changeable at run time)."""
-    height_m: float | None = None
-    """Base height z0 the stance leg holds above the ground, m; None: the model's nominal height."""
-    gait: GaitConfig | None = None
-    """None: GaitConfig with the model's step period."""
-    short_first_step: bool = True
-    """Start on the stepping orbit with a shortened first step (see :mod:`harpy_leg_control.gait`)."""
-    thrust_bias_feedforward: bool = True
-    """Shift footholds to cancel the thrust's pitch moment about the CoM (see the module docstring)."""
-    thrust_slew_n_per_s: float = 0.0
-    """Largest rate of change of the applied combined thrust, N/s, from zero on the first tick (0: the
-    setpoint at once); see the module docstring."""
-    thrust_bias_measured_arm: bool = True
-    """The shift's arm is the CoM's lead over the mount centre measured over the last step (else the
-    standing pose's); see the module docstring."""
-    step_timing_adaptation: bool = True
-    """End a step sooner while the capture point runs laterally outside the span between the stance
-    foot and the foothold (see the module docstring; not while the planner's horizontal thrust is
-    applied)."""
-    step_timing_margin_m: float = 0.1
-    """How far outside that span (m) the capture point must lie before the step is hastened."""
-    min_step_duration_s: float = 0.15
-    """A hastened step's remaining swing runs at the pace of a step of this duration, s (at most the
-    step period)."""
-    swing_apex_m: float = 0.05
-    stance_friction_fraction: float = 1.0
-    """The stance foot's force stays within this fraction of the friction cone, |f_h| <= fraction *
-    mu * f_z (mu: the model's foot-ground friction coefficient; > 0, math.inf: no limit; not while
-    the planner's horizontal thrust is applied); see the module docstring."""
-    swing_freeze_phase: float = 0.9
-    """After this swing phase the foothold no longer follows the planner."""
-    touchdown_depth_m: float = 0.01
-    """The swing trajectory ends this far below the stance foot's height, so the foot meets the
-    ground even when the body sits slightly high."""
-    swing_frequency_rad_s: float = 50.0
-    """Natural frequency omega_n of the swing leg's joint error dynamics, rad/s (see the module
-    docstring: the joint torques are M(q) (omega_n^2 e + 2 zeta omega_n e_dot))."""
-    swing_damping_ratio: float = 1.0
-    """Damping ratio zeta of the swing leg's joint error dynamics."""
-    height_kp: float = 800.0
-    height_kd: float = 60.0
-    stance_roll_kp: float = 30.0
-    stance_roll_kd: float = 1.0
-    stance_pitch_kp: float = 40.0
-    stance_pitch_kd: float = 1.5
-    pitch_ref_rad: float = 0.0
-    thruster_roll_kp: float = 20.0
-    thruster_roll_kd: float = 1.5
-    thruster_yaw_kp: float = 5.0
-    thruster_yaw_kd: float = 1.0
-    yaw_ref_rad: float = 0.0
-    command_latency_s: float = 0.0
-    """Known command latency of the bus, s (measured on the hardware; 0: none, the paper's
-    controller). The swing leg's PD then acts on its state predicted this far ahead from the
-    commands in flight, and aims at the reference of that time (Smith predictor,
-    :mod:`harpy_leg_control.latency`)."""
-    yaw_rate_rad_s: float = 0.0
-    """Commanded yaw rate, rad/s (odom z; /cmd_vel angular.z): the heading reference advances at it,
-    limited to +/- ``max_yaw_rate_rad_s`` (:mod:`harpy_leg_control.heading`; changeable at run time)."""
-    max_yaw_rate_rad_s: float = 1.0
-    """Limit of the yaw-rate command, rad/s."""
-    yaw_error_limit_rad: float = 0.3
-    """While turning, the heading reference stays within this of the heading, rad (no wind-up)."""
-    damping_kd: float = 0.05
-    """Joint damping of the fallback command, N m s/rad (kept low enough to stay stable under command
-    latency: see the module docstring)."""
-    footstep_timeout_s: float = 0.1
-    """A footstep older than this (sim s, against the CoM stamp) is stale: the controller then
-    places the swing foot itself (see the module docstring)."""
-    fall_tilt_rad: float = math.radians(60.0)
-    """Torso tilt beyond which the robot has fallen: from then on zero thrust and joint damping only
-    (a fallen robot must not keep firing its thrusters), until :meth:`LegController.reset`.
-
-    Not the run's fall verdict (:func:`harpy_bringup.metrics.has_fallen`, 45 deg): this latch acts on
-    the robot and cannot be undone without a reset, so it sits beyond the verdict on purpose. It
-    never cuts the thrust of a robot a run still counts as standing, and between the two the
-    controller keeps trying to recover."""
-
-
-@dataclass
-class LegCommand:
-    """One tick's output of the leg controller."""
-
-    joint_command: JointCommand
-    thrusters: ThrusterCommand
-    stance: StanceFoot
-    thrust_setpoint_n: float
-    new_step: bool = False
-    """True on the tick a new step (new stance foot) began."""
-    phase: float = 0.0
-    swing_target: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    """Foothold the swing foot is heading for (odom, m)."""
-    fallback: bool = False
-
-
-def minimum_jerk(s: float) -> tuple[float, float]:
-    """b(s) = 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] and db/ds (zero velocity and acceleration at ends)."""
-    s = min(max(s, 0.0), 1.0)
-    s2 = s * s
-    return s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s)
-
-
-def swing_reference(phase: float, period_s: float, lift_off: np.ndarray, target: np.ndarray,
-                    apex_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Swing foot position (3,) and velocity (3,) at ``phase`` in [0, 1] (odom, m and m/s).
-
-    The foot moves from ``lift_off`` to ``target`` along a minimum-jerk profile b(s), with the bump
-    16 apex s^2 (1 - s)^2 added to z (apex height at mid-swing, zero velocity at both ends). After
-    phase 1 the reference rests at ``target``.
-    """
-    s = min(max(phase, 0.0), 1.0)
-    b, db = minimum_jerk(s)
-    delta = target - lift_off
-    one_minus = 1.0 - s
-    bump = 16.0 * apex_m * s * s * one_minus * one_minus
-    dbump = 32.0 * apex_m * s * one_minus * (1.0 - 2.0 * s)
-    position = lift_off + b * delta
-    position[2] += bump
-    velocity = (db / period_s) * delta
-    velocity[2] += dbump / period_s
-    if phase >= 1.0:
-        velocity = np.zeros(3)
-    return position, velocity
-
-
-def attitude_errors(rotation: np.ndarray) -> tuple[float, float]:
-    """Torso roll and pitch away from upright, rad, independent of yaw (from R_B^T e_z)."""
-    up_x, up_y, up_z = rotation[2, 0], rotation[2, 1], rotation[2, 2]
-    return math.atan2(up_y, up_z), math.atan2(-up_x, up_z)
-
-
-def _solve3(matrix: np.ndarray, vector) -> np.ndarray | None:
-    """x with matrix @ x = vector for a 3 x 3 matrix (Cramer's rule in scalars), None if singular."""
-    (a, b, c), (d, e, f), (g, h, i) = matrix.tolist()
-    x, y, z = (float(value) for value in vector)
-    cof0, cof1, cof2 = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * cof0 + b * cof1 + c * cof2
-    if not abs(det) > 1e-12:
-        return None
-    yi_fz, dz_yg = y * i - f * z, d * z - y * g
-    return np.array([x * cof0 - b * yi_fz + c * (y * h - e * z),
-                     a * yi_fz + x * cof1 + c * dz_yg,
-                     a * (e * z - y * h) - b * dz_yg + x * cof2]) / det
-
-
-def _mtv(matrix: list[list[float]], vector: list[float]) -> list[float]:
-    """matrix^T @ vector for a 3 x 3 nested list (world -> base_link with matrix = R_B)."""
-    return [matrix[0][i] * vector[0] + matrix[1][i] * vector[1] + matrix[2][i] * vector[2] for i in range(3)]
-
 
 class LegController:
     """Gait, swing and stance control and thrust allocation; one :meth:`update` per control tick."""
@@ -322,9 +140,14 @@ class LegController:
         gait_config = config.gait or GaitConfig(step_period_s=model.step_period)
         self.gait = GaitClock(gait_config)
         self.allocator = ThrustAllocator(model)
+        self._mount_centre = np.array(self.allocator.mount_centre)
         self._torque_limits = np.asarray(model.torque_limits, dtype=float)
         self._leg_inertia = (LegInertia(model, 0), LegInertia(model, 1))
         self._whole_body_com = WholeBodyCom(model)
+        self._legs = model_leg_constants(model)
+        # Per-tick arrays the kernels write into (feet rows left, right; see _control).
+        self._foot_positions, self._foot_jacobians = np.empty((2, 3)), np.empty((2, 3, 3))
+        self._feet_relative, self._feet_odom = np.empty((2, 3)), np.empty((2, 3))
         self._mass = model.total_mass
         self._friction = model.foot_friction * model.ground_friction   # PyBullet multiplies the two
         self._min_leg_height = 0.25 * model.nominal_height
@@ -336,6 +159,8 @@ class LegController:
         self._heading_reference = HeadingReference()
         self._applied_thrust_n = 0.0
         self._applied_stamp_ns: int | None = None
+        self._omega_key: tuple[float, float] | None = None           # see _omega
+        self._omega_value = math.nan
         self.configure(config)
         self._lift_off = np.zeros(3)
         self._target = np.zeros(3)
@@ -399,6 +224,7 @@ class LegController:
         self._swing_stiffness = omega * omega                              # 1/s^2
         self._swing_damping = 2.0 * config.swing_damping_ratio * omega     # 1/s
         self._in_flight = InFlightCommands(config.command_latency_s) if config.command_latency_s > 0.0 else None
+        self._stance_gain_values = self._stance_gains()
 
     @property
     def thrust_bias_offset_m(self) -> float:
@@ -431,15 +257,20 @@ class LegController:
         ``com``: the whole-body CoM state (odom), or None to compute it from ``base`` and ``joints``
         (as the node and the direct loop do). ``horizontal_thrust``: the planner's latest (None: none
         planned, the paper's form)."""
-        if not (all_finite(joints.position, joints.velocity, joints.effort, base.position,
-                        base.orientation, base.linear_velocity, base.angular_velocity)
-                and abs(float(np.linalg.norm(base.orientation)) - 1.0) < 1e-3):
+        sample, base = checked_sample(joints), checked_sample(base)
+        if not (sample is not None and base is not None
+                and kernels.finite7(sample.position, sample.velocity, sample.effort, base.position, base.orientation,
+                                   base.linear_velocity, base.angular_velocity)
+                and abs(math.sqrt(sum(value * value for value in base.orientation.tolist())) - 1.0) < 1e-3):
             return self._fallback(joints)
+        joints = sample
         rotation = rotation_matrix(base.orientation)
         if com is None:
             com = self._whole_body_com.com_state(base, rotation, joints.position, joints.velocity)
-        elif not all_finite(com.position, com.linear_velocity):
-            return self._fallback(joints)
+        else:
+            com = checked_sample(com)
+            if com is None or not kernels.finite2(com.position, com.linear_velocity):
+                return self._fallback(joints)
         if cos_tilt(base.orientation) < math.cos(self.config.fall_tilt_rad):
             self.fallen = True
         if self.fallen:
@@ -452,7 +283,7 @@ class LegController:
             command = self._control(joints, base, com, rotation, footstep, horizontal)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return self._fallback(joints)
-        if not all_finite(command.joint_command.effort, command.thrusters.forces):
+        if not kernels.finite_command(command.joint_command.effort, command.thrusters.forces):
             return self._fallback(joints)
         self._last_thrust = command.thrusters.forces
         return command
@@ -493,14 +324,14 @@ class LegController:
                  footstep: Footstep | None, horizontal: tuple[float, float] | None = None) -> LegCommand:
         """One tick's command from checked inputs (``rotation``: R of the base orientation): gait
         advance, swing target, thrusters, stance and swing torques, clamp."""
-        model, gait = self.model, self.gait
+        gait = self.gait
         stamp = joints.stamp_ns
         self._slew_thrust(stamp)
         heading = yaw_angle(base.orientation)
-        kinematics = [foot_position_and_jacobian(model, leg, joints.position[3 * leg:3 * leg + 3])
-                      for leg in range(2)]
-        feet_rel = [rotation @ foot for foot, _ in kinematics]     # base -> foot, world axes
-        feet_odom = [base.position + foot for foot in feet_rel]
+        positions, jacobians, feet_rel, feet_odom = (self._foot_positions, self._foot_jacobians,
+                                                     self._feet_relative, self._feet_odom)
+        kernels.feet(self._legs, joints.position, rotation, base.position, positions, jacobians, feet_rel, feet_odom)
+        kinematics = [(positions[leg], jacobians[leg]) for leg in range(2)]   # base_link; feet_rel: world axes
         new_step = self._advance_gait(stamp, joints.effort, rotation, kinematics, feet_odom)
         if self.config.thrust_bias_measured_arm:
             self._measure_bias_arm(rotation, heading, base, com, new_step)
@@ -510,17 +341,18 @@ class LegController:
         phase = gait.phase(stamp)
         thrust, vertical_thrust, roll, pitch = self._thrust_command(rotation, heading, base, stamp, horizontal)
 
-        # The per-tick vector algebra below is on Python floats: numpy's overhead on 3-vectors
-        # dominated the controller's cost. r is R_B (base_link -> world) as nested lists.
-        r = rotation.tolist()
-        torques = [0.0] * NUM_JOINTS
-        self._stance_torques(torques, r, base, com, joints.velocity, kinematics[gait.stance_leg],
-                             feet_rel[gait.stance_leg], vertical_thrust, roll, pitch)
+        # The stance and swing torques come from compiled kernels (leg_kernels): numpy's and
+        # Python's per-call overhead on 3-vectors dominated the controller's cost.
+        torques = np.zeros(NUM_JOINTS)
+        stance = gait.stance_leg
+        kernels.stance_torques(self._stance_gain_values, rotation, base.position, base.angular_velocity, com.position,
+                               positions[stance], jacobians[stance], joints.velocity[3 * stance:3 * stance + 3],
+                               feet_rel[stance], vertical_thrust, roll, pitch, torques[3 * stance:3 * stance + 3])
         if horizontal is None:
-            self._keep_in_friction_cone(torques, r, kinematics[gait.stance_leg][1])
+            self._keep_in_friction_cone(rotation, jacobians[stance], torques[3 * stance:3 * stance + 3])
         else:
-            self._hold_thrust_moment(torques, r, base, com, horizontal)
-        self._swing_torques(torques, r, base, joints, kinematics[gait.swing_leg], phase)
+            self._hold_thrust_moment(torques, rotation.tolist(), base, com, horizontal)
+        self._swing_torques(torques, rotation, base, joints, kinematics[gait.swing_leg], phase)
         return LegCommand(joint_command=JointCommand(stamp, self._clamped(torques)),
                           thrusters=ThrusterCommand(thrust), stance=gait.stance_foot(),
                           thrust_setpoint_n=self._thrust_n, new_step=new_step, phase=phase,
@@ -555,14 +387,23 @@ class LegController:
         more than the margin outside the span between the stance foot and the swing target (see the
         module docstring); ``heading`` is the torso's yaw, rad."""
         config = self.config
-        omega = vlip.omega(self._applied_thrust_n, self._mass, self.height)
-        capture_point = (com.position[:2] + vlip.capture_point(com.linear_velocity[:2], omega)).tolist()
+        omega = self._omega()
+        p_x, p_y, _ = com.position.tolist()
+        v_x, v_y, _ = com.linear_velocity.tolist()
+        capture_point = (p_x + v_x / omega, p_y + v_y / omega)            # eqs. (15)-(16), c + c' / omega
         target = self._target.tolist()
         excess = frontal_capture_point_excess((capture_point[0], capture_point[1]),
                                               (float(stance_foot[0]), float(stance_foot[1])),
                                               (target[0], target[1]), heading)
         if excess > config.step_timing_margin_m:
             self.gait.hasten(stamp, config.min_step_duration_s)
+
+    def _omega(self) -> float:
+        """VLIP omega (rad/s) of the applied thrust and the held height, recomputed when they change."""
+        key = (self._applied_thrust_n, self.height)
+        if key != self._omega_key:
+            self._omega_key, self._omega_value = key, vlip.omega(self._applied_thrust_n, self._mass, self.height)
+        return self._omega_value
 
     def _slew_thrust(self, stamp: int) -> None:
         """Move the applied combined thrust towards the setpoint by at most the slew rate times the
@@ -584,7 +425,7 @@ class LegController:
             self._bias_arm = self._arm_sum / self._arm_samples
             self._bias_offset = self._bias_arm * self._bias_ratio
             self._arm_sum, self._arm_samples = 0.0, 0
-        mount = base.position + rotation @ np.asarray(self.allocator.mount_centre)
+        mount = base.position + rotation @ self._mount_centre
         lead = com.position - mount
         self._arm_sum += float(lead[0] * math.cos(heading) + lead[1] * math.sin(heading))
         self._arm_samples += 1
@@ -644,98 +485,62 @@ class LegController:
             self.thrust_clamps += 1
         return thrust, float(rotation[2] @ (thrust[0] + thrust[1])), roll, pitch
 
-    def _stance_torques(self, torques: list[float], r: list[list[float]], base: BaseState, com: BaseState,
-                        qd: np.ndarray, stance_kinematics: tuple, foot_rel_world: np.ndarray,
-                        vertical_thrust: float, roll: float, pitch: float) -> None:
-        """Stance leg torques into ``torques``: the VLIP leg force towards the CoM holding height z0
-        (tau = -J^T f), plus torso roll and pitch by the stance hip."""
-        config, stance = self.config, self.gait.stance_leg
-        w = base.angular_velocity.tolist()
-        base_p = base.position.tolist()
-        foot_b, jac = (value.tolist() for value in stance_kinematics)
-        qd_stance = qd[3 * stance:3 * stance + 3].tolist()
-        # Foot velocity relative to the base, base_link: J q_dot + omega x r.
-        v_rel = [jac[i][0] * qd_stance[0] + jac[i][1] * qd_stance[1] + jac[i][2] * qd_stance[2] + c
-                 for i, c in enumerate(cross3(w, foot_b))]
-        foot_vel_z = r[2][0] * v_rel[0] + r[2][1] * v_rel[1] + r[2][2] * v_rel[2]   # world z
-        foot_rel = foot_rel_world.tolist()                         # base -> stance foot, world axes
-        height = self.model.foot_radius - foot_rel[2]
-        vertical = (self._mass * GRAVITY - vertical_thrust + config.height_kp * (self.height - height)
-                    + config.height_kd * foot_vel_z)
-        vertical = max(vertical, 0.0)
-        com_p = com.position.tolist()
-        leg_line = [com_p[i] - base_p[i] - foot_rel[i] for i in range(3)]   # stance foot -> CoM
-        if leg_line[2] < self._min_leg_height:                     # CoM not above the foot: push up only
-            leg_line = [0.0, 0.0, 1.0]
-        scale = vertical / leg_line[2]
-        force = _mtv(r, [scale * value for value in leg_line])   # ground reaction, base_link
-        for i in range(3):                                          # tau = -J^T f
-            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
-        torques[3 * stance] += config.stance_roll_kp * roll + config.stance_roll_kd * w[0]
-        torques[3 * stance + 1] += (config.stance_pitch_kp * (pitch - config.pitch_ref_rad)
-                                    + config.stance_pitch_kd * w[1])
+    def _stance_gains(self) -> np.ndarray:
+        """The stance kernel's settings (:func:`harpy_leg_control.leg_kernels.stance_torques`): weight
+        m g (N), height kp, kd, target height (m), foot radius (m), minimum leg height (m), roll kp,
+        kd, pitch kp, kd, pitch reference (rad); built by :meth:`configure`."""
+        config = self.config
+        return np.array([self._mass * GRAVITY, config.height_kp, config.height_kd, self.height, self.model.foot_radius,
+                         self._min_leg_height, config.stance_roll_kp, config.stance_roll_kd, config.stance_pitch_kp,
+                         config.stance_pitch_kd, config.pitch_ref_rad])
 
-    def _keep_in_friction_cone(self, torques: list[float], r: list[list[float]], jacobian: np.ndarray) -> None:
-        """Scale the horizontal part of the stance foot's force f = -J^-T tau (world axes) down to
+    def _keep_in_friction_cone(self, rotation: np.ndarray, jacobian: np.ndarray, torques: np.ndarray) -> None:
+        """Scale the horizontal part of the stance foot's force f = -J^-T tau (odom axes) down to
         ``stance_friction_fraction`` mu f_z where it lies beyond, keeping f_z, and map it back to the
-        stance torques in ``torques`` (see the module docstring)."""
-        limit = self.config.stance_friction_fraction * self._friction
-        stance = self.gait.stance_leg
-        tau = torques[3 * stance:3 * stance + 3]
-        force_b = _solve3(jacobian.T, [-tau[0], -tau[1], -tau[2]])      # ground on the foot, base_link
-        if force_b is None:
+        stance ``torques`` (3,) (see the module docstring)."""
+        force = np.empty(3)
+        if not kernels.stance_foot_force(rotation, jacobian, torques, force):
             return
-        force_b = force_b.tolist()
-        f_x, f_y, f_z = ([r[i][0] * force_b[0] + r[i][1] * force_b[1] + r[i][2] * force_b[2]
-                          for i in range(3)])
+        f_x, f_y, f_z = force.tolist()
+        limit = self.config.stance_friction_fraction * self._friction
         horizontal = math.hypot(f_x, f_y)
         if not (f_z > 0.0 and horizontal > limit * f_z):
             return
         scale = limit * f_z / horizontal
-        force = _mtv(r, [scale * f_x, scale * f_y, f_z])
-        jac = jacobian.tolist()
-        for i in range(3):                                          # tau = -J^T f
-            torques[3 * stance + i] = -(jac[0][i] * force[0] + jac[1][i] * force[1] + jac[2][i] * force[2])
+        kernels.stance_torques_of_force(rotation, jacobian, scale * f_x, scale * f_y, f_z, torques)
         self.cone_clamps += 1
 
-    def _swing_torques(self, torques: list[float], r: list[list[float]], base: BaseState,
-                       joints: JointStateSample, swing_kinematics: tuple, phase: float) -> None:
-        """Swing leg torques into ``torques``: the swing reference (odom) in the base frame, IK and
-        joint PD with the reference's joint velocities as feed-forward."""
+    def _swing_torques(self, torques: np.ndarray, rotation: np.ndarray, base: BaseState, joints: JointStateSample,
+                       swing_kinematics: tuple, phase: float) -> None:
+        """Swing leg torques into ``torques``: the swing reference (odom) in the base frame, IK (towards
+        the current foot where out of reach, counted in :attr:`ik_clips`) and joint PD with the
+        reference's joint velocities as feed-forward, scaled by the leg's mass matrix."""
         config, swing = self.config, self.gait.swing_leg
-        w, base_p = base.angular_velocity.tolist(), base.position.tolist()
         in_flight = self._in_flight
         if in_flight is not None:                 # the command acts one latency later: aim there
             phase += config.command_latency_s / self.gait.step_duration_s
-        ref_pos, ref_vel = swing_reference(phase, self.gait.step_duration_s, self._lift_off, self._target,
-                                           config.swing_apex_m)
-        ref_p, ref_v, base_v = ref_pos.tolist(), ref_vel.tolist(), base.linear_velocity.tolist()
-        foot_des = _mtv(r, [ref_p[i] - base_p[i] for i in range(3)])
-        vel_des = [a - b for a, b in zip(_mtv(r, [ref_v[i] - base_v[i] for i in range(3)]),
-                                         cross3(w, foot_des))]
-        q_des = self._reachable_ik(swing, foot_des, swing_kinematics[0]).tolist()
-        qd_des = _solve3(swing_kinematics[1], vel_des)
-        qd_des = [0.0, 0.0, 0.0] if qd_des is None else qd_des.tolist()   # singular: no feed-forward
-        q, qd = joints.position, joints.velocity
-        q_swing, qd_swing = q[3 * swing:3 * swing + 3], qd[3 * swing:3 * swing + 3]
+        q_des, qd_des = np.empty(3), np.empty(3)
+        outcome = kernels.swing_targets(self._legs[swing], phase, self.gait.step_duration_s, self._lift_off,
+                                        self._target, config.swing_apex_m, rotation, base.position,
+                                        base.linear_velocity, base.angular_velocity, swing_kinematics[0],
+                                        swing_kinematics[1], q_des, qd_des)
+        if outcome == kernels.SWING_UNREACHABLE:
+            raise ValueError(f'leg {swing}: current foot position {swing_kinematics[0].tolist()} has no IK solution')
+        self.ik_clips += outcome == kernels.SWING_CLIPPED
+        q_swing, qd_swing = joints.position[3 * swing:3 * swing + 3], joints.velocity[3 * swing:3 * swing + 3]
         if in_flight is not None:                 # Smith predictor (harpy_leg_control.latency)
             q_swing, qd_swing = in_flight.predict(q_swing, qd_swing, joints.stamp_ns)
-        q_swing, qd_swing = q_swing.tolist(), qd_swing.tolist()
-        stiffness, damping = self._swing_stiffness, self._swing_damping
-        acceleration = [stiffness * (q_des[i] - q_swing[i]) + damping * (qd_des[i] - qd_swing[i])
-                        for i in range(3)]
+        acceleration = np.empty(3)
+        inertia = self._leg_inertia[swing]
+        kernels.swing_torques(inertia.constants, inertia.links, self._swing_stiffness, self._swing_damping, q_des,
+                              qd_des, q_swing, qd_swing, acceleration, torques[3 * swing:3 * swing + 3])
         if in_flight is not None:
             in_flight.record(joints.stamp_ns, acceleration)
-        mass = self._leg_inertia[swing].mass_matrix(q_swing[1], q_swing[2]).tolist()
-        for i in range(3):
-            torques[3 * swing + i] = (mass[i][0] * acceleration[0] + mass[i][1] * acceleration[1]
-                                      + mass[i][2] * acceleration[2])
 
-    def _clamped(self, torques: list[float]) -> np.ndarray:
-        """Joint torques (6,) clamped to the model's limits, N m."""
-        clamped = np.array(torques)
-        np.clip(clamped, -self._torque_limits, self._torque_limits, out=clamped)
-        return clamped
+    def _clamped(self, torques: np.ndarray) -> np.ndarray:
+        """Joint torques (6,) clamped to the model's limits in place, N m."""
+        np.clip(torques, -self._torque_limits, self._torque_limits, out=torques)
+        return torques
 
     # ------------------------------------------------------------------ helpers
 
@@ -759,22 +564,6 @@ class LegController:
             return 0.0
         return float(-(rotation[2, :] @ pushed))
 
-    def _reachable_ik(self, leg: int, foot_des, foot_now: np.ndarray) -> np.ndarray:
-        """IK of ``foot_des``; when out of reach, of the nearest reachable point towards the current
-        foot position (counted in :attr:`ik_clips`)."""
-        try:
-            return inverse_kinematics(self.model, leg, foot_des)
-        except WorkspaceError:
-            foot_des = np.asarray(foot_des, dtype=float)
-        for fraction in (0.5, 0.25, 0.0):
-            try:
-                result = inverse_kinematics(self.model, leg, foot_now + fraction * (foot_des - foot_now))
-            except WorkspaceError:
-                continue
-            self.ik_clips += 1
-            return result
-        raise ValueError(f'leg {leg}: current foot position {foot_now.tolist()} has no IK solution')
-
     def reset(self) -> None:
         """Forget a fall (after the robot was set upright again, e.g. a simulation reset)."""
         self.fallen = False
@@ -788,7 +577,10 @@ class LegController:
     def _fallback(self, joints: JointStateSample) -> LegCommand:
         """Joint damping (or zero torque if velocities are bad), last good thrust (zero once fallen)."""
         self.fallbacks += 1
-        velocity = np.asarray(joints.velocity, dtype=float)
+        try:
+            velocity = np.asarray(joints.velocity, dtype=float)
+        except (TypeError, ValueError):          # ragged or non-numeric: no damping to compute
+            velocity = np.full(NUM_JOINTS, math.nan)
         if velocity.shape == (NUM_JOINTS,) and all_finite(velocity):
             torques = np.clip(-self.config.damping_kd * velocity, -self._torque_limits, self._torque_limits)
         else:
