@@ -136,8 +136,11 @@ def test_every_installed_node_runs_alone_with_its_parameter_file(install_tree, r
     process = subprocess.Popen(arguments, env=_install_environment(install_tree), cwd=tmp_path,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
+        # A fresh install tree's first start of the control node compiles the cores' numba kernels
+        # into the tree's cache (about 20-30 s here; later starts load them, as `make venv`'s
+        # warm-up does for the venv).
         poll_until(lambda: node_name in probe.get_node_names() or process.poll() is not None,
-                   f'{node_name} to join the graph')
+                   f'{node_name} to join the graph', timeout=120.0 if package == 'harpy_control' else 20.0)
         assert process.poll() is None
     finally:
         process.send_signal(signal.SIGINT)
