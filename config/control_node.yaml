@@ -20,6 +20,7 @@ harpy_control:
     sensor_qos: best_effort                  # topics: reliability of the sensor subscriptions
     max_imu_age_s: 0.02                      # topics, realtime: an IMU sample older than this (against the joint state) is stale, s
     max_estimate_age_s: 0.04                 # estimator_source topic: an outside estimate older than this (against the joint state) gives the safe command, s
+    plan_after_command: auto                 # when the planner in the loop plans: after the tick's command is written (true: off the command's path, the leg controller takes the newest plan), before the leg controller (false: the direct loop's order, tick for tick); auto: after in real time, before in lockstep
     footstep_wait_s: 0.5                     # lockstep, planner_source topic: wall seconds a planning tick waits for its footstep before the planner counts as gone (the leg controller then places the feet itself once the last footstep is stale)
     joint_command_output: joint_state        # topics: /joint_commands, the ros2_control effort array on effort_command_topic, or both
     effort_command_topic: /effort_controller/commands # topic of the effort array

@@ -97,3 +97,22 @@ def test_an_outside_estimate_that_is_missing_or_stale_gives_the_safe_command(mod
         assert chain.estimate_timeouts > 1 and chain.failure is None
     finally:
         loop.hardware.close()
+
+
+def test_planning_after_the_command_hands_the_plan_to_the_next_ticks(model):
+    # plan_after_command (real time): a planning tick's command uses the footstep planned on an
+    # earlier tick, the plan of this tick's CoM comes after the write, for the ticks that follow.
+    loop = _loop(model, pushes=())
+    chain = loop.chain
+    chain.plan_after_command = True
+    try:
+        first = loop.tick()
+        assert first.output.plan is not None and chain.footstep.stamp_ns == first.frame.stamp_ns == 0
+        for _ in range(9):
+            before = chain.footstep.stamp_ns
+            result = loop.tick()
+            if result.output.plan is not None:          # planned on this tick, after its command
+                assert before < result.frame.stamp_ns == chain.footstep.stamp_ns
+        assert chain.plans == 5                          # 250 Hz on 500 Hz ticks: ticks 0, 2, 4, 6, 8
+    finally:
+        loop.hardware.close()

@@ -196,3 +196,24 @@ def test_cmd_vel_yaw_is_refused_with_thrusters_fixed_to_the_torso(ros_context):
         assert node.chain.controller.config.yaw_rate_rad_s == 0.0
     finally:
         node.destroy_node()
+
+
+def test_on_the_fake_bus_the_loop_answers_each_bus_cycle(ros_context):
+    # hardware fake_bus: the driver template's bus in the node's process, read at each tick's wall
+    # time (real time). The robot hangs in its harness: the loop estimates and commands, the bus
+    # takes the torques (within the joint limits) and the thrust, one answer per cycle read.
+    from harpy_msgs_py.model import load_model
+    node = ControlNode(context=ros_context, parameter_overrides=[Parameter('hardware', value='fake_bus')])
+    executor = EventsExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        wait_for(executor, lambda: node.loop.ticks >= 200, '200 bus cycles')
+        values = node.diagnostics_values()
+        torques = node.hardware.bus._torque
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    assert values['ticks'] >= 200 and values['failure'] == 'none'
+    assert np.all(np.isfinite(torques)) and np.any(torques != 0.0)
+    assert np.all(np.abs(torques) <= load_model().torque_limits)
+    assert 0.0 < values['command_latency_p50_ms'] < 2.0

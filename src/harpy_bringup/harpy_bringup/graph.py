@@ -623,6 +623,8 @@ def run_graph(options: GraphOptions, domain_id: int | None = None) -> GraphResul
             blas_limit = limit_blas_threads(options.blas_threads)
             if options.realtime_priority:
                 prioritised = apply_realtime_priority(options.realtime_priority, monitor.get_logger())
+                if prioritised and members.loop_thread is not None:
+                    members.loop_thread.share_one_cpu()
         cpu_start = _cpu_seconds(members.processes)
         with stop:
             _spin_until_done(executor, monitor, options, members, stop)

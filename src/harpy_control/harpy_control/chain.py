@@ -106,6 +106,10 @@ class ControlChain:
         self.planner_enabled = True
         """The planner stage in the loop runs (False: a killed planner; the leg controller's own
         foot placement takes over once the last footstep is stale)."""
+        self.plan_after_command = False
+        """Plan after the tick's command is out (the leg controller takes the newest plan, one
+        planning period older; real time: the plan is off the command's path), instead of before
+        the leg controller (lockstep: the direct loop's order, tick for tick)."""
         self.outside_planner_present = True
         """``planner_source`` 'topic': footsteps are expected on planning ticks (False after a lockstep
         wait for one ran out, until the next arrives)."""
@@ -183,7 +187,7 @@ class ControlChain:
         stage = PLANNER
         try:
             start = clock()
-            plan = self._plan(estimate.com)
+            plan = None if self.plan_after_command else self._plan(estimate.com)
             controlled = clock()
             stage = LEG_CONTROLLER
             had_stance = self.controller.gait.started
@@ -215,6 +219,18 @@ class ControlChain:
         com = self._whole_body_com.com_state(base, rotation_matrix(base.orientation), joints.position,
                                              joints.velocity)
         return Estimate(base, com, None)
+
+    def plan_after(self, output: ChainOutput) -> None:
+        """With :attr:`plan_after_command`, after the tick's command is written: plan on its CoM (on
+        the planner's ticks) for the ticks that follow, and put the plan in ``output``."""
+        if not self.plan_after_command or output.com is None or self.failure is not None:
+            return
+        start = time.perf_counter()
+        try:
+            output.plan = self._plan(output.com)
+        except Exception as error:  # noqa: BLE001 -- any stage error deactivates the chain
+            self.failure = f'{PLANNER}: {type(error).__name__}: {error}'
+        self.timing.add(PLANNER, time.perf_counter() - start)
 
     def _plan(self, com: BaseState) -> PlanResult | None:
         """Plan on the ticks the rate gate passes (planner in the loop and enabled)."""

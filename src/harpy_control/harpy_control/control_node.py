@@ -92,6 +92,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('max_estimate_age_s', 0.04, 'estimator_source topic: an outside estimate older than this '
               '(against the joint state) gives the safe command, s', minimum=0.001, maximum=10.0,
               read_only=True),
+    ParamSpec('plan_after_command', 'auto', 'when the planner in the loop plans: after the tick\'s command is '
+              'written (true: off the command\'s path, the leg controller takes the newest plan), before the '
+              'leg controller (false: the direct loop\'s order, tick for tick); auto: after in real time, '
+              'before in lockstep', choices=('auto', 'true', 'false'), read_only=True),
     ParamSpec('footstep_wait_s', 0.5, 'lockstep, planner_source topic: wall seconds a planning tick waits for '
               'its footstep before the planner counts as gone (the leg controller then places the feet '
               'itself once the last footstep is stale)', minimum=0.001, maximum=3600.0, read_only=True),
@@ -114,6 +118,8 @@ class ControlNode(Node):
         self.loop: ControlLoop | None = None
         self.chain = self._declare_stages()
         self.lockstep = p['mode'] == 'lockstep'
+        self.chain.plan_after_command = p['plan_after_command'] == 'true' or (
+            p['plan_after_command'] == 'auto' and not self.lockstep)
         sim = declare_parameters(self, sim_specs()) if p['hardware'] == 'sim' else {}
         self.hardware = build_hardware(self, p, sim, model, self._on_frame, self._reject)
         self.loop = ControlLoop(self.hardware, self.chain,

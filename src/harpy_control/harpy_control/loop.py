@@ -110,6 +110,7 @@ class ControlLoop:
         timing.command_received(index, write_wall)
         result = TickResult(frame, output, pending.read_wall_ns, write_wall, pending.deadline_wall_ns)
         timing.tick_stepped(index, index - 1 if result.late else index)
+        self.chain.plan_after(output)
         work = self.work
         work.add(WRITE, (write_wall - written) * 1e-9)
         work.tick()
