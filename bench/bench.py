@@ -232,11 +232,16 @@ def measure(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as folder:
         scratch = Path(folder)
         duration = ['--duration', f'{lockstep_s:g}']
-        lockstep = run(duration, 'lockstep')
+        # The control loop and its observation topics, without the marker node (a viewer, drawing 30
+        # times per sim second: 100-200 drawings per wall second at these speeds), then as harpy run
+        # starts it, with the marker node in the process.
+        loop_only = duration + ['--no-markers']
+        lockstep = run(loop_only, 'lockstep')
         bag = scratch / 'bag'
-        recording = run(duration + ['--record', str(bag)], 'recording')
+        recording = run(loop_only + ['--record', str(bag)], 'recording')
         recorded_joint_states = bag_info(bag).topic('/joint_states').count
-        lockstep_after = run(duration, 'lockstep_after_recording')
+        lockstep_after = run(loop_only, 'lockstep_after_recording')
+        lockstep_markers = run(duration, 'lockstep_with_markers')
         multiprocess = run(duration + ['--multiprocess'], 'multiprocess')
         multiprocess_fifo = run(duration + ['--multiprocess', '--realtime-priority', str(DEFAULT_REALTIME_PRIORITY)],
                                 'multiprocess_fifo')
@@ -258,6 +263,7 @@ def measure(quick: bool) -> dict:
         'rtf_graph_lockstep': lockstep['rtf'],
         'rtf_graph_recording': recording['rtf'],
         'rtf_graph_lockstep_after_recording': lockstep_after['rtf'],
+        'rtf_graph_lockstep_with_markers': lockstep_markers['rtf'],
         'recording_cost': 1.0 - recording['rtf'] / (0.5 * (lockstep['rtf'] + lockstep_after['rtf'])),
         'recorded_joint_states': recorded_joint_states, 'published_joint_states': ticks,
         'rtf_multiprocess_lockstep': multiprocess['rtf'],
@@ -267,7 +273,7 @@ def measure(quick: bool) -> dict:
         'realtime_multiprocess_normal_scheduler': realtime_row(realtime_normal),
         'realtime_driver_template': realtime_driver,
         'realtime_priority': DEFAULT_REALTIME_PRIORITY,
-        'rss_peak_mb': lockstep['rss_peak_mb'],
+        'rss_peak_mb': max(lockstep['rss_peak_mb'], lockstep_markers['rss_peak_mb']),
         'graph_us_per_tick': lockstep['cpu_us_per_tick'],
         'multiprocess_us_per_tick': multiprocess['cpu_us_per_tick'],
         'realtime_multiprocess_us_per_tick': realtime_multiprocess['cpu_us_per_tick'],
@@ -277,8 +283,8 @@ def measure(quick: bool) -> dict:
         'graph_time_per_tick_us': lockstep.get('time_per_tick_us', {}),
         'realtime_inprocess_time_per_tick_us': realtime_inprocess.get('time_per_tick_us', {}),
         'realtime_multiprocess_time_per_tick_us': realtime_multiprocess.get('time_per_tick_us', {}),
-        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, lockstep_after, multiprocess,
-                                                             multiprocess_fifo)),
+        'lockstep_survived': all(run['survived'] for run in (lockstep, recording, lockstep_after, lockstep_markers,
+                                                             multiprocess, multiprocess_fifo)),
         'durations_s': {'lockstep': lockstep_s, 'realtime': realtime_s},
         'host_loop_ms': host_ms,
     })
@@ -301,7 +307,9 @@ def table(report: dict) -> str:
         ('control loop lockstep, in-process (sim inside)', f'{report["rtf_graph_lockstep"]:.2f} x real time', '', ''),
         ('  ... against the direct loop', f'{lockstep_vs_direct:.2f}', '>= 0.8',
          _verdict(lockstep_vs_direct, TARGETS['lockstep_vs_direct'], True)),
-        ('graph lockstep, recording every topic', f'{report["rtf_graph_recording"]:.2f} x real time', '', ''),
+        ('  ... with the marker node in the process', f'{report["rtf_graph_lockstep_with_markers"]:.2f} x real time',
+         '', ''),
+        ('control loop lockstep, recording every topic', f'{report["rtf_graph_recording"]:.2f} x real time', '', ''),
         ('  ... lockstep again, after it', f'{report["rtf_graph_lockstep_after_recording"]:.2f} x real time', '', ''),
         ('  ... cost of recording (against both)', f'{100 * report["recording_cost"]:.1f} %', '<= 10 %',
          _verdict(report['recording_cost'], TARGETS['recording_cost'], False)),
