@@ -41,11 +41,11 @@ from rclpy.node import Node
 
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status, finite_array,
-                                   stamp_to_ns, vector_from_msg, wrench_force_from_msg)
+                                   push_force_from_msg, stamp_to_ns, vector_from_msg)
 from harpy_msgs_py.diagnostic_keys import rejection_key, rejection_values
 from harpy_msgs_py.log_throttle import REPEAT_LOG_PERIOD_S, DeadlineLog, LogThrottle
 from harpy_msgs_py.model import load_model
-from harpy_msgs_py.names import BASE_FRAME, CONTROL_NODE, ODOM_FRAME, WORLD_FRAME
+from harpy_msgs_py.names import BASE_FRAME, CONTROL_NODE, ODOM_FRAME
 from harpy_msgs_py.node_main import run_node
 from harpy_msgs_py.params import DEADLINE_PARAMETERS, ParamSpec, declare_parameters, declare_thrust_frame, \
     deadline_limits_of
@@ -321,11 +321,8 @@ class ControlNode(Node):
             controller.configure(replace(controller.config, yaw_rate_rad_s=yaw_rate))
 
     def _on_push(self, msg) -> None:
-        if msg.header.frame_id not in ('', WORLD_FRAME):
-            self._reject(contract.PUSH.name, 'wrong_frame', f'push force must be in {WORLD_FRAME!r}')
-            return
         try:
-            force = wrench_force_from_msg(msg)
+            force = push_force_from_msg(msg)
         except MessageValidationError as error:
             self._reject(contract.PUSH.name, error.reason, str(error))
             return

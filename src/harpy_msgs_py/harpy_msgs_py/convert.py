@@ -21,7 +21,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from harpy_msgs_py.names import (BASE_FRAME, FOOT_FRAMES, JOINT_NAMES, NUM_JOINTS, ODOM_FRAME,
+from harpy_msgs_py.names import (BASE_FRAME, FOOT_FRAMES, JOINT_NAMES, NUM_JOINTS, ODOM_FRAME, WORLD_FRAME,
                                  THRUSTER_AXES, THRUSTERS)
 from harpy_msgs_py.spatial import rotation_matrix
 from harpy_msgs_py.samples import (BaseState, ContactWrench, Footstep, ImuSample, JointCommand,
@@ -373,6 +373,15 @@ def contact_from_msg(msg: WrenchStamped) -> ContactWrench:
 def wrench_force_from_msg(msg: WrenchStamped) -> np.ndarray:
     """Force (3,) of a WrenchStamped, N, validated (used for /sim/push)."""
     return _vector3(msg.wrench.force, 'wrench.force', MAX_PUSH_N)
+
+
+def push_force_from_msg(msg: WrenchStamped) -> np.ndarray:
+    """The force (3,) of a /sim/push, N in the world frame (an empty frame_id counts as world),
+    validated; MessageValidationError ('wrong_frame', or the force's reason) otherwise."""
+    if msg.header.frame_id not in ('', WORLD_FRAME):
+        raise MessageValidationError('wrong_frame', f'push force must be in {WORLD_FRAME!r}, '
+                                                    f'got {msg.header.frame_id!r}')
+    return wrench_force_from_msg(msg)
 
 
 def footstep_to_msg(footstep: Footstep) -> PoseStamped:

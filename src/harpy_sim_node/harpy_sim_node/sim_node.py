@@ -73,7 +73,7 @@ from std_srvs.srv import Trigger
 
 from harpy_msgs_py import contract, wire
 from harpy_msgs_py.convert import (MessageValidationError, diagnostic_array, diagnostic_status,
-                                   wrench_force_from_msg)
+                                   push_force_from_msg)
 from harpy_msgs_py.diagnostic_keys import counter_values, rejection_key, rejection_values
 from harpy_msgs_py.log_throttle import DeadlineLog
 from harpy_msgs_py.model import HarpyModel, load_model, with_thrust_frame
@@ -447,12 +447,8 @@ class SimNode(Node):
         self._try_advance()
 
     def _on_push(self, msg) -> None:
-        if msg.header.frame_id not in ('', WORLD_FRAME):
-            self._reject(contract.PUSH.name, 'wrong_frame', f'push force must be in {WORLD_FRAME!r}, '
-                                        f'got {msg.header.frame_id!r}')
-            return
         try:
-            force = wrench_force_from_msg(msg)
+            force = push_force_from_msg(msg)
         except MessageValidationError as error:
             self._reject(contract.PUSH.name, error.reason, str(error))
             return
