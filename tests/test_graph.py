@@ -236,23 +236,33 @@ def test_realtime_graph_steps_in_place_when_paced_within_the_machine(domain_id):
     # margin: the in-process lockstep graph runs 1-2 x real time here, bench/bench.py, depending on
     # how fast the machine is that day) the chain
     # answers most ticks within their period and the robot steps in place like the lockstep
-    # graph. The sim's loop timing is reported: latencies are positive and below the 8 ms wall
-    # period of a tick at rtf 0.25 for most ticks. With a real-time priority the process runs under
-    # SCHED_FIFO during the run (where the system allows it) and under the normal scheduler after;
-    # its BLAS libraries run on one thread during the run and as before after.
-    policies: set[int] = set()
+    # graph. The loop's timing is reported: latencies are positive and below the 8 ms wall
+    # period of a tick at rtf 0.25 for most ticks. With a real-time priority the loop's thread runs
+    # under SCHED_FIFO during the run (where the system allows it), the tools' (this, the main)
+    # thread on the normal scheduler, both on one CPU (harpy_bringup/loop_thread.py), and afterwards
+    # everything as before; the BLAS libraries run on one thread during the run and as before after.
+    loop_policies: set[int] = set()
+    main_policies: set[int] = set()
+    cpus: set[int] = set()
     blas_threads: set[tuple[int, ...]] = set()
     blas_before = blas_thread_counts()
+    affinity_before = os.sched_getaffinity(0)
 
     def progress(*_) -> None:
-        policies.add(os.sched_getscheduler(0))
+        loop = next(thread for thread in threading.enumerate() if thread.name == 'harpy_control_loop')
+        loop_policies.add(os.sched_getscheduler(loop.native_id))
+        main_policies.add(os.sched_getscheduler(0))
+        cpus.add(len(os.sched_getaffinity(loop.native_id)))
         blas_threads.add(blas_thread_counts())
 
     result = run_graph(GraphOptions(duration_s=2.5, realtime=True, realtime_factor=0.25,
                                     realtime_priority=DEFAULT_REALTIME_PRIORITY, progress=progress),
                        domain_id=domain_id)
-    assert policies == {os.SCHED_FIFO if fifo_allowed() else os.SCHED_OTHER}
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    fifo = fifo_allowed()
+    assert loop_policies == {os.SCHED_FIFO if fifo else os.SCHED_OTHER}
+    assert main_policies == {os.SCHED_OTHER}
+    assert cpus == ({1} if fifo else {len(affinity_before)})
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER and os.sched_getaffinity(0) == affinity_before
     assert blas_threads == {(1,) * len(blas_before)}
     assert blas_thread_counts() == blas_before
     assert result.summary.survived
