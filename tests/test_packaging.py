@@ -155,6 +155,7 @@ CORES = ('harpy_msgs_py.names', 'harpy_msgs_py.model', 'harpy_msgs_py.samples', 
          'harpy_cp_planner.condensed_qp', 'harpy_cp_planner.footstep_planner',
          'harpy_leg_control.kinematics', 'harpy_leg_control.gait', 'harpy_leg_control.leg_control',
          'harpy_leg_control.thrust_allocation', 'harpy_leg_control.estimator',
+         'harpy_control.chain', 'harpy_control.loop', 'harpy_control.hardware', 'harpy_control.observation',
          'harpy_bringup.direct_loop', 'harpy_bringup.metrics', 'harpy_bringup.bag_writer',
          'harpy_bringup.bag_tools', 'harpy_bringup.pool')
 
