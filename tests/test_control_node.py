@@ -159,7 +159,7 @@ def test_the_planner_from_a_topic_gives_the_commands_of_the_planner_in_the_loop(
 def test_cmd_vel_sets_the_walking_velocity_and_yaw_rate_within_their_limits(ros_context):
     # linear x, y: the planner stage's velocity, clamped per axis to planner.max_cmd_vel; angular.z:
     # the leg stage's yaw rate, clamped to leg.max_yaw_rate_rad_s; a non-finite command is refused
-    # and the previous one stays. Each clamp and refusal is counted.
+    # and the previous one stays. Each clamp (cmd_vel_clamped) and refusal (rejected) is counted.
     from geometry_msgs.msg import Twist
     node = _sim_node(ros_context)
     try:
@@ -178,9 +178,9 @@ def test_cmd_vel_sets_the_walking_velocity_and_yaw_rate_within_their_limits(ros_
         node._on_cmd_vel(twist(float('nan'), 0.0, 0.0))
         np.testing.assert_array_equal(node.chain.cmd_vel_heading, [limit[0], limit[1]])
         assert node.rejected[f'{contract.CMD_VEL.name}/not_finite'] == 1
-        assert node.rejected[f'{contract.CMD_VEL.name}/clamped'] == 1
+        assert node.cmd_vel_clamped == 1 and sum(node.rejected.values()) == 1   # clamped is taken, not rejected
         node._on_cmd_vel(twist(0.0, 0.0, 10.0 * yaw_limit))
-        assert node.chain.controller.yaw_rate_rad_s == pytest.approx(yaw_limit)
+        assert node.chain.controller.yaw_rate_rad_s == pytest.approx(yaw_limit) and node.cmd_vel_clamped == 2
     finally:
         node.destroy_node()
 

@@ -134,6 +134,8 @@ class ControlNode(Node):
         self.observers.publish_setpoint(self.chain.controller.thrust_n)
         self.rejected: Counter[str] = Counter()
         self._reject_log = LogThrottle(REPEAT_LOG_PERIOD_S)
+        self._clamp_log = LogThrottle(REPEAT_LOG_PERIOD_S)
+        self.cmd_vel_clamped = 0
         self._deadline_log = DeadlineLog()
         self._reported_failure: str | None = None
         self._pacer = RealtimePacer(self.hardware.control_period_ns, p['realtime_factor'])
@@ -296,6 +298,12 @@ class ControlNode(Node):
         if self._reject_log.ready(time.monotonic()):
             self.get_logger().warning(f'rejected {topic}: {detail}')
 
+    def _clamped(self, detail: str) -> None:
+        """A command taken within its limit: counted (``cmd_vel_clamped``), logged at most every 10 s."""
+        self.cmd_vel_clamped += 1
+        if self._clamp_log.ready(time.monotonic()):
+            self.get_logger().warning(detail)
+
     def _on_cmd_vel(self, msg: Twist) -> None:
         """linear x, y: the walking velocity (heading frame); angular.z: the yaw rate."""
         topic = contract.CMD_VEL.name
@@ -309,14 +317,15 @@ class ControlNode(Node):
         limit = np.asarray(self._planner_values['planner.max_cmd_vel'], dtype=float)
         self.chain.cmd_vel_heading = np.clip(linear, -limit, limit)
         if not np.array_equal(self.chain.cmd_vel_heading, linear):
-            self._reject(topic, 'clamped', f'linear {linear.tolist()} m/s beyond planner.max_cmd_vel {limit.tolist()}')
+            self._clamped(f'cmd_vel linear {linear.tolist()} m/s beyond planner.max_cmd_vel {limit.tolist()}: '
+                          f'clamped to {self.chain.cmd_vel_heading.tolist()}')
         controller = self.chain.controller
         if controller.allocator.body_fixed and yaw_rate != 0.0:
             self._reject(topic, 'no_yaw_authority', 'thrusters fixed to the torso make no yaw moment')
             return
         clamped = clamp_yaw_rate(yaw_rate, controller.config.max_yaw_rate_rad_s)
         if clamped != yaw_rate:
-            self._reject(topic, 'clamped', f'angular.z {yaw_rate} rad/s beyond leg.max_yaw_rate_rad_s')
+            self._clamped(f'cmd_vel angular.z {yaw_rate} rad/s beyond leg.max_yaw_rate_rad_s: clamped to {clamped}')
         if yaw_rate != controller.config.yaw_rate_rad_s:
             controller.configure(replace(controller.config, yaw_rate_rad_s=yaw_rate))
 
@@ -388,7 +397,7 @@ class ControlNode(Node):
             'planner_present': chain.planner_enabled and chain.outside_planner_present,
             'footstep_waits_expired': self.footstep_waits_expired, 'planner_fallback_ticks': controller.planner_fallback_ticks,
             'steps': controller.gait.steps, 'missed_touchdowns': controller.gait.missed_touchdowns,
-            'thrust_n': controller.thrust_n,
+            'thrust_n': controller.thrust_n, 'cmd_vel_clamped': self.cmd_vel_clamped,
             **self.loop.timing.as_dict(),
             **self.loop.work.diagnostic_values(),
             **{f'skipped {name}': count for name, count in self.observers.skipped.items()},
