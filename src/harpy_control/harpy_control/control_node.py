@@ -299,7 +299,7 @@ class ControlNode(Node):
             self.get_logger().warning(f'rejected {topic}: {detail}')
 
     def _clamped(self, detail: str) -> None:
-        """A command taken within its limit: counted (``cmd_vel_clamped``), logged at most every 10 s."""
+        """A command taken within its limit: counted (``cmd_vel_clamped``), logged at most once a second."""
         self.cmd_vel_clamped += 1
         if self._clamp_log.ready(time.monotonic()):
             self.get_logger().warning(detail)
