@@ -15,7 +15,6 @@ from sensor_msgs.msg import JointState
 from harpy_bringup.direct_loop import DirectLoopConfig, run_direct_loop
 from harpy_control.control_node import ControlNode
 from harpy_msgs_py import contract, wire
-from harpy_sim_node.command_gate import DEFAULT_SAFE_DAMPING
 from ros_helpers import wait_for
 
 DURATION_S = 2.0
@@ -80,7 +79,6 @@ def test_a_failing_stage_brings_the_safe_command_and_the_node_lives_on(ros_conte
     # The safe command: joint damping only, tau = -kd * qdot within the torque limits (zero thrust).
     assert all(np.all(np.abs(command.effort) < 5.0) for command in after)
     assert node.chain.controller.fallbacks >= len(after)
-    assert DEFAULT_SAFE_DAMPING > 0
 
 
 def test_stage_parameters_keep_their_names_and_checks_under_a_prefix(ros_context):

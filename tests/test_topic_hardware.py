@@ -7,6 +7,7 @@ same cores composed without ROS), the contract, and the DDS matching rules."""
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -66,6 +67,24 @@ class Driver(Node):
         self.joints.publish(joint_state_to_msg(joints))
 
 
+@contextmanager
+def _rig(context, reliability='reliable', effort_topic=None, **overrides):
+    """The control node (its parameter file plus ``overrides``) and a matched driver on one executor."""
+    control = _node(context, **overrides)
+    driver = Driver(context, reliability, effort_topic)
+    executor = SingleThreadedExecutor(context=context)
+    for node in (control, driver):
+        executor.add_node(node)
+    try:
+        wait_for(executor, lambda: driver.joints.get_subscription_count() == 1
+                 and driver.imu.get_subscription_count() == 1, 'the driver matched')
+        yield control, driver, executor
+    finally:
+        executor.shutdown()
+        driver.destroy_node()
+        control.destroy_node()
+
+
 def test_beside_the_sim_node_the_loop_reproduces_the_direct_loop(ros_context):
     # The sim node in lockstep and the control node over its topics: the same physics and cores as
     # the direct loop, the sensors and commands through their messages (float64 on the wire, no
@@ -95,16 +114,9 @@ def test_beside_the_sim_node_the_loop_reproduces_the_direct_loop(ros_context):
 def test_the_default_parameter_file_matches_best_effort_and_reliable_drivers(ros_context, model, reliability):
     # Real time (the file's default): each joint state is answered at once with the newest IMU
     # sample, and the command carries the joint state's stamp.
-    control = _node(ros_context)
-    driver = Driver(ros_context, reliability)
-    executor = SingleThreadedExecutor(context=ros_context)
-    for node in (control, driver):
-        executor.add_node(node)
-    try:
+    with _rig(ros_context, reliability) as (control, driver, executor):
         assert control.get_parameter('hardware').value == 'topics'
         assert control.get_parameter('sensor_qos').value == 'best_effort'
-        wait_for(executor, lambda: driver.joints.get_subscription_count() == 1
-                 and driver.imu.get_subscription_count() == 1, 'the driver matched')
         stamps = iter(range(TICK_NS, 10_000 * TICK_NS, TICK_NS))
         sent = []
 
@@ -115,21 +127,11 @@ def test_the_default_parameter_file_matches_best_effort_and_reliable_drivers(ros
         repeat_until(executor, tick, lambda: driver.commands, "a command for the driver's sensors")
         assert {command.stamp_ns for command in driver.commands} <= set(sent)
         assert all(np.all(np.isfinite(command.effort)) for command in driver.commands)
-    finally:
-        executor.shutdown()
-        driver.destroy_node()
-        control.destroy_node()
 
 
 def test_bad_sensor_messages_are_rejected_counted_and_never_commanded(ros_context, model):
-    control = _node(ros_context)
-    driver = Driver(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    for node in (control, driver):
-        executor.add_node(node)
-    try:
-        wait_for(executor, lambda: driver.joints.get_subscription_count() == 1, 'the driver matched')
-        joints, imu = _standing(model, TICK_NS)
+    with _rig(ros_context) as (control, driver, executor):
+        _, imu = _standing(model, TICK_NS)
         bad_joints = [JointState(name=list(JOINT_NAMES), position=[math.nan] + [0.0] * 5, velocity=[0.0] * 6,
                                  effort=[0.0] * 6),
                       JointState(name=['left_elbow', *JOINT_NAMES[1:]], position=[0.0] * 6, velocity=[0.0] * 6,
@@ -154,59 +156,31 @@ def test_bad_sensor_messages_are_rejected_counted_and_never_commanded(ros_contex
         values = control.diagnostics_values()
         assert values['rejected_total'] == sum(control.rejected.values())
         assert any(contract.IMU.name in key for key in control.rejected)
-    finally:
-        executor.shutdown()
-        driver.destroy_node()
-        control.destroy_node()
 
 
 def test_an_imu_sample_older_than_max_imu_age_gives_no_command(ros_context, model):
-    control = _node(ros_context, max_imu_age_s=0.01)
-    driver = Driver(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    for node in (control, driver):
-        executor.add_node(node)
-    try:
-        wait_for(executor, lambda: driver.joints.get_subscription_count() == 1, 'the driver matched')
-        _, imu = _standing(model, TICK_NS)
-        joints_late, _ = _standing(model, TICK_NS + 20_000_000)       # 20 ms after the IMU sample
-        driver.imu.publish(imu_to_msg(imu))
+    with _rig(ros_context, max_imu_age_s=0.01) as (_, driver, executor):
+        driver.imu.publish(imu_to_msg(_standing(model, TICK_NS)[1]))
         spin_for(executor, 0.1)
-        driver.joints.publish(joint_state_to_msg(joints_late))
+        driver.joints.publish(joint_state_to_msg(_standing(model, TICK_NS + 20_000_000)[0]))   # 20 ms later
         spin_for(executor, 0.3)
         assert driver.commands == []
-        joints_fresh, _ = _standing(model, TICK_NS + 4_000_000)      # 4 ms: within the limit
         driver.imu.publish(imu_to_msg(_standing(model, TICK_NS + 22_000_000)[1]))
         spin_for(executor, 0.1)
-        driver.joints.publish(joint_state_to_msg(_standing(model, TICK_NS + 24_000_000)[0]))
+        driver.joints.publish(joint_state_to_msg(_standing(model, TICK_NS + 24_000_000)[0]))   # 2 ms later
         wait_for(executor, lambda: driver.commands, 'the command for a fresh pair')
         assert [command.stamp_ns for command in driver.commands] == [TICK_NS + 24_000_000]
-        assert joints_fresh.stamp_ns < joints_late.stamp_ns
-    finally:
-        executor.shutdown()
-        driver.destroy_node()
-        control.destroy_node()
 
 
 def test_the_effort_array_carries_the_joint_torques_in_contract_order(ros_context, model):
-    topic = contract.EFFORT_ARRAY_TOPIC
-    control = _node(ros_context, joint_command_output='both')
-    driver = Driver(ros_context, effort_topic=topic)
-    executor = SingleThreadedExecutor(context=ros_context)
-    for node in (control, driver):
-        executor.add_node(node)
-    try:
-        wait_for(executor, lambda: driver.joints.get_subscription_count() == 1, 'the driver matched')
+    with _rig(ros_context, effort_topic=contract.EFFORT_ARRAY_TOPIC, joint_command_output='both') as (
+            _, driver, executor):
         stamps = iter(range(TICK_NS, 10_000 * TICK_NS, TICK_NS))
         repeat_until(executor, lambda: driver.send(*_standing(model, next(stamps))),
                      lambda: driver.commands and driver.efforts, 'both command forms')
         wait_for(executor, lambda: len(driver.efforts) >= len(driver.commands), 'the array of each command')
         # Each array is its command's effort, in JOINT_NAMES order (the stamped form is by name).
         np.testing.assert_array_equal(driver.efforts[0], driver.commands[0].effort)
-    finally:
-        executor.shutdown()
-        driver.destroy_node()
-        control.destroy_node()
 
 
 def test_the_loop_over_topics_uses_no_simulation_topic(ros_context):
